@@ -1,0 +1,102 @@
+# spatialpend default configuration: the paper's system as Table 1 prints it.
+# Units are in the key names (_mm, _deg, _kg, _kgm2, _s, _Nm, _N, _mNm); inside the code all is SI.
+# Readings of the paper's ambiguous parts: ../shared/paper/NOTES.md and the README.
+
+mechanism:                 # PRRRR linkage, section 2.1 (GA result of section 2.2)
+  L1_mm: 300.0             # fixed crank pivot A = (L1, 0)
+  L2_mm: 100.0             # crank (actuated, theta2)
+  L3_mm: 350.0             # coupler; the pendulum pivot O_j is its midpoint
+  L4_mm: 200.0             # link from the slider D = (0, s5) to C
+  branch: positive         # assembly with sin(theta3 - theta4) > 0: the only one that reproduces
+                           # the sign pattern of the published A and B (NOTES)
+  theta2_range_deg: [0.0, 360.0]   # half-open [0, 360)
+  theta2_step_deg: 1.0
+  s5_range_mm: [-300.0, 300.0]     # linear actuator travel
+  s5_step_mm: 1.0
+
+plant:                     # Table 1; inertias about the centres of mass
+  m2_kg: 0.08783
+  m3_kg: 0.22421
+  m4_kg: 0.14778
+  m5_kg: 0.29133           # slider, a point mass at D
+  I2z_kgm2: 3.201327e-05
+  I3z_kgm2: 2.87591082e-03
+  I4z_kgm2: 1.8381449e-04
+  pendulum_mass_kg: 0.057
+  pendulum_length_mm: 400.0
+  pendulum_com_distance_mm: null   # O_j to the pendulum's centre of mass; null = half the length
+  pendulum_Ix_kgm2: 1.293944167e-03   # about the body x axis (alpha)
+  pendulum_Iy_kgm2: 1.31014704e-03    # about the body y axis (beta)
+  pendulum_Iz_kgm2: 2.300197e-05      # about the long axis
+  pivot_mass_kg: 0.0       # lumped mass carried at O_j (0 in Table 1; fitted by `calibrate`)
+  length_scaling: uniform_rod   # how mass and inertias follow a changed pendulum length:
+                                # uniform_rod (mass ~ L, inertia ~ L^3) or constant
+  gravity_m_s2: 9.81
+
+synthesis:                 # binary GA of section 2.2; the paper gives none of these (NOTES item 8)
+  L1_bounds_mm: [200.0, 400.0]
+  L2_bounds_mm: [50.0, 200.0]
+  L3_bounds_mm: [200.0, 450.0]
+  L4_bounds_mm: [100.0, 300.0]
+  bits_per_gene: 8         # "8-bit chromosomes": 4 genes x 8 bits = one 32-bit string
+  population: 32
+  generations: 40
+  elite: 2
+  tournament_size: 3
+  crossover_rate: 0.9
+  mutation_rate: 0.02      # per bit
+  weight_W: 1.0            # W of eq 5
+  region_x_range_mm: [0.0, 400.0]    # the prescribed region of eq 5 (T counts points inside)
+  region_y_range_mm: [-200.0, 200.0]
+  seed: 2
+
+equilibrium:               # x_e, read as theta2 = 90 deg, s5 = 0, pendulum upright (NOTES)
+  theta2_deg: 90.0
+  s5_mm: 0.0
+  alpha_deg: 0.0
+  beta_deg: 0.0
+
+lqr:                       # Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)
+  rho: 0.75
+  gamma: 0.015
+
+kalman:
+  noise_model: input       # input: process noise enters through B; full: G = I, Q_se = Q (NOTES 11)
+
+sosmc:                     # twisting gains of section 3.1 (diagonals)
+  Q1: [100.0, 100.0]
+  Q2: [6.0, 6.0]
+  Q3: [50.0, 50.0]
+  Q4: [0.4, 0.2]
+  Ka1: [17.5, 17.5]
+  Ka2: [4.2, 4.2]
+  Ka3: [15.0, 15.0]
+  Ka4: [0.9, 0.9]
+
+simulation:
+  controller: lqg          # lqg | lqr | sosmc | none
+  dt_s: 1.0e-4             # fixed RK4 step
+  duration_s: 1.0
+  control_period_s: 1.0e-4 # zero-order hold of the control law
+  fall_angle_deg: 30.0     # |alpha| or |beta| beyond this: status "fell"
+  settle_tolerance_deg: 0.5   # "stabilised": both angles within this ...
+  settle_window_s: 0.2        # ... over the last this many seconds
+  tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
+  f5_max_N: null
+
+disturbance:
+  alpha0_deg: 0.0          # initial pendulum tilt
+  beta0_deg: 0.0
+  impulse_mNm: 0.0         # impulsive torque on a pendulum joint (NOTES item 5)
+  impulse_axis: alpha      # alpha | beta
+  impulse_start_s: 0.2
+  impulse_duration_s: 1.0e-3
+  noise_tau2_Nm: 0.0       # actuator noise band +- this on tau2
+  noise_f5_N: 0.0          # ... and on f5
+  noise_distribution: uniform   # uniform in the band (or gaussian, band = 1 sigma), held one control period
+  measurement_noise_angle_deg: 0.0   # standard deviation on alpha, beta, theta2
+  measurement_noise_s5_mm: 0.0
+  seed: 0
+
+output:
+  results_dir: results

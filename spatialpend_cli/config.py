@@ -1,0 +1,338 @@
+"""Validated configuration: YAML files, ``--set`` overrides and one-line error messages.
+
+A config file is a YAML mapping of sections (``mechanism``, ``plant``, ...); ``configs/default.yaml``
+is the one place the defaults live, and a smaller file can start from it with ``extends:
+default.yaml`` and change only what it names. Every key carries its
+unit in its name (``_mm``, ``_deg``, ``_mNm``, ``_s``, ...) because users edit these files; the
+converters at the bottom (:meth:`Config.link_lengths`, :meth:`Config.plant_params`) hand the
+numerical core plain SI parameter objects, so no module below this one sees a millimetre.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+Pair = tuple[float, float]
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+
+
+class ConfigError(ValueError):
+    """Bad user input in a config file or override; the message is one line naming file and key."""
+
+
+def _ordered_range(value: Pair) -> Pair:
+    low, high = value
+    if not low < high:
+        raise ValueError(f"range [{low}, {high}] is empty or inverted (need low < high)")
+    return value
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _ranges_ordered(cls, value: Any, info: ValidationInfo) -> Any:
+        # Every key named *_range_* or *_bounds_* is an interval [low, high].
+        if info.field_name.endswith(("_range_mm", "_range_deg", "_bounds_mm")):
+            return _ordered_range(value)
+        return value
+
+
+class MechanismConfig(Section):
+    """The PRRRR linkage and its actuator ranges (section 2.1)."""
+
+    L1_mm: PositiveFloat
+    L2_mm: PositiveFloat
+    L3_mm: PositiveFloat
+    L4_mm: PositiveFloat
+    branch: Literal["positive", "negative"]
+    theta2_range_deg: Pair
+    theta2_step_deg: PositiveFloat
+    s5_range_mm: Pair
+    s5_step_mm: PositiveFloat
+
+
+class PlantConfig(Section):
+    """Masses and inertias of Table 1 (inertias about the centres of mass, NOTES 'Links')."""
+
+    m2_kg: PositiveFloat
+    m3_kg: PositiveFloat
+    m4_kg: PositiveFloat
+    m5_kg: PositiveFloat
+    I2z_kgm2: PositiveFloat
+    I3z_kgm2: PositiveFloat
+    I4z_kgm2: PositiveFloat
+    pendulum_mass_kg: PositiveFloat
+    pendulum_length_mm: PositiveFloat
+    pendulum_com_distance_mm: PositiveFloat | None
+    pendulum_Ix_kgm2: PositiveFloat
+    pendulum_Iy_kgm2: PositiveFloat
+    pendulum_Iz_kgm2: PositiveFloat
+    pivot_mass_kg: NonNegativeFloat
+    length_scaling: Literal["uniform_rod", "constant"]
+    gravity_m_s2: PositiveFloat
+
+
+class SynthesisConfig(Section):
+    """Binary GA of section 2.2 (NOTES item 8: the paper gives none of these numbers)."""
+
+    L1_bounds_mm: Pair
+    L2_bounds_mm: Pair
+    L3_bounds_mm: Pair
+    L4_bounds_mm: Pair
+    bits_per_gene: Annotated[int, Field(ge=2, le=16)]
+    population: Annotated[int, Field(ge=2)]
+    generations: Annotated[int, Field(ge=1)]
+    elite: Annotated[int, Field(ge=0)]
+    tournament_size: Annotated[int, Field(ge=1)]
+    crossover_rate: Annotated[float, Field(ge=0, le=1)]
+    mutation_rate: Annotated[float, Field(ge=0, le=1)]
+    weight_W: NonNegativeFloat
+    region_x_range_mm: Pair
+    region_y_range_mm: Pair
+    seed: int
+
+    @model_validator(mode="after")
+    def _elite_fits(self) -> "SynthesisConfig":
+        if self.elite >= self.population:
+            raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
+        return self
+
+
+class EquilibriumConfig(Section):
+    """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
+
+    theta2_deg: float
+    s5_mm: float
+    alpha_deg: float
+    beta_deg: float
+
+
+class LQRConfig(Section):
+    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
+
+    rho: PositiveFloat
+    gamma: PositiveFloat
+
+
+class KalmanConfig(Section):
+    """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
+
+    noise_model: Literal["input", "full"]
+
+
+class SOSMCConfig(Section):
+    """Twisting second-order sliding-mode gains of section 3.1 (diagonals)."""
+
+    Q1: Pair
+    Q2: Pair
+    Q3: Pair
+    Q4: Pair
+    Ka1: Pair
+    Ka2: Pair
+    Ka3: Pair
+    Ka4: Pair
+
+
+class SimulationConfig(Section):
+    """Closed-loop run settings (section 4)."""
+
+    controller: Literal["lqg", "lqr", "sosmc", "none"]
+    dt_s: PositiveFloat
+    duration_s: PositiveFloat
+    control_period_s: PositiveFloat
+    fall_angle_deg: PositiveFloat
+    settle_tolerance_deg: PositiveFloat
+    settle_window_s: PositiveFloat
+    tau2_max_Nm: PositiveFloat | None
+    f5_max_N: PositiveFloat | None
+
+
+class DisturbanceConfig(Section):
+    """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
+
+    alpha0_deg: float
+    beta0_deg: float
+    impulse_mNm: NonNegativeFloat
+    impulse_axis: Literal["alpha", "beta"]
+    impulse_start_s: NonNegativeFloat
+    impulse_duration_s: PositiveFloat
+    noise_tau2_Nm: NonNegativeFloat
+    noise_f5_N: NonNegativeFloat
+    noise_distribution: Literal["uniform", "gaussian"]
+    measurement_noise_angle_deg: NonNegativeFloat
+    measurement_noise_s5_mm: NonNegativeFloat
+    seed: int
+
+
+class OutputConfig(Section):
+    results_dir: str
+
+
+class Config(BaseModel):
+    """The whole resolved configuration of one run."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mechanism: MechanismConfig
+    plant: PlantConfig
+    synthesis: SynthesisConfig
+    equilibrium: EquilibriumConfig
+    lqr: LQRConfig
+    kalman: KalmanConfig
+    sosmc: SOSMCConfig
+    simulation: SimulationConfig
+    disturbance: DisturbanceConfig
+    output: OutputConfig
+
+    def link_lengths(self):
+        """The link lengths in metres (kinematics.LinkLengths)."""
+        from .kinematics import LinkLengths
+
+        m = self.mechanism
+        return LinkLengths(m.L1_mm / 1e3, m.L2_mm / 1e3, m.L3_mm / 1e3, m.L4_mm / 1e3)
+
+    def branch(self) -> int:
+        from .kinematics import BRANCH_NEGATIVE, BRANCH_POSITIVE
+
+        return BRANCH_POSITIVE if self.mechanism.branch == "positive" else BRANCH_NEGATIVE
+
+    def plant_params(self):
+        """Table 1 in SI units (dynamics.PlantParams)."""
+        from .dynamics import PlantParams
+
+        p = self.plant
+        length = p.pendulum_length_mm / 1e3
+        com = length / 2 if p.pendulum_com_distance_mm is None else p.pendulum_com_distance_mm / 1e3
+        return PlantParams(
+            links=self.link_lengths(),
+            branch=self.branch(),
+            m2=p.m2_kg, m3=p.m3_kg, m4=p.m4_kg, m5=p.m5_kg,
+            I2z=p.I2z_kgm2, I3z=p.I3z_kgm2, I4z=p.I4z_kgm2,
+            pendulum_mass=p.pendulum_mass_kg,
+            pendulum_length=length,
+            pendulum_com_distance=com,
+            pendulum_inertia=(p.pendulum_Ix_kgm2, p.pendulum_Iy_kgm2, p.pendulum_Iz_kgm2),
+            pivot_mass=p.pivot_mass_kg,
+            gravity=p.gravity_m_s2,
+        )
+
+    def equilibrium_q(self) -> tuple[float, float, float, float]:
+        """x_e's coordinates q = [theta2, s5, alpha, beta] in rad and m."""
+        e = self.equilibrium
+        return (math.radians(e.theta2_deg), e.s5_mm / 1e3, math.radians(e.alpha_deg), math.radians(e.beta_deg))
+
+    def content_hash(self) -> str:
+        """A stable hash of the resolved values, for reuse of finished stages."""
+        text = json.dumps(self.model_dump(mode="json"), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _describe(error: ValidationError) -> str:
+    first = error.errors()[0]
+    key = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        return f"{key}: unknown key"
+    if kind == "missing":
+        return f"{key}: missing key (a partial config can start with 'extends: default.yaml')"
+    message = first["msg"].removeprefix("Value error, ")
+    return f"{key}: {message} (got {first.get('input')!r})"
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "cannot be parsed"
+        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The raw mapping of a config file, with ``extends: other.yaml`` (relative to it) merged under it."""
+    data = _read_yaml(path)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    parent_path = (path.parent / str(parent)).resolve()
+    if parent_path in _seen:
+        raise ConfigError(f"{path}: extends: {parent} makes a cycle")
+    return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place."""
+    dotted, sep, raw = assignment.partition("=")
+    if not sep or not dotted.strip():
+        raise ConfigError(f"--set {assignment!r}: expected section.key=value")
+    parts = dotted.strip().split(".")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {assignment!r}: value is not valid YAML") from None
+    node = data
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {assignment!r}: {part} is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def validate_config(data: dict[str, Any], source: str) -> Config:
+    """Validate a raw mapping; ``source`` names where it came from in error messages."""
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{source}: {_describe(exc)}") from None
+
+
+def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read a YAML config, apply ``--set`` overrides in order, validate. Raises ConfigError."""
+    path = Path(path)
+    data = read_config_mapping(path)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    source = f"{path} (with --set overrides)" if overrides else str(path)
+    return validate_config(data, source)
+
+
+def dump_config(config: Config, header: str = "") -> str:
+    """The resolved config as YAML text (what every run folder keeps as config.yaml)."""
+    body = yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False, default_flow_style=None)
+    comment = "".join(f"# {line}\n" for line in header.splitlines())
+    return comment + body
