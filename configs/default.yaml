@@ -90,6 +90,7 @@ disturbance:
   impulse_mNm: 0.0         # impulsive torque on a pendulum joint (NOTES item 5)
   impulse_axis: alpha      # alpha | beta
   impulse_start_s: 0.2
+  impulse_repeat_starts_s: []  # further start times of the same impulse (long hold, Figure 9: [30.0])
   impulse_duration_s: 1.0e-3
   noise_tau2_Nm: 0.0       # actuator noise band +- this on tau2
   noise_f5_N: 0.0          # ... and on f5

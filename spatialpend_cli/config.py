@@ -167,6 +167,7 @@ class DisturbanceConfig(Section):
     impulse_mNm: NonNegativeFloat
     impulse_axis: Literal["alpha", "beta"]
     impulse_start_s: NonNegativeFloat
+    impulse_repeat_starts_s: tuple[NonNegativeFloat, ...]  # further starts of the same impulse (Figure 9)
     impulse_duration_s: PositiveFloat
     noise_tau2_Nm: NonNegativeFloat
     noise_f5_N: NonNegativeFloat
