@@ -1,0 +1,46 @@
+"""Shared fixtures: the default config and a CLI runner writing into a temporary results folder."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from spatialpend_cli.config import DEFAULT_CONFIG, Config, load_config
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def default_config() -> Config:
+    return load_config(DEFAULT_CONFIG)
+
+
+@pytest.fixture()
+def runner() -> CliRunner:
+    return CliRunner()
+
+
+@pytest.fixture()
+def results_dir(tmp_path: Path) -> Path:
+    """A fresh results root; pass it to the CLI with --set output.results_dir=..."""
+    return tmp_path / "results"
+
+
+@pytest.fixture()
+def run_cli(runner: CliRunner, results_dir: Path):
+    """Invoke ``spatialpend`` with the results root redirected to a temporary folder."""
+    from spatialpend_cli.cli import app
+
+    def invoke(*args: str, redirect: bool = True):
+        argv = list(args)
+        if redirect:
+            argv += ["--set", f"output.results_dir={results_dir}"]
+        return runner.invoke(app, argv)
+
+    return invoke
