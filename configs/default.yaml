@@ -34,6 +34,8 @@ plant:                     # Table 1; inertias about the centres of mass
   gravity_m_s2: 9.81
 
 synthesis:                 # binary GA of section 2.2; the paper gives none of these (NOTES item 8)
+                           # bounds bracket the paper's (300, 100, 350, 200) mm so it is a candidate;
+                           # 8 bits give (high - low)/255 = 0.6-1.0 mm resolution
   L1_bounds_mm: [200.0, 400.0]
   L2_bounds_mm: [50.0, 200.0]
   L3_bounds_mm: [200.0, 450.0]
@@ -45,10 +47,23 @@ synthesis:                 # binary GA of section 2.2; the paper gives none of t
   tournament_size: 3
   crossover_rate: 0.9
   mutation_rate: 0.02      # per bit
-  weight_W: 1.0            # W of eq 5
-  region_x_range_mm: [0.0, 400.0]    # the prescribed region of eq 5 (T counts points inside)
-  region_y_range_mm: [-200.0, 200.0]
+  weight_W: 1.0            # W of eq 5: T and eta both count grid points (eta weighs each by its LCI),
+                           # so W = 1 values a perfectly isotropic point like one point in the region
+  region_x_range_mm: [0.0, 400.0]    # the prescribed region of eq 5 (T counts points inside): the
+  region_y_range_mm: [-300.0, 300.0] # band the slider sweeps (|y| <= 300 mm) on the crank's side of the
+                                     # slider axis; T then rewards a complete joint space (Figure 4)
+  isotropy_unit_mm: 1.0    # eq 5's |L3/2 - L2| in mm, the paper's unit (in m the term is inert: 1.075
+                           # for the paper's design); it drives the GA to L3 = 2 L2 (README)
+  grid_theta2_step_deg: 1.0   # the GA evaluates eq 5 on the paper's full grid (1 deg x 1 mm);
+  grid_s5_step_mm: 1.0        # coarser steps make it faster
   seed: 2
+
+workspace:                 # Figures 3 and 4 over the mechanism's input grid
+  near_singular_lci: 0.02  # LCI < 0.02 (kappa > 50): the pivot nearly loses a direction (NOTES item 7);
+                           # the Jacobian is in SI (m/rad, m/m), so the LCI scale has a 1 m reference
+  near_singular_loop_sin: 0.1   # |sin(theta3 - theta4)| < 0.1: passive rates amplified > 10x near the
+                                # loop's tangent assembly (never on the paper's grid: min 0.48)
+  density_bin_mm: 5.0      # square bins of the pivot density map
 
 equilibrium:               # x_e, read as theta2 = 90 deg, s5 = 0, pendulum upright (NOTES)
   theta2_deg: 90.0

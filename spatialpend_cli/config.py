@@ -101,6 +101,9 @@ class SynthesisConfig(Section):
     weight_W: NonNegativeFloat
     region_x_range_mm: Pair
     region_y_range_mm: Pair
+    isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
+    grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
+    grid_s5_step_mm: PositiveFloat
     seed: int
 
     @model_validator(mode="after")
@@ -108,6 +111,14 @@ class SynthesisConfig(Section):
         if self.elite >= self.population:
             raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
         return self
+
+
+class WorkspaceConfig(Section):
+    """Workspace and joint-space maps (Figures 3 and 4) over the mechanism's input grid."""
+
+    near_singular_lci: Annotated[float, Field(ge=0, le=1)]  # LCI below this: near-singular pivot
+    near_singular_loop_sin: Annotated[float, Field(ge=0, le=1)]  # |sin(theta3 - theta4)| below this
+    density_bin_mm: PositiveFloat   # square bins of the pivot density (Figure 3)
 
 
 class EquilibriumConfig(Section):
@@ -189,6 +200,7 @@ class Config(BaseModel):
     mechanism: MechanismConfig
     plant: PlantConfig
     synthesis: SynthesisConfig
+    workspace: WorkspaceConfig
     equilibrium: EquilibriumConfig
     lqr: LQRConfig
     kalman: KalmanConfig
