@@ -221,6 +221,40 @@ class Config(BaseModel):
 
         return BRANCH_POSITIVE if self.mechanism.branch == "positive" else BRANCH_NEGATIVE
 
+    def input_grid(self, theta2_step_deg: float | None = None, s5_step_mm: float | None = None):
+        """The actuator input grid in rad and m (kinematics.InputGrid); steps default to the mechanism's."""
+        from .kinematics import input_grid
+
+        m = self.mechanism
+        theta2_step = math.radians(m.theta2_step_deg if theta2_step_deg is None else theta2_step_deg)
+        s5_step = (m.s5_step_mm if s5_step_mm is None else s5_step_mm) / 1e3
+        (t_lo, t_hi), (s_lo, s_hi) = m.theta2_range_deg, m.s5_range_mm
+        return input_grid(math.radians(t_lo), math.radians(t_hi), theta2_step, s_lo / 1e3, s_hi / 1e3, s5_step)
+
+    def fitness_spec(self):
+        """Eq 5's grid, region, W and denominator unit in SI (synthesis.FitnessSpec)."""
+        from .synthesis import FitnessSpec
+
+        s = self.synthesis
+        return FitnessSpec(
+            grid=self.input_grid(s.grid_theta2_step_deg, s.grid_s5_step_mm),
+            region_x=(s.region_x_range_mm[0] / 1e3, s.region_x_range_mm[1] / 1e3),
+            region_y=(s.region_y_range_mm[0] / 1e3, s.region_y_range_mm[1] / 1e3),
+            weight=s.weight_W,
+            isotropy_unit=s.isotropy_unit_mm / 1e3,
+            branch=self.branch(),
+        )
+
+    def ga_settings(self):
+        """The GA's settings with bounds in metres (synthesis.GASettings)."""
+        from .synthesis import GASettings
+
+        s = self.synthesis
+        bounds = tuple((lo / 1e3, hi / 1e3) for lo, hi in (s.L1_bounds_mm, s.L2_bounds_mm, s.L3_bounds_mm, s.L4_bounds_mm))
+        return GASettings(bounds=bounds, bits_per_gene=s.bits_per_gene, population=s.population,
+                          generations=s.generations, elite=s.elite, tournament_size=s.tournament_size,
+                          crossover_rate=s.crossover_rate, mutation_rate=s.mutation_rate, seed=s.seed)
+
     def plant_params(self):
         """Table 1 in SI units (dynamics.PlantParams)."""
         from .dynamics import PlantParams
