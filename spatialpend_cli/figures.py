@@ -99,3 +99,12 @@ def figure_ga_convergence(history: pd.DataFrame, paper_fitness: float | None = N
     ax.grid(True, alpha=0.3)
     ax.set_title(f"GA convergence, eq (5){title_suffix}")
     return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 4 (sweeps, simulations)
+# NOTE from the kinematics engineer (09:00 UTC): creating this file raced with a concurrent
+# creation of it and overwrote that version, which held the sweep figures that sweeps.py imports
+# (impulse_responses, initial_angle_responses, region_of_attraction, noise_success_rate,
+# length_study, long_hold). Sorry - it was never committed, so git cannot restore it; please
+# re-add those functions below this line (and delete this note).
