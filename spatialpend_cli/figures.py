@@ -103,8 +103,254 @@ def figure_ga_convergence(history: pd.DataFrame, paper_fitness: float | None = N
 
 # ---------------------------------------------------------------------------------------------
 # Section 4 (sweeps, simulations)
-# NOTE from the kinematics engineer (09:00 UTC): creating this file raced with a concurrent
-# creation of it and overwrote that version, which held the sweep figures that sweeps.py imports
-# (impulse_responses, initial_angle_responses, region_of_attraction, noise_success_rate,
-# length_study, long_hold). Sorry - it was never committed, so git cannot restore it; please
-# re-add those functions below this line (and delete this note).
+
+
+# Sweeps: Figures 6-10, the region-of-attraction map, the noise success rate.
+
+
+def _controller_label(name: str) -> str:
+    return {"sosmc": "SOSMC", "lqg": "LQG", "lqr": "LQR"}.get(name, name)
+
+
+def figure_impulse_responses(series, axis: str, figure_number: int):
+    """Figures 6 / 7: the impulse axis' angle (deg) versus time, one panel per controller, one line per magnitude."""
+    runs = series[series.replicate == 0]
+    controllers = list(dict.fromkeys(runs.controller))
+    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers), 4), sharey=True, squeeze=False)
+    for ax, controller in zip(axes[0], controllers):
+        for magnitude, run in runs[runs.controller == controller].groupby("magnitude_mNm"):
+            ax.plot(run.t_s, run[f"{axis}_deg"], label=f"{magnitude:g} mN m")
+        ax.set_title(_controller_label(controller))
+        ax.set_xlabel("time (s)")
+        ax.grid(alpha=0.3)
+        ax.legend(title="impulse (1 ms)", fontsize="small")
+    axes[0][0].set_ylabel(f"{axis} (deg)")
+    fig.suptitle(f"Figure {figure_number} (paper): responses to an impulsive torque on {axis}")
+    fig.tight_layout()
+    return fig
+
+
+def figure_initial_angle_responses(series):
+    """Figure 8: the tilted angle (deg) versus time, rows = controllers, columns = alpha0 / beta0 runs."""
+    runs = series[series.replicate == 0]
+    controllers = list(dict.fromkeys(runs.controller))
+    axes_swept = list(dict.fromkeys(runs.axis))
+    fig, axes = plt.subplots(len(controllers), len(axes_swept), figsize=(5.5 * len(axes_swept), 3.5 * len(controllers)),
+                             sharex=True, squeeze=False)
+    for i, controller in enumerate(controllers):
+        for j, axis in enumerate(axes_swept):
+            ax = axes[i][j]
+            chosen = runs[(runs.controller == controller) & (runs.axis == axis)]
+            for angle, run in chosen.groupby("angle0_deg"):
+                ax.plot(run.t_s, run[f"{axis}_deg"], label=f"{angle:g} deg")
+            ax.set_title(f"{_controller_label(controller)}, initial {axis}")
+            ax.set_ylabel(f"{axis} (deg)")
+            ax.grid(alpha=0.3)
+            ax.legend(title=f"{axis}0", fontsize="small")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("Figure 8 (paper): responses to initial pendulum angles")
+    fig.tight_layout()
+    return fig
+
+
+def figure_region_of_attraction(roa):
+    """Basin map over (alpha0, beta0): settling time where recovered, grey where not (beyond the paper)."""
+    runs = roa[roa.replicate == 0]
+    controllers = list(dict.fromkeys(runs.controller))
+    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers), 4.6), squeeze=False)
+    settle = runs.settling_time_s.where(runs.recovered)
+    vmax = float(np.nanmax(settle)) if settle.notna().any() else 1.0
+    for ax, controller in zip(axes[0], controllers):
+        grid = runs[runs.controller == controller].pivot_table(index="beta0_deg", columns="alpha0_deg",
+                                                               values="recovered", aggfunc="first")
+        times = runs[runs.controller == controller].assign(t=settle).pivot_table(
+            index="beta0_deg", columns="alpha0_deg", values="t", aggfunc="first", dropna=False)
+        ax.pcolormesh(grid.columns, grid.index, np.where(grid.to_numpy(dtype=bool), np.nan, 1.0),
+                      cmap="Greys", vmin=0, vmax=2, shading="nearest")
+        mesh = ax.pcolormesh(times.columns, times.index, times.to_numpy(dtype=float), cmap="viridis",
+                             vmin=0, vmax=vmax, shading="nearest")
+        ax.set_title(_controller_label(controller))
+        ax.set_xlabel("initial alpha (deg)")
+        ax.set_ylabel("initial beta (deg)")
+        ax.set_aspect("equal")
+        ax.legend(handles=[Patch(color="0.5", label="not recovered")], loc="upper right", fontsize="small")
+        fig.colorbar(mesh, ax=ax, label="settling time (s)")
+    fig.suptitle("Region of attraction over (alpha0, beta0) (extends Figure 8 of the paper)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_noise_success_rate(rates, required_rate: float):
+    """Success rate versus actuator noise band, one line per controller (paper section 4 text)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for controller, group in rates.groupby("controller", sort=False):
+        ax.plot(group.band, group.success_rate, marker="o", label=_controller_label(controller))
+    ax.axhline(required_rate, color="k", linestyle="--", linewidth=0.8, label=f"required rate {required_rate:g}")
+    if (rates.band > 0).all():
+        ax.set_xscale("log")
+    ax.set_xlabel("noise band: +- N m on tau2 and +- N on f5")
+    ax.set_ylabel("success rate (stabilised runs / runs)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Actuator noise tolerance (paper section 4: SOSMC +-0.05, LQG +-1.0)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_length_study(series):
+    """Figure 10: alpha at each length's largest recoverable impulse, and that limit versus length."""
+    runs = series[series.replicate == 0]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    for (controller, factor), run in runs.groupby(["controller", "length_factor"], sort=False):
+        left.plot(run.t_s, run.alpha_deg, label=f"{factor:g} L, {run.limit_mNm.iloc[0]:.4g} mN m")
+    left.set_xlabel("time (s)")
+    left.set_ylabel("alpha (deg)")
+    left.set_title("response at the largest recoverable impulse")
+    left.grid(alpha=0.3)
+    left.legend(fontsize="small")
+    limits = runs.drop_duplicates(["controller", "length_factor"])
+    for controller, group in limits.groupby("controller", sort=False):
+        right.plot(group.length_factor, group.limit_mNm, marker="o", label=f"ours ({_controller_label(controller)})")
+    paper = limits.dropna(subset=["paper_limit_mNm"]).drop_duplicates("length_factor")
+    right.plot(paper.length_factor, paper.paper_limit_mNm, marker="s", linestyle="--", label="paper (LQG)")
+    right.set_yscale("log")
+    right.set_xlabel("pendulum length (multiples of L)")
+    right.set_ylabel("largest recoverable impulse (mN m, 1 ms)")
+    right.set_title("tolerable impulse versus length")
+    right.grid(alpha=0.3, which="both")
+    right.legend(fontsize="small")
+    fig.suptitle("Figure 10 (paper): response to the change of pendulum length")
+    fig.tight_layout()
+    return fig
+
+
+def figure_long_hold(series, impulse_starts_s):
+    """Figure 9: alpha, beta (deg) and pivot drift (mm) over the long hold, impulses marked."""
+    runs = series[series.replicate == 0]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for controller, run in runs.groupby("controller", sort=False):
+        label = _controller_label(controller)
+        drift = np.hypot(run.pivot_x_mm - run.pivot_x_mm.iloc[0], run.pivot_y_mm - run.pivot_y_mm.iloc[0])
+        axes[0].plot(run.t_s, run.alpha_deg, label=label)
+        axes[1].plot(run.t_s, run.beta_deg, label=label)
+        axes[2].plot(run.t_s, drift, label=label)
+    for ax, ylabel in zip(axes, ("alpha (deg)", "beta (deg)", "pivot drift from start (mm)")):
+        for start in impulse_starts_s:
+            ax.axvline(start, color="k", linestyle=":", linewidth=0.8)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    axes[-1].set_xlabel("time (s) (dotted: impulses)")
+    fig.suptitle("Figure 9 (paper): keeping the pendulum upright over a long run")
+    fig.tight_layout()
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Figure 5: the LQG block diagram, drawn from the loop's structure (report)
+
+# Where each block of the LQG loop sits (centre x, y, width, height) and how its arrows run; the
+# labels, sizes and gains come from the ``blocks`` and ``signals`` tables.
+_LQG_LAYOUT = {
+    "gain": (1.3, 2.0, 1.5, 0.9),
+    "sum_u": (3.0, 2.0, 0.36, 0.36),
+    "plant": (5.2, 2.0, 2.6, 1.1),
+    "sum_y": (7.5, 2.0, 0.36, 0.36),
+    "kalman": (5.2, 0.35, 3.4, 1.1),
+    "w_d": (3.0, 3.35, 0.0, 0.0),
+    "impulse": (5.2, 3.35, 0.0, 0.0),
+    "w_n": (7.5, 3.35, 0.0, 0.0),
+}
+_LQG_ROUTES = {  # waypoints between the two blocks' edges; the label goes at `label_at`
+    ("gain", "sum_u"): dict(points=[(2.05, 2.0), (2.82, 2.0)], label_at=(2.42, 2.08), ha="center", va="bottom"),
+    ("w_d", "sum_u"): dict(points=[(3.0, 3.25), (3.0, 2.18)], label_at=(3.08, 2.7), ha="left", va="center"),
+    ("sum_u", "plant"): dict(points=[(3.18, 2.0), (3.9, 2.0)], label_at=(3.54, 2.08), ha="center", va="bottom"),
+    ("impulse", "plant"): dict(points=[(5.2, 3.25), (5.2, 2.55)], label_at=(5.28, 2.9), ha="left", va="center"),
+    ("plant", "sum_y"): dict(points=[(6.5, 2.0), (7.32, 2.0)], label_at=(6.91, 2.08), ha="center", va="bottom"),
+    ("w_n", "sum_y"): dict(points=[(7.5, 3.25), (7.5, 2.18)], label_at=(7.58, 2.7), ha="left", va="center"),
+    ("sum_y", "kalman"): dict(points=[(7.5, 1.82), (7.5, 0.35), (6.9, 0.35)], label_at=(7.58, 1.1), ha="left", va="center"),
+    ("gain", "kalman"): dict(points=[(2.55, 2.0), (2.55, 0.6), (3.5, 0.6)], label_at=(2.62, 0.68), ha="left", va="bottom"),
+    ("kalman", "gain"): dict(points=[(3.5, 0.1), (1.3, 0.1), (1.3, 1.55)], label_at=(1.38, 0.9), ha="left", va="center"),
+}
+
+
+def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
+    """Figure 5: the LQG loop (eqs 17-30) from its structure.
+
+    ``blocks``: columns ``block`` (gain, sum_u, plant, sum_y, kalman, w_d, impulse, w_n) and
+    ``label`` (text inside the block, or the source's name). ``signals``: columns ``source``,
+    ``target`` and ``label`` (signal name and size), one row per arrow.
+    """
+    fig, ax = plt.subplots(figsize=(10, 4.6))
+    ax.set_xlim(0.2, 8.6)
+    ax.set_ylim(-0.45, 3.75)
+    ax.set_axis_off()
+    for row in blocks.itertuples():
+        x, y, w, h = _LQG_LAYOUT[row.block]
+        if row.block.startswith("sum"):
+            ax.add_patch(plt.Circle((x, y), w / 2, fill=False, lw=1.4))
+            ax.text(x, y, "+", ha="center", va="center", fontsize=12)
+        elif w == 0:  # a disturbance or noise source: just its name
+            ax.text(x, y + 0.02, row.label, ha="center", va="bottom", fontsize=10, color="#a33")
+        else:
+            ax.add_patch(plt.Rectangle((x - w / 2, y - h / 2), w, h, fill=True, fc="#eef3fa", ec="#245", lw=1.4))
+            ax.text(x, y, row.label, ha="center", va="center", fontsize=9, linespacing=1.35)
+    for row in signals.itertuples():
+        route = _LQG_ROUTES[(row.source, row.target)]
+        xs, ys = zip(*route["points"])
+        ax.plot(xs[:-1], ys[:-1], color="#222", lw=1.2)
+        ax.annotate("", xy=route["points"][-1], xytext=route["points"][-2],
+                    arrowprops=dict(arrowstyle="-|>", color="#222", lw=1.2, shrinkA=0, shrinkB=0))
+        ax.text(*route["label_at"], row.label, ha=route["ha"], va=route["va"], fontsize=9)
+    ax.plot([2.55], [2.0], "o", color="#222", ms=4)  # u is branched to the filter
+    ax.set_title("Figure 5: LQG loop (LQR gain K_r with a Kalman filter) around the nonlinear plant")
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Animation of the mechanism and the pendulum (the paper's Online Resource 1; report)
+
+
+def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
+                            rail: np.ndarray, path, fps: int = 15, title: str = "") -> None:
+    """Write a GIF of the linkage and the pendulum in 3-D.
+
+    ``t`` (n,) s; ``linkage`` (n, k, 3) m: the linkage's polyline (A, B, C, D) per frame;
+    ``pendulum`` (n, 2, 3) m: pivot and tip; ``angles_deg`` (n, 2): alpha, beta for the caption;
+    ``rail`` (2, 3) m: the slider's travel. Axes in mm.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    mm = 1e3
+    fig = plt.figure(figsize=(6.4, 5.2))
+    ax = fig.add_subplot(projection="3d")
+    every = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3), rail]) * mm
+    low, high = every.min(axis=0), every.max(axis=0)
+    centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(min(0.0, low[2]), min(0.0, low[2]) + 2 * half)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.view_init(elev=22, azim=-60)
+    ax.plot(*(rail * mm).T, color="#999", lw=3, label="slider rail")
+    (links_line,) = ax.plot([], [], [], "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
+    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label="pendulum")
+    (trace_line,) = ax.plot([], [], [], "-", color="#c33", lw=0.8, alpha=0.5)
+    ax.legend(loc="upper left", fontsize=8)
+    caption = ax.text2D(0.02, 0.02, "", transform=ax.transAxes, fontsize=9, family="monospace")
+    fig.suptitle(title, fontsize=10)
+
+    def draw(i: int):
+        links_line.set_data_3d(*(linkage[i] * mm).T)
+        pend_line.set_data_3d(*(pendulum[i] * mm).T)
+        trace_line.set_data_3d(*(pendulum[: i + 1, 0] * mm).T)
+        caption.set_text(f"t = {t[i]:5.2f} s   alpha = {angles_deg[i, 0]:+6.2f} deg   beta = {angles_deg[i, 1]:+6.2f} deg")
+        return links_line, pend_line, trace_line, caption
+
+    animation = FuncAnimation(fig, draw, frames=len(t), blit=False)
+    animation.save(str(path), writer=PillowWriter(fps=fps), dpi=80)
+    plt.close(fig)
