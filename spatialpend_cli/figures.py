@@ -255,24 +255,24 @@ def figure_long_hold(series, impulse_starts_s):
 # labels, sizes and gains come from the ``blocks`` and ``signals`` tables.
 _LQG_LAYOUT = {
     "gain": (1.3, 2.0, 1.5, 0.9),
-    "sum_u": (3.0, 2.0, 0.36, 0.36),
-    "plant": (5.2, 2.0, 2.6, 1.1),
-    "sum_y": (7.5, 2.0, 0.36, 0.36),
-    "kalman": (5.2, 0.35, 3.4, 1.1),
-    "w_d": (3.0, 3.35, 0.0, 0.0),
-    "impulse": (5.2, 3.35, 0.0, 0.0),
-    "w_n": (7.5, 3.35, 0.0, 0.0),
+    "sum_u": (2.9, 2.0, 0.36, 0.36),
+    "plant": (5.3, 2.0, 2.6, 1.1),
+    "sum_y": (7.6, 2.0, 0.36, 0.36),
+    "kalman": (5.3, 0.3, 3.6, 1.3),
+    "w_d": (2.9, 3.3, 0.0, 0.0),
+    "impulse": (5.3, 3.3, 0.0, 0.0),
+    "w_n": (7.6, 3.3, 0.0, 0.0),
 }
 _LQG_ROUTES = {  # waypoints between the two blocks' edges; the label goes at `label_at`
-    ("gain", "sum_u"): dict(points=[(2.05, 2.0), (2.82, 2.0)], label_at=(2.42, 2.08), ha="center", va="bottom"),
-    ("w_d", "sum_u"): dict(points=[(3.0, 3.25), (3.0, 2.18)], label_at=(3.08, 2.7), ha="left", va="center"),
-    ("sum_u", "plant"): dict(points=[(3.18, 2.0), (3.9, 2.0)], label_at=(3.54, 2.08), ha="center", va="bottom"),
-    ("impulse", "plant"): dict(points=[(5.2, 3.25), (5.2, 2.55)], label_at=(5.28, 2.9), ha="left", va="center"),
-    ("plant", "sum_y"): dict(points=[(6.5, 2.0), (7.32, 2.0)], label_at=(6.91, 2.08), ha="center", va="bottom"),
-    ("w_n", "sum_y"): dict(points=[(7.5, 3.25), (7.5, 2.18)], label_at=(7.58, 2.7), ha="left", va="center"),
-    ("sum_y", "kalman"): dict(points=[(7.5, 1.82), (7.5, 0.35), (6.9, 0.35)], label_at=(7.58, 1.1), ha="left", va="center"),
-    ("gain", "kalman"): dict(points=[(2.55, 2.0), (2.55, 0.6), (3.5, 0.6)], label_at=(2.62, 0.68), ha="left", va="bottom"),
-    ("kalman", "gain"): dict(points=[(3.5, 0.1), (1.3, 0.1), (1.3, 1.55)], label_at=(1.38, 0.9), ha="left", va="center"),
+    ("gain", "sum_u"): dict(points=[(2.05, 2.0), (2.72, 2.0)], label_at=(2.3, 2.08), ha="center", va="bottom"),
+    ("w_d", "sum_u"): dict(points=[(2.9, 3.25), (2.9, 2.18)], label_at=(2.98, 2.7), ha="left", va="center"),
+    ("sum_u", "plant"): dict(points=[(3.08, 2.0), (4.0, 2.0)], label_at=(3.54, 2.08), ha="center", va="bottom"),
+    ("impulse", "plant"): dict(points=[(5.3, 3.25), (5.3, 2.55)], label_at=(5.38, 2.9), ha="left", va="center"),
+    ("plant", "sum_y"): dict(points=[(6.6, 2.0), (7.42, 2.0)], label_at=(7.01, 2.08), ha="center", va="bottom"),
+    ("w_n", "sum_y"): dict(points=[(7.6, 3.25), (7.6, 2.18)], label_at=(7.68, 2.7), ha="left", va="center"),
+    ("sum_y", "kalman"): dict(points=[(7.6, 1.82), (7.6, 0.3), (7.1, 0.3)], label_at=(7.68, 1.1), ha="left", va="center"),
+    ("gain", "kalman"): dict(points=[(2.5, 2.0), (2.5, 0.65), (3.5, 0.65)], label_at=(2.58, 0.73), ha="left", va="bottom"),
+    ("kalman", "gain"): dict(points=[(3.5, -0.05), (1.3, -0.05), (1.3, 1.55)], label_at=(1.38, 0.8), ha="left", va="center"),
 }
 
 
@@ -284,8 +284,8 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
     ``target`` and ``label`` (signal name and size), one row per arrow.
     """
     fig, ax = plt.subplots(figsize=(10, 4.6))
-    ax.set_xlim(0.2, 8.6)
-    ax.set_ylim(-0.45, 3.75)
+    ax.set_xlim(0.4, 8.8)
+    ax.set_ylim(-0.5, 3.85)
     ax.set_axis_off()
     for row in blocks.itertuples():
         x, y, w, h = _LQG_LAYOUT[row.block]
@@ -293,7 +293,7 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
             ax.add_patch(plt.Circle((x, y), w / 2, fill=False, lw=1.4))
             ax.text(x, y, "+", ha="center", va="center", fontsize=12)
         elif w == 0:  # a disturbance or noise source: just its name
-            ax.text(x, y + 0.02, row.label, ha="center", va="bottom", fontsize=10, color="#a33")
+            ax.text(x, y + 0.02, row.label, ha="center", va="bottom", fontsize=9, color="#a33", linespacing=1.3)
         else:
             ax.add_patch(plt.Rectangle((x - w / 2, y - h / 2), w, h, fill=True, fc="#eef3fa", ec="#245", lw=1.4))
             ax.text(x, y, row.label, ha="center", va="center", fontsize=9, linespacing=1.35)
@@ -304,7 +304,7 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
         ax.annotate("", xy=route["points"][-1], xytext=route["points"][-2],
                     arrowprops=dict(arrowstyle="-|>", color="#222", lw=1.2, shrinkA=0, shrinkB=0))
         ax.text(*route["label_at"], row.label, ha=route["ha"], va=route["va"], fontsize=9)
-    ax.plot([2.55], [2.0], "o", color="#222", ms=4)  # u is branched to the filter
+    ax.plot([2.5], [2.0], "o", color="#222", ms=4)  # u is branched to the filter
     ax.set_title("Figure 5: LQG loop (LQR gain K_r with a Kalman filter) around the nonlinear plant")
     return fig
 
