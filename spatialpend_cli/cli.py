@@ -89,3 +89,73 @@ def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
 def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -> None:
     """Print the resolved config (file + --set overrides) as YAML."""
     typer.echo(dump_config(load(config, set_)), nl=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 2: workspace (Figure 3), joint space (Figure 4), GA synthesis (eq 5)
+
+
+def _mm(values) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ") mm"
+
+
+@app.command()
+def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+              force: ForceOption = False) -> None:
+    """Figure 3: pivot points O_j over the input grid, their density and LCI (points.csv, density.csv, PNG)."""
+    from . import figures
+    from .mechanism import workspace_tables
+
+    cfg = load(config, set_)
+    folder = open_run(cfg, out, force, "workspace")
+    tables = workspace_tables(cfg)
+    s = tables.summary
+    folder.write_csv("points.csv", tables.points)
+    folder.write_csv("density.csv", tables.density)
+    folder.save_figure("fig3_workspace.png", figures.figure_workspace(
+        tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
+    folder.write_json("summary.json", s)
+    typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
+               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']}")
+    typer.echo(f"wrote {folder.path}")
+
+
+@app.command()
+def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+               force: ForceOption = False) -> None:
+    """Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular (CSV, PNG, summary.json)."""
+    from . import figures
+    from .mechanism import jointspace_tables
+
+    cfg = load(config, set_)
+    folder = open_run(cfg, out, force, "jointspace")
+    tables = jointspace_tables(cfg)
+    s = tables.summary
+    folder.write_csv("jointspace.csv", tables.joint)
+    folder.save_figure("fig4_jointspace.png", figures.figure_jointspace(tables.joint, f" (L = {_mm(s['link_lengths_mm'])})"))
+    folder.write_json("summary.json", s)
+    typer.echo(f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
+               f"{s['statement']}")
+    typer.echo(f"wrote {folder.path}")
+
+
+@app.command()
+def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+          force: ForceOption = False) -> None:
+    """Section 2.2: GA link synthesis with the fitness of eq 5 (generations.csv, convergence PNG, summary.json)."""
+    from . import figures
+    from .mechanism import synth_tables
+
+    cfg = load(config, set_)
+    folder = open_run(cfg, out, force, "synth")
+    with progress("GA generations", cfg.synthesis.generations) as advance:
+        tables = synth_tables(cfg, advance)
+    s = tables.summary
+    folder.write_csv("generations.csv", tables.history)
+    folder.save_figure("ga_convergence.png", figures.figure_ga_convergence(tables.history, s["paper"]["fitness"]))
+    folder.write_json("summary.json", s)
+    typer.echo(f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
+               f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})")
+    typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
+               f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}")
+    typer.echo(f"wrote {folder.path}")

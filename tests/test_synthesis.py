@@ -113,3 +113,35 @@ def test_ga_beats_paper_dimensions_under_same_fitness_and_bounds():
 def test_ga_rejects_elite_as_large_as_population():
     with pytest.raises(ValueError):
         run_ga(SPEC, GASettings(bounds=BOUNDS, population=4, elite=4))
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI: `synth` with a small GA on a coarse grid
+
+SMALL_SYNTH = ["--set", "synthesis.population=8", "--set", "synthesis.generations=4",
+               "--set", "synthesis.grid_theta2_step_deg=10", "--set", "synthesis.grid_s5_step_mm=20"]
+
+
+def test_cli_synth_writes_history_figure_and_comparison(run_cli, results_dir):
+    import json
+
+    import pandas as pd
+
+    result = run_cli("synth", *SMALL_SYNTH, "--out", "ga")
+    assert result.exit_code == 0, result.output
+    folder = results_dir / "ga"
+    history = pd.read_csv(folder / "generations.csv")
+    assert list(history["generation"]) == [0, 1, 2, 3]
+    assert {"best_fitness", "mean_fitness", "best_L1_mm", "best_L4_mm"} <= set(history.columns)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["best"]["fitness"] == pytest.approx(history["best_fitness"].max())
+    assert summary["paper_inside_bounds"] is True
+    assert summary["paper"]["fitness"] == pytest.approx(
+        (summary["paper"]["T"] + summary["paper"]["eta"]) / 76.0)  # |350/2 - 100| + 1 in mm
+    assert (folder / "ga_convergence.png").exists()
+    assert "best / paper" in result.stdout
+
+
+def test_cli_synth_rejects_elite_not_below_population(run_cli):
+    result = run_cli("synth", "--set", "synthesis.population=2", "--set", "synthesis.elite=2")
+    assert result.exit_code == 2 and "elite" in result.stderr
