@@ -131,6 +131,8 @@ class BodyPose(NamedTuple):
 def _common_batch(*arrays) -> list[np.ndarray]:
     """Broadcast the leading (batch) dimensions of arrays whose last axes differ."""
     arrays = [np.asarray(a, dtype=float) for a in arrays]
+    if all(a.ndim == 1 for a in arrays):          # one state: nothing to broadcast (fast path)
+        return arrays
     batch = np.broadcast_shapes(*(a.shape[:-1] for a in arrays))
     return [np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
 
@@ -143,6 +145,9 @@ def _columns(x: np.ndarray) -> tuple:
 
 
 def _stack(values: tuple) -> np.ndarray:
+    """Inverse of `_columns`: (..., n) from n arrays or floats."""
+    if isinstance(values[0], float):
+        return np.array(values)
     return np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in values)), axis=-1)
 
 
