@@ -304,7 +304,7 @@ def near_singular_mask(lci, sin34, valid, lci_tol: float, loop_sin_tol: float) -
 
 
 def workspace_map(grid: InputGrid, links: LinkLengths, branch: int = BRANCH_POSITIVE,
-                  lci_tol: float = 0.05, loop_sin_tol: float = 0.05) -> WorkspaceMap:
+                  lci_tol: float = 0.02, loop_sin_tol: float = 0.1) -> WorkspaceMap:
     """Pivot points, LCI and reachability over the whole input grid (Figures 3 and 4)."""
     theta2, s5 = grid.mesh()
     pc = pivot_condition(np.cos(theta2), np.sin(theta2), s5, links, branch)

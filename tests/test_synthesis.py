@@ -101,9 +101,11 @@ def test_ga_is_reproducible_bit_for_bit_and_reports_progress():
     assert not np.array_equal(other.history_mean, first.history_mean)
 
 
-def test_ga_beats_paper_dimensions_under_same_fitness_and_bounds():
-    result = run_ga(SPEC, SMALL_GA)
-    assert result.best_fitness >= fitness(PAPER, SPEC)
+@pytest.mark.parametrize("isotropy_unit", [1e-3, 1.0])  # the denominator in mm (default) and in m
+def test_ga_beats_paper_dimensions_under_same_fitness_and_bounds(isotropy_unit):
+    spec = FitnessSpec(SMALL_GRID, SPEC.region_x, SPEC.region_y, SPEC.weight, isotropy_unit)
+    result = run_ga(spec, SMALL_GA)
+    assert result.best_fitness >= fitness(PAPER, spec)
     assert result.best_fitness == pytest.approx(float(result.best_terms.fitness))
     assert np.all(np.diff(result.history_best) >= 0)  # elitism keeps the best
     assert all(lo <= v <= hi for v, (lo, hi) in zip(result.best_lengths, BOUNDS))
