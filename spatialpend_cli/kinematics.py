@@ -167,7 +167,7 @@ def acceleration_terms(theta2, theta3, theta4, theta2_dot, s5_dot, links: LinkLe
     """
     u = _angles_to_unit_vectors(theta2, theta3, theta4)
     a3, b3, a4, b4, sin34 = _velocity_coefficients(u, links)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         w3 = a3 * s5_dot + b3 * theta2_dot
         w4 = a4 * s5_dot + b4 * theta2_dot
         cos24 = u.c2 * u.c4 + u.s2 * u.s4
