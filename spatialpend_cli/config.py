@@ -295,7 +295,10 @@ def _describe(error: ValidationError) -> str:
     if kind == "missing":
         return f"{key}: missing key (a partial config can start with 'extends: default.yaml')"
     message = first["msg"].removeprefix("Value error, ")
-    return f"{key}: {message} (got {first.get('input')!r})"
+    got = first.get("input")
+    if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
+        return f"{key}: {message}"
+    return f"{key}: {message} (got {got!r})"
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
