@@ -265,3 +265,12 @@ def test_cli_rejects_bad_workspace_setting(run_cli):
     result = run_cli("workspace", "--set", "workspace.density_bin_mm=0")
     assert result.exit_code == 2
     assert "workspace.density_bin_mm" in result.stderr and "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("override, key", [("mechanism.s5_step_mm=700", "s5_step_mm"),
+                                            ("synthesis.grid_theta2_step_deg=400", "synthesis.grid_theta2_step_deg")])
+def test_cli_rejects_grid_step_wider_than_its_range(run_cli, override, key):
+    result = run_cli("jointspace", "--set", override)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "wider than its range" in lines[0]
