@@ -49,6 +49,12 @@ class Section(BaseModel):
         return value
 
 
+def _check_step(name: str, step: float, value_range: Pair) -> None:
+    # a step wider than its range would leave an empty input grid
+    if step > value_range[1] - value_range[0]:
+        raise ValueError(f"{name} ({step:g}) is wider than its range [{value_range[0]:g}, {value_range[1]:g}]")
+
+
 class MechanismConfig(Section):
     """The PRRRR linkage and its actuator ranges (section 2.1)."""
 
@@ -61,6 +67,12 @@ class MechanismConfig(Section):
     theta2_step_deg: PositiveFloat
     s5_range_mm: Pair
     s5_step_mm: PositiveFloat
+
+    @model_validator(mode="after")
+    def _steps_fit_ranges(self) -> "MechanismConfig":
+        _check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
+        _check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
+        return self
 
 
 class PlantConfig(Section):
@@ -208,6 +220,13 @@ class Config(BaseModel):
     simulation: SimulationConfig
     disturbance: DisturbanceConfig
     output: OutputConfig
+
+    @model_validator(mode="after")
+    def _ga_grid_fits_ranges(self) -> "Config":
+        m, s = self.mechanism, self.synthesis
+        _check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
+        _check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
+        return self
 
     def link_lengths(self):
         """The link lengths in metres (kinematics.LinkLengths)."""
