@@ -53,7 +53,10 @@ def fitness_terms(lengths, spec: FitnessSpec, max_elements: int = 250_000) -> Fi
     """Eq (5) for designs `lengths` of shape (..., 4) = (L1, L2, L3, L4) in metres.
 
     Designs are evaluated in batches of about `max_elements` grid points at a time (one
-    array operation per batch, memory bounded); cos/sin of theta2 are computed once for all.
+    array operation per batch); cos/sin of theta2 are computed once for all. The work is memory
+    bound: on the full 360 x 601 grid one design per batch (the default) measured 14 ms per
+    design, 32 designs in one batch 49 ms per design (the temporaries leave the cache); coarse
+    GA grids put many designs into one batch.
     """
     lengths = np.asarray(lengths, dtype=float)
     flat = lengths.reshape(-1, N_GENES)
