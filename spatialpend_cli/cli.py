@@ -159,3 +159,135 @@ def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: Ou
     typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
                f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}")
     typer.echo(f"wrote {folder.path}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 3.2: linearisation at x_e against the paper's A, B; calibrated parameter set
+
+# Fit names (linearize.fittable_names, SI) -> (plant key, factor from SI to the key's unit).
+_PLANT_KEYS = {
+    "m2": ("m2_kg", 1.0), "m3": ("m3_kg", 1.0), "m4": ("m4_kg", 1.0), "m5": ("m5_kg", 1.0),
+    "I2z": ("I2z_kgm2", 1.0), "I3z": ("I3z_kgm2", 1.0), "I4z": ("I4z_kgm2", 1.0),
+    "pendulum_mass": ("pendulum_mass_kg", 1.0), "pendulum_length": ("pendulum_length_mm", 1e3),
+    "pendulum_com_distance": ("pendulum_com_distance_mm", 1e3), "pivot_mass": ("pivot_mass_kg", 1.0),
+    "Ipx": ("pendulum_Ix_kgm2", 1.0), "Ipy": ("pendulum_Iy_kgm2", 1.0), "Ipz": ("pendulum_Iz_kgm2", 1.0),
+    "gravity": ("gravity_m_s2", 1.0),
+}
+
+
+def _matrix_frame(matrix, row_names, column_names):
+    """A matrix as a table whose first column names the rows (CSV files carry no index)."""
+    import pandas as pd
+
+    frame = pd.DataFrame(matrix, columns=list(column_names))
+    frame.insert(0, "row", list(row_names))
+    return frame
+
+
+def _echo_comparison(rows) -> None:
+    typer.echo(f"{'entry':<26} {'ours':>11} {'paper':>9} {'rel. diff':>10}")
+    for row in rows:
+        typer.echo(f"{row['entry']:<26} {row['ours']:>11.4g} {row['paper']:>9.4g} {row['relative_difference']:>+10.1%}")
+
+
+@app.command()
+def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+              force: ForceOption = False) -> None:
+    """Section 3.2: A, B, C, D at x_e from the derived dynamics, beside the paper's A, B (CSV, summary.json)."""
+    import numpy as np
+    import pandas as pd
+
+    from . import linearize as lz
+    from .dynamics import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
+
+    cfg = load(config, set_)
+    folder = open_run(cfg, out, force, "linearize")
+    try:
+        model = lz.linear_model(cfg.plant_params(), cfg.equilibrium_q())
+    except ValueError as exc:
+        fail(str(exc))
+    for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
+                                     ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):
+        folder.write_csv(f"{name}.csv", _matrix_frame(matrix, rows, cols))
+    rows = lz.comparison_rows(model.A, model.B)
+    folder.write_csv("comparison.csv", pd.DataFrame(rows))
+    eigenvalues = np.linalg.eigvals(model.A)
+    eigenvalues = eigenvalues[np.lexsort((eigenvalues.imag, eigenvalues.real))]
+    summary = {
+        "equilibrium_q": list(cfg.equilibrium_q()),
+        "eigenvalues": [[float(v.real), float(v.imag)] for v in eigenvalues],              # [re, im]
+        "paper_eigenvalues": [[float(v.real), float(v.imag)] for v in np.sort_complex(np.linalg.eigvals(lz.PAPER_A))],
+        "controllability_rank": lz.controllability_rank(model.A, model.B),
+        "observability_rank": lz.observability_rank(model.A, model.C),
+        "signs_agree_with_paper": lz.signs_agree(model.A, model.B),
+        "zeros_agree_with_paper": lz.structural_zeros_agree(model.A, model.B),
+        "gravity_stiffness_Nm_per_rad": lz.gravity_stiffness_from_matrices(model.A, model.B),
+        "paper_gravity_stiffness_Nm_per_rad": lz.gravity_stiffness_from_matrices(lz.PAPER_A, lz.PAPER_B),
+        "max_abs_relative_difference": max(abs(r["relative_difference"]) for r in rows),
+    }
+    folder.write_json("summary.json", summary)
+    typer.echo("eigenvalues of A: " + ", ".join(f"{v.real:+.4g}" + (f"{v.imag:+.4g}j" if v.imag else "")
+                                               for v in eigenvalues))
+    typer.echo(f"controllability rank {summary['controllability_rank']}/8, "
+               f"observability rank {summary['observability_rank']}/8")
+    typer.echo(f"signs agree with the paper: {summary['signs_agree_with_paper']}, zeros agree: "
+               f"{summary['zeros_agree_with_paper']}; gravity stiffness m g l {summary['gravity_stiffness_Nm_per_rad']:.4g} "
+               f"N m/rad (paper's matrices imply {summary['paper_gravity_stiffness_Nm_per_rad']:.4g}, NOTES item 1)")
+    _echo_comparison(rows)
+    typer.echo(f"wrote {folder.path}")
+
+
+@app.command()
+def calibrate(
+    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    fit: Annotated[list[str] | None, typer.Option(
+        "--fit", help="Parameter to fit (repeatable; default pendulum_mass, pendulum_com_distance, pivot_mass; "
+                      "also Ipx, Ipy, Ipz, m2..m5, I2z..I4z).")] = None,
+    write_config: Annotated[Path, typer.Option(
+        "--write-config", help="Where to write the calibrated config: it extends the --config file "
+                               "(--set overrides enter the fit but are not written).")]
+        = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
+) -> None:
+    """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
+    import os
+
+    import pandas as pd
+
+    from . import linearize as lz
+    from .results import atomic_write_text
+
+    cfg = load(config, set_)
+    names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
+    if unknown := [n for n in names if n not in _PLANT_KEYS]:
+        fail(f"--fit {unknown[0]}: not a fittable parameter; choose from {', '.join(_PLANT_KEYS)}")
+    folder = open_run(cfg, out, force, "calibrate")
+    result = lz.calibrate(cfg.plant_params(), names, cfg.equilibrium_q())
+    in_key_units = {n: (_PLANT_KEYS[n][0], result.initial[n] * _PLANT_KEYS[n][1], result.fitted[n] * _PLANT_KEYS[n][1])
+                    for n in names}
+    fitted = pd.DataFrame([{"parameter": n, "config_key": f"plant.{key}", "table_1": start, "fitted": value}
+                           for n, (key, start, value) in in_key_units.items()])
+    # The calibrated file extends the base config, so it differs from it in the fitted keys only
+    # and stays valid when the base gains keys.
+    base = os.path.relpath(Path(config).resolve(), Path(write_config).resolve().parent)
+    text = (
+        "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
+        "# reproduces the paper's published A and B (section 3.2; NOTES item 1). Not Table 1: a separate,\n"
+        f"# named parameter set. Fitted: {', '.join(names)}; rms relative residual {result.rms_relative:.2%}.\n"
+        f"extends: {base}\n"
+        "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, _, value in in_key_units.values())
+    )
+    atomic_write_text(Path(write_config), text)
+    calibrated_cfg = load(write_config, None)          # the written file loads and validates
+    folder.write_text("paper_calibrated.yaml", text)
+    folder.write_csv("fitted.csv", fitted)
+    folder.write_csv("residuals.csv", pd.DataFrame(result.rows))
+    folder.write_json("summary.json", {"fitted_SI": result.fitted, "table_1_SI": result.initial,
+                                       "rms_relative_residual": result.rms_relative, "success": result.success,
+                                       "message": result.message, "calibrated_config": str(write_config),
+                                       "calibrated_config_hash": calibrated_cfg.content_hash()})
+    for row in fitted.itertuples():
+        typer.echo(f"{row.config_key:<34} Table 1 {row.table_1:<12.6g} fitted {row.fitted:.6g}")
+    typer.echo(f"rms relative residual {result.rms_relative:.3%} over {len(result.rows)} entries "
+               f"({'converged' if result.success else 'NOT converged: ' + result.message})")
+    _echo_comparison(result.rows)
+    typer.echo(f"wrote {write_config} and {folder.path}")

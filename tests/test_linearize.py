@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli import linearize as lz
-from spatialpend_cli.dynamics import linearize
+from spatialpend_cli.dynamics import STATE_NAMES, linearize
 
 from test_dynamics import LOADED, TABLE_1
 
@@ -77,3 +77,58 @@ def test_calibration_with_inertias_and_bad_names():
     assert result.params.pendulum_inertia[2] == TABLE_1.pendulum_inertia[2]
     with pytest.raises(ValueError, match="cannot fit"):
         lz.calibrate(TABLE_1, fit=("pendulum_colour",))
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI: `spatialpend linearize`, `spatialpend calibrate`, and the committed calibrated config
+
+
+def test_cli_linearize_writes_matrices_and_prints_the_comparison(run_cli, results_dir, ours):
+    import pandas as pd
+
+    result = run_cli("linearize", "--out", "lin")
+    assert result.exit_code == 0, result.output
+    assert "controllability rank 8/8, observability rank 8/8" in result.output
+    assert "B[theta2_dot, tau2]" in result.output and "202.8" in result.output
+    folder = results_dir / "lin"
+    A = pd.read_csv(folder / "A.csv", index_col="row")
+    np.testing.assert_allclose(A.to_numpy(), ours.A, rtol=1e-12)
+    assert list(A.columns) == list(STATE_NAMES)
+    for name in ("B", "C", "D", "comparison"):
+        assert (folder / f"{name}.csv").exists()
+    assert len(pd.read_csv(folder / "comparison.csv")) == 16
+
+
+def test_cli_calibrate_writes_a_config_that_differs_only_in_the_fitted_keys(run_cli, results_dir, tmp_path):
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+
+    target = tmp_path / "calibrated.yaml"
+    result = run_cli("calibrate", "--out", "cal", "--write-config", str(target))
+    assert result.exit_code == 0, result.output
+    assert "rms relative residual" in result.output and (results_dir / "cal" / "residuals.csv").exists()
+    calibrated, default = load_config(target), load_config(DEFAULT_CONFIG)
+    fitted_keys = {"pendulum_mass_kg", "pendulum_com_distance_mm", "pivot_mass_kg"}
+    a, b = calibrated.model_dump(), default.model_dump()
+    assert {k for k in a["plant"] if a["plant"][k] != b["plant"][k]} == fitted_keys
+    a.pop("plant"), b.pop("plant")
+    assert a == b
+    expected = lz.calibrate(default.plant_params())
+    assert calibrated.plant_params() == expected.params
+
+
+def test_cli_calibrate_rejects_unknown_parameter(run_cli, tmp_path):
+    result = run_cli("calibrate", "--fit", "colour", "--write-config", str(tmp_path / "x.yaml"))
+    assert result.exit_code == 2 and "--fit colour" in result.output
+    assert not (tmp_path / "x.yaml").exists()
+
+
+def test_committed_calibrated_config_is_current():
+    """configs/paper_calibrated.yaml is what `spatialpend calibrate` gives for today's default."""
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+
+    calibrated = load_config(DEFAULT_CONFIG.parent / "paper_calibrated.yaml")
+    fresh = lz.calibrate(load_config(DEFAULT_CONFIG).plant_params())
+    for name, value in fresh.fitted.items():
+        assert lz.get_parameter(calibrated.plant_params(), name) == pytest.approx(value, rel=1e-6)
+    A, B = linearize(calibrated.plant_params())
+    assert np.max(np.abs(lz.relative_differences(A, B))) < 0.02
