@@ -58,3 +58,14 @@ def test_force_never_deletes_a_folder_that_is_not_a_run(tmp_path: Path):
 def test_default_name_comes_from_command(tmp_path: Path):
     folder = RunFolder.create(tmp_path, None, command="workspace")
     assert folder.path.parent == tmp_path and folder.path.name.startswith("workspace-")
+
+
+def test_written_files_follow_the_umask(tmp_path: Path):
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        path = atomic_write_text(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644
