@@ -291,3 +291,138 @@ def calibrate(
                f"({'converged' if result.success else 'NOT converged: ' + result.message})")
     _echo_comparison(result.rows)
     typer.echo(f"wrote {write_config} and {folder.path}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 4: experiment sweeps (Figures 6-10), `spatialpend sweep ...`
+
+sweep_app = typer.Typer(help="Experiment sweeps of section 4 (Figures 6-10); specs in configs/sweeps/.",
+                        no_args_is_help=True)
+app.add_typer(sweep_app, name="sweep")
+SWEEP_SPECS = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
+
+SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default configs/sweeps/<sweep>.yaml).")]
+BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="Base config (default: the spec's base_config).")]
+ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
+WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
+SchedulerOption = Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address: run the chunks on that cluster.")]
+
+
+def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[str] | None, out: str | None,
+           force: bool, resume: bool, workers: int, scheduler: str | None) -> None:
+    """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's."""
+    from . import sweeps
+
+    if workers < 1:
+        fail(f"--workers must be at least 1 (got {workers})")
+    if force and resume:
+        fail("--force and --resume exclude each other")
+    spec_path = spec_path or SWEEP_SPECS / f"{kind}.yaml"
+    try:
+        spec = sweeps.load_spec(spec_path, expected_kind=kind)
+    except ConfigError as exc:
+        fail(str(exc))
+    try:
+        cfg = sweeps.load_base_config(spec_path, spec, config, set_ or [])
+    except ConfigError as exc:
+        fail(str(exc))
+    folder = open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume)
+    try:
+        with progress(f"sweep {kind}", sweeps.sweep_size(spec)) as advance:
+            output = sweeps.run_sweep(spec, cfg, folder, workers=workers, scheduler=scheduler, progress=advance)
+    except ConfigError as exc:
+        fail(str(exc))
+    for row in output.summary["paper_comparison"]:
+        paper = "" if row["paper"] is None else f"   paper {row['paper']}"
+        ratio = "" if row["ratio"] is None else f"   ratio {row['ratio']:.3g}"
+        ours = f"{row['ours']:.4g}" if isinstance(row["ours"], float) else row["ours"]
+        typer.echo(f"{row['quantity']}: ours {ours}{paper}{ratio}")
+    typer.echo(f"wrote {folder.path}")
+
+
+@sweep_app.command("impulse")
+def sweep_impulse(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+                  out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
+                  workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+    """Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."""
+    _sweep("impulse", spec, config, set_, out, force, resume, workers, scheduler)
+
+
+@sweep_app.command("initial-angle")
+def sweep_initial_angle(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+                        out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
+                        workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+    """Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."""
+    _sweep("initial_angle", spec, config, set_, out, force, resume, workers, scheduler)
+
+
+@sweep_app.command("noise")
+def sweep_noise(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+                out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
+                workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+    """Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."""
+    _sweep("noise", spec, config, set_, out, force, resume, workers, scheduler)
+
+
+@sweep_app.command("length")
+def sweep_length(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
+                 workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+    """Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."""
+    _sweep("length", spec, config, set_, out, force, resume, workers, scheduler)
+
+
+@sweep_app.command("long-hold")
+def sweep_long_hold(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+                    out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
+                    workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+    """Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."""
+    _sweep("long_hold", spec, config, set_, out, force, resume, workers, scheduler)
+
+
+# ---------------------------------------------------------------------------------------------
+# The reproduction report (every figure, the paper-versus-ours table, the animation)
+
+
+@app.command()
+def report(
+    config: ConfigOption = DEFAULT_CONFIG,
+    set_: SetOption = None,
+    out: Annotated[str, typer.Option("--out", "-o", help="Report folder under output.results_dir (or a path).")] = "report",
+    quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 2 minutes).")] = False,
+    sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default configs/sweeps).")] = None,
+    workers: Annotated[int, typer.Option("--workers", help="Processes for the sweeps' chunks.")] = 1,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
+) -> None:
+    """Figures 3-10, the paper-versus-ours table, an animation: report.html / report.md.
+
+    Each stage (synthesis, workspace, joint space, linearisation, LQG design, the example
+    recovery, each sweep) is reused when its config, settings and code are unchanged.
+    """
+    from . import report as reporting
+
+    if workers < 1:
+        fail(f"--workers must be at least 1 (got {workers})")
+    cfg = load(config, set_)
+    if quick:
+        cfg = load(config, [*(set_ or []), *reporting.quick_overrides(cfg)])
+    try:
+        folder = RunFolder.create(cfg.output.results_dir, out, command="report", resume=True)
+    except RunFolderError as exc:
+        fail(str(exc))
+    stages = reporting.report_stages(sweeps or reporting.DEFAULT_SWEEPS_DIR)
+
+    def started(index: int, total: int, stage) -> None:
+        typer.echo(f"[{index:>2}/{total}] {stage.name:<20}", nl=False)
+
+    def finished(index: int, total: int, record) -> None:
+        detail = f": {record.error}" if record.error else ""
+        typer.echo(f" {record.status:<7} {record.seconds:7.1f} s{detail}")
+
+    outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
+                                   on_start=started, on_done=finished)
+    counts = {status: sum(r.status == status for r in outcome.records) for status in ("ran", "reused", "failed")}
+    typer.echo(f"report in {outcome.wall_time:.1f} s ({counts['ran']} ran, {counts['reused']} reused, "
+               f"{counts['failed']} failed): {folder.file('report.html')}")
+    if counts["failed"]:
+        raise typer.Exit(code=1)

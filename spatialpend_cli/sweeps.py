@@ -41,6 +41,7 @@ from .results import RunFolder
 
 Axis = Literal["alpha", "beta"]
 ControllerName = Literal["lqg", "lqr", "sosmc"]
+RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
 PositiveFloat = Annotated[float, Field(gt=0)]
 STABILISED = "stabilised"
 CHUNK_FOLDER = "chunks"
@@ -85,6 +86,7 @@ class SweepSpec(SpecModel):
     """Fields every sweep has."""
 
     base_config: str = "../default.yaml"        # relative to the spec file
+    config_overrides: list[str] = []             # --set style, applied to the base config before the user's --set
     controllers: list[ControllerName] = ["sosmc", "lqg"]
     duration_s: PositiveFloat = 1.0
     seeds_per_value: Annotated[int, Field(ge=1)] = 1
@@ -93,13 +95,27 @@ class SweepSpec(SpecModel):
     series_step_s: PositiveFloat = 2e-3             # sampling of the recorded time series in the CSVs
 
 
-class ImpulseSweepSpec(SweepSpec):
+class BisectingSweepSpec(SweepSpec):
+    """A sweep that looks for the largest recoverable value under one or more criteria."""
+
+    bisection: BisectionSpec
+    # Criterion name -> run statuses that count as recovered. "stabilised" is the paper's reading
+    # (back within the settle tolerance by the end of the run); "survived" only asks that the
+    # pendulum neither fell nor drove the mechanism out of its workspace during the run.
+    criteria: Annotated[dict[str, list[RunStatus]], Field(min_length=1)] = {
+        "stabilised": ["stabilised"], "survived": ["stabilised", "unsettled"]}
+
+    @property
+    def primary_criterion(self) -> str:
+        return next(iter(self.criteria))
+
+
+class ImpulseSweepSpec(BisectingSweepSpec):
     """Figures 6 and 7: impulsive torque on alpha / beta, responses and the largest recoverable one."""
 
     kind: Literal["impulse"] = "impulse"
     axes: list[Axis] = ["alpha", "beta"]
-    magnitudes_mNm: list[Annotated[float, Field(ge=0)]]
-    bisection: BisectionSpec                          # in mN m
+    magnitudes_mNm: list[Annotated[float, Field(ge=0)]]   # bisection in mN m
 
 
 class RoaGridSpec(SpecModel):
@@ -110,15 +126,14 @@ class RoaGridSpec(SpecModel):
     points_per_axis: Annotated[int, Field(ge=2)] = 17
 
 
-class InitialAngleSweepSpec(SweepSpec):
+class InitialAngleSweepSpec(BisectingSweepSpec):
     """Figure 8: initial tilt on alpha / beta, the largest recoverable one and a 2-D basin map."""
 
     kind: Literal["initial_angle"] = "initial_angle"
     axes: list[Axis] = ["alpha", "beta"]
-    angles_deg: list[float]
+    angles_deg: list[Annotated[float, Field(ge=0)]]   # magnitudes; each axis' sign is its direction
     # The paper reports alpha upwards and beta downwards (8 deg, -8 deg): the bisection's direction.
-    directions: dict[Axis, Literal[1, -1]] = {"alpha": 1, "beta": -1}
-    bisection: BisectionSpec                          # |angle| in deg
+    directions: dict[Axis, Literal[1, -1]] = {"alpha": 1, "beta": -1}   # bisection on |angle| in deg
     roa: RoaGridSpec = RoaGridSpec()
 
 
@@ -131,15 +146,14 @@ class NoiseSweepSpec(SweepSpec):
     required_success_rate: Annotated[float, Field(gt=0, le=1)] = 1.0
 
 
-class LengthSweepSpec(SweepSpec):
+class LengthSweepSpec(BisectingSweepSpec):
     """Figure 10: pendulum length factors, the largest recoverable alpha impulse and its max angle."""
 
     kind: Literal["length"] = "length"
     controllers: list[ControllerName] = ["lqg"]
     length_factors: list[PositiveFloat] = [0.5, 1.0, 2.0, 3.0]
     scaling: Literal["uniform_rod", "constant"] | None = None   # None: the base config's plant.length_scaling
-    axis: Axis = "alpha"
-    bisection: BisectionSpec                          # in mN m
+    axis: Axis = "alpha"                              # bisection in mN m
 
 
 class LongHoldSweepSpec(SweepSpec):
@@ -197,6 +211,14 @@ def load_spec(path: Path | str, expected_kind: str | None = None) -> SweepSpec:
 def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
     """The spec's base config, relative to the spec file."""
     return (Path(spec_path).parent / spec.base_config).resolve()
+
+
+def load_base_config(spec_path: Path | str, spec: SweepSpec, config: Path | None = None,
+                     overrides: Sequence[str] = ()) -> Config:
+    """The sweep's base config: ``config`` or the spec's, the spec's overrides, then the user's."""
+    from .config import load_config
+
+    return load_config(config or base_config_path(spec_path, spec), [*spec.config_overrides, *overrides])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -566,12 +588,14 @@ def bisect_threshold(predicate_batch: Callable[[np.ndarray, np.ndarray], np.ndar
 
 
 def bisect_stage(runner: ChunkRunner, stage: str, problems: Sequence[Mapping[str, Any]],
-                 make_case: Callable[[Mapping[str, Any], float], Case], base: Config, spec: SweepSpec,
-                 bisection: BisectionSpec) -> tuple[list[Threshold], pd.DataFrame]:
+                 make_case: Callable[[Mapping[str, Any], float], Case], base: Config,
+                 spec: BisectingSweepSpec) -> tuple[list[Threshold], pd.DataFrame]:
     """Bisection of each problem, every round's candidates of every problem in one stage of chunks.
 
-    Returns the thresholds and the table of every evaluation (labels, ``round``, outcome).
+    Each problem names its ``criterion`` (a key of ``spec.criteria``). Returns the thresholds and
+    the table of every evaluation (labels, ``round``, outcome).
     """
+    bisection = spec.bisection
     evaluations: list[pd.DataFrame] = []
 
     def recovered(problem_index: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -579,7 +603,8 @@ def bisect_stage(runner: ChunkRunner, stage: str, problems: Sequence[Mapping[str
         cases = [make_case(problems[p], v) for p, v in zip(problem_index, values)]
         table, _ = run_stage(runner, round_stage, cases, base, spec)
         evaluations.append(table.assign(round=len(evaluations)))
-        return (table["status"] == STABILISED).to_numpy()
+        return np.array([status in spec.criteria[criterion]
+                         for status, criterion in zip(table["status"], table["criterion"])])
 
     thresholds = bisect_threshold(recovered, bisection.low, np.full(len(problems), bisection.high),
                                   bisection.tolerance, bisection.points_per_round)
@@ -623,8 +648,8 @@ class SweepOutput:
 
 
 def impulse_size(spec: ImpulseSweepSpec) -> int:
-    n_problems = len(spec.controllers) * len(spec.axes)
-    return (n_problems * len(spec.magnitudes_mNm) * spec.seeds_per_value
+    n_problems = len(spec.controllers) * len(spec.axes) * len(spec.criteria)
+    return (len(spec.controllers) * len(spec.axes) * len(spec.magnitudes_mNm) * spec.seeds_per_value
             + bisection_size(spec.bisection, n_problems, spec))
 
 
@@ -639,20 +664,21 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
     table, series = run_stage(runner, "responses", responses, base, spec, record=True)
     table = with_axis_deviation(table)
 
-    problems = [{"controller": c, "axis": a} for c in spec.controllers for a in spec.axes]
+    problems = [{"controller": c, "axis": a, "criterion": k} for c in spec.controllers for a in spec.axes
+                for k in spec.criteria]
 
     def impulse_case(problem: Mapping[str, Any], magnitude: float) -> Case:
         return first_replicate_case(spec, {**problem, "magnitude_mNm": float(magnitude)},
                                     merge_updates(controller_update(problem["controller"]),
                                                   impulse_update(problem["axis"], magnitude)))
 
-    thresholds, evaluations = bisect_stage(runner, "bisection", problems, impulse_case, base, spec, spec.bisection)
+    thresholds, evaluations = bisect_stage(runner, "bisection", problems, impulse_case, base, spec)
     evaluations = with_axis_deviation(evaluations)
     duration = base.disturbance.impulse_duration_s
     limits = pd.DataFrame([limit_row(p, t, evaluations, "magnitude_mNm", duration)
                            for p, t in zip(problems, thresholds)])
 
-    rows = [comparison(f"largest recoverable impulse, {r.controller}, {r.axis} (mN m)", r.limit_mNm,
+    rows = [comparison(f"largest {r.criterion} impulse, {r.controller}, {r.axis} (mN m)", r.limit_mNm,
                        PAPER_IMPULSE_LIMIT_mNm.get((r.controller, r.axis)), "mN m") for r in limits.itertuples()]
     for (controller, axis, magnitude), paper in PAPER_IMPULSE_DEVIATION_deg.items():
         hit = table[(table.controller == controller) & (table.axis == axis)
@@ -707,8 +733,8 @@ def stabilised_definition(base: Config) -> str:
 
 
 def initial_angle_size(spec: InitialAngleSweepSpec) -> int:
-    n_problems = len(spec.controllers) * len(spec.axes)
-    return (n_problems * len(spec.angles_deg) * spec.seeds_per_value
+    n_problems = len(spec.controllers) * len(spec.axes) * len(spec.criteria)
+    return (len(spec.controllers) * len(spec.axes) * len(spec.angles_deg) * spec.seeds_per_value
             + bisection_size(spec.bisection, n_problems, spec)
             + len(spec.controllers) * spec.roa.points_per_axis ** 2 * spec.seeds_per_value)
 
@@ -721,19 +747,21 @@ def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRu
     """Figure 8, the largest recoverable initial tilt per controller and axis, and the basin map."""
     from . import figures
 
+    signed = {a: [spec.directions.get(a, 1) * v for v in spec.angles_deg] for a in spec.axes}
     responses = case_grid(spec, (
         ({"controller": c, "axis": a, "angle0_deg": float(v)}, merge_updates(controller_update(c), tilt(a, v)))
-        for c in spec.controllers for a in spec.axes for v in spec.angles_deg))
+        for c in spec.controllers for a in spec.axes for v in signed[a]))
     table, series = run_stage(runner, "responses", responses, base, spec, record=True)
 
-    problems = [{"controller": c, "axis": a} for c in spec.controllers for a in spec.axes]
+    problems = [{"controller": c, "axis": a, "criterion": k} for c in spec.controllers for a in spec.axes
+                for k in spec.criteria]
 
     def tilt_case(problem: Mapping[str, Any], magnitude: float) -> Case:
         angle = spec.directions.get(problem["axis"], 1) * float(magnitude)
         return first_replicate_case(spec, {**problem, "angle0_deg": angle},
                                     merge_updates(controller_update(problem["controller"]), tilt(problem["axis"], angle)))
 
-    thresholds, evaluations = bisect_stage(runner, "bisection", problems, tilt_case, base, spec, spec.bisection)
+    thresholds, evaluations = bisect_stage(runner, "bisection", problems, tilt_case, base, spec)
     limits = pd.DataFrame([{
         **p,
         "limit_deg": spec.directions.get(p["axis"], 1) * t.limit,
@@ -751,7 +779,7 @@ def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRu
     roa, _ = run_stage(runner, "roa", roa_cases, base, spec)
     roa = roa.assign(recovered=roa["status"] == STABILISED)
 
-    rows = [comparison(f"largest recoverable initial {r.axis}, {r.controller} (deg)", r.limit_deg,
+    rows = [comparison(f"largest {r.criterion} initial {r.axis}, {r.controller} (deg)", r.limit_deg,
                        PAPER_INITIAL_ANGLE_LIMIT_deg.get((r.controller, r.axis)), "deg")
             for r in limits.itertuples()]
     summary = {
@@ -815,8 +843,8 @@ def run_noise(spec: NoiseSweepSpec, base: Config, runner: ChunkRunner) -> SweepO
 
 
 def length_size(spec: LengthSweepSpec) -> int:
-    n_problems = len(spec.controllers) * len(spec.length_factors)
-    return bisection_size(spec.bisection, n_problems, spec) + n_problems * spec.seeds_per_value
+    n_lengths = len(spec.controllers) * len(spec.length_factors)
+    return bisection_size(spec.bisection, n_lengths * len(spec.criteria), spec) + n_lengths * spec.seeds_per_value
 
 
 def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
@@ -826,8 +854,8 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
     scaling = spec.scaling or base.plant.length_scaling
     plants = {f: length_update(base, f, scaling) for f in spec.length_factors}
     problems = [{"controller": c, "length_factor": float(f), "axis": spec.axis,
-                 "length_mm": plants[f]["plant"]["pendulum_length_mm"]}
-                for c in spec.controllers for f in spec.length_factors]
+                 "length_mm": plants[f]["plant"]["pendulum_length_mm"], "criterion": k}
+                for c in spec.controllers for f in spec.length_factors for k in spec.criteria]
 
     def update(problem: Mapping[str, Any], magnitude: float) -> dict:
         return merge_updates(plants[problem["length_factor"]], controller_update(problem["controller"]),
@@ -836,20 +864,20 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
     def length_case(problem: Mapping[str, Any], magnitude: float) -> Case:
         return first_replicate_case(spec, {**problem, "magnitude_mNm": float(magnitude)}, update(problem, magnitude))
 
-    thresholds, evaluations = bisect_stage(runner, "bisection", problems, length_case, base, spec, spec.bisection)
+    thresholds, evaluations = bisect_stage(runner, "bisection", problems, length_case, base, spec)
     evaluations = with_axis_deviation(evaluations)
     duration = base.disturbance.impulse_duration_s
     limits = pd.DataFrame([limit_row(p, t, evaluations, "magnitude_mNm", duration)
                            for p, t in zip(problems, thresholds)])
     at_limit = case_grid(spec, (({**p, "magnitude_mNm": t.limit}, update(p, t.limit))
-                                for p, t in zip(problems, thresholds)))
+                                for p, t in zip(problems, thresholds) if p["criterion"] == spec.primary_criterion))
     table, series = run_stage(runner, "at_limit", at_limit, base, spec, record=True)
 
     rows = []
     for r in limits.itertuples():
-        rows.append(comparison(f"largest recoverable {r.axis} impulse at {r.length_factor:g} L, {r.controller} (mN m)",
+        rows.append(comparison(f"largest {r.criterion} {r.axis} impulse at {r.length_factor:g} L, {r.controller} (mN m)",
                                r.limit_mNm, PAPER_LENGTH_LIMIT_mNm.get(r.length_factor), "mN m"))
-        rows.append(comparison(f"max {r.axis} at that impulse, {r.length_factor:g} L (deg)",
+        rows.append(comparison(f"max {r.axis} at that impulse, {r.length_factor:g} L, {r.criterion} (deg)",
                                r.max_deviation_at_limit_deg, PAPER_LENGTH_MAX_ANGLE_deg.get(r.length_factor), "deg"))
     summary = {
         "sweep": "length",
@@ -863,7 +891,8 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
                             paper_max_angle_deg=limits.length_factor.map(PAPER_LENGTH_MAX_ANGLE_deg))
     limit_columns = ["controller", "length_factor", "limit_mNm", "paper_limit_mNm", "max_deviation_at_limit_deg",
                      "paper_max_angle_deg"]
-    series = series.merge(plotted[limit_columns], on=["controller", "length_factor"], how="left")
+    primary = plotted[plotted.criterion == spec.primary_criterion]
+    series = series.merge(primary[limit_columns], on=["controller", "length_factor"], how="left")
     figs = {"fig10_length": (figures.figure_length_study(series), series)}
     return SweepOutput({"length_bisection": evaluations, "length_limits": plotted, "length_at_limit": table},
                        summary, figs)
