@@ -14,7 +14,7 @@ Derivation method: symbolic, generated once. `_derive_dynamics.py` (sympy, run b
 runtime dependency) writes eqs (6)-(7) body by body in the extended coordinates
 (theta2, s5, theta3, theta4, alpha, beta), embeds the loop closure exactly through the velocity
 coefficients and the velocity-product terms of the passive accelerations, and emits
-`_dynamics_generated.py` after common-subexpression elimination: about 400 arithmetic operations
+`_dynamics_generated.py` after common-subexpression elimination: about 450 arithmetic operations
 for M and C together, with no function calls. Chosen over a numerical Jacobian formulation
 because the same straight-line code runs on numpy arrays (about 0.5 us per state at batch
 10 000) and on Python floats (a single state in tens of microseconds, where numpy's per-call
@@ -36,7 +36,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from . import _dynamics_generated as gen
-from .kinematics import BRANCH_POSITIVE, LinkLengths, closure_unit_vectors
+from .kinematics import LinkLengths, closure_unit_vectors
 
 STATE_NAMES = ("theta2", "s5", "alpha", "beta", "theta2_dot", "s5_dot", "alpha_dot", "beta_dot")
 INPUT_NAMES = ("tau2", "f5")
