@@ -242,7 +242,8 @@ def _function(name, doc, with_rates, sections):
     return lines
 
 
-def main():
+def render() -> str:
+    """The text of `_dynamics_generated.py`."""
     combos, coeffs, rates, ks, named, M_upper, C_list = derive()
     m_names = [sp.Symbol(f"m{i}{j}") for i in range(1, 5) for j in range(i, 5)]
     c_names = [sp.Symbol(f"c{i}") for i in range(1, 5)]
@@ -277,8 +278,11 @@ def main():
         f"PARAM_NAMES = {PARAM_NAMES!r}",
         "",
     ]
-    text = "\n".join(header + ["", *mass_fn, "", "", *full_fn, "", "", *coeff_fn]) + "\n"
-    OUTPUT.write_text(text)
+    return "\n".join(header + ["", *mass_fn, "", "", *full_fn, "", "", *coeff_fn]) + "\n"
+
+
+def main():
+    OUTPUT.write_text(render())
 
 
 if __name__ == "__main__":

@@ -265,3 +265,11 @@ def test_with_pendulum_length(scaling):
     else:
         assert doubled.pendulum_mass == TABLE_1.pendulum_mass
         assert doubled.pendulum_inertia == TABLE_1.pendulum_inertia
+
+
+def test_generated_module_is_current():
+    """The committed generated code is what the derivation produces (needs sympy, a generation-time tool)."""
+    pytest.importorskip("sympy")
+    from spatialpend_cli import _derive_dynamics
+
+    assert _derive_dynamics.render() == _derive_dynamics.OUTPUT.read_text()
