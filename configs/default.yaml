@@ -77,16 +77,27 @@ lqr:                       # Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (
 
 kalman:
   noise_model: input       # input: process noise enters through B; full: G = I, Q_se = Q (NOTES 11)
+  process_noise_tau2_Nm: 0.05        # input model: Q_se = diag(std^2) of the actuator noise ...
+  process_noise_f5_N: 0.05
+  measurement_noise_angle_deg: 0.05  # ... and R_se = diag(std^2) of the measurement noise (NOTES 4)
+  measurement_noise_s5_mm: 0.05
+  initial_estimate: measured   # x_hat(0): measured positions, zero rates; or equilibrium (x_e)
 
 sosmc:                     # twisting gains of section 3.1 (diagonals)
-  Q1: [100.0, 100.0]
-  Q2: [6.0, 6.0]
-  Q3: [50.0, 50.0]
+  Q1: [400.0, 400.0]       # paper: 100. With the paper's Q1 = 100, Q3 = 50 the pendulum loop is overdamped
+  Q2: [6.0, 6.0]           # (slow pole Q1/Q3 ~ 2 rad/s): a 3 deg tilt then drives theta2 / s5 out of range
+  Q3: [40.0, 40.0]         # paper: 50. (s + 20)^2: critically damped, 10x faster than the paper's (README)
   Q4: [0.4, 0.2]
   Ka1: [17.5, 17.5]
   Ka2: [4.2, 4.2]
   Ka3: [15.0, 15.0]
   Ka4: [0.9, 0.9]
+  combination: flat_output  # outer loop on zeta = qa + M_pa^-1 M_pp qp sets the pendulum lean (README);
+                           # actuated_outer: outer loop on (theta2, s5); pendulum_only: eq 15 alone;
+                           # switching: eq 13 near upright, eq 15 otherwise (the last two fail, NOTES 10)
+  outer_time_scale: 0.2    # lambda: the K_a loop's poles (-1.6, -14.3 rad/s) times this, below the inner loop
+  switch_angle_deg: 2.0    # switching only
+  singular_tolerance: 1.0e-3   # near-singular M_pa / M_pp: the run ends as left_workspace
 
 simulation:
   controller: lqg          # lqg | lqr | sosmc | none
@@ -98,6 +109,7 @@ simulation:
   settle_window_s: 0.2        # ... over the last this many seconds
   tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
   f5_max_N: null
+  record_interval_s: 1.0e-3   # sampling of the written time series (multiple of dt_s)
 
 disturbance:
   alpha0_deg: 0.0          # initial pendulum tilt

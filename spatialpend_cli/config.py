@@ -153,6 +153,11 @@ class KalmanConfig(Section):
     """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
 
     noise_model: Literal["input", "full"]
+    process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
+    process_noise_f5_N: PositiveFloat
+    measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
+    measurement_noise_s5_mm: PositiveFloat
+    initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
 
 
 class SOSMCConfig(Section):
@@ -166,6 +171,10 @@ class SOSMCConfig(Section):
     Ka2: Pair
     Ka3: Pair
     Ka4: Pair
+    combination: Literal["flat_output", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
+    outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
+    switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
+    singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
 class SimulationConfig(Section):
@@ -180,6 +189,7 @@ class SimulationConfig(Section):
     settle_window_s: PositiveFloat
     tau2_max_Nm: PositiveFloat | None
     f5_max_N: PositiveFloat | None
+    record_interval_s: PositiveFloat  # time-series sampling of recorded runs (a multiple of dt_s)
 
 
 class DisturbanceConfig(Section):

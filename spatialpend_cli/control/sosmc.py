@@ -1,0 +1,169 @@
+"""Twisting second-order sliding-mode control (SOSMC) with partial feedback linearisation, section 3.1.
+
+Partition of eq 9 (dynamics.partition): M_aa qa'' + M_ap qp'' + C_a = tau (eq 10) and
+M_pa qa'' + M_pp qp'' + C_p = 0 (eq 11), qa = [theta2, s5], qp = [alpha, beta].
+
+- Collocated PFL (eqs 12-13): tau = Mbar_a qa''_d + Cbar_a, Mbar_a = M_aa - M_ap M_pp^-1 M_pa,
+  Cbar_a = C_a - M_ap M_pp^-1 C_p, imposes an actuated acceleration qa''_d.
+- Non-collocated PFL (eqs 14-15): tau = Mbar_p qp''_d + Cbar_p, Mbar_p = M_ap - M_aa M_pa^-1 M_pp,
+  Cbar_p = C_a - M_aa M_pa^-1 C_p, imposes a pendulum acceleration qp''_d.
+- Twisting laws with tanh for sign (section 3.1), s = reference - measured:
+    pendulum:  qp''_d = Q1 s_p + Q2 tanh(s_p) + Q3 s_p' + Q4 tanh(s_p'),   s_p = qp_r - qp, s_p' = -qp'
+    actuated:  qa''_d = Ka1 s_a + Ka2 tanh(s_a) + Ka3 s_a' + Ka4 tanh(s_a'), s_a = qa_r - qa
+
+How the two loops combine is the paper's gap (NOTES item 10): eq 15 alone lets qa drift until s5
+leaves its range, and switching between eqs 13 and 15 is unstable, because the pendulum output
+has a non-minimum-phase zero near sqrt(g / l) (about 5.6 rad/s) where the paper's K_a gains place
+the actuator loop. Here the actuator loop becomes an *outer* loop that sets the pendulum
+reference instead of commanding tau. Linearising eq 11 about x_e with C_p ~ -G qp
+(G = -dC_p/dqp, the gravity stiffness) gives
+
+    M_pa qa'' + M_pp qp'' = G qp,   so   zeta = qa + M_pa^-1 M_pp qp   has   zeta'' = M_pa^-1 G qp :
+
+zeta (in the units of qa) is a flat output of the linearised zero dynamics: leaning the pendulum
+by qp accelerates it by M_pa^-1 G qp, with no zero in between. An outer twisting law asks for the
+acceleration w of the outer coordinate o and sets the lean that produces it,
+
+    qp_r = G^-1 M_pa w,
+    w = lambda^2 (Ka1 s_o + Ka2 tanh(s_o)) + lambda (Ka3 s_o' + Ka4 tanh(s_o')),  s_o = qa_e - o, s_o' = -o',
+
+and the inner pendulum twisting law tracks qp_r through eq 15 (G, M_pa, M_pp taken at x_e).
+With Q1, Q3 multiples of I the linearised loop is, per axis of zeta, exactly
+
+    zeta'''' + Q3 zeta''' + Q1 zeta'' + Q1 lambda Ka3 zeta' + Q1 lambda^2 Ka1 zeta = 0
+
+(linear parts of the gains, tanh(s) ~ s). lambda (``outer_time_scale``) time-scales the paper's
+actuator loop (its poles times lambda) so that it sits below the inner pendulum loop.
+
+Gains: the four roots sum to -Q3, and the inner loop s^2 + Q3 s + Q1 bounds how fast the pendulum
+returns. With the paper's Q1 = 100, Q3 = 50 that loop is overdamped (slow pole Q1/Q3 ~ 2 rad/s):
+the pendulum stays tilted for about half a second while the base keeps accelerating under it,
+and a 3 deg beta tilt turns the crank by more than 50 deg before the run leaves the workspace,
+for every lambda. The defaults therefore use Q1 = 400, Q3 = 40 (inner loop (s + 20)^2, critically
+damped) with lambda = 0.2 (outer poles -0.3 and -2.9 rad/s); Q2, Q4 and Ka1..Ka4 are the paper's.
+The paper's Q1, Q3 remain available through the config.
+
+``combination`` selects the outer coordinate o, or a literal reading for comparison:
+
+- ``flat_output`` (default): o = zeta, as above.
+- ``actuated_outer``: o = qa, the outer loop on (theta2, s5) itself; without zeta's pendulum
+  term the outer loop fights the base's initial reaction to a tilt (slower, see README).
+- ``pendulum_only``: eq 15 with qp_r = 0, the literal reading (it drifts, NOTES 10).
+- ``switching``: eq 13 with qa''_d = w (o = qa) while both |alpha|, |beta| < ``switch_angle``,
+  eq 15 with qp_r = 0 otherwise: the "alternately" reading (it is unstable, NOTES 10).
+
+The controller reads the full state (positions with measurement noise, exact rates). Where
+M_pa (or M_pp) is near-singular, |det| < singular_tolerance * max|entry|^2, the law is undefined
+and returns NaN; the simulator ends such runs as ``left_workspace``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.control.base import StatelessController
+
+COMBINATIONS = ("flat_output", "actuated_outer", "pendulum_only", "switching")
+
+
+def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:
+    """Batched inverse of (..., 2, 2) blocks; NaN where |det| < tol * max|entry|^2 (near-singular)."""
+    a, b, c, d = M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1]
+    det = a * d - b * c
+    scale = np.max(np.abs(M), axis=(-2, -1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.abs(det) > singular_tolerance * scale**2
+        inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), np.nan)
+    inv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2)
+    return inv * inv_det[..., None, None]
+
+
+def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", M, v)
+
+
+def collocated_torque(part: dynamics.Partition, qa_dd: np.ndarray, singular_tolerance: float) -> np.ndarray:
+    """tau = Mbar_a qa'' + Cbar_a (eqs 12-13)."""
+    M_pp_inv = guarded_inverse_2x2(part.M_pp, singular_tolerance)
+    M_ap_M_pp_inv = part.M_ap @ M_pp_inv
+    Mbar_a = part.M_aa - M_ap_M_pp_inv @ part.M_pa
+    Cbar_a = part.C_a - _matvec(M_ap_M_pp_inv, part.C_p)
+    return _matvec(Mbar_a, qa_dd) + Cbar_a
+
+
+def noncollocated_torque(part: dynamics.Partition, qp_dd: np.ndarray, singular_tolerance: float) -> np.ndarray:
+    """tau = Mbar_p qp'' + Cbar_p (eqs 14-15)."""
+    M_aa_M_pa_inv = part.M_aa @ guarded_inverse_2x2(part.M_pa, singular_tolerance)
+    Mbar_p = part.M_ap - M_aa_M_pa_inv @ part.M_pp
+    Cbar_p = part.C_a - _matvec(M_aa_M_pa_inv, part.C_p)
+    return _matvec(Mbar_p, qp_dd) + Cbar_p
+
+
+def twisting(s: np.ndarray, s_dot: np.ndarray, k1, k2, k3, k4) -> np.ndarray:
+    """k1 s + k2 tanh(s) + k3 s' + k4 tanh(s') (section 3.1, tanh in place of sign)."""
+    return k1 * s + k2 * np.tanh(s) + k3 * s_dot + k4 * np.tanh(s_dot)
+
+
+def outer_loop_matrices(params, q_eq: np.ndarray, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(G^-1 M_pa, M_pa^-1 M_pp) at x_e: the lean per unit zeta acceleration, and zeta's pendulum term.
+
+    G = -dC_p/dqp at x_e by central differences (C_p is smooth; the step error is ~1e-12).
+    """
+    q = np.tile(np.asarray(q_eq, dtype=float), (5, 1))
+    q[1, 2] += step; q[2, 2] -= step; q[3, 3] += step; q[4, 3] -= step
+    part = dynamics.partition(q, np.zeros_like(q), params)
+    G = -np.column_stack([part.C_p[1] - part.C_p[2], part.C_p[3] - part.C_p[4]]) / (2 * step)
+    return np.linalg.solve(G, part.M_pa[0]), np.linalg.solve(part.M_pa[0], part.M_pp[0])
+
+
+class TwistingSOSMC(StatelessController):
+    """Twisting SOSMC with the loop combination chosen in the config (module docstring)."""
+
+    name = "sosmc"
+
+    def __init__(self, params, q_eq, *, Q1, Q2, Q3, Q4, Ka1, Ka2, Ka3, Ka4, combination: str = "flat_output",
+                 outer_time_scale: float = 0.2, switch_angle: float = np.deg2rad(2.0),
+                 singular_tolerance: float = 1e-3):
+        if combination not in COMBINATIONS:
+            raise ValueError(f"unknown SOSMC combination {combination!r} ({' | '.join(COMBINATIONS)})")
+        self.params = params
+        self.q_eq = np.asarray(q_eq, dtype=float)
+        self.pendulum_gains = tuple(np.asarray(g, dtype=float) for g in (Q1, Q2, Q3, Q4))
+        lam = float(outer_time_scale)
+        Ka1, Ka2, Ka3, Ka4 = (np.asarray(g, dtype=float) for g in (Ka1, Ka2, Ka3, Ka4))
+        self.actuated_gains = (lam**2 * Ka1, lam**2 * Ka2, lam * Ka3, lam * Ka4)
+        self.combination = combination
+        self.switch_angle = float(switch_angle)
+        self.singular_tolerance = float(singular_tolerance)
+        self.lean, self.zeta_pendulum = outer_loop_matrices(params, self.q_eq)
+
+    @classmethod
+    def from_config(cls, cfg) -> "TwistingSOSMC":
+        s = cfg.sosmc
+        return cls(cfg.plant_params(), np.asarray(cfg.equilibrium_q()), Q1=s.Q1, Q2=s.Q2, Q3=s.Q3, Q4=s.Q4,
+                   Ka1=s.Ka1, Ka2=s.Ka2, Ka3=s.Ka3, Ka4=s.Ka4, combination=s.combination,
+                   outer_time_scale=s.outer_time_scale, switch_angle=np.deg2rad(s.switch_angle_deg),
+                   singular_tolerance=s.singular_tolerance)
+
+    def outer_acceleration(self, o: np.ndarray, o_dot: np.ndarray) -> np.ndarray:
+        """w: the outer twisting law (Ka gains, time-scaled) on the outer coordinate o about qa_e."""
+        return twisting(self.q_eq[:2] - o, -o_dot, *self.actuated_gains)
+
+    def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
+        q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
+        qa, qp, qa_dot, qp_dot = q[:, :2], q[:, 2:], qd[:, :2], qd[:, 2:]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            part = dynamics.partition(q, qd, self.params)
+            if self.combination == "flat_output":
+                w = self.outer_acceleration(qa + qp @ self.zeta_pendulum.T, qa_dot + qp_dot @ self.zeta_pendulum.T)
+            else:
+                w = self.outer_acceleration(qa, qa_dot)
+            sets_lean = self.combination in ("flat_output", "actuated_outer")
+            qp_ref = self.q_eq[2:] + (w @ self.lean.T if sets_lean else 0.0)
+            qp_dd = twisting(qp_ref - qp, -qp_dot, *self.pendulum_gains)
+            tau = noncollocated_torque(part, qp_dd, self.singular_tolerance)
+            if self.combination == "switching":
+                near_upright = np.all(np.abs(qp - self.q_eq[2:]) < self.switch_angle, axis=1)
+                tau_a = collocated_torque(part, w, self.singular_tolerance)
+                tau = np.where(near_upright[:, None], tau_a, tau)
+        return tau

@@ -1,0 +1,429 @@
+"""Batched fixed-step RK4 closed loop of the nonlinear plant, with disturbances and run statuses (section 4).
+
+One call integrates a batch of runs that share the plant, the controller and the simulation
+settings and differ in their disturbances. The state of every run is x = [q, q'] in
+dynamics.STATE_NAMES order; the plant is eq 16, q'' = M(q)^-1 (Q - C(q, q')), with the
+generalised force Q = [tau2 + noise, f5 + noise, impulse on alpha, impulse on beta].
+
+Time stepping
+- Classical RK4 with a fixed step dt. The controller's internal state (the Kalman estimate) is
+  integrated in the same RK4 step as the plant (eqs 28-30).
+- The control law is evaluated at the start of each control period (a multiple of dt) and held
+  (zero-order hold) until the next; measurement and actuator noise are drawn at the same
+  instants and held for one control period (NOTES item 9).
+- The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided
+  by dt, so the angular impulse (N m s) is exact even when the window does not fall on step
+  boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps.
+
+Statuses (every run gets exactly one; the library never raises for a run):
+- ``diverged``: a non-finite state where the plant itself was defined (overflow);
+- ``left_workspace``: s5 outside mechanism.s5_range_mm, the loop cannot close (the dynamics
+  returns NaN), dynamics.configuration_valid fails, or the control law is undefined there
+  (near-singular M_pa / M_pp);
+- ``fell``: |alpha| or |beta| beyond simulation.fall_angle_deg;
+- ``stabilised``: none of those for the whole run, and both angles within
+  simulation.settle_tolerance_deg of upright over the last simulation.settle_window_s;
+- ``unsettled``: none of those either, but the angles were not yet within the tolerance over the
+  last window (the run survived without settling; counts as not recovered).
+A run that ends early is frozen (no longer integrated); its recorded samples after the end are
+NaN and ``end_time`` says when it ended, so no NaN is unexplained.
+
+Noise is seeded per run: each run draws from its own numpy Generators (actuator and measurement
+streams spawned from SeedSequence(seed)), so a run's result does not depend on what else is in
+the batch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.control import Controller, build_controller
+
+STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
+    "stabilised", "unsettled", "fell", "left_workspace", "diverged")
+STATUSES = (STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED)
+_RUNNING = -1                      # status code of a run still being integrated
+_CODE = {name: i for i, name in enumerate(STATUSES)}
+DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
+NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)
+
+_I_S5, _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("s5", "alpha", "beta"))
+
+
+def whole_steps(interval: float, dt: float, what: str) -> int:
+    """`interval` as a whole number (>= 1) of steps dt; ValueError if it is not one."""
+    n = int(round(interval / dt))
+    if n < 1 or abs(n * dt - interval) > 1e-9 * max(interval, dt):
+        raise ValueError(f"{what} = {interval:g} s is not a whole number of steps dt = {dt:g} s")
+    return n
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """What every run of a batch shares (SI). u_max is inf where there is no saturation."""
+
+    dt: float
+    n_steps: int
+    control_steps: int             # zero-order hold: the law is evaluated every this many steps
+    record_stride: int             # record every this many steps
+    fall_angle: float
+    settle_tolerance: float
+    settle_window: float
+    u_max: np.ndarray              # (2,) [tau2_max, f5_max]
+    s5_range: tuple[float, float]
+
+    @property
+    def duration(self) -> float:
+        return self.n_steps * self.dt
+
+    def stabilised_definition(self) -> str:
+        return (f"no fall (|alpha|, |beta| <= {np.rad2deg(self.fall_angle):g} deg), s5 within "
+                f"[{self.s5_range[0] * 1e3:g}, {self.s5_range[1] * 1e3:g}] mm for the whole run, and both "
+                f"|alpha|, |beta| <= {np.rad2deg(self.settle_tolerance):g} deg over the last "
+                f"{self.settle_window:g} s of the {self.duration:g} s run")
+
+
+def settings_from_config(cfg) -> SimulationSettings:
+    """SimulationSettings from the `simulation` and `mechanism` sections (ValueError if misaligned)."""
+    s = cfg.simulation
+    n_steps = whole_steps(s.duration_s, s.dt_s, "simulation.duration_s")
+    u_max = np.array([np.inf if s.tau2_max_Nm is None else s.tau2_max_Nm,
+                      np.inf if s.f5_max_N is None else s.f5_max_N])
+    lo, hi = cfg.mechanism.s5_range_mm
+    return SimulationSettings(
+        dt=s.dt_s, n_steps=n_steps,
+        control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
+        record_stride=whole_steps(s.record_interval_s, s.dt_s, "simulation.record_interval_s"),
+        fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
+        settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Per-run disturbances (SI), one row per run."""
+
+    x0: np.ndarray                 # (n, 8) initial state
+    impulse_torque: np.ndarray     # (n, 2) torque on [alpha, beta] while an impulse window is open
+    impulse_windows: np.ndarray    # (n, k, 2) [start, end) in s; NaN rows pad runs with fewer windows
+    actuator_band: np.ndarray      # (n, 2) noise band on [tau2, f5]: half-width (uniform) or sigma
+    gaussian: np.ndarray           # (n,) bool: Gaussian actuator noise instead of uniform
+    measurement_std: np.ndarray    # (n, 4) std of the noise on y = [theta2, s5, alpha, beta]
+    seeds: np.ndarray              # (n,) int
+
+    @property
+    def n_runs(self) -> int:
+        return self.x0.shape[0]
+
+
+def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbances:
+    """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt."""
+    d = [c.disturbance for c in configs]
+    n = len(d)
+    x0 = np.tile(np.concatenate([q_eq, np.zeros(dynamics.N_Q)]), (n, 1))
+    x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
+    x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
+    torque = np.zeros((n, 2))
+    torque[np.arange(n), [0 if e.impulse_axis == "alpha" else 1 for e in d]] = [e.impulse_mNm * 1e-3 for e in d]
+    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s) for e in d]
+    windows = np.full((n, max(map(len, starts)), 2), np.nan)
+    for i, (e, s) in enumerate(zip(d, starts)):
+        windows[i, : len(s), 0] = s
+        windows[i, : len(s), 1] = np.asarray(s) + e.impulse_duration_s
+    angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
+    s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
+    return Disturbances(
+        x0=x0, impulse_torque=torque, impulse_windows=windows,
+        actuator_band=np.array([[e.noise_tau2_Nm, e.noise_f5_N] for e in d]),
+        gaussian=np.array([e.noise_distribution == "gaussian" for e in d]),
+        measurement_std=np.column_stack([angle_std, s5_std, angle_std, angle_std]),
+        seeds=np.array([e.seed for e in d]))
+
+
+def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) -> np.ndarray:
+    """Generalised force (n, 2) on [alpha, beta] over the step [t, t + dt): torque times the open fraction.
+
+    The fraction is the overlap of the step with the impulse windows divided by dt, so the
+    angular impulse is exact; fractions within 1e-9 of 0 or 1 are snapped (round-off of k dt).
+    """
+    overlap = np.minimum(windows[..., 1], t + dt) - np.maximum(windows[..., 0], t)
+    fraction = np.nansum(np.clip(overlap, 0.0, None), axis=1) / dt
+    fraction = np.where(fraction < 1e-9, 0.0, np.where(np.abs(fraction - 1.0) < 1e-9, 1.0, fraction))
+    return torque * fraction[:, None]
+
+
+class NoiseStreams:
+    """Held actuator and measurement noise per control period, from per-run seeded Generators.
+
+    Each run owns two Generators spawned from SeedSequence(seed) (actuator, measurement) and
+    draws NOISE_CHUNK periods at a time, so its noise sequence depends only on its own seed.
+    Actuator noise: uniform in +-band (NOTES item 9) or Gaussian with sigma = band.
+    """
+
+    def __init__(self, dist: Disturbances):
+        self.dist = dist
+        self.actuator_on = bool(np.any(dist.actuator_band > 0))
+        self.measurement_on = bool(np.any(dist.measurement_std > 0))
+        streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
+        self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
+        self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
+        self.chunk = -1
+
+    def _refill(self, chunk: int) -> None:
+        n = self.dist.n_runs
+        self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
+        self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
+        if self.actuator_on:
+            for i, (rng, gaussian) in enumerate(zip(self.actuator_rngs, self.dist.gaussian)):
+                shape = (NOISE_CHUNK, dynamics.N_U)
+                self.actuator[i] = rng.standard_normal(shape) if gaussian else rng.uniform(-1.0, 1.0, shape)
+            self.actuator *= self.dist.actuator_band[:, None, :]
+        if self.measurement_on:
+            for i, rng in enumerate(self.measurement_rngs):
+                self.measurement[i] = rng.standard_normal((NOISE_CHUNK, dynamics.N_Q))
+            self.measurement *= self.dist.measurement_std[:, None, :]
+        self.chunk = chunk
+
+    def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
+        if p // NOISE_CHUNK != self.chunk:
+            self._refill(p // NOISE_CHUNK)
+        return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
+
+
+def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray,
+                        params) -> tuple[np.ndarray, np.ndarray]:
+    """(q'' (n, 4), undefined (n,)): eq 16 with the generalised force [tau2, f5, torque on alpha, on beta].
+
+    dynamics.forward_dynamics takes the actuator inputs; q'' is linear in the force, so the
+    pendulum-joint torque (nonzero only inside the impulse window) adds M^-1 [0, 0, t_alpha, t_beta]
+    for the rows that carry one. undefined marks finite states where the plant is not (the loop
+    cannot close: the dynamics returns NaN); no exception is raised.
+    """
+    q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
+    if x.shape[0] == 1:              # the dynamics' scalar path is several times faster for one run
+        qdd = dynamics.forward_dynamics(q[0], qd[0], tau[0], params)[None]
+    else:
+        qdd = dynamics.forward_dynamics(q, qd, tau, params)
+    pushed = np.any(pendulum_torque != 0.0, axis=1)
+    if pushed.any():
+        M = dynamics.mass_matrix(q[pushed], params)
+        ok = np.isfinite(M).all(axis=(1, 2))
+        rhs = np.zeros((M.shape[0], dynamics.N_Q, 1))
+        rhs[:, 2:, 0] = pendulum_torque[pushed]
+        qdd[pushed] += np.linalg.solve(np.where(ok[:, None, None], M, np.eye(dynamics.N_Q)), rhs)[..., 0]
+    return qdd, ~np.isfinite(qdd).all(axis=1) & np.isfinite(x).all(axis=1)
+
+
+def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
+    """One classical RK4 step of plant and controller internal state together (eqs 16, 28-30).
+
+    tau = u + actuator noise and pendulum_torque are held over the step (zero-order hold), as is
+    the command u the estimator is told about; the estimator sees the measured
+    output y = q + noise at every stage. Returns (x_next, z_next, undefined): undefined marks
+    runs where the plant was undefined at some stage.
+    """
+    undefined = np.zeros(x.shape[0], dtype=bool)
+
+    def derivative(xs, zs):
+        qdd, bad = plant_accelerations(xs, tau, pendulum_torque, params)
+        undefined[:] |= bad
+        zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
+        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
+
+    k1x, k1z = derivative(x, z)
+    k2x, k2z = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z)
+    k3x, k3z = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z)
+    k4x, k4z = derivative(x + dt * k3x, z + dt * k3z)
+    x_next = x + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+    z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
+    return x_next, z_next, undefined
+
+
+def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: SimulationSettings, params) -> np.ndarray:
+    """Status code per run after a step: _RUNNING, or the code of the reason it ends (see module doc)."""
+    finite = np.isfinite(x).all(axis=1) & np.isfinite(z).all(axis=1)
+    s5 = x[:, _I_S5]
+    lo, hi = settings.s5_range
+    with np.errstate(invalid="ignore"):
+        outside = finite & ((s5 < lo) | (s5 > hi))
+        invalid = np.zeros_like(finite)
+        invalid[finite] = ~np.asarray(dynamics.configuration_valid(x[finite, : dynamics.N_Q], params), dtype=bool)
+        fell = finite & (np.maximum(np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])) > settings.fall_angle)
+    code = np.full(x.shape[0], _RUNNING)
+    code[fell] = _CODE[FELL]
+    code[undefined | outside | invalid] = _CODE[LEFT_WORKSPACE]
+    code[~finite & ~undefined] = _CODE[DIVERGED]
+    return code
+
+
+@dataclass
+class BatchResult:
+    """Outcome of one batch (contract: simulate.py). Angles in rad, times in s, efforts in N m / N.
+
+    status: one of STATUSES per run; end_time: when the run ended (the duration if it survived);
+    settling_time: from t = 0 to the last time either angle was outside the settle tolerance
+    (NaN unless stabilised); rms_tau2, rms_f5: RMS of the controller's command (after
+    saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs, n_t, 8),
+    u (n_runs, n_t, 2) the command held from each sample, disturbance (n_runs, n_t, 4) in
+    DISTURBANCE_NAMES order, x_hat (n_runs, n_t, 8) or None; samples after end_time are NaN.
+    """
+
+    status: np.ndarray
+    end_time: np.ndarray
+    max_abs_alpha: np.ndarray
+    max_abs_beta: np.ndarray
+    settling_time: np.ndarray
+    rms_tau2: np.ndarray
+    rms_f5: np.ndarray
+    stabilised_definition: str
+    t: np.ndarray | None = None
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    disturbance: np.ndarray | None = None
+    x_hat: np.ndarray | None = None
+
+    def summary_rows(self) -> list[dict]:
+        """One dict of plain floats / str per run (units in the keys)."""
+        return [
+            {"status": str(self.status[i]), "end_time_s": float(self.end_time[i]),
+             "max_abs_alpha_rad": float(self.max_abs_alpha[i]), "max_abs_beta_rad": float(self.max_abs_beta[i]),
+             "max_abs_alpha_deg": float(np.rad2deg(self.max_abs_alpha[i])),
+             "max_abs_beta_deg": float(np.rad2deg(self.max_abs_beta[i])),
+             "settling_time_s": float(self.settling_time[i]),
+             "rms_tau2_Nm": float(self.rms_tau2[i]), "rms_f5_N": float(self.rms_f5[i])}
+            for i in range(len(self.status))
+        ]
+
+
+class _Recorder:
+    """Samples of the recorded runs every record_stride steps (NaN once a run has ended)."""
+
+    def __init__(self, n_runs: int, settings: SimulationSettings, with_estimate: bool):
+        n_t = settings.n_steps // settings.record_stride + 1
+        self.stride = settings.record_stride
+        self.t = np.arange(n_t) * settings.record_stride * settings.dt
+        self.x = np.full((n_runs, n_t, dynamics.N_X), np.nan)
+        self.u = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.disturbance = np.full((n_runs, n_t, len(DISTURBANCE_NAMES)), np.nan)
+        self.x_hat = np.full((n_runs, n_t, dynamics.N_X), np.nan) if with_estimate else None
+
+    def sample(self, k: int, rows, x, u, disturbance, x_hat) -> None:
+        if k % self.stride:
+            return
+        r = k // self.stride
+        self.x[rows, r], self.u[rows, r], self.disturbance[rows, r] = x, u, disturbance
+        if self.x_hat is not None:
+            self.x_hat[rows, r] = x_hat
+
+
+def simulate_batch(controller: Controller, params, settings: SimulationSettings, dist: Disturbances,
+                   record: bool = True) -> BatchResult:
+    """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules)."""
+    n, dt = dist.n_runs, settings.dt
+    noise = NoiseStreams(dist)
+    x = dist.x0.astype(float).copy()
+    _, measurement0 = noise.period(0)
+    z = controller.initial_internal(x[:, : dynamics.N_Q] + measurement0)
+    has_estimate = controller.state_estimate(z[:1]) is not None
+    recorder = _Recorder(n, settings, has_estimate) if record else None
+
+    code = np.full(n, _RUNNING)
+    end_time = np.full(n, settings.duration)
+    max_alpha, max_beta = np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])
+    outside0 = np.maximum(max_alpha, max_beta) > settings.settle_tolerance
+    last_outside = np.where(outside0, 0.0, -np.inf)
+    sum_u2, n_u = np.zeros((n, dynamics.N_U)), np.zeros(n)
+
+    rows = np.arange(n)                              # runs still integrated; x, z hold their rows only
+    u = np.zeros((n, dynamics.N_U))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for k in range(settings.n_steps):
+            t = k * dt
+            if k % settings.control_steps == 0:
+                actuator_all, measurement_all = noise.period(k // settings.control_steps)
+                actuator, measurement = actuator_all[rows], measurement_all[rows]
+                x_measured = x.copy()
+                x_measured[:, : dynamics.N_Q] += measurement
+                u = np.clip(controller.output(t, x_measured[:, : dynamics.N_Q], x_measured, z),
+                            -settings.u_max, settings.u_max)
+                undefined_law = ~np.isfinite(u).all(axis=1)
+                if undefined_law.any():              # near-singular M_pa / M_pp: ends as left_workspace
+                    code[rows[undefined_law]] = _CODE[LEFT_WORKSPACE]
+                    end_time[rows[undefined_law]] = t
+                    keep = ~undefined_law
+                    rows, x, z, u, actuator, measurement = (a[keep] for a in (rows, x, z, u, actuator, measurement))
+                    if rows.size == 0:
+                        break
+            impulse = impulse_force(dist.impulse_windows[rows], dist.impulse_torque[rows], t, dt)
+            if recorder is not None:
+                recorder.sample(k, rows, x, u, np.concatenate([actuator, impulse], 1),
+                                controller.state_estimate(z) if has_estimate else None)
+            sum_u2[rows] += u**2
+            n_u[rows] += 1
+            x_next, z_next, undefined = rk4_step(controller, params, x, z, u + actuator, impulse, u, measurement, dt)
+            step_code = classify(x_next, z_next, undefined, settings, params)
+            t_next = t + dt
+            finite = np.isfinite(x_next).all(axis=1)
+            alpha, beta = np.abs(x_next[:, _I_ALPHA]), np.abs(x_next[:, _I_BETA])
+            max_alpha[rows[finite]] = np.maximum(max_alpha[rows[finite]], alpha[finite])
+            max_beta[rows[finite]] = np.maximum(max_beta[rows[finite]], beta[finite])
+            outside = finite & (np.maximum(alpha, beta) > settings.settle_tolerance)
+            last_outside[rows[outside]] = t_next
+            ended = step_code != _RUNNING
+            x = np.where(finite[:, None], x_next, x)  # an ended run keeps its last finite state
+            z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, z)
+            if ended.any():
+                code[rows[ended]] = step_code[ended]
+                end_time[rows[ended]] = t_next
+                keep = ~ended
+                rows, x, z, u, actuator, measurement = (a[keep] for a in (rows, x, z, u, actuator, measurement))
+                if rows.size == 0:
+                    break
+        else:
+            if recorder is not None:                 # the final sample, with the last held command
+                impulse = impulse_force(dist.impulse_windows[rows], dist.impulse_torque[rows], settings.duration, dt)
+                recorder.sample(settings.n_steps, rows, x, u, np.concatenate([actuator, impulse], 1),
+                                controller.state_estimate(z) if has_estimate else None)
+
+    survived = code == _RUNNING
+    settled = last_outside <= settings.duration - settings.settle_window + 1e-12
+    code[survived & settled] = _CODE[STABILISED]
+    code[survived & ~settled] = _CODE[UNSETTLED]
+    settling_time = np.where(code == _CODE[STABILISED], np.maximum(last_outside, 0.0), np.nan)
+    rms = np.sqrt(sum_u2 / np.maximum(n_u, 1)[:, None])
+    return BatchResult(
+        status=np.array([STATUSES[c] for c in code]), end_time=end_time,
+        max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
+        rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
+        t=None if recorder is None else recorder.t, x=None if recorder is None else recorder.x,
+        u=None if recorder is None else recorder.u,
+        disturbance=None if recorder is None else recorder.disturbance,
+        x_hat=None if recorder is None else recorder.x_hat)
+
+
+def _shared_part(cfg) -> dict:
+    data = cfg.model_dump(mode="json")
+    data.pop("disturbance")
+    return data
+
+
+def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
+    """One batched run of `configs`, which must agree on everything but the `disturbance` section.
+
+    The controller is designed once from configs[0] (simulation.controller). ValueError if the
+    configs disagree elsewhere or the time settings are not whole multiples of dt.
+    """
+    if not configs:
+        raise ValueError("simulate_configs needs at least one config")
+    base = configs[0]
+    shared = _shared_part(base)
+    for i, cfg in enumerate(configs[1:], start=1):
+        if _shared_part(cfg) != shared:
+            raise ValueError(f"config {i} differs from config 0 outside the disturbance section")
+    settings = settings_from_config(base)
+    controller = build_controller(base.simulation.controller, base)
+    dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
+    return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
