@@ -168,10 +168,9 @@ def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: Ou
 _PLANT_KEYS = {
     "m2": ("m2_kg", 1.0), "m3": ("m3_kg", 1.0), "m4": ("m4_kg", 1.0), "m5": ("m5_kg", 1.0),
     "I2z": ("I2z_kgm2", 1.0), "I3z": ("I3z_kgm2", 1.0), "I4z": ("I4z_kgm2", 1.0),
-    "pendulum_mass": ("pendulum_mass_kg", 1.0), "pendulum_length": ("pendulum_length_mm", 1e3),
-    "pendulum_com_distance": ("pendulum_com_distance_mm", 1e3), "pivot_mass": ("pivot_mass_kg", 1.0),
+    "pendulum_mass": ("pendulum_mass_kg", 1.0), "pendulum_com_distance": ("pendulum_com_distance_mm", 1e3),
+    "pivot_mass": ("pivot_mass_kg", 1.0),
     "Ipx": ("pendulum_Ix_kgm2", 1.0), "Ipy": ("pendulum_Iy_kgm2", 1.0), "Ipz": ("pendulum_Iz_kgm2", 1.0),
-    "gravity": ("gravity_m_s2", 1.0),
 }
 
 

@@ -157,7 +157,12 @@ def set_parameters(params: PlantParams, values: dict[str, float]) -> PlantParams
 
 
 def fittable_names() -> tuple[str, ...]:
-    floats = tuple(f.name for f in fields(PlantParams) if f.type in ("float", float))
+    """Masses, inertias, the CoM distance and the pivot mass: what the linear model depends on.
+
+    (pendulum_length enters only through with_pendulum_length, gravity is not a design parameter.)
+    """
+    floats = tuple(f.name for f in fields(PlantParams)
+                   if f.type in ("float", float) and f.name not in ("pendulum_length", "gravity"))
     return floats + INERTIA_NAMES
 
 

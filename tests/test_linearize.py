@@ -132,3 +132,9 @@ def test_committed_calibrated_config_is_current():
         assert lz.get_parameter(calibrated.plant_params(), name) == pytest.approx(value, rel=1e-6)
     A, B = linearize(calibrated.plant_params())
     assert np.max(np.abs(lz.relative_differences(A, B))) < 0.02
+
+
+def test_every_fittable_parameter_has_a_config_key():
+    from spatialpend_cli.cli import _PLANT_KEYS
+
+    assert set(_PLANT_KEYS) == set(lz.fittable_names())
