@@ -169,15 +169,15 @@ class StageResult:
 class Stage:
     """One step of the report.
 
-    ``run(cfg, settings)`` does the work. ``settings(cfg, quick)`` gives the stage's own settings
-    (grid steps, sweep specs ...); ``sections`` names the config sections ``run`` reads;
-    ``modules`` names the package modules whose code the result depends on. All three go into the
-    stage's key.
+    ``run(cfg, settings, workers)`` does the work (``workers``: processes it may use; results do
+    not depend on it). ``settings(cfg, quick)`` gives the stage's own settings (sweep specs ...);
+    ``sections`` names the config sections ``run`` reads; ``modules`` names the package modules
+    whose code the result depends on. All three go into the stage's key.
     """
 
     name: str
     title: str
-    run: Callable[[Config, Mapping[str, Any]], StageResult]
+    run: Callable[[Config, Mapping[str, Any], int], StageResult]
     sections: tuple[str, ...]
     modules: tuple[str, ...]
     settings: Callable[[Config, bool], dict[str, Any]] = lambda cfg, quick: {}
@@ -312,25 +312,38 @@ def _write_stage_result(folder: RunFolder, result: StageResult) -> list[str]:
     return written
 
 
-def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: bool = False) -> StageRecord:
-    """Run one stage, or reuse its files when its key is unchanged; never raises for a stage error."""
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """The exception's type and the first lines of its message, on one line."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()][:3]
+    return f"{type(exc).__name__}: {' / '.join(lines)}"[:limit]
+
+
+def _failed(folder: RunFolder, stage: Stage, started: float, key: str | None, exc: BaseException) -> StageRecord:
+    """Record ``exc`` as the stage's failure (its traceback kept in the manifest)."""
+    seconds = time.perf_counter() - started
+    error = _one_line(exc)
+    folder.write_json(f"{CACHE_DIR}/{stage.name}.json", {
+        "key": None, "files": [], "values": {}, "notes": [], "seconds": seconds,
+        "error": error, "traceback": traceback.format_exc(),
+    })
+    return StageRecord(stage.name, "failed", seconds, seconds, key or "", error)
+
+
+def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: bool = False,
+              workers: int = 1) -> StageRecord:
+    """Run one stage, or reuse its files when its key is unchanged; a stage's error is recorded, not raised."""
     started = time.perf_counter()
-    settings = stage.settings(cfg, quick)
-    key = stage_key(stage, cfg, settings)
-    manifest = read_manifest(folder, stage.name)
-    if not force and _reusable(manifest, key, folder):
-        return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
+    key = None
     try:
-        result = stage.run(cfg, settings)
+        settings = stage.settings(cfg, quick)
+        key = stage_key(stage, cfg, settings)
+        manifest = read_manifest(folder, stage.name)
+        if not force and _reusable(manifest, key, folder):
+            return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
+        result = stage.run(cfg, settings, workers)
         files = _write_stage_result(folder, result)
-    except Exception as exc:  # a stage's failure is reported, the other stages still run
-        seconds = time.perf_counter() - started
-        error = f"{type(exc).__name__}: {exc}".splitlines()[0]
-        folder.write_json(f"{CACHE_DIR}/{stage.name}.json", {
-            "key": None, "files": [], "values": {}, "notes": [], "seconds": seconds,
-            "error": error, "traceback": traceback.format_exc(),
-        })
-        return StageRecord(stage.name, "failed", seconds, seconds, key, error)
+    except Exception as exc:  # one stage's failure must not lose the others' results
+        return _failed(folder, stage, started, key, exc)
     seconds = time.perf_counter() - started
     folder.write_json(f"{CACHE_DIR}/{stage.name}.json", {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
@@ -351,6 +364,7 @@ def run_report(
     quick: bool = False,
     stages: Sequence[Stage] | None = None,
     force: bool = False,
+    workers: int = 1,
     on_start: Callable[[int, int, Stage], None] = lambda i, n, s: None,
     on_done: Callable[[int, int, StageRecord], None] = lambda i, n, r: None,
 ) -> ReportOutcome:
@@ -360,7 +374,7 @@ def run_report(
     records = []
     for index, stage in enumerate(stages, start=1):
         on_start(index, len(stages), stage)
-        record = run_stage(stage, cfg, folder, quick, force)
+        record = run_stage(stage, cfg, folder, quick, force, workers)
         records.append(record)
         on_done(index, len(stages), record)
     manifests = {stage.name: read_manifest(folder, stage.name) or {} for stage in stages}
@@ -389,12 +403,12 @@ def _is_number(value: Any) -> bool:
 
 
 def _format(value: Any) -> str:
-    if value is None:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
         return "—"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, (int, float)):
-        return "nan" if not math.isfinite(value) else f"{value:.4g}"
+        return f"{value:.4g}"
     return str(value)
 
 
@@ -632,7 +646,483 @@ def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, 
 
 
 # ---------------------------------------------------------------------------------------------
-# The stages of the paper
+# The stages of the paper: section 2 (mechanism)
 
-STAGES: tuple[Stage, ...] = ()
+
+def _mm_text(values: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ") mm"
+
+
+def stage_synth(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Section 2.2: GA link synthesis with eq 5, beside the paper's lengths under the same fitness."""
+    from . import figures
+    from .mechanism import synth_tables
+
+    tables = synth_tables(cfg)
+    s = tables.summary
+    best = s["best_lengths_mm"]
+    return StageResult(
+        tables={"ga_convergence": tables.history},
+        figures={"ga_convergence": figures.figure_ga_convergence(tables.history, s["paper"]["fitness"])},
+        values={f"{name}_mm": value for name, value in best.items()},
+        notes=[f"GA best L = {_mm_text(best.values())}; {s['comparison']}",
+               f"{s['population']} individuals x {s['generations']} generations, seed {s['seed']}, "
+               f"fitness grid of {s['fitness']['grid_points']} inputs (configs: synthesis section)"],
+    )
+
+
+def stage_workspace(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Figure 3: density and LCI of the pivot points over the input grid."""
+    from . import figures
+    from .mechanism import workspace_tables
+
+    tables = workspace_tables(cfg)
+    s = tables.summary
+    lengths = _mm_text(s["link_lengths_mm"])
+    return StageResult(
+        tables={"fig03_workspace": tables.density},
+        figures={"fig03_workspace": figures.figure_workspace(tables.density, f" (L = {lengths})", s["equilibrium_pivot_mm"])},
+        notes=[f"L = {lengths}, {s['branch']} branch: {s['reachable_points']} reachable pivot points over "
+               f"{s['grid']['theta2_points']} x {s['grid']['s5_points']} inputs, {s['occupied_area_mm2']:.0f} mm^2 "
+               f"covered in {s['density_bin_mm']:g} mm bins; LCI from {s['lci_min']:.3g} to {s['lci_max']:.3g} "
+               f"(mean {s['lci_mean']:.3g})"],
+    )
+
+
+def stage_jointspace(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Figure 4: reachable / unreachable / near-singular inputs; is the joint space complete?"""
+    from . import figures
+    from .mechanism import jointspace_tables
+
+    tables = jointspace_tables(cfg)
+    s = tables.summary
+    return StageResult(
+        tables={"fig04_jointspace": tables.joint},
+        figures={"fig04_jointspace": figures.figure_jointspace(tables.joint, f" (L = {_mm_text(s['link_lengths_mm'])})")},
+        values={"joint_space_reachable_fraction": s["reachable_fraction"]},
+        notes=[s["statement"], f"near-singular ({s['near_singular_rule']}): {100 * s['near_singular_fraction']:.2f} % "
+               f"of the inputs (NOTES item 7)"],
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 3.2: linearisation and the LQG design (Figure 5)
+
+
+def _matrix_table(matrix: np.ndarray, rows: Sequence[str], columns: Sequence[str]) -> pd.DataFrame:
+    return pd.DataFrame(matrix, columns=list(columns)).assign(row=list(rows))[["row", *columns]]
+
+
+def _entries(name: str, matrix: np.ndarray) -> dict[str, float]:
+    return {f"{name}[{i},{j}]": float(v) for (i, j), v in np.ndenumerate(matrix)}
+
+
+def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Section 3.2: A, B of the nonlinear plant about x_e, derived from Table 1."""
+    from . import dynamics
+
+    q_eq = np.asarray(cfg.equilibrium_q())
+    A, B = (np.asarray(m, dtype=float) for m in dynamics.linearize(cfg.plant_params(), q_eq))
+    eigenvalues = np.linalg.eigvals(A)
+    unstable = np.sort(eigenvalues.real[eigenvalues.real > 1e-9])[::-1]
+    return StageResult(
+        tables={"linearization_A": _matrix_table(A, dynamics.STATE_NAMES, dynamics.STATE_NAMES),
+                "linearization_B": _matrix_table(B, dynamics.STATE_NAMES, dynamics.INPUT_NAMES)},
+        values={**_entries("A", A), **_entries("B", B)},
+        notes=[f"x_e: theta2 = {cfg.equilibrium.theta2_deg:g} deg, s5 = {cfg.equilibrium.s5_mm:g} mm, pendulum upright "
+               "(NOTES reading); A, B from the derived dynamics with Table 1, not tuned to the paper (NOTES item 1)",
+               "open-loop unstable eigenvalues of A: " + ", ".join(f"{v:.3f}" for v in unstable) + " 1/s"],
+    )
+
+
+def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Section 3.2, Figure 5: K_r (eqs 18-21), the Kalman gain (eqs 22-27) and the loop's block diagram."""
+    from . import dynamics, figures
+    from .control import lqg
+
+    A, B, _ = lqg.plant_linearisation(cfg)
+    C = lqg.OUTPUT_MATRIX
+    K_r = lqg.lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma)
+    K_f = lqg.kalman_design_from_config(cfg, A, B)
+    blocks, signals = lqg_structure(A, B, C, K_r, K_f, cfg.kalman.noise_model)
+    diagram = pd.concat([blocks.assign(kind="block"), signals.assign(kind="signal")], ignore_index=True)
+    return StageResult(
+        tables={"fig05_lqg_diagram": diagram[["kind", "block", "source", "target", "label"]],
+                "lqg_K_r": _matrix_table(K_r, dynamics.INPUT_NAMES, dynamics.STATE_NAMES),
+                "lqg_K_f": _matrix_table(K_f, dynamics.STATE_NAMES, dynamics.OUTPUT_NAMES)},
+        figures={"fig05_lqg_diagram": figures.lqg_block_diagram(blocks, signals)},
+        values=_entries("K_r", K_r),
+        notes=[f"Q = diag(1, 1, 1, 1, 1, 1, rho, rho), rho = {cfg.lqr.rho:g}; R = gamma I, gamma = {cfg.lqr.gamma:g} "
+               "(symmetric reading of the printed Q, NOTES item 3)",
+               f"closed loop: max Re eig(A - B K_r) = {_spectral_abscissa(A - B @ K_r):.3f} 1/s, "
+               f"max Re eig(A - K_f C) = {_spectral_abscissa(A - K_f @ C):.3f} 1/s; "
+               f"Kalman noise model '{cfg.kalman.noise_model}' (NOTES item 11)"],
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 4: an example LQG recovery, animated (the paper's Online Resource 1)
+
+
+def mechanism_frames(x: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
+    """Linkage polylines A-B-C-D (n, 4, 3) and pendulum pivot-tip segments (n, 2, 3), in m, from states (n, 8)."""
+    from . import dynamics
+
+    poses = dynamics.body_poses(x[:, : dynamics.N_Q], params)
+    a = np.broadcast_to([params.links.L1, 0.0, 0.0], poses["link2"].position.shape)
+    b = 2 * poses["link2"].position - a  # link centres are at mid-length
+    c = 2 * poses["link3"].position - b
+    d = poses["slider"].position
+    pivot = poses["link3"].position
+    tip = pivot + params.pendulum_length * poses["pendulum"].rotation[..., :, 2]
+    return np.stack([a, b, c, d], axis=1), np.stack([pivot, tip], axis=1)
+
+
+def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
+    """The configured plant under LQG, hit by the stage's impulse, without noise."""
+    from .sweeps import build_config
+
+    return build_config(cfg, {
+        "simulation": {"controller": "lqg", "duration_s": settings["duration_s"]},
+        "disturbance": {"impulse_mNm": settings["impulse_mNm"], "impulse_axis": settings["axis"],
+                        "alpha0_deg": 0.0, "beta0_deg": 0.0, "noise_tau2_Nm": 0.0, "noise_f5_N": 0.0,
+                        "measurement_noise_angle_deg": 0.0, "measurement_noise_s5_mm": 0.0,
+                        "impulse_repeat_starts_s": []},
+    })
+
+
+def _recovery_settings(cfg: Config, quick: bool) -> dict[str, Any]:
+    # Large enough to see the recovery (the tolerable alpha impulse is a few hundred mN m for 1 ms,
+    # NOTES item 5), small enough to be recovered.
+    return {"impulse_mNm": 400.0, "axis": "alpha", "duration_s": 2.0, "frames": 40 if quick else 100, "fps": 20}
+
+
+def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """One LQG recovery from an alpha impulse on the nonlinear plant: time series and animation.gif."""
+    import tempfile
+
+    from . import figures, simulate
+
+    run_cfg = recovery_config(cfg, settings)
+    result = simulate.simulate_configs([run_cfg], record=True)
+    params = run_cfg.plant_params()
+    x, u = result.x[0], result.u[0]
+    keep = np.isfinite(x).all(axis=1)
+    linkage, pendulum = mechanism_frames(x[keep], params)
+    angles = np.degrees(x[keep][:, 2:4])
+    series = pd.DataFrame({
+        "t_s": result.t[keep], "theta2_deg": np.degrees(x[keep, 0]), "s5_mm": 1e3 * x[keep, 1],
+        "alpha_deg": angles[:, 0], "beta_deg": angles[:, 1], "tau2_Nm": u[keep, 0], "f5_N": u[keep, 1],
+        "pivot_x_mm": 1e3 * pendulum[:, 0, 0], "pivot_y_mm": 1e3 * pendulum[:, 0, 1],
+        "tip_x_mm": 1e3 * pendulum[:, 1, 0], "tip_y_mm": 1e3 * pendulum[:, 1, 1], "tip_z_mm": 1e3 * pendulum[:, 1, 2],
+    })
+    frames = np.unique(np.linspace(0, len(series) - 1, settings["frames"]).round().astype(int))
+    lo, hi = (v / 1e3 for v in cfg.mechanism.s5_range_mm)
+    rail = np.array([[0.0, lo, 0.0], [0.0, hi, 0.0]])
+    status = str(result.status[0])
+    title = (f"LQG recovery from a {settings['impulse_mNm']:g} mN m, "
+             f"{cfg.disturbance.impulse_duration_s * 1e3:g} ms {settings['axis']} impulse at "
+             f"{cfg.disturbance.impulse_start_s:g} s ({status})")
+    with tempfile.TemporaryDirectory() as scratch:
+        gif = Path(scratch) / "animation.gif"
+        figures.mechanism_animation_gif(series["t_s"].to_numpy()[frames], linkage[frames], pendulum[frames],
+                                        angles[frames], rail, gif, fps=settings["fps"], title=title)
+        data = gif.read_bytes()
+    return StageResult(
+        tables={"animation": series},
+        files={"animation.gif": data},
+        notes=[f"{title}: max |alpha| = {np.degrees(result.max_abs_alpha[0]):.2f} deg, "
+               f"max |beta| = {np.degrees(result.max_abs_beta[0]):.2f} deg, settling time "
+               f"{result.settling_time[0]:.3g} s; true scale, {len(frames)} frames at {settings['fps']} fps "
+               f"({len(frames) / settings['fps'] / settings['duration_s']:.1f} x slow motion); "
+               "animation.csv holds every sample"],
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Section 4: the sweeps (Figures 6-10), run through sweeps.py on the report's config
+
+DEFAULT_SWEEPS_DIR = PACKAGE_DIR.parent / "configs" / "sweeps"
+
+SWEEP_FIGURE_NAMES = {  # sweeps.py figure name -> the report's file stem (two-digit figure numbers)
+    "fig6_impulse_alpha": "fig06_impulse_alpha",
+    "fig7_impulse_beta": "fig07_impulse_beta",
+    "fig8_initial_angle": "fig08_initial_angle",
+    "fig9_long_hold": "fig09_long_hold",
+    "fig10_length": "fig10_length",
+}
+PAPER_IMPULSE_CHECKS = ((7.5, "alpha"), (3.5, "beta"))  # (mN m, axis) where the paper quotes a deviation
+LENGTH_LABELS = {0.5: "L/2", 1.0: "L", 2.0: "2L", 3.0: "3L"}
+
+
+def find_spec(sweeps_dir: Path, kind: str):
+    """The sweep spec of ``kind`` in ``sweeps_dir`` (the first YAML file whose kind matches)."""
+    from .sweeps import load_spec
+
+    for path in sorted(Path(sweeps_dir).glob("*.yaml")):
+        spec = load_spec(path)
+        if spec.kind == kind:
+            return spec
+    raise FileNotFoundError(f"{sweeps_dir}: no sweep spec of kind {kind!r}")
+
+
+def _coarser_bisection(bisection, factor: float) -> dict[str, Any]:
+    """``factor`` times the tolerance, but still at least two rounds inside the bracket."""
+    widest = (bisection.high - bisection.low) / (bisection.points_per_round + 1) ** 2
+    return {**bisection.model_dump(), "tolerance": max(min(bisection.tolerance * factor, widest), bisection.tolerance)}
+
+
+def _every_other(values: Sequence[float], keep: Sequence[float] = ()) -> list[float]:
+    return sorted({*values[::2], values[-1], *(v for v in keep if v in values)})
+
+
+def quick_sweep_update(spec) -> dict[str, Any]:
+    """Fewer values, seeds and bisection rounds (and a shorter long hold) for ``report --quick``."""
+    update: dict[str, Any] = {"seeds_per_value": min(spec.seeds_per_value, 2 if spec.kind == "noise" else 1)}
+    if hasattr(spec, "bisection"):
+        update["bisection"] = _coarser_bisection(spec.bisection, 4.0)
+    if spec.kind == "impulse":
+        update["magnitudes_mNm"] = _every_other(spec.magnitudes_mNm, [m for m, _ in PAPER_IMPULSE_CHECKS])
+    elif spec.kind == "initial_angle":
+        update["angles_deg"] = _every_other(spec.angles_deg)
+        update["roa"] = {**spec.roa.model_dump(), "points_per_axis": min(spec.roa.points_per_axis, 9)}
+    elif spec.kind == "noise":
+        update["bands"] = _every_other(spec.bands)
+    elif spec.kind == "long_hold":
+        scale = min(1.0, 9.0 / spec.duration_s)
+        update["duration_s"] = spec.duration_s * scale
+        update["impulse_starts_s"] = [t * scale for t in spec.impulse_starts_s]
+    return update
+
+
+def _sweep_settings(sweeps_dir: Path, kind: str) -> Callable[[Config, bool], dict[str, Any]]:
+    def settings(cfg: Config, quick: bool) -> dict[str, Any]:
+        spec = find_spec(sweeps_dir, kind)
+        data = spec.model_dump(mode="json")
+        if kind == "impulse":  # the paper quotes deviations at these magnitudes: always simulate them
+            data["magnitudes_mNm"] = sorted({*data["magnitudes_mNm"], *(m for m, _ in PAPER_IMPULSE_CHECKS)})
+        if quick:
+            data.update(quick_sweep_update(type(spec).model_validate(data)))
+        return {"spec": data}
+    return settings
+
+
+def _first_word(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+def _limit(limits: pd.DataFrame, column: str, **labels) -> float | None:
+    rows = limits
+    for key, value in labels.items():
+        rows = rows[rows[key] == value]
+    return float(rows[column].iloc[0]) if len(rows) else None
+
+
+def _bracket_notes(limits: pd.DataFrame, column: str, unit: str) -> list[str]:
+    return [f"{r['controller']} {r.get('axis', '')} ({r['criterion']}): limit {r[column]:g} {unit} is the bracket's top "
+            "(never failed below it); raise the spec's bisection.high" for r in limits.to_dict("records") if not r["bracketed"]]
+
+
+def _primary(limits: pd.DataFrame, spec) -> pd.DataFrame:
+    """The limits under the spec's first criterion ("stabilised": back upright by the end, the paper's reading)."""
+    return limits[limits["criterion"] == spec.primary_criterion]
+
+
+def _other_criteria_notes(limits: pd.DataFrame, spec, column: str, unit: str, labels: Sequence[str]) -> list[str]:
+    others = limits[limits["criterion"] != spec.primary_criterion]
+    return [f"{r['criterion']} ({', '.join(f'{k} {r[k]}' for k in labels)}): limit {r[column]:.4g} {unit}"
+            for r in others.to_dict("records")]
+
+
+def with_overrides(cfg: Config, overrides: Sequence[str]) -> Config:
+    """``cfg`` with ``--set`` style overrides applied (a sweep spec's config_overrides)."""
+    from .config import apply_override, validate_config
+
+    data = cfg.model_dump(mode="json")
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return validate_config(data, "sweep spec config_overrides")
+
+
+def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    """Headline values of the impulse sweep: limits, the paper's deviation checks, settling, set-up."""
+    all_limits, cases = output.tables["impulse_limits"], output.tables["impulse_cases"]
+    limits = _primary(all_limits, spec)
+    values: dict[str, Any] = {}
+    for controller in spec.controllers:
+        values[f"impulse_limit_alpha_mNm.{controller}"] = _limit(limits, "limit_mNm", controller=controller, axis="alpha")
+        for magnitude, axis in PAPER_IMPULSE_CHECKS:
+            hit = cases[(cases.controller == controller) & (cases.axis == axis) & (cases.replicate == 0)
+                        & np.isclose(cases.magnitude_mNm, magnitude)]
+            values[f"max_{axis}_deg_at_{magnitude:g}mNm.{controller}"] = float(hit.max_deviation_deg.iloc[0]) if len(hit) else None
+    # settling is compared where both controllers recover and the impulse moves the pendulum out of
+    # the settle band (otherwise the settling time is 0 for both)
+    recovered = cases[(cases.status == "stabilised") & (cases.replicate == 0) & (cases.settling_time_s > 0)]
+    settle = recovered.groupby(["axis", "magnitude_mNm", "controller"])["settling_time_s"].first().unstack("controller")
+    notes = []
+    if {"sosmc", "lqg"} <= set(settle.columns) and settle[["sosmc", "lqg"]].notna().all(axis=1).any():
+        both = settle[["sosmc", "lqg"]].dropna()
+        faster = float((both.sosmc < both.lqg).mean())
+        values["claim.sosmc_settles_faster"] = (
+            f"{_first_word(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of {len(both)} impulses both recover; "
+            f"median settling SOSMC {both.sosmc.median():.3g} s, LQG {both.lqg.median():.3g} s)")
+    lim = {c: _limit(limits, "limit_mNm", controller=c, axis="alpha") for c in ("sosmc", "lqg")}
+    if None not in lim.values():
+        values["claim.lqg_tolerates_larger_impulse"] = (
+            f"{_first_word(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:g}, SOSMC {lim['sosmc']:g} mN m)")
+    values["setup.run_duration_s"] = spec.duration_s
+    values["setup.impulse_start_s"] = cfg.disturbance.impulse_start_s
+    values["setup.impulse_duration_s"] = cfg.disturbance.impulse_duration_s
+    for r in limits.to_dict("records"):
+        notes.append(f"{r['controller']}, {r['axis']}: largest recovered impulse {r['limit_mNm']:g} mN m "
+                     f"= {r['limit_angular_impulse_Nms']:.3g} N m s (first failure {r['first_failure_mNm']:g} mN m), "
+                     f"max deviation there {r['max_deviation_at_limit_deg']:.3g} deg")
+    notes += _other_criteria_notes(all_limits, spec, "limit_mNm", "mN m", ("controller", "axis"))
+    return values, notes + _bracket_notes(all_limits, "limit_mNm", "mN m")
+
+
+def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    all_limits = output.tables["initial_angle_limits"]
+    limits = _primary(all_limits, spec)
+    values = {f"initial_limit_{r['axis']}_deg.{r['controller']}": r["limit_deg"] for r in limits.to_dict("records")}
+    both = {c: [abs(values.get(f"initial_limit_{a}_deg.{c}") or 0.0) for a in ("alpha", "beta")] for c in ("sosmc", "lqg")}
+    if all(f"initial_limit_{a}_deg.{c}" in values for a in ("alpha", "beta") for c in ("sosmc", "lqg")):
+        larger = all(l > s for l, s in zip(both["lqg"], both["sosmc"]))
+        values["claim.lqg_tolerates_larger_initial_angle"] = (
+            f"{_first_word(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:g}, {both['lqg'][1]:g} deg; "
+            f"SOSMC {both['sosmc'][0]:g}, {both['sosmc'][1]:g} deg)")
+    fractions = output.summary.get("roa_recovered_fraction", {})
+    notes = [f"region of attraction map: {c} recovers {100 * f:.0f} % of the (alpha0, beta0) grid" for c, f in fractions.items()]
+    notes += _other_criteria_notes(all_limits, spec, "limit_deg", "deg", ("controller", "axis"))
+    return values, notes + _bracket_notes(all_limits, "limit_deg", "deg")
+
+
+def noise_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    tolerated = output.summary["largest_band_tolerated"]
+    values: dict[str, Any] = {}
+    for controller, band in tolerated.items():
+        values[f"noise_limit_tau2_Nm.{controller}"] = band
+        values[f"noise_limit_f5_N.{controller}"] = band
+    if {"sosmc", "lqg"} <= set(tolerated):
+        values["claim.lqg_tolerates_more_noise"] = (
+            f"{_first_word(tolerated['lqg'] > tolerated['sosmc'])} (LQG +-{tolerated['lqg']:g}, SOSMC +-{tolerated['sosmc']:g})")
+    top = max(spec.bands)
+    notes = [output.summary["noise"],
+             f"one band for both actuators (+- band N m on tau2 and +- band N on f5), as the paper's numbers pair them; "
+             f"tolerated = every band up to it has success rate >= {spec.required_success_rate:g}"]
+    notes += [f"{c}: tolerated the largest band swept (+-{top:g}); the true limit is higher" for c, b in tolerated.items() if b >= top]
+    return values, notes
+
+
+def length_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    all_limits = output.tables["length_limits"]
+    limits = _primary(all_limits, spec)
+    values: dict[str, Any] = {}
+    for r in limits.to_dict("records"):
+        label = LENGTH_LABELS.get(r["length_factor"], f"{r['length_factor']:g}L")
+        values[f"length_impulse_limit_mNm.{label}"] = r["limit_mNm"]
+        values[f"length_max_angle_deg.{label}"] = r["max_deviation_at_limit_deg"]
+    ordered = limits.sort_values("length_factor")
+    angles = ordered["max_deviation_at_limit_deg"].to_numpy()
+    values["claim.shorter_pendulum_larger_angle"] = (
+        f"{_first_word(bool(np.all(np.diff(angles) < 0)))} (max angle at the limit: "
+        + ", ".join(f"{LENGTH_LABELS.get(f, f'{f:g}L')} {a:.3g} deg" for f, a in zip(ordered.length_factor, angles)) + ")")
+    notes = [output.summary["length_scaling"]]
+    notes += _other_criteria_notes(all_limits, spec, "limit_mNm", "mN m", ("controller", "length_factor"))
+    return values, notes + _bracket_notes(all_limits, "limit_mNm", "mN m")
+
+
+def long_hold_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    runs = output.tables["long_hold_runs"]
+    status = {r["controller"]: r["status"] for r in runs[runs.replicate == 0].to_dict("records")}
+    values: dict[str, Any] = {"setup.long_hold_duration_s": spec.duration_s}
+    if "lqg" in status:
+        values["claim.lqg_holds_longer"] = (
+            f"{_first_word(status['lqg'] == 'stabilised')} (" + ", ".join(f"{c}: {s}" for c, s in status.items()) + ")")
+    notes = [output.summary["disturbance"], "dexterous region: " + output.summary["dexterous_region"]]
+    notes += [f"{r['controller']}: {r['status']}, pivot drift up to {r['max_pivot_drift_mm']:.3g} mm, min LCI {r['min_lci']:.3g}, "
+              f"{'inside' if r['inside_dexterous_region'] else 'outside'} the dexterous region" for r in runs.to_dict("records")]
+    return values, notes
+
+
+SWEEP_VALUES = {
+    "impulse": impulse_values,
+    "initial_angle": initial_angle_values,
+    "noise": noise_values,
+    "length": length_values,
+    "long_hold": long_hold_values,
+}
+
+
+def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageResult]:
+    def run(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+        from pydantic import TypeAdapter
+
+        from . import sweeps
+
+        spec = TypeAdapter(sweeps.AnySpec).validate_python(settings["spec"])
+        base = with_overrides(cfg, spec.config_overrides)
+        output = sweeps.SWEEPS[kind][1](spec, base, sweeps.ChunkRunner(workers=workers))
+        values, notes = SWEEP_VALUES[kind](output, spec, base)
+        figures_, tables = {}, dict(output.tables)
+        for name, (figure, data) in output.figures.items():
+            stem = SWEEP_FIGURE_NAMES.get(name, name)
+            tables[stem] = data
+            if figure is not None:
+                figures_[stem] = figure
+        notes.append("stabilised means: " + output.summary["stabilised_means"])
+        notes.append(f"runs on the report's config (not the spec's base_config) with the spec's overrides "
+                     f"{spec.config_overrides or 'none'}; {spec.seeds_per_value} seed(s) per value")
+        return StageResult(tables=tables, figures=figures_, values=values, notes=notes)
+    return run
+
+
+def quick_overrides(cfg: Config) -> list[str]:
+    """``--set`` overrides of ``report --quick``: coarser grids, a shorter GA and a longer time step.
+
+    Each is only ever coarser than what ``cfg`` asks for, so a test can make a quick report coarser
+    still. The sweeps get fewer values and seeds from :func:`quick_sweep_update`.
+    """
+    m, s, sim = cfg.mechanism, cfg.synthesis, cfg.simulation
+    dt = max(sim.dt_s, 2e-4)
+    return [
+        f"mechanism.theta2_step_deg={max(m.theta2_step_deg, 2.0)}",
+        f"mechanism.s5_step_mm={max(m.s5_step_mm, 2.0)}",
+        f"synthesis.grid_theta2_step_deg={max(s.grid_theta2_step_deg, 4.0)}",
+        f"synthesis.grid_s5_step_mm={max(s.grid_s5_step_mm, 4.0)}",
+        f"synthesis.generations={min(s.generations, 15)}",
+        f"simulation.dt_s={dt}",
+        f"simulation.control_period_s={max(sim.control_period_s, dt)}",
+    ]
+
+
+SECTION_2 = ("mechanism", "synthesis", "workspace")
+PLANT = ("mechanism", "plant", "equilibrium")
+CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance")
+
+SWEEP_STAGES = (  # (sweep kind, title)
+    ("impulse", "Figures 6 and 7: impulse responses and the largest recoverable impulse"),
+    ("initial_angle", "Figure 8: initial angles, their limits and the region of attraction"),
+    ("noise", "Actuator noise bands"),
+    ("long_hold", "Figure 9: the long hold with repeated impulses"),
+    ("length", "Figure 10: pendulum length"),
+)
+
+
+def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR) -> tuple[Stage, ...]:
+    """The report's stages, in order; the sweeps read their specs from ``sweeps_dir``."""
+    return (
+        Stage("synth", "Section 2.2: GA link synthesis (eq 5)", stage_synth, ("mechanism", "synthesis"), ("mechanism", "figures")),
+        Stage("workspace", "Figure 3: dexterous workspace", stage_workspace, ("mechanism", "workspace", "equilibrium"), ("mechanism", "figures")),
+        Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"), ("mechanism", "figures")),
+        Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT, ("dynamics",)),
+        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman"), ("control.lqg", "figures")),
+        Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
+              CLOSED_LOOP, ("simulate", "sweeps", "figures"), _recovery_settings),
+        *(Stage(f"sweep_{kind}", title, _sweep_runner(kind), CLOSED_LOOP, ("sweeps", "simulate", "figures"),
+                _sweep_settings(sweeps_dir, kind)) for kind, title in SWEEP_STAGES),
+    )
+
+
+STAGES: tuple[Stage, ...] = report_stages()
 """The report's stages, in order (each reproduces one part of the paper)."""
