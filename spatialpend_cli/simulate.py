@@ -299,94 +299,104 @@ class BatchResult:
 
 
 class _Recorder:
-    """Samples of the recorded runs every record_stride steps (NaN once a run has ended)."""
+    """Samples of the runs every record_stride steps (NaN before a run's first and after its last)."""
 
-    def __init__(self, n_runs: int, settings: SimulationSettings, with_estimate: bool):
+    def __init__(self, n_runs: int, settings: SimulationSettings, controller: Controller, with_estimate: bool):
         n_t = settings.n_steps // settings.record_stride + 1
         self.stride = settings.record_stride
+        self.controller = controller
         self.t = np.arange(n_t) * settings.record_stride * settings.dt
         self.x = np.full((n_runs, n_t, dynamics.N_X), np.nan)
         self.u = np.full((n_runs, n_t, dynamics.N_U), np.nan)
         self.disturbance = np.full((n_runs, n_t, len(DISTURBANCE_NAMES)), np.nan)
         self.x_hat = np.full((n_runs, n_t, dynamics.N_X), np.nan) if with_estimate else None
 
-    def sample(self, k: int, rows, x, u, disturbance, x_hat) -> None:
+    def sample(self, k: int, rows, x, z, u, actuator, impulse) -> None:
+        """Record the state at step k (time k dt) of `rows`, with the command and disturbance held from it."""
         if k % self.stride:
             return
         r = k // self.stride
-        self.x[rows, r], self.u[rows, r], self.disturbance[rows, r] = x, u, disturbance
+        self.x[rows, r], self.u[rows, r] = x, u
+        self.disturbance[rows, r] = np.concatenate([actuator, impulse], 1)
         if self.x_hat is not None:
-            self.x_hat[rows, r] = x_hat
+            self.x_hat[rows, r] = self.controller.state_estimate(z)
+
+
+class _NoRecorder:
+    t = x = u = disturbance = x_hat = None
+
+    def sample(self, *args) -> None:
+        pass
 
 
 def simulate_batch(controller: Controller, params, settings: SimulationSettings, dist: Disturbances,
                    record: bool = True) -> BatchResult:
-    """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules)."""
+    """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
+
+    Runs still being integrated are the rows `active` of the full arrays; x, z, u and the held
+    noise hold those rows only, and shrink when runs end.
+    """
     n, dt = dist.n_runs, settings.dt
     noise = NoiseStreams(dist)
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
     z = controller.initial_internal(x[:, : dynamics.N_Q] + measurement0)
-    has_estimate = controller.state_estimate(z[:1]) is not None
-    recorder = _Recorder(n, settings, has_estimate) if record else None
+    with_estimate = controller.state_estimate(z[:1]) is not None
+    recorder = _Recorder(n, settings, controller, with_estimate) if record else _NoRecorder()
 
     code = np.full(n, _RUNNING)
     end_time = np.full(n, settings.duration)
     max_alpha, max_beta = np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])
-    outside0 = np.maximum(max_alpha, max_beta) > settings.settle_tolerance
-    last_outside = np.where(outside0, 0.0, -np.inf)
+    last_outside = np.where(np.maximum(max_alpha, max_beta) > settings.settle_tolerance, 0.0, -np.inf)
     sum_u2, n_u = np.zeros((n, dynamics.N_U)), np.zeros(n)
 
-    rows = np.arange(n)                              # runs still integrated; x, z hold their rows only
+    active = np.arange(n)
     u = np.zeros((n, dynamics.N_U))
+    actuator, measurement = np.zeros((n, dynamics.N_U)), np.zeros((n, dynamics.N_Q))
+    k = 0
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for k in range(settings.n_steps):
+        while k < settings.n_steps and active.size:
             t = k * dt
+            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], t, dt)
             if k % settings.control_steps == 0:
                 actuator_all, measurement_all = noise.period(k // settings.control_steps)
-                actuator, measurement = actuator_all[rows], measurement_all[rows]
+                actuator, measurement = actuator_all[active], measurement_all[active]
                 x_measured = x.copy()
                 x_measured[:, : dynamics.N_Q] += measurement
                 u = np.clip(controller.output(t, x_measured[:, : dynamics.N_Q], x_measured, z),
                             -settings.u_max, settings.u_max)
-                undefined_law = ~np.isfinite(u).all(axis=1)
-                if undefined_law.any():              # near-singular M_pa / M_pp: ends as left_workspace
-                    code[rows[undefined_law]] = _CODE[LEFT_WORKSPACE]
-                    end_time[rows[undefined_law]] = t
+                undefined_law = ~np.isfinite(u).all(axis=1)   # near-singular M_pa / M_pp
+                if undefined_law.any():
+                    ended = np.flatnonzero(undefined_law)
+                    recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
+                    code[active[ended]], end_time[active[ended]] = _CODE[LEFT_WORKSPACE], t
                     keep = ~undefined_law
-                    rows, x, z, u, actuator, measurement = (a[keep] for a in (rows, x, z, u, actuator, measurement))
-                    if rows.size == 0:
+                    active, x, z, u, actuator, measurement, impulse = (
+                        a[keep] for a in (active, x, z, u, actuator, measurement, impulse))
+                    if not active.size:
                         break
-            impulse = impulse_force(dist.impulse_windows[rows], dist.impulse_torque[rows], t, dt)
-            if recorder is not None:
-                recorder.sample(k, rows, x, u, np.concatenate([actuator, impulse], 1),
-                                controller.state_estimate(z) if has_estimate else None)
-            sum_u2[rows] += u**2
-            n_u[rows] += 1
+            recorder.sample(k, active, x, z, u, actuator, impulse)
+            sum_u2[active] += u**2
+            n_u[active] += 1
             x_next, z_next, undefined = rk4_step(controller, params, x, z, u + actuator, impulse, u, measurement, dt)
             step_code = classify(x_next, z_next, undefined, settings, params)
-            t_next = t + dt
+            k += 1
             finite = np.isfinite(x_next).all(axis=1)
             alpha, beta = np.abs(x_next[:, _I_ALPHA]), np.abs(x_next[:, _I_BETA])
-            max_alpha[rows[finite]] = np.maximum(max_alpha[rows[finite]], alpha[finite])
-            max_beta[rows[finite]] = np.maximum(max_beta[rows[finite]], beta[finite])
-            outside = finite & (np.maximum(alpha, beta) > settings.settle_tolerance)
-            last_outside[rows[outside]] = t_next
-            ended = step_code != _RUNNING
+            max_alpha[active[finite]] = np.maximum(max_alpha[active[finite]], alpha[finite])
+            max_beta[active[finite]] = np.maximum(max_beta[active[finite]], beta[finite])
+            last_outside[active[finite & (np.maximum(alpha, beta) > settings.settle_tolerance)]] = k * dt
             x = np.where(finite[:, None], x_next, x)  # an ended run keeps its last finite state
             z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, z)
-            if ended.any():
-                code[rows[ended]] = step_code[ended]
-                end_time[rows[ended]] = t_next
-                keep = ~ended
-                rows, x, z, u, actuator, measurement = (a[keep] for a in (rows, x, z, u, actuator, measurement))
-                if rows.size == 0:
-                    break
-        else:
-            if recorder is not None:                 # the final sample, with the last held command
-                impulse = impulse_force(dist.impulse_windows[rows], dist.impulse_torque[rows], settings.duration, dt)
-                recorder.sample(settings.n_steps, rows, x, u, np.concatenate([actuator, impulse], 1),
-                                controller.state_estimate(z) if has_estimate else None)
+            ended = np.flatnonzero(step_code != _RUNNING)
+            if ended.size:                           # record the end state, so the series reaches end_time
+                recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
+                code[active[ended]], end_time[active[ended]] = step_code[ended], k * dt
+                keep = step_code == _RUNNING
+                active, x, z, u, actuator, measurement = (a[keep] for a in (active, x, z, u, actuator, measurement))
+        if active.size:                              # the final sample, with the last held command
+            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], settings.duration, dt)
+            recorder.sample(settings.n_steps, active, x, z, u, actuator, impulse)
 
     survived = code == _RUNNING
     settled = last_outside <= settings.duration - settings.settle_window + 1e-12
@@ -398,10 +408,7 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         status=np.array([STATUSES[c] for c in code]), end_time=end_time,
         max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        t=None if recorder is None else recorder.t, x=None if recorder is None else recorder.x,
-        u=None if recorder is None else recorder.u,
-        disturbance=None if recorder is None else recorder.disturbance,
-        x_hat=None if recorder is None else recorder.x_hat)
+        t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
 
 
 def _shared_part(cfg) -> dict:

@@ -1,0 +1,155 @@
+"""Closed-loop simulation on the nonlinear plant: recovery, equilibrium, estimator, statuses, seeds."""
+import numpy as np
+import pytest
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.simulate import (
+    DIVERGED, FELL, LEFT_WORKSPACE, STABILISED, STATUSES, classify, impulse_force, settings_from_config,
+    simulate_configs)
+
+# Tests not about accuracy run at dt = 0.5 ms (the LQR's fast crank-rate pole, -2.6e3 rad/s,
+# needs dt <= ~0.5 ms under a zero-order hold).
+FAST = ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4"]
+
+
+def config(*overrides, fast=True):
+    return load_config(DEFAULT_CONFIG, (FAST if fast else []) + list(overrides))
+
+
+@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
+def test_three_degree_tilts_come_back_within_half_a_degree_by_one_second(controller):
+    configs = [config(f"simulation.controller={controller}", f"disturbance.{axis}0_deg=3.0")
+               for axis in ("alpha", "beta")]
+    result = simulate_configs(configs)
+    assert list(result.status) == [STABILISED, STABILISED]
+    final = np.rad2deg(np.abs(result.x[:, -1, 2:4]))
+    assert np.all(final < 0.5), final
+    assert np.all(np.isfinite(result.settling_time)) and np.all(result.settling_time < 1.0)
+
+
+@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc", "none"])
+def test_no_disturbance_stays_at_equilibrium(controller):
+    cfg = config(f"simulation.controller={controller}", "simulation.duration_s=0.2")
+    result = simulate_configs([cfg])
+    x_e = np.r_[cfg.equilibrium_q(), np.zeros(4)]
+    assert result.status[0] == STABILISED
+    assert np.max(np.abs(result.x[0] - x_e)) < 1e-9
+    assert result.settling_time[0] == 0.0
+
+
+def test_kalman_estimate_error_shrinks_with_measurement_noise():
+    cfg = config("simulation.controller=lqg", "kalman.initial_estimate=equilibrium", "disturbance.alpha0_deg=2.0",
+                 "disturbance.measurement_noise_angle_deg=0.05", "disturbance.measurement_noise_s5_mm=0.05",
+                 "simulation.duration_s=0.6")
+    result = simulate_configs([cfg])
+    error = np.linalg.norm((result.x_hat[0] - result.x[0])[:, :4], axis=1)
+    t = result.t
+    assert error[0] > np.deg2rad(1.9)                        # the filter starts at x_e
+    assert np.max(error[t > 0.5]) < 0.15 * error[0]        # slowest filter poles: about -5.4 rad/s
+
+
+def test_sosmc_effort_is_continuous():
+    """tanh in place of sign: the command changes by a small fraction of its range per 0.5 ms step."""
+    result = simulate_configs([config("simulation.controller=sosmc", "disturbance.alpha0_deg=3.0",
+                                      "simulation.duration_s=0.5")])
+    u = result.u[0]
+    step = np.max(np.abs(np.diff(u, axis=0)), axis=0)
+    span = np.max(np.abs(u), axis=0)
+    assert np.all(step < 0.05 * span), (step, span)
+
+
+def test_huge_impulse_makes_the_pendulum_fall():
+    cfg = config("simulation.controller=lqg", "disturbance.impulse_mNm=50000", "simulation.duration_s=0.6")
+    result = simulate_configs([cfg])
+    assert result.status[0] == FELL
+    assert 0.2 < result.end_time[0] < 0.6
+    rec = result.t <= result.end_time[0]
+    assert np.all(np.isfinite(result.x[0, rec])) and np.all(np.isnan(result.x[0, ~rec]))
+
+
+def test_s5_out_of_range_ends_as_left_workspace():
+    result = simulate_configs([config("simulation.controller=lqr", "disturbance.alpha0_deg=3.0",
+                                      "mechanism.s5_range_mm=[-2.0, 2.0]", "simulation.duration_s=0.5")])
+    assert result.status[0] == LEFT_WORKSPACE
+    assert result.end_time[0] < 0.5
+
+
+def test_near_singular_coupling_ends_as_left_workspace_not_an_exception():
+    result = simulate_configs([config("simulation.controller=sosmc", "sosmc.singular_tolerance=0.9",
+                                      "simulation.duration_s=0.05")])
+    assert result.status[0] == LEFT_WORKSPACE and result.end_time[0] == 0.0
+
+
+def test_open_loop_falls():
+    result = simulate_configs([config("simulation.controller=none", "disturbance.alpha0_deg=1.0")])
+    assert result.status[0] == FELL
+
+
+def test_classify_orders_the_reasons():
+    cfg = config()
+    settings, params = settings_from_config(cfg), cfg.plant_params()
+    x = np.tile(np.r_[cfg.equilibrium_q(), np.zeros(4)], (4, 1))
+    x[1, 2] = 1.0                                            # fell
+    x[2, 1] = 0.5                                            # s5 beyond 300 mm
+    x[3, 5] = np.inf                                         # non-finite state
+    z = np.zeros((4, 0))
+    code = classify(x, z, np.zeros(4, dtype=bool), settings, params)
+    assert [STATUSES[c] if c >= 0 else "running" for c in code] == ["running", FELL, LEFT_WORKSPACE, DIVERGED]
+
+
+def test_impulse_is_exact_whatever_the_step_alignment():
+    windows = np.array([[[0.2, 0.201]], [[0.20003, 0.20103]]])
+    torque = np.array([[7.5e-3, 0.0], [0.0, 2.0e-3]])
+    for dt in (1e-4, 3e-4, 7e-5):
+        total = sum(impulse_force(windows, torque, k * dt, dt) * dt for k in range(int(0.3 / dt)))
+        np.testing.assert_allclose(total, torque * 1e-3, rtol=1e-9, atol=1e-15)
+    steps = [impulse_force(windows[:1], torque[:1], k * 1e-4, 1e-4)[0, 0] for k in range(1990, 2020)]
+    assert np.count_nonzero(steps) == 10 and set(np.unique(steps)) == {0.0, 7.5e-3}
+
+
+def test_paper_sized_impulse_barely_moves_the_pendulum():
+    """NOTES item 5: 7.5 mN m for 1 ms changes alpha by about 0.01 deg."""
+    result = simulate_configs([config("simulation.controller=lqg", "disturbance.impulse_mNm=7.5",
+                                      "simulation.duration_s=0.4")], record=False)
+    assert result.status[0] == STABILISED
+    assert 0.001 < np.rad2deg(result.max_abs_alpha[0]) < 0.05
+    assert result.x is None and result.t is None
+
+
+def noisy(seed, impulse=0.0):
+    return config("simulation.controller=lqg", "disturbance.noise_tau2_Nm=0.05", "disturbance.noise_f5_N=0.05",
+                  "disturbance.measurement_noise_angle_deg=0.02", f"disturbance.seed={seed}",
+                  f"disturbance.impulse_mNm={impulse}", "simulation.duration_s=0.1")
+
+
+def test_seeds_are_reproducible_and_independent_of_the_batch():
+    alone = simulate_configs([noisy(3)])
+    batched = simulate_configs([noisy(4, impulse=100.0), noisy(3), noisy(5)])
+    np.testing.assert_array_equal(alone.disturbance[0], batched.disturbance[1])   # the same noise, bit for bit
+    np.testing.assert_allclose(alone.x[0], batched.x[1], rtol=0, atol=1e-12)     # scalar vs batched round-off
+    assert not np.array_equal(batched.x[0], batched.x[2])
+    band = batched.disturbance[:, :, :2]
+    assert np.all(np.abs(band) <= 0.05) and np.std(band) > 0.02     # uniform in the +-0.05 band
+
+
+def test_configs_must_share_everything_but_the_disturbance():
+    with pytest.raises(ValueError, match="outside the disturbance"):
+        simulate_configs([config(), config("lqr.rho=1.0")])
+
+
+def test_summary_rows_are_plain():
+    result = simulate_configs([config("simulation.duration_s=0.05")], record=False)
+    (row,) = result.summary_rows()
+    assert row["status"] == STABILISED
+    assert all(isinstance(v, (float, str)) for v in row.values())
+    assert set(row) >= {"max_abs_alpha_deg", "settling_time_s", "rms_tau2_Nm", "rms_f5_N", "end_time_s"}
+
+
+def test_batch_1_and_batch_n_agree():
+    """The single-run fast path of the dynamics and the batched path integrate the same system."""
+    cfgs = [config("simulation.controller=lqr", f"disturbance.alpha0_deg={a}", "simulation.duration_s=0.05")
+            for a in (1.0, 2.0)]
+    one = simulate_configs(cfgs[1:])
+    two = simulate_configs(cfgs)
+    np.testing.assert_allclose(one.x[0], two.x[1], rtol=0, atol=1e-12)
