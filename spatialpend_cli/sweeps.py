@@ -417,7 +417,7 @@ def series_table(labels: Sequence[Mapping[str, Any]], configs: Sequence[Config],
 
 def through_csv(frame: pd.DataFrame) -> pd.DataFrame:
     """The table as it reads back from its CSV, so computed and resumed chunks look identical."""
-    return pd.read_csv(io.StringIO(frame.to_csv(index=False)), float_precision="round_trip")
+    return pd.read_csv(io.StringIO(frame.to_csv(index=False)))
 
 
 def simulate_chunk(chunk: Chunk, batch_function: BatchFunction | None = None) -> ChunkResult:
@@ -493,9 +493,8 @@ class ChunkRunner:
             return None
         if chunk.record and not self.folder.has(self._chunk_file(chunk.name, series=True)):
             return None
-        read = lambda name: pd.read_csv(self.folder.file(name), float_precision="round_trip")  # noqa: E731
-        series = read(self._chunk_file(chunk.name, series=True)) if chunk.record else None
-        return ChunkResult(chunk.name, read(self._chunk_file(chunk.name)), series)
+        series = pd.read_csv(self.folder.file(self._chunk_file(chunk.name, series=True))) if chunk.record else None
+        return ChunkResult(chunk.name, pd.read_csv(self.folder.file(self._chunk_file(chunk.name))), series)
 
     def _store(self, result: ChunkResult) -> None:
         self._done[result.name] = result

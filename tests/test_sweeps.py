@@ -1,0 +1,251 @@
+"""Sweeps: bisection, spec expansion, every sweep through the CLI, determinism (workers, Dask, resume).
+
+The simulations are the real batched simulator on tiny sweeps (0.3 s runs, dt = 1 ms, a handful of
+values) so the whole file stays well under two minutes on two cores.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from spatialpend_cli import sweeps
+from spatialpend_cli.config import load_config
+from spatialpend_cli.results import RunFolder
+
+# Coarse enough to be fast, fine enough for the small disturbances used here.
+FAST = ["simulation.dt_s=1.0e-3", "simulation.control_period_s=1.0e-3", "simulation.record_interval_s=1.0e-3",
+        "disturbance.impulse_start_s=0.05"]
+DEFAULT_YAML = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+
+TINY = {
+    "impulse": {"controllers": ["sosmc", "lqg"], "axes": ["alpha"], "magnitudes_mNm": [0.0, 100.0, 300.0],
+                "bisection": {"high": 4000.0, "tolerance": 100.0, "points_per_round": 8},
+                "criteria": {"survived": ["stabilised", "unsettled"]}},
+    "initial_angle": {"controllers": ["lqg"], "angles_deg": [2.0],
+                      "bisection": {"high": 20.0, "tolerance": 5.0, "points_per_round": 4},
+                      "criteria": {"stabilised": ["stabilised"]},
+                      "roa": {"alpha0_range_deg": [-4.0, 4.0], "beta0_range_deg": [-4.0, 4.0], "points_per_axis": 3}},
+    "noise": {"controllers": ["lqg"], "bands": [0.01, 0.1], "seeds_per_value": 2},
+    "length": {"length_factors": [1.0, 2.0], "bisection": {"high": 4000.0, "tolerance": 500.0, "points_per_round": 8},
+               "criteria": {"survived": ["stabilised", "unsettled"]}},
+    "long_hold": {"duration_s": 0.6, "impulse_starts_s": [0.1, 0.3], "impulse_mNm": 50.0, "series_step_s": 0.01},
+}
+COMMANDS = {"impulse": "impulse", "initial_angle": "initial-angle", "noise": "noise", "length": "length",
+            "long_hold": "long-hold"}
+FIGURES = {"impulse": ["fig6_impulse_alpha"], "initial_angle": ["fig8_initial_angle", "roa_map"],
+           "noise": ["noise_success_rate"], "length": ["fig10_length"], "long_hold": ["fig9_long_hold"]}
+TABLES = {"impulse": "impulse_cases", "initial_angle": "initial_angle_cases", "noise": "noise_cases",
+          "length": "length_limits", "long_hold": "long_hold_runs"}
+
+
+def write_spec(folder: Path, kind: str, **changes) -> Path:
+    """A tiny spec of ``kind`` (0.3 s runs at dt = 1 ms unless changed) written to ``folder``."""
+    data = {"kind": kind, "base_config": str(DEFAULT_YAML), "config_overrides": FAST, "duration_s": 0.3,
+            **TINY[kind], **changes}
+    path = folder / f"{kind}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def read(results_dir: Path, out: str, table: str) -> pd.DataFrame:
+    return pd.read_csv(results_dir / out / f"{table}.csv")
+
+
+# ---------------------------------------------------------------------------------------------
+# Bisection
+
+
+@pytest.mark.parametrize("points_per_round", [1, 3, 8])
+def test_bisection_finds_a_known_threshold_to_tolerance(points_per_round):
+    threshold, tolerance = 3.7, 0.01
+    calls = []
+
+    def stable(problems, values):
+        calls.append(len(values))
+        return values <= threshold
+
+    (found,) = sweeps.bisect_threshold(stable, 0.0, 10.0, tolerance, points_per_round)
+    assert found.bracketed
+    assert threshold - tolerance <= found.limit <= threshold < found.first_failure
+    assert found.first_failure - found.limit <= tolerance * (1 + 1e-9)
+    assert len(calls) <= sweeps.bisection_rounds(0.0, 10.0, tolerance, points_per_round)
+    assert all(n == points_per_round for n in calls)
+
+
+def test_bisection_solves_several_problems_in_one_batch_and_flags_unbracketed():
+    thresholds = np.array([1.0, 5.5, 20.0])          # the last one is above the bracket
+
+    def stable(problems, values):
+        return values <= thresholds[problems]
+
+    found = sweeps.bisect_threshold(stable, 0.0, np.full(3, 10.0), 0.05, points_per_round=4)
+    for result, true in zip(found[:2], thresholds[:2]):
+        assert result.bracketed and true - 0.05 <= result.limit <= true < result.first_failure
+    assert not found[2].bracketed and found[2].limit == 10.0 and found[2].first_failure == np.inf
+
+
+def test_bisection_spec_rejects_a_bracket_narrower_than_its_tolerance():
+    with pytest.raises(ValueError, match="wider than tolerance"):
+        sweeps.BisectionSpec(low=0.0, high=1.0, tolerance=2.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Expansion and chunking
+
+
+def test_impulse_responses_expand_to_one_validated_config_per_value_and_seed(default_config):
+    spec = sweeps.ImpulseSweepSpec(controllers=["sosmc", "lqg"], axes=["alpha", "beta"], magnitudes_mNm=[1.0, 2.0, 3.0],
+                                   seeds_per_value=2, duration_s=0.5, bisection={"high": 10, "tolerance": 1})
+    cases = sweeps.case_grid(spec, (
+        ({"controller": c, "axis": a, "magnitude_mNm": m},
+         sweeps.merge_updates(sweeps.controller_update(c), sweeps.impulse_update(a, m)))
+        for c in spec.controllers for a in spec.axes for m in spec.magnitudes_mNm))
+    assert len(cases) == 2 * 2 * 3 * 2
+    configs = [sweeps.build_config(default_config, case.update) for case in cases]
+    for case, cfg in zip(cases, configs):
+        assert cfg.simulation.controller == case.labels["controller"]
+        assert cfg.disturbance.impulse_axis == case.labels["axis"]
+        assert cfg.disturbance.impulse_mNm == case.labels["magnitude_mNm"]
+        assert cfg.simulation.duration_s == 0.5
+        assert cfg.plant == default_config.plant
+    # common random numbers: replicate r has the same seed for every value, replicates differ
+    seeds = {(c.labels["replicate"], cfg.disturbance.seed) for c, cfg in zip(cases, configs)}
+    assert len(seeds) == 2 and len({s for _, s in seeds}) == 2
+    chunks = sweeps.plan_chunks("responses", cases, default_config, chunk_size=5)
+    assert [len(c.cases) for c in chunks] == [5, 5, 2, 5, 5, 2]      # per controller: 12 runs in 5 + 5 + 2
+    assert all(len({cfg.simulation.controller for cfg in c.configs}) == 1 for c in chunks)
+    assert sorted(i for c in chunks for i in c.cases) == list(range(len(cases)))
+
+
+def test_a_case_with_a_bad_value_is_a_one_line_config_error(default_config):
+    with pytest.raises(sweeps.ConfigError, match="impulse_axis"):
+        sweeps.build_config(default_config, sweeps.impulse_update("gamma", 1.0))
+
+
+def test_load_spec_names_file_and_key(tmp_path):
+    path = write_spec(tmp_path, "noise", bands="many")
+    with pytest.raises(sweeps.ConfigError, match=r"noise.yaml: bands"):
+        sweeps.load_spec(path, "noise")
+    with pytest.raises(sweeps.ConfigError, match="this command runs 'impulse'"):
+        sweeps.load_spec(write_spec(tmp_path, "noise"), "impulse")
+
+
+def test_the_default_specs_load(tmp_path):
+    for kind in sweeps.SWEEPS:
+        path = DEFAULT_YAML.parent / "sweeps" / f"{kind}.yaml"
+        spec = sweeps.load_spec(path, kind)
+        assert sweeps.sweep_size(spec) > 0
+        sweeps.load_base_config(path, spec)
+
+
+# ---------------------------------------------------------------------------------------------
+# Every sweep through the CLI
+
+
+@pytest.mark.parametrize("kind", list(TINY))
+def test_each_sweep_writes_its_tables_figures_and_summary(kind, tmp_path, run_cli, results_dir):
+    spec = write_spec(tmp_path, kind)
+    result = run_cli("sweep", COMMANDS[kind], "--spec", str(spec), "--out", kind)
+    assert result.exit_code == 0, result.output
+    folder = results_dir / kind
+    for name in FIGURES[kind]:
+        assert (folder / f"{name}.png").stat().st_size > 0
+        assert len(pd.read_csv(folder / f"{name}.csv")) > 0
+    table = read(results_dir, kind, TABLES[kind])
+    assert len(table) > 0
+    summary = yaml.safe_load((folder / "summary.json").read_text())
+    assert summary["paper_comparison"]
+    assert (folder / "config.yaml").exists() and (folder / "spec.yaml").exists()
+
+
+def test_impulse_deviation_never_shrinks_with_a_larger_impulse(tmp_path, run_cli, results_dir):
+    spec = write_spec(tmp_path, "impulse")
+    assert run_cli("sweep", "impulse", "--spec", str(spec), "--out", "mono").exit_code == 0
+    runs = pd.concat([read(results_dir, "mono", "impulse_cases"), read(results_dir, "mono", "impulse_bisection")])
+    # Runs that ended early (fell, left the workspace) stop integrating, so their maxima are cut short.
+    whole = runs[runs.status.isin(["stabilised", "unsettled"])]
+    for _, group in whole.groupby(["controller", "axis", "replicate"]):
+        ordered = group.drop_duplicates("magnitude_mNm").sort_values("magnitude_mNm")
+        assert np.all(np.diff(ordered.max_deviation_deg.to_numpy()) >= -1e-12)
+    limits = read(results_dir, "mono", "impulse_limits")
+    assert np.allclose(limits.limit_angular_impulse_Nms, limits.limit_Nm * 1e-3)
+
+
+def test_bad_options_are_one_line_errors(tmp_path, run_cli):
+    spec = write_spec(tmp_path, "noise")
+    result = run_cli("sweep", "noise", "--spec", str(spec), "--workers", "0")
+    assert result.exit_code == 2 and "--workers" in result.output
+    result = run_cli("sweep", "noise", "--spec", str(tmp_path / "missing.yaml"))
+    assert result.exit_code == 2 and "sweep spec not found" in result.output
+
+
+# ---------------------------------------------------------------------------------------------
+# Determinism: workers, Dask, resume
+
+
+@pytest.fixture(scope="module")
+def noise_spec(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("spec")
+    return write_spec(folder, "noise", controllers=["sosmc", "lqg"], chunk_size=2)
+
+
+@pytest.fixture(scope="module")
+def reference_noise_csv(noise_spec, tmp_path_factory) -> str:
+    """The noise sweep run in this process, one chunk after the other."""
+    root = tmp_path_factory.mktemp("reference")
+    spec = sweeps.load_spec(noise_spec, "noise")
+    folder = RunFolder.create(root, "ref")
+    sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
+    return (folder.path / "noise_cases.csv").read_text()
+
+
+def test_results_do_not_depend_on_the_number_of_workers(noise_spec, reference_noise_csv, run_cli, results_dir):
+    assert run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "two", "--workers", "2").exit_code == 0
+    assert (results_dir / "two" / "noise_cases.csv").read_text() == reference_noise_csv
+
+
+def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "dask",
+                         "--scheduler", cluster.scheduler_address)
+    assert result.exit_code == 0, result.output
+    assert (results_dir / "dask" / "noise_cases.csv").read_text() == reference_noise_csv
+
+
+def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
+    from spatialpend_cli.simulate import simulate_configs
+
+    spec = sweeps.load_spec(noise_spec, "noise")
+    base = sweeps.load_base_config(noise_spec, spec, overrides=[f"output.results_dir={results_dir}"])
+    calls = []
+
+    def counted(configs, record=True):
+        calls.append(len(configs))
+        return simulate_configs(configs, record=record)
+
+    def interrupt_after_first_chunk(n_cases):
+        raise KeyboardInterrupt
+
+    folder = RunFolder.create(results_dir, "resumed", command="sweep-noise")
+    with pytest.raises(KeyboardInterrupt):
+        sweeps.run_sweep(spec, base, folder, progress=interrupt_after_first_chunk, batch_function=counted)
+    assert len(calls) == 1 and not folder.has("noise_cases.csv")
+    assert len(list((folder.path / "chunks").glob("*.csv"))) == 1
+
+    result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
+    assert result.exit_code == 2 and "--resume" in result.output          # no silent overwrite
+    sweeps.run_sweep(spec, base, RunFolder.create(results_dir, "resumed", resume=True), batch_function=counted)
+    n_chunks = len(list((folder.path / "chunks").glob("*.csv")))
+    assert len(calls) == n_chunks                                         # the first chunk was not rerun
+    assert (folder.path / "noise_cases.csv").read_text() == reference_noise_csv
+
+    result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed", "--resume")
+    assert result.exit_code == 0, result.output
+    assert (folder.path / "noise_cases.csv").read_text() == reference_noise_csv
