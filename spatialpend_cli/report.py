@@ -825,8 +825,8 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
              f"{cfg.disturbance.impulse_start_s:g} s ({status})")
     with tempfile.TemporaryDirectory() as scratch:
         gif = Path(scratch) / "animation.gif"
-        figures.mechanism_animation_gif(series["t_s"].to_numpy()[frames], linkage[frames], pendulum[frames],
-                                        angles[frames], rail, gif, fps=settings["fps"], title=title)
+        figures.mechanism_animation_gif(series["t_s"].to_numpy(), linkage, pendulum, angles, rail, gif, frames,
+                                        fps=settings["fps"], title=title)
         data = gif.read_bytes()
     return StageResult(
         tables={"animation": series},
@@ -834,7 +834,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
         notes=[f"{title}: max |alpha| = {np.degrees(result.max_abs_alpha[0]):.2f} deg, "
                f"max |beta| = {np.degrees(result.max_abs_beta[0]):.2f} deg, settling time "
                f"{result.settling_time[0]:.3g} s; true scale, {len(frames)} frames at {settings['fps']} fps "
-               f"({len(frames) / settings['fps'] / settings['duration_s']:.1f} x slow motion); "
+               f"({settings['duration_s']:g} s simulated play in {len(frames) / settings['fps']:.1f} s); "
                "animation.csv holds every sample"],
     )
 
@@ -866,10 +866,11 @@ def find_spec(sweeps_dir: Path, kind: str):
     raise FileNotFoundError(f"{sweeps_dir}: no sweep spec of kind {kind!r}")
 
 
-def _coarser_bisection(bisection, factor: float) -> dict[str, Any]:
-    """``factor`` times the tolerance, but still at least two rounds inside the bracket."""
-    widest = (bisection.high - bisection.low) / (bisection.points_per_round + 1) ** 2
-    return {**bisection.model_dump(), "tolerance": max(min(bisection.tolerance * factor, widest), bisection.tolerance)}
+def _two_round_bisection(bisection) -> dict[str, Any]:
+    """The tolerance that two rounds of the bisection reach (never finer than the spec's)."""
+    k = bisection.points_per_round
+    two_rounds = (bisection.high - bisection.low) / k / (k + 1)
+    return {**bisection.model_dump(), "tolerance": max(two_rounds * (1 + 1e-6), bisection.tolerance)}
 
 
 def _every_other(values: Sequence[float], keep: Sequence[float] = ()) -> list[float]:
@@ -877,10 +878,12 @@ def _every_other(values: Sequence[float], keep: Sequence[float] = ()) -> list[fl
 
 
 def quick_sweep_update(spec) -> dict[str, Any]:
-    """Fewer values, seeds and bisection rounds (and a shorter long hold) for ``report --quick``."""
+    """Fewer values and seeds, two bisection rounds under the first criterion only (and a shorter
+    long hold) for ``report --quick``."""
     update: dict[str, Any] = {"seeds_per_value": min(spec.seeds_per_value, 2 if spec.kind == "noise" else 1)}
     if hasattr(spec, "bisection"):
-        update["bisection"] = _coarser_bisection(spec.bisection, 4.0)
+        update["bisection"] = _two_round_bisection(spec.bisection)
+        update["criteria"] = {spec.primary_criterion: spec.criteria[spec.primary_criterion]}
     if spec.kind == "impulse":
         update["magnitudes_mNm"] = _every_other(spec.magnitudes_mNm, [m for m, _ in PAPER_IMPULSE_CHECKS])
     elif spec.kind == "initial_angle":
@@ -960,12 +963,14 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     recovered = cases[(cases.status == "stabilised") & (cases.replicate == 0) & (cases.settling_time_s > 0)]
     settle = recovered.groupby(["axis", "magnitude_mNm", "controller"])["settling_time_s"].first().unstack("controller")
     notes = []
-    if {"sosmc", "lqg"} <= set(settle.columns) and settle[["sosmc", "lqg"]].notna().all(axis=1).any():
-        both = settle[["sosmc", "lqg"]].dropna()
+    both = settle.reindex(columns=["sosmc", "lqg"]).dropna()
+    if len(both):
         faster = float((both.sosmc < both.lqg).mean())
         values["claim.sosmc_settles_faster"] = (
             f"{_first_word(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of {len(both)} impulses both recover; "
             f"median settling SOSMC {both.sosmc.median():.3g} s, LQG {both.lqg.median():.3g} s)")
+    else:
+        values["claim.sosmc_settles_faster"] = "undecided (no swept impulse took both controllers out of the settle band and back)"
     lim = {c: _limit(limits, "limit_mNm", controller=c, axis="alpha") for c in ("sosmc", "lqg")}
     if None not in lim.values():
         values["claim.lqg_tolerates_larger_impulse"] = (
