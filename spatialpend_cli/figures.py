@@ -314,18 +314,18 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
 
 
 def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
-                            rail: np.ndarray, path, fps: int = 15, title: str = "") -> None:
-    """Write a GIF of the linkage and the pendulum in 3-D.
+                            rail: np.ndarray, path, frames: np.ndarray, fps: int = 15, title: str = "") -> None:
+    """Write a GIF of the linkage and the pendulum in 3-D, beside alpha and beta against time.
 
-    ``t`` (n,) s; ``linkage`` (n, k, 3) m: the linkage's polyline (A, B, C, D) per frame;
-    ``pendulum`` (n, 2, 3) m: pivot and tip; ``angles_deg`` (n, 2): alpha, beta for the caption;
-    ``rail`` (2, 3) m: the slider's travel. Axes in mm.
+    Per sample: ``t`` (n,) s; ``linkage`` (n, k, 3) m, the linkage's polyline (A, B, C, D);
+    ``pendulum`` (n, 2, 3) m, pivot and tip; ``angles_deg`` (n, 2), alpha and beta. ``rail``
+    (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. Axes in mm and deg.
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     mm = 1e3
-    fig = plt.figure(figsize=(6.4, 5.2))
-    ax = fig.add_subplot(projection="3d")
+    fig = plt.figure(figsize=(10, 4.6))
+    ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
     every = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3), rail]) * mm
     low, high = every.min(axis=0), every.max(axis=0)
     centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
@@ -336,21 +336,32 @@ def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.nda
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.view_init(elev=22, azim=-60)
-    ax.plot(*(rail * mm).T, color="#999", lw=3, label="slider rail")
+    ax.plot(*(rail * mm).T, color="#999", lw=3, label="slider rail (s5)")
     (links_line,) = ax.plot([], [], [], "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
-    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label="pendulum")
-    (trace_line,) = ax.plot([], [], [], "-", color="#c33", lw=0.8, alpha=0.5)
+    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label="pendulum (true scale)")
     ax.legend(loc="upper left", fontsize=8)
-    caption = ax.text2D(0.02, 0.02, "", transform=ax.transAxes, fontsize=9, family="monospace")
+
+    trace = fig.add_subplot(1, 2, 2)
+    trace.plot(t, angles_deg[:, 0], color="#c33", label="alpha")
+    trace.plot(t, angles_deg[:, 1], color="#245", label="beta")
+    cursor = trace.axvline(t[0], color="#666", lw=1)
+    (dots,) = trace.plot([], [], "o", color="black", ms=4)
+    trace.set_xlabel("time (s)")
+    trace.set_ylabel("pendulum angle (deg)")
+    trace.grid(True, alpha=0.3)
+    trace.legend(loc="upper right")
+    caption = trace.set_title("")
     fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.02, right=0.97, bottom=0.12, top=0.86, wspace=0.15)
 
     def draw(i: int):
         links_line.set_data_3d(*(linkage[i] * mm).T)
         pend_line.set_data_3d(*(pendulum[i] * mm).T)
-        trace_line.set_data_3d(*(pendulum[: i + 1, 0] * mm).T)
-        caption.set_text(f"t = {t[i]:5.2f} s   alpha = {angles_deg[i, 0]:+6.2f} deg   beta = {angles_deg[i, 1]:+6.2f} deg")
-        return links_line, pend_line, trace_line, caption
+        cursor.set_xdata([t[i], t[i]])
+        dots.set_data([t[i], t[i]], angles_deg[i])
+        caption.set_text(f"t = {t[i]:4.2f} s: alpha = {angles_deg[i, 0]:+.2f} deg, beta = {angles_deg[i, 1]:+.2f} deg")
+        return links_line, pend_line, cursor, dots, caption
 
-    animation = FuncAnimation(fig, draw, frames=len(t), blit=False)
+    animation = FuncAnimation(fig, draw, frames=list(frames), blit=False)
     animation.save(str(path), writer=PillowWriter(fps=fps), dpi=80)
     plt.close(fig)
