@@ -331,6 +331,10 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
             output = sweeps.run_sweep(spec, cfg, folder, workers=workers, scheduler=scheduler, progress=advance)
     except ConfigError as exc:
         fail(str(exc))
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: finished chunks are kept in {folder.path}; continue with the same --out and --resume",
+                   err=True)
+        raise typer.Exit(code=130) from None
     for row in output.summary["paper_comparison"]:
         paper = "" if row["paper"] is None else f"   paper {row['paper']}"
         ratio = "" if row["ratio"] is None else f"   ratio {row['ratio']:.3g}"

@@ -219,33 +219,35 @@ def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_
     assert (results_dir / "dask" / "noise_cases.csv").read_text() == reference_noise_csv
 
 
-def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
+def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir,
+                                                      monkeypatch):
     from spatialpend_cli.simulate import simulate_configs
 
-    spec = sweeps.load_spec(noise_spec, "noise")
-    base = sweeps.load_base_config(noise_spec, spec, overrides=[f"output.results_dir={results_dir}"])
     calls = []
 
     def counted(configs, record=True):
         calls.append(len(configs))
         return simulate_configs(configs, record=record)
 
-    def interrupt_after_first_chunk(n_cases):
-        raise KeyboardInterrupt
+    monkeypatch.setattr(sweeps, "default_batch_function", lambda: counted)
+    advance = sweeps.ChunkRunner.advance
 
-    folder = RunFolder.create(results_dir, "resumed", command="sweep-noise")
-    with pytest.raises(KeyboardInterrupt):
-        sweeps.run_sweep(spec, base, folder, progress=interrupt_after_first_chunk, batch_function=counted)
-    assert len(calls) == 1 and not folder.has("noise_cases.csv")
-    assert len(list((folder.path / "chunks").glob("*.csv"))) == 1
+    def ctrl_c_after_the_first_chunk(self, n_cases):
+        advance(self, n_cases)
+        if n_cases:
+            raise KeyboardInterrupt
+
+    folder = results_dir / "resumed"
+    with monkeypatch.context() as patch:
+        patch.setattr(sweeps.ChunkRunner, "advance", ctrl_c_after_the_first_chunk)
+        result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
+    assert result.exit_code == 130 and "--resume" in result.output
+    assert len(calls) == 1 and not (folder / "noise_cases.csv").exists()
+    assert len(list((folder / "chunks").glob("*.csv"))) == 1
 
     result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
     assert result.exit_code == 2 and "--resume" in result.output          # no silent overwrite
-    sweeps.run_sweep(spec, base, RunFolder.create(results_dir, "resumed", resume=True), batch_function=counted)
-    n_chunks = len(list((folder.path / "chunks").glob("*.csv")))
-    assert len(calls) == n_chunks                                         # the first chunk was not rerun
-    assert (folder.path / "noise_cases.csv").read_text() == reference_noise_csv
-
     result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed", "--resume")
     assert result.exit_code == 0, result.output
-    assert (folder.path / "noise_cases.csv").read_text() == reference_noise_csv
+    assert len(calls) == len(list((folder / "chunks").glob("*.csv")))    # the first chunk was not rerun
+    assert (folder / "noise_cases.csv").read_text() == reference_noise_csv
