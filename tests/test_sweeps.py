@@ -251,3 +251,24 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
     assert result.exit_code == 0, result.output
     assert len(calls) == len(list((folder / "chunks").glob("*.csv")))    # the first chunk was not rerun
     assert (folder / "noise_cases.csv").read_text() == reference_noise_csv
+
+
+def test_length_update_scales_the_pendulum_as_a_uniform_rod_or_keeps_it(default_config):
+    plant = default_config.plant
+    rod = sweeps.build_config(default_config, sweeps.length_update(default_config, 2.0, "uniform_rod")).plant
+    assert rod.pendulum_length_mm == pytest.approx(2 * plant.pendulum_length_mm)
+    assert rod.pendulum_mass_kg == pytest.approx(2 * plant.pendulum_mass_kg)
+    assert rod.pendulum_Ix_kgm2 == pytest.approx(8 * plant.pendulum_Ix_kgm2)
+    assert rod.pendulum_Iz_kgm2 == pytest.approx(2 * plant.pendulum_Iz_kgm2)
+    same = sweeps.build_config(default_config, sweeps.length_update(default_config, 0.5, "constant")).plant
+    assert same.pendulum_length_mm == pytest.approx(0.5 * plant.pendulum_length_mm)
+    assert (same.pendulum_mass_kg, same.pendulum_Ix_kgm2) == (plant.pendulum_mass_kg, plant.pendulum_Ix_kgm2)
+
+
+def test_progress_reaches_the_announced_total(tmp_path):
+    path = write_spec(tmp_path, "impulse", controllers=["lqg"])
+    spec = sweeps.load_spec(path, "impulse")
+    done = []
+    sweeps.run_sweep(spec, sweeps.load_base_config(path, spec), RunFolder.create(tmp_path, "progress"),
+                     progress=done.append)
+    assert sum(done) == sweeps.sweep_size(spec)
