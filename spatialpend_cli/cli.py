@@ -295,6 +295,62 @@ def calibrate(
 # ---------------------------------------------------------------------------------------------
 # Section 4: experiment sweeps (Figures 6-10), `spatialpend sweep ...`
 
+def _simulate_overrides(**options) -> list[str]:
+    """`simulate`'s convenience options as --set overrides (only those given)."""
+    keys = {"controller": "simulation.controller", "impulse": "disturbance.impulse_mNm",
+            "axis": "disturbance.impulse_axis", "alpha0": "disturbance.alpha0_deg", "beta0": "disturbance.beta0_deg",
+            "duration": "simulation.duration_s", "dt": "simulation.dt_s", "noise_tau": "disturbance.noise_tau2_Nm",
+            "noise_force": "disturbance.noise_f5_N", "seed": "disturbance.seed"}
+    return [f"{keys[name]}={value}" for name, value in options.items() if value is not None]
+
+
+@app.command()
+def simulate(
+    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    controller: Annotated[str | None, typer.Option(help="lqg | lqr | sosmc | none (simulation.controller).")] = None,
+    impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
+    axis: Annotated[str | None, typer.Option(help="Impulse axis: alpha | beta.")] = None,
+    alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
+    beta0: Annotated[float | None, typer.Option(help="Initial beta, deg.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Simulated time, s.")] = None,
+    dt: Annotated[float | None, typer.Option(help="RK4 step, s (control period and record interval stay as configured).")] = None,
+    noise_tau: Annotated[float | None, typer.Option(help="Actuator noise band on tau2, +- N m.")] = None,
+    noise_force: Annotated[float | None, typer.Option(help="Actuator noise band on f5, +- N.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Noise seed.")] = None,
+) -> None:
+    """Section 4: one closed-loop run on the nonlinear plant (timeseries.csv, angles.png, actuators.png, summary.json)."""
+    import pandas as pd
+
+    from . import figures
+    from . import simulate as sim
+
+    overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
+                                    duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force, seed=seed)
+    cfg = load(config, (set_ or []) + overrides)
+    try:
+        result = sim.simulate_configs([cfg])
+    except ValueError as exc:
+        fail(str(exc))
+    folder = open_run(cfg, out, force, "simulate")
+    series = pd.DataFrame(sim.time_series_columns(result, 0, cfg.plant_params()))
+    folder.write_csv("timeseries.csv", series)
+    name = cfg.simulation.controller
+    title = f"{name.upper()}: {result.status[0]}"
+    folder.save_figure("angles.png", figures.figure_simulation_angles(series, title))
+    folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
+    (row,) = result.summary_rows()
+    folder.write_json("summary.json", {"controller": name, **row, "stabilised_definition": result.stabilised_definition,
+                                       "design": result.design})
+    typer.echo(f"{name}: {row['status']} (ended at {row['end_time_s']:g} s); max |alpha| {row['max_abs_alpha_deg']:.3f} deg, "
+               f"max |beta| {row['max_abs_beta_deg']:.3f} deg, settling time {row['settling_time_s']:.3f} s, "
+               f"RMS tau2 {row['rms_tau2_Nm']:.4g} N m, RMS f5 {row['rms_f5_N']:.4g} N")
+    if "K_r" in result.design:
+        typer.echo("K_r (ours, u = -K_r (x - x_e), x = " + ", ".join(sim.dynamics.STATE_NAMES) + "):")
+        for gains in result.design["K_r"]:
+            typer.echo("  " + " ".join(f"{g:+10.4g}" for g in gains))
+    typer.echo(f"wrote {folder.path}")
+
+
 sweep_app = typer.Typer(help="Experiment sweeps of section 4 (Figures 6-10); specs in configs/sweeps/.",
                         no_args_is_help=True)
 app.add_typer(sweep_app, name="sweep")

@@ -39,7 +39,7 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics
+from spatialpend_cli import dynamics, kinematics
 from spatialpend_cli.control import Controller, build_controller
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
@@ -279,6 +279,7 @@ class BatchResult:
     rms_tau2: np.ndarray
     rms_f5: np.ndarray
     stabilised_definition: str
+    design: dict                   # the controller's designed quantities (Controller.design)
     t: np.ndarray | None = None
     x: np.ndarray | None = None
     u: np.ndarray | None = None
@@ -408,7 +409,7 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         status=np.array([STATUSES[c] for c in code]), end_time=end_time,
         max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
+        design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
 
 
 def _shared_part(cfg) -> dict:
@@ -434,3 +435,31 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
     return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
+
+
+def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:
+    """One recorded run as named columns in plot units (deg, mm, N m, N), up to its end time.
+
+    States, the estimate (``*_hat``, where a filter runs), the command, the disturbance and the
+    pivot position O_j in the plane (eqs 3-4).
+    """
+    keep = result.t <= result.end_time[run] + 1e-12
+    x, u, d = result.x[run, keep], result.u[run, keep], result.disturbance[run, keep]
+    scale = {"theta2": np.rad2deg(1.0), "s5": 1e3, "alpha": np.rad2deg(1.0), "beta": np.rad2deg(1.0)}
+    unit = {"theta2": "deg", "s5": "mm", "alpha": "deg", "beta": "deg"}
+    columns = {"t_s": result.t[keep]}
+    estimates = [] if result.x_hat is None else [("_hat", result.x_hat[run, keep])]
+    for suffix, states in [("", x), *estimates]:
+        for i, name in enumerate(dynamics.STATE_NAMES):
+            coordinate = name.removesuffix("_dot")
+            rate = name.endswith("_dot")
+            label = f"{coordinate}{'_dot' if rate else ''}{suffix}_{unit[coordinate]}{'_s' if rate else ''}"
+            columns[label] = states[:, i] * scale[coordinate]
+    columns["tau2_Nm"], columns["f5_N"] = u[:, 0], u[:, 1]
+    for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
+        columns[f"{name}_{unit_name}"] = d[:, i]
+    theta2, s5 = x[:, 0], x[:, 1]
+    with np.errstate(invalid="ignore"):
+        pivot = kinematics.pivot_condition(np.cos(theta2), np.sin(theta2), s5, params.links, params.branch)
+    columns["pivot_x_mm"], columns["pivot_y_mm"] = np.asarray(pivot.x) * 1e3, np.asarray(pivot.y) * 1e3
+    return columns

@@ -153,3 +153,42 @@ def test_batch_1_and_batch_n_agree():
     one = simulate_configs(cfgs[1:])
     two = simulate_configs(cfgs)
     np.testing.assert_allclose(one.x[0], two.x[1], rtol=0, atol=1e-12)
+
+
+# --- CLI -------------------------------------------------------------------------------------
+
+def run_cli(tmp_path, *args):
+    from typer.testing import CliRunner
+
+    from spatialpend_cli.cli import app
+
+    return CliRunner().invoke(app, ["simulate", "--set", f"output.results_dir={tmp_path}", *args])
+
+
+@pytest.mark.parametrize("args, key", [(["--controller", "pid"], "simulation.controller"),
+                                        (["--dt", "-1e-4"], "simulation.dt_s"),
+                                        (["--axis", "gamma"], "disturbance.impulse_axis")])
+def test_cli_bad_options_get_one_line_and_exit_2(tmp_path, args, key):
+    result = run_cli(tmp_path, *args)
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0]
+
+
+def test_cli_writes_series_figures_and_summary(tmp_path):
+    import json
+
+    import pandas as pd
+
+    result = run_cli(tmp_path, "--controller", "sosmc", "--alpha0", "2", "--duration", "0.05", "--dt", "5e-4",
+                     "--set", "simulation.control_period_s=5e-4", "-o", "run")
+    assert result.exit_code == 0, result.output
+    folder = tmp_path / "run"
+    for name in ("timeseries.csv", "angles.png", "actuators.png", "summary.json", "config.yaml"):
+        assert (folder / name).is_file()
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["controller"] == "sosmc" and summary["status"] in ("stabilised", "unsettled")
+    assert "last 0.2 s" in summary["stabilised_definition"]
+    series = pd.read_csv(folder / "timeseries.csv")
+    assert series.alpha_deg.iloc[0] == pytest.approx(2.0) and not series.isna().any().any()
+    assert {"tau2_Nm", "f5_N", "impulse_alpha_Nm", "pivot_x_mm", "pivot_y_mm"} <= set(series.columns)

@@ -41,6 +41,15 @@ class Controller(Protocol):
     def state_estimate(self, internal: np.ndarray) -> np.ndarray | None:
         """The controller's estimate of the full state (n, 8), or None if it keeps none."""
 
+    def design(self) -> dict:
+        """The designed quantities (gains, closed-loop eigenvalues) as plain lists and floats."""
+
+
+def complex_list(values: np.ndarray) -> list[list[float]]:
+    """Eigenvalues as [[re, im], ...] sorted by real part (JSON has no complex numbers)."""
+    values = np.sort_complex(np.asarray(values))
+    return [[float(v.real), float(v.imag)] for v in values]
+
 
 def equilibrium_state(q_eq: np.ndarray) -> np.ndarray:
     """The full equilibrium state x_e (8,): q_e and all rates zero."""

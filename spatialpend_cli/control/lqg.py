@@ -26,7 +26,7 @@ import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.control.base import StatelessController, equilibrium_state
+from spatialpend_cli.control.base import StatelessController, complex_list, equilibrium_state
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
 
@@ -87,14 +87,19 @@ class LQR(StatelessController):
 
     name = "lqr"
 
-    def __init__(self, K_r: np.ndarray, q_eq: np.ndarray):
+    def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray):
         self.K_r = np.asarray(K_r, dtype=float)
+        self.A, self.B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
         self.x_eq = equilibrium_state(q_eq)
 
     @classmethod
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
-        return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), q_eq)
+        return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq)
+
+    def design(self) -> dict:
+        return {"K_r": self.K_r.tolist(),
+                "closed_loop_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.B @ self.K_r))}
 
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
         return -(x - self.x_eq) @ self.K_r.T
@@ -139,3 +144,8 @@ class LQG:
 
     def state_estimate(self, internal: np.ndarray) -> np.ndarray:
         return internal + self.x_eq
+
+    def design(self) -> dict:
+        return {"K_r": self.K_r.tolist(), "K_f": self.K_f.tolist(), "initial_estimate": self.initial_estimate,
+                "closed_loop_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.B @ self.K_r)),
+                "estimator_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.K_f @ OUTPUT_MATRIX))}

@@ -16,5 +16,8 @@ class ZeroInput(StatelessController):
     def from_config(cls, cfg) -> "ZeroInput":
         return cls()
 
+    def design(self) -> dict:
+        return {}
+
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
         return np.zeros((y.shape[0], dynamics.N_U))

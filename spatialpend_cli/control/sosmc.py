@@ -145,6 +145,11 @@ class TwistingSOSMC(StatelessController):
                    outer_time_scale=s.outer_time_scale, switch_angle=np.deg2rad(s.switch_angle_deg),
                    singular_tolerance=s.singular_tolerance)
 
+    def design(self) -> dict:
+        return {"combination": self.combination, "pendulum_gains_Q1_Q4": [g.tolist() for g in self.pendulum_gains],
+                "outer_gains_lambda_scaled": [g.tolist() for g in self.actuated_gains],
+                "lean_matrix_G_inv_M_pa": self.lean.tolist(), "zeta_pendulum_term_M_pa_inv_M_pp": self.zeta_pendulum.tolist()}
+
     def outer_acceleration(self, o: np.ndarray, o_dot: np.ndarray) -> np.ndarray:
         """w: the outer twisting law (Ka gains, time-scaled) on the outer coordinate o about qa_e."""
         return twisting(self.q_eq[:2] - o, -o_dot, *self.actuated_gains)
