@@ -79,6 +79,8 @@ kalman:
   noise_model: input       # input: process noise enters through B; full: G = I, Q_se = Q (NOTES 11)
   process_noise_tau2_Nm: 0.05        # input model: Q_se = diag(std^2) of the actuator noise ...
   process_noise_f5_N: 0.05
+  process_noise_pendulum_Nm: 0.01    # ... and of torque noise on the pendulum joints, where impulses enter
+                                     # (0: noise through B alone; its filter is slow, README)
   measurement_noise_angle_deg: 0.05  # ... and R_se = diag(std^2) of the measurement noise (NOTES 4)
   measurement_noise_s5_mm: 0.05
   initial_estimate: measured   # x_hat(0): measured positions, zero rates; or equilibrium (x_e)

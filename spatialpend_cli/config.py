@@ -155,6 +155,7 @@ class KalmanConfig(Section):
     noise_model: Literal["input", "full"]
     process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
     process_noise_f5_N: PositiveFloat
+    process_noise_pendulum_Nm: NonNegativeFloat  # design std of torque noise on alpha, beta (impulses)
     measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
     measurement_noise_s5_mm: PositiveFloat
     initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e

@@ -28,11 +28,12 @@ def test_lqr_closed_loop_is_stable_on_our_linearisation(plant):
     assert np.all(np.linalg.eigvals(A - B @ K_r).real < 0)
 
 
-@pytest.mark.parametrize("noise_model", ["input", "full"])
-def test_kalman_error_dynamics_are_stable(noise_model):
-    cfg = config(f"kalman.noise_model={noise_model}")
-    A, B, _ = plant_linearisation(cfg)
-    K_f = kalman_design_from_config(cfg, A, B)
+@pytest.mark.parametrize("overrides", [["kalman.noise_model=input"], ["kalman.noise_model=full"],
+                                       ["kalman.process_noise_pendulum_Nm=0"]])
+def test_kalman_error_dynamics_are_stable(overrides):
+    cfg = config(*overrides)
+    A, _, q_eq = plant_linearisation(cfg)
+    K_f = kalman_design_from_config(cfg, A, q_eq)
     assert K_f.shape == (8, 4)
     assert np.all(np.linalg.eigvals(A - K_f @ OUTPUT_MATRIX).real < 0)
 
@@ -119,3 +120,14 @@ def test_sosmc_outer_loop_on_actuated_coordinates_at_paper_speed_is_unstable():
     eig = closed_loop_eigenvalues(config("sosmc.combination=actuated_outer", "sosmc.outer_time_scale=1.0",
                                          "sosmc.Q1=[100,100]", "sosmc.Q3=[50,50]"))
     assert np.max(eig.real) > 1.0
+
+
+def test_pendulum_torque_noise_makes_the_filter_fast():
+    """With noise through B alone the error keeps the mirrored pendulum poles (~ -5.5 rad/s)."""
+    slowest = {}
+    for sigma in (0.0, 0.01):
+        cfg = config(f"kalman.process_noise_pendulum_Nm={sigma}")
+        A, _, q_eq = plant_linearisation(cfg)
+        eig = np.linalg.eigvals(A - kalman_design_from_config(cfg, A, q_eq) @ OUTPUT_MATRIX)
+        slowest[sigma] = -np.max(eig.real)
+    assert 4.0 < slowest[0.0] < 7.0 and slowest[0.01] > 20.0

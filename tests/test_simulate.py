@@ -46,7 +46,7 @@ def test_kalman_estimate_error_shrinks_with_measurement_noise():
     error = np.linalg.norm((result.x_hat[0] - result.x[0])[:, :4], axis=1)
     t = result.t
     assert error[0] > np.deg2rad(1.9)                        # the filter starts at x_e
-    assert np.max(error[t > 0.5]) < 0.15 * error[0]        # slowest filter poles: about -5.4 rad/s
+    assert np.max(error[t > 0.3]) < 0.05 * error[0]
 
 
 def test_sosmc_effort_is_continuous():

@@ -10,10 +10,14 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
 - Kalman filter, eqs 22-27: d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat), with the gain
   K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4) from python-control's `lqe`.
   Two noise models (NOTES item 11):
-    * ``input`` (default): process noise enters through B, with intensities from the actuator
-      noise the paper actually injects (Q_se = diag(sigma_tau2^2, sigma_f5^2), G = B), and
-      R_se = diag of the measurement noise variances. This is the physically consistent model:
-      the only random input to the plant is at the actuators.
+    * ``input`` (default): process noise is a generalised force, as the disturbances the paper
+      injects are: actuator noise on tau2, f5 (entering through B) and torque on the pendulum
+      joints (where the impulse enters), G = [0; M^-1] at x_e, Q_se = diag(sigma_tau2^2,
+      sigma_f5^2, sigma_p^2, sigma_p^2), R_se = diag of the measurement noise variances. With
+      sigma_p = 0 this is process noise through B alone; that filter has four slow error poles
+      (about -5.5 rad/s, the unstable pendulum poles mirrored: noise through B does not excite
+      the pendulum's own mode), so it follows an impulse on alpha slowly even though alpha is
+      measured. The default sigma_p = 0.01 N m puts all error poles beyond -28 rad/s.
     * ``full``: the paper's words, G = I, Q_se = Q (the LQR state weight); R_se = gamma I_4 is
       our reading of "R_se the same as the LQR weight" for four outputs.
   The estimate starts from the first measurement (positions measured, rates zero; option
@@ -45,11 +49,16 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarr
     return np.asarray(K)
 
 
-def kalman_noise_model(A: np.ndarray, B: np.ndarray, noise_model: str, *, rho: float, gamma: float,
+def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho: float, gamma: float,
                        process_std: np.ndarray, measurement_std: np.ndarray):
-    """(G, Q_se, R_se) of the Kalman design (eqs 25-26) for the chosen noise model (module docstring)."""
+    """(G, Q_se, R_se) of the Kalman design (eqs 25-26) for the chosen noise model (module docstring).
+
+    M_eq is the mass matrix at x_e; process_std the std of the generalised-force noise on
+    [tau2, f5, alpha, beta] (input model).
+    """
     if noise_model == "input":
-        return B, np.diag(np.square(process_std)), np.diag(np.square(measurement_std))
+        G = np.vstack([np.zeros((dynamics.N_Q, dynamics.N_Q)), np.linalg.inv(M_eq)])
+        return G, np.diag(np.square(process_std)), np.diag(np.square(measurement_std))
     if noise_model == "full":
         Q, _ = lqr_weights(rho, gamma)
         return np.eye(A.shape[0]), Q, gamma * np.eye(dynamics.N_Q)
@@ -71,13 +80,15 @@ def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(A, dtype=float), np.asarray(B, dtype=float), q_eq
 
 
-def kalman_design_from_config(cfg, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray) -> np.ndarray:
     """K_f from the `kalman` section (noise model and the design noise levels)."""
     k = cfg.kalman
-    process_std = np.array([k.process_noise_tau2_Nm, k.process_noise_f5_N])
+    M_eq = dynamics.mass_matrix(q_eq, cfg.plant_params())
+    process_std = np.array([k.process_noise_tau2_Nm, k.process_noise_f5_N,
+                            k.process_noise_pendulum_Nm, k.process_noise_pendulum_Nm])
     angle = np.deg2rad(k.measurement_noise_angle_deg)
     measurement_std = np.array([angle, k.measurement_noise_s5_mm * 1e-3, angle, angle])
-    G, Q_se, R_se = kalman_noise_model(A, B, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
+    G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
                                        process_std=process_std, measurement_std=measurement_std)
     return kalman_gain(A, G, Q_se, R_se)
 
@@ -127,7 +138,7 @@ class LQG:
     def from_config(cls, cfg) -> "LQG":
         A, B, q_eq = plant_linearisation(cfg)
         K_r = lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma)
-        return cls(K_r, kalman_design_from_config(cfg, A, B), A, B, q_eq, cfg.kalman.initial_estimate)
+        return cls(K_r, kalman_design_from_config(cfg, A, q_eq), A, B, q_eq, cfg.kalman.initial_estimate)
 
     def initial_internal(self, y0: np.ndarray) -> np.ndarray:
         z0 = np.zeros((y0.shape[0], dynamics.N_X))
