@@ -350,8 +350,9 @@ def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int
 
 
 def chunk_digest(labels, configs, record: bool, series_step_s: float) -> str:
-    text = json.dumps([list(map(dict, labels)), [c.content_hash() for c in configs], record, series_step_s],
-                      sort_keys=True, default=str)
+    """Hash of everything a chunk's results depend on (not where they are written: no output section)."""
+    resolved = [c.model_dump(mode="json", exclude={"output"}) for c in configs]
+    text = json.dumps([list(map(dict, labels)), resolved, record, series_step_s], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
