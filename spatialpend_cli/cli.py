@@ -379,6 +379,8 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         fail(str(exc))
     try:
         cfg = sweeps.load_base_config(spec_path, spec, config, set_ or [])
+        if scheduler is not None:
+            sweeps.check_scheduler(scheduler)
     except ConfigError as exc:
         fail(str(exc))
     folder = open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume)

@@ -432,6 +432,19 @@ def simulate_chunk(chunk: Chunk, batch_function: BatchFunction | None = None) ->
     return ChunkResult(chunk.name, table, series)
 
 
+def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
+    """ConfigError unless dask[distributed] is installed and a Dask scheduler answers at ``address``."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs dask[distributed]: pip install 'spatialpend[dask]'") from None
+    try:
+        with Client(address, timeout=timeout_s):
+            pass
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {address}: no Dask scheduler answers ({type(exc).__name__})") from None
+
+
 @contextmanager
 def dask_backend(address: str):
     """joblib's dask backend connected to the Dask scheduler at ``address``."""

@@ -182,6 +182,8 @@ def test_bad_options_are_one_line_errors(tmp_path, run_cli):
     assert result.exit_code == 2 and "--workers" in result.output
     result = run_cli("sweep", "noise", "--spec", str(tmp_path / "missing.yaml"))
     assert result.exit_code == 2 and "sweep spec not found" in result.output
+    result = run_cli("sweep", "noise", "--spec", str(spec), "--scheduler", "tcp://127.0.0.1:9")
+    assert result.exit_code == 2 and "no Dask scheduler answers" in result.output
 
 
 # ---------------------------------------------------------------------------------------------
