@@ -420,7 +420,7 @@ def compare(headline: Headline, ours: Any) -> tuple[float | None, str]:
         verdict = str(ours).split(" ", 1)[0]
         return None, "agrees" if verdict == headline.paper else (headline.why or "differs")
     if not _is_number(ours):
-        return None, headline.why or "no value"
+        return None, "the run gave no finite value (see the stage's notes)"
     if headline.paper == 0:
         agrees = abs(ours) <= 1e-9 + headline.tolerance * 0.01
         return None, "agrees" if agrees else (headline.why or "differs")
@@ -740,10 +740,8 @@ def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageRe
     from . import dynamics, figures
     from .control import lqg
 
-    A, B, _ = lqg.plant_linearisation(cfg)
-    C = lqg.OUTPUT_MATRIX
-    K_r = lqg.lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma)
-    K_f = lqg.kalman_design_from_config(cfg, A, B)
+    design = lqg.LQG.from_config(cfg)  # the controller the simulations run
+    A, B, K_r, K_f, C = design.A, design.B, design.K_r, design.K_f, lqg.OUTPUT_MATRIX
     blocks, signals = lqg_structure(A, B, C, K_r, K_f, cfg.kalman.noise_model)
     diagram = pd.concat([blocks.assign(kind="block"), signals.assign(kind="signal")], ignore_index=True)
     return StageResult(
@@ -807,8 +805,11 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     result = simulate.simulate_configs([run_cfg], record=True)
     params = run_cfg.plant_params()
     x, u = result.x[0], result.u[0]
-    keep = np.isfinite(x).all(axis=1)
+    keep = np.isfinite(x).all(axis=1)  # samples after a run ended are NaN
     linkage, pendulum = mechanism_frames(x[keep], params)
+    drawable = np.isfinite(linkage).all(axis=(1, 2)) & np.isfinite(pendulum).all(axis=(1, 2))
+    keep[keep] = drawable  # the loop may fail to close on the last samples of a run that left the workspace
+    linkage, pendulum = linkage[drawable], pendulum[drawable]
     angles = np.degrees(x[keep][:, 2:4])
     series = pd.DataFrame({
         "t_s": result.t[keep], "theta2_deg": np.degrees(x[keep, 0]), "s5_mm": 1e3 * x[keep, 1],

@@ -116,7 +116,7 @@ def test_claims_compare_by_their_first_word():
 
 
 # ---------------------------------------------------------------------------------------------
-# A whole quick report through the CLI (test-sized: coarse grids, tiny sweeps, dt = 1 ms)
+# A whole quick report through the CLI (test-sized: coarse grids, tiny sweeps, dt = 0.5 ms)
 
 TINY_SPECS = {
     "impulse.yaml": """kind: impulse
@@ -138,7 +138,7 @@ seeds_per_value: 1
     "length.yaml": """kind: length
 duration_s: 0.4
 length_factors: [0.5, 1.0, 2.0, 3.0]
-bisection: {low: 0.0, high: 1000.0, tolerance: 400.0, points_per_round: 2}
+bisection: {low: 0.0, high: 200.0, tolerance: 60.0, points_per_round: 2}
 """,
     "long_hold.yaml": """kind: long_hold
 duration_s: 0.8
@@ -150,7 +150,7 @@ series_step_s: 0.01
 TINY_SETTINGS = [
     "mechanism.theta2_step_deg=10", "mechanism.s5_step_mm=10",
     "synthesis.grid_theta2_step_deg=20", "synthesis.grid_s5_step_mm=20", "synthesis.generations=2",
-    "simulation.dt_s=1e-3", "simulation.control_period_s=1e-3",
+    "simulation.dt_s=5e-4", "simulation.control_period_s=5e-4",
 ]
 EXPECTED_FILES = [
     *(f"{stem}.{ext}" for stem in ("fig03_workspace", "fig04_jointspace", "fig05_lqg_diagram", "fig06_impulse_alpha",
@@ -218,7 +218,8 @@ def test_table_has_our_value_for_every_headline(quick_report):
     folder, _, _ = quick_report
     table = pd.read_csv(folder / "headline_numbers.csv", keep_default_na=False)
     assert table["key"].tolist() == [h.key for h in PAPER_HEADLINES]
-    assert not (table["ours"] == "").any(), table.loc[table["ours"] == "", ["key", "comment"]].to_string()
+    missing = table["ours"].isin(["", "nan"])
+    assert not missing.any(), table.loc[missing, ["key", "comment"]].to_string()
 
 
 def test_second_quick_report_reuses_every_stage(quick_report):
