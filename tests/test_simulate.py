@@ -86,6 +86,21 @@ def test_open_loop_falls():
     assert result.status[0] == FELL
 
 
+def test_saturation_clips_the_command():
+    result = simulate_configs([config("simulation.controller=lqr", "disturbance.beta0_deg=3.0",
+                                      "simulation.tau2_max_Nm=0.1", "simulation.f5_max_N=0.5",
+                                      "simulation.duration_s=0.1")])
+    u = result.u[0]
+    assert np.max(np.abs(u[:, 0])) == pytest.approx(0.1) and np.max(np.abs(u[:, 1])) <= 0.5
+
+
+def test_eq_15_alone_drifts_out_of_the_workspace():
+    """NOTES item 10: the literal reading (pendulum reference zero) recovers the angle, loses the base."""
+    result = simulate_configs([config("simulation.controller=sosmc", "sosmc.combination=pendulum_only",
+                                      "disturbance.alpha0_deg=3.0", "simulation.duration_s=3")], record=False)
+    assert result.status[0] == LEFT_WORKSPACE and 0.5 < result.end_time[0] < 3.0
+
+
 def test_classify_orders_the_reasons():
     cfg = config()
     settings, params = settings_from_config(cfg), cfg.plant_params()
