@@ -111,7 +111,7 @@ simulation:
   settle_window_s: 0.2        # ... over the last this many seconds
   tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
   f5_max_N: null
-  record_interval_s: 1.0e-3   # sampling of the written time series (multiple of dt_s)
+  record_interval_s: 1.0e-3   # sampling of the written time series (rounded to whole steps dt_s)
 
 disturbance:
   alpha0_deg: 0.0          # initial pendulum tilt

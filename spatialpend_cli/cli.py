@@ -301,7 +301,10 @@ def _simulate_overrides(**options) -> list[str]:
             "axis": "disturbance.impulse_axis", "alpha0": "disturbance.alpha0_deg", "beta0": "disturbance.beta0_deg",
             "duration": "simulation.duration_s", "dt": "simulation.dt_s", "noise_tau": "disturbance.noise_tau2_Nm",
             "noise_force": "disturbance.noise_f5_N", "seed": "disturbance.seed"}
-    return [f"{keys[name]}={value}" for name, value in options.items() if value is not None]
+    overrides = [f"{keys[name]}={value}" for name, value in options.items() if value is not None]
+    if options.get("dt") is not None:         # --dt: the law is evaluated every step of the new size
+        overrides.append(f"simulation.control_period_s={options['dt']}")
+    return overrides
 
 
 @app.command()
@@ -313,7 +316,7 @@ def simulate(
     alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
     beta0: Annotated[float | None, typer.Option(help="Initial beta, deg.")] = None,
     duration: Annotated[float | None, typer.Option(help="Simulated time, s.")] = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step, s (control period and record interval stay as configured).")] = None,
+    dt: Annotated[float | None, typer.Option(help="RK4 step and control period, s (LQR/LQG need <= 5e-4).")] = None,
     noise_tau: Annotated[float | None, typer.Option(help="Actuator noise band on tau2, +- N m.")] = None,
     noise_force: Annotated[float | None, typer.Option(help="Actuator noise band on f5, +- N.")] = None,
     seed: Annotated[int | None, typer.Option(help="Noise seed.")] = None,

@@ -190,7 +190,7 @@ class SimulationConfig(Section):
     settle_window_s: PositiveFloat
     tau2_max_Nm: PositiveFloat | None
     f5_max_N: PositiveFloat | None
-    record_interval_s: PositiveFloat  # time-series sampling of recorded runs (a multiple of dt_s)
+    record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
 
 
 class DisturbanceConfig(Section):

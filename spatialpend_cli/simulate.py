@@ -87,7 +87,11 @@ class SimulationSettings:
 
 
 def settings_from_config(cfg) -> SimulationSettings:
-    """SimulationSettings from the `simulation` and `mechanism` sections (ValueError if misaligned)."""
+    """SimulationSettings from the `simulation` and `mechanism` sections.
+
+    ValueError if the duration or the control period is not a whole number of steps dt; the
+    record interval is rounded to whole steps.
+    """
     s = cfg.simulation
     n_steps = whole_steps(s.duration_s, s.dt_s, "simulation.duration_s")
     u_max = np.array([np.inf if s.tau2_max_Nm is None else s.tau2_max_Nm,
@@ -96,7 +100,7 @@ def settings_from_config(cfg) -> SimulationSettings:
     return SimulationSettings(
         dt=s.dt_s, n_steps=n_steps,
         control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
-        record_stride=whole_steps(s.record_interval_s, s.dt_s, "simulation.record_interval_s"),
+        record_stride=max(1, int(round(s.record_interval_s / s.dt_s))),   # sampling need not be exact
         fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
         settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
 

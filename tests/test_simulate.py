@@ -196,7 +196,7 @@ def test_cli_writes_series_figures_and_summary(tmp_path):
     import pandas as pd
 
     result = run_cli(tmp_path, "--controller", "sosmc", "--alpha0", "2", "--duration", "0.05", "--dt", "5e-4",
-                     "--set", "simulation.control_period_s=5e-4", "-o", "run")
+                     "-o", "run")
     assert result.exit_code == 0, result.output
     folder = tmp_path / "run"
     for name in ("timeseries.csv", "angles.png", "actuators.png", "summary.json", "config.yaml"):
@@ -207,3 +207,14 @@ def test_cli_writes_series_figures_and_summary(tmp_path):
     series = pd.read_csv(folder / "timeseries.csv")
     assert series.alpha_deg.iloc[0] == pytest.approx(2.0) and not series.isna().any().any()
     assert {"tau2_Nm", "f5_N", "impulse_alpha_Nm", "pivot_x_mm", "pivot_y_mm"} <= set(series.columns)
+
+
+def test_lqr_needs_a_control_period_below_its_crank_rate_pole():
+    """The -2.6e3 rad/s closed-loop pole: held for 1 ms the loop is unstable, for 0.5 ms it is not."""
+    statuses = {}
+    for period in ("5e-4", "1e-3"):
+        cfg = load_config(DEFAULT_CONFIG, [f"simulation.dt_s={period}", f"simulation.control_period_s={period}",
+                                           "simulation.controller=lqr", "disturbance.alpha0_deg=1.0",
+                                           "simulation.duration_s=0.8"])
+        statuses[period] = simulate_configs([cfg], record=False).status[0]
+    assert statuses["5e-4"] == STABILISED and statuses["1e-3"] != STABILISED
