@@ -197,28 +197,25 @@ class NoiseStreams:
         return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
 
 
-def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray,
-                        params) -> tuple[np.ndarray, np.ndarray]:
-    """(q'' (n, 4), undefined (n,)): eq 16 with the generalised force [tau2, f5, torque on alpha, on beta].
+def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray | None, params) -> np.ndarray:
+    """q'' (n, 4) of eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta].
 
-    dynamics.forward_dynamics takes the actuator inputs; q'' is linear in the force, so the
-    pendulum-joint torque (nonzero only inside the impulse window) adds M^-1 [0, 0, t_alpha, t_beta]
-    for the rows that carry one. undefined marks finite states where the plant is not (the loop
-    cannot close: the dynamics returns NaN); no exception is raised.
+    dynamics.forward_dynamics takes the actuator inputs; q'' is linear in the force, so a
+    pendulum-joint torque (only inside the impulse window; None outside it) adds
+    M^-1 [0, 0, t_alpha, t_beta]. Rows where the loop cannot close come back NaN, not raised.
     """
     q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
     if x.shape[0] == 1:              # the dynamics' scalar path is several times faster for one run
         qdd = dynamics.forward_dynamics(q[0], qd[0], tau[0], params)[None]
     else:
         qdd = dynamics.forward_dynamics(q, qd, tau, params)
-    pushed = np.any(pendulum_torque != 0.0, axis=1)
-    if pushed.any():
-        M = dynamics.mass_matrix(q[pushed], params)
+    if pendulum_torque is not None:
+        M = dynamics.mass_matrix(q, params)
         ok = np.isfinite(M).all(axis=(1, 2))
         rhs = np.zeros((M.shape[0], dynamics.N_Q, 1))
-        rhs[:, 2:, 0] = pendulum_torque[pushed]
-        qdd[pushed] += np.linalg.solve(np.where(ok[:, None, None], M, np.eye(dynamics.N_Q)), rhs)[..., 0]
-    return qdd, ~np.isfinite(qdd).all(axis=1) & np.isfinite(x).all(axis=1)
+        rhs[:, 2:, 0] = pendulum_torque
+        qdd += np.linalg.solve(np.where(ok[:, None, None], M, np.eye(dynamics.N_Q)), rhs)[..., 0]
+    return qdd
 
 
 def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
@@ -227,13 +224,16 @@ def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, meas
     tau = u + actuator noise and pendulum_torque are held over the step (zero-order hold), as is
     the command u the estimator is told about; the estimator sees the measured
     output y = q + noise at every stage. Returns (x_next, z_next, undefined): undefined marks
-    runs where the plant was undefined at some stage.
+    runs where the plant was undefined (NaN accelerations at a finite stage state) at some stage.
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
+    torque = pendulum_torque if np.any(pendulum_torque) else None
 
     def derivative(xs, zs):
-        qdd, bad = plant_accelerations(xs, tau, pendulum_torque, params)
-        undefined[:] |= bad
+        qdd = plant_accelerations(xs, tau, torque, params)
+        nan_rows = np.isnan(qdd[:, 0])
+        if nan_rows.any():
+            undefined[nan_rows & np.isfinite(xs).all(axis=1)] = True
         zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
         return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
 
