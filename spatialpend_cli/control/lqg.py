@@ -22,7 +22,12 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
       our reading of "R_se the same as the LQR weight" for four outputs.
   The estimate starts from the first measurement (positions measured, rates zero; option
   ``initial_estimate: measured``) or at x_e (``equilibrium``: the filter does not know the
-  initial tilt), and the controller feeds back u = -K_r x_hat (eq 30). The simulator integrates x_hat inside the plant's RK4 step.
+  initial tilt), and the controller feeds back u = -K_r x_hat (eq 30). The simulator integrates
+  x_hat inside the plant's RK4 step.
+
+With Table 1 and the paper's weights the LQR loop has a pole near -2.6e3 rad/s (the crank rate:
+gamma is small and the crank light), so under a zero-order hold the control period must stay
+below about 0.5 ms; at 1 ms the sampled loop is unstable.
 """
 from __future__ import annotations
 
