@@ -218,3 +218,31 @@ def test_lqr_needs_a_control_period_below_its_crank_rate_pole():
                                            "simulation.duration_s=0.8"])
         statuses[period] = simulate_configs([cfg], record=False).status[0]
     assert statuses["5e-4"] == STABILISED and statuses["1e-3"] != STABILISED
+
+
+def test_noise_streams_uniform_band_and_gaussian_sigma():
+    from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs
+
+    cfgs = [config("disturbance.noise_tau2_Nm=0.5", "disturbance.noise_f5_N=2.0", f"disturbance.noise_distribution={d}",
+                   "disturbance.measurement_noise_angle_deg=0.1", "disturbance.seed=7") for d in ("uniform", "gaussian")]
+    dist = disturbances_from_configs(cfgs, np.asarray(cfgs[0].equilibrium_q()))
+    noise = NoiseStreams(dist)
+    actuator = np.stack([noise.period(p)[0] for p in range(2000)], axis=1)       # (2 runs, 2000, 2)
+    measurement = np.stack([noise.period(p)[1] for p in range(2000)], axis=1)
+    assert np.all(np.abs(actuator[0]) <= [0.5, 2.0])
+    np.testing.assert_allclose(actuator[0].std(axis=0), np.array([0.5, 2.0]) / np.sqrt(3), rtol=0.05)
+    np.testing.assert_allclose(actuator[1].std(axis=0), [0.5, 2.0], rtol=0.05)
+    np.testing.assert_allclose(measurement[0, :, 2].std(), np.deg2rad(0.1), rtol=0.05)
+    assert np.all(measurement[:, :, 1] == 0.0)                                  # no s5 noise configured
+    np.testing.assert_array_equal(measurement[0], measurement[1])               # same seed, same stream
+
+
+def test_repeated_impulses_pad_and_fire():
+    from spatialpend_cli.simulate import disturbances_from_configs
+
+    cfgs = [config("disturbance.impulse_mNm=5", "disturbance.impulse_repeat_starts_s=[0.5, 0.8]"),
+            config("disturbance.impulse_mNm=5", "disturbance.impulse_axis=beta")]
+    dist = disturbances_from_configs(cfgs, np.asarray(cfgs[0].equilibrium_q()))
+    assert dist.impulse_windows.shape == (2, 3, 2) and np.isnan(dist.impulse_windows[1, 1:]).all()
+    total = sum(impulse_force(dist.impulse_windows, dist.impulse_torque, k * 1e-4, 1e-4) * 1e-4 for k in range(10000))
+    np.testing.assert_allclose(total, [[3 * 5e-6, 0.0], [0.0, 5e-6]], rtol=1e-9)
