@@ -356,12 +356,14 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
 
 
 def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
-                            rail: np.ndarray, path, frames: np.ndarray, fps: int = 15, title: str = "") -> None:
+                            rail: np.ndarray, path, frames: np.ndarray, fps: int = 15, title: str = "",
+                            tilt_scale: float = 1.0) -> None:
     """Write a GIF of the linkage and the pendulum in 3-D, beside alpha and beta against time.
 
     Per sample: ``t`` (n,) s; ``linkage`` (n, k, 3) m, the linkage's polyline (A, B, C, D);
     ``pendulum`` (n, 2, 3) m, pivot and tip; ``angles_deg`` (n, 2), alpha and beta. ``rail``
-    (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. Axes in mm and deg.
+    (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. ``tilt_scale``: how
+    much the drawn pendulum's tilt is exaggerated (named in the legend). Axes in mm and deg.
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -380,7 +382,8 @@ def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.nda
     ax.view_init(elev=22, azim=-60)
     ax.plot(*(rail * mm).T, color="#999", lw=3, label="slider rail (s5)")
     (links_line,) = ax.plot([], [], [], "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
-    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label="pendulum (true scale)")
+    pendulum_label = "pendulum" + (f" (tilt x{tilt_scale:g})" if tilt_scale != 1 else "")
+    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label=pendulum_label)
     ax.legend(loc="upper left", fontsize=8)
 
     trace = fig.add_subplot(1, 2, 2)

@@ -9,7 +9,8 @@ folder (``results/report`` by default):
 - ``.cache/<stage>.json``, the stage's manifest: its key, the files it wrote and its values;
 - ``report.md`` and ``report.html`` (every figure, the notes of each stage and the headline table:
   each number of :data:`PAPER_HEADLINES` beside ours, the ratio and a comment where they differ);
-- ``provenance.json`` (package version, git commit, config hash, seeds, wall time per stage).
+- ``provenance.json`` (package version, git commit, config hash, seeds, wall time per stage);
+- ``thumbnails/`` and ``readme_section.md``: the README's "Reproducing the paper" as of this run.
 
 Reuse: a stage's key is the hash of its settings, the config sections it reads and its *code
 version* (the package version plus the source of the modules it depends on, followed through
@@ -284,14 +285,14 @@ def stage_key(stage: Stage, cfg: Config, settings: Mapping[str, Any]) -> str:
 # Running the stages
 
 
-def _manifest_path(folder: RunFolder, name: str) -> Path:
-    return folder.path / CACHE_DIR / f"{name}.json"
+def _manifest_name(stage_name: str) -> str:
+    return f"{CACHE_DIR}/{stage_name}.json"
 
 
-def read_manifest(folder: RunFolder, name: str) -> dict[str, Any] | None:
-    path = _manifest_path(folder, name)
+def read_manifest(folder: RunFolder, stage_name: str) -> dict[str, Any] | None:
+    """The stage's manifest from the last report into ``folder`` (None if there is none)."""
     try:
-        return json.loads(path.read_text())
+        return json.loads(folder.file(_manifest_name(stage_name)).read_text())
     except (FileNotFoundError, json.JSONDecodeError):
         return None
 
@@ -322,7 +323,7 @@ def _failed(folder: RunFolder, stage: Stage, started: float, key: str | None, ex
     """Record ``exc`` as the stage's failure (its traceback kept in the manifest)."""
     seconds = time.perf_counter() - started
     error = _one_line(exc)
-    folder.write_json(f"{CACHE_DIR}/{stage.name}.json", {
+    folder.write_json(_manifest_name(stage.name), {
         "key": None, "files": [], "values": {}, "notes": [], "seconds": seconds,
         "error": error, "traceback": traceback.format_exc(),
     })
@@ -345,7 +346,7 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)
     seconds = time.perf_counter() - started
-    folder.write_json(f"{CACHE_DIR}/{stage.name}.json", {
+    folder.write_json(_manifest_name(stage.name), {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
         "notes": list(result.notes), "seconds": seconds, "error": None,
     })
@@ -384,7 +385,57 @@ def run_report(
     folder.write_text("report.html", render_html(stages, manifests, records, table, quick, folder))
     wall_time = time.perf_counter() - started
     folder.write_json("provenance.json", provenance(cfg, records, quick, wall_time))
+    for name in README_FIGURES:
+        if folder.has(name):
+            atomic_write_bytes(folder.file(f"thumbnails/{name}"), thumbnail(folder.file(name)))
+    folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time))
     return ReportOutcome(folder, records, wall_time)
+
+
+# ---------------------------------------------------------------------------------------------
+# Material for the README's "Reproducing the paper" section
+
+README_FIGURES = ("fig03_workspace.png", "fig06_impulse_alpha.png")
+THUMBNAIL_WIDTH = 480
+
+
+def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
+    """A PNG scaled to ``width`` pixels (for the README)."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(png) as image:
+        scaled = image.convert("RGB").resize((width, round(image.height * width / image.width)), Image.LANCZOS)
+    buffer = io.BytesIO()
+    scaled.save(buffer, format="PNG", optimize=True)
+    return buffer.getvalue()
+
+
+def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: bool, wall_time: float) -> str:
+    """The README's "Reproducing the paper" section as of this report (thumbnails under docs/img/)."""
+    command = "spatialpend report" + (" --quick" if quick else "")
+    cold = sum(r.compute_seconds for r in records)
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d")
+    stage_times = ", ".join(f"{r.name} {r.compute_seconds:.0f} s" for r in records)
+    images = " ".join(f"![{name}](docs/img/{name})" for name in README_FIGURES)
+    return (
+        "## Reproducing the paper\n\n"
+        "```sh\n"
+        "make report                      # spatialpend report: every figure, the table, the animation\n"
+        "make report REPORT_ARGS=--quick  # coarse grids, few seeds, short sweeps\n"
+        "```\n\n"
+        "Both write `results/report/`: `report.html` (opens from disk), `report.md`, `fig03_workspace.png` ... "
+        "`fig10_length.png` each with its CSV, `animation.gif` and `provenance.json`. Each stage is reused "
+        "while its config, settings and code are unchanged, so a second run takes seconds and editing one "
+        "sweep spec reruns that sweep alone (`--rerun` forces everything).\n\n"
+        f"On the 2-core machine `{command}` took {cold / 60:.1f} min from scratch ({stage_times}); "
+        f"the run that wrote this section took {wall_time:.0f} s.\n\n"
+        f"{images}\n\n"
+        f"The paper's headline numbers beside ours, from `{command}` on {stamp} "
+        "(`results/report/headline_numbers.csv`):\n\n"
+        + markdown_headline_table(table)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -440,7 +491,7 @@ def headline_table(values: Mapping[str, Any], records: Mapping[str, StageRecord]
             if record is None:
                 comment = f"stage {h.stage} not in this report"
             elif record.status == "failed":
-                comment = f"stage {h.stage} failed: {record.error}"
+                comment = f"stage {h.stage} failed (its section says why)"
             else:
                 comment = f"stage {h.stage} gave no value"
         rows.append({
@@ -762,11 +813,16 @@ def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageRe
 # Section 4: an example LQG recovery, animated (the paper's Online Resource 1)
 
 
-def mechanism_frames(x: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
-    """Linkage polylines A-B-C-D (n, 4, 3) and pendulum pivot-tip segments (n, 2, 3), in m, from states (n, 8)."""
+def mechanism_frames(x: np.ndarray, params, tilt_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Linkage polylines A-B-C-D (n, 4, 3) and pendulum pivot-tip segments (n, 2, 3), in m, from states (n, 8).
+
+    ``tilt_scale`` multiplies alpha and beta of the drawn pendulum (a recovery's tilt is a fraction
+    of a degree, invisible at true scale); the linkage is always drawn as it is.
+    """
     from . import dynamics
 
-    poses = dynamics.body_poses(x[:, : dynamics.N_Q], params)
+    q = x[:, : dynamics.N_Q] * np.array([1.0, 1.0, tilt_scale, tilt_scale])
+    poses = dynamics.body_poses(q, params)
     a = np.broadcast_to([params.links.L1, 0.0, 0.0], poses["link2"].position.shape)
     b = 2 * poses["link2"].position - a  # link centres are at mid-length
     c = 2 * poses["link3"].position - b
@@ -792,7 +848,8 @@ def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
 def _recovery_settings(cfg: Config, quick: bool) -> dict[str, Any]:
     # Large enough to see the recovery (the tolerable alpha impulse is a few hundred mN m for 1 ms,
     # NOTES item 5), small enough to be recovered.
-    return {"impulse_mNm": 400.0, "axis": "alpha", "duration_s": 2.0, "frames": 40 if quick else 100, "fps": 20}
+    return {"impulse_mNm": 400.0, "axis": "alpha", "duration_s": 2.0, "frames": 40 if quick else 100, "fps": 20,
+            "tilt_scale": 20.0}
 
 
 def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
@@ -806,7 +863,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     params = run_cfg.plant_params()
     x, u = result.x[0], result.u[0]
     keep = np.isfinite(x).all(axis=1)  # samples after a run ended are NaN
-    linkage, pendulum = mechanism_frames(x[keep], params)
+    linkage, pendulum = mechanism_frames(x[keep], params, settings["tilt_scale"])
     drawable = np.isfinite(linkage).all(axis=(1, 2)) & np.isfinite(pendulum).all(axis=(1, 2))
     keep[keep] = drawable  # the loop may fail to close on the last samples of a run that left the workspace
     linkage, pendulum = linkage[drawable], pendulum[drawable]
@@ -815,8 +872,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
         "t_s": result.t[keep], "theta2_deg": np.degrees(x[keep, 0]), "s5_mm": 1e3 * x[keep, 1],
         "alpha_deg": angles[:, 0], "beta_deg": angles[:, 1], "tau2_Nm": u[keep, 0], "f5_N": u[keep, 1],
         "pivot_x_mm": 1e3 * pendulum[:, 0, 0], "pivot_y_mm": 1e3 * pendulum[:, 0, 1],
-        "tip_x_mm": 1e3 * pendulum[:, 1, 0], "tip_y_mm": 1e3 * pendulum[:, 1, 1], "tip_z_mm": 1e3 * pendulum[:, 1, 2],
-    })
+            })
     frames = np.unique(np.linspace(0, len(series) - 1, settings["frames"]).round().astype(int))
     lo, hi = (v / 1e3 for v in cfg.mechanism.s5_range_mm)
     rail = np.array([[0.0, lo, 0.0], [0.0, hi, 0.0]])
@@ -827,14 +883,15 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     with tempfile.TemporaryDirectory() as scratch:
         gif = Path(scratch) / "animation.gif"
         figures.mechanism_animation_gif(series["t_s"].to_numpy(), linkage, pendulum, angles, rail, gif, frames,
-                                        fps=settings["fps"], title=title)
+                                        fps=settings["fps"], title=title, tilt_scale=settings["tilt_scale"])
         data = gif.read_bytes()
     return StageResult(
         tables={"animation": series},
         files={"animation.gif": data},
         notes=[f"{title}: max |alpha| = {np.degrees(result.max_abs_alpha[0]):.2f} deg, "
                f"max |beta| = {np.degrees(result.max_abs_beta[0]):.2f} deg, settling time "
-               f"{result.settling_time[0]:.3g} s; true scale, {len(frames)} frames at {settings['fps']} fps "
+               f"{result.settling_time[0]:.3g} s; the drawn tilt is {settings['tilt_scale']:g} x the true one, "
+               f"the linkage true scale; {len(frames)} frames at {settings['fps']} fps "
                f"({settings['duration_s']:g} s simulated play in {len(frames) / settings['fps']:.1f} s); "
                "animation.csv holds every sample"],
     )
@@ -968,14 +1025,15 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     if len(both):
         faster = float((both.sosmc < both.lqg).mean())
         values["claim.sosmc_settles_faster"] = (
-            f"{_first_word(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of {len(both)} impulses both recover; "
+            f"{_first_word(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of the {len(both)} swept impulse(s) "
+            "both recover from; "
             f"median settling SOSMC {both.sosmc.median():.3g} s, LQG {both.lqg.median():.3g} s)")
     else:
         values["claim.sosmc_settles_faster"] = "undecided (no swept impulse took both controllers out of the settle band and back)"
     lim = {c: _limit(limits, "limit_mNm", controller=c, axis="alpha") for c in ("sosmc", "lqg")}
     if None not in lim.values():
         values["claim.lqg_tolerates_larger_impulse"] = (
-            f"{_first_word(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:g}, SOSMC {lim['sosmc']:g} mN m)")
+            f"{_first_word(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:.4g}, SOSMC {lim['sosmc']:.4g} mN m)")
     values["setup.run_duration_s"] = spec.duration_s
     values["setup.impulse_start_s"] = cfg.disturbance.impulse_start_s
     values["setup.impulse_duration_s"] = cfg.disturbance.impulse_duration_s
@@ -995,8 +1053,8 @@ def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], lis
     if all(f"initial_limit_{a}_deg.{c}" in values for a in ("alpha", "beta") for c in ("sosmc", "lqg")):
         larger = all(l > s for l, s in zip(both["lqg"], both["sosmc"]))
         values["claim.lqg_tolerates_larger_initial_angle"] = (
-            f"{_first_word(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:g}, {both['lqg'][1]:g} deg; "
-            f"SOSMC {both['sosmc'][0]:g}, {both['sosmc'][1]:g} deg)")
+            f"{_first_word(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:.3g}, {both['lqg'][1]:.3g} deg; "
+            f"SOSMC {both['sosmc'][0]:.3g}, {both['sosmc'][1]:.3g} deg)")
     fractions = output.summary.get("roa_recovered_fraction", {})
     notes = [f"region of attraction map: {c} recovers {100 * f:.0f} % of the (alpha0, beta0) grid" for c, f in fractions.items()]
     notes += _other_criteria_notes(all_limits, spec, "limit_deg", "deg", ("controller", "axis"))
@@ -1102,7 +1160,6 @@ def quick_overrides(cfg: Config) -> list[str]:
     ]
 
 
-SECTION_2 = ("mechanism", "synthesis", "workspace")
 PLANT = ("mechanism", "plant", "equilibrium")
 CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance")
 

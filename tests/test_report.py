@@ -157,6 +157,7 @@ EXPECTED_FILES = [
                                    "fig07_impulse_beta", "fig08_initial_angle", "fig09_long_hold", "fig10_length")
       for ext in ("png", "csv")),
     "report.html", "report.md", "animation.gif", "provenance.json", "headline_numbers.csv",
+    "readme_section.md", "thumbnails/fig03_workspace.png", "thumbnails/fig06_impulse_alpha.png",
 ]
 
 

@@ -1,0 +1,59 @@
+"""Benchmark of `spatialpend report`: per-stage wall time of a cold report and of a warm (reused) one.
+
+Targets (issue 6): the quick report under 2 minutes and the full reproduction under 10 minutes
+on the 2-core machine; a second report with nothing changed in seconds. The baseline ratio
+printed is cold / warm: what reuse by content hash saves.
+
+    python benchmarks/bench_report.py            # quick, then full (about 12 minutes)
+    python benchmarks/bench_report.py --quick    # quick only
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config  # noqa: E402
+from spatialpend_cli.report import quick_overrides, run_report  # noqa: E402
+from spatialpend_cli.results import RunFolder  # noqa: E402
+
+TARGET_S = {True: 120.0, False: 600.0}
+
+
+def timed_report(quick: bool, root: str, workers: int) -> tuple[float, float, list]:
+    """(cold seconds, warm seconds, cold records) of two reports into one fresh folder."""
+    cfg = load_config(DEFAULT_CONFIG)
+    if quick:
+        cfg = load_config(DEFAULT_CONFIG, quick_overrides(cfg))
+    folder = RunFolder.create(root, "quick" if quick else "full", command="report")
+    started = time.perf_counter()
+    cold = run_report(cfg, folder, quick=quick, workers=workers)
+    cold_s = time.perf_counter() - started
+    started = time.perf_counter()
+    run_report(cfg, folder, quick=quick, workers=workers)
+    return cold_s, time.perf_counter() - started, cold.records
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="benchmark the quick report only")
+    parser.add_argument("--workers", type=int, default=1, help="processes for the sweeps")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as root:
+        for quick in (True,) if args.quick else (True, False):
+            label = "quick" if quick else "full"
+            cold, warm, records = timed_report(quick, root, args.workers)
+            print(f"\n{label} report, {args.workers} worker(s), cold run by stage:")
+            for r in records:
+                print(f"  {r.name:<20} {r.status:<7} {r.seconds:8.1f} s" + (f"  {r.error}" if r.error else ""))
+            verdict = "meets" if cold <= TARGET_S[quick] else "MISSES"
+            print(f"{label}: cold {cold:.1f} s ({verdict} the {TARGET_S[quick]:.0f} s target), warm {warm:.2f} s, "
+                  f"cold / warm = {cold / warm:.0f}")
+
+
+if __name__ == "__main__":
+    main()
