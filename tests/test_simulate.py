@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.simulate import (
     DIVERGED, FELL, LEFT_WORKSPACE, STABILISED, STATUSES, classify, impulse_force, settings_from_config,

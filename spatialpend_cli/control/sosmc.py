@@ -38,8 +38,8 @@ actuator loop (its poles times lambda) so that it sits below the inner pendulum 
 Gains: the four roots sum to -Q3, and the inner loop s^2 + Q3 s + Q1 bounds how fast the pendulum
 returns. With the paper's Q1 = 100, Q3 = 50 that loop is overdamped (slow pole Q1/Q3 ~ 2 rad/s):
 the pendulum stays tilted for about half a second while the base keeps accelerating under it,
-and a 3 deg beta tilt turns the crank by more than 50 deg before the run leaves the workspace,
-for every lambda. The defaults therefore use Q1 = 400, Q3 = 40 (inner loop (s + 20)^2, critically
+and a 3 deg beta tilt turns the crank by about 50 deg or more before the pendulum falls or the
+run leaves the workspace, for every lambda tried (0.1 to 0.45). The defaults therefore use Q1 = 400, Q3 = 40 (inner loop (s + 20)^2, critically
 damped) with lambda = 0.2 (outer poles -0.3 and -2.9 rad/s); Q2, Q4 and Ka1..Ka4 are the paper's.
 The paper's Q1, Q3 remain available through the config.
 
