@@ -343,7 +343,7 @@ def simulate(
     folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
     (row,) = result.summary_rows()
     folder.write_json("summary.json", {"controller": name, **row, "stabilised_definition": result.stabilised_definition,
-                                       "design": result.design})
+                                       "K_r": result.design.get("K_r"), "design": result.design})
     typer.echo(f"{name}: {row['status']} (ended at {row['end_time_s']:g} s); max |alpha| {row['max_abs_alpha_deg']:.3f} deg, "
                f"max |beta| {row['max_abs_beta_deg']:.3f} deg, settling time {row['settling_time_s']:.3f} s, "
                f"RMS tau2 {row['rms_tau2_Nm']:.4g} N m, RMS f5 {row['rms_f5_N']:.4g} N")
