@@ -163,7 +163,7 @@ EXPECTED_FILES = [
 
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
-    """Two quick reports into the same folder; returns (folder, first output, second output)."""
+    """Two quick reports into the same folder; returns (folder, first result, second result, argv)."""
     root = tmp_path_factory.mktemp("report")
     specs = root / "sweeps"
     specs.mkdir()
@@ -175,11 +175,11 @@ def quick_report(tmp_path_factory):
     runner = CliRunner()
     first = runner.invoke(app, argv)
     second = runner.invoke(app, argv)
-    return root / "results" / "report", first, second
+    return root / "results" / "report", first, second, argv
 
 
 def test_quick_report_writes_every_listed_file(quick_report):
-    folder, first, _ = quick_report
+    folder, first, _, _ = quick_report
     assert first.exit_code == 0, first.output
     missing = [name for name in EXPECTED_FILES if not (folder / name).is_file()]
     assert not missing
@@ -198,7 +198,7 @@ class _References(HTMLParser):
 
 
 def test_html_parses_and_references_only_existing_files(quick_report):
-    folder, _, _ = quick_report
+    folder, _, _, _ = quick_report
     parser = _References()
     parser.feed((folder / "report.html").read_text())
     parser.close()
@@ -210,13 +210,13 @@ def test_html_parses_and_references_only_existing_files(quick_report):
 def test_markdown_links_exist(quick_report):
     import re
 
-    folder, _, _ = quick_report
+    folder, _, _, _ = quick_report
     links = re.findall(r"\]\(([^)]+)\)", (folder / "report.md").read_text())
     assert links and all((folder / link).is_file() for link in links)
 
 
 def test_table_has_our_value_for_every_headline(quick_report):
-    folder, _, _ = quick_report
+    folder, _, _, _ = quick_report
     table = pd.read_csv(folder / "headline_numbers.csv", keep_default_na=False)
     assert table["key"].tolist() == [h.key for h in PAPER_HEADLINES]
     missing = table["ours"].isin(["", "nan"])
@@ -224,7 +224,7 @@ def test_table_has_our_value_for_every_headline(quick_report):
 
 
 def test_second_quick_report_reuses_every_stage(quick_report):
-    folder, first, second = quick_report
+    folder, first, second, _ = quick_report
     assert second.exit_code == 0, second.output
     stages = json.loads((folder / "provenance.json").read_text())["stages"]
     assert stages and all(s["status"] == "reused" for s in stages)
@@ -232,11 +232,23 @@ def test_second_quick_report_reuses_every_stage(quick_report):
 
 
 def test_provenance_names_version_config_seed_and_times(quick_report):
-    folder, _, _ = quick_report
+    folder, _, _, _ = quick_report
     provenance = json.loads((folder / "provenance.json").read_text())
     assert provenance["version"] and len(provenance["config_hash"]) == 16 and provenance["quick"] is True
     assert {"synthesis", "disturbance"} <= set(provenance["seeds"])
     assert all(s["compute_seconds"] > 0 for s in provenance["stages"])
+
+
+def test_changing_one_sweep_spec_reruns_that_sweep_alone(quick_report):
+    # Runs last among the quick-report tests: it changes the noise spec in place.
+    folder, _, _, argv = quick_report
+    spec = Path(argv[argv.index("--sweeps") + 1]) / "noise.yaml"
+    spec.write_text(spec.read_text().replace("bands: [0.0, 0.5]", "bands: [0.0, 0.25]"))
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 0, result.output
+    stages = json.loads((folder / "provenance.json").read_text())["stages"]
+    assert [s["name"] for s in stages if s["status"] == "ran"] == ["sweep_noise"]
+    assert pd.read_csv(folder / "noise_success_rate.csv")["band"].max() == 0.25
 
 
 def test_bad_workers_is_one_line(runner):
