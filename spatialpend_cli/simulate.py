@@ -224,16 +224,17 @@ def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, meas
     tau = u + actuator noise and pendulum_torque are held over the step (zero-order hold), as is
     the command u the estimator is told about; the estimator sees the measured
     output y = q + noise at every stage. Returns (x_next, z_next, undefined): undefined marks
-    runs where the plant was undefined (NaN accelerations at a finite stage state) at some stage.
+    runs where the plant was undefined at some stage (NaN accelerations at a finite stage state
+    whose loop cannot close or is near its tangent assembly).
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
     torque = pendulum_torque if np.any(pendulum_torque) else None
 
     def derivative(xs, zs):
         qdd = plant_accelerations(xs, tau, torque, params)
-        nan_rows = np.isnan(qdd[:, 0])
-        if nan_rows.any():
-            undefined[nan_rows & np.isfinite(xs).all(axis=1)] = True
+        nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
+        if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
+            undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))
         zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
         return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
 
