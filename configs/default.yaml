@@ -76,7 +76,8 @@ lqr:                       # Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (
   gamma: 0.015
 
 kalman:
-  noise_model: input       # input: process noise enters through B; full: G = I, Q_se = Q (NOTES 11)
+  noise_model: input       # input: generalised-force noise (actuators through B, pendulum joints);
+                           # full: G = I, Q_se = Q, R_se = gamma I (the paper's words, NOTES 4 and 11)
   process_noise_tau2_Nm: 0.05        # input model: Q_se = diag(std^2) of the actuator noise ...
   process_noise_f5_N: 0.05
   process_noise_pendulum_Nm: 0.01    # ... and of torque noise on the pendulum joints, where impulses enter
