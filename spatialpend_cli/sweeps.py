@@ -851,7 +851,8 @@ def run_noise(spec: NoiseSweepSpec, base: Config, runner: ChunkRunner) -> SweepO
         "paper_comparison": [comparison(f"largest noise band tolerated, {c} (N m and N)", v,
                                         PAPER_NOISE_BAND.get(c), "N m / N") for c, v in tolerated.items()],
     }
-    figs = {"noise_success_rate": (figures.figure_noise_success_rate(rates, spec.required_success_rate), rates)}
+    plotted = rates.assign(required_success_rate=spec.required_success_rate)
+    figs = {"noise_success_rate": (figures.figure_noise_success_rate(rates, spec.required_success_rate), plotted)}
     return SweepOutput({"noise_cases": table, "noise_success": rates}, summary, figs)
 
 
