@@ -5,7 +5,8 @@ import pytest
 from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, build_controller
-from spatialpend_cli.control.lqg import OUTPUT_MATRIX, kalman_design_from_config, lqr_gain, plant_linearisation
+from spatialpend_cli.control.lqg import (OUTPUT_MATRIX, kalman_design_from_config, kalman_gain, kalman_noise_model,
+                                         lqr_gain, plant_linearisation)
 from spatialpend_cli.control.sosmc import collocated_torque, guarded_inverse_2x2, noncollocated_torque
 
 TOL = 1e-3                                   # singular tolerance used in the PFL identity tests
@@ -35,6 +36,21 @@ def test_kalman_error_dynamics_are_stable(overrides):
     A, _, q_eq = plant_linearisation(cfg)
     K_f = kalman_design_from_config(cfg, A, q_eq)
     assert K_f.shape == (8, 4)
+    assert np.all(np.linalg.eigvals(A - K_f @ OUTPUT_MATRIX).real < 0)
+
+
+@pytest.mark.parametrize("length_factor", [0.5, 1.0, 2.0, 3.0])
+def test_kalman_design_holds_over_the_length_study(length_factor):
+    """At Lp/2 the unscaled filter Riccati problem once failed in the Schur reordering."""
+    cfg = config()
+    params = dynamics.with_pendulum_length(cfg.plant_params(), length_factor * 0.4, "uniform_rod")
+    q_eq = np.asarray(dynamics.EQUILIBRIUM_Q)
+    A, _ = dynamics.linearize(params, q_eq)
+    angle = np.deg2rad(cfg.kalman.measurement_noise_angle_deg)
+    G, Q_se, R_se = kalman_noise_model(A, dynamics.mass_matrix(q_eq, params), "input", rho=cfg.lqr.rho,
+                                       gamma=cfg.lqr.gamma, process_std=np.array([0.05, 0.05, 0.01, 0.01]),
+                                       measurement_std=np.array([angle, 5e-5, angle, angle]))
+    K_f = kalman_gain(A, G, Q_se, R_se)
     assert np.all(np.linalg.eigvals(A - K_f @ OUTPUT_MATRIX).real < 0)
 
 

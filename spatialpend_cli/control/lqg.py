@@ -74,8 +74,12 @@ def kalman_gain(A: np.ndarray, G: np.ndarray, Q_se: np.ndarray, R_se: np.ndarray
     """K_f = P C^T R_se^-1 (8, 4), P from the filter Riccati equation (26), via python-control `lqe`."""
     W = G @ Q_se @ G.T
     W = 0.5 * (W + W.T)            # exactly symmetric: python-control rejects round-off asymmetry
-    K_f, _, _ = ct.lqe(A, np.eye(A.shape[0]), OUTPUT_MATRIX, W, R_se)
-    return np.asarray(K_f)
+    # Solve in outputs normalised to unit noise (C_n = L^-1 C, R_se = L L^T): the same Riccati
+    # equation, but a measurement noise of 1e-3 rad beside process noise on 1e2-scale entries of
+    # M^-1 makes the unscaled pencil too ill-conditioned for the Schur reordering (at Lp/2).
+    L = np.linalg.cholesky(R_se)
+    K_normalised, _, _ = ct.lqe(A, np.eye(A.shape[0]), np.linalg.solve(L, OUTPUT_MATRIX), W, np.eye(len(R_se)))
+    return np.asarray(K_normalised) @ np.linalg.inv(L)
 
 
 def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
