@@ -493,7 +493,7 @@ def headline_table(values: Mapping[str, Any], records: Mapping[str, StageRecord]
             elif record.status == "failed":
                 comment = f"stage {h.stage} failed (its section says why)"
             else:
-                comment = f"stage {h.stage} gave no value"
+                comment = f"stage {h.stage} gave no value (its notes say why)"
         rows.append({
             "key": h.key, "quantity": h.quantity, "section": h.section, "unit": h.unit,
             "paper": h.paper, "ours": ours, "ratio": ratio, "comment": comment,
@@ -588,7 +588,9 @@ def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> 
         "<h1>spatialpend: reproduction report</h1>",
         f"<p>Generated {e(stamp)} by <code>spatialpend report{' --quick' if quick else ''}</code> "
         f"(spatialpend {e(package_version())}). Provenance: <a href='provenance.json'>provenance.json</a>.</p>",
-        "<h2>The paper's headline numbers beside ours</h2>",
+        "<p>Contents: <a href='#headlines'>the paper's numbers beside ours</a>"
+        + "".join(f" &middot; <a href='#{e(stage.name)}'>{e(stage.title)}</a>" for stage in stages) + "</p>",
+        "<h2 id='headlines'>The paper's headline numbers beside ours</h2>",
         "<p>Every number in the <em>ours</em> column comes from this run "
         "(<a href='headline_numbers.csv'>headline_numbers.csv</a>).</p>",
         "<table><tr>" + "".join(f"<th>{e(h)}</th>" for h in TABLE_HEADER) + "</tr>",
@@ -783,6 +785,43 @@ def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
         notes=[f"x_e: theta2 = {cfg.equilibrium.theta2_deg:g} deg, s5 = {cfg.equilibrium.s5_mm:g} mm, pendulum upright "
                "(NOTES reading); A, B from the derived dynamics with Table 1, not tuned to the paper (NOTES item 1)",
                "open-loop unstable eigenvalues of A: " + ", ".join(f"{v:.3f}" for v in unstable) + " 1/s"],
+    )
+
+
+CALIBRATED_CONFIG = PACKAGE_DIR.parent / "configs" / "paper_calibrated.yaml"
+
+
+def _calibrated_settings(cfg: Config, quick: bool) -> dict[str, Any]:
+    """The fitted plant keys of configs/paper_calibrated.yaml (written by `spatialpend calibrate`)."""
+    import yaml
+
+    return {"plant": (yaml.safe_load(CALIBRATED_CONFIG.read_text()) or {}).get("plant", {})}
+
+
+def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
+    """Section 3.2, NOTES item 1: A, B from Table 1 and from the calibrated parameters, beside the paper's."""
+    from . import linearize as lin
+    from .sweeps import build_config
+
+    calibrated = build_config(cfg, {"plant": settings["plant"]})
+    q_eq = np.asarray(cfg.equilibrium_q())
+    models = {"table1": lin.linear_model(cfg.plant_params(), q_eq), "calibrated": lin.linear_model(calibrated.plant_params(), q_eq)}
+    rows = []
+    for name, model in models.items():
+        for row in lin.comparison_rows(model.A, model.B):
+            rows.append({"parameters": name, **row})
+    table = pd.DataFrame(rows)
+    rms = {name: float(np.sqrt(np.mean(np.square(lin.relative_differences(m.A, m.B))))) for name, m in models.items()}
+    stiffness = {name: lin.gravity_stiffness_from_matrices(m.A, m.B) for name, m in models.items()}
+    fitted = ", ".join(f"{key} = {value:.4g}" for key, value in settings["plant"].items())
+    return StageResult(
+        tables={"calibration_A_B": table},
+        notes=[f"Table 1: A, B entries differ from the paper's by {100 * rms['table1']:.1f} % (rms); gravity stiffness "
+               f"m g l = {stiffness['table1']:.3f} N m/rad",
+               f"calibrated parameters ({CALIBRATED_CONFIG.name}: {fitted}): {100 * rms['calibrated']:.2f} % (rms), "
+               f"m g l = {stiffness['calibrated']:.3f} N m/rad; the paper's matrices imply "
+               f"{lin.gravity_stiffness_from_matrices(lin.PAPER_A, lin.PAPER_B):.3f} N m/rad",
+               "every figure of this report uses the configured (Table 1) parameters, not the calibrated ones"],
     )
 
 
@@ -1118,6 +1157,29 @@ SWEEP_VALUES = {
 }
 
 
+def run_length_per_factor(spec, base: Config, runner):
+    """The length sweep one pendulum length at a time, so that a length whose design fails
+    (e.g. a Riccati solver error) loses only its own rows. Returns (SweepOutput, failure notes)."""
+    import matplotlib.pyplot as plt
+
+    from . import figures, sweeps
+
+    outputs, failures = [], []
+    for factor in spec.length_factors:
+        try:
+            outputs.append(sweeps.run_length(spec.model_copy(update={"length_factors": [factor]}), base, runner))
+        except Exception as exc:  # the other lengths still count
+            failures.append(f"{LENGTH_LABELS.get(factor, f'{factor:g}L')} failed: {_one_line(exc)}")
+    if not outputs:
+        raise RuntimeError("every pendulum length failed: " + "; ".join(failures))
+    for output in outputs:
+        plt.close(output.figures["fig10_length"][0])
+    tables = {name: pd.concat([o.tables[name] for o in outputs], ignore_index=True) for name in outputs[0].tables}
+    series = pd.concat([o.figures["fig10_length"][1] for o in outputs], ignore_index=True)
+    figure = figures.figure_length_study(series)
+    return sweeps.SweepOutput(tables, outputs[0].summary, {"fig10_length": (figure, series)}), failures
+
+
 def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageResult]:
     def run(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
         from pydantic import TypeAdapter
@@ -1126,8 +1188,14 @@ def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], Stage
 
         spec = TypeAdapter(sweeps.AnySpec).validate_python(settings["spec"])
         base = with_overrides(cfg, spec.config_overrides)
-        output = sweeps.SWEEPS[kind][1](spec, base, sweeps.ChunkRunner(workers=workers))
+        runner = sweeps.ChunkRunner(workers=workers)
+        failures: list[str] = []
+        if kind == "length":
+            output, failures = run_length_per_factor(spec, base, runner)
+        else:
+            output = sweeps.SWEEPS[kind][1](spec, base, runner)
         values, notes = SWEEP_VALUES[kind](output, spec, base)
+        notes = failures + notes
         figures_, tables = {}, dict(output.tables)
         for name, (figure, data) in output.figures.items():
             stem = SWEEP_FIGURE_NAMES.get(name, name)
@@ -1179,6 +1247,8 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR) -> tuple[Stage, ...]:
         Stage("workspace", "Figure 3: dexterous workspace", stage_workspace, ("mechanism", "workspace", "equilibrium"), ("mechanism", "figures")),
         Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"), ("mechanism", "figures")),
         Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT, ("dynamics",)),
+        Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
+              PLANT, ("linearize", "sweeps"), _calibrated_settings),
         Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman"), ("control.lqg", "figures")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               CLOSED_LOOP, ("simulate", "sweeps", "figures"), _recovery_settings),
