@@ -1157,29 +1157,6 @@ SWEEP_VALUES = {
 }
 
 
-def run_length_per_factor(spec, base: Config, runner):
-    """The length sweep one pendulum length at a time, so that a length whose design fails
-    (e.g. a Riccati solver error) loses only its own rows. Returns (SweepOutput, failure notes)."""
-    import matplotlib.pyplot as plt
-
-    from . import figures, sweeps
-
-    outputs, failures = [], []
-    for factor in spec.length_factors:
-        try:
-            outputs.append(sweeps.run_length(spec.model_copy(update={"length_factors": [factor]}), base, runner))
-        except Exception as exc:  # the other lengths still count
-            failures.append(f"{LENGTH_LABELS.get(factor, f'{factor:g}L')} failed: {_one_line(exc)}")
-    if not outputs:
-        raise RuntimeError("every pendulum length failed: " + "; ".join(failures))
-    for output in outputs:
-        plt.close(output.figures["fig10_length"][0])
-    tables = {name: pd.concat([o.tables[name] for o in outputs], ignore_index=True) for name in outputs[0].tables}
-    series = pd.concat([o.figures["fig10_length"][1] for o in outputs], ignore_index=True)
-    figure = figures.figure_length_study(series)
-    return sweeps.SweepOutput(tables, outputs[0].summary, {"fig10_length": (figure, series)}), failures
-
-
 def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageResult]:
     def run(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
         from pydantic import TypeAdapter
@@ -1188,14 +1165,8 @@ def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], Stage
 
         spec = TypeAdapter(sweeps.AnySpec).validate_python(settings["spec"])
         base = with_overrides(cfg, spec.config_overrides)
-        runner = sweeps.ChunkRunner(workers=workers)
-        failures: list[str] = []
-        if kind == "length":
-            output, failures = run_length_per_factor(spec, base, runner)
-        else:
-            output = sweeps.SWEEPS[kind][1](spec, base, runner)
+        output = sweeps.SWEEPS[kind][1](spec, base, sweeps.ChunkRunner(workers=workers))
         values, notes = SWEEP_VALUES[kind](output, spec, base)
-        notes = failures + notes
         figures_, tables = {}, dict(output.tables)
         for name, (figure, data) in output.figures.items():
             stem = SWEEP_FIGURE_NAMES.get(name, name)
