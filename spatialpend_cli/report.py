@@ -699,6 +699,30 @@ def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, 
 
 
 # ---------------------------------------------------------------------------------------------
+# Configs the stages derive from the report's
+
+
+def with_overrides(cfg: Config, overrides: Sequence[str]) -> Config:
+    """``cfg`` with ``--set`` style overrides applied (a sweep spec's config_overrides)."""
+    from .config import apply_override, validate_config
+
+    data = cfg.model_dump(mode="json")
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return validate_config(data, "sweep spec config_overrides")
+
+
+def with_sections(cfg: Config, update: Mapping[str, Mapping[str, Any]]) -> Config:
+    """``cfg`` with ``update`` ({section: {key: value}}) applied, validated like a config file."""
+    from .config import validate_config
+
+    data = cfg.model_dump(mode="json")
+    for section, values in update.items():
+        data[section] = {**data[section], **values}
+    return validate_config(data, "report stage settings")
+
+
+# ---------------------------------------------------------------------------------------------
 # The stages of the paper: section 2 (mechanism)
 
 
@@ -801,9 +825,8 @@ def _calibrated_settings(cfg: Config, quick: bool) -> dict[str, Any]:
 def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Section 3.2, NOTES item 1: A, B from Table 1 and from the calibrated parameters, beside the paper's."""
     from . import linearize as lin
-    from .sweeps import build_config
 
-    calibrated = build_config(cfg, {"plant": settings["plant"]})
+    calibrated = with_sections(cfg, {"plant": settings["plant"]})
     q_eq = np.asarray(cfg.equilibrium_q())
     models = {"table1": lin.linear_model(cfg.plant_params(), q_eq), "calibrated": lin.linear_model(calibrated.plant_params(), q_eq)}
     rows = []
@@ -873,9 +896,7 @@ def mechanism_frames(x: np.ndarray, params, tilt_scale: float = 1.0) -> tuple[np
 
 def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
     """The configured plant under LQG, hit by the stage's impulse, without noise."""
-    from .sweeps import build_config
-
-    return build_config(cfg, {
+    return with_sections(cfg, {
         "simulation": {"controller": "lqg", "duration_s": settings["duration_s"]},
         "disturbance": {"impulse_mNm": settings["impulse_mNm"], "impulse_axis": settings["axis"],
                         "alpha0_deg": 0.0, "beta0_deg": 0.0, "noise_tau2_Nm": 0.0, "noise_f5_N": 0.0,
@@ -1032,16 +1053,6 @@ def _other_criteria_notes(limits: pd.DataFrame, spec, column: str, unit: str, la
     others = limits[limits["criterion"] != spec.primary_criterion]
     return [f"{r['criterion']} ({', '.join(f'{k} {r[k]}' for k in labels)}): limit {r[column]:.4g} {unit}"
             for r in others.to_dict("records")]
-
-
-def with_overrides(cfg: Config, overrides: Sequence[str]) -> Config:
-    """``cfg`` with ``--set`` style overrides applied (a sweep spec's config_overrides)."""
-    from .config import apply_override, validate_config
-
-    data = cfg.model_dump(mode="json")
-    for assignment in overrides:
-        apply_override(data, assignment)
-    return validate_config(data, "sweep spec config_overrides")
 
 
 def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
@@ -1219,10 +1230,10 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR) -> tuple[Stage, ...]:
         Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"), ("mechanism", "figures")),
         Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT, ("dynamics",)),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
-              PLANT, ("linearize", "sweeps"), _calibrated_settings),
+              PLANT, ("linearize",), _calibrated_settings),
         Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman"), ("control.lqg", "figures")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              CLOSED_LOOP, ("simulate", "sweeps", "figures"), _recovery_settings),
+              CLOSED_LOOP, ("simulate", "figures"), _recovery_settings),
         *(Stage(f"sweep_{kind}", title, _sweep_runner(kind), CLOSED_LOOP, ("sweeps", "simulate", "figures"),
                 _sweep_settings(sweeps_dir, kind)) for kind, title in SWEEP_STAGES),
     )
