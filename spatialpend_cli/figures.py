@@ -296,7 +296,7 @@ def figure_long_hold(series, impulse_starts_s):
 # Where each block of the LQG loop sits (centre x, y, width, height) and how its arrows run; the
 # labels, sizes and gains come from the ``blocks`` and ``signals`` tables.
 _LQG_LAYOUT = {
-    "gain": (1.3, 2.0, 1.5, 0.9),
+    "gain": (1.35, 2.0, 1.8, 1.1),
     "sum_u": (2.9, 2.0, 0.36, 0.36),
     "plant": (5.3, 2.0, 2.6, 1.1),
     "sum_y": (7.6, 2.0, 0.36, 0.36),
@@ -306,7 +306,7 @@ _LQG_LAYOUT = {
     "w_n": (7.6, 3.3, 0.0, 0.0),
 }
 _LQG_ROUTES = {  # waypoints between the two blocks' edges; the label goes at `label_at`
-    ("gain", "sum_u"): dict(points=[(2.05, 2.0), (2.72, 2.0)], label_at=(2.3, 2.08), ha="center", va="bottom"),
+    ("gain", "sum_u"): dict(points=[(2.25, 2.0), (2.72, 2.0)], label_at=(2.29, 2.08), ha="left", va="bottom"),
     ("w_d", "sum_u"): dict(points=[(2.9, 3.25), (2.9, 2.18)], label_at=(2.98, 2.7), ha="left", va="center"),
     ("sum_u", "plant"): dict(points=[(3.08, 2.0), (4.0, 2.0)], label_at=(3.54, 2.08), ha="center", va="bottom"),
     ("impulse", "plant"): dict(points=[(5.3, 3.25), (5.3, 2.55)], label_at=(5.38, 2.9), ha="left", va="center"),
@@ -314,7 +314,7 @@ _LQG_ROUTES = {  # waypoints between the two blocks' edges; the label goes at `l
     ("w_n", "sum_y"): dict(points=[(7.6, 3.25), (7.6, 2.18)], label_at=(7.68, 2.7), ha="left", va="center"),
     ("sum_y", "kalman"): dict(points=[(7.6, 1.82), (7.6, 0.3), (7.1, 0.3)], label_at=(7.68, 1.1), ha="left", va="center"),
     ("gain", "kalman"): dict(points=[(2.5, 2.0), (2.5, 0.65), (3.5, 0.65)], label_at=(2.58, 0.73), ha="left", va="bottom"),
-    ("kalman", "gain"): dict(points=[(3.5, -0.05), (1.3, -0.05), (1.3, 1.55)], label_at=(1.38, 0.8), ha="left", va="center"),
+    ("kalman", "gain"): dict(points=[(3.5, -0.05), (1.35, -0.05), (1.35, 1.45)], label_at=(1.43, 0.8), ha="left", va="center"),
 }
 
 

@@ -430,7 +430,7 @@ def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: b
         "while its config, settings and code are unchanged, so a second run takes seconds and editing one "
         "sweep spec reruns that sweep alone (`--rerun` forces everything).\n\n"
         f"On the 2-core machine `{command}` took {cold / 60:.1f} min from scratch ({stage_times}); "
-        f"the run that wrote this section took {wall_time:.0f} s.\n\n"
+        f"this run took {wall_time:.0f} s ({sum(r.status == 'reused' for r in records)} of {len(records)} stages reused).\n\n"
         f"{images}\n\n"
         f"The paper's headline numbers beside ours, from `{command}` on {stamp} "
         "(`results/report/headline_numbers.csv`):\n\n"
@@ -672,7 +672,8 @@ def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, 
     """
     n_x, n_u, n_y = A.shape[0], B.shape[1], C.shape[0]
     blocks = pd.DataFrame([
-        ("gain", f"LQR gain\nu = -K_r x_hat\nK_r: {K_r.shape[0]}x{K_r.shape[1]}"),
+        ("gain", f"LQR gain (eq 20)\nu = -K_r x_hat\nK_r: {K_r.shape[0]}x{K_r.shape[1]}\n"
+                 f"Re eig(A-BK_r) <= {_spectral_abscissa(A - B @ K_r):.2f}"),
         ("sum_u", "+"),
         ("plant", f"nonlinear plant (eq 8)\n{n_x} states, inputs tau2, f5\n"
                   f"max Re eig(A) = {_spectral_abscissa(A):+.2f} 1/s"),
