@@ -397,7 +397,7 @@ def series_table(labels: Sequence[Mapping[str, Any]], configs: Sequence[Config],
     stride = max(1, int(round(step_s / (t[1] - t[0])))) if t.size > 1 else 1
     rows = np.arange(0, t.size, stride)
     x = np.asarray(result.x, dtype=float)[:, rows, :]
-    u = np.asarray(result.u, dtype=float)[:, rows, :] if result.u is not None else np.full(x.shape[:2] + (2,), np.nan)
+    u = np.asarray(result.u, dtype=float)[:, rows, :]
     frames = []
     for run, (label, config) in enumerate(zip(labels, configs)):
         theta2, s5 = x[run, :, 0], x[run, :, 1]
