@@ -1,11 +1,12 @@
 """Sweeps: bisection, spec expansion, every sweep through the CLI, determinism (workers, Dask, resume).
 
-The simulations are the real batched simulator on tiny sweeps (0.3 s runs, dt = 1 ms, a handful of
-values) so the whole file stays well under two minutes on two cores.
+The simulations are the real batched simulator on tiny sweeps (0.3 s runs at dt = 0.5 ms, a handful
+of values) so the whole file stays well under two minutes on two cores.
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -17,15 +18,14 @@ from spatialpend_cli import sweeps
 from spatialpend_cli.config import load_config
 from spatialpend_cli.results import RunFolder
 
-# Coarse enough to be fast, fine enough for the small disturbances used here.
-FAST = ["simulation.dt_s=1.0e-3", "simulation.control_period_s=1.0e-3", "simulation.record_interval_s=1.0e-3",
+# The default specs' step (0.5 ms; LQG's estimator needs it) on short runs.
+FAST = ["simulation.dt_s=5.0e-4", "simulation.control_period_s=5.0e-4", "simulation.record_interval_s=1.0e-3",
         "disturbance.impulse_start_s=0.05"]
 DEFAULT_YAML = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
 
 TINY = {
     "impulse": {"controllers": ["sosmc", "lqg"], "axes": ["alpha"], "magnitudes_mNm": [0.0, 100.0, 300.0],
-                "bisection": {"high": 4000.0, "tolerance": 100.0, "points_per_round": 8},
-                "criteria": {"survived": ["stabilised", "unsettled"]}},
+                "bisection": {"high": 4000.0, "tolerance": 100.0, "points_per_round": 8}},
     "initial_angle": {"controllers": ["lqg"], "angles_deg": [2.0],
                       "bisection": {"high": 20.0, "tolerance": 5.0, "points_per_round": 4},
                       "criteria": {"stabilised": ["stabilised"]},
@@ -44,7 +44,7 @@ TABLES = {"impulse": "impulse_cases", "initial_angle": "initial_angle_cases", "n
 
 
 def write_spec(folder: Path, kind: str, **changes) -> Path:
-    """A tiny spec of ``kind`` (0.3 s runs at dt = 1 ms unless changed) written to ``folder``."""
+    """A tiny spec of ``kind`` (0.3 s runs at dt = 0.5 ms unless changed) written to ``folder``."""
     data = {"kind": kind, "base_config": str(DEFAULT_YAML), "config_overrides": FAST, "duration_s": 0.3,
             **TINY[kind], **changes}
     path = folder / f"{kind}.yaml"
@@ -167,10 +167,13 @@ def test_impulse_deviation_never_shrinks_with_a_larger_impulse(tmp_path, run_cli
     spec = write_spec(tmp_path, "impulse")
     assert run_cli("sweep", "impulse", "--spec", str(spec), "--out", "mono").exit_code == 0
     runs = pd.concat([read(results_dir, "mono", "impulse_cases"), read(results_dir, "mono", "impulse_bisection")])
-    # Runs that ended early (fell, left the workspace) stop integrating, so their maxima are cut short.
-    whole = runs[runs.status.isin(["stabilised", "unsettled"])]
-    for _, group in whole.groupby(["controller", "axis", "replicate"]):
+    # Among recovered runs. Beyond them the fact fails on the nonlinear plant: runs that end early
+    # (fell, left the workspace) stop integrating, and close to failure the alpha impulse pumps
+    # energy into beta, so the maximum of alpha itself can drop while beta grows.
+    recovered = runs[runs.status == "stabilised"]
+    for _, group in recovered.groupby(["controller", "axis", "replicate"]):
         ordered = group.drop_duplicates("magnitude_mNm").sort_values("magnitude_mNm")
+        assert len(ordered) >= 4
         assert np.all(np.diff(ordered.max_deviation_deg.to_numpy()) >= -1e-12)
     limits = read(results_dir, "mono", "impulse_limits")
     assert np.allclose(limits.limit_angular_impulse_Nms, limits.limit_Nm * 1e-3)
@@ -209,6 +212,15 @@ def reference_noise_csv(noise_spec, tmp_path_factory) -> str:
 def test_results_do_not_depend_on_the_number_of_workers(noise_spec, reference_noise_csv, run_cli, results_dir):
     assert run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "two", "--workers", "2").exit_code == 0
     assert (results_dir / "two" / "noise_cases.csv").read_text() == reference_noise_csv
+
+
+def test_results_do_not_depend_on_the_chunking_beyond_round_off(noise_spec, reference_noise_csv, tmp_path):
+    spec = sweeps.load_spec(noise_spec, "noise").model_copy(update={"chunk_size": 64})   # one chunk per controller
+    folder = RunFolder.create(tmp_path, "one-chunk")
+    sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
+    # Same seeds, same statuses; batched linear algebra may round differently for another batch size.
+    reference = pd.read_csv(io.StringIO(reference_noise_csv))
+    pd.testing.assert_frame_equal(pd.read_csv(folder.path / "noise_cases.csv"), reference, check_exact=False, rtol=1e-12)
 
 
 def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
