@@ -10,7 +10,9 @@ Dask cluster (``scheduler``).
 
 Determinism: replicate r of every swept value gets ``disturbance.seed`` from child r of
 ``numpy.random.SeedSequence(spec.seed).spawn(...)``, so every value sees the same noise realisation
-(common random numbers) and no result depends on chunking or on the number of workers.
+(common random numbers). Chunks are cut by ``spec.chunk_size`` alone, so the number of workers or
+a Dask cluster changes no result; another chunk size changes results only at round-off (batched
+linear algebra rounds differently for another batch size).
 
 Resume: each chunk's table is written to ``chunks/<stage>-<index>-<digest>.csv`` as soon as it
 finishes; the digest covers every run's labels and resolved config, so a resumed sweep reuses a chunk
