@@ -1051,9 +1051,10 @@ def _primary(limits: pd.DataFrame, spec) -> pd.DataFrame:
 
 
 def _other_criteria_notes(limits: pd.DataFrame, spec, column: str, unit: str, labels: Sequence[str]) -> list[str]:
+    """One line per limit under the spec's other criteria (e.g. "survived": no fall, maybe unsettled)."""
     others = limits[limits["criterion"] != spec.primary_criterion]
-    return [f"{r['criterion']} ({', '.join(f'{k} {r[k]}' for k in labels)}): limit {r[column]:.4g} {unit}"
-            for r in others.to_dict("records")]
+    return [f"under the '{r['criterion']}' criterion (statuses {', '.join(spec.criteria[r['criterion']])}): "
+            f"{' '.join(str(r[k]) for k in labels)}: limit {r[column]:.4g} {unit}" for r in others.to_dict("records")]
 
 
 def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
@@ -1089,8 +1090,8 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     values["setup.impulse_start_s"] = cfg.disturbance.impulse_start_s
     values["setup.impulse_duration_s"] = cfg.disturbance.impulse_duration_s
     for r in limits.to_dict("records"):
-        notes.append(f"{r['controller']}, {r['axis']}: largest recovered impulse {r['limit_mNm']:g} mN m "
-                     f"= {r['limit_angular_impulse_Nms']:.3g} N m s (first failure {r['first_failure_mNm']:g} mN m), "
+        notes.append(f"{r['controller']}, {r['axis']}: largest recovered impulse {r['limit_mNm']:.4g} mN m "
+                     f"= {r['limit_angular_impulse_Nms']:.3g} N m s (first failure {r['first_failure_mNm']:.4g} mN m), "
                      f"max deviation there {r['max_deviation_at_limit_deg']:.3g} deg")
     notes += _other_criteria_notes(all_limits, spec, "limit_mNm", "mN m", ("controller", "axis"))
     return values, notes + _bracket_notes(all_limits, "limit_mNm", "mN m")
@@ -1107,7 +1108,9 @@ def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], lis
             f"{_first_word(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:.3g}, {both['lqg'][1]:.3g} deg; "
             f"SOSMC {both['sosmc'][0]:.3g}, {both['sosmc'][1]:.3g} deg)")
     fractions = output.summary.get("roa_recovered_fraction", {})
-    notes = [f"region of attraction map: {c} recovers {100 * f:.0f} % of the (alpha0, beta0) grid" for c, f in fractions.items()]
+    notes = [f"{r['controller']}, {r['axis']}: largest recovered initial tilt {r['limit_deg']:.3g} deg "
+             f"(first failure {r['first_failure_deg']:.3g} deg)" for r in limits.to_dict("records")]
+    notes += [f"region of attraction map: {c} recovers {100 * f:.0f} % of the (alpha0, beta0) grid" for c, f in fractions.items()]
     notes += _other_criteria_notes(all_limits, spec, "limit_deg", "deg", ("controller", "axis"))
     return values, notes + _bracket_notes(all_limits, "limit_deg", "deg")
 
