@@ -364,10 +364,11 @@ BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="B
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
 WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
 SchedulerOption = Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address: run the chunks on that cluster.")]
+QuickOption = Annotated[bool, typer.Option("--quick", help="Fewer values, seeds and bisection rounds (as report --quick).")]
 
 
 def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[str] | None, out: str | None,
-           force: bool, resume: bool, workers: int, scheduler: str | None) -> None:
+           force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool) -> None:
     """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's."""
     from . import sweeps
 
@@ -380,6 +381,10 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         spec = sweeps.load_spec(spec_path, expected_kind=kind)
     except ConfigError as exc:
         fail(str(exc))
+    if quick:
+        from .report import quick_sweep_update
+
+        spec = type(spec).model_validate({**spec.model_dump(), **quick_sweep_update(spec)})
     try:
         cfg = sweeps.load_base_config(spec_path, spec, config, set_ or [])
         if scheduler is not None:
@@ -407,41 +412,41 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
 @sweep_app.command("impulse")
 def sweep_impulse(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                   out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                  workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+                  workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
     """Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."""
-    _sweep("impulse", spec, config, set_, out, force, resume, workers, scheduler)
+    _sweep("impulse", spec, config, set_, out, force, resume, workers, scheduler, quick)
 
 
 @sweep_app.command("initial-angle")
 def sweep_initial_angle(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                         out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                        workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+                        workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
     """Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."""
-    _sweep("initial_angle", spec, config, set_, out, force, resume, workers, scheduler)
+    _sweep("initial_angle", spec, config, set_, out, force, resume, workers, scheduler, quick)
 
 
 @sweep_app.command("noise")
 def sweep_noise(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+                workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
     """Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."""
-    _sweep("noise", spec, config, set_, out, force, resume, workers, scheduler)
+    _sweep("noise", spec, config, set_, out, force, resume, workers, scheduler, quick)
 
 
 @sweep_app.command("length")
 def sweep_length(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                  out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                 workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+                 workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
     """Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."""
-    _sweep("length", spec, config, set_, out, force, resume, workers, scheduler)
+    _sweep("length", spec, config, set_, out, force, resume, workers, scheduler, quick)
 
 
 @sweep_app.command("long-hold")
 def sweep_long_hold(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                     out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                    workers: WorkersOption = 1, scheduler: SchedulerOption = None) -> None:
+                    workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
     """Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."""
-    _sweep("long_hold", spec, config, set_, out, force, resume, workers, scheduler)
+    _sweep("long_hold", spec, config, set_, out, force, resume, workers, scheduler, quick)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -286,3 +286,10 @@ def test_progress_reaches_the_announced_total(tmp_path):
     sweeps.run_sweep(spec, sweeps.load_base_config(path, spec), RunFolder.create(tmp_path, "progress"),
                      progress=done.append)
     assert sum(done) == sweeps.sweep_size(spec)
+
+
+def test_quick_runs_a_thinner_spec(tmp_path, run_cli, results_dir):
+    spec = write_spec(tmp_path, "noise", bands=[0.01, 0.02, 0.05, 0.1, 0.2], seeds_per_value=3)
+    assert run_cli("sweep", "noise", "--spec", str(spec), "--out", "quick", "--quick").exit_code == 0
+    ran = yaml.safe_load((results_dir / "quick" / "spec.yaml").read_text())
+    assert ran["seeds_per_value"] == 2 and len(ran["bands"]) < 5
