@@ -409,44 +409,29 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     typer.echo(f"wrote {folder.path}")
 
 
-@sweep_app.command("impulse")
-def sweep_impulse(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
-                  out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                  workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-    """Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."""
-    _sweep("impulse", spec, config, set_, out, force, resume, workers, scheduler, quick)
+SWEEP_COMMANDS = {
+    "impulse": ("impulse", "Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."),
+    "initial-angle": ("initial_angle", "Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."),
+    "noise": ("noise", "Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."),
+    "length": ("length", "Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."),
+    "long-hold": ("long_hold", "Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."),
+}
 
 
-@sweep_app.command("initial-angle")
-def sweep_initial_angle(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
-                        out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                        workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-    """Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."""
-    _sweep("initial_angle", spec, config, set_, out, force, resume, workers, scheduler, quick)
-
-
-@sweep_app.command("noise")
-def sweep_noise(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
+def _register_sweep(command_name: str, kind: str, help_text: str) -> None:
+    # One typer command per sweep kind; they differ only in the kind they pass on.
+    def command(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
                 workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-    """Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."""
-    _sweep("noise", spec, config, set_, out, force, resume, workers, scheduler, quick)
+        _sweep(kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
+
+    command.__name__ = f"sweep_{kind}"
+    command.__doc__ = help_text
+    sweep_app.command(command_name)(command)
 
 
-@sweep_app.command("length")
-def sweep_length(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
-                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                 workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-    """Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."""
-    _sweep("length", spec, config, set_, out, force, resume, workers, scheduler, quick)
-
-
-@sweep_app.command("long-hold")
-def sweep_long_hold(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
-                    out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                    workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-    """Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."""
-    _sweep("long_hold", spec, config, set_, out, force, resume, workers, scheduler, quick)
+for _name, (_kind, _help) in SWEEP_COMMANDS.items():
+    _register_sweep(_name, _kind, _help)
 
 
 # ---------------------------------------------------------------------------------------------
