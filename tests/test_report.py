@@ -115,6 +115,20 @@ def test_claims_compare_by_their_first_word():
     assert report.compare(claim, "no (lqg: fell)")[1] == claim.why
 
 
+@pytest.mark.parametrize("kind", ["impulse", "initial_angle", "noise", "length", "long_hold"])
+def test_quick_sweeps_are_valid_smaller_specs_that_keep_the_papers_checks(kind, default_config):
+    from spatialpend_cli import sweeps
+
+    full = report.find_spec(report.DEFAULT_SWEEPS_DIR, kind)
+    quick_data = report._sweep_settings(report.DEFAULT_SWEEPS_DIR, kind)(default_config, True)["spec"]
+    quick = type(full).model_validate(quick_data)
+    assert sweeps.sweep_size(quick) <= sweeps.sweep_size(full)
+    if kind == "impulse":
+        assert {3.5, 7.5} <= set(quick.magnitudes_mNm)
+    if kind == "length":
+        assert quick.length_factors == full.length_factors  # every paper length keeps its row
+
+
 # ---------------------------------------------------------------------------------------------
 # A whole quick report through the CLI (test-sized: coarse grids, tiny sweeps, dt = 0.5 ms)
 
