@@ -355,17 +355,18 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
 # Animation of the mechanism and the pendulum (the paper's Online Resource 1; report)
 
 
-def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
+def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
                             rail: np.ndarray, path, frames: np.ndarray, fps: int = 15, title: str = "",
                             tilt_scale: float = 1.0) -> None:
-    """Write a GIF of the linkage and the pendulum in 3-D, beside alpha and beta against time.
+    """Write an animation (GIF, or MP4 through ffmpeg when ``path`` ends in .mp4) of the linkage
+    and the pendulum in 3-D, beside alpha and beta against time.
 
     Per sample: ``t`` (n,) s; ``linkage`` (n, k, 3) m, the linkage's polyline (A, B, C, D);
     ``pendulum`` (n, 2, 3) m, pivot and tip; ``angles_deg`` (n, 2), alpha and beta. ``rail``
     (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. ``tilt_scale``: how
     much the drawn pendulum's tilt is exaggerated (named in the legend). Axes in mm and deg.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 
     mm = 1e3
     fig = plt.figure(figsize=(10, 4.6))
@@ -408,5 +409,6 @@ def mechanism_animation_gif(t: np.ndarray, linkage: np.ndarray, pendulum: np.nda
         return links_line, pend_line, cursor, dots, caption
 
     animation = FuncAnimation(fig, draw, frames=list(frames), blit=False)
-    animation.save(str(path), writer=PillowWriter(fps=fps), dpi=80)
+    writer = FFMpegWriter(fps=fps) if str(path).endswith(".mp4") else PillowWriter(fps=fps)
+    animation.save(str(path), writer=writer, dpi=80)
     plt.close(fig)

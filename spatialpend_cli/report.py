@@ -941,14 +941,18 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     title = (f"LQG recovery from a {settings['impulse_mNm']:g} mN m, "
              f"{cfg.disturbance.impulse_duration_s * 1e3:g} ms {settings['axis']} impulse at "
              f"{cfg.disturbance.impulse_start_s:g} s ({status})")
+    from matplotlib import animation as mpl_animation
+
+    names = ["animation.gif"] + (["animation.mp4"] if mpl_animation.writers.is_available("ffmpeg") else [])
+    files = {}
     with tempfile.TemporaryDirectory() as scratch:
-        gif = Path(scratch) / "animation.gif"
-        figures.mechanism_animation_gif(series["t_s"].to_numpy(), linkage, pendulum, angles, rail, gif, frames,
-                                        fps=settings["fps"], title=title, tilt_scale=settings["tilt_scale"])
-        data = gif.read_bytes()
+        for name in names:
+            figures.mechanism_animation(series["t_s"].to_numpy(), linkage, pendulum, angles, rail, Path(scratch) / name,
+                                        frames, fps=settings["fps"], title=title, tilt_scale=settings["tilt_scale"])
+            files[name] = (Path(scratch) / name).read_bytes()
     return StageResult(
         tables={"animation": series},
-        files={"animation.gif": data},
+        files=files,
         notes=[f"{title}: max |alpha| = {np.degrees(result.max_abs_alpha[0]):.2f} deg, "
                f"max |beta| = {np.degrees(result.max_abs_beta[0]):.2f} deg, settling time "
                f"{result.settling_time[0]:.3g} s; the drawn tilt is {settings['tilt_scale']:g} x the true one, "
