@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.colors import ListedColormap, LogNorm  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 # ---------------------------------------------------------------------------------------------
@@ -32,19 +32,21 @@ def figure_workspace(density: pd.DataFrame, title_suffix: str = "", pivot_mm: tu
     `density` has one row per bin: x_mm, y_mm (bin centres), count, mean_lci (NaN in empty bins).
     `pivot_mm` marks a pivot position (e.g. at the equilibrium x_e).
     """
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), sharex=True, sharey=True, constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.6), sharex=True, sharey=True, constrained_layout=True)
     x, y, counts = _bin_grid(density, "count")
     counts = np.where(counts > 0, counts, np.nan)
-    panels = [(axes[0], counts, "viridis", "pivot points per bin (density)"),
-              (axes[1], _bin_grid(density, "mean_lci")[2], "magma", "mean local condition index 1/kappa")]
-    for ax, values, cmap, label in panels:
-        mesh = ax.pcolormesh(x, y, values, cmap=cmap, shading="nearest")
+    # Log colours for the density: a fold line of the map piles up points a hundred times denser
+    # than the rest, which a linear scale would turn into one bright bin on a flat field.
+    panels = [(axes[0], counts, "viridis", "pivot points per bin (density, log scale)", LogNorm()),
+              (axes[1], _bin_grid(density, "mean_lci")[2], "magma", "mean local condition index 1/kappa", None)]
+    for ax, values, cmap, label, norm in panels:
+        mesh = ax.pcolormesh(x, y, values, cmap=cmap, shading="nearest", norm=norm)
         fig.colorbar(mesh, ax=ax, label=label)
         ax.set_xlabel("x of O_j [mm]")
         ax.set_aspect("equal")
         if pivot_mm is not None:
             ax.plot(*pivot_mm, marker="+", color="red", markersize=14, mew=2, linestyle="none", label="O_j at x_e")
-            ax.legend(loc="upper right")
+            ax.legend(loc="lower right")  # the workspace leaves that corner empty
     axes[0].set_ylabel("y of O_j [mm]")
     axes[0].set_title("density of the platform points")
     axes[1].set_title("dexterity (mean LCI)")
@@ -154,19 +156,50 @@ def _controller_label(name: str) -> str:
     return {"sosmc": "SOSMC", "lqg": "LQG", "lqr": "LQR"}.get(name, name)
 
 
-def figure_impulse_responses(series, axis: str, figure_number: int):
-    """Figures 6 / 7: the impulse axis' angle (deg) versus time, one panel per controller, one line per magnitude."""
+def _plot_runs(ax, runs: pd.DataFrame, by: str, column: str, label: str) -> None:
+    """One line per value of `by`; a run that stops before the others (it fell or left the
+    workspace, and the simulator froze it) ends in a cross, so an ending is not mistaken for a clip."""
+    t_end = runs.t_s.max()
+    for value, run in runs.groupby(by):
+        (line,) = ax.plot(run.t_s, run[column], label=label.format(value))
+        recorded = run[run[column].notna()]  # a frozen run's samples after its end are NaN
+        if len(recorded) and recorded.t_s.iloc[-1] < t_end - 1e-9:
+            ax.plot(recorded.t_s.iloc[-1], recorded[column].iloc[-1], marker="x", markersize=9, mew=2,
+                    color=line.get_color(), linestyle="none")
+
+
+def _mark_endings_in_legend(ax, title: str) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    if any(len(line.get_xdata()) == 1 for line in ax.get_lines()):
+        handles.append(plt.Line2D([], [], marker="x", color="black", linestyle="none", mew=2))
+        labels.append("run ended (fell / left workspace)")
+    ax.legend(handles, labels, title=title, fontsize="small")
+
+
+def figure_impulse_responses(series, axis: str, figure_number: int, paper_scale_mNm: float = 10.0):
+    """Figures 6 / 7: the impulse axis' angle (deg) versus time, one column per controller.
+
+    The paper's magnitudes (up to `paper_scale_mNm`) move the pendulum by hundredths of a degree
+    on this model (NOTES item 5), so they get their own row and y scale; larger ones go below.
+    """
     runs = series[series.replicate == 0]
     controllers = list(dict.fromkeys(runs.controller))
-    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers), 4), sharey=True, squeeze=False)
-    for ax, controller in zip(axes[0], controllers):
-        for magnitude, run in runs[runs.controller == controller].groupby("magnitude_mNm"):
-            ax.plot(run.t_s, run[f"{axis}_deg"], label=f"{magnitude:g} mN m")
-        ax.set_title(_controller_label(controller))
+    small = runs.magnitude_mNm <= paper_scale_mNm
+    rows = [(f"up to {paper_scale_mNm:g} mN m (the paper's range)", runs[small]),
+            (f"above {paper_scale_mNm:g} mN m", runs[~small])]
+    rows = [(name, part) for name, part in rows if len(part)]
+    fig, axes = plt.subplots(len(rows), len(controllers), figsize=(5.5 * len(controllers), 3.6 * len(rows)),
+                             sharex=True, squeeze=False)
+    for i, (row_name, part) in enumerate(rows):
+        for j, controller in enumerate(controllers):
+            ax = axes[i][j]
+            _plot_runs(ax, part[part.controller == controller], "magnitude_mNm", f"{axis}_deg", "{:g} mN m")
+            ax.set_title(f"{_controller_label(controller)}, impulse {row_name}")
+            ax.grid(alpha=0.3)
+            _mark_endings_in_legend(ax, "impulse (1 ms)")
+        axes[i][0].set_ylabel(f"{axis} (deg)")
+    for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-        ax.grid(alpha=0.3)
-        ax.legend(title="impulse (1 ms)", fontsize="small")
-    axes[0][0].set_ylabel(f"{axis} (deg)")
     fig.suptitle(f"Figure {figure_number} (paper): responses to an impulsive torque on {axis}")
     fig.tight_layout()
     return fig
@@ -183,12 +216,11 @@ def figure_initial_angle_responses(series):
         for j, axis in enumerate(axes_swept):
             ax = axes[i][j]
             chosen = runs[(runs.controller == controller) & (runs.axis == axis)]
-            for angle, run in chosen.groupby("angle0_deg"):
-                ax.plot(run.t_s, run[f"{axis}_deg"], label=f"{angle:g} deg")
+            _plot_runs(ax, chosen, "angle0_deg", f"{axis}_deg", "{:g} deg")
             ax.set_title(f"{_controller_label(controller)}, initial {axis}")
             ax.set_ylabel(f"{axis} (deg)")
             ax.grid(alpha=0.3)
-            ax.legend(title=f"{axis}0", fontsize="small")
+            _mark_endings_in_legend(ax, f"{axis}0")
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     fig.suptitle("Figure 8 (paper): responses to initial pendulum angles")
