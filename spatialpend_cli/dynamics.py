@@ -225,12 +225,21 @@ def bias_forces(q, qd, params: PlantParams) -> np.ndarray:
     return _stack(_mass_and_bias(q, qd, params)[1])
 
 
-def forward_dynamics(q, qd, tau, params: PlantParams) -> np.ndarray:
-    """q'' = M^-1 ([tau2, f5, 0, 0] - C), eqs (8) and (16); tau has shape (..., 2). NaN rows off the loop."""
-    q, qd, tau = _common_batch(q, qd, tau)
+def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.ndarray:
+    """q'' = M^-1 ([tau2, f5, t_alpha, t_beta] - C), eqs (8) and (16). NaN rows off the loop.
+
+    tau (..., 2) are the actuator inputs; joint_torque (..., 2), optional, a torque on the passive
+    pendulum joints (the impulsive disturbance of section 4, zero in the paper's model).
+    """
+    if joint_torque is None:
+        q, qd, tau = _common_batch(q, qd, tau)
+        t_alpha = t_beta = 0.0
+    else:
+        q, qd, tau, joint_torque = _common_batch(q, qd, tau, joint_torque)
+        t_alpha, t_beta = _columns(joint_torque)
     m, c = _mass_and_bias(q, qd, params)
     tau2, f5 = _columns(tau)
-    rhs = (tau2 - c[0], f5 - c[1], -c[2], -c[3])
+    rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
     try:
         with np.errstate(invalid="ignore", divide="ignore"):
             qdd = _ldl_solve(m, rhs)

@@ -197,25 +197,15 @@ class NoiseStreams:
         return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
 
 
-def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray | None, params) -> np.ndarray:
+def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray, params) -> np.ndarray:
     """q'' (n, 4) of eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta].
 
-    dynamics.forward_dynamics takes the actuator inputs; q'' is linear in the force, so a
-    pendulum-joint torque (only inside the impulse window; None outside it) adds
-    M^-1 [0, 0, t_alpha, t_beta]. Rows where the loop cannot close come back NaN, not raised.
+    Rows where the loop cannot close come back NaN, not raised.
     """
     q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
     if x.shape[0] == 1:              # the dynamics' scalar path is several times faster for one run
-        qdd = dynamics.forward_dynamics(q[0], qd[0], tau[0], params)[None]
-    else:
-        qdd = dynamics.forward_dynamics(q, qd, tau, params)
-    if pendulum_torque is not None:
-        M = dynamics.mass_matrix(q, params)
-        ok = np.isfinite(M).all(axis=(1, 2))
-        rhs = np.zeros((M.shape[0], dynamics.N_Q, 1))
-        rhs[:, 2:, 0] = pendulum_torque
-        qdd += np.linalg.solve(np.where(ok[:, None, None], M, np.eye(dynamics.N_Q)), rhs)[..., 0]
-    return qdd
+        return dynamics.forward_dynamics(q[0], qd[0], tau[0], params, pendulum_torque[0])[None]
+    return dynamics.forward_dynamics(q, qd, tau, params, pendulum_torque)
 
 
 def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
@@ -228,10 +218,9 @@ def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, meas
     whose loop cannot close or is near its tangent assembly).
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
-    torque = pendulum_torque if np.any(pendulum_torque) else None
 
     def derivative(xs, zs):
-        qdd = plant_accelerations(xs, tau, torque, params)
+        qdd = plant_accelerations(xs, tau, pendulum_torque, params)
         nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
             undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))

@@ -233,6 +233,11 @@ def test_batched_equals_single_state_and_broadcasts():
     np.testing.assert_allclose(single, via_solve, rtol=1e-9)
     shared_input = dy.forward_dynamics(q, qd, np.zeros(2), TABLE_1)   # tau broadcast over the batch
     assert shared_input.shape == (12, 4)
+    joint = np.random.default_rng(9).normal(size=(12, 2))               # torque on the pendulum joints
+    with_joint = np.linalg.solve(dy.mass_matrix(q, TABLE_1),
+                                 (np.hstack([tau, joint]) - dy.bias_forces(q, qd, TABLE_1))[..., None])[..., 0]
+    np.testing.assert_allclose(dy.forward_dynamics(q, qd, tau, TABLE_1, joint), with_joint, rtol=1e-9)
+    np.testing.assert_allclose(dy.forward_dynamics(q[0], qd[0], tau[0], TABLE_1, joint[0]), with_joint[0], rtol=1e-9)
 
 
 def test_partition_blocks_match_full_matrices():
