@@ -43,14 +43,24 @@ import numpy as np
 import pandas as pd
 
 from .config import Config
+from .linearize import PAPER_A, PAPER_B
+from .mechanism import PAPER_LENGTHS_MM
 from .results import RunFolder, atomic_write_bytes, to_json
+from .sweeps import (
+    PAPER_IMPULSE_DEVIATION_deg,
+    PAPER_IMPULSE_LIMIT_mNm,
+    PAPER_INITIAL_ANGLE_LIMIT_deg,
+    PAPER_LENGTH_LIMIT_mNm,
+    PAPER_LENGTH_MAX_ANGLE_deg,
+    PAPER_NOISE_BAND,
+)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 CACHE_DIR = ".cache"
 
 # ---------------------------------------------------------------------------------------------
-# The paper's headline numbers (data, not code): NOTES.md "The paper's headline numbers".
-
+# The paper's headline numbers (data, not code): NOTES.md "The paper's headline numbers". Each is
+# transcribed once, beside the code that compares with it (linearize, mechanism, sweeps); K_r only here.
 
 @dataclass(frozen=True)
 class Headline:
@@ -80,20 +90,15 @@ def _matrix_headlines(name: str, values: Sequence[Sequence[float]], first_row: i
                       skip_zeros: bool) -> list[Headline]:
     """One headline per printed entry of a matrix, keyed ``name[i,j]`` (0-based, shown 1-based)."""
     return [
-        Headline(f"{name}[{i},{j}]", f"{name}[{i + 1},{j + 1}]", value, "SI", "3.2", stage, why)
+        Headline(f"{name}[{i},{j}]", f"{name}[{i + 1},{j + 1}]", float(value), "SI", "3.2", stage, why)
         for i, row in enumerate(values, start=first_row)
         for j, value in enumerate(row)
         if not (skip_zeros and value == 0)
     ]
 
 
-_PAPER_A_LOWER = [  # rows 5-8, columns 1-8 of A (section 3.2); rows 1-4 are the identity block
-    [0, 0, 4.17, -14.81, 0, 0, 0, 0],
-    [0, 0, -0.62, -0.29, 0, 0, 0, 0],
-    [0, 0, 48.56, -1.88, 0, 0, 0, 0],
-    [0, 0, -1.88, 52.68, 0, 0, 0, 0],
-]
-_PAPER_B_LOWER = [[202.82, 3.98], [3.98, 1.75], [25.8, -3.82], [-91.44, -1.80]]  # rows 5-8 of B
+LENGTH_LABELS = {0.5: "L/2", 1.0: "L", 2.0: "2L", 3.0: "3L"}  # length factor -> the paper's label
+_NOISE_WHY = "NOTES 9: distribution and sample rate of the noise are not given; " + _CONTROL_WHY
 _PAPER_K_R = [
     [2.27, 0, 0, 1.44, 21.71, 0, 0, 7.07],
     [0, -6.83, 1.43, 0, 0, -60.07, 7.07, 0],
@@ -101,36 +106,35 @@ _PAPER_K_R = [
 
 
 PAPER_HEADLINES: tuple[Headline, ...] = (
-    Headline("L1_mm", "GA link length L1", 300.0, "mm", "2.2", "synth", "NOTES 8: GA bounds, region and W are not given; ours are stated in the config"),
-    Headline("L2_mm", "GA link length L2", 100.0, "mm", "2.2", "synth", "NOTES 8: GA bounds, region and W are not given; ours are stated in the config"),
-    Headline("L3_mm", "GA link length L3", 350.0, "mm", "2.2", "synth", "NOTES 8: GA bounds, region and W are not given; ours are stated in the config"),
-    Headline("L4_mm", "GA link length L4", 200.0, "mm", "2.2", "synth", "NOTES 8: GA bounds, region and W are not given; ours are stated in the config"),
+    *(Headline(f"{name}_mm", f"GA link length {name}", value, "mm", "2.2", "synth",
+               "NOTES 8: GA bounds, region and W are not given; ours are stated in the config")
+      for name, value in zip(("L1", "L2", "L3", "L4"), PAPER_LENGTHS_MM)),
     Headline("joint_space_reachable_fraction", "joint space reachable, theta2 in [0, 360) deg, s5 in [-300, 300] mm", 1.0, "fraction (1 = complete)", "2.2", "jointspace", "", 1e-9),
     # zeros of A and B are structural (the sign pattern agrees, NOTES 1); K_r's zeros are claims
-    *_matrix_headlines("A", _PAPER_A_LOWER, 4, "linearize", _A_WHY, skip_zeros=True),
-    *_matrix_headlines("B", _PAPER_B_LOWER, 4, "linearize", _A_WHY, skip_zeros=True),
+    *_matrix_headlines("A", PAPER_A[4:], 4, "linearize", _A_WHY, skip_zeros=True),
+    *_matrix_headlines("B", PAPER_B[4:], 4, "linearize", _A_WHY, skip_zeros=True),
     *_matrix_headlines("K_r", _PAPER_K_R, 0, "lqg", _K_WHY, skip_zeros=False),
-    Headline("impulse_limit_alpha_mNm.sosmc", "largest alpha impulse recovered, SOSMC", 7.5, "mN m (1 ms)", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("impulse_limit_alpha_mNm.lqg", "largest alpha impulse recovered, LQG", 10.0, "mN m (1 ms)", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("max_alpha_deg_at_7.5mNm.sosmc", "max |alpha| at a 7.5 mN m alpha impulse, SOSMC", 4.0, "deg", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("max_alpha_deg_at_7.5mNm.lqg", "max |alpha| at a 7.5 mN m alpha impulse, LQG", 5.5, "deg", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("max_beta_deg_at_3.5mNm.sosmc", "max |beta| at a 3.5 mN m beta impulse, SOSMC", 2.1, "deg", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("max_beta_deg_at_3.5mNm.lqg", "max |beta| at a 3.5 mN m beta impulse, LQG", 6.0, "deg", "4", "sweep_impulse", _IMPULSE_WHY),
-    Headline("initial_limit_alpha_deg.sosmc", "largest initial alpha recovered, SOSMC", 8.0, "deg", "4", "sweep_initial_angle", _CONTROL_WHY),
-    Headline("initial_limit_beta_deg.sosmc", "largest negative initial beta recovered, SOSMC", -8.0, "deg", "4", "sweep_initial_angle", _CONTROL_WHY),
-    Headline("initial_limit_alpha_deg.lqg", "largest initial alpha recovered, LQG", 11.0, "deg", "4", "sweep_initial_angle", _CONTROL_WHY),
-    Headline("initial_limit_beta_deg.lqg", "largest negative initial beta recovered, LQG", -11.0, "deg", "4", "sweep_initial_angle", _CONTROL_WHY),
-    Headline("noise_limit_tau2_Nm.sosmc", "actuator noise band tolerated on tau2, SOSMC", 0.05, "+- N m", "4", "sweep_noise", "NOTES 9: distribution and sample rate of the noise are not given; " + _CONTROL_WHY),
-    Headline("noise_limit_f5_N.sosmc", "actuator noise band tolerated on f5, SOSMC", 0.05, "+- N", "4", "sweep_noise", "NOTES 9: distribution and sample rate of the noise are not given; " + _CONTROL_WHY),
-    Headline("noise_limit_tau2_Nm.lqg", "actuator noise band tolerated on tau2, LQG", 1.0, "+- N m", "4", "sweep_noise", "NOTES 9: distribution and sample rate of the noise are not given; " + _CONTROL_WHY),
-    Headline("noise_limit_f5_N.lqg", "actuator noise band tolerated on f5, LQG", 1.0, "+- N", "4", "sweep_noise", "NOTES 9: distribution and sample rate of the noise are not given; " + _CONTROL_WHY),
+    *(Headline(f"impulse_limit_alpha_mNm.{c}", f"largest alpha impulse recovered, {c.upper()}",
+               PAPER_IMPULSE_LIMIT_mNm[(c, "alpha")], "mN m (1 ms)", "4", "sweep_impulse", _IMPULSE_WHY)
+      for c in ("sosmc", "lqg")),
+    *(Headline(f"max_{a}_deg_at_{m:g}mNm.{c}", f"max |{a}| at a {m:g} mN m {a} impulse, {c.upper()}", value,
+               "deg", "4", "sweep_impulse", _IMPULSE_WHY)
+      for (c, a, m), value in PAPER_IMPULSE_DEVIATION_deg.items()),
+    *(Headline(f"initial_limit_{a}_deg.{c}",
+               f"largest {'initial alpha' if a == 'alpha' else 'negative initial beta'} recovered, {c.upper()}",
+               value, "deg", "4", "sweep_initial_angle", _CONTROL_WHY)
+      for (c, a), value in PAPER_INITIAL_ANGLE_LIMIT_deg.items()),
+    *(Headline(f"noise_limit_{key}.{c}", f"actuator noise band tolerated on {actuator}, {c.upper()}", band, unit,
+               "4", "sweep_noise", _NOISE_WHY)
+      for c, band in PAPER_NOISE_BAND.items()
+      for key, actuator, unit in (("tau2_Nm", "tau2", "+- N m"), ("f5_N", "f5", "+- N"))),
     *(
-        Headline(f"length_impulse_limit_mNm.{label}", f"length study (LQG): largest alpha impulse, {label}", value, "mN m (1 ms)", "4", "sweep_length", _IMPULSE_WHY)
-        for label, value in (("L/2", 0.108), ("L", 0.146), ("2L", 0.196), ("3L", 0.295))
+        Headline(f"length_impulse_limit_mNm.{LENGTH_LABELS[f]}", f"length study (LQG): largest alpha impulse, {LENGTH_LABELS[f]}", value, "mN m (1 ms)", "4", "sweep_length", _IMPULSE_WHY)
+        for f, value in PAPER_LENGTH_LIMIT_mNm.items()
     ),
     *(
-        Headline(f"length_max_angle_deg.{label}", f"length study (LQG): max angle at that impulse, {label}", value, "deg", "4", "sweep_length", _IMPULSE_WHY)
-        for label, value in (("L/2", 16.0), ("L", 9.0), ("2L", 5.0), ("3L", 3.5))
+        Headline(f"length_max_angle_deg.{LENGTH_LABELS[f]}", f"length study (LQG): max angle at that impulse, {LENGTH_LABELS[f]}", value, "deg", "4", "sweep_length", _IMPULSE_WHY)
+        for f, value in PAPER_LENGTH_MAX_ANGLE_deg.items()
     ),
     Headline("claim.sosmc_settles_faster", "SOSMC settles faster than LQG after an impulse", "yes", "", "4", "sweep_impulse", _CONTROL_WHY),
     Headline("claim.lqg_tolerates_larger_impulse", "LQG tolerates a larger impulse than SOSMC", "yes", "", "4", "sweep_impulse", _CONTROL_WHY),
@@ -977,8 +981,8 @@ SWEEP_FIGURE_NAMES = {  # sweeps.py figure name -> the report's file stem (two-d
     "fig9_long_hold": "fig09_long_hold",
     "fig10_length": "fig10_length",
 }
-PAPER_IMPULSE_CHECKS = ((7.5, "alpha"), (3.5, "beta"))  # (mN m, axis) where the paper quotes a deviation
-LENGTH_LABELS = {0.5: "L/2", 1.0: "L", 2.0: "2L", 3.0: "3L"}
+PAPER_IMPULSE_CHECKS = tuple(sorted({(m, a) for (_, a, m) in PAPER_IMPULSE_DEVIATION_deg}))
+"""(mN m, axis) where the paper quotes a deviation."""
 
 
 def find_spec(sweeps_dir: Path, kind: str):
