@@ -331,24 +331,33 @@ def _describe(error: ValidationError) -> str:
     return f"{key}: {message} (got {got!r})"
 
 
+def shown_path(path: Path) -> str:
+    """A path as messages show it: relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def _read_yaml(path: Path) -> dict[str, Any]:
+    shown = shown_path(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
+        raise ConfigError(f"{shown}: config file not found") from None
     except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, not a config file") from None
+        raise ConfigError(f"{shown}: is a directory, not a config file") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "cannot be parsed"
-        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+        raise ConfigError(f"{shown}: malformed YAML{where}: {problem}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
+        raise ConfigError(f"{shown}: top level must be a mapping of sections, got {type(data).__name__}")
     return data
 
 
@@ -370,7 +379,7 @@ def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, A
         return data
     parent_path = (path.parent / str(parent)).resolve()
     if parent_path in _seen:
-        raise ConfigError(f"{path}: extends: {parent} makes a cycle")
+        raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 
@@ -407,7 +416,7 @@ def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[
     data = read_config_mapping(path)
     for assignment in overrides:
         apply_override(data, assignment)
-    source = f"{path} (with --set overrides)" if overrides else str(path)
+    source = f"{shown_path(path)} (with --set overrides)" if overrides else shown_path(path)
     return validate_config(data, source)
 
 
