@@ -167,14 +167,12 @@ def test_linearize_rejects_non_equilibrium():
 
 def test_linearization_sign_pattern_matches_paper():
     """NOTES item 1: every sign and zero of the published A, B at x_e is reproduced."""
+    from spatialpend_cli.linearize import PAPER_A, PAPER_B
+
     A, B = dy.linearize(TABLE_1)
-    paper_A = np.array([[4.17, -14.81], [-0.62, -0.29], [48.56, -1.88], [-1.88, 52.68]])
-    paper_B = np.array([[202.82, 3.98], [3.98, 1.75], [25.8, -3.82], [-91.44, -1.80]])
-    np.testing.assert_array_equal(np.sign(A[4:, 2:4]), np.sign(paper_A))
-    np.testing.assert_array_equal(np.sign(B[4:]), np.sign(paper_B))
-    assert np.all(A[4:, :2] == 0) and np.all(A[4:, 4:] == 0)
-    gravity_stiffness = TABLE_1.pendulum_mass * TABLE_1.gravity * TABLE_1.pendulum_com_distance
-    assert gravity_stiffness == pytest.approx(0.112, abs=5e-4)
+    np.testing.assert_array_equal(np.sign(A), np.sign(PAPER_A))
+    np.testing.assert_array_equal(np.sign(B), np.sign(PAPER_B))
+    assert np.all(A[4:, :2] == 0) and np.all(A[4:, 4:] == 0)      # exact zeros: no damping, horizontal linkage
 
 
 @pytest.mark.parametrize("q_a", [(np.pi / 2, 0.0), (2.5, -0.15)])

@@ -56,7 +56,8 @@ def test_calibration_reproduces_the_published_matrices():
     assert rel.max() < 0.02 and result.rms_relative < 0.01    # at the level of the paper's rounding
     assert result.initial == {"pendulum_mass": 0.057, "pendulum_com_distance": 0.2, "pivot_mass": 0.0}
     m, l = result.fitted["pendulum_mass"], result.fitted["pendulum_com_distance"]
-    assert m * 9.81 * l == pytest.approx(0.162, abs=2e-3)
+    paper_stiffness = lz.gravity_stiffness_from_matrices(lz.PAPER_A, lz.PAPER_B)
+    assert m * TABLE_1.gravity * l == pytest.approx(paper_stiffness, rel=0.01)
     assert result.fitted["pivot_mass"] > 0
     assert TABLE_1.pivot_mass == 0.0                               # the default model is untouched
     assert result.params.m2 == TABLE_1.m2 and result.params.pendulum_inertia == TABLE_1.pendulum_inertia
