@@ -40,7 +40,7 @@ OutOption = Annotated[
     str | None,
     typer.Option("--out", "-o", help="Run folder name under output.results_dir (or a path); default: command + time."),
 ]
-ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name (and, for calibrate, an edited --write-config file).")]
 
 
 def fail(message: str) -> NoReturn:
@@ -275,7 +275,11 @@ def calibrate(
         f"extends: {base}\n"
         "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, _, value in in_key_units.values())
     )
-    atomic_write_text(Path(write_config), text)
+    target = Path(write_config)
+    if target.exists() and target.read_text() != text and not force:
+        # Never replace a config someone edited (or made from another fit) without being asked.
+        fail(f"{target}: exists with other contents; pass --force to replace it or --write-config elsewhere")
+    atomic_write_text(target, text)
     calibrated_cfg = load(write_config, None)          # the written file loads and validates
     folder.write_text("paper_calibrated.yaml", text)
     folder.write_csv("fitted.csv", fitted)

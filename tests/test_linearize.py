@@ -117,6 +117,16 @@ def test_cli_calibrate_writes_a_config_that_differs_only_in_the_fitted_keys(run_
     assert calibrated.plant_params() == expected.params
 
 
+def test_cli_calibrate_keeps_an_edited_config_unless_forced(run_cli, tmp_path):
+    target = tmp_path / "calibrated.yaml"
+    target.write_text("# my own edits\n")
+    result = run_cli("calibrate", "--out", "cal", "--write-config", str(target))
+    assert result.exit_code == 2 and "--force" in result.stderr
+    assert target.read_text() == "# my own edits\n"
+    result = run_cli("calibrate", "--out", "cal2", "--write-config", str(target), "--force")
+    assert result.exit_code == 0 and "extends:" in target.read_text()
+
+
 def test_cli_calibrate_rejects_unknown_parameter(run_cli, tmp_path):
     result = run_cli("calibrate", "--fit", "colour", "--write-config", str(tmp_path / "x.yaml"))
     assert result.exit_code == 2 and "--fit colour" in result.output
