@@ -624,11 +624,11 @@ def bisect_stage(runner: ChunkRunner, stage: str, problems: Sequence[Mapping[str
     thresholds = bisect_threshold(recovered, bisection.low, np.full(len(problems), bisection.high),
                                   bisection.tolerance, bisection.points_per_round)
     evaluated = sum(len(t) for t in evaluations)
-    runner.advance(bisection_size(bisection, len(problems), spec) - evaluated)
+    runner.advance(bisection_size(bisection, len(problems)) - evaluated)
     return thresholds, pd.concat(evaluations, ignore_index=True)
 
 
-def bisection_size(bisection: BisectionSpec, n_problems: int, spec: SweepSpec) -> int:
+def bisection_size(bisection: BisectionSpec, n_problems: int) -> int:
     """Upper bound on the runs of a bisection stage (for the progress bar's total)."""
     rounds = bisection_rounds(bisection.low, bisection.high, bisection.tolerance, bisection.points_per_round)
     return rounds * bisection.points_per_round * n_problems
@@ -665,7 +665,7 @@ class SweepOutput:
 def impulse_size(spec: ImpulseSweepSpec) -> int:
     n_problems = len(spec.controllers) * len(spec.axes) * len(spec.criteria)
     return (len(spec.controllers) * len(spec.axes) * len(spec.magnitudes_mNm) * spec.seeds_per_value
-            + bisection_size(spec.bisection, n_problems, spec))
+            + bisection_size(spec.bisection, n_problems))
 
 
 def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
@@ -687,11 +687,8 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
                                     merge_updates(controller_update(problem["controller"]),
                                                   impulse_update(problem["axis"], magnitude)))
 
-    thresholds, evaluations = bisect_stage(runner, "bisection", problems, impulse_case, base, spec)
-    evaluations = with_axis_deviation(evaluations)
+    thresholds, evaluations, limits = bisect_impulses(runner, problems, impulse_case, base, spec)
     duration = base.disturbance.impulse_duration_s
-    limits = pd.DataFrame([limit_row(p, t, evaluations, "magnitude_mNm", duration)
-                           for p, t in zip(problems, thresholds)])
 
     rows = [comparison(f"largest {r.criterion} impulse, {r.controller}, {r.axis} (mN m)", r.limit_mNm,
                        PAPER_IMPULSE_LIMIT_mNm.get((r.controller, r.axis)), "mN m") for r in limits.itertuples()]
@@ -705,7 +702,7 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
         "sweep": "impulse",
         "impulse": f"torque on the pendulum joint for {duration * 1e3:g} ms from t = "
                    f"{base.disturbance.impulse_start_s:g} s; angular impulse = torque x duration (NOTES item 5)",
-        "stabilised_means": stabilised_definition(base),
+        "stabilised_means": stabilised_definition(base, spec),
         "limits": limits.to_dict(orient="records"),
         "paper_comparison": rows,
     }
@@ -724,10 +721,21 @@ def with_axis_deviation(table: pd.DataFrame) -> pd.DataFrame:
     return table.assign(max_deviation_deg=deviation)
 
 
+def bisect_impulses(runner: ChunkRunner, problems: Sequence[Mapping[str, Any]],
+                    make_case: Callable[[Mapping[str, Any], float], Case], base: Config,
+                    spec: BisectingSweepSpec) -> tuple[list[Threshold], pd.DataFrame, pd.DataFrame]:
+    """Largest recoverable impulse (mN m) of each problem: thresholds, every evaluation, the limits table."""
+    thresholds, evaluations = bisect_stage(runner, "bisection", problems, make_case, base, spec)
+    evaluations = with_axis_deviation(evaluations)
+    duration = base.disturbance.impulse_duration_s
+    limits = pd.DataFrame([limit_row(p, t, evaluations, duration) for p, t in zip(problems, thresholds)])
+    return thresholds, evaluations, limits
+
+
 def limit_row(problem: Mapping[str, Any], threshold: Threshold, evaluations: pd.DataFrame,
-              value_column: str, impulse_duration_s: float) -> dict[str, Any]:
+              impulse_duration_s: float) -> dict[str, Any]:
     """Limit of one impulse bisection, as peak torque and as angular impulse, with its max deviation."""
-    at = row_at(evaluations, value_column, threshold.limit, **problem)
+    at = row_at(evaluations, "magnitude_mNm", threshold.limit, **problem)
     limit_Nm = threshold.limit * 1e-3
     return {
         **problem,
@@ -741,16 +749,17 @@ def limit_row(problem: Mapping[str, Any], threshold: Threshold, evaluations: pd.
     }
 
 
-def stabilised_definition(base: Config) -> str:
-    s = base.simulation
-    return (f"both angles within {s.settle_tolerance_deg:g} deg over the last {s.settle_window_s:g} s "
-            f"of the run; fell beyond {s.fall_angle_deg:g} deg")
+def stabilised_definition(base: Config, spec: SweepSpec) -> str:
+    """What ``stabilised`` means for the sweep's runs (the simulator's own definition, at the sweep's duration)."""
+    from .simulate import settings_from_config
+
+    return settings_from_config(build_config(base, run_settings(spec))).stabilised_definition()
 
 
 def initial_angle_size(spec: InitialAngleSweepSpec) -> int:
     n_problems = len(spec.controllers) * len(spec.axes) * len(spec.criteria)
     return (len(spec.controllers) * len(spec.axes) * len(spec.angles_deg) * spec.seeds_per_value
-            + bisection_size(spec.bisection, n_problems, spec)
+            + bisection_size(spec.bisection, n_problems)
             + len(spec.controllers) * spec.roa.points_per_axis ** 2 * spec.seeds_per_value)
 
 
@@ -799,7 +808,7 @@ def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRu
             for r in limits.itertuples()]
     summary = {
         "sweep": "initial_angle",
-        "stabilised_means": stabilised_definition(base),
+        "stabilised_means": stabilised_definition(base, spec),
         "limits": limits.to_dict(orient="records"),
         "roa_recovered_fraction": roa.groupby("controller")["recovered"].mean().to_dict(),
         "paper_comparison": rows,
@@ -847,7 +856,7 @@ def run_noise(spec: NoiseSweepSpec, base: Config, runner: ChunkRunner) -> SweepO
         "noise": f"{d.noise_distribution} in +- band on tau2 (N m) and on f5 (N), resampled every control "
                  f"period ({base.simulation.control_period_s:g} s); {spec.seeds_per_value} seeds per band "
                  "(NOTES item 9)",
-        "stabilised_means": stabilised_definition(base),
+        "stabilised_means": stabilised_definition(base, spec),
         "required_success_rate": spec.required_success_rate,
         "largest_band_tolerated": tolerated,
         "paper_comparison": [comparison(f"largest noise band tolerated, {c} (N m and N)", v,
@@ -860,7 +869,7 @@ def run_noise(spec: NoiseSweepSpec, base: Config, runner: ChunkRunner) -> SweepO
 
 def length_size(spec: LengthSweepSpec) -> int:
     n_lengths = len(spec.controllers) * len(spec.length_factors)
-    return bisection_size(spec.bisection, n_lengths * len(spec.criteria), spec) + n_lengths * spec.seeds_per_value
+    return bisection_size(spec.bisection, n_lengths * len(spec.criteria)) + n_lengths * spec.seeds_per_value
 
 
 def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
@@ -880,11 +889,7 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
     def length_case(problem: Mapping[str, Any], magnitude: float) -> Case:
         return first_replicate_case(spec, {**problem, "magnitude_mNm": float(magnitude)}, update(problem, magnitude))
 
-    thresholds, evaluations = bisect_stage(runner, "bisection", problems, length_case, base, spec)
-    evaluations = with_axis_deviation(evaluations)
-    duration = base.disturbance.impulse_duration_s
-    limits = pd.DataFrame([limit_row(p, t, evaluations, "magnitude_mNm", duration)
-                           for p, t in zip(problems, thresholds)])
+    thresholds, evaluations, limits = bisect_impulses(runner, problems, length_case, base, spec)
     at_limit = case_grid(spec, (({**p, "magnitude_mNm": t.limit}, update(p, t.limit))
                                 for p, t in zip(problems, thresholds) if p["criterion"] == spec.primary_criterion))
     table, series = run_stage(runner, "at_limit", at_limit, base, spec, record=True)
@@ -899,7 +904,7 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
         "sweep": "length",
         "length_scaling": f"{scaling}: " + ("pendulum mass ~ L, centre of mass ~ L, inertias ~ L^3 (Ipz ~ L)"
                                             if scaling == "uniform_rod" else "mass and inertias kept, length changed"),
-        "stabilised_means": stabilised_definition(base),
+        "stabilised_means": stabilised_definition(base, spec),
         "limits": limits.to_dict(orient="records"),
         "paper_comparison": rows,
     }
@@ -952,7 +957,7 @@ def run_long_hold(spec: LongHoldSweepSpec, base: Config, runner: ChunkRunner) ->
                        f"at {', '.join(f'{t:g}' for t in spec.impulse_starts_s)} s; actuator noise +- {spec.noise_band:g}",
         "dexterous_region": f"pivot Jacobian LCI >= {spec.dexterous_min_lci:g} and s5 within "
                             f"{list(base.mechanism.s5_range_mm)} mm along the whole run",
-        "stabilised_means": stabilised_definition(base),
+        "stabilised_means": stabilised_definition(base, spec),
         "runs": table.to_dict(orient="records"),
         "paper_comparison": [{"quantity": "qualitative: LQG holds the pendulum for the whole long run",
                               "ours": {r.controller: r.status for r in table.itertuples()}, "paper": "LQG holds",
