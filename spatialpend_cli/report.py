@@ -29,6 +29,7 @@ import hashlib
 import html
 import json
 import math
+import os
 import platform
 import subprocess
 import time
@@ -436,7 +437,7 @@ def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: b
         "the config of every stage, `--sweeps DIR` reads other sweep specs, `--workers N` runs the sweeps' "
         "chunks in N processes, and a stage that fails is reported in its section and in the table while the "
         "others still run (exit code 1).\n\n"
-        f"On the 2-core machine `{command}` took {cold / 60:.1f} min from scratch ({stage_times}); "
+        f"On a {os.cpu_count()}-core machine `{command}` took {cold / 60:.1f} min from scratch ({stage_times}); "
         f"this run took {wall_time:.0f} s ({sum(r.status == 'reused' for r in records)} of {len(records)} stages reused).\n\n"
         f"{images}\n\n"
         f"The paper's headline numbers beside ours, from `{command}` on {stamp} "
@@ -671,7 +672,7 @@ def _spectral_abscissa(matrix: np.ndarray) -> float:
 
 
 def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, K_f: np.ndarray,
-                  noise_model: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+                  noise_model: str, impulse_duration_s: float) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Blocks and signals of the LQG loop (eqs 17, 22-24, 28-30), sized from the design matrices.
 
     The plant is the nonlinear one (eq 8) the simulator integrates; A, B, C are its linearisation,
@@ -688,9 +689,9 @@ def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, 
         ("kalman", f"Kalman filter (eqs 22-24)\nx_hat' = A x_hat + B u + K_f (y - C x_hat)\n"
                    f"K_f: {K_f.shape[0]}x{K_f.shape[1]}, noise model '{noise_model}'\n"
                    f"max Re eig(A - K_f C) = {_spectral_abscissa(A - K_f @ C):+.2f} 1/s"),
-        ("w_d", f"w_d\nactuator noise on tau2, f5"),
-        ("impulse", "impulse\n1 ms torque on alpha or beta"),
-        ("w_n", f"w_n\nmeasurement noise on y"),
+        ("w_d", "w_d\nactuator noise on tau2, f5"),
+        ("impulse", f"impulse\n{impulse_duration_s * 1e3:g} ms torque on alpha or beta"),
+        ("w_n", "w_n\nmeasurement noise on y"),
     ], columns=["block", "label"])
     signals = pd.DataFrame([
         ("gain", "sum_u", f"u [{n_u}]"),
@@ -863,7 +864,7 @@ def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageRe
 
     design = lqg.LQG.from_config(cfg)  # the controller the simulations run
     A, B, K_r, K_f, C = design.A, design.B, design.K_r, design.K_f, lqg.OUTPUT_MATRIX
-    blocks, signals = lqg_structure(A, B, C, K_r, K_f, cfg.kalman.noise_model)
+    blocks, signals = lqg_structure(A, B, C, K_r, K_f, cfg.kalman.noise_model, cfg.disturbance.impulse_duration_s)
     diagram = pd.concat([blocks.assign(kind="block"), signals.assign(kind="signal")], ignore_index=True)
     return StageResult(
         tables={"fig05_lqg_diagram": diagram[["kind", "block", "source", "target", "label"]],
@@ -940,7 +941,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
         "t_s": result.t[keep], "theta2_deg": np.degrees(x[keep, 0]), "s5_mm": 1e3 * x[keep, 1],
         "alpha_deg": angles[:, 0], "beta_deg": angles[:, 1], "tau2_Nm": u[keep, 0], "f5_N": u[keep, 1],
         "pivot_x_mm": 1e3 * pendulum[:, 0, 0], "pivot_y_mm": 1e3 * pendulum[:, 0, 1],
-            })
+    })
     frames = np.unique(np.linspace(0, len(series) - 1, settings["frames"]).round().astype(int))
     lo, hi = (v / 1e3 for v in cfg.mechanism.s5_range_mm)
     rail = np.array([[0.0, lo, 0.0], [0.0, hi, 0.0]])
@@ -1040,7 +1041,8 @@ def _sweep_settings(sweeps_dir: Path, kind: str) -> Callable[[Config, bool], dic
     return settings
 
 
-def _first_word(flag: bool) -> str:
+def _yes_no(flag: bool) -> str:
+    """The verdict word a claim's value starts with (compare() reads it)."""
     return "yes" if flag else "no"
 
 
@@ -1088,7 +1090,7 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     if len(both):
         faster = float((both.sosmc < both.lqg).mean())
         values["claim.sosmc_settles_faster"] = (
-            f"{_first_word(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of the {len(both)} swept impulse(s) "
+            f"{_yes_no(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of the {len(both)} swept impulse(s) "
             "both recover from; "
             f"median settling SOSMC {both.sosmc.median():.3g} s, LQG {both.lqg.median():.3g} s)")
     else:
@@ -1096,7 +1098,7 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     lim = {c: _limit(limits, "limit_mNm", controller=c, axis="alpha") for c in ("sosmc", "lqg")}
     if None not in lim.values():
         values["claim.lqg_tolerates_larger_impulse"] = (
-            f"{_first_word(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:.4g}, SOSMC {lim['sosmc']:.4g} mN m)")
+            f"{_yes_no(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:.4g}, SOSMC {lim['sosmc']:.4g} mN m)")
     values["setup.run_duration_s"] = spec.duration_s
     values["setup.impulse_start_s"] = cfg.disturbance.impulse_start_s
     values["setup.impulse_duration_s"] = cfg.disturbance.impulse_duration_s
@@ -1116,7 +1118,7 @@ def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], lis
     if all(f"initial_limit_{a}_deg.{c}" in values for a in ("alpha", "beta") for c in ("sosmc", "lqg")):
         larger = all(l > s for l, s in zip(both["lqg"], both["sosmc"]))
         values["claim.lqg_tolerates_larger_initial_angle"] = (
-            f"{_first_word(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:.3g}, {both['lqg'][1]:.3g} deg; "
+            f"{_yes_no(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:.3g}, {both['lqg'][1]:.3g} deg; "
             f"SOSMC {both['sosmc'][0]:.3g}, {both['sosmc'][1]:.3g} deg)")
     fractions = output.summary.get("roa_recovered_fraction", {})
     notes = [f"{r['controller']}, {r['axis']}: largest recovered initial tilt {r['limit_deg']:.3g} deg "
@@ -1134,7 +1136,7 @@ def noise_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
         values[f"noise_limit_f5_N.{controller}"] = band
     if {"sosmc", "lqg"} <= set(tolerated):
         values["claim.lqg_tolerates_more_noise"] = (
-            f"{_first_word(tolerated['lqg'] > tolerated['sosmc'])} (LQG +-{tolerated['lqg']:g}, SOSMC +-{tolerated['sosmc']:g})")
+            f"{_yes_no(tolerated['lqg'] > tolerated['sosmc'])} (LQG +-{tolerated['lqg']:g}, SOSMC +-{tolerated['sosmc']:g})")
     top = max(spec.bands)
     notes = [output.summary["noise"],
              f"one band for both actuators (+- band N m on tau2 and +- band N on f5), as the paper's numbers pair them; "
@@ -1154,7 +1156,7 @@ def length_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]
     ordered = limits.sort_values("length_factor")
     angles = ordered["max_deviation_at_limit_deg"].to_numpy()
     values["claim.shorter_pendulum_larger_angle"] = (
-        f"{_first_word(bool(np.all(np.diff(angles) < 0)))} (max angle at the limit: "
+        f"{_yes_no(bool(np.all(np.diff(angles) < 0)))} (max angle at the limit: "
         + ", ".join(f"{LENGTH_LABELS.get(f, f'{f:g}L')} {a:.3g} deg" for f, a in zip(ordered.length_factor, angles)) + ")")
     notes = [output.summary["length_scaling"]]
     notes += _other_criteria_notes(all_limits, spec, "limit_mNm", "mN m", ("controller", "length_factor"))
@@ -1167,7 +1169,7 @@ def long_hold_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[st
     values: dict[str, Any] = {"setup.long_hold_duration_s": spec.duration_s}
     if "lqg" in status:
         values["claim.lqg_holds_longer"] = (
-            f"{_first_word(status['lqg'] == 'stabilised')} (" + ", ".join(f"{c}: {s}" for c, s in status.items()) + ")")
+            f"{_yes_no(status['lqg'] == 'stabilised')} (" + ", ".join(f"{c}: {s}" for c, s in status.items()) + ")")
     notes = [output.summary["disturbance"], "dexterous region: " + output.summary["dexterous_region"]]
     notes += [f"{r['controller']}: {r['status']}, pivot drift up to {r['max_pivot_drift_mm']:.3g} mm, min LCI {r['min_lci']:.3g}, "
               f"{'inside' if r['inside_dexterous_region'] else 'outside'} the dexterous region" for r in runs.to_dict("records")]
@@ -1246,7 +1248,8 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR) -> tuple[Stage, ...]:
         Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT, ("dynamics",)),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
               PLANT, ("linearize",), _calibrated_settings),
-        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman"), ("control.lqg", "figures")),
+        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "disturbance"),
+              ("control.lqg", "figures")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               CLOSED_LOOP, ("simulate", "figures"), _recovery_settings),
         *(Stage(f"sweep_{kind}", title, _sweep_runner(kind), CLOSED_LOOP, ("sweeps", "simulate", "figures"),

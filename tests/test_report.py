@@ -177,7 +177,11 @@ EXPECTED_FILES = [
 
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
-    """Two quick reports into the same folder; returns (folder, first result, second result, argv)."""
+    """Two quick reports into the same folder.
+
+    Returns (folder, first result, second result, argv, stage files): the last maps every file the
+    first report's stages wrote to its modification time, taken before the second report.
+    """
     root = tmp_path_factory.mktemp("report")
     specs = root / "sweeps"
     specs.mkdir()
@@ -187,13 +191,16 @@ def quick_report(tmp_path_factory):
     for assignment in TINY_SETTINGS:
         argv += ["--set", assignment]
     runner = CliRunner()
+    folder = root / "results" / "report"
     first = runner.invoke(app, argv)
+    stage_files = {name: (folder / name).stat().st_mtime_ns for manifest in (folder / ".cache").glob("*.json")
+                   for name in json.loads(manifest.read_text())["files"]}
     second = runner.invoke(app, argv)
-    return root / "results" / "report", first, second, argv
+    return folder, first, second, argv, stage_files
 
 
 def test_quick_report_writes_every_listed_file(quick_report):
-    folder, first, _, _ = quick_report
+    folder, first, _, _, _ = quick_report
     assert first.exit_code == 0, first.output
     missing = [name for name in EXPECTED_FILES if not (folder / name).is_file()]
     assert not missing
@@ -212,7 +219,7 @@ class _References(HTMLParser):
 
 
 def test_html_parses_and_references_only_existing_files(quick_report):
-    folder, _, _, _ = quick_report
+    folder, _, _, _, _ = quick_report
     parser = _References()
     parser.feed((folder / "report.html").read_text())
     parser.close()
@@ -224,13 +231,13 @@ def test_html_parses_and_references_only_existing_files(quick_report):
 def test_markdown_links_exist(quick_report):
     import re
 
-    folder, _, _, _ = quick_report
+    folder, _, _, _, _ = quick_report
     links = re.findall(r"\]\(([^)]+)\)", (folder / "report.md").read_text())
     assert links and all((folder / link).is_file() for link in links)
 
 
 def test_table_has_our_value_for_every_headline(quick_report):
-    folder, _, _, _ = quick_report
+    folder, _, _, _, _ = quick_report
     table = pd.read_csv(folder / "headline_numbers.csv", keep_default_na=False)
     assert table["key"].tolist() == [h.key for h in PAPER_HEADLINES]
     missing = table["ours"].isin(["", "nan"])
@@ -238,15 +245,15 @@ def test_table_has_our_value_for_every_headline(quick_report):
 
 
 def test_second_quick_report_reuses_every_stage(quick_report):
-    folder, first, second, _ = quick_report
+    folder, first, second, _, stage_files = quick_report
     assert second.exit_code == 0, second.output
     stages = json.loads((folder / "provenance.json").read_text())["stages"]
     assert stages and all(s["status"] == "reused" for s in stages)
-    assert sum(s["seconds"] for s in stages) < 5.0
+    assert stage_files and {name: (folder / name).stat().st_mtime_ns for name in stage_files} == stage_files
 
 
 def test_provenance_names_version_config_seed_and_times(quick_report):
-    folder, _, _, _ = quick_report
+    folder, _, _, _, _ = quick_report
     provenance = json.loads((folder / "provenance.json").read_text())
     assert provenance["version"] and len(provenance["config_hash"]) == 16 and provenance["quick"] is True
     assert {"synthesis", "disturbance"} <= set(provenance["seeds"])
@@ -255,7 +262,7 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
 
 def test_changing_one_sweep_spec_reruns_that_sweep_alone(quick_report):
     # Runs last among the quick-report tests: it changes the noise spec in place.
-    folder, _, _, argv = quick_report
+    folder, _, _, argv, _ = quick_report
     spec = Path(argv[argv.index("--sweeps") + 1]) / "noise.yaml"
     spec.write_text(spec.read_text().replace("bands: [0.0, 0.5]", "bands: [0.0, 0.25]"))
     result = CliRunner().invoke(app, argv)
