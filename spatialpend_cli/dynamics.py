@@ -47,6 +47,12 @@ N_U = 2
 EQUILIBRIUM_Q = (math.pi / 2, 0.0, 0.0, 0.0)
 """x_e's coordinates (NOTES reading of the garbled x_e of section 3.2): crank at 90 deg, s5 = 0, upright."""
 
+
+def equilibrium_state(q_eq=EQUILIBRIUM_Q) -> np.ndarray:
+    """The full state x (8,) in STATE_NAMES order at rest at the coordinates q_eq: rates zero."""
+    return np.concatenate([np.asarray(q_eq, dtype=float), np.zeros(N_Q)])
+
+
 _UPPER = [(i, j) for i in range(4) for j in range(i, 4)]  # order of the generated M entries
 
 

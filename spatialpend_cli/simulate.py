@@ -126,7 +126,7 @@ def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbanc
     """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt."""
     d = [c.disturbance for c in configs]
     n = len(d)
-    x0 = np.tile(np.concatenate([q_eq, np.zeros(dynamics.N_Q)]), (n, 1))
+    x0 = np.tile(dynamics.equilibrium_state(q_eq), (n, 1))
     x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
     x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
     torque = np.zeros((n, 2))

@@ -20,8 +20,6 @@ from typing import Protocol
 
 import numpy as np
 
-from spatialpend_cli import dynamics
-
 
 class Controller(Protocol):
     """What the simulator needs from a controller (see the module docstring)."""
@@ -49,11 +47,6 @@ def complex_list(values: np.ndarray) -> list[list[float]]:
     """Eigenvalues as [[re, im], ...] sorted by real part (JSON has no complex numbers)."""
     values = np.sort_complex(np.asarray(values))
     return [[float(v.real), float(v.imag)] for v in values]
-
-
-def equilibrium_state(q_eq: np.ndarray) -> np.ndarray:
-    """The full equilibrium state x_e (8,): q_e and all rates zero."""
-    return np.concatenate([np.asarray(q_eq, dtype=float), np.zeros(dynamics.N_Q)])
 
 
 class StatelessController:

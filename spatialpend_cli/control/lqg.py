@@ -35,7 +35,7 @@ import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.control.base import StatelessController, complex_list, equilibrium_state
+from spatialpend_cli.control.base import StatelessController, complex_list
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
 
@@ -110,7 +110,7 @@ class LQR(StatelessController):
     def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray):
         self.K_r = np.asarray(K_r, dtype=float)
         self.A, self.B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
-        self.x_eq = equilibrium_state(q_eq)
+        self.x_eq = dynamics.equilibrium_state(q_eq)
 
     @classmethod
     def from_config(cls, cfg) -> "LQR":
@@ -131,23 +131,20 @@ class LQG:
     name = "lqg"
     n_internal = dynamics.N_X
 
-    def __init__(self, K_r: np.ndarray, K_f: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray,
-                 initial_estimate: str = "measured"):
+    def __init__(self, regulator: LQR, K_f: np.ndarray, initial_estimate: str = "measured"):
         if initial_estimate not in ("measured", "equilibrium"):
             raise ValueError(f"unknown initial estimate {initial_estimate!r} (measured | equilibrium)")
         self.initial_estimate = initial_estimate
-        self.K_r = np.asarray(K_r, dtype=float)
+        self.regulator = regulator
+        self.K_r, self.A, self.B, self.x_eq = regulator.K_r, regulator.A, regulator.B, regulator.x_eq
         self.K_f = np.asarray(K_f, dtype=float)
-        self.A = np.asarray(A, dtype=float)
-        self.B = np.asarray(B, dtype=float)
-        self.x_eq = equilibrium_state(q_eq)
         self.y_eq = self.x_eq[: dynamics.N_Q]
 
     @classmethod
     def from_config(cls, cfg) -> "LQG":
-        A, B, q_eq = plant_linearisation(cfg)
-        K_r = lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma)
-        return cls(K_r, kalman_design_from_config(cfg, A, q_eq), A, B, q_eq, cfg.kalman.initial_estimate)
+        regulator = LQR.from_config(cfg)
+        K_f = kalman_design_from_config(cfg, regulator.A, regulator.x_eq[: dynamics.N_Q])
+        return cls(regulator, K_f, cfg.kalman.initial_estimate)
 
     def initial_internal(self, y0: np.ndarray) -> np.ndarray:
         z0 = np.zeros((y0.shape[0], dynamics.N_X))
@@ -166,6 +163,5 @@ class LQG:
         return internal + self.x_eq
 
     def design(self) -> dict:
-        return {"K_r": self.K_r.tolist(), "K_f": self.K_f.tolist(), "initial_estimate": self.initial_estimate,
-                "closed_loop_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.B @ self.K_r)),
+        return {**self.regulator.design(), "K_f": self.K_f.tolist(), "initial_estimate": self.initial_estimate,
                 "estimator_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.K_f @ OUTPUT_MATRIX))}
