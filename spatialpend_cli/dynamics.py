@@ -137,23 +137,24 @@ class BodyPose(NamedTuple):
 def _common_batch(*arrays) -> list[np.ndarray]:
     """Broadcast the leading (batch) dimensions of arrays whose last axes differ."""
     arrays = [np.asarray(a, dtype=float) for a in arrays]
-    if all(a.ndim == 1 for a in arrays):          # one state: nothing to broadcast (fast path)
+    if len({a.shape[:-1] for a in arrays}) == 1:  # the same batch already (one state, or a simulated batch)
         return arrays
     batch = np.broadcast_shapes(*(a.shape[:-1] for a in arrays))
     return [np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
 
 
 def _columns(x: np.ndarray) -> tuple:
-    """Split the last axis; a single state becomes Python floats (5x faster than numpy scalars)."""
-    if x.ndim == 1:
-        return tuple(x.tolist())
+    """Split the last axis; a single state (shape (n,), (1, n), ...) becomes Python floats, which the
+    generated code evaluates 5x faster than numpy scalars or length-1 arrays."""
+    if x.size == x.shape[-1]:
+        return tuple(x.reshape(-1).tolist())
     return tuple(np.moveaxis(x, -1, 0))
 
 
-def _stack(values: tuple) -> np.ndarray:
-    """Inverse of `_columns`: (..., n) from n arrays or floats."""
+def _stack(values: tuple, batch: tuple[int, ...]) -> np.ndarray:
+    """Inverse of `_columns`: (*batch, n) from n arrays or floats."""
     if isinstance(values[0], float):
-        return np.array(values)
+        return np.array(values).reshape(batch + (len(values),))
     return np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in values)), axis=-1)
 
 
@@ -169,10 +170,10 @@ def _trig(q_cols: tuple, params: PlantParams) -> tuple:
     return (u.s2, u.c2, u.s3, u.c3, u.s4, u.c4, np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta))
 
 
-def _assemble_matrix(upper: tuple) -> np.ndarray:
-    """Symmetric (..., 4, 4) from the 10 upper-triangle entries."""
-    upper = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in upper))
-    M = np.empty(upper[0].shape + (4, 4))
+def _assemble_matrix(upper: tuple, batch: tuple[int, ...]) -> np.ndarray:
+    """Symmetric (*batch, 4, 4) from the 10 upper-triangle entries (arrays of the batch shape or floats)."""
+    upper = np.broadcast_arrays(*(np.reshape(np.asarray(v, dtype=float), batch) for v in upper))
+    M = np.empty(batch + (4, 4))
     for (i, j), value in zip(_UPPER, upper):
         M[..., i, j] = value
         M[..., j, i] = value
@@ -222,13 +223,13 @@ def mass_matrix(q, params: PlantParams) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
         upper = gen.mass_matrix_terms(_trig(_columns(q), params), params.generated_args())
-    return _assemble_matrix(upper)
+    return _assemble_matrix(upper, q.shape[:-1])
 
 
 def bias_forces(q, qd, params: PlantParams) -> np.ndarray:
     """C(q, q') of eq (8): Coriolis, centrifugal and gravity terms, shape (..., 4)."""
     q, qd = _common_batch(q, qd)
-    return _stack(_mass_and_bias(q, qd, params)[1])
+    return _stack(_mass_and_bias(q, qd, params)[1], q.shape[:-1])
 
 
 def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.ndarray:
@@ -251,7 +252,7 @@ def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.n
             qdd = _ldl_solve(m, rhs)
     except ZeroDivisionError:     # float path only: a zero pivot of M (degenerate parameters)
         qdd = (math.nan,) * 4
-    return _stack(qdd)
+    return _stack(qdd, q.shape[:-1])
 
 
 def energy(q, qd, params: PlantParams) -> tuple[np.ndarray, np.ndarray]:
@@ -271,8 +272,8 @@ def partition(q, qd, params: PlantParams) -> Partition:
     """M_aa, M_ap, M_pa, M_pp, C_a, C_p of eqs (9)-(11) from one evaluation of M and C."""
     q, qd = _common_batch(q, qd)
     m, c = _mass_and_bias(q, qd, params)
-    M = _assemble_matrix(m)
-    C = _stack(c)
+    M = _assemble_matrix(m, q.shape[:-1])
+    C = _stack(c, q.shape[:-1])
     return Partition(M[..., :2, :2], M[..., :2, 2:], M[..., 2:, :2], M[..., 2:, 2:], C[..., :2], C[..., 2:])
 
 
@@ -325,7 +326,8 @@ def loop_rates(q, qd, params: PlantParams) -> tuple:
     theta3'' = a3 s5'' + b3 theta2'' + k3, likewise for theta4 (cross-checked against kinematics)."""
     q, qd = _common_batch(q, qd)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return gen.loop_terms(_trig(_columns(q), params), _columns(qd), params.generated_args())
+        rates = gen.loop_terms(_trig(_columns(q), params), _columns(qd), params.generated_args())
+    return tuple(np.reshape(r, q.shape[:-1]) for r in rates)
 
 
 def body_poses(q, params: PlantParams) -> dict[str, BodyPose]:
@@ -334,7 +336,7 @@ def body_poses(q, params: PlantParams) -> dict[str, BodyPose]:
     Keys: link2, link3, link4, slider, pendulum (the pivot mass sits at link3's position).
     """
     q = np.asarray(q, dtype=float)
-    s2, c2, s3, c3, s4, c4, sa, ca, sb, cb = np.broadcast_arrays(*_trig(_columns(q), params))
+    s2, c2, s3, c3, s4, c4, sa, ca, sb, cb = (np.reshape(v, q.shape[:-1]) for v in _trig(_columns(q), params))
     links = params.links
     zero = np.zeros_like(s2)
     one = np.ones_like(s2)

@@ -197,17 +197,6 @@ class NoiseStreams:
         return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
 
 
-def plant_accelerations(x: np.ndarray, tau: np.ndarray, pendulum_torque: np.ndarray, params) -> np.ndarray:
-    """q'' (n, 4) of eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta].
-
-    Rows where the loop cannot close come back NaN, not raised.
-    """
-    q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
-    if x.shape[0] == 1:              # the dynamics' scalar path is several times faster for one run
-        return dynamics.forward_dynamics(q[0], qd[0], tau[0], params, pendulum_torque[0])[None]
-    return dynamics.forward_dynamics(q, qd, tau, params, pendulum_torque)
-
-
 def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
     """One classical RK4 step of plant and controller internal state together (eqs 16, 28-30).
 
@@ -220,7 +209,8 @@ def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, meas
     undefined = np.zeros(x.shape[0], dtype=bool)
 
     def derivative(xs, zs):
-        qdd = plant_accelerations(xs, tau, pendulum_torque, params)
+        # eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta]; NaN rows off the loop
+        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], tau, params, pendulum_torque)
         nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
             undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))

@@ -236,6 +236,11 @@ def test_batched_equals_single_state_and_broadcasts():
                                  (np.hstack([tau, joint]) - dy.bias_forces(q, qd, TABLE_1))[..., None])[..., 0]
     np.testing.assert_allclose(dy.forward_dynamics(q, qd, tau, TABLE_1, joint), with_joint, rtol=1e-9)
     np.testing.assert_allclose(dy.forward_dynamics(q[0], qd[0], tau[0], TABLE_1, joint[0]), with_joint[0], rtol=1e-9)
+    # a batch of one state takes the scalar path and keeps its batch axis
+    np.testing.assert_allclose(dy.forward_dynamics(q[:1], qd[:1], tau[:1], TABLE_1), single[:1], rtol=1e-12)
+    part = dy.partition(q[:1], qd[:1], TABLE_1)
+    assert part.M_pa.shape == (1, 2, 2) and part.C_p.shape == (1, 2)
+    np.testing.assert_allclose(dy.mass_matrix(q[:1], TABLE_1), dy.mass_matrix(q, TABLE_1)[:1], rtol=1e-12)
 
 
 def test_partition_blocks_match_full_matrices():

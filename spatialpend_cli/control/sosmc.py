@@ -99,13 +99,6 @@ def noncollocated_torque(part: dynamics.Partition, qp_dd: np.ndarray, singular_t
     return _matvec(Mbar_p, qp_dd) + Cbar_p
 
 
-def batch_partition(q: np.ndarray, qd: np.ndarray, params) -> dynamics.Partition:
-    """dynamics.partition for (n, 4) states; one state goes through the dynamics' faster scalar path."""
-    if q.shape[0] == 1:
-        return dynamics.Partition(*(np.asarray(block)[None] for block in dynamics.partition(q[0], qd[0], params)))
-    return dynamics.partition(q, qd, params)
-
-
 def twisting(s: np.ndarray, s_dot: np.ndarray, k1, k2, k3, k4) -> np.ndarray:
     """k1 s + k2 tanh(s) + k3 s' + k4 tanh(s') (section 3.1, tanh in place of sign)."""
     return k1 * s + k2 * np.tanh(s) + k3 * s_dot + k4 * np.tanh(s_dot)
@@ -165,7 +158,7 @@ class TwistingSOSMC(StatelessController):
         q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
         qa, qp, qa_dot, qp_dot = q[:, :2], q[:, 2:], qd[:, :2], qd[:, 2:]
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            part = batch_partition(q, qd, self.params)
+            part = dynamics.partition(q, qd, self.params)
             if self.combination == "flat_output":
                 w = self.outer_acceleration(qa + qp @ self.zeta_pendulum.T, qa_dot + qp_dot @ self.zeta_pendulum.T)
             else:
