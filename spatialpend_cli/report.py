@@ -821,14 +821,16 @@ def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
     )
 
 
-CALIBRATED_CONFIG = PACKAGE_DIR.parent / "configs" / "paper_calibrated.yaml"
+DEFAULT_CALIBRATED_CONFIG = PACKAGE_DIR.parent / "configs" / "paper_calibrated.yaml"
 
 
-def _calibrated_settings(cfg: Config, quick: bool) -> dict[str, Any]:
-    """The fitted plant keys of configs/paper_calibrated.yaml (written by `spatialpend calibrate`)."""
-    import yaml
+def _calibrated_settings(path: Path) -> Callable[[Config, bool], dict[str, Any]]:
+    """The calibrated config's plant keys (``spatialpend calibrate --write-config`` writes them)."""
+    def settings(cfg: Config, quick: bool) -> dict[str, Any]:
+        import yaml
 
-    return {"plant": (yaml.safe_load(CALIBRATED_CONFIG.read_text()) or {}).get("plant", {})}
+        return {"file": Path(path).name, "plant": (yaml.safe_load(Path(path).read_text()) or {}).get("plant", {})}
+    return settings
 
 
 def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
@@ -850,7 +852,7 @@ def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> 
         tables={"calibration_A_B": table},
         notes=[f"Table 1: A, B entries differ from the paper's by {100 * rms['table1']:.1f} % (rms); gravity stiffness "
                f"m g l = {stiffness['table1']:.3f} N m/rad",
-               f"calibrated parameters ({CALIBRATED_CONFIG.name}: {fitted}): {100 * rms['calibrated']:.2f} % (rms), "
+               f"calibrated parameters ({settings['file']}: {fitted}): {100 * rms['calibrated']:.2f} % (rms), "
                f"m g l = {stiffness['calibrated']:.3f} N m/rad; the paper's matrices imply "
                f"{lin.gravity_stiffness_from_matrices(lin.PAPER_A, lin.PAPER_B):.3f} N m/rad",
                "every figure of this report uses the configured (Table 1) parameters, not the calibrated ones"],
@@ -1239,15 +1241,17 @@ SWEEP_STAGES = (  # (sweep kind, title)
 )
 
 
-def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR) -> tuple[Stage, ...]:
-    """The report's stages, in order; the sweeps read their specs from ``sweeps_dir``."""
+def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
+                  calibrated_config: Path = DEFAULT_CALIBRATED_CONFIG) -> tuple[Stage, ...]:
+    """The report's stages, in order; the sweeps read their specs from ``sweeps_dir``, the calibrated
+    stage its parameters from ``calibrated_config``."""
     return (
         Stage("synth", "Section 2.2: GA link synthesis (eq 5)", stage_synth, ("mechanism", "synthesis"), ("mechanism", "figures")),
         Stage("workspace", "Figure 3: dexterous workspace", stage_workspace, ("mechanism", "workspace", "equilibrium"), ("mechanism", "figures")),
         Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"), ("mechanism", "figures")),
         Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT, ("dynamics",)),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
-              PLANT, ("linearize",), _calibrated_settings),
+              PLANT, ("linearize",), _calibrated_settings(calibrated_config)),
         Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "disturbance"),
               ("control.lqg", "figures")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
