@@ -34,6 +34,7 @@ the batch.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -396,14 +397,14 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
 
 
-def _shared_part(cfg) -> dict:
-    data = cfg.model_dump(mode="json")
-    data.pop("disturbance")
-    return data
+def batch_key(cfg) -> str:
+    """What the runs of one batch must share: every config section but the disturbance (and the
+    output section, which no run reads)."""
+    return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
 
 
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
-    """One batched run of `configs`, which must agree on everything but the `disturbance` section.
+    """One batched run of `configs`, which must agree on everything but the `disturbance` section (batch_key).
 
     The controller is designed once from configs[0] (simulation.controller). ValueError if the
     configs disagree elsewhere or the time settings are not whole multiples of dt.
@@ -411,9 +412,9 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
     base = configs[0]
-    shared = _shared_part(base)
+    shared = batch_key(base)
     for i, cfg in enumerate(configs[1:], start=1):
-        if _shared_part(cfg) != shared:
+        if batch_key(cfg) != shared:
             raise ValueError(f"config {i} differs from config 0 outside the disturbance section")
     settings = settings_from_config(base)
     controller = build_controller(base.simulation.controller, base)

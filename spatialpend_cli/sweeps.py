@@ -327,18 +327,15 @@ class Chunk:
     series_step_s: float
 
 
-def simulation_key(config: Config) -> str:
-    """What runs of one batch must share: everything except the disturbance (and output) section."""
-    return json.dumps(config.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
-
-
 def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int,
                 record: bool = False, series_step_s: float = 2e-3) -> list[Chunk]:
-    """Validated configs of ``cases``, grouped by simulation key (first-appearance order), cut in chunks."""
+    """Validated configs of ``cases``, grouped by simulate.batch_key (first-appearance order), cut in chunks."""
+    from .simulate import batch_key
+
     configs = [build_config(base, case.update) for case in cases]
     groups: dict[str, list[int]] = {}
     for position, config in enumerate(configs):
-        groups.setdefault(simulation_key(config), []).append(position)
+        groups.setdefault(batch_key(config), []).append(position)
     chunks = []
     for members in groups.values():
         for start in range(0, len(members), chunk_size):
