@@ -54,6 +54,7 @@ from .sweeps import (
     PAPER_LENGTH_LIMIT_mNm,
     PAPER_LENGTH_MAX_ANGLE_deg,
     PAPER_NOISE_BAND,
+    deviation_at,
 )
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -1080,9 +1081,7 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     for controller in spec.controllers:
         values[f"impulse_limit_alpha_mNm.{controller}"] = _limit(limits, "limit_mNm", controller=controller, axis="alpha")
         for magnitude, axis in PAPER_IMPULSE_CHECKS:
-            hit = cases[(cases.controller == controller) & (cases.axis == axis) & (cases.replicate == 0)
-                        & np.isclose(cases.magnitude_mNm, magnitude)]
-            values[f"max_{axis}_deg_at_{magnitude:g}mNm.{controller}"] = float(hit.max_deviation_deg.iloc[0]) if len(hit) else None
+            values[f"max_{axis}_deg_at_{magnitude:g}mNm.{controller}"] = deviation_at(cases, controller, axis, magnitude)
     # settling is compared where both controllers recover and the impulse moves the pendulum out of
     # the settle band (otherwise the settling time is 0 for both)
     recovered = cases[(cases.status == "stabilised") & (cases.replicate == 0) & (cases.settling_time_s > 0)]

@@ -690,11 +690,9 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
     rows = [comparison(f"largest {r.criterion} impulse, {r.controller}, {r.axis} (mN m)", r.limit_mNm,
                        PAPER_IMPULSE_LIMIT_mNm.get((r.controller, r.axis)), "mN m") for r in limits.itertuples()]
     for (controller, axis, magnitude), paper in PAPER_IMPULSE_DEVIATION_deg.items():
-        hit = table[(table.controller == controller) & (table.axis == axis)
-                    & np.isclose(table.magnitude_mNm, magnitude) & (table.replicate == 0)]
-        if len(hit):
-            rows.append(comparison(f"max {axis} at {magnitude} mN m, {controller} (deg)",
-                                   float(hit.max_deviation_deg.iloc[0]), paper, "deg"))
+        deviation = deviation_at(table, controller, axis, magnitude)
+        if deviation is not None:
+            rows.append(comparison(f"max {axis} at {magnitude} mN m, {controller} (deg)", deviation, paper, "deg"))
     summary = {
         "sweep": "impulse",
         "impulse": f"torque on the pendulum joint for {duration * 1e3:g} ms from t = "
@@ -710,6 +708,13 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
             figs[f"fig{number}_impulse_{axis}"] = (figures.figure_impulse_responses(data, axis, number), data)
     return SweepOutput({"impulse_cases": table, "impulse_bisection": evaluations, "impulse_limits": limits},
                        summary, figs)
+
+
+def deviation_at(cases: pd.DataFrame, controller: str, axis: str, magnitude_mNm: float) -> float | None:
+    """Max deviation (deg) of replicate 0 of one swept impulse response; None if it was not swept."""
+    hit = cases[(cases.controller == controller) & (cases.axis == axis) & (cases.replicate == 0)
+                & np.isclose(cases.magnitude_mNm, magnitude_mNm)]
+    return float(hit.max_deviation_deg.iloc[0]) if len(hit) else None
 
 
 def with_axis_deviation(table: pd.DataFrame) -> pd.DataFrame:
