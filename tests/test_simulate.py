@@ -246,3 +246,14 @@ def test_repeated_impulses_pad_and_fire():
     assert dist.impulse_windows.shape == (2, 3, 2) and np.isnan(dist.impulse_windows[1, 1:]).all()
     total = sum(impulse_force(dist.impulse_windows, dist.impulse_torque, k * 1e-4, 1e-4) * 1e-4 for k in range(10000))
     np.testing.assert_allclose(total, [[3 * 5e-6, 0.0], [0.0, 5e-6]], rtol=1e-9)
+
+
+def test_numerical_core_imports_neither_pandas_nor_matplotlib():
+    """The project's layering: kinematics .. simulate are plain array code (checked in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import spatialpend_cli.simulate, spatialpend_cli.linearize, spatialpend_cli.synthesis; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'matplotlib'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
