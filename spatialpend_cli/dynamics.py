@@ -291,6 +291,20 @@ def configuration_valid(q, params: PlantParams, loop_sin_tol: float = 0.1) -> np
         return np.asarray(u.valid & (np.abs(sin34) >= loop_sin_tol))
 
 
+def potential_hessian(q, params: PlantParams) -> np.ndarray:
+    """d2V/dq2 (..., 4, 4) of V = m_pen g d cos(alpha) cos(beta); only the pendulum block is non-zero.
+
+    At rest C(q, 0) = dV/dq, so this is also dC/dq at q' = 0 (the gravity stiffness is its negative).
+    """
+    q = np.asarray(q, dtype=float)
+    ca, sa, cb, sb = np.cos(q[..., 2]), np.sin(q[..., 2]), np.cos(q[..., 3]), np.sin(q[..., 3])
+    k = params.pendulum_mass * params.gravity * params.pendulum_com_distance
+    hessian = np.zeros(q.shape[:-1] + (N_Q, N_Q))
+    hessian[..., 2, 2] = hessian[..., 3, 3] = -k * ca * cb
+    hessian[..., 2, 3] = hessian[..., 3, 2] = k * sa * sb
+    return hessian
+
+
 def linearize(params: PlantParams, q_eq=EQUILIBRIUM_Q) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of eq (17) at x_e = (q_eq, 0), tau_e = 0; x in STATE_NAMES order, u in INPUT_NAMES order.
 
@@ -302,14 +316,9 @@ def linearize(params: PlantParams, q_eq=EQUILIBRIUM_Q) -> tuple[np.ndarray, np.n
     """
     q_eq = np.asarray(q_eq, dtype=float)
     alpha, beta = q_eq[..., 2], q_eq[..., 3]
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    if np.any(np.abs(sa * cb) > 1e-12) or np.any(np.abs(ca * sb) > 1e-12):
+    if np.any(np.abs(np.sin(alpha) * np.cos(beta)) > 1e-12) or np.any(np.abs(np.cos(alpha) * np.sin(beta)) > 1e-12):
         raise ValueError("linearize: q_eq must be an equilibrium with tau = 0 (sin(alpha) = sin(beta) = 0)")
-    k = params.pendulum_mass * params.gravity * params.pendulum_com_distance
-    hessian_V = np.zeros(q_eq.shape[:-1] + (4, 4))
-    hessian_V[..., 2, 2] = -k * ca * cb
-    hessian_V[..., 3, 3] = -k * ca * cb
-    hessian_V[..., 2, 3] = hessian_V[..., 3, 2] = k * sa * sb
+    hessian_V = potential_hessian(q_eq, params)
     M = mass_matrix(q_eq, params)
     with np.errstate(invalid="ignore"):
         M_inv = np.linalg.inv(M)

@@ -160,6 +160,15 @@ def test_linearize_matches_finite_differences(q_eq, params):
     np.testing.assert_allclose(B, B_fd, rtol=1e-6, atol=1e-6 * np.abs(B).max())
 
 
+@pytest.mark.parametrize("params", [TABLE_1, LOADED])
+def test_potential_hessian_is_the_rest_stiffness_of_the_bias_forces(params):
+    """At rest C(q, 0) = dV/dq, so dC/dq there is d2V/dq2, tilted or not."""
+    q, _ = random_states(6, seed=10)
+    rest = np.zeros_like(q)
+    dC_dq = np.stack([_central(lambda x: dy.bias_forces(x, rest, params), q, e, 1e-4) for e in np.eye(4)], -1)
+    np.testing.assert_allclose(dy.potential_hessian(q, params), dC_dq, rtol=1e-8, atol=1e-10)
+
+
 def test_linearize_rejects_non_equilibrium():
     with pytest.raises(ValueError, match="equilibrium"):
         dy.linearize(TABLE_1, (np.pi / 2, 0.0, 0.1, 0.0))

@@ -104,16 +104,16 @@ def twisting(s: np.ndarray, s_dot: np.ndarray, k1, k2, k3, k4) -> np.ndarray:
     return k1 * s + k2 * np.tanh(s) + k3 * s_dot + k4 * np.tanh(s_dot)
 
 
-def outer_loop_matrices(params, q_eq: np.ndarray, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def outer_loop_matrices(params, q_eq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(G^-1 M_pa, M_pa^-1 M_pp) at x_e: the lean per unit zeta acceleration, and zeta's pendulum term.
 
-    G = -dC_p/dqp at x_e by central differences (C_p is smooth; the step error is ~1e-12).
+    G = -dC_p/dqp at x_e: at rest C_p is the gravity term dV/dqp, so G = -d2V/dqp2 exactly.
     """
-    q = np.tile(np.asarray(q_eq, dtype=float), (5, 1))
-    q[1, 2] += step; q[2, 2] -= step; q[3, 3] += step; q[4, 3] -= step
-    part = dynamics.partition(q, np.zeros_like(q), params)
-    G = -np.column_stack([part.C_p[1] - part.C_p[2], part.C_p[3] - part.C_p[4]]) / (2 * step)
-    return np.linalg.solve(G, part.M_pa[0]), np.linalg.solve(part.M_pa[0], part.M_pp[0])
+    q_eq = np.asarray(q_eq, dtype=float)
+    G = -dynamics.potential_hessian(q_eq, params)[2:, 2:]
+    M = dynamics.mass_matrix(q_eq, params)
+    M_pa, M_pp = M[2:, :2], M[2:, 2:]
+    return np.linalg.solve(G, M_pa), np.linalg.solve(M_pa, M_pp)
 
 
 class TwistingSOSMC(StatelessController):
