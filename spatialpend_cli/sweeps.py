@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
-from .config import Config, ConfigError, validate_config
+from .config import Config, ConfigError, load_config, validate_config
 from .results import RunFolder
 
 Axis = Literal["alpha", "beta"]
@@ -218,8 +218,6 @@ def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
 def load_base_config(spec_path: Path | str, spec: SweepSpec, config: Path | None = None,
                      overrides: Sequence[str] = ()) -> Config:
     """The sweep's base config: ``config`` or the spec's, the spec's overrides, then the user's."""
-    from .config import load_config
-
     return load_config(config or base_config_path(spec_path, spec), [*spec.config_overrides, *overrides])
 
 
