@@ -15,8 +15,9 @@ a Dask cluster changes no result; another chunk size changes results only at rou
 linear algebra rounds differently for another batch size).
 
 Resume: each chunk's table is written to ``chunks/<stage>-<index>-<digest>.csv`` as soon as it
-finishes; the digest covers every run's labels and resolved config, so a resumed sweep reuses a chunk
-only if it would compute exactly the same runs. Bisection rounds are deterministic given earlier
+finishes; the digest covers every run's labels and resolved config and the simulator's code version
+(report.code_version of simulate and what it imports), so a resumed sweep reuses a chunk only if it
+would compute exactly the same runs with the same code. Bisection rounds are deterministic given earlier
 rounds, so a resumed bisection finds its earlier rounds' chunks again.
 
 The library never prints; progress goes through a ``progress(n_cases_done)`` callback.
@@ -24,6 +25,7 @@ The library never prints; progress goes through a ``progress(n_cases_done)`` cal
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -346,10 +348,19 @@ def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int
     return chunks
 
 
+@functools.lru_cache(maxsize=1)
+def simulation_code_version() -> str:
+    """The package version and a hash of the simulator's source (read once per process)."""
+    from .report import code_version
+
+    return code_version(("simulate",))
+
+
 def chunk_digest(labels, configs, record: bool, series_step_s: float) -> str:
     """Hash of everything a chunk's results depend on (not where they are written: no output section)."""
     resolved = [c.model_dump(mode="json", exclude={"output"}) for c in configs]
-    text = json.dumps([list(map(dict, labels)), resolved, record, series_step_s], sort_keys=True, default=str)
+    text = json.dumps([list(map(dict, labels)), resolved, record, series_step_s, simulation_code_version()],
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 

@@ -267,6 +267,15 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
     assert (folder / "noise_cases.csv").read_text() == reference_noise_csv
 
 
+def test_chunk_names_change_with_the_simulators_code(default_config, monkeypatch):
+    """A resumed sweep must not reuse chunks computed by other code."""
+    cases = sweeps.case_grid(sweeps.NoiseSweepSpec(bands=[0.1]), [({"band": 0.1}, sweeps.noise_update(0.1))])
+    before = [c.name for c in sweeps.plan_chunks("bands", cases, default_config, chunk_size=4)]
+    monkeypatch.setattr(sweeps, "simulation_code_version", lambda: "0+edited")
+    after = [c.name for c in sweeps.plan_chunks("bands", cases, default_config, chunk_size=4)]
+    assert len(before) == len(after) == 1 and before != after
+
+
 def test_length_update_scales_the_pendulum_as_a_uniform_rod_or_keeps_it(default_config):
     plant = default_config.plant
     rod = sweeps.build_config(default_config, sweeps.length_update(default_config, 2.0, "uniform_rod")).plant
