@@ -64,6 +64,7 @@ CACHE_DIR = ".cache"
 # The paper's headline numbers (data, not code): NOTES.md "The paper's headline numbers". Each is
 # transcribed once, beside the code that compares with it (linearize, mechanism, sweeps); K_r only here.
 
+
 @dataclass(frozen=True)
 class Headline:
     """One number (or claim) the paper reports, and where ours comes from.
