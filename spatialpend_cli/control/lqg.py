@@ -6,9 +6,9 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
 - LQR, eqs 18-21: K_r = R^-1 B^T L from the Riccati equation (19), u = -K_r (x - x_e), with
   Q = diag(1, 1, 1, 1, 1, 1, rho, rho) and R = gamma I. The paper prints a Q that is not
   symmetric; this is the symmetric reading of NOTES item 3. K_r is computed here with
-  scipy's continuous-time Riccati solver on *our* A, B; the paper's printed K_r is not used (NOTES item 2).
+  python-control's `lqr` on *our* A, B; the paper's printed K_r is not used (NOTES item 2).
 - Kalman filter, eqs 22-27: d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat), with the gain
-  K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4), P from the dual Riccati equation (26).
+  K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4) from python-control's `lqe`.
   Two noise models (NOTES item 11):
     * ``input`` (default): process noise is a generalised force, as the disturbances the paper
       injects are: actuator noise on tau2, f5 (entering through B) and torque on the pendulum
@@ -31,8 +31,8 @@ below about 0.5 ms; at 1 ms the sampled loop is unstable.
 """
 from __future__ import annotations
 
+import control as ct
 import numpy as np
-from scipy.linalg import solve_continuous_are
 
 from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import StatelessController, complex_list
@@ -48,10 +48,10 @@ def lqr_weights(rho: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:
-    """K_r = R^-1 B^T L (2, 8), eq 20, with L the stabilising solution of the Riccati equation (19)."""
+    """K_r = R^-1 B^T L (2, 8) of eqs 19-20, from python-control's `lqr`."""
     Q, R = lqr_weights(rho, gamma)
-    L = solve_continuous_are(A, B, Q, R)
-    return np.linalg.solve(R, B.T @ L)
+    K, _, _ = ct.lqr(A, B, Q, R)
+    return np.asarray(K)
 
 
 def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho: float, gamma: float,
@@ -71,16 +71,15 @@ def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho
 
 
 def kalman_gain(A: np.ndarray, G: np.ndarray, Q_se: np.ndarray, R_se: np.ndarray) -> np.ndarray:
-    """K_f = P C^T R_se^-1 (8, 4), P the stabilising solution of the filter Riccati equation (26)."""
+    """K_f = P C^T R_se^-1 (8, 4), P from the filter Riccati equation (26), via python-control's `lqe`."""
     W = G @ Q_se @ G.T
-    W = 0.5 * (W + W.T)            # exactly symmetric: the Riccati solver assumes a symmetric weight
+    W = 0.5 * (W + W.T)            # exactly symmetric: python-control rejects round-off asymmetry
     # Solve in outputs normalised to unit noise (C_n = L^-1 C, R_se = L L^T): the same Riccati
     # equation, but a measurement noise of 1e-3 rad beside process noise on 1e2-scale entries of
     # M^-1 makes the unscaled pencil too ill-conditioned for the Schur reordering (at Lp/2).
     L = np.linalg.cholesky(R_se)
-    C_normalised = np.linalg.solve(L, OUTPUT_MATRIX)
-    P = solve_continuous_are(A.T, C_normalised.T, W, np.eye(len(R_se)))   # the dual (filter) equation
-    return (C_normalised @ P).T @ np.linalg.inv(L)
+    K_normalised, _, _ = ct.lqe(A, np.eye(A.shape[0]), np.linalg.solve(L, OUTPUT_MATRIX), W, np.eye(len(R_se)))
+    return np.asarray(K_normalised) @ np.linalg.inv(L)
 
 
 def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
