@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 from pathlib import Path
+from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
 
 import yaml
@@ -408,6 +409,22 @@ def validate_config(data: dict[str, Any], source: str) -> Config:
         return Config.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(f"{source}: {_describe(exc)}") from None
+
+
+def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], source: str) -> Config:
+    """``config`` with ``update`` ({section: {key: value}}) applied, validated like a config file."""
+    data = config.model_dump(mode="json")
+    for section, values in update.items():
+        data[section] = {**data[section], **values}
+    return validate_config(data, source)
+
+
+def with_overrides(config: Config, assignments: Sequence[str], source: str) -> Config:
+    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated."""
+    data = config.model_dump(mode="json")
+    for assignment in assignments:
+        apply_override(data, assignment)
+    return validate_config(data, source)
 
 
 def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[str, ...] = ()) -> Config:

@@ -43,7 +43,7 @@ from typing import Any, Callable, Mapping, NamedTuple, Sequence
 import numpy as np
 import pandas as pd
 
-from .config import Config
+from .config import Config, with_overrides, with_sections
 from .linearize import PAPER_A, PAPER_B
 from .mechanism import PAPER_LENGTHS_MM
 from .results import RunFolder, atomic_write_bytes, to_json
@@ -713,26 +713,6 @@ def lqg_structure(A: np.ndarray, B: np.ndarray, C: np.ndarray, K_r: np.ndarray, 
 # Configs the stages derive from the report's
 
 
-def with_overrides(cfg: Config, overrides: Sequence[str]) -> Config:
-    """``cfg`` with ``--set`` style overrides applied (a sweep spec's config_overrides)."""
-    from .config import apply_override, validate_config
-
-    data = cfg.model_dump(mode="json")
-    for assignment in overrides:
-        apply_override(data, assignment)
-    return validate_config(data, "sweep spec config_overrides")
-
-
-def with_sections(cfg: Config, update: Mapping[str, Mapping[str, Any]]) -> Config:
-    """``cfg`` with ``update`` ({section: {key: value}}) applied, validated like a config file."""
-    from .config import validate_config
-
-    data = cfg.model_dump(mode="json")
-    for section, values in update.items():
-        data[section] = {**data[section], **values}
-    return validate_config(data, "report stage settings")
-
-
 # ---------------------------------------------------------------------------------------------
 # The stages of the paper: section 2 (mechanism)
 
@@ -839,7 +819,7 @@ def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> 
     """Section 3.2, NOTES item 1: A, B from Table 1 and from the calibrated parameters, beside the paper's."""
     from . import linearize as lin
 
-    calibrated = with_sections(cfg, {"plant": settings["plant"]})
+    calibrated = with_sections(cfg, {"plant": settings["plant"]}, "report stage settings")
     q_eq = np.asarray(cfg.equilibrium_q())
     models = {"table1": lin.linear_model(cfg.plant_params(), q_eq), "calibrated": lin.linear_model(calibrated.plant_params(), q_eq)}
     rows = []
@@ -915,7 +895,7 @@ def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
                         "alpha0_deg": 0.0, "beta0_deg": 0.0, "noise_tau2_Nm": 0.0, "noise_f5_N": 0.0,
                         "measurement_noise_angle_deg": 0.0, "measurement_noise_s5_mm": 0.0,
                         "impulse_repeat_starts_s": []},
-    })
+    }, "report stage settings")
 
 
 def _recovery_settings(cfg: Config, quick: bool) -> dict[str, Any]:
@@ -1194,7 +1174,7 @@ def _sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], Stage
         from . import sweeps
 
         spec = TypeAdapter(sweeps.AnySpec).validate_python(settings["spec"])
-        base = with_overrides(cfg, spec.config_overrides)
+        base = with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")
         output = sweeps.SWEEPS[kind][1](spec, base, sweeps.ChunkRunner(workers=workers))
         values, notes = SWEEP_VALUES[kind](output, spec, base)
         figures_, tables = {}, dict(output.tables)

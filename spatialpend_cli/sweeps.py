@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
-from .config import Config, ConfigError, load_config, validate_config
+from .config import Config, ConfigError, load_config, with_sections
 from .results import RunFolder
 
 Axis = Literal["alpha", "beta"]
@@ -236,11 +236,8 @@ class Case:
 
 
 def build_config(base: Config, update: Mapping[str, Mapping[str, Any]]) -> Config:
-    """``base`` with ``update`` ({section: {key: value}}) applied, validated like a config file."""
-    merged = base.model_dump()
-    for section, values in update.items():
-        merged[section] = {**merged[section], **values}
-    return validate_config(merged, source="sweep case")
+    """``base`` with one case's ``update`` ({section: {key: value}}) applied and validated."""
+    return with_sections(base, update, source="sweep case")
 
 
 def replicate_seeds(root_seed: int, n_replicates: int) -> list[int]:
