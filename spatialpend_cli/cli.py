@@ -174,15 +174,6 @@ _PLANT_KEYS = {
 }
 
 
-def _matrix_frame(matrix, row_names, column_names):
-    """A matrix as a table whose first column names the rows (CSV files carry no index)."""
-    import pandas as pd
-
-    frame = pd.DataFrame(matrix, columns=list(column_names))
-    frame.insert(0, "row", list(row_names))
-    return frame
-
-
 def _echo_comparison(rows) -> None:
     typer.echo(f"{'entry':<26} {'ours':>11} {'paper':>9} {'rel. diff':>10}")
     for row in rows:
@@ -193,7 +184,6 @@ def _echo_comparison(rows) -> None:
 def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
               force: ForceOption = False) -> None:
     """Section 3.2: A, B, C, D at x_e from the derived dynamics, beside the paper's A, B (CSV, summary.json)."""
-    import numpy as np
     import pandas as pd
 
     from . import linearize as lz
@@ -207,26 +197,13 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
         fail(str(exc))
     for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
                                      ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):
-        folder.write_csv(f"{name}.csv", _matrix_frame(matrix, rows, cols))
+        folder.write_csv(f"{name}.csv", pd.DataFrame(lz.matrix_records(matrix, rows, cols)))
     rows = lz.comparison_rows(model.A, model.B)
     folder.write_csv("comparison.csv", pd.DataFrame(rows))
-    eigenvalues = np.linalg.eigvals(model.A)
-    eigenvalues = eigenvalues[np.lexsort((eigenvalues.imag, eigenvalues.real))]
-    summary = {
-        "equilibrium_q": list(cfg.equilibrium_q()),
-        "eigenvalues": [[float(v.real), float(v.imag)] for v in eigenvalues],              # [re, im]
-        "paper_eigenvalues": [[float(v.real), float(v.imag)] for v in np.sort_complex(np.linalg.eigvals(lz.PAPER_A))],
-        "controllability_rank": lz.controllability_rank(model.A, model.B),
-        "observability_rank": lz.observability_rank(model.A, model.C),
-        "signs_agree_with_paper": lz.signs_agree(model.A, model.B),
-        "zeros_agree_with_paper": lz.structural_zeros_agree(model.A, model.B),
-        "gravity_stiffness_Nm_per_rad": lz.gravity_stiffness_from_matrices(model.A, model.B),
-        "paper_gravity_stiffness_Nm_per_rad": lz.gravity_stiffness_from_matrices(lz.PAPER_A, lz.PAPER_B),
-        "max_abs_relative_difference": max(abs(r["relative_difference"]) for r in rows),
-    }
+    summary = lz.linearization_summary(model, cfg.equilibrium_q())
     folder.write_json("summary.json", summary)
-    typer.echo("eigenvalues of A: " + ", ".join(f"{v.real:+.4g}" + (f"{v.imag:+.4g}j" if v.imag else "")
-                                               for v in eigenvalues))
+    typer.echo("eigenvalues of A: " + ", ".join(f"{re:+.4g}" + (f"{im:+.4g}j" if im else "")
+                                               for re, im in summary["eigenvalues"]))
     typer.echo(f"controllability rank {summary['controllability_rank']}/8, "
                f"observability rank {summary['observability_rank']}/8")
     typer.echo(f"signs agree with the paper: {summary['signs_agree_with_paper']}, zeros agree: "

@@ -138,6 +138,35 @@ def gravity_stiffness_from_matrices(A: np.ndarray, B: np.ndarray) -> float:
     return float(ours @ inverse_mass / (inverse_mass @ inverse_mass))
 
 
+def complex_list(values: np.ndarray) -> list[list[float]]:
+    """Eigenvalues as [[re, im], ...] sorted by real part (JSON has no complex numbers)."""
+    values = np.sort_complex(np.asarray(values))
+    return [[float(v.real), float(v.imag)] for v in values]
+
+
+def matrix_records(matrix: np.ndarray, row_names: Sequence[str], column_names: Sequence[str]) -> list[dict]:
+    """A matrix as one record per row, the first field naming the row (what A.csv ... hold)."""
+    return [{"row": row, **{column: float(v) for column, v in zip(column_names, values)}}
+            for row, values in zip(row_names, np.asarray(matrix, dtype=float))]
+
+
+def linearization_summary(model: LinearModel, q_eq) -> dict:
+    """Eigenvalues, ranks and the comparison with the paper's A, B (section 3.2, NOTES item 1)."""
+    rows = comparison_rows(model.A, model.B)
+    return {
+        "equilibrium_q": [float(v) for v in q_eq],
+        "eigenvalues": complex_list(np.linalg.eigvals(model.A)),                     # [re, im]
+        "paper_eigenvalues": complex_list(np.linalg.eigvals(PAPER_A)),
+        "controllability_rank": controllability_rank(model.A, model.B),
+        "observability_rank": observability_rank(model.A, model.C),
+        "signs_agree_with_paper": signs_agree(model.A, model.B),
+        "zeros_agree_with_paper": structural_zeros_agree(model.A, model.B),
+        "gravity_stiffness_Nm_per_rad": gravity_stiffness_from_matrices(model.A, model.B),
+        "paper_gravity_stiffness_Nm_per_rad": gravity_stiffness_from_matrices(PAPER_A, PAPER_B),
+        "max_abs_relative_difference": max(abs(r["relative_difference"]) for r in rows),
+    }
+
+
 def get_parameter(params: PlantParams, name: str) -> float:
     if name in INERTIA_NAMES:
         return float(params.pendulum_inertia[INERTIA_NAMES.index(name)])

@@ -44,7 +44,7 @@ import numpy as np
 import pandas as pd
 
 from .config import Config, with_overrides, with_sections
-from .linearize import PAPER_A, PAPER_B
+from .linearize import PAPER_A, PAPER_B, matrix_records
 from .mechanism import PAPER_LENGTHS_MM
 from .results import RunFolder, atomic_write_bytes, to_json
 from .sweeps import (
@@ -778,7 +778,7 @@ def stage_jointspace(cfg: Config, settings: Mapping[str, Any], workers: int) -> 
 
 
 def _matrix_table(matrix: np.ndarray, rows: Sequence[str], columns: Sequence[str]) -> pd.DataFrame:
-    return pd.DataFrame(matrix, columns=list(columns)).assign(row=list(rows))[["row", *columns]]
+    return pd.DataFrame(matrix_records(matrix, rows, columns))
 
 
 def _entries(name: str, matrix: np.ndarray) -> dict[str, float]:

@@ -43,10 +43,6 @@ class Controller(Protocol):
         """The designed quantities (gains, closed-loop eigenvalues) as plain lists and floats."""
 
 
-def complex_list(values: np.ndarray) -> list[list[float]]:
-    """Eigenvalues as [[re, im], ...] sorted by real part (JSON has no complex numbers)."""
-    values = np.sort_complex(np.asarray(values))
-    return [[float(v.real), float(v.imag)] for v in values]
 
 
 class StatelessController:

@@ -35,7 +35,8 @@ import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.control.base import StatelessController, complex_list
+from spatialpend_cli.control.base import StatelessController
+from spatialpend_cli.linearize import complex_list
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
 
