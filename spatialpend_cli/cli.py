@@ -363,9 +363,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     except ConfigError as exc:
         fail(str(exc))
     if quick:
-        from .report import quick_sweep_update
-
-        spec = type(spec).model_validate({**spec.model_dump(), **quick_sweep_update(spec)})
+        spec = type(spec).model_validate({**spec.model_dump(), **sweeps.quick_sweep_update(spec)})
     try:
         cfg = sweeps.load_base_config(spec_path, spec, config, set_ or [])
         if scheduler is not None:

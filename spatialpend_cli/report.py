@@ -54,7 +54,9 @@ from .sweeps import (
     PAPER_LENGTH_LIMIT_mNm,
     PAPER_LENGTH_MAX_ANGLE_deg,
     PAPER_NOISE_BAND,
+    PAPER_IMPULSE_CHECKS,
     deviation_at,
+    quick_sweep_update,
 )
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -966,7 +968,6 @@ SWEEP_FIGURE_NAMES = {  # sweeps.py figure name -> the report's file stem (two-d
     "fig9_long_hold": "fig09_long_hold",
     "fig10_length": "fig10_length",
 }
-PAPER_IMPULSE_CHECKS = tuple(sorted({(m, a) for (_, a, m) in PAPER_IMPULSE_DEVIATION_deg}))
 """(mN m, axis) where the paper quotes a deviation."""
 
 
@@ -979,38 +980,6 @@ def find_spec(sweeps_dir: Path, kind: str):
         if spec.kind == kind:
             return spec
     raise FileNotFoundError(f"{sweeps_dir}: no sweep spec of kind {kind!r}")
-
-
-def _two_round_bisection(bisection) -> dict[str, Any]:
-    """The tolerance that two rounds of the bisection reach (never finer than the spec's)."""
-    k = bisection.points_per_round
-    two_rounds = (bisection.high - bisection.low) / k / (k + 1)
-    return {**bisection.model_dump(), "tolerance": max(two_rounds * (1 + 1e-6), bisection.tolerance)}
-
-
-def _every_other(values: Sequence[float], keep: Sequence[float] = ()) -> list[float]:
-    return sorted({*values[::2], values[-1], *(v for v in keep if v in values)})
-
-
-def quick_sweep_update(spec) -> dict[str, Any]:
-    """Fewer values and seeds, two bisection rounds under the first criterion only (and a shorter
-    long hold) for ``report --quick``."""
-    update: dict[str, Any] = {"seeds_per_value": min(spec.seeds_per_value, 2 if spec.kind == "noise" else 1)}
-    if hasattr(spec, "bisection"):
-        update["bisection"] = _two_round_bisection(spec.bisection)
-        update["criteria"] = {spec.primary_criterion: spec.criteria[spec.primary_criterion]}
-    if spec.kind == "impulse":
-        update["magnitudes_mNm"] = _every_other(spec.magnitudes_mNm, [m for m, _ in PAPER_IMPULSE_CHECKS])
-    elif spec.kind == "initial_angle":
-        update["angles_deg"] = _every_other(spec.angles_deg)
-        update["roa"] = {**spec.roa.model_dump(), "points_per_axis": min(spec.roa.points_per_axis, 9)}
-    elif spec.kind == "noise":
-        update["bands"] = _every_other(spec.bands)
-    elif spec.kind == "long_hold":
-        scale = min(1.0, 9.0 / spec.duration_s)
-        update["duration_s"] = spec.duration_s * scale
-        update["impulse_starts_s"] = [t * scale for t in spec.impulse_starts_s]
-    return update
 
 
 def _sweep_settings(sweeps_dir: Path, kind: str) -> Callable[[Config, bool], dict[str, Any]]:
