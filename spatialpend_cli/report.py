@@ -1075,6 +1075,16 @@ def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], lis
     notes = [f"{r['controller']}, {r['axis']}: largest recovered initial tilt {r['limit_deg']:.3g} deg "
              f"(first failure {r['first_failure_deg']:.3g} deg)" for r in limits.to_dict("records")]
     notes += [f"region of attraction map: {c} recovers {100 * f:.0f} % of the (alpha0, beta0) grid" for c, f in fractions.items()]
+    lowest = output.summary.get("lowest_lci_by_outcome", {})
+    if {"ended", "survived"} <= lowest.keys():
+        ended, survived = lowest["ended"], lowest["survived"]
+        separated = ended["lowest_lci_max"] < survived["lowest_lci_min"]
+        notes.append(
+            f"smallest pivot LCI along the Figure 8 runs: {ended['lowest_lci_min']:.3g}..{ended['lowest_lci_max']:.3g} "
+            f"for the {ended['runs']} that fell or left the workspace, {survived['lowest_lci_min']:.3g}.."
+            f"{survived['lowest_lci_max']:.3g} for the {survived['runs']} that stayed up"
+            + (": every failure went through a near-singular pose, i.e. the recovery drove the linkage onto a "
+               "singular curve of its joint space (NOTES item 7), which the linear designs do not see" if separated else ""))
     notes += _other_criteria_notes(all_limits, spec, "limit_deg", "deg", ("controller", "axis"))
     return values, notes + _bracket_notes(all_limits, "limit_deg", "deg")
 

@@ -775,6 +775,22 @@ def tilt(axis: str, angle_deg: float) -> dict:
     return initial_angle_update(angle_deg if axis == "alpha" else 0.0, angle_deg if axis == "beta" else 0.0)
 
 
+def lowest_lci_by_outcome(table: pd.DataFrame, series: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """The smallest pivot LCI each recorded run passed through, summarised for runs that ended
+    (fell / left the workspace) and runs that survived: does a failure go through one of the
+    joint space's singular curves (NOTES item 7)?"""
+    from .simulate import DIVERGED, FELL, LEFT_WORKSPACE
+
+    lowest = series.groupby("case")["lci"].min()
+    ended = table.set_index("case")["status"].isin([FELL, LEFT_WORKSPACE, DIVERGED]).reindex(lowest.index)
+    summary = {}
+    for outcome, runs in (("ended", lowest[ended]), ("survived", lowest[~ended])):
+        if len(runs):
+            summary[outcome] = {"runs": int(len(runs)), "lowest_lci_min": float(runs.min()),
+                                "lowest_lci_max": float(runs.max())}
+    return summary
+
+
 def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
     """Figure 8, the largest recoverable initial tilt per controller and axis, and the basin map."""
     from . import figures
@@ -819,6 +835,7 @@ def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRu
         "stabilised_means": stabilised_definition(base, spec),
         "limits": limits.to_dict(orient="records"),
         "roa_recovered_fraction": roa.groupby("controller")["recovered"].mean().to_dict(),
+        "lowest_lci_by_outcome": lowest_lci_by_outcome(table, series),
         "paper_comparison": rows,
     }
     roa_plotted = roa[["controller", "alpha0_deg", "beta0_deg", "replicate", "status", "recovered",

@@ -302,3 +302,11 @@ def test_quick_runs_a_thinner_spec(tmp_path, run_cli, results_dir):
     assert run_cli("sweep", "noise", "--spec", str(spec), "--out", "quick", "--quick").exit_code == 0
     ran = yaml.safe_load((results_dir / "quick" / "spec.yaml").read_text())
     assert ran["seeds_per_value"] == 2 and len(ran["bands"]) < 5
+
+
+def test_lowest_lci_by_outcome_separates_ended_from_surviving_runs():
+    table = pd.DataFrame({"case": [0, 1, 2], "status": ["fell", "stabilised", "unsettled"]})
+    series = pd.DataFrame({"case": [0, 0, 1, 1, 2, 2], "lci": [0.2, 0.001, 0.17, 0.15, 0.12, np.nan]})
+    summary = sweeps.lowest_lci_by_outcome(table, series)
+    assert summary["ended"] == {"runs": 1, "lowest_lci_min": 0.001, "lowest_lci_max": 0.001}
+    assert summary["survived"] == {"runs": 2, "lowest_lci_min": 0.12, "lowest_lci_max": 0.15}
