@@ -116,7 +116,7 @@ def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
         tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
     folder.write_json("summary.json", s)
     typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
-               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']}")
+               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
     typer.echo(f"wrote {folder.path}")
 
 
@@ -374,7 +374,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     try:
         with progress(f"sweep {kind}", sweeps.sweep_size(spec)) as advance:
             output = sweeps.run_sweep(spec, cfg, folder, workers=workers, scheduler=scheduler, progress=advance)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:   # ValueError: a controller cannot be designed for this plant
         fail(str(exc))
     except KeyboardInterrupt:
         typer.echo(f"interrupted: finished chunks are kept in {folder.path}; continue with the same --out and --resume",

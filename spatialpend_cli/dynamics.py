@@ -312,12 +312,16 @@ def linearize(params: PlantParams, q_eq=EQUILIBRIUM_Q) -> tuple[np.ndarray, np.n
     quadratic in q', so d(q'')/d(q') = 0 at q' = 0. At an equilibrium dV/dq = 0, hence
     d(q'')/dq = -M^-1 d2V/dq2 with V = m_pen g d cos(alpha) cos(beta), and d(q'')/du = M^-1 S,
     S = [[1, 0], [0, 1], [0, 0], [0, 0]]. Batches of q_eq (..., 4) give (..., 8, 8), (..., 8, 2).
-    Raises ValueError if q_eq is not an equilibrium with tau = 0 (a tilted pendulum).
+    Raises ValueError if q_eq is not an equilibrium with tau = 0 (a tilted pendulum) or the loop
+    cannot close there.
     """
     q_eq = np.asarray(q_eq, dtype=float)
     alpha, beta = q_eq[..., 2], q_eq[..., 3]
     if np.any(np.abs(np.sin(alpha) * np.cos(beta)) > 1e-12) or np.any(np.abs(np.cos(alpha) * np.sin(beta)) > 1e-12):
         raise ValueError("linearize: q_eq must be an equilibrium with tau = 0 (sin(alpha) = sin(beta) = 0)")
+    if not np.all(configuration_valid(q_eq, params)):
+        raise ValueError("linearize: the linkage cannot close (or is at its tangent assembly) at the equilibrium's "
+                         "theta2, s5; choose another equilibrium or link lengths")
     hessian_V = potential_hessian(q_eq, params)
     M = mass_matrix(q_eq, params)
     with np.errstate(invalid="ignore"):

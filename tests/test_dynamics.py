@@ -174,6 +174,14 @@ def test_linearize_rejects_non_equilibrium():
         dy.linearize(TABLE_1, (np.pi / 2, 0.0, 0.1, 0.0))
 
 
+def test_linearize_rejects_an_equilibrium_the_loop_cannot_reach():
+    from dataclasses import replace
+
+    short_link_4 = replace(TABLE_1, links=replace(TABLE_1.links, L4=0.01))
+    with pytest.raises(ValueError, match="cannot close"):
+        dy.linearize(short_link_4, dy.EQUILIBRIUM_Q)
+
+
 def test_linearization_sign_pattern_matches_paper():
     """NOTES item 1: every sign and zero of the published A, B at x_e is reproduced."""
     from spatialpend_cli.linearize import PAPER_A, PAPER_B

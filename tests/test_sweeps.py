@@ -187,6 +187,11 @@ def test_bad_options_are_one_line_errors(tmp_path, run_cli):
     assert result.exit_code == 2 and "sweep spec not found" in result.output
     result = run_cli("sweep", "noise", "--spec", str(spec), "--scheduler", "tcp://127.0.0.1:9")
     assert result.exit_code == 2 and "no Dask scheduler answers" in result.output
+    # a linkage that cannot close at x_e: no controller can be designed, and the sweep says so
+    result = run_cli("sweep", "noise", "--spec", str(spec), "--set", "mechanism.L4_mm=10")
+    assert result.exit_code == 2 and result.stderr.strip().splitlines() == [
+        "error: linearize: the linkage cannot close (or is at its tangent assembly) at the equilibrium's theta2, s5; "
+        "choose another equilibrium or link lengths"]
 
 
 # ---------------------------------------------------------------------------------------------
