@@ -164,16 +164,6 @@ def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: Ou
 # ---------------------------------------------------------------------------------------------
 # Section 3.2: linearisation at x_e against the paper's A, B; calibrated parameter set
 
-# Fit names (linearize.fittable_names, SI) -> (plant key, factor from SI to the key's unit).
-_PLANT_KEYS = {
-    "m2": ("m2_kg", 1.0), "m3": ("m3_kg", 1.0), "m4": ("m4_kg", 1.0), "m5": ("m5_kg", 1.0),
-    "I2z": ("I2z_kgm2", 1.0), "I3z": ("I3z_kgm2", 1.0), "I4z": ("I4z_kgm2", 1.0),
-    "pendulum_mass": ("pendulum_mass_kg", 1.0), "pendulum_com_distance": ("pendulum_com_distance_mm", 1e3),
-    "pivot_mass": ("pivot_mass_kg", 1.0),
-    "Ipx": ("pendulum_Ix_kgm2", 1.0), "Ipy": ("pendulum_Iy_kgm2", 1.0), "Ipz": ("pendulum_Iz_kgm2", 1.0),
-}
-
-
 def _echo_comparison(rows) -> None:
     typer.echo(f"{'entry':<26} {'ours':>11} {'paper':>9} {'rel. diff':>10}")
     for row in rows:
@@ -225,37 +215,26 @@ def calibrate(
         = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
 ) -> None:
     """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
-    import os
-
     import pandas as pd
 
     from . import linearize as lz
+    from .config import PLANT_FIT_KEYS, calibrated_config_text, plant_values_in_key_units
     from .results import atomic_write_text
 
     cfg = load(config, set_)
     names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
-    if unknown := [n for n in names if n not in _PLANT_KEYS]:
-        fail(f"--fit {unknown[0]}: not a fittable parameter; choose from {', '.join(_PLANT_KEYS)}")
-    folder = open_run(cfg, out, force, "calibrate")
+    if unknown := [n for n in names if n not in PLANT_FIT_KEYS]:
+        fail(f"--fit {unknown[0]}: not a fittable parameter; choose from {', '.join(PLANT_FIT_KEYS)}")
     result = lz.calibrate(cfg.plant_params(), names, cfg.equilibrium_q())
-    in_key_units = {n: (_PLANT_KEYS[n][0], result.initial[n] * _PLANT_KEYS[n][1], result.fitted[n] * _PLANT_KEYS[n][1])
-                    for n in names}
-    fitted = pd.DataFrame([{"parameter": n, "config_key": f"plant.{key}", "table_1": start, "fitted": value}
-                           for n, (key, start, value) in in_key_units.items()])
-    # The calibrated file extends the base config, so it differs from it in the fitted keys only
-    # and stays valid when the base gains keys.
-    base = os.path.relpath(Path(config).resolve(), Path(write_config).resolve().parent)
-    text = (
-        "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
-        "# reproduces the paper's published A and B (section 3.2; NOTES item 1). Not Table 1: a separate,\n"
-        f"# named parameter set. Fitted: {', '.join(names)}; rms relative residual {result.rms_relative:.2%}.\n"
-        f"extends: {base}\n"
-        "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, _, value in in_key_units.values())
-    )
+    text = calibrated_config_text(config, write_config, result.fitted, result.rms_relative)
     target = Path(write_config)
     if target.exists() and target.read_text() != text and not force:
         # Never replace a config someone edited (or made from another fit) without being asked.
         fail(f"{target}: exists with other contents; pass --force to replace it or --write-config elsewhere")
+    folder = open_run(cfg, out, force, "calibrate")
+    starts, fits = plant_values_in_key_units(result.initial), plant_values_in_key_units(result.fitted)
+    fitted = pd.DataFrame([{"parameter": n, "config_key": f"plant.{key}", "table_1": starts[key], "fitted": fits[key]}
+                           for n, key in ((n, PLANT_FIT_KEYS[n][0]) for n in names)])
     atomic_write_text(target, text)
     calibrated_cfg = load(write_config, None)          # the written file loads and validates
     folder.write_text("paper_calibrated.yaml", text)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from pathlib import Path
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
@@ -435,6 +436,35 @@ def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[
         apply_override(data, assignment)
     source = f"{shown_path(path)} (with --set overrides)" if overrides else shown_path(path)
     return validate_config(data, source)
+
+
+# Parameters `spatialpend calibrate` can fit (dynamics.PlantParams names, SI) -> (plant key, factor
+# from SI to the key's unit).
+PLANT_FIT_KEYS = {
+    "m2": ("m2_kg", 1.0), "m3": ("m3_kg", 1.0), "m4": ("m4_kg", 1.0), "m5": ("m5_kg", 1.0),
+    "I2z": ("I2z_kgm2", 1.0), "I3z": ("I3z_kgm2", 1.0), "I4z": ("I4z_kgm2", 1.0),
+    "pendulum_mass": ("pendulum_mass_kg", 1.0), "pendulum_com_distance": ("pendulum_com_distance_mm", 1e3),
+    "pivot_mass": ("pivot_mass_kg", 1.0),
+    "Ipx": ("pendulum_Ix_kgm2", 1.0), "Ipy": ("pendulum_Iy_kgm2", 1.0), "Ipz": ("pendulum_Iz_kgm2", 1.0),
+}
+
+
+def plant_values_in_key_units(values_si: Mapping[str, float]) -> dict[str, float]:
+    """{plant key: value in the key's unit} for fitted parameters given in SI."""
+    return {PLANT_FIT_KEYS[name][0]: value * PLANT_FIT_KEYS[name][1] for name, value in values_si.items()}
+
+
+def calibrated_config_text(base: Path, target: Path, fitted_si: Mapping[str, float], rms_relative: float) -> str:
+    """The calibrated config: ``extends`` the base (relative to ``target``) and sets only the fitted
+    plant keys, so it stays valid when the base gains keys (section 3.2, NOTES item 1)."""
+    relative_base = os.path.relpath(Path(base).resolve(), Path(target).resolve().parent)
+    return (
+        "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
+        "# reproduces the paper's published A and B (section 3.2; NOTES item 1). Not Table 1: a separate,\n"
+        f"# named parameter set. Fitted: {', '.join(fitted_si)}; rms relative residual {rms_relative:.2%}.\n"
+        f"extends: {relative_base}\n"
+        "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, value in plant_values_in_key_units(fitted_si).items())
+    )
 
 
 def dump_config(config: Config, header: str = "") -> str:

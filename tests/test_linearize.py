@@ -146,6 +146,6 @@ def test_committed_calibrated_config_is_current():
 
 
 def test_every_fittable_parameter_has_a_config_key():
-    from spatialpend_cli.cli import _PLANT_KEYS
+    from spatialpend_cli.config import PLANT_FIT_KEYS
 
-    assert set(_PLANT_KEYS) == set(lz.fittable_names())
+    assert set(PLANT_FIT_KEYS) == set(lz.fittable_names())
