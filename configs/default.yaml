@@ -128,6 +128,27 @@ disturbance:
   measurement_noise_angle_deg: 0.0   # standard deviation on alpha, beta, theta2
   measurement_noise_s5_mm: 0.0
   seed: 0
+  push_starts_s: []        # pushes: further torque pulses of impulse_duration_s at these times ...
+  push_alpha_mNm: []       # ... with these (signed) torques on alpha ...
+  push_beta_mNm: []        # ... and on beta, one entry per push (random pushes of `benchmark`)
+
+plant_mismatch:            # the plant a run integrates, as factors on the model above (plant, mechanism);
+                           # controllers are always designed on the model. All 1: no mismatch.
+  pendulum_mass_factor: 1.0
+  pendulum_com_distance_factor: 1.0
+  Ipx_factor: 1.0          # pendulum inertias about its centre of mass
+  Ipy_factor: 1.0
+  Ipz_factor: 1.0
+  m2_factor: 1.0           # link masses, the slider m5, link inertias
+  m3_factor: 1.0
+  m4_factor: 1.0
+  m5_factor: 1.0
+  I2z_factor: 1.0
+  I3z_factor: 1.0
+  I4z_factor: 1.0
+  L2_factor: 1.0           # link lengths (the loop must still close at x_e)
+  L3_factor: 1.0
+  L4_factor: 1.0
 
 output:
   results_dir: results

@@ -211,6 +211,49 @@ class DisturbanceConfig(Section):
     measurement_noise_angle_deg: NonNegativeFloat
     measurement_noise_s5_mm: NonNegativeFloat
     seed: int
+    push_starts_s: tuple[NonNegativeFloat, ...]   # pushes: torque pulses of impulse_duration_s ...
+    push_alpha_mNm: tuple[float, ...]             # ... each with its own torque on alpha ...
+    push_beta_mNm: tuple[float, ...]              # ... and on beta (signed)
+
+    @model_validator(mode="after")
+    def _pushes_complete(self) -> "DisturbanceConfig":
+        n = len(self.push_starts_s)
+        if len(self.push_alpha_mNm) != n or len(self.push_beta_mNm) != n:
+            raise ValueError(f"push_starts_s, push_alpha_mNm and push_beta_mNm need one entry per push "
+                             f"(got {n}, {len(self.push_alpha_mNm)}, {len(self.push_beta_mNm)})")
+        return self
+
+
+MISMATCH_PARAMETERS = ("pendulum_mass", "pendulum_com_distance", "Ipx", "Ipy", "Ipz", "m2", "m3", "m4", "m5",
+                       "I2z", "I3z", "I4z", "L2", "L3", "L4")   # dynamics.PARAMETER_NAMES a run's plant may scale
+
+
+class PlantMismatchConfig(Section):
+    """The plant a run integrates, as factors on the model's parameters (`plant`, `mechanism`).
+
+    Controllers are designed on the model; each run may integrate another plant (robustness
+    studies). All factors 1: plant and model agree.
+    """
+
+    pendulum_mass_factor: PositiveFloat
+    pendulum_com_distance_factor: PositiveFloat
+    Ipx_factor: PositiveFloat
+    Ipy_factor: PositiveFloat
+    Ipz_factor: PositiveFloat
+    m2_factor: PositiveFloat
+    m3_factor: PositiveFloat
+    m4_factor: PositiveFloat
+    m5_factor: PositiveFloat
+    I2z_factor: PositiveFloat
+    I3z_factor: PositiveFloat
+    I4z_factor: PositiveFloat
+    L2_factor: PositiveFloat
+    L3_factor: PositiveFloat
+    L4_factor: PositiveFloat
+
+    def factors(self) -> dict[str, float]:
+        """{dynamics parameter name: factor} for the factors that are not 1."""
+        return {name: f for name in MISMATCH_PARAMETERS if (f := getattr(self, f"{name}_factor")) != 1.0}
 
 
 class OutputConfig(Section):
@@ -232,6 +275,7 @@ class Config(BaseModel):
     sosmc: SOSMCConfig
     simulation: SimulationConfig
     disturbance: DisturbanceConfig
+    plant_mismatch: PlantMismatchConfig
     output: OutputConfig
 
     @model_validator(mode="after")
@@ -306,6 +350,12 @@ class Config(BaseModel):
             pivot_mass=p.pivot_mass_kg,
             gravity=p.gravity_m_s2,
         )
+
+    def simulated_plant_params(self):
+        """The plant the runs integrate: plant_params() scaled by the plant_mismatch factors."""
+        from .dynamics import scaled_plant
+
+        return scaled_plant(self.plant_params(), self.plant_mismatch.factors())
 
     def equilibrium_q(self) -> tuple[float, float, float, float]:
         """x_e's coordinates q = [theta2, s5, alpha, beta] in rad and m."""

@@ -86,6 +86,78 @@ class PlantParams:
             Ipx, Ipy, Ipz, self.gravity,
         )
 
+    def select(self, rows) -> "PlantParams":
+        """The plant of the runs `rows` (indices or a mask) of a per-run plant; a shared plant is returned as is.
+
+        A selection of one run gives plain floats, so a lone run takes the scalar fast path of the
+        generated code, as it does with a shared plant.
+        """
+        if not self.is_per_run:
+            return self
+
+        def pick(value):
+            if np.ndim(value) == 0:
+                return value
+            chosen = value[rows]
+            return float(chosen[0]) if chosen.size == 1 else chosen
+
+        return _map_parameters(self, lambda name, value: pick(value))
+
+    @property
+    def is_per_run(self) -> bool:
+        """True if some parameter is an (n,) array, one value per run of a batch."""
+        return any(np.ndim(v) for v in plant_parameters(self).values())
+
+
+# Every numerical parameter of PlantParams by name (link lengths L1..L4, pendulum inertias Ipx, Ipy, Ipz).
+PARAMETER_NAMES = ("L1", "L2", "L3", "L4", "m2", "m3", "m4", "m5", "I2z", "I3z", "I4z", "pendulum_mass",
+                   "pendulum_length", "pendulum_com_distance", "Ipx", "Ipy", "Ipz", "pivot_mass", "gravity")
+_LINK_NAMES, _INERTIA_NAMES = ("L1", "L2", "L3", "L4"), ("Ipx", "Ipy", "Ipz")
+_PLAIN_NAMES = tuple(n for n in PARAMETER_NAMES if n not in _LINK_NAMES + _INERTIA_NAMES)
+
+
+def plant_parameters(params: PlantParams) -> dict:
+    """{name: value} of every parameter in PARAMETER_NAMES (floats, or (n,) arrays in a per-run plant)."""
+    values = {name: getattr(params.links, name) for name in _LINK_NAMES}
+    values.update(zip(_INERTIA_NAMES, params.pendulum_inertia))
+    values.update({name: getattr(params, name) for name in _PLAIN_NAMES})
+    return values
+
+
+def _map_parameters(params: PlantParams, fn) -> PlantParams:
+    """params with every parameter replaced by fn(name, value)."""
+    values = {name: fn(name, value) for name, value in plant_parameters(params).items()}
+    return replace(params, links=LinkLengths(*(values[n] for n in _LINK_NAMES)),
+                   pendulum_inertia=tuple(values[n] for n in _INERTIA_NAMES),
+                   **{n: values[n] for n in _PLAIN_NAMES})
+
+
+def scaled_plant(params: PlantParams, factors) -> PlantParams:
+    """params with the parameters named in `factors` ({name: factor}) multiplied by their factors.
+
+    A factor may be an (n,) array (a per-run plant). Factors of exactly 1 leave a value bit-identical.
+    """
+    unknown = set(factors) - set(PARAMETER_NAMES)
+    if unknown:
+        raise ValueError(f"unknown plant parameter(s) {sorted(unknown)} (one of {', '.join(PARAMETER_NAMES)})")
+    return _map_parameters(params, lambda name, value: value * factors[name] if name in factors else value)
+
+
+def per_run_plant(plants) -> PlantParams:
+    """One PlantParams for a batch of runs with plants `plants`: parameters that differ between runs
+    become (n,) arrays in run order, shared ones stay floats (the generated code is elementwise, so
+    either broadcasts against the (n,) state columns). ValueError if the assembly branches differ."""
+    plants = list(plants)
+    if len({p.branch for p in plants}) > 1:
+        raise ValueError("runs of one batch must share the linkage's assembly branch")
+    columns = [plant_parameters(p) for p in plants]
+
+    def combine(name, value):
+        values = np.array([c[name] for c in columns], dtype=float)
+        return value if np.all(values == values[0]) else values
+
+    return _map_parameters(plants[0], combine)
+
 
 def with_pendulum_length(
     params: PlantParams, length: float, scaling: Literal["uniform_rod", "constant"] = "uniform_rod"

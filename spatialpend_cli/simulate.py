@@ -1,7 +1,11 @@
 """Batched fixed-step RK4 closed loop of the nonlinear plant, with disturbances and run statuses (section 4).
 
-One call integrates a batch of runs that share the plant, the controller and the simulation
-settings and differ in their disturbances. The state of every run is x = [q, q'] in
+One call integrates a batch of runs that share the controller and the simulation settings and
+differ in their disturbances and, where a config's `plant_mismatch` section says so, in their
+plant: the controller is designed on the model (`plant`, `mechanism`), each run integrates its
+own plant (Config.simulated_plant_params), and parameters that differ between runs are (n,)
+arrays of dynamics.PlantParams (dynamics.per_run_plant; `select` follows the shrinking set of
+runs still integrated). The state of every run is x = [q, q'] in
 dynamics.STATE_NAMES order; the plant is eq 16, q'' = M(q)^-1 (Q - C(q, q')), with the
 generalised force Q = [tau2 + noise, f5 + noise, impulse on alpha, impulse on beta].
 
@@ -13,7 +17,8 @@ Time stepping
   instants and held for one control period (NOTES item 9).
 - The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided
   by dt, so the angular impulse (N m s) is exact even when the window does not fall on step
-  boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps.
+  boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps. Pushes
+  (disturbance.push_*) are further windows of the same duration, each with its own torque.
 
 Statuses (every run gets exactly one; the library never raises for a run):
 - ``diverged``: a non-finite state where the plant itself was defined (overflow);
@@ -111,8 +116,8 @@ class Disturbances:
     """Per-run disturbances (SI), one row per run."""
 
     x0: np.ndarray                 # (n, 8) initial state
-    impulse_torque: np.ndarray     # (n, 2) torque on [alpha, beta] while an impulse window is open
-    impulse_windows: np.ndarray    # (n, k, 2) [start, end) in s; NaN rows pad runs with fewer windows
+    impulse_torque: np.ndarray     # (n, k, 2) torque on [alpha, beta] while impulse window k is open
+    impulse_windows: np.ndarray    # (n, k, 2) [start, end) in s; NaN rows (zero torque) pad runs with fewer windows
     actuator_band: np.ndarray      # (n, 2) noise band on [tau2, f5]: half-width (uniform) or sigma
     gaussian: np.ndarray           # (n,) bool: Gaussian actuator noise instead of uniform
     measurement_std: np.ndarray    # (n, 4) std of the noise on y = [theta2, s5, alpha, beta]
@@ -124,19 +129,25 @@ class Disturbances:
 
 
 def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbances:
-    """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt."""
+    """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt.
+
+    Impulse windows per run: the impulse at impulse_start_s and its repeats (impulse_mNm on
+    impulse_axis), then the pushes (push_starts_s with their own alpha and beta torques).
+    """
     d = [c.disturbance for c in configs]
     n = len(d)
     x0 = np.tile(dynamics.equilibrium_state(q_eq), (n, 1))
     x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
     x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
-    torque = np.zeros((n, 2))
-    torque[np.arange(n), [0 if e.impulse_axis == "alpha" else 1 for e in d]] = [e.impulse_mNm * 1e-3 for e in d]
-    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s) for e in d]
+    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s, *e.push_starts_s) for e in d]
     windows = np.full((n, max(map(len, starts)), 2), np.nan)
+    torque = np.zeros(windows.shape)
     for i, (e, s) in enumerate(zip(d, starts)):
         windows[i, : len(s), 0] = s
         windows[i, : len(s), 1] = np.asarray(s) + e.impulse_duration_s
+        n_impulses = len(s) - len(e.push_starts_s)
+        torque[i, :n_impulses, 0 if e.impulse_axis == "alpha" else 1] = e.impulse_mNm * 1e-3
+        torque[i, n_impulses : len(s)] = np.column_stack([e.push_alpha_mNm, e.push_beta_mNm]).reshape(-1, 2) * 1e-3
     angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
     s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
     return Disturbances(
@@ -148,15 +159,16 @@ def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbanc
 
 
 def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) -> np.ndarray:
-    """Generalised force (n, 2) on [alpha, beta] over the step [t, t + dt): torque times the open fraction.
+    """Generalised force (n, 2) on [alpha, beta] over the step [t, t + dt): each window's torque
+    (n, k, 2) times its open fraction, summed over the windows.
 
-    The fraction is the overlap of the step with the impulse windows divided by dt, so the
-    angular impulse is exact; fractions within 1e-9 of 0 or 1 are snapped (round-off of k dt).
+    The fraction is the overlap of the step with a window divided by dt, so the angular impulse
+    is exact; fractions within 1e-9 of 0 or 1 are snapped (round-off of k dt).
     """
     overlap = np.minimum(windows[..., 1], t + dt) - np.maximum(windows[..., 0], t)
-    fraction = np.nansum(np.clip(overlap, 0.0, None), axis=1) / dt
+    fraction = np.clip(np.nan_to_num(overlap), 0.0, None) / dt
     fraction = np.where(fraction < 1e-9, 0.0, np.where(np.abs(fraction - 1.0) < 1e-9, 1.0, fraction))
-    return torque * fraction[:, None]
+    return np.einsum("nk,nkc->nc", fraction, torque)
 
 
 class NoiseStreams:
@@ -214,7 +226,8 @@ def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, meas
         qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], tau, params, pendulum_torque)
         nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
-            undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))
+            undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q],
+                                                                            params.select(nan_rows)))
         zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
         return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
 
@@ -235,7 +248,8 @@ def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: Simu
     with np.errstate(invalid="ignore"):
         outside = finite & ((s5 < lo) | (s5 > hi))
         invalid = np.zeros_like(finite)
-        invalid[finite] = ~np.asarray(dynamics.configuration_valid(x[finite, : dynamics.N_Q], params), dtype=bool)
+        invalid[finite] = ~np.asarray(dynamics.configuration_valid(x[finite, : dynamics.N_Q], params.select(finite)),
+                                      dtype=bool)
         fell = finite & (np.maximum(np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])) > settings.fall_angle)
     code = np.full(x.shape[0], _RUNNING)
     code[fell] = _CODE[FELL]
@@ -319,8 +333,9 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
                    record: bool = True) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
-    Runs still being integrated are the rows `active` of the full arrays; x, z, u and the held
-    noise hold those rows only, and shrink when runs end.
+    `params` is the plant every run integrates, shared or per run (dynamics.per_run_plant). Runs
+    still being integrated are the rows `active` of the full arrays; x, z, u, the held noise and
+    a per-run plant hold those rows only, and shrink when runs end.
     """
     n, dt = dist.n_runs, settings.dt
     noise = NoiseStreams(dist)
@@ -359,6 +374,7 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
                     keep = ~undefined_law
                     active, x, z, u, actuator, measurement, impulse = (
                         a[keep] for a in (active, x, z, u, actuator, measurement, impulse))
+                    params = params.select(keep)
                     if not active.size:
                         break
             recorder.sample(k, active, x, z, u, actuator, impulse)
@@ -380,6 +396,7 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
                 code[active[ended]], end_time[active[ended]] = step_code[ended], k * dt
                 keep = step_code == _RUNNING
                 active, x, z, u, actuator, measurement = (a[keep] for a in (active, x, z, u, actuator, measurement))
+                params = params.select(keep)
         if active.size:                              # the final sample, with the last held command
             impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], settings.duration, dt)
             recorder.sample(settings.n_steps, active, x, z, u, actuator, impulse)
@@ -397,16 +414,20 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
 
 
+PER_RUN_SECTIONS = frozenset({"disturbance", "plant_mismatch"})   # may differ between the runs of a batch
+
+
 def batch_key(cfg) -> str:
-    """What the runs of one batch must share: every config section but the disturbance (and the
-    output section, which no run reads)."""
-    return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
+    """What the runs of one batch must share: every config section but the per-run ones (the
+    disturbance and the plant mismatch) and the output section, which no run reads."""
+    return json.dumps(cfg.model_dump(mode="json", exclude={*PER_RUN_SECTIONS, "output"}), sort_keys=True)
 
 
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
-    """One batched run of `configs`, which must agree on everything but the `disturbance` section (batch_key).
+    """One batched run of `configs`, which must agree on everything but PER_RUN_SECTIONS (batch_key).
 
-    The controller is designed once from configs[0] (simulation.controller). ValueError if the
+    The controller is designed once from configs[0] (simulation.controller) on the model; each
+    run integrates its own plant, the model with its plant_mismatch factors. ValueError if the
     configs disagree elsewhere or the time settings are not whole multiples of dt.
     """
     if not configs:
@@ -415,11 +436,12 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     shared = batch_key(base)
     for i, cfg in enumerate(configs[1:], start=1):
         if batch_key(cfg) != shared:
-            raise ValueError(f"config {i} differs from config 0 outside the disturbance section")
+            raise ValueError(f"config {i} differs from config 0 outside the {' and '.join(sorted(PER_RUN_SECTIONS))} sections")
     settings = settings_from_config(base)
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
+    plant = dynamics.per_run_plant(cfg.simulated_plant_params() for cfg in configs)
+    return simulate_batch(controller, plant, settings, dist, record=record)
 
 
 def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:

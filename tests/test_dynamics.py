@@ -298,3 +298,23 @@ def test_generated_module_is_current():
     from spatialpend_cli import _derive_dynamics
 
     assert _derive_dynamics.render() == _derive_dynamics.OUTPUT.read_text()
+
+
+def test_per_run_plant_keeps_shared_parameters_floats_and_selects_rows(default_config):
+    nominal = default_config.plant_params()
+    assert dy.scaled_plant(nominal, {"m2": 1.0, "L3": 1.0}) == nominal
+    plants = [dy.scaled_plant(nominal, {"pendulum_mass": f, "L3": g}) for f, g in [(1.0, 1.0), (1.1, 1.0), (0.9, 1.2)]]
+    batch = dy.per_run_plant(plants)
+    assert batch.is_per_run and not nominal.is_per_run and isinstance(batch.m2, float)
+    np.testing.assert_array_equal(batch.pendulum_mass, [nominal.pendulum_mass * f for f in (1.0, 1.1, 0.9)])
+    assert batch.select([2]) == plants[2]            # one run: plain floats again
+    np.testing.assert_array_equal(batch.select(np.array([True, False, True])).links.L3, [plants[0].links.L3, plants[2].links.L3])
+    q = np.tile(dy.EQUILIBRIUM_Q, (3, 1)) + np.array([0.0, 0.01, 0.05, -0.03])
+    qd = np.full((3, 4), 0.2)
+    batched = dy.forward_dynamics(q, qd, np.zeros((3, 2)), batch)
+    for i, plant in enumerate(plants):
+        np.testing.assert_allclose(batched[i], dy.forward_dynamics(q[i], qd[i], np.zeros(2), plant), rtol=1e-12)
+    with pytest.raises(ValueError, match="branch"):
+        dy.per_run_plant([nominal, replace(nominal, branch=-nominal.branch)])
+    with pytest.raises(ValueError, match="unknown plant parameter"):
+        dy.scaled_plant(nominal, {"mass": 1.1})

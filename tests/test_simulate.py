@@ -114,10 +114,10 @@ def test_classify_orders_the_reasons():
 
 def test_impulse_is_exact_whatever_the_step_alignment():
     windows = np.array([[[0.2, 0.201]], [[0.20003, 0.20103]]])
-    torque = np.array([[7.5e-3, 0.0], [0.0, 2.0e-3]])
+    torque = np.array([[[7.5e-3, 0.0]], [[0.0, 2.0e-3]]])       # (run, window, [alpha, beta])
     for dt in (1e-4, 3e-4, 7e-5):
         total = sum(impulse_force(windows, torque, k * dt, dt) * dt for k in range(int(0.3 / dt)))
-        np.testing.assert_allclose(total, torque * 1e-3, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(total, torque[:, 0] * 1e-3, rtol=1e-9, atol=1e-15)
     steps = [impulse_force(windows[:1], torque[:1], k * 1e-4, 1e-4)[0, 0] for k in range(1990, 2020)]
     assert np.count_nonzero(steps) == 10 and set(np.unique(steps)) == {0.0, 7.5e-3}
 
@@ -264,3 +264,39 @@ def test_numerical_core_imports_neither_pandas_nor_matplotlib():
         imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
         imported |= {node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
         assert not {m.split(".")[0] for m in imported} & {"pandas", "matplotlib"}, name
+
+
+def test_pushes_are_windows_with_their_own_torques():
+    from spatialpend_cli.simulate import disturbances_from_configs
+
+    cfg = config("disturbance.push_starts_s=[0.3, 0.6]", "disturbance.push_alpha_mNm=[4.0, -2.0]",
+                 "disturbance.push_beta_mNm=[0.0, 3.0]")
+    dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    total = sum(impulse_force(dist.impulse_windows, dist.impulse_torque, k * 1e-4, 1e-4) * 1e-4 for k in range(10000))
+    np.testing.assert_allclose(total, [[2e-6, 3e-6]], rtol=1e-9)   # N m s: (4 - 2, 0 + 3) mN m for 1 ms
+
+
+MISMATCH_RUN = ("simulation.controller=lqr", "simulation.duration_s=0.3", "disturbance.alpha0_deg=3",
+                "disturbance.beta0_deg=3")
+
+
+def test_a_plant_parameter_scaled_by_one_reproduces_the_nominal_run_exactly():
+    nominal = config(*MISMATCH_RUN)
+    heavier = config(*MISMATCH_RUN, "plant_mismatch.pendulum_mass_factor=1.2")
+    mixed = simulate_configs([nominal, heavier])          # pendulum_mass is a per-run array here
+    shared = simulate_configs([nominal, nominal])          # ... and a float here
+    np.testing.assert_array_equal(mixed.x[0], shared.x[0])
+    assert not np.allclose(mixed.x[1], mixed.x[0], rtol=0, atol=1e-9)   # the heavier plant is integrated
+
+
+def test_a_batch_of_mixed_plants_equals_the_runs_one_by_one():
+    mismatches = ["plant_mismatch.pendulum_mass_factor=1.2", "plant_mismatch.L3_factor=0.8",
+                  "plant_mismatch.pendulum_com_distance_factor=0.9", "plant_mismatch.m5_factor=1.25"]
+    configs = [config(*MISMATCH_RUN, m) for m in mismatches]
+    batch = simulate_configs(configs)
+    assert batch.status[1] == FELL and FELL not in batch.status[[0, 2, 3]]   # L3 0.8x defeats the nominal LQR
+    for i, cfg in enumerate(configs):
+        alone = simulate_configs([cfg])
+        assert (alone.status[0], alone.end_time[0]) == (batch.status[i], batch.end_time[i])
+        if batch.status[i] != FELL:   # a falling run amplifies the scalar-vs-batched round-off exponentially
+            np.testing.assert_allclose(alone.x[0], batch.x[i], rtol=0, atol=1e-12)
