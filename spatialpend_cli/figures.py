@@ -444,3 +444,87 @@ def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray
     writer = FFMpegWriter(fps=fps) if str(path).endswith(".mp4") else PillowWriter(fps=fps)
     animation.save(str(path), writer=writer, dpi=80)
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# Robustness benchmark (`spatialpend benchmark`)
+
+
+def figure_scorecard(scorecard: pd.DataFrame):
+    """Grouped bars: each controller's score per category and overall (fraction of levels that succeed)."""
+    categories = [c for c in scorecard.columns if c != "controller"]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(categories) + 2), 4.2))
+    width = 0.8 / max(len(scorecard), 1)
+    x = np.arange(len(categories))
+    for i, row in enumerate(scorecard.itertuples(index=False)):
+        values = np.array([getattr(row, c) for c in categories], dtype=float)
+        bars = ax.bar(x + (i - (len(scorecard) - 1) / 2) * width, values, width, label=_controller_label(row.controller))
+        ax.bar_label(bars, labels=[f"{v:.2f}" for v in values], fontsize=7, padding=1)
+    ax.set_xticks(x, [c.replace("_", " ") for c in categories])
+    ax.set_ylim(0, 1.1)
+    ax.set_ylabel("score (fraction of levels stabilised)")
+    ax.axvline(len(categories) - 1.5, color="k", linewidth=0.6)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title("Robustness scorecard: controllers designed on the nominal model")
+    fig.tight_layout()
+    return fig
+
+
+SENSITIVITY_COLOURS = {"failed": "#d62728", "stabilised": "#2ca02c", "loop cannot close": "#bbbbbb"}
+
+
+def figure_sensitivity(sensitivity: pd.DataFrame):
+    """Success per plant parameter (rows) and factor (columns), one panel per controller."""
+    controllers = list(dict.fromkeys(sensitivity.controller))
+    parameters = list(dict.fromkeys(sensitivity.parameter))
+    factors = np.sort(sensitivity.factor.unique())
+    fig, axes = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers) + 1, 0.32 * len(parameters) + 1.8),
+                             sharey=True, squeeze=False, constrained_layout=True)
+    cmap = ListedColormap(list(SENSITIVITY_COLOURS.values()))
+    for ax, controller in zip(axes[0], controllers):
+        table = sensitivity[sensitivity.controller == controller]
+        grid = table.pivot(index="parameter", columns="factor", values="success").reindex(index=parameters, columns=factors)
+        codes = np.where(np.isnan(grid.to_numpy(dtype=float)), 2, grid.to_numpy(dtype=float))
+        edges = np.r_[factors[0] - 0.5 * (factors[1] - factors[0]), 0.5 * (factors[1:] + factors[:-1]),
+                      factors[-1] + 0.5 * (factors[-1] - factors[-2])] if factors.size > 1 else np.r_[factors - 0.01, factors + 0.01]
+        ax.pcolormesh(edges, np.arange(len(parameters) + 1), codes, cmap=cmap, vmin=-0.5, vmax=2.5)
+        ax.axvline(1.0, color="k", linewidth=0.8, linestyle="--")
+        ax.set_title(_controller_label(controller))
+        ax.set_xlabel("plant parameter / model value")
+        ax.set_yticks(np.arange(len(parameters)) + 0.5, parameters)
+        ax.invert_yaxis()
+    fig.legend(handles=[Patch(color=c, label=k) for k, c in SENSITIVITY_COLOURS.items()], loc="outside lower center", ncols=3)
+    fig.suptitle("Sensitivity: one plant parameter scaled at a time, controller on the nominal model")
+    return fig
+
+
+def figure_monte_carlo(rates: pd.DataFrame, correlations: pd.DataFrame):
+    """Left: success rate versus spread with exact binomial 95 % intervals. Right: rank correlation of
+    each parameter's factor with failure at the largest spread."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    for controller, group in rates.groupby("controller", sort=False):
+        err = np.vstack([group.success_rate - group.ci_low, group.ci_high - group.success_rate])
+        left.errorbar(group.spread, group.success_rate, yerr=err, marker="o", capsize=3, label=_controller_label(controller))
+    left.set_xlabel("spread: every factor uniform in 1 +- spread")
+    left.set_ylabel("success rate (stabilised runs / runs)")
+    left.set_ylim(-0.05, 1.05)
+    left.grid(alpha=0.3)
+    left.legend()
+    left.set_title("Monte Carlo over plant parameters (95 % binomial intervals)")
+    widest = correlations[correlations.spread == correlations.spread.max()]
+    parameters = list(dict.fromkeys(correlations.parameter))
+    controllers = list(dict.fromkeys(widest.controller))
+    height = 0.8 / max(len(controllers), 1)
+    y = np.arange(len(parameters))
+    for i, controller in enumerate(controllers):
+        rho = widest[widest.controller == controller].set_index("parameter").reindex(parameters)["rank_correlation_with_failure"]
+        right.barh(y + (i - (len(controllers) - 1) / 2) * height, rho.fillna(0.0), height, label=_controller_label(controller))
+    right.set_yticks(y, parameters)
+    right.invert_yaxis()
+    right.axvline(0.0, color="k", linewidth=0.6)
+    right.set_xlabel("Spearman rank correlation of the factor with failure")
+    right.set_title(f"which parameters go with failure (spread {correlations.spread.max():g})")
+    right.grid(axis="x", alpha=0.3)
+    right.legend()
+    return fig
