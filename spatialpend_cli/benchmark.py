@@ -19,7 +19,7 @@ succeed (a level with several seeds succeeds when more than half of them do):
 
 The overall score is the mean of the category scores. The runs go through the sweeps' chunks
 (sweeps.run_stage): runs that differ only in disturbance or plant mismatch share one batched
-simulation, so a category is one call per controller and chunk.
+simulation, so every category of a controller is one call per chunk.
 
 Monte Carlo (``monte_carlo``): every parameter of the list drawn jointly, factor uniform in
 1 +- spread (a Latin hypercube, scipy.stats.qmc, the same unit sample for every spread), the
@@ -38,7 +38,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from .config import MISMATCH_PARAMETERS, Config, ConfigError
 from .sweeps import (STABILISED, ChunkRunner, Case, SpecModel, SweepOutput, SweepSpec, case_grid, controller_update,
@@ -151,7 +151,7 @@ def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
                                **({"spreads": list(spreads)} if spreads is not None else {})}
     try:
         return BenchmarkSpec.model_validate(data)
-    except Exception as exc:   # pydantic's ValidationError: one line naming the option
+    except ValidationError as exc:
         first = exc.errors()[0]
         key = ".".join(str(p) for p in first["loc"])
         raise ConfigError(f"benchmark {key}: {first['msg'].removeprefix('Value error, ')} "
@@ -375,12 +375,10 @@ def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> Swe
         return run_monte_carlo(spec, base, runner)
     from . import figures
 
-    tables = []
-    for category in spec.categories:
-        table, _ = run_stage(runner, category, category_cases(spec, base, category), base, spec)
-        tables.append(table)
-    runner.advance(benchmark_size(spec) - sum(map(len, tables)))   # levels the loop cannot assemble
-    runs = pd.concat(tables, ignore_index=True)
+    # One stage: a controller's runs of every category share one batched simulation per chunk.
+    cases = [case for category in spec.categories for case in category_cases(spec, base, category)]
+    runs, _ = run_stage(runner, "scorecard", cases, base, spec)
+    runner.advance(benchmark_size(spec) - len(runs))   # levels where the loop cannot close are not run
     levels = level_table(runs)
     scorecard = scorecard_table(levels, spec.controllers, spec.categories)
     outputs = {"benchmark_runs": runs, "benchmark_levels": levels}
