@@ -347,8 +347,10 @@ def failure_correlations(runs: pd.DataFrame, parameters: Sequence[str]) -> pd.Da
             rows.append({"controller": controller, "spread": spread, "parameter": p,
                          "rank_correlation_with_failure": float(rho), "p_value": float(p_value)})
     table = pd.DataFrame(rows)
-    order = table["rank_correlation_with_failure"].abs().fillna(-1.0)
-    return table.assign(_order=-order).sort_values(["controller", "spread", "_order"], kind="stable").drop(columns="_order")
+    strength = table["rank_correlation_with_failure"].abs().fillna(-1.0)
+    group = table.groupby(["controller", "spread"], sort=False).ngroup()     # the runs' order of groups
+    return (table.assign(_group=group, _strength=-strength).sort_values(["_group", "_strength"], kind="stable")
+            .drop(columns=["_group", "_strength"]).reset_index(drop=True))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -506,6 +506,9 @@ def figure_monte_carlo(rates: pd.DataFrame, correlations: pd.DataFrame):
     for controller, group in rates.groupby("controller", sort=False):
         err = np.vstack([group.success_rate - group.ci_low, group.ci_high - group.success_rate])
         left.errorbar(group.spread, group.success_rate, yerr=err, marker="o", capsize=3, label=_controller_label(controller))
+    spreads = np.sort(rates.spread.unique())
+    left.set_xticks(spreads)
+    left.set_xlim(min(0.0, spreads[0]) - 0.02, spreads[-1] + 0.05)
     left.set_xlabel("spread: every factor uniform in 1 +- spread")
     left.set_ylabel("success rate (stabilised runs / runs)")
     left.set_ylim(-0.05, 1.05)
