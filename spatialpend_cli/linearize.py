@@ -15,24 +15,11 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from . import paper
 from .dynamics import EQUILIBRIUM_Q, INPUT_NAMES, N_Q, N_U, N_X, STATE_NAMES, PlantParams, linearize
 
-# Published linearisation at x_e (section 3.2), transcribed digit for digit from the paper's
-# text. The paper's data, used only for comparison and calibration.
-PAPER_A = np.array([
-    [0, 0, 0, 0, 1, 0, 0, 0],
-    [0, 0, 0, 0, 0, 1, 0, 0],
-    [0, 0, 0, 0, 0, 0, 1, 0],
-    [0, 0, 0, 0, 0, 0, 0, 1],
-    [0, 0, 4.17, -14.81, 0, 0, 0, 0],
-    [0, 0, -0.62, -0.29, 0, 0, 0, 0],
-    [0, 0, 48.56, -1.88, 0, 0, 0, 0],
-    [0, 0, -1.88, 52.68, 0, 0, 0, 0],
-], dtype=float)
-PAPER_B = np.array([
-    [0, 0], [0, 0], [0, 0], [0, 0],
-    [202.82, 3.98], [3.98, 1.75], [25.8, -3.82], [-91.44, -1.80],
-], dtype=float)
+# The paper's A, B at x_e (section 3.2), used only for comparison and calibration.
+PAPER_A, PAPER_B = paper.A, paper.B
 
 INERTIA_NAMES = ("Ipx", "Ipy", "Ipz")
 """Fit names for the pendulum's principal inertias (the entries of PlantParams.pendulum_inertia)."""

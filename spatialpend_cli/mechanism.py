@@ -13,6 +13,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 import pandas as pd
 
+from . import paper
 from .config import Config
 from .kinematics import (
     JOINT_CLASS_NAMES,
@@ -27,7 +28,7 @@ from .kinematics import (
 )
 from .synthesis import fitness_terms, run_ga
 
-PAPER_LENGTHS_MM = (300.0, 100.0, 350.0, 200.0)
+PAPER_LENGTHS_MM = paper.LENGTHS_MM  # section 2.2
 
 
 def _links_mm(links: LinkLengths) -> list[float]:

@@ -1,0 +1,86 @@
+"""Every number transcribed from the paper, in one place, each with where the paper gives it.
+
+The paper's data is used only for comparison (the report's headline table, the sweeps' printed
+comparisons) and for calibration (linearize.calibrate); nothing is tuned to it. Where a number
+cannot be reproduced as printed, /work/shared/paper/NOTES.md (our docs/FINDINGS.md) says why.
+:class:`Headline` is one row of the report's paper-versus-ours table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Section 2.2, the GA result: link lengths L1..L4 in mm.
+LENGTHS_MM = (300.0, 100.0, 350.0, 200.0)
+
+# Section 3.2, the published linearisation at x_e, digit for digit (x = theta2, s5, alpha, beta
+# and their rates; u = tau2, f5).
+A = np.array([
+    [0, 0, 0, 0, 1, 0, 0, 0],
+    [0, 0, 0, 0, 0, 1, 0, 0],
+    [0, 0, 0, 0, 0, 0, 1, 0],
+    [0, 0, 0, 0, 0, 0, 0, 1],
+    [0, 0, 4.17, -14.81, 0, 0, 0, 0],
+    [0, 0, -0.62, -0.29, 0, 0, 0, 0],
+    [0, 0, 48.56, -1.88, 0, 0, 0, 0],
+    [0, 0, -1.88, 52.68, 0, 0, 0, 0],
+], dtype=float)
+B = np.array([
+    [0, 0], [0, 0], [0, 0], [0, 0],
+    [202.82, 3.98], [3.98, 1.75], [25.8, -3.82], [-91.44, -1.80],
+], dtype=float)
+
+# Section 3.2, eq 21: the printed LQR gain K_r (2 x 8).
+K_R = [
+    [2.27, 0, 0, 1.44, 21.71, 0, 0, 7.07],
+    [0, -6.83, 1.43, 0, 0, -60.07, 7.07, 0],
+]
+
+# Section 4, Figures 6 and 7: the largest alpha impulse recovered (mN m, 1 ms) ...
+IMPULSE_LIMIT_mNm = {("sosmc", "alpha"): 7.5, ("lqg", "alpha"): 10.0}
+# ... and the max deviation (deg) at a given impulse: (controller, axis, magnitude mN m) -> deg.
+IMPULSE_DEVIATION_deg = {
+    ("sosmc", "alpha", 7.5): 4.0, ("lqg", "alpha", 7.5): 5.5,
+    ("sosmc", "beta", 3.5): 2.1, ("lqg", "beta", 3.5): 6.0,
+}
+# Section 4, Figure 8: the largest initial tilt recovered (deg; beta downwards).
+INITIAL_ANGLE_LIMIT_deg = {("sosmc", "alpha"): 8.0, ("sosmc", "beta"): -8.0,
+                           ("lqg", "alpha"): 11.0, ("lqg", "beta"): -11.0}
+# Section 4: the actuator noise band tolerated, +- N m on tau2 and +- N on f5 (one number for both).
+NOISE_BAND = {"sosmc": 0.05, "lqg": 1.0}
+# Section 4, Figure 10 (LQG): length factor -> the largest alpha impulse (mN m) and the max angle there (deg).
+LENGTH_LIMIT_mNm = {0.5: 0.108, 1.0: 0.146, 2.0: 0.196, 3.0: 0.295}
+LENGTH_MAX_ANGLE_deg = {0.5: 16.0, 1.0: 9.0, 2.0: 5.0, 3.0: 3.5}
+LENGTH_LABELS = {0.5: "L/2", 1.0: "L", 2.0: "2L", 3.0: "3L"}  # length factor -> the paper's label
+# Section 4, the set-up of the runs: impulse runs of 1 s, the impulse from 0.2 s for 1 ms, a 45 s long hold
+# (Figure 9, impulses at 15 s and 30 s).
+IMPULSE_RUN_DURATION_s = 1.0
+IMPULSE_START_s = 0.2
+IMPULSE_DURATION_s = 1e-3
+LONG_HOLD_DURATION_s = 45.0
+
+
+@dataclass(frozen=True)
+class Headline:
+    """One number (or claim) the paper reports, and where ours comes from.
+
+    ``key`` names the value a stage reports (``StageResult.values``); ``why`` is the known reason
+    (NOTES.md item) shown when ours differs from the paper's by more than ``tolerance`` (relative).
+    Keys starting ``claim.`` are yes/no claims, ``setup.`` the runs' set-up; the report's table lists
+    numbers first, then claims, then set-up.
+    """
+
+    key: str
+    quantity: str
+    paper: float | str
+    unit: str
+    section: str
+    stage: str
+    why: str = ""
+    tolerance: float = 0.1
+
+
+CONTROL_WHY = "different plant (NOTES 1), and SOSMC/Kalman choices the paper leaves open (NOTES 10, 11)"
+IMPULSE_WHY = "NOTES 5: the printed impulse unit/duration cannot give the reported deflections"
