@@ -14,8 +14,10 @@ from typing import Annotated, Callable, Iterator, NoReturn
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer
+from typer.core import TyperGroup
 
-from .config import DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config
+from .config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, Config, ConfigError, dump_config, load_config
+from .control import CONTROLLERS
 from .results import RunFolder, RunFolderError
 
 app = typer.Typer(
@@ -99,22 +101,27 @@ def _mm(values) -> str:
     return "(" + ", ".join(f"{v:g}" for v in values) + ") mm"
 
 
+def _write_study(folder: RunFolder, result) -> None:
+    """A section 2 study as the report writes it (tables, figures), plus its details and summary.json."""
+    from .report.engine import write_stage_result
+
+    write_stage_result(folder, result)
+    for name, table in result.details.items():
+        folder.write_csv(f"{name}.csv", table)
+    folder.write_json("summary.json", result.summary)
+
+
 @app.command()
 def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
               force: ForceOption = False) -> None:
-    """Figure 3: pivot points O_j over the input grid, their density and LCI (points.csv, density.csv, PNG)."""
-    from . import figures
-    from .mechanism import workspace_tables
+    """Figure 3: pivot points O_j over the input grid (points.csv), their density and LCI (fig03_workspace.csv, PNG)."""
+    from .report.mechanism_stages import workspace_study
 
     cfg = load(config, set_)
     folder = open_run(cfg, out, force, "workspace")
-    tables = workspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("points.csv", tables.points)
-    folder.write_csv("density.csv", tables.density)
-    folder.save_figure("fig3_workspace.png", figures.figure_workspace(
-        tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
-    folder.write_json("summary.json", s)
+    result = workspace_study(cfg)
+    _write_study(folder, result)
+    s = result.summary
     typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
                f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
     typer.echo(f"wrote {folder.path}")
@@ -123,17 +130,14 @@ def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
 @app.command()
 def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
                force: ForceOption = False) -> None:
-    """Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular (CSV, PNG, summary.json)."""
-    from . import figures
-    from .mechanism import jointspace_tables
+    """Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular (fig04_jointspace CSV, PNG, summary.json)."""
+    from .report.mechanism_stages import jointspace_study
 
     cfg = load(config, set_)
     folder = open_run(cfg, out, force, "jointspace")
-    tables = jointspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("jointspace.csv", tables.joint)
-    folder.save_figure("fig4_jointspace.png", figures.figure_jointspace(tables.joint, f" (L = {_mm(s['link_lengths_mm'])})"))
-    folder.write_json("summary.json", s)
+    result = jointspace_study(cfg)
+    _write_study(folder, result)
+    s = result.summary
     typer.echo(f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
                f"{s['statement']}")
     typer.echo(f"wrote {folder.path}")
@@ -142,18 +146,15 @@ def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, ou
 @app.command()
 def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
           force: ForceOption = False) -> None:
-    """Section 2.2: GA link synthesis with the fitness of eq 5 (generations.csv, convergence PNG, summary.json)."""
-    from . import figures
-    from .mechanism import synth_tables
+    """Section 2.2: GA link synthesis with the fitness of eq 5 (ga_convergence CSV and PNG, summary.json)."""
+    from .report.mechanism_stages import synth_study
 
     cfg = load(config, set_)
     folder = open_run(cfg, out, force, "synth")
     with progress("GA generations", cfg.synthesis.generations) as advance:
-        tables = synth_tables(cfg, advance)
-    s = tables.summary
-    folder.write_csv("generations.csv", tables.history)
-    folder.save_figure("ga_convergence.png", figures.figure_ga_convergence(tables.history, s["paper"]["fitness"]))
-    folder.write_json("summary.json", s)
+        result = synth_study(cfg, advance)
+    _write_study(folder, result)
+    s = result.summary
     typer.echo(f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
                f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})")
     typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
@@ -212,7 +213,7 @@ def calibrate(
     write_config: Annotated[Path, typer.Option(
         "--write-config", help="Where to write the calibrated config: it extends the --config file "
                                "(--set overrides enter the fit but are not written).")]
-        = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
+        = DEFAULT_CALIBRATED_CONFIG,
 ) -> None:
     """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
     import pandas as pd
@@ -270,7 +271,7 @@ def _simulate_overrides(**options) -> list[str]:
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
-    controller: Annotated[str | None, typer.Option(help="lqg | lqr | sosmc | none (simulation.controller).")] = None,
+    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)} (simulation.controller).")] = None,
     impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
     axis: Annotated[str | None, typer.Option(help="Impulse axis: alpha | beta.")] = None,
     alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
@@ -314,12 +315,30 @@ def simulate(
     typer.echo(f"wrote {folder.path}")
 
 
-sweep_app = typer.Typer(help="Experiment sweeps of section 4 (Figures 6-10); specs in configs/sweeps/.",
-                        no_args_is_help=True)
-app.add_typer(sweep_app, name="sweep")
-SWEEP_SPECS = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
+class SweepCommands(TyperGroup):
+    """``spatialpend sweep <command>``: one command per sweeps.SWEEPS entry, looked up when asked for."""
 
-SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default configs/sweeps/<sweep>.yaml).")]
+    def list_commands(self, ctx) -> list[str]:
+        self._add_registered()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx, name: str):
+        self._add_registered()
+        return super().get_command(ctx, name)
+
+    def _add_registered(self) -> None:
+        from .sweeps import SWEEPS
+
+        for sweep in SWEEPS.values():
+            if sweep.command not in self.commands:
+                self.add_command(_sweep_command(sweep), sweep.command)
+
+
+sweep_app = typer.Typer(cls=SweepCommands, help="Experiment sweeps of section 4 (Figures 6-10 and more); specs in "
+                        "configs/sweeps/<kind>.yaml.", no_args_is_help=True)
+app.add_typer(sweep_app, name="sweep")
+
+SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default configs/sweeps/<kind>.yaml).")]
 BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="Base config (default: the spec's base_config).")]
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
 WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
@@ -336,7 +355,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         fail(f"--workers must be at least 1 (got {workers})")
     if force and resume:
         fail("--force and --resume exclude each other")
-    spec_path = spec_path or SWEEP_SPECS / f"{kind}.yaml"
+    spec_path = spec_path or DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
     try:
         spec = sweeps.load_spec(spec_path, expected_kind=kind)
     except ConfigError as exc:
@@ -367,29 +386,16 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     typer.echo(f"wrote {folder.path}")
 
 
-SWEEP_COMMANDS = {
-    "impulse": ("impulse", "Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."),
-    "initial-angle": ("initial_angle", "Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."),
-    "noise": ("noise", "Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."),
-    "length": ("length", "Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."),
-    "long-hold": ("long_hold", "Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."),
-}
-
-
-def _register_sweep(command_name: str, kind: str, help_text: str) -> None:
-    # One typer command per sweep kind; they differ only in the kind they pass on.
+def _sweep_command(sweep):
+    """The click command of one sweep kind (they differ only in the kind they pass on)."""
     def command(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
                 workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-        _sweep(kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
+        _sweep(sweep.kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
 
-    command.__name__ = f"sweep_{kind}"
-    command.__doc__ = help_text
-    sweep_app.command(command_name)(command)
-
-
-for _name, (_kind, _help) in SWEEP_COMMANDS.items():
-    _register_sweep(_name, _kind, _help)
+    single = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False)
+    single.command(sweep.command, help=sweep.help)(command)
+    return typer.main.get_command(single)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -422,7 +428,7 @@ def report(
         folder = RunFolder.create(cfg.output.results_dir, out, command="report", resume=True)
     except RunFolderError as exc:
         fail(str(exc))
-    stages = reporting.report_stages(sweeps or reporting.DEFAULT_SWEEPS_DIR)
+    stages = reporting.report_stages(sweeps or DEFAULT_SWEEPS_DIR)
 
     def started(index: int, total: int, stage) -> None:
         typer.echo(f"[{index:>2}/{total}] {stage.name:<20}", nl=False)

@@ -21,11 +21,16 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
+from .control import CONTROLLERS
+
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 Pair = tuple[float, float]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+DEFAULT_SWEEPS_DIR = DEFAULT_CONFIG.parent / "sweeps"   # the sweep specs, <kind>.yaml
+DEFAULT_CALIBRATED_CONFIG = DEFAULT_CONFIG.parent / "paper_calibrated.yaml"   # spatialpend calibrate writes it
+ControllerName = Literal[tuple(CONTROLLERS)]   # simulation.controller: a name of control.CONTROLLERS
 
 
 class ConfigError(ValueError):
@@ -183,7 +188,7 @@ class SOSMCConfig(Section):
 class SimulationConfig(Section):
     """Closed-loop run settings (section 4)."""
 
-    controller: Literal["lqg", "lqr", "sosmc", "none"]
+    controller: ControllerName
     dt_s: PositiveFloat
     duration_s: PositiveFloat
     control_period_s: PositiveFloat

@@ -1,0 +1,140 @@
+"""The reproduction report: every stage of the paper, reused by content hash, set beside the paper.
+
+A *stage* (synthesis, workspace, joint space, linearisation, LQG design, the example recovery, one
+per registered sweep kind) is a function from the resolved config and its own settings to tables,
+figures and headline values. :func:`run_report` runs the stages in order and writes everything
+into one folder (``results/report`` by default):
+
+- one CSV per table and one PNG per figure, named by the stage (``fig03_workspace.png`` ...);
+- ``.cache/<stage>.json``, the stage's manifest: its key, the files it wrote and its values;
+- ``report.md`` and ``report.html`` (every figure, the notes of each stage and the headline table:
+  each number of :func:`headlines.paper_headlines` beside ours, the ratio and a comment where they differ);
+- ``provenance.json`` (package version, git commit, config hash, seeds, wall time per stage);
+- ``thumbnails/`` and ``readme_section.md``: the README's "Reproducing the paper" as of this run.
+
+The modules: ``engine`` (stage, key, manifest, run), ``headlines`` (the comparison), ``render``
+(Markdown, HTML, README section), ``mechanism_stages`` (section 2), ``model_stages`` (section
+3.2), ``recovery`` (the animation), ``sweep_stages`` (one generic stage per sweeps.SWEEPS entry).
+Reuse: see ``engine``; a second report with nothing changed takes seconds, and changing one
+sweep's spec reruns that sweep alone. Nothing here prints: progress goes to the ``on_start`` /
+``on_done`` callbacks of :func:`run_report`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, NamedTuple, Sequence
+
+from ..config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_SWEEPS_DIR, Config
+from ..provenance import code_version, run_provenance
+from ..results import RunFolder, atomic_write_bytes
+from .engine import Stage, StageRecord, StageResult, read_manifest, run_stage, stage_key
+from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table, paper_headlines
+from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
+from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
+from .recovery import _recovery_settings, stage_recovery
+from .render import README_FIGURES, readme_section, render_html, render_markdown, thumbnail
+from .sweep_stages import find_spec, sweep_runner, sweep_settings
+
+
+class ReportOutcome(NamedTuple):
+    folder: RunFolder
+    records: list[StageRecord]
+    wall_time: float
+
+
+def run_report(
+    cfg: Config,
+    folder: RunFolder,
+    quick: bool = False,
+    stages: Sequence[Stage] | None = None,
+    force: bool = False,
+    workers: int = 1,
+    on_start: Callable[[int, int, Stage], None] = lambda i, n, s: None,
+    on_done: Callable[[int, int, StageRecord], None] = lambda i, n, r: None,
+) -> ReportOutcome:
+    """Run (or reuse) every stage, then write report.md, report.html and provenance.json."""
+    stages = report_stages() if stages is None else stages
+    started = time.perf_counter()
+    records = []
+    for index, stage in enumerate(stages, start=1):
+        on_start(index, len(stages), stage)
+        record = run_stage(stage, cfg, folder, quick, force, workers)
+        records.append(record)
+        on_done(index, len(stages), record)
+    manifests = {stage.name: read_manifest(folder, stage.name) or {} for stage in stages}
+    table = headline_table(collect_values(manifests.values()), {r.name: r for r in records})
+    folder.write_csv("headline_numbers.csv", table)
+    folder.write_text("report.md", render_markdown(stages, manifests, records, table, quick))
+    folder.write_text("report.html", render_html(stages, manifests, records, table, quick, folder))
+    wall_time = time.perf_counter() - started
+    seeds = {"synthesis": cfg.synthesis.seed, "disturbance": cfg.disturbance.seed}
+    folder.write_json("provenance.json", run_provenance(cfg.content_hash(), seeds, quick, wall_time,
+                                                        [r._asdict() for r in records]))
+    for name in README_FIGURES:
+        if folder.has(name):
+            atomic_write_bytes(folder.file(f"thumbnails/{name}"), thumbnail(folder.file(name)))
+    folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time))
+    return ReportOutcome(folder, records, wall_time)
+
+
+def quick_overrides(cfg: Config) -> list[str]:
+    """``--set`` overrides of ``report --quick``: coarser grids, a shorter GA and a longer time step.
+
+    Each is only ever coarser than what ``cfg`` asks for, so a test can make a quick report coarser
+    still. The sweeps get fewer values and seeds from :func:`quick_sweep_update`.
+    """
+    m, s, sim = cfg.mechanism, cfg.synthesis, cfg.simulation
+    dt = max(sim.dt_s, 2e-4)
+    return [
+        f"mechanism.theta2_step_deg={max(m.theta2_step_deg, 2.0)}",
+        f"mechanism.s5_step_mm={max(m.s5_step_mm, 2.0)}",
+        f"synthesis.grid_theta2_step_deg={max(s.grid_theta2_step_deg, 4.0)}",
+        f"synthesis.grid_s5_step_mm={max(s.grid_s5_step_mm, 4.0)}",
+        f"synthesis.generations={min(s.generations, 15)}",
+        f"simulation.dt_s={dt}",
+        f"simulation.control_period_s={max(sim.control_period_s, dt)}",
+    ]
+
+
+PLANT = ("mechanism", "plant", "equilibrium")
+
+
+CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance")
+
+
+
+def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
+                  calibrated_config: Path = DEFAULT_CALIBRATED_CONFIG) -> tuple[Stage, ...]:
+    """The report's stages, in order: sections 2 and 3, the recovery, then one stage per registered
+    sweep kind (specs read from ``sweeps_dir``); the calibrated stage reads ``calibrated_config``."""
+    from ..sweeps import SWEEPS
+
+    return (
+        Stage("synth", "Section 2.2: GA link synthesis (eq 5)", stage_synth, ("mechanism", "synthesis"),
+              ("mechanism", "figures", "report.mechanism_stages")),
+        Stage("workspace", "Figure 3: dexterous workspace", stage_workspace, ("mechanism", "workspace", "equilibrium"),
+              ("mechanism", "figures", "report.mechanism_stages")),
+        Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"),
+              ("mechanism", "figures", "report.mechanism_stages")),
+        Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT,
+              ("dynamics", "report.model_stages")),
+        Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
+              PLANT, ("linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
+        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "disturbance"),
+              ("control.lqg", "figures", "report.model_stages")),
+        Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
+              CLOSED_LOOP, ("simulate", "figures", "report.recovery"), _recovery_settings),
+        *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
+                ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind))
+          for kind, sweep in SWEEPS.items()),
+    )
+
+
+STAGES: tuple[Stage, ...] = report_stages()
+"""The report's stages as of import, in order (report_stages() follows later registrations)."""
+
+__all__ = ["Stage", "StageResult", "StageRecord", "Headline", "PAPER_HEADLINES", "paper_headlines", "headline_table",
+           "collect_values", "read_manifest", "run_stage", "stage_key", "code_version", "find_spec", "quick_overrides",
+           "report_stages", "run_report", "STAGES", "DEFAULT_SWEEPS_DIR", "DEFAULT_CALIBRATED_CONFIG"]

@@ -1,0 +1,68 @@
+"""Spec fields every sweep shares, and the bisection's bracket.
+
+A sweep spec (``configs/sweeps/*.yaml``) is data: the base config, the controllers, the values
+swept, seeds per value, the bisection bracket and tolerance. Each kind's spec class (in its own
+module) derives from :class:`SweepSpec` or :class:`BisectingSweepSpec` and adds a ``kind``
+literal and its own fields.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ..config import ControllerName
+
+Axis = Literal["alpha", "beta"]
+RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
+PositiveFloat = Annotated[float, Field(gt=0)]
+STABILISED = "stabilised"
+
+
+class SpecModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class BisectionSpec(SpecModel):
+    """Bracket [low, high] (low assumed recoverable) and tolerance of a bisection, in the axis' unit."""
+
+    low: float = 0.0
+    high: PositiveFloat
+    tolerance: PositiveFloat
+    points_per_round: Annotated[int, Field(ge=1)] = 4
+
+    @model_validator(mode="after")
+    def _bracket_wider_than_tolerance(self) -> "BisectionSpec":
+        if not self.high - self.low > self.tolerance:
+            raise ValueError(f"bracket [{self.low}, {self.high}] must be wider than tolerance {self.tolerance}")
+        return self
+
+
+class SweepSpec(SpecModel):
+    """Fields every sweep has."""
+
+    base_config: str = "../default.yaml"        # relative to the spec file
+    config_overrides: list[str] = []             # --set style, applied to the base config before the user's --set
+    controllers: list[ControllerName] = ["sosmc", "lqg"]
+    duration_s: PositiveFloat = 1.0
+    seeds_per_value: Annotated[int, Field(ge=1)] = 1
+    seed: int = 0
+    chunk_size: Annotated[int, Field(ge=1)] = 64
+    series_step_s: PositiveFloat = 2e-3             # sampling of the recorded time series in the CSVs
+
+
+class BisectingSweepSpec(SweepSpec):
+    """A sweep that looks for the largest recoverable value under one or more criteria."""
+
+    bisection: BisectionSpec
+    # Criterion name -> run statuses that count as recovered. "stabilised" is the paper's reading
+    # (back within the settle tolerance by the end of the run); "survived" only asks that the
+    # pendulum neither fell nor drove the mechanism out of its workspace during the run.
+    criteria: Annotated[dict[str, list[RunStatus]], Field(min_length=1)] = {
+        "stabilised": ["stabilised"], "survived": ["stabilised", "unsettled"]}
+
+    @property
+    def primary_criterion(self) -> str:
+        return next(iter(self.criteria))
+
