@@ -15,7 +15,10 @@ import pytest
 import yaml
 
 from spatialpend_cli import sweeps
-from spatialpend_cli.config import load_config
+from spatialpend_cli.config import ConfigError, load_config
+from spatialpend_cli.sweeps import bisection, impulse, initial_angle, length, noise, specs
+from spatialpend_cli.sweeps import cases as sweep_cases
+from spatialpend_cli.sweeps import chunks as sweep_chunks
 from spatialpend_cli.results import RunFolder
 
 # The default specs' step (0.5 ms; LQG's estimator needs it) on short runs.
@@ -35,12 +38,6 @@ TINY = {
                "criteria": {"survived": ["stabilised", "unsettled"]}},
     "long_hold": {"duration_s": 0.6, "impulse_starts_s": [0.1, 0.3], "impulse_mNm": 50.0, "series_step_s": 0.01},
 }
-COMMANDS = {"impulse": "impulse", "initial_angle": "initial-angle", "noise": "noise", "length": "length",
-            "long_hold": "long-hold"}
-FIGURES = {"impulse": ["fig6_impulse_alpha"], "initial_angle": ["fig8_initial_angle", "roa_map"],
-           "noise": ["noise_success_rate"], "length": ["fig10_length"], "long_hold": ["fig9_long_hold"]}
-TABLES = {"impulse": "impulse_cases", "initial_angle": "initial_angle_cases", "noise": "noise_cases",
-          "length": "length_limits", "long_hold": "long_hold_runs"}
 
 
 def write_spec(folder: Path, kind: str, **changes) -> Path:
@@ -69,11 +66,11 @@ def test_bisection_finds_a_known_threshold_to_tolerance(points_per_round):
         calls.append(len(values))
         return values <= threshold
 
-    (found,) = sweeps.bisect_threshold(stable, 0.0, 10.0, tolerance, points_per_round)
+    (found,) = bisection.bisect_threshold(stable, 0.0, 10.0, tolerance, points_per_round)
     assert found.bracketed
     assert threshold - tolerance <= found.limit <= threshold < found.first_failure
     assert found.first_failure - found.limit <= tolerance * (1 + 1e-9)
-    assert len(calls) <= sweeps.bisection_rounds(0.0, 10.0, tolerance, points_per_round)
+    assert len(calls) <= bisection.bisection_rounds(0.0, 10.0, tolerance, points_per_round)
     assert all(n == points_per_round for n in calls)
 
 
@@ -83,7 +80,7 @@ def test_bisection_solves_several_problems_in_one_batch_and_flags_unbracketed():
     def stable(problems, values):
         return values <= thresholds[problems]
 
-    found = sweeps.bisect_threshold(stable, 0.0, np.full(3, 10.0), 0.05, points_per_round=4)
+    found = bisection.bisect_threshold(stable, 0.0, np.full(3, 10.0), 0.05, points_per_round=4)
     for result, true in zip(found[:2], thresholds[:2]):
         assert result.bracketed and true - 0.05 <= result.limit <= true < result.first_failure
     assert not found[2].bracketed and found[2].limit == 10.0 and found[2].first_failure == np.inf
@@ -91,7 +88,7 @@ def test_bisection_solves_several_problems_in_one_batch_and_flags_unbracketed():
 
 def test_bisection_spec_rejects_a_bracket_narrower_than_its_tolerance():
     with pytest.raises(ValueError, match="wider than tolerance"):
-        sweeps.BisectionSpec(low=0.0, high=1.0, tolerance=2.0)
+        specs.BisectionSpec(low=0.0, high=1.0, tolerance=2.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,14 +96,14 @@ def test_bisection_spec_rejects_a_bracket_narrower_than_its_tolerance():
 
 
 def test_impulse_responses_expand_to_one_validated_config_per_value_and_seed(default_config):
-    spec = sweeps.ImpulseSweepSpec(controllers=["sosmc", "lqg"], axes=["alpha", "beta"], magnitudes_mNm=[1.0, 2.0, 3.0],
+    spec = impulse.ImpulseSweepSpec(controllers=["sosmc", "lqg"], axes=["alpha", "beta"], magnitudes_mNm=[1.0, 2.0, 3.0],
                                    seeds_per_value=2, duration_s=0.5, bisection={"high": 10, "tolerance": 1})
-    cases = sweeps.case_grid(spec, (
+    cases = sweep_cases.case_grid(spec, (
         ({"controller": c, "axis": a, "magnitude_mNm": m},
-         sweeps.merge_updates(sweeps.controller_update(c), sweeps.impulse_update(a, m)))
+         sweep_cases.merge_updates(sweep_cases.controller_update(c), sweep_cases.impulse_update(a, m)))
         for c in spec.controllers for a in spec.axes for m in spec.magnitudes_mNm))
     assert len(cases) == 2 * 2 * 3 * 2
-    configs = [sweeps.build_config(default_config, case.update) for case in cases]
+    configs = [sweep_cases.build_config(default_config, case.update) for case in cases]
     for case, cfg in zip(cases, configs):
         assert cfg.simulation.controller == case.labels["controller"]
         assert cfg.disturbance.impulse_axis == case.labels["axis"]
@@ -116,22 +113,22 @@ def test_impulse_responses_expand_to_one_validated_config_per_value_and_seed(def
     # common random numbers: replicate r has the same seed for every value, replicates differ
     seeds = {(c.labels["replicate"], cfg.disturbance.seed) for c, cfg in zip(cases, configs)}
     assert len(seeds) == 2 and len({s for _, s in seeds}) == 2
-    chunks = sweeps.plan_chunks("responses", cases, default_config, chunk_size=5)
+    chunks = sweep_chunks.plan_chunks("responses", cases, default_config, chunk_size=5)
     assert [len(c.cases) for c in chunks] == [5, 5, 2, 5, 5, 2]      # per controller: 12 runs in 5 + 5 + 2
     assert all(len({cfg.simulation.controller for cfg in c.configs}) == 1 for c in chunks)
     assert sorted(i for c in chunks for i in c.cases) == list(range(len(cases)))
 
 
 def test_a_case_with_a_bad_value_is_a_one_line_config_error(default_config):
-    with pytest.raises(sweeps.ConfigError, match="impulse_axis"):
-        sweeps.build_config(default_config, sweeps.impulse_update("gamma", 1.0))
+    with pytest.raises(ConfigError, match="impulse_axis"):
+        sweep_cases.build_config(default_config, sweep_cases.impulse_update("gamma", 1.0))
 
 
 def test_load_spec_names_file_and_key(tmp_path):
     path = write_spec(tmp_path, "noise", bands="many")
-    with pytest.raises(sweeps.ConfigError, match=r"noise.yaml: bands"):
+    with pytest.raises(ConfigError, match=r"noise.yaml: bands"):
         sweeps.load_spec(path, "noise")
-    with pytest.raises(sweeps.ConfigError, match="this command runs 'impulse'"):
+    with pytest.raises(ConfigError, match="this command runs 'impulse'"):
         sweeps.load_spec(write_spec(tmp_path, "noise"), "impulse")
 
 
@@ -147,18 +144,22 @@ def test_the_default_specs_load(tmp_path):
 # Every sweep through the CLI
 
 
-@pytest.mark.parametrize("kind", list(TINY))
+@pytest.mark.parametrize("kind", list(sweeps.SWEEPS))
 def test_each_sweep_writes_its_tables_figures_and_summary(kind, tmp_path, run_cli, results_dir):
+    assert kind in TINY, f"registered sweep kind {kind!r} has no tiny spec in TINY"
     spec = write_spec(tmp_path, kind)
-    result = run_cli("sweep", COMMANDS[kind], "--spec", str(spec), "--out", kind)
+    result = run_cli("sweep", sweeps.SWEEPS[kind].command, "--spec", str(spec), "--out", kind)
     assert result.exit_code == 0, result.output
     folder = results_dir / kind
-    for name in FIGURES[kind]:
-        assert (folder / f"{name}.png").stat().st_size > 0
-        assert len(pd.read_csv(folder / f"{name}.csv")) > 0
-    table = read(results_dir, kind, TABLES[kind])
-    assert len(table) > 0
     summary = yaml.safe_load((folder / "summary.json").read_text())
+    pngs = [name for name in summary["files"] if name.endswith(".png")]
+    assert pngs
+    for name in summary["files"]:
+        assert (folder / name).stat().st_size > 0
+        if name.endswith(".csv"):
+            assert len(pd.read_csv(folder / name)) > 0
+    for png in pngs:   # each figure beside the data it shows
+        assert png.replace(".png", ".csv") in summary["files"]
     assert summary["paper_comparison"]
     assert (folder / "config.yaml").exists() and (folder / "spec.yaml").exists()
 
@@ -248,7 +249,7 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
         calls.append(len(configs))
         return simulate_configs(configs, record=record)
 
-    monkeypatch.setattr(sweeps, "default_batch_function", lambda: counted)
+    monkeypatch.setattr(sweep_chunks, "default_batch_function", lambda: counted)
     advance = sweeps.ChunkRunner.advance
 
     def ctrl_c_after_the_first_chunk(self, n_cases):
@@ -274,21 +275,29 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
 
 def test_chunk_names_change_with_the_simulators_code(default_config, monkeypatch):
     """A resumed sweep must not reuse chunks computed by other code."""
-    cases = sweeps.case_grid(sweeps.NoiseSweepSpec(bands=[0.1]), [({"band": 0.1}, sweeps.noise_update(0.1))])
-    before = [c.name for c in sweeps.plan_chunks("bands", cases, default_config, chunk_size=4)]
-    monkeypatch.setattr(sweeps, "simulation_code_version", lambda: "0+edited")
-    after = [c.name for c in sweeps.plan_chunks("bands", cases, default_config, chunk_size=4)]
+    cases = sweep_cases.case_grid(noise.NoiseSweepSpec(bands=[0.1]), [({"band": 0.1}, sweep_cases.noise_update(0.1))])
+    before = [c.name for c in sweep_chunks.plan_chunks("bands", cases, default_config, chunk_size=4)]
+    monkeypatch.setattr(sweep_chunks, "simulation_code_version", lambda: "0+edited")
+    after = [c.name for c in sweep_chunks.plan_chunks("bands", cases, default_config, chunk_size=4)]
     assert len(before) == len(after) == 1 and before != after
+
+
+def test_a_chunks_code_version_covers_the_simulator_and_never_the_report():
+    from spatialpend_cli.provenance import PACKAGE_DIR, source_closure
+
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(("simulate", "sweeps.chunks"))}
+    assert {"simulate.py", "dynamics.py", "control/lqg.py", "control/sosmc.py", "sweeps/chunks.py"} <= closure
+    assert not [n for n in closure if n.startswith("report/") or n == "figures.py"]
 
 
 def test_length_update_scales_the_pendulum_as_a_uniform_rod_or_keeps_it(default_config):
     plant = default_config.plant
-    rod = sweeps.build_config(default_config, sweeps.length_update(default_config, 2.0, "uniform_rod")).plant
+    rod = sweep_cases.build_config(default_config, length.length_update(default_config, 2.0, "uniform_rod")).plant
     assert rod.pendulum_length_mm == pytest.approx(2 * plant.pendulum_length_mm)
     assert rod.pendulum_mass_kg == pytest.approx(2 * plant.pendulum_mass_kg)
     assert rod.pendulum_Ix_kgm2 == pytest.approx(8 * plant.pendulum_Ix_kgm2)
     assert rod.pendulum_Iz_kgm2 == pytest.approx(2 * plant.pendulum_Iz_kgm2)
-    same = sweeps.build_config(default_config, sweeps.length_update(default_config, 0.5, "constant")).plant
+    same = sweep_cases.build_config(default_config, length.length_update(default_config, 0.5, "constant")).plant
     assert same.pendulum_length_mm == pytest.approx(0.5 * plant.pendulum_length_mm)
     assert (same.pendulum_mass_kg, same.pendulum_Ix_kgm2) == (plant.pendulum_mass_kg, plant.pendulum_Ix_kgm2)
 
@@ -312,6 +321,6 @@ def test_quick_runs_a_thinner_spec(tmp_path, run_cli, results_dir):
 def test_lowest_lci_by_outcome_separates_ended_from_surviving_runs():
     table = pd.DataFrame({"case": [0, 1, 2], "status": ["fell", "stabilised", "unsettled"]})
     series = pd.DataFrame({"case": [0, 0, 1, 1, 2, 2], "lci": [0.2, 0.001, 0.17, 0.15, 0.12, np.nan]})
-    summary = sweeps.lowest_lci_by_outcome(table, series)
+    summary = initial_angle.lowest_lci_by_outcome(table, series)
     assert summary["ended"] == {"runs": 1, "lowest_lci_min": 0.001, "lowest_lci_max": 0.001}
     assert summary["survived"] == {"runs": 2, "lowest_lci_min": 0.12, "lowest_lci_max": 0.15}

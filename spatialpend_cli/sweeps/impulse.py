@@ -60,10 +60,10 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
 
     rows = [comparison(f"largest {r.criterion} impulse, {r.controller}, {r.axis} (mN m)", r.limit_mNm,
                        paper.IMPULSE_LIMIT_mNm.get((r.controller, r.axis)), "mN m") for r in limits.itertuples()]
-    for (controller, axis, magnitude), paper in paper.IMPULSE_DEVIATION_deg.items():
+    for (controller, axis, magnitude), paper_deg in paper.IMPULSE_DEVIATION_deg.items():
         deviation = deviation_at(table, controller, axis, magnitude)
         if deviation is not None:
-            rows.append(comparison(f"max {axis} at {magnitude} mN m, {controller} (deg)", deviation, paper, "deg"))
+            rows.append(comparison(f"max {axis} at {magnitude} mN m, {controller} (deg)", deviation, paper_deg, "deg"))
     summary = {
         "sweep": "impulse",
         "impulse": f"torque on the pendulum joint for {duration * 1e3:g} ms from t = "
