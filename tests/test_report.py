@@ -14,6 +14,7 @@ from spatialpend_cli import report
 from spatialpend_cli.cli import app
 from spatialpend_cli.report import PAPER_HEADLINES, Stage, StageResult, run_report
 from spatialpend_cli.results import RunFolder
+from spatialpend_cli.sweeps import SWEEPS
 
 # ---------------------------------------------------------------------------------------------
 # The stage framework, on toy stages
@@ -79,9 +80,14 @@ def test_a_failing_stage_is_recorded_and_the_others_still_run(tmp_path: Path, de
 
 
 def test_code_version_follows_in_package_imports():
-    closure = {p.name for p in report.source_closure(["mechanism"])}
-    assert {"mechanism.py", "kinematics.py", "synthesis.py", "config.py", "report.py"} <= closure
-    assert "sweeps.py" not in closure
+    from spatialpend_cli.provenance import PACKAGE_DIR, source_closure
+
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["mechanism"])}
+    assert {"mechanism.py", "kinematics.py", "synthesis.py", "config.py"} <= closure
+    assert not [name for name in closure if name.startswith(("sweeps/", "report/"))]
+    # a stage's key never covers the report's rendering
+    stages = {p.relative_to(PACKAGE_DIR).as_posix() for s in report.report_stages() for p in source_closure(s.modules)}
+    assert "report/render.py" not in stages and "report/engine.py" in stages
 
 
 # ---------------------------------------------------------------------------------------------
@@ -111,16 +117,16 @@ def test_headlines_cover_the_papers_list():
 
 def test_claims_compare_by_their_first_word():
     claim = next(h for h in PAPER_HEADLINES if h.key == "claim.lqg_holds_longer")
-    assert report.compare(claim, "yes (lqg: stabilised)") == (None, "agrees")
-    assert report.compare(claim, "no (lqg: fell)")[1] == claim.why
+    assert report.headlines.compare(claim, "yes (lqg: stabilised)") == (None, "agrees")
+    assert report.headlines.compare(claim, "no (lqg: fell)")[1] == claim.why
 
 
-@pytest.mark.parametrize("kind", ["impulse", "initial_angle", "noise", "length", "long_hold"])
+@pytest.mark.parametrize("kind", list(SWEEPS))
 def test_quick_sweeps_are_valid_smaller_specs_that_keep_the_papers_checks(kind, default_config):
     from spatialpend_cli import sweeps
 
     full = report.find_spec(report.DEFAULT_SWEEPS_DIR, kind)
-    quick_data = report._sweep_settings(report.DEFAULT_SWEEPS_DIR, kind)(default_config, True)["spec"]
+    quick_data = report.sweep_stages.sweep_settings(report.DEFAULT_SWEEPS_DIR, kind)(default_config, True)["spec"]
     quick = type(full).model_validate(quick_data)
     assert sweeps.sweep_size(quick) <= sweeps.sweep_size(full)
     if kind == "impulse":
