@@ -48,7 +48,8 @@ def sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageR
         output = sweep.run(spec, base, ChunkRunner(workers=workers))
         values, notes = sweep.values(output, spec, base)
         tables = {**output.tables, **{stem: plot.data for stem, plot in output.figures.items()}}
-        notes.append("stabilised means: " + output.summary["stabilised_means"])
+        if "stabilised_means" in output.summary:
+            notes.append("stabilised means: " + output.summary["stabilised_means"])
         notes.append(f"runs on the report's config (not the spec's base_config) with the spec's overrides "
                      f"{spec.config_overrides or 'none'}; {spec.seeds_per_value} seed(s) per value")
         return StageResult(tables=tables, figures=dict(output.figures), values=values, notes=notes)
