@@ -101,65 +101,65 @@ def _mm(values) -> str:
     return "(" + ", ".join(f"{v:g}" for v in values) + ") mm"
 
 
-def _write_study(folder: RunFolder, result) -> None:
-    """A section 2 study as the report writes it (tables, figures), plus its details and summary.json."""
+def _workspace_lines(s: dict) -> list[str]:
+    return [f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
+            f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}"]
+
+
+def _jointspace_lines(s: dict) -> list[str]:
+    return [f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
+            f"{s['statement']}"]
+
+
+def _synth_lines(s: dict) -> list[str]:
+    return [f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
+            f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})",
+            f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
+            f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}"]
+
+
+def _run_study(command: str, cfg: Config, out: str | None, force: bool, lines: Callable[[dict], list[str]]) -> None:
+    """A section 2 study (report.mechanism_stages.<command>_study, as the report's stage runs it) into
+    its run folder: its tables and figures as the report writes them, its details and summary.json."""
+    from .report import mechanism_stages
     from .report.engine import write_stage_result
 
+    folder = open_run(cfg, out, force, command)
+    study = getattr(mechanism_stages, f"{command}_study")
+    if command == "synth":   # the GA is the one slow study: a bar over its generations
+        with progress("GA generations", cfg.synthesis.generations) as advance:
+            result = study(cfg, advance)
+    else:
+        result = study(cfg)
     write_stage_result(folder, result)
     for name, table in result.details.items():
         folder.write_csv(f"{name}.csv", table)
     folder.write_json("summary.json", result.summary)
+    for line in [*lines(result.summary), f"wrote {folder.path}"]:
+        typer.echo(line)
 
 
-@app.command()
-def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-              force: ForceOption = False) -> None:
-    """Figure 3: pivot points O_j over the input grid (points.csv), their density and LCI (fig03_workspace.csv, PNG)."""
-    from .report.mechanism_stages import workspace_study
-
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "workspace")
-    result = workspace_study(cfg)
-    _write_study(folder, result)
-    s = result.summary
-    typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
-               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
-    typer.echo(f"wrote {folder.path}")
+SECTION_2_COMMANDS = {
+    "workspace": ("Figure 3: pivot points O_j over the input grid (points.csv), their density and LCI "
+                  "(fig03_workspace.csv, PNG, summary.json).", _workspace_lines),
+    "jointspace": ("Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular "
+                   "(fig04_jointspace CSV, PNG, summary.json).", _jointspace_lines),
+    "synth": ("Section 2.2: GA link synthesis with the fitness of eq 5 (ga_convergence CSV and PNG, summary.json).",
+              _synth_lines),
+}
 
 
-@app.command()
-def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-               force: ForceOption = False) -> None:
-    """Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular (fig04_jointspace CSV, PNG, summary.json)."""
-    from .report.mechanism_stages import jointspace_study
+def _register_study(command_name: str, help_text: str, lines: Callable[[dict], list[str]]) -> None:
+    def command(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+                force: ForceOption = False) -> None:
+        _run_study(command_name, load(config, set_), out, force, lines)
 
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "jointspace")
-    result = jointspace_study(cfg)
-    _write_study(folder, result)
-    s = result.summary
-    typer.echo(f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
-               f"{s['statement']}")
-    typer.echo(f"wrote {folder.path}")
+    command.__name__ = command_name
+    app.command(command_name, help=help_text)(command)
 
 
-@app.command()
-def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-          force: ForceOption = False) -> None:
-    """Section 2.2: GA link synthesis with the fitness of eq 5 (ga_convergence CSV and PNG, summary.json)."""
-    from .report.mechanism_stages import synth_study
-
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "synth")
-    with progress("GA generations", cfg.synthesis.generations) as advance:
-        result = synth_study(cfg, advance)
-    _write_study(folder, result)
-    s = result.summary
-    typer.echo(f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
-               f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})")
-    typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
-               f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}")
-    typer.echo(f"wrote {folder.path}")
+for _name, (_help, _lines) in SECTION_2_COMMANDS.items():
+    _register_study(_name, _help, _lines)
 
 
 # ---------------------------------------------------------------------------------------------

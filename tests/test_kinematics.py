@@ -228,11 +228,11 @@ def test_cli_workspace_writes_points_density_figure_and_summary(run_cli, results
     points = pd.read_csv(folder / "points.csv")
     assert list(points.columns) == ["theta2_deg", "s5_mm", "x_mm", "y_mm", "lci", "branch", "valid"]
     assert len(points) == 36 * 31 and points["valid"].all() and set(points["branch"]) == {"positive"}
-    density = pd.read_csv(folder / "density.csv")
+    density = pd.read_csv(folder / "fig03_workspace.csv")
     assert density["count"].sum() == len(points)
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["equilibrium_pivot_mm"] == pytest.approx([131.81, 148.33], abs=0.01)
-    assert (folder / "fig3_workspace.png").stat().st_size > 10_000
+    assert (folder / "fig03_workspace.png").stat().st_size > 10_000
     assert (folder / "config.yaml").exists()
     again = run_cli("workspace", *COARSE, "--out", "ws")
     assert again.exit_code == 2  # never overwrites a run folder without --force
@@ -249,16 +249,16 @@ def test_cli_jointspace_states_completeness(run_cli, results_dir):
     assert summary["complete"] is True and summary["agrees_with_paper"] is True
     assert summary["reachable_fraction"] == 1.0
     assert "we agree" in result.stdout
-    joint = pd.read_csv(results_dir / "paper" / "jointspace.csv")
+    joint = pd.read_csv(results_dir / "paper" / "fig04_jointspace.csv")
     assert set(joint["class"]) <= {"reachable", "near_singular"}
-    assert (results_dir / "paper" / "fig4_jointspace.png").exists()
+    assert (results_dir / "paper" / "fig04_jointspace.png").exists()
 
     gappy = run_cli("jointspace", *COARSE, "--set", "mechanism.L4_mm=150", "--out", "gappy")
     assert gappy.exit_code == 0, gappy.output
     summary = json.loads((results_dir / "gappy" / "summary.json").read_text())
     assert summary["complete"] is False and 0 < summary["reachable_fraction"] < 1
     assert summary["agrees_with_paper"] is None  # not the paper's lengths
-    assert "unreachable" in set(pd.read_csv(results_dir / "gappy" / "jointspace.csv")["class"])
+    assert "unreachable" in set(pd.read_csv(results_dir / "gappy" / "fig04_jointspace.csv")["class"])
 
 
 def test_cli_rejects_bad_workspace_setting(run_cli):

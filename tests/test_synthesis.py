@@ -132,7 +132,7 @@ def test_cli_synth_writes_history_figure_and_comparison(run_cli, results_dir):
     result = run_cli("synth", *SMALL_SYNTH, "--out", "ga")
     assert result.exit_code == 0, result.output
     folder = results_dir / "ga"
-    history = pd.read_csv(folder / "generations.csv")
+    history = pd.read_csv(folder / "ga_convergence.csv")
     assert list(history["generation"]) == [0, 1, 2, 3]
     assert {"best_fitness", "mean_fitness", "best_L1_mm", "best_L4_mm"} <= set(history.columns)
     summary = json.loads((folder / "summary.json").read_text())
