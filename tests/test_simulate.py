@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.control import CONTROLLERS
 from spatialpend_cli.simulate import (
     DIVERGED, FELL, LEFT_WORKSPACE, STABILISED, STATUSES, classify, impulse_force, settings_from_config,
     simulate_configs)
@@ -16,7 +17,7 @@ def config(*overrides, fast=True):
     return load_config(DEFAULT_CONFIG, (FAST if fast else []) + list(overrides))
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
+@pytest.mark.parametrize("controller", [name for name in CONTROLLERS if name != "none"])   # every feedback law
 def test_three_degree_tilts_come_back_within_half_a_degree_by_one_second(controller):
     configs = [config(f"simulation.controller={controller}", f"disturbance.{axis}0_deg=3.0")
                for axis in ("alpha", "beta")]
@@ -27,7 +28,7 @@ def test_three_degree_tilts_come_back_within_half_a_degree_by_one_second(control
     assert np.all(np.isfinite(result.settling_time)) and np.all(result.settling_time < 1.0)
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc", "none"])
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_no_disturbance_stays_at_equilibrium(controller):
     cfg = config(f"simulation.controller={controller}", "simulation.duration_s=0.2")
     result = simulate_configs([cfg])
