@@ -16,6 +16,8 @@ import pandas as pd  # noqa: E402
 from matplotlib.colors import ListedColormap, LogNorm  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from . import paper  # noqa: E402
+
 # ---------------------------------------------------------------------------------------------
 # Section 2: workspace (Figure 3), joint space (Figure 4), GA convergence
 
@@ -176,7 +178,7 @@ def _mark_endings_in_legend(ax, title: str) -> None:
     ax.legend(handles, labels, title=title, fontsize="small")
 
 
-def figure_impulse_responses(series, axis: str, figure_number: int, paper_scale_mNm: float = 10.0):
+def figure_impulse_responses(series, axis: str, figure_number: int, paper_scale_mNm: float | None = None):
     """Figures 6 / 7: the impulse axis' angle (deg) versus time, one column per controller.
 
     The paper's magnitudes (up to `paper_scale_mNm`) move the pendulum by hundredths of a degree
@@ -184,6 +186,8 @@ def figure_impulse_responses(series, axis: str, figure_number: int, paper_scale_
     """
     runs = series[series.replicate == 0]
     controllers = list(dict.fromkeys(runs.controller))
+    if paper_scale_mNm is None:   # the largest impulse the paper reports recovered
+        paper_scale_mNm = max(paper.IMPULSE_LIMIT_mNm.values())
     small = runs.magnitude_mNm <= paper_scale_mNm
     rows = [(f"up to {paper_scale_mNm:g} mN m (the paper's range)", runs[small]),
             (f"above {paper_scale_mNm:g} mN m", runs[~small])]
@@ -268,7 +272,8 @@ def figure_noise_success_rate(rates, required_rate: float):
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("Actuator noise tolerance (paper section 4: SOSMC +-0.05, LQG +-1.0)")
+    band = paper.NOISE_BAND
+    ax.set_title(f"Actuator noise tolerance (paper section 4: SOSMC +-{band['sosmc']:g}, LQG +-{band['lqg']:g})")
     fig.tight_layout()
     return fig
 
