@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from spatialpend_cli import sweeps
-from spatialpend_cli.config import ConfigError, load_config
+from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError
 from spatialpend_cli.sweeps import bisection, impulse, initial_angle, length, noise, specs
 from spatialpend_cli.sweeps import cases as sweep_cases
 from spatialpend_cli.sweeps import chunks as sweep_chunks
@@ -24,7 +24,6 @@ from spatialpend_cli.results import RunFolder
 # The default specs' step (0.5 ms; LQG's estimator needs it) on short runs.
 FAST = ["simulation.dt_s=5.0e-4", "simulation.control_period_s=5.0e-4", "simulation.record_interval_s=1.0e-3",
         "disturbance.impulse_start_s=0.05"]
-DEFAULT_YAML = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
 
 TINY = {
     "impulse": {"controllers": ["sosmc", "lqg"], "axes": ["alpha"], "magnitudes_mNm": [0.0, 100.0, 300.0],
@@ -42,7 +41,7 @@ TINY = {
 
 def write_spec(folder: Path, kind: str, **changes) -> Path:
     """A tiny spec of ``kind`` (0.3 s runs at dt = 0.5 ms unless changed) written to ``folder``."""
-    data = {"kind": kind, "base_config": str(DEFAULT_YAML), "config_overrides": FAST, "duration_s": 0.3,
+    data = {"kind": kind, "base_config": str(DEFAULT_CONFIG), "config_overrides": FAST, "duration_s": 0.3,
             **TINY[kind], **changes}
     path = folder / f"{kind}.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -134,7 +133,7 @@ def test_load_spec_names_file_and_key(tmp_path):
 
 def test_the_default_specs_load(tmp_path):
     for kind in sweeps.SWEEPS:
-        path = DEFAULT_YAML.parent / "sweeps" / f"{kind}.yaml"
+        path = DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
         spec = sweeps.load_spec(path, kind)
         assert sweeps.sweep_size(spec) > 0
         sweeps.load_base_config(path, spec)
