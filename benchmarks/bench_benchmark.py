@@ -1,7 +1,7 @@
 """Wall time of the robustness scorecard (`spatialpend benchmark`): --quick, the default scorecard and
 a 1000-draw Monte Carlo at one spread, for three controllers, with 1 and 2 workers.
 
-Targets (configs/benchmark.yaml, lqr + lqg + sosmc on the 2-core machine): the default scorecard
+Targets (configs/sweeps/benchmark.yaml, lqr + lqg + sosmc on the 2-core machine): the default scorecard
 under 120 s, --monte-carlo 1000 at one spread under 60 s, --quick under 20 s. The baseline of the
 ratio is the same study with 1 worker, measured in the same run.
 Run: .venv/bin/python benchmarks/bench_benchmark.py [--workers 1 2] [--only quick scorecard monte_carlo]
@@ -11,20 +11,17 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-import yaml
+from spatialpend_cli import sweeps
+from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
+from spatialpend_cli.sweeps import ChunkRunner, benchmark
 
-from spatialpend_cli import benchmark
-from spatialpend_cli.config import load_config
-from spatialpend_cli.sweeps import ChunkRunner
-
-SPEC = Path(__file__).resolve().parent.parent / "configs" / "benchmark.yaml"
+SPEC = DEFAULT_SWEEPS_DIR / "benchmark.yaml"
 TARGETS_S = {"quick": 20.0, "scorecard": 120.0, "monte_carlo": 60.0}
 
 
 def study_spec(study: str) -> benchmark.BenchmarkSpec:
-    spec = benchmark.BenchmarkSpec.model_validate(yaml.safe_load(SPEC.read_text()))
+    spec = sweeps.load_spec(SPEC, "benchmark")
     if study == "quick":
         return benchmark.quick_spec(spec)
     if study == "monte_carlo":
@@ -35,12 +32,12 @@ def study_spec(study: str) -> benchmark.BenchmarkSpec:
 def time_study(study: str, workers: int) -> tuple[float, int, dict]:
     """Seconds, runs simulated and the overall scores (or success rates) of one study."""
     spec = study_spec(study)
-    base = load_config(SPEC.parent / spec.base_config, spec.config_overrides)
+    base = sweeps.load_base_config(SPEC, spec)
     runs = []
     start = time.perf_counter()
     output = benchmark.run_benchmark(spec, base, ChunkRunner(workers=workers, progress=runs.append))
     seconds = time.perf_counter() - start
-    table = output.figures["monte_carlo" if study == "monte_carlo" else "scorecard"][1]
+    table = output.figures["monte_carlo" if study == "monte_carlo" else "scorecard"].data
     column = "success_rate" if study == "monte_carlo" else "overall"
     return seconds, sum(runs), dict(zip(table.controller, table[column].round(3)))
 

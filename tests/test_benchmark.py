@@ -1,18 +1,15 @@
 """The robustness scorecard and the Monte Carlo study: scores, tables, determinism, bad input."""
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
-from spatialpend_cli.benchmark import (CATEGORIES, BenchmarkSpec, category_cases, level_table, quick_spec,
-                                       run_benchmark, with_options)
-from spatialpend_cli.config import ConfigError, load_config
+from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, load_config
 from spatialpend_cli.sweeps import ChunkRunner
+from spatialpend_cli.sweeps.benchmark import (CATEGORIES, BenchmarkSpec, category_cases, level_table, quick_spec,
+                                              run_benchmark, with_options)
 
-REPO = Path(__file__).resolve().parent.parent
-SHIPPED_SPEC = REPO / "configs" / "benchmark.yaml"
+SHIPPED_SPEC = DEFAULT_SWEEPS_DIR / "benchmark.yaml"
 
 # A small benchmark: 1 s holds, 3 levels, 2 seeds, 3 pushes, two parameters.
 SMALL = {
@@ -30,7 +27,7 @@ def small_spec(**changes) -> BenchmarkSpec:
 
 
 def base_config(spec: BenchmarkSpec):
-    return load_config(REPO / "configs" / "default.yaml", spec.config_overrides)
+    return load_config(DEFAULT_CONFIG, spec.config_overrides)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +49,7 @@ def test_the_shipped_spec_validates_and_has_the_issue_s_sizes():
 
 def test_the_none_controller_scores_zero_everywhere_and_scores_lie_in_0_1(small_run):
     spec, output = small_run
-    scorecard = output.figures["scorecard"][1].set_index("controller")
+    scorecard = output.figures["scorecard"].data.set_index("controller")
     assert list(scorecard.columns) == [*CATEGORIES, "overall"]
     assert (scorecard.loc["none"] == 0.0).all()
     assert ((scorecard >= 0) & (scorecard <= 1)).all().all()
@@ -69,7 +66,7 @@ def test_a_level_succeeds_when_more_than_half_its_seeds_do():
 
 def test_the_sensitivity_table_has_one_row_per_parameter_and_level(small_run):
     spec, output = small_run
-    sensitivity = output.figures["sensitivity"][1]
+    sensitivity = output.figures["sensitivity"].data
     assert len(sensitivity) == len(spec.controllers) * 2 * 3
     assert not sensitivity.duplicated(["controller", "parameter", "level"]).any()
     np.testing.assert_allclose(sorted(sensitivity.factor.unique()), [0.75, 1.0, 1.25])
@@ -119,7 +116,7 @@ def test_link_lengths_that_cannot_close_the_loop_are_not_run():
 def test_monte_carlo_rates_intervals_and_correlations():
     spec = small_spec(controllers=["lqr"], monte_carlo={"runs": 6, "spreads": [0.0, 0.3]})
     output = run_benchmark(spec, base_config(spec), ChunkRunner())
-    rates = output.figures["monte_carlo"][1]
+    rates = output.figures["monte_carlo"].data
     assert len(rates) == 2 and (rates.runs == 6).all()
     assert ((rates.ci_low <= rates.success_rate) & (rates.success_rate <= rates.ci_high)).all()
     assert rates.set_index("spread").loc[0.0, "success_rate"] == 1.0     # spread 0: the nominal plant

@@ -14,6 +14,7 @@ from spatialpend_cli import report
 from spatialpend_cli.cli import app
 from spatialpend_cli.report import PAPER_HEADLINES, Stage, StageResult, run_report
 from spatialpend_cli.results import RunFolder
+from spatialpend_cli.sweeps import SWEEPS
 
 # ---------------------------------------------------------------------------------------------
 # The stage framework, on toy stages
@@ -79,9 +80,14 @@ def test_a_failing_stage_is_recorded_and_the_others_still_run(tmp_path: Path, de
 
 
 def test_code_version_follows_in_package_imports():
-    closure = {p.name for p in report.source_closure(["mechanism"])}
-    assert {"mechanism.py", "kinematics.py", "synthesis.py", "config.py", "report.py"} <= closure
-    assert "sweeps.py" not in closure
+    from spatialpend_cli.provenance import PACKAGE_DIR, source_closure
+
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["mechanism"])}
+    assert {"mechanism.py", "kinematics.py", "synthesis.py", "config.py"} <= closure
+    assert not [name for name in closure if name.startswith(("sweeps/", "report/"))]
+    # a stage's key never covers the report's rendering
+    stages = {p.relative_to(PACKAGE_DIR).as_posix() for s in report.report_stages() for p in source_closure(s.modules)}
+    assert "report/render.py" not in stages and "report/engine.py" in stages
 
 
 # ---------------------------------------------------------------------------------------------
@@ -111,16 +117,16 @@ def test_headlines_cover_the_papers_list():
 
 def test_claims_compare_by_their_first_word():
     claim = next(h for h in PAPER_HEADLINES if h.key == "claim.lqg_holds_longer")
-    assert report.compare(claim, "yes (lqg: stabilised)") == (None, "agrees")
-    assert report.compare(claim, "no (lqg: fell)")[1] == claim.why
+    assert report.headlines.compare(claim, "yes (lqg: stabilised)") == (None, "agrees")
+    assert report.headlines.compare(claim, "no (lqg: fell)")[1] == claim.why
 
 
-@pytest.mark.parametrize("kind", ["impulse", "initial_angle", "noise", "length", "long_hold"])
+@pytest.mark.parametrize("kind", list(SWEEPS))
 def test_quick_sweeps_are_valid_smaller_specs_that_keep_the_papers_checks(kind, default_config):
     from spatialpend_cli import sweeps
 
     full = report.find_spec(report.DEFAULT_SWEEPS_DIR, kind)
-    quick_data = report._sweep_settings(report.DEFAULT_SWEEPS_DIR, kind)(default_config, True)["spec"]
+    quick_data = report.sweep_stages.sweep_settings(report.DEFAULT_SWEEPS_DIR, kind)(default_config, True)["spec"]
     quick = type(full).model_validate(quick_data)
     assert sweeps.sweep_size(quick) <= sweeps.sweep_size(full)
     if kind == "impulse":
@@ -160,6 +166,14 @@ impulse_starts_s: [0.2, 0.4]
 impulse_mNm: 50.0
 series_step_s: 0.01
 """,
+    "benchmark.yaml": """kind: benchmark
+controllers: [lqr]
+duration_s: 0.4
+model_parameters: {parameters: [L3], levels: 2}
+measurement_noise: {max_angle_std_deg: 1.0, max_s5_std_mm: 1.0, levels: 2, seeds: 1}
+actuator_noise: {max_tau2_std_Nm: 1.0, max_f5_std_N: 1.0, levels: 2, seeds: 1}
+random_pushes: {runs: 2, max_torque_mNm: 300.0, start_window_s: [0.1, 0.2]}
+""",
 }
 TINY_SETTINGS = [
     "mechanism.theta2_step_deg=10", "mechanism.s5_step_mm=10",
@@ -168,7 +182,8 @@ TINY_SETTINGS = [
 ]
 EXPECTED_FILES = [
     *(f"{stem}.{ext}" for stem in ("fig03_workspace", "fig04_jointspace", "fig05_lqg_diagram", "fig06_impulse_alpha",
-                                   "fig07_impulse_beta", "fig08_initial_angle", "fig09_long_hold", "fig10_length")
+                                   "fig07_impulse_beta", "fig08_initial_angle", "fig09_long_hold", "fig10_length",
+                                   "scorecard", "sensitivity")
       for ext in ("png", "csv")),
     "report.html", "report.md", "animation.gif", "provenance.json", "headline_numbers.csv",
     "readme_section.md", "thumbnails/fig03_workspace.png", "thumbnails/fig06_impulse_alpha.png",

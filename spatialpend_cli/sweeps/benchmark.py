@@ -1,6 +1,6 @@
 """Robustness scorecard: which controller survives a plant that is not its model (`spatialpend benchmark`).
 
-The task (spec ``configs/benchmark.yaml``): from a tilt of ``tilt_deg`` on alpha and beta together,
+The task (spec ``configs/sweeps/benchmark.yaml``): from a tilt of ``tilt_deg`` on alpha and beta together,
 hold the pendulum for ``duration_s``; a run succeeds when its status is ``stabilised`` (simulate.py:
 no fall, inside the workspace, both angles within the settle tolerance over the last window).
 Every controller is designed on the model (the base config's ``plant`` and ``mechanism``); what
@@ -40,9 +40,12 @@ import numpy as np
 import pandas as pd
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from .config import MISMATCH_PARAMETERS, Config, ConfigError
-from .sweeps import (STABILISED, ChunkRunner, Case, SpecModel, SweepOutput, SweepSpec, case_grid, controller_update,
-                     merge_updates, run_stage, stabilised_definition)
+from ..config import MISMATCH_PARAMETERS, Config, ConfigError, ControllerName
+from ..plots import Plot, drawn_by
+from .base import Sweep, SweepOutput
+from .cases import Case, case_grid, controller_update, merge_updates, stabilised_definition
+from .chunks import ChunkRunner, run_stage
+from .specs import STABILISED, SpecModel, SweepSpec
 
 CATEGORIES = ("model_parameters", "measurement_noise", "actuator_noise", "random_pushes")
 Category = Literal[CATEGORIES]
@@ -105,7 +108,7 @@ class QuickSpec(SpecModel):
 
 class BenchmarkSpec(SweepSpec):
     kind: Literal["benchmark"] = "benchmark"
-    controllers: Annotated[list[str], Field(min_length=1)] = ["lqr", "lqg", "sosmc"]
+    controllers: Annotated[list[ControllerName], Field(min_length=1)] = ["lqr", "lqg", "sosmc"]
     duration_s: PositiveFloat = 3.0
     tilt_deg: float = 3.0                        # initial tilt on alpha and on beta
     categories: Annotated[list[Category], Field(min_length=1)] = list(CATEGORIES)
@@ -116,16 +119,6 @@ class BenchmarkSpec(SweepSpec):
     monte_carlo: MonteCarloSpec | None = None    # set: the run is the Monte Carlo study instead of the scorecard
     quick: QuickSpec = QuickSpec()
     chunk_size: PositiveInt = 256
-
-    @field_validator("controllers")
-    @classmethod
-    def _registered(cls, names: list[str]) -> list[str]:
-        from .control import CONTROLLERS
-
-        unknown = [n for n in names if n not in CONTROLLERS]
-        if unknown:
-            raise ValueError(f"unknown controller(s) {unknown} (one of {', '.join(CONTROLLERS)})")
-        return names
 
     @model_validator(mode="after")
     def _pushes_inside_run(self) -> "BenchmarkSpec":
@@ -188,7 +181,7 @@ def mismatch_update(factors: dict[str, float]) -> dict:
 
 def assembles(base: Config, factors: dict[str, Any]) -> np.ndarray:
     """Whether the plant with these factors (floats or (n,) arrays) closes its loop at x_e."""
-    from .dynamics import configuration_valid, scaled_plant
+    from ..dynamics import configuration_valid, scaled_plant
 
     plant = scaled_plant(base.plant_params(), factors)
     return np.asarray(configuration_valid(np.asarray(base.equilibrium_q()), plant))
@@ -375,8 +368,6 @@ def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> Swe
     """The scorecard (or, with ``spec.monte_carlo``, the Monte Carlo study) of every controller of the spec."""
     if spec.monte_carlo is not None:
         return run_monte_carlo(spec, base, runner)
-    from . import figures
-
     # One stage: a controller's runs of every category share one batched simulation per chunk.
     cases = [case for category in spec.categories for case in category_cases(spec, base, category)]
     runs, _ = run_stage(runner, "scorecard", cases, base, spec)
@@ -384,10 +375,10 @@ def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> Swe
     levels = level_table(runs)
     scorecard = scorecard_table(levels, spec.controllers, spec.categories)
     outputs = {"benchmark_runs": runs, "benchmark_levels": levels}
-    figs = {"scorecard": (figures.figure_scorecard(scorecard), scorecard)}
+    figs = {"scorecard": Plot(scorecard, drawn_by("figure_scorecard"))}
     if "model_parameters" in spec.categories:
         sensitivity = sensitivity_table(levels, model_parameter_levels(spec, base), spec.controllers)
-        figs["sensitivity"] = (figures.figure_sensitivity(sensitivity), sensitivity)
+        figs["sensitivity"] = Plot(sensitivity, drawn_by("figure_sensitivity"))
     summary = {
         "sweep": "benchmark",
         "task": f"from a {spec.tilt_deg:g} deg tilt on alpha and beta, hold for {spec.duration_s:g} s; success = "
@@ -397,14 +388,13 @@ def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> Swe
         "scores": {r["controller"]: {k: (None if pd.isna(v) else float(v)) for k, v in r.items() if k != "controller"}
                    for r in scorecard.to_dict("records")},
         "runs": len(runs),
+        "paper_comparison": [],   # the paper has no robustness study
     }
     return SweepOutput(outputs, summary, figs)
 
 
 def run_monte_carlo(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
     """Success rate versus spread with binomial intervals, and the factors that go with failure."""
-    from . import figures
-
     draws = monte_carlo_draws(spec, base)
     table, _ = run_stage(runner, "monte_carlo", monte_carlo_cases(spec, base, draws), base, spec)
     runner.advance(benchmark_size(spec) - len(table))
@@ -421,7 +411,36 @@ def run_monte_carlo(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> S
             f"{c} @ {s:g}": g.iloc[0][["parameter", "rank_correlation_with_failure"]].to_dict()
             for (c, s), g in correlations.dropna(subset=["rank_correlation_with_failure"]).groupby(
                 ["controller", "spread"], sort=False)},
+        "paper_comparison": [],
     }
-    figs = {"monte_carlo": (figures.figure_monte_carlo(rates, correlations), rates)}
+    figs = {"monte_carlo": Plot(rates, drawn_by("figure_monte_carlo", correlations=correlations))}
     return SweepOutput({"monte_carlo_runs": runs, "monte_carlo_correlations": correlations}, summary, figs)
 
+
+
+def quick_update(spec: BenchmarkSpec) -> dict[str, Any]:
+    """``--quick``: the spec's ``quick`` counts of levels, seeds, pushes and draws."""
+    thinned = quick_spec(spec)
+    return {name: getattr(thinned, name).model_dump(mode="json")
+            for name in ("model_parameters", "measurement_noise", "actuator_noise", "random_pushes", "monte_carlo")
+            if getattr(thinned, name) is not None}
+
+
+def benchmark_values(output: SweepOutput, spec: BenchmarkSpec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
+    """Headline values ``benchmark.<category>.<controller>`` (no paper numbers to compare) and notes."""
+    scores = output.summary.get("scores", {})
+    values = {f"benchmark.{category}.{controller}": score
+              for controller, row in scores.items() for category, score in row.items()}
+    notes = [output.summary.get("task", output.summary.get("draws", "")),
+             "controllers are designed on the nominal model; each run's plant carries the mismatch"]
+    notes += [f"{c}: overall {row['overall']:.3f} (" + ", ".join(f"{k} {v:.3f}" for k, v in row.items() if k != "overall") + ")"
+              for c, row in scores.items()]
+    return values, notes
+
+
+SWEEP = Sweep(
+    kind="benchmark", spec=BenchmarkSpec, title="Robustness",
+    help="Robustness scorecard: controllers on the nominal model against plant mismatch, noise and pushes "
+         "(or, with monte_carlo, jointly drawn plant parameters).",
+    size=benchmark_size, run=run_benchmark, quick=quick_update, values=benchmark_values,
+)

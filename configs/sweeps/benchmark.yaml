@@ -5,7 +5,7 @@
 # A category's score is the fraction of its levels that succeed (a level with several seeds: more
 # than half of them); the overall score is the mean of the category scores.
 kind: benchmark
-base_config: default.yaml
+base_config: ../default.yaml
 # RK4 and the zero-order hold at 0.5 ms, as the sweeps (configs/sweeps/impulse.yaml); LQR/LQG need a
 # control period of 0.5 ms or less (their crank-rate pole, docs/FINDINGS.md).
 config_overrides: [simulation.dt_s=5.0e-4, simulation.control_period_s=5.0e-4]
