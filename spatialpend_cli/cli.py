@@ -347,8 +347,13 @@ QuickOption = Annotated[bool, typer.Option("--quick", help="Fewer values, seeds 
 
 
 def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[str] | None, out: str | None,
-           force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool) -> None:
-    """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's."""
+           force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool,
+           adjust: Callable | None = None):
+    """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's.
+
+    ``adjust(spec) -> spec`` applies command options to the spec (ConfigError for bad ones).
+    Returns the sweep's output.
+    """
     from . import sweeps
 
     if workers < 1:
@@ -358,6 +363,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     spec_path = spec_path or DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
     try:
         spec = sweeps.load_spec(spec_path, expected_kind=kind)
+        spec = adjust(spec) if adjust is not None else spec
     except ConfigError as exc:
         fail(str(exc))
     if quick:
@@ -384,6 +390,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         ours = f"{row['ours']:.4g}" if isinstance(row["ours"], float) else row["ours"]
         typer.echo(f"{row['quantity']}: ours {ours}{paper}{ratio}")
     typer.echo(f"wrote {folder.path}")
+    return output
 
 
 def _sweep_command(sweep):
@@ -396,6 +403,38 @@ def _sweep_command(sweep):
     single = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False)
     single.command(sweep.command, help=sweep.help)(command)
     return typer.main.get_command(single)
+
+
+def _list(option: str, text: str | None, parse: Callable = str) -> list | None:
+    """A comma-separated option as a list (None if not given); a one-line error if an item does not parse."""
+    if text is None:
+        return None
+    try:
+        return [parse(item.strip()) for item in text.split(",") if item.strip()]
+    except ValueError:
+        fail(f"{option} {text!r}: expected a comma-separated list of numbers")
+
+
+@app.command()
+def benchmark(
+    controllers: Annotated[str | None, typer.Option("--controllers", help="Comma-separated, e.g. lqr,lqg,sosmc (default: the spec's).")] = None,
+    categories: Annotated[str | None, typer.Option("--categories", help="Comma-separated scorecard categories (default: the spec's).")] = None,
+    monte_carlo: Annotated[int | None, typer.Option("--monte-carlo", help="Run the Monte Carlo study with N draws per spread instead of the scorecard.")] = None,
+    spread: Annotated[str | None, typer.Option("--spread", help="Monte Carlo spreads, comma-separated, each in [0, 0.9] (factor uniform in 1 +- spread).")] = None,
+    spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None, out: OutOption = None,
+    force: ForceOption = False, resume: ResumeOption = False, workers: WorkersOption = 1,
+    scheduler: SchedulerOption = None, quick: QuickOption = False,
+) -> None:
+    """Robustness scorecard: every controller on its nominal model against plant mismatch, noise and
+    random pushes (configs/sweeps/benchmark.yaml); with --monte-carlo, jointly drawn plant parameters."""
+    from .sweeps.benchmark import with_options
+
+    options = {"controllers": _list("--controllers", controllers), "categories": _list("--categories", categories),
+               "monte_carlo_runs": monte_carlo, "spreads": _list("--spread", spread, float)}
+    output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick,
+                    adjust=lambda s: with_options(s, **options))
+    for line in output.summary.get("score_lines", []):
+        typer.echo(line)
 
 
 # ---------------------------------------------------------------------------------------------

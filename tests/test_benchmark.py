@@ -142,3 +142,60 @@ def test_bad_options_are_refused_in_one_line_naming_the_option(options, key):
 def test_an_unknown_parameter_is_refused():
     with pytest.raises(ValueError, match="parameters"):
         small_spec(model_parameters={"parameters": ["pendulum_colour"]})
+
+
+# ---------------------------------------------------------------------------------------------
+# Through the CLI
+
+
+def tiny_spec_file(folder, **changes):
+    path = folder / "benchmark.yaml"
+    path.write_text(yaml.safe_dump({"kind": "benchmark", "base_config": str(DEFAULT_CONFIG), **SMALL,
+                                    "controllers": ["lqr"], "duration_s": 0.6, **changes}))
+    return path
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--spread", "-0.1"], "spreads"), (["--spread", "0.95"], "spreads"), (["--monte-carlo", "0"], "runs"),
+    (["--spread", "0.1,x"], "--spread"), (["--categories", "model_parameters,delay"], "categories"),
+    (["--controllers", "lqr,pid"], "controllers"),
+])
+def test_cli_bad_options_get_one_line_and_exit_2(tmp_path, run_cli, args, key):
+    result = run_cli("benchmark", "--spec", str(tiny_spec_file(tmp_path)), *args)
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in result.output
+
+
+def test_cli_unknown_parameter_in_the_spec_exits_2(tmp_path, run_cli):
+    spec = tiny_spec_file(tmp_path, model_parameters={"parameters": ["pendulum_colour"]})
+    result = run_cli("benchmark", "--spec", str(spec))
+    assert result.exit_code == 2 and "parameters" in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def test_cli_writes_the_scorecard_and_resumes_with_the_same_csv(tmp_path, run_cli, results_dir):
+    spec = str(tiny_spec_file(tmp_path, random_pushes={"runs": 2, "max_torque_mNm": 300.0, "start_window_s": [0.2, 0.3]}))
+    first = run_cli("benchmark", "--spec", spec, "--out", "bench", "--controllers", "lqr,none")
+    assert first.exit_code == 0, first.output
+    assert "none: overall 0.000" in first.output
+    folder = results_dir / "bench"
+    for name in ("scorecard.csv", "scorecard.png", "sensitivity.csv", "sensitivity.png", "benchmark_runs.csv",
+                 "summary.json"):
+        assert (folder / name).stat().st_size > 0
+    runs = (folder / "benchmark_runs.csv").read_text()
+    chunks = sorted((folder / "chunks").glob("*.csv"))
+    chunks[-1].unlink()                          # as if interrupted before the last chunk was written
+    again = run_cli("benchmark", "--spec", spec, "--out", "bench", "--controllers", "lqr,none", "--resume", "--workers", "2")
+    assert again.exit_code == 0, again.output
+    assert (folder / "benchmark_runs.csv").read_text() == runs
+
+
+def test_a_dask_cluster_gives_the_same_csv(tmp_path, run_cli, results_dir):
+    distributed = pytest.importorskip("distributed")
+    spec = str(tiny_spec_file(tmp_path))
+    assert run_cli("benchmark", "--spec", spec, "--out", "local").exit_code == 0
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        result = run_cli("benchmark", "--spec", spec, "--out", "dask", "--scheduler", cluster.scheduler_address)
+    assert result.exit_code == 0, result.output
+    local, dask = ((results_dir / out / "benchmark_runs.csv").read_text() for out in ("local", "dask"))
+    assert dask == local

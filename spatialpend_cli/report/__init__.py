@@ -101,7 +101,7 @@ def quick_overrides(cfg: Config) -> list[str]:
 PLANT = ("mechanism", "plant", "equilibrium")
 
 
-CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance")
+CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance", "plant_mismatch")
 
 
 

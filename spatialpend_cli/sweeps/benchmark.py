@@ -390,7 +390,14 @@ def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> Swe
         "runs": len(runs),
         "paper_comparison": [],   # the paper has no robustness study
     }
+    summary["score_lines"] = [f"{c}: overall {_score(row['overall'])} ("
+                              + ", ".join(f"{k} {_score(v)}" for k, v in row.items() if k != "overall") + ")"
+                              for c, row in summary["scores"].items()]
     return SweepOutput(outputs, summary, figs)
+
+
+def _score(value: float | None) -> str:
+    return "n/a (no level was run)" if value is None else f"{value:.3f}"
 
 
 def run_monte_carlo(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
@@ -413,6 +420,11 @@ def run_monte_carlo(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> S
                 ["controller", "spread"], sort=False)},
         "paper_comparison": [],
     }
+    summary["score_lines"] = [f"{r.controller}, spread {r.spread:g}: success {r.success_rate:.3f} "
+                              f"(95 % interval {r.ci_low:.3f}-{r.ci_high:.3f}, {r.runs} runs)" for r in rates.itertuples()]
+    summary["score_lines"] += [f"{key}: failure goes with {v['parameter']} (rank correlation "
+                               f"{v['rank_correlation_with_failure']:+.2f})"
+                               for key, v in summary["strongest_failure_correlation"].items()]
     figs = {"monte_carlo": Plot(rates, drawn_by("figure_monte_carlo", correlations=correlations))}
     return SweepOutput({"monte_carlo_runs": runs, "monte_carlo_correlations": correlations}, summary, figs)
 
@@ -432,9 +444,8 @@ def benchmark_values(output: SweepOutput, spec: BenchmarkSpec, cfg: Config) -> t
     values = {f"benchmark.{category}.{controller}": score
               for controller, row in scores.items() for category, score in row.items()}
     notes = [output.summary.get("task", output.summary.get("draws", "")),
-             "controllers are designed on the nominal model; each run's plant carries the mismatch"]
-    notes += [f"{c}: overall {row['overall']:.3f} (" + ", ".join(f"{k} {v:.3f}" for k, v in row.items() if k != "overall") + ")"
-              for c, row in scores.items()]
+             "controllers are designed on the nominal model; each run's plant carries the mismatch",
+             *output.summary["score_lines"]]
     return values, notes
 
 
