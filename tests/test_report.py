@@ -275,6 +275,15 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
     assert all(s["compute_seconds"] > 0 for s in provenance["stages"])
 
 
+def test_the_headline_table_has_the_section_4_limits_on_the_calibrated_plant(quick_report):
+    folder, _, _, _, _ = quick_report
+    table = pd.read_csv(folder / "headline_numbers.csv").set_index("key")
+    for key in ("noise_limit_tau2_Nm.lqg", "impulse_limit_alpha_mNm.lqg"):
+        assert pd.notna(table.loc[key, "ours_calibrated_plant"]), key
+    assert table.loc[table.index.str.startswith("A["), "ours_calibrated_plant"].isna().all()   # sweeps only
+    assert (folder / "calibrated_scorecard.png").is_file() and (folder / "calibrated_fig06_impulse_alpha.png").is_file()
+
+
 def test_changing_one_sweep_spec_reruns_that_sweep_alone(quick_report):
     # Runs last among the quick-report tests: it changes the noise spec in place.
     folder, _, _, argv, _ = quick_report
@@ -283,7 +292,7 @@ def test_changing_one_sweep_spec_reruns_that_sweep_alone(quick_report):
     result = CliRunner().invoke(app, argv)
     assert result.exit_code == 0, result.output
     stages = json.loads((folder / "provenance.json").read_text())["stages"]
-    assert [s["name"] for s in stages if s["status"] == "ran"] == ["sweep_noise"]
+    assert [s["name"] for s in stages if s["status"] == "ran"] == ["sweep_noise", "sweep_noise_calibrated"]
     assert pd.read_csv(folder / "noise_success_rate.csv")["band"].max() == 0.25
 
 

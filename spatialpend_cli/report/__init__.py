@@ -129,6 +129,10 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind))
           for kind, sweep in SWEEPS.items()),
+        *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), CLOSED_LOOP,
+                ("sweeps", "simulate", "figures", "report.sweep_stages"),
+                sweep_settings(sweeps_dir, kind, calibrated_config))
+          for kind, sweep in SWEEPS.items() if sweep.on_calibrated_plant),
     )
 
 

@@ -16,6 +16,7 @@ from .. import paper
 from ..paper import Headline
 from ..sweeps import SWEEPS
 from .engine import StageRecord
+from .sweep_stages import CALIBRATED_PREFIX
 
 _A_WHY = "NOTES 1: the published A, B do not follow from Table 1 (different effective pendulum parameters)"
 _K_WHY = "NOTES 2: the printed K_r destabilises the paper's own A, B; ours is computed from our A, B"
@@ -89,7 +90,8 @@ def compare(headline: Headline, ours: Any) -> tuple[float | None, str]:
 
 def headline_table(values: Mapping[str, Any], records: Mapping[str, StageRecord],
                    headlines: Sequence[Headline] | None = None) -> pd.DataFrame:
-    """One row per headline (default :func:`paper_headlines`): paper, ours (from the run), ratio, comment."""
+    """One row per headline (default :func:`paper_headlines`): paper, ours (from the run), ratio, comment,
+    and ours on the calibrated plant where a ``sweep_<kind>_calibrated`` stage gave the value."""
     rows = []
     for h in paper_headlines() if headlines is None else headlines:
         ours = values.get(h.key)
@@ -105,6 +107,7 @@ def headline_table(values: Mapping[str, Any], records: Mapping[str, StageRecord]
         rows.append({
             "key": h.key, "quantity": h.quantity, "section": h.section, "unit": h.unit,
             "paper": h.paper, "ours": ours, "ratio": ratio, "comment": comment,
+            "ours_calibrated_plant": values.get(CALIBRATED_PREFIX + h.key),
         })
     return pd.DataFrame(rows)
 

@@ -81,10 +81,13 @@ def _format(value: Any) -> str:
 
 def _table_cells(row: Mapping[str, Any]) -> list[str]:
     ratio = "" if row["ratio"] is None or pd.isna(row["ratio"]) else f"{row['ratio']:.3g}"
-    return [row["quantity"], f"§{row['section']}", row["unit"], _format(row["paper"]), _format(row["ours"]), ratio, row["comment"]]
+    return [row["quantity"], f"§{row['section']}", row["unit"], _format(row["paper"]), _format(row["ours"]), ratio,
+            _format(row.get("ours_calibrated_plant")), row["comment"]]
 
 
-TABLE_HEADER = ["quantity", "paper §", "unit", "paper", "ours", "ours / paper", "comment"]
+# "ours" runs on the configured plant (Table 1); the calibrated column on configs/paper_calibrated.yaml's
+# plant (section 4 limits only: which disagreements with the paper come from the plant)
+TABLE_HEADER = ["quantity", "paper §", "unit", "paper", "ours", "ours / paper", "ours, calibrated plant", "comment"]
 
 
 def markdown_headline_table(table: pd.DataFrame) -> str:
@@ -114,7 +117,9 @@ def render_markdown(stages, manifests, records, table, quick) -> str:
         f"(spatialpend {package_version()}). Provenance: [provenance.json](provenance.json).\n",
         "## The paper's headline numbers beside ours\n",
         "Every number in the *ours* column comes from this run; the CSV is "
-        "[headline_numbers.csv](headline_numbers.csv).\n",
+        "[headline_numbers.csv](headline_numbers.csv). *Ours, calibrated plant* repeats the section 4 "
+        "limits with the plant of the parameter set calibrated to the paper's A and B, so a difference "
+        "that goes away there comes from the plant.\n",
         markdown_headline_table(table),
     ]
     for stage in stages:
@@ -166,7 +171,9 @@ def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> 
         + "".join(f" &middot; <a href='#{e(stage.name)}'>{e(stage.title)}</a>" for stage in stages) + "</p>",
         "<h2 id='headlines'>The paper's headline numbers beside ours</h2>",
         "<p>Every number in the <em>ours</em> column comes from this run "
-        "(<a href='headline_numbers.csv'>headline_numbers.csv</a>).</p>",
+        "(<a href='headline_numbers.csv'>headline_numbers.csv</a>). <em>Ours, calibrated plant</em> repeats "
+        "the section 4 limits with the plant of the parameter set calibrated to the paper's A and B, so a "
+        "difference that goes away there comes from the plant.</p>",
         "<table><tr>" + "".join(f"<th>{e(h)}</th>" for h in TABLE_HEADER) + "</tr>",
     ]
     for row in table.to_dict("records"):

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from ..config import Config, with_overrides
+from ..config import Config, with_overrides, with_sections
 from .engine import StageResult
 
 
@@ -26,31 +26,53 @@ def find_spec(sweeps_dir: Path, kind: str):
     raise FileNotFoundError(f"{sweeps_dir}: no sweep spec of kind {kind!r}")
 
 
-def sweep_settings(sweeps_dir: Path, kind: str) -> Callable[[Config, bool], dict[str, Any]]:
+def sweep_settings(sweeps_dir: Path, kind: str,
+                   calibrated_config: Path | None = None) -> Callable[[Config, bool], dict[str, Any]]:
+    """The stage's settings: the kind's spec (thinned for ``--quick``) and, with ``calibrated_config``,
+    that config's plant keys (the calibrated-plant stage)."""
     def settings(cfg: Config, quick: bool) -> dict[str, Any]:
+        import yaml
+
         from ..sweeps import SWEEPS, quick_sweep_update
 
         spec = find_spec(sweeps_dir, kind)
         data = SWEEPS[kind].report_spec(spec.model_dump(mode="json"))
         if quick:
             data.update(quick_sweep_update(type(spec).model_validate(data)))
-        return {"spec": data}
+        if calibrated_config is None:
+            return {"spec": data}
+        plant = (yaml.safe_load(Path(calibrated_config).read_text()) or {}).get("plant", {})
+        return {"spec": data, "calibrated_file": Path(calibrated_config).name, "plant": plant}
     return settings
 
 
+CALIBRATED_PREFIX = "calibrated."   # headline values of the calibrated-plant stages: calibrated.<key>
+
+
 def sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageResult]:
+    """The stage of a sweep kind; with a ``plant`` in its settings it runs on that plant and prefixes
+    its files ``calibrated_`` and its values CALIBRATED_PREFIX."""
     def run(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
         from ..sweeps import SWEEPS, ChunkRunner, parse_spec
 
         sweep = SWEEPS[kind]
         spec = parse_spec(settings["spec"])
+        calibrated = "plant" in settings
+        if calibrated:
+            cfg = with_sections(cfg, {"plant": settings["plant"]}, f"{settings['calibrated_file']} plant keys")
         base = with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")
         output = sweep.run(spec, base, ChunkRunner(workers=workers))
         values, notes = sweep.values(output, spec, base)
         tables = {**output.tables, **{stem: plot.data for stem, plot in output.figures.items()}}
+        figures = dict(output.figures)
         if "stabilised_means" in output.summary:
             notes.append("stabilised means: " + output.summary["stabilised_means"])
         notes.append(f"runs on the report's config (not the spec's base_config) with the spec's overrides "
                      f"{spec.config_overrides or 'none'}; {spec.seeds_per_value} seed(s) per value")
-        return StageResult(tables=tables, figures=dict(output.figures), values=values, notes=notes)
+        if calibrated:
+            tables, figures = ({f"calibrated_{stem}": v for stem, v in d.items()} for d in (tables, figures))
+            values = {CALIBRATED_PREFIX + key: value for key, value in values.items()}
+            notes.insert(0, f"on the calibrated plant: the report's config with the plant keys of "
+                            f"{settings['calibrated_file']} ({', '.join(settings['plant'])}); controllers designed on it")
+        return StageResult(tables=tables, figures=figures, values=values, notes=notes)
     return run

@@ -70,6 +70,8 @@ class Sweep:
       quotes added.
     - ``values(output, spec, cfg)``: (headline values keyed like ``headlines``' keys, notes).
     - ``headlines``: the paper's numbers it is compared with in the report's table (may be empty).
+    - ``on_calibrated_plant``: the report also runs the kind with the plant of the calibrated config
+      (stage ``sweep_<kind>_calibrated``); its values fill the headline table's calibrated column.
     """
 
     kind: str
@@ -82,6 +84,7 @@ class Sweep:
     report_spec: Callable[[dict[str, Any]], dict[str, Any]] = same_spec
     values: Callable[[SweepOutput, Any, "Config"], tuple[dict[str, Any], list[str]]] = no_values
     headlines: tuple[Headline, ...] = ()
+    on_calibrated_plant: bool = False
 
     @property
     def command(self) -> str:

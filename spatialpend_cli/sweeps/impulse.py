@@ -157,5 +157,5 @@ SWEEP = Sweep(
     title="Figures 6 and 7: impulse responses and the largest recoverable impulse",
     help="Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection).",
     size=impulse_size, run=run_impulse, quick=quick_update, report_spec=report_spec, values=impulse_values,
-    headlines=HEADLINES,
+    headlines=HEADLINES, on_calibrated_plant=True,
 )

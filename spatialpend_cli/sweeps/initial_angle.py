@@ -172,5 +172,5 @@ SWEEP = Sweep(
     title="Figure 8: initial angles, their limits and the region of attraction",
     help="Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map.",
     size=initial_angle_size, run=run_initial_angle, quick=quick_update, values=initial_angle_values,
-    headlines=HEADLINES,
+    headlines=HEADLINES, on_calibrated_plant=True,
 )
