@@ -64,4 +64,6 @@ def test_the_cli_and_the_config_follow_the_registries(run_cli, default_config):
     assert set(get_args(SimulationConfig.model_fields["controller"].annotation)) == set(CONTROLLERS)
     help_text = run_cli("sweep", "--help", redirect=False).output
     assert all(sweep.command in help_text for sweep in SWEEPS.values())
-    assert [s.name for s in report_stages()][-len(SWEEPS):] == [sweep.stage for sweep in SWEEPS.values()]
+    calibrated = [f"{sweep.stage}_calibrated" for sweep in SWEEPS.values() if sweep.on_calibrated_plant]
+    names = [s.name for s in report_stages()]
+    assert names[-len(SWEEPS) - len(calibrated):] == [sweep.stage for sweep in SWEEPS.values()] + calibrated
