@@ -267,15 +267,21 @@ def figure_noise_success_rate(rates, required_rate: float):
     ax.axhline(required_rate, color="k", linestyle="--", linewidth=0.8, label=f"required rate {required_rate:g}")
     if (rates.band > 0).all():
         ax.set_xscale("log")
-    ax.set_xlabel("noise band: +- N m on tau2 and +- N on f5")
+    band = paper.NOISE_BAND
+    _success_rate_axis(ax, "noise band: +- N m on tau2 and +- N on f5",
+                       f"Actuator noise tolerance (paper section 4: SOSMC +-{band['sosmc']:g}, LQG +-{band['lqg']:g})")
+    fig.tight_layout()
+    return fig
+
+
+def _success_rate_axis(ax, xlabel: str, title: str) -> None:
+    """Labels, the [0, 1] range, grid and legend of a success-rate plot."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("success rate (stabilised runs / runs)")
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend()
-    band = paper.NOISE_BAND
-    ax.set_title(f"Actuator noise tolerance (paper section 4: SOSMC +-{band['sosmc']:g}, LQG +-{band['lqg']:g})")
-    fig.tight_layout()
-    return fig
+    ax.set_title(title)
 
 
 def figure_length_study(series):
@@ -514,12 +520,8 @@ def figure_monte_carlo(rates: pd.DataFrame, correlations: pd.DataFrame):
     spreads = np.sort(rates.spread.unique())
     left.set_xticks(spreads)
     left.set_xlim(min(0.0, spreads[0]) - 0.02, spreads[-1] + 0.05)
-    left.set_xlabel("spread: every factor uniform in 1 +- spread")
-    left.set_ylabel("success rate (stabilised runs / runs)")
-    left.set_ylim(-0.05, 1.05)
-    left.grid(alpha=0.3)
-    left.legend()
-    left.set_title("Monte Carlo over plant parameters (95 % binomial intervals)")
+    _success_rate_axis(left, "spread: every factor uniform in 1 +- spread",
+                       "Monte Carlo over plant parameters (95 % binomial intervals)")
     widest = correlations[correlations.spread == correlations.spread.max()]
     parameters = list(dict.fromkeys(correlations.parameter))
     controllers = list(dict.fromkeys(widest.controller))
