@@ -14,9 +14,14 @@ from typing import Annotated, Callable, Iterator, NoReturn
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer
+import typer.core
 
 from .config import DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config
 from .results import RunFolder, RunFolderError
+
+# typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
+_shown_type = typer.core.TyperOption.display_type_rich
+typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
 
 app = typer.Typer(
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
@@ -30,17 +35,17 @@ app.add_typer(config_app, name="config")
 
 ConfigOption = Annotated[
     Path,
-    typer.Option("--config", "-c", help="YAML config file (units in the key names).", show_default=True),
+    typer.Option("--config", "-c", help="YAML config file (units in the key names).",
+                 show_default="the shipped configs/default.yaml"),
 ]
 SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", "-s", help="Override one key, e.g. --set mechanism.L2_mm=120 (repeatable)."),
 ]
-OutOption = Annotated[
-    str | None,
-    typer.Option("--out", "-o", help="Run folder name under output.results_dir (or a path); default: command + time."),
-]
-ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name (and, for calibrate, an edited --write-config file).")]
+OUT_HELP = ("Run folder name under output.results_dir (a/b nests; no absolute path, no '..'; "
+            "set output.results_dir to write elsewhere)")
+OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default: command + time.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
 
 
 def fail(message: str) -> NoReturn:
@@ -57,14 +62,28 @@ def load(config: Path, overrides: list[str] | None) -> Config:
         fail(str(exc))
 
 
-def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bool = False) -> RunFolder:
-    """Create the run folder and write the resolved config into it first."""
+def warn(messages: list[str]) -> None:
+    """Settings that are valid but cannot give a meaningful run: one line each on stderr; the run goes on."""
+    for message in messages:
+        typer.echo(f"warning: {message}", err=True)
+
+
+@contextmanager
+def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bool = False,
+             resumable: bool = False) -> Iterator[RunFolder]:
+    """Lock the run folder for the command's life and write the resolved config first.
+
+    The folder appears (complete) when the block ends without error; a failed command leaves
+    nothing (results.py). The lock is taken first, so a second writer fails before any work.
+    """
     try:
-        folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume)
+        folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume,
+                                  resumable=resumable)
     except RunFolderError as exc:
         fail(str(exc))
-    folder.write_config(cfg)
-    return folder
+    with folder:
+        folder.write_config(cfg)
+        yield folder
 
 
 @contextmanager
@@ -107,16 +126,20 @@ def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     from .mechanism import workspace_tables
 
     cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "workspace")
-    tables = workspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("points.csv", tables.points)
-    folder.write_csv("density.csv", tables.density)
-    folder.save_figure("fig3_workspace.png", figures.figure_workspace(
-        tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
-    folder.write_json("summary.json", s)
-    typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
-               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
+    with open_run(cfg, out, force, "workspace") as folder:
+        tables = workspace_tables(cfg)
+        s = tables.summary
+        folder.write_csv("points.csv", tables.points)
+        folder.write_csv("density.csv", tables.density)
+        folder.save_figure("fig3_workspace.png", figures.figure_workspace(
+            tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
+        folder.write_json("summary.json", s)
+    if s["reachable_points"]:
+        typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
+                   f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
+    else:
+        typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: no reachable pivot point (the loop closes "
+                   "nowhere on the input grid)")
     typer.echo(f"wrote {folder.path}")
 
 
@@ -128,12 +151,12 @@ def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, ou
     from .mechanism import jointspace_tables
 
     cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "jointspace")
-    tables = jointspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("jointspace.csv", tables.joint)
-    folder.save_figure("fig4_jointspace.png", figures.figure_jointspace(tables.joint, f" (L = {_mm(s['link_lengths_mm'])})"))
-    folder.write_json("summary.json", s)
+    with open_run(cfg, out, force, "jointspace") as folder:
+        tables = jointspace_tables(cfg)
+        s = tables.summary
+        folder.write_csv("jointspace.csv", tables.joint)
+        folder.save_figure("fig4_jointspace.png", figures.figure_jointspace(tables.joint, f" (L = {_mm(s['link_lengths_mm'])})"))
+        folder.write_json("summary.json", s)
     typer.echo(f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
                f"{s['statement']}")
     typer.echo(f"wrote {folder.path}")
@@ -147,13 +170,13 @@ def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: Ou
     from .mechanism import synth_tables
 
     cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "synth")
-    with progress("GA generations", cfg.synthesis.generations) as advance:
-        tables = synth_tables(cfg, advance)
-    s = tables.summary
-    folder.write_csv("generations.csv", tables.history)
-    folder.save_figure("ga_convergence.png", figures.figure_ga_convergence(tables.history, s["paper"]["fitness"]))
-    folder.write_json("summary.json", s)
+    with open_run(cfg, out, force, "synth") as folder:
+        with progress("GA generations", cfg.synthesis.generations) as advance:
+            tables = synth_tables(cfg, advance)
+        s = tables.summary
+        folder.write_csv("generations.csv", tables.history)
+        folder.save_figure("ga_convergence.png", figures.figure_ga_convergence(tables.history, s["paper"]["fitness"]))
+        folder.write_json("summary.json", s)
     typer.echo(f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
                f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})")
     typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
@@ -177,21 +200,23 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     import pandas as pd
 
     from . import linearize as lz
+    from .advisories import equilibrium_warnings
     from .dynamics import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 
     cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "linearize")
-    try:
-        model = lz.linear_model(cfg.plant_params(), cfg.equilibrium_q())
-    except ValueError as exc:
-        fail(str(exc))
-    for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
-                                     ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):
-        folder.write_csv(f"{name}.csv", pd.DataFrame(lz.matrix_records(matrix, rows, cols)))
-    rows = lz.comparison_rows(model.A, model.B)
-    folder.write_csv("comparison.csv", pd.DataFrame(rows))
-    summary = lz.linearization_summary(model, cfg.equilibrium_q())
-    folder.write_json("summary.json", summary)
+    with open_run(cfg, out, force, "linearize") as folder:
+        try:
+            model = lz.linear_model(cfg.plant_params(), cfg.equilibrium_q())
+        except ValueError as exc:
+            fail(str(exc))
+        warn(equilibrium_warnings(cfg))
+        for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
+                                         ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):
+            folder.write_csv(f"{name}.csv", pd.DataFrame(lz.matrix_records(matrix, rows, cols)))
+        rows = lz.comparison_rows(model.A, model.B)
+        folder.write_csv("comparison.csv", pd.DataFrame(rows))
+        summary = lz.linearization_summary(model, cfg.equilibrium_q())
+        folder.write_json("summary.json", summary)
     typer.echo("eigenvalues of A: " + ", ".join(f"{re:+.4g}" + (f"{im:+.4g}j" if im else "")
                                                for re, im in summary["eigenvalues"]))
     typer.echo(f"controllability rank {summary['controllability_rank']}/8, "
@@ -205,13 +230,16 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
 
 @app.command()
 def calibrate(
-    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name, and a "
+                                                        "--write-config file with other contents.")] = False,
     fit: Annotated[list[str] | None, typer.Option(
         "--fit", help="Parameter to fit (repeatable; default pendulum_mass, pendulum_com_distance, pivot_mass; "
                       "also Ipx, Ipy, Ipz, m2..m5, I2z..I4z).")] = None,
     write_config: Annotated[Path, typer.Option(
         "--write-config", help="Where to write the calibrated config: it extends the --config file "
-                               "(--set overrides enter the fit but are not written).")]
+                               "(--set overrides enter the fit but are not written).",
+        show_default="configs/paper_calibrated.yaml beside the shipped default")]
         = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
 ) -> None:
     """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
@@ -225,25 +253,28 @@ def calibrate(
     names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
     if unknown := [n for n in names if n not in PLANT_FIT_KEYS]:
         fail(f"--fit {unknown[0]}: not a fittable parameter; choose from {', '.join(PLANT_FIT_KEYS)}")
-    result = lz.calibrate(cfg.plant_params(), names, cfg.equilibrium_q())
-    text = calibrated_config_text(config, write_config, result.fitted, result.rms_relative)
-    target = Path(write_config)
-    if target.exists() and target.read_text() != text and not force:
-        # Never replace a config someone edited (or made from another fit) without being asked.
-        fail(f"{target}: exists with other contents; pass --force to replace it or --write-config elsewhere")
-    folder = open_run(cfg, out, force, "calibrate")
-    starts, fits = plant_values_in_key_units(result.initial), plant_values_in_key_units(result.fitted)
-    fitted = pd.DataFrame([{"parameter": n, "config_key": f"plant.{key}", "table_1": starts[key], "fitted": fits[key]}
-                           for n, key in ((n, PLANT_FIT_KEYS[n][0]) for n in names)])
-    atomic_write_text(target, text)
-    calibrated_cfg = load(write_config, None)          # the written file loads and validates
-    folder.write_text("paper_calibrated.yaml", text)
-    folder.write_csv("fitted.csv", fitted)
-    folder.write_csv("residuals.csv", pd.DataFrame(result.rows))
-    folder.write_json("summary.json", {"fitted_SI": result.fitted, "table_1_SI": result.initial,
-                                       "rms_relative_residual": result.rms_relative, "success": result.success,
-                                       "message": result.message, "calibrated_config": str(write_config),
-                                       "calibrated_config_hash": calibrated_cfg.content_hash()})
+    with open_run(cfg, out, force, "calibrate") as folder:
+        try:
+            result = lz.calibrate(cfg.plant_params(), names, cfg.equilibrium_q())
+        except ValueError as exc:
+            fail(str(exc))
+        text = calibrated_config_text(config, write_config, result.fitted, result.rms_relative)
+        target = Path(write_config)
+        if target.exists() and target.read_text() != text and not force:
+            # Never replace a config someone edited (or made from another fit) without being asked.
+            fail(f"{target}: exists with other contents; pass --force to replace it or --write-config elsewhere")
+        starts, fits = plant_values_in_key_units(result.initial), plant_values_in_key_units(result.fitted)
+        fitted = pd.DataFrame([{"parameter": n, "config_key": f"plant.{key}", "table_1": starts[key], "fitted": fits[key]}
+                               for n, key in ((n, PLANT_FIT_KEYS[n][0]) for n in names)])
+        atomic_write_text(target, text)
+        calibrated_cfg = load(write_config, None)          # the written file loads and validates
+        folder.write_text("paper_calibrated.yaml", text)
+        folder.write_csv("fitted.csv", fitted)
+        folder.write_csv("residuals.csv", pd.DataFrame(result.rows))
+        folder.write_json("summary.json", {"fitted_SI": result.fitted, "table_1_SI": result.initial,
+                                           "rms_relative_residual": result.rms_relative, "success": result.success,
+                                           "message": result.message, "calibrated_config": str(write_config),
+                                           "calibrated_config_hash": calibrated_cfg.content_hash()})
     for row in fitted.itertuples():
         typer.echo(f"{row.config_key:<34} Table 1 {row.table_1:<12.6g} fitted {row.fitted:.6g}")
     typer.echo(f"rms relative residual {result.rms_relative:.3%} over {len(result.rows)} entries "
@@ -286,24 +317,26 @@ def simulate(
 
     from . import figures
     from . import simulate as sim
+    from .advisories import run_warnings
 
     overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
                                     duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force, seed=seed)
     cfg = load(config, (set_ or []) + overrides)
-    try:
-        result = sim.simulate_configs([cfg])
-    except ValueError as exc:
-        fail(str(exc))
-    folder = open_run(cfg, out, force, "simulate")
-    series = pd.DataFrame(sim.time_series_columns(result, 0, cfg.plant_params()))
-    folder.write_csv("timeseries.csv", series)
-    name = cfg.simulation.controller
-    title = f"{name.upper()}: {result.status[0]}"
-    folder.save_figure("angles.png", figures.figure_simulation_angles(series, title))
-    folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
-    (row,) = result.summary_rows()
-    folder.write_json("summary.json", {"controller": name, **row, "stabilised_definition": result.stabilised_definition,
-                                       "K_r": result.design.get("K_r"), "design": result.design})
+    with open_run(cfg, out, force, "simulate") as folder:
+        try:
+            warn(run_warnings(cfg))
+            result = sim.simulate_configs([cfg])
+        except ValueError as exc:
+            fail(str(exc))
+        series = pd.DataFrame(sim.time_series_columns(result, 0, cfg.plant_params()))
+        folder.write_csv("timeseries.csv", series)
+        name = cfg.simulation.controller
+        title = f"{name.upper()}: {result.status[0]}"
+        folder.save_figure("angles.png", figures.figure_simulation_angles(series, title))
+        folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
+        (row,) = result.summary_rows()
+        folder.write_json("summary.json", {"controller": name, **row, "stabilised_definition": result.stabilised_definition,
+                                           "K_r": result.design.get("K_r"), "design": result.design})
     typer.echo(f"{name}: {row['status']} (ended at {row['end_time_s']:g} s); max |alpha| {row['max_abs_alpha_deg']:.3f} deg, "
                f"max |beta| {row['max_abs_beta_deg']:.3f} deg, settling time {row['settling_time_s']:.3f} s, "
                f"RMS tau2 {row['rms_tau2_Nm']:.4g} N m, RMS f5 {row['rms_f5_N']:.4g} N")
@@ -331,6 +364,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
            force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool) -> None:
     """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's."""
     from . import sweeps
+    from .advisories import run_warnings
 
     if workers < 1:
         fail(f"--workers must be at least 1 (got {workers})")
@@ -349,15 +383,16 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
             sweeps.check_scheduler(scheduler)
     except ConfigError as exc:
         fail(str(exc))
-    folder = open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume)
     try:
-        with progress(f"sweep {kind}", sweeps.sweep_size(spec)) as advance:
-            output = sweeps.run_sweep(spec, cfg, folder, workers=workers, scheduler=scheduler, progress=advance)
-    except (ConfigError, ValueError) as exc:   # ValueError: a controller cannot be designed for this plant
-        fail(str(exc))
+        with open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume, resumable=True) as folder:
+            warn(run_warnings(cfg))
+            try:
+                with progress(f"sweep {kind}", sweeps.sweep_size(spec)) as advance:
+                    output = sweeps.run_sweep(spec, cfg, folder, workers=workers, scheduler=scheduler, progress=advance)
+            except (ConfigError, ValueError) as exc:   # ValueError: a controller cannot be designed for this plant
+                fail(str(exc))
     except KeyboardInterrupt:
-        typer.echo(f"interrupted: finished chunks are kept in {folder.path}; continue with the same --out and --resume",
-                   err=True)
+        typer.echo("interrupted: finished chunks are kept; continue with the same --out and --resume", err=True)
         raise typer.Exit(code=130) from None
     for row in output.summary["paper_comparison"]:
         paper = "" if row["paper"] is None else f"   paper {row['paper']}"
@@ -400,10 +435,13 @@ for _name, (_kind, _help) in SWEEP_COMMANDS.items():
 def report(
     config: ConfigOption = DEFAULT_CONFIG,
     set_: SetOption = None,
-    out: Annotated[str, typer.Option("--out", "-o", help="Report folder under output.results_dir (or a path).")] = "report",
+    out: Annotated[str, typer.Option("--out", "-o", help=f"Report {OUT_HELP[4:]}; an existing report "
+                                                         "there is continued.")] = "report",
+    force: Annotated[bool, typer.Option("--force", help="Replace the folder --out names (even one made by "
+                                                        "another command) instead of continuing it.")] = False,
     quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 2 minutes).")] = False,
     sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default configs/sweeps).")] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Processes for the sweeps' chunks.")] = 1,
+    workers: Annotated[int, typer.Option("--workers", "-j", help="Processes for the sweeps' chunks.")] = 1,
     rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
 ) -> None:
     """Figures 3-10, the paper-versus-ours table, an animation: report.html / report.md.
@@ -418,10 +456,6 @@ def report(
     cfg = load(config, set_)
     if quick:
         cfg = load(config, [*(set_ or []), *reporting.quick_overrides(cfg)])
-    try:
-        folder = RunFolder.create(cfg.output.results_dir, out, command="report", resume=True)
-    except RunFolderError as exc:
-        fail(str(exc))
     stages = reporting.report_stages(sweeps or reporting.DEFAULT_SWEEPS_DIR)
 
     def started(index: int, total: int, stage) -> None:
@@ -431,8 +465,9 @@ def report(
         detail = f": {record.error}" if record.error else ""
         typer.echo(f" {record.status:<7} {record.seconds:7.1f} s{detail}")
 
-    outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
-                                   on_start=started, on_done=finished)
+    with open_run(cfg, out, force, "report", resume=True, resumable=True) as folder:
+        outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
+                                       on_start=started, on_done=finished)
     counts = {status: sum(r.status == status for r in outcome.records) for status in ("ran", "reused", "failed")}
     typer.echo(f"report in {outcome.wall_time:.1f} s ({counts['ran']} ran, {counts['reused']} reused, "
                f"{counts['failed']} failed): {folder.file('report.html')}")

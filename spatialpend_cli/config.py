@@ -39,12 +39,27 @@ def _ordered_range(value: Pair) -> Pair:
     return value
 
 
+# No value of this system means anything beyond this magnitude in any key's unit (a 1e9 m link, a
+# 1e9 N m impulse); refusing larger ones keeps every product in the dynamics far from overflow.
+MAX_MAGNITUDE = 1e9
+
+
+def _within_magnitude(value: Any) -> None:
+    numbers = value if isinstance(value, tuple) else (value,)
+    if any(isinstance(v, float) and abs(v) > MAX_MAGNITUDE for v in numbers):
+        raise ValueError(f"must be within +-{MAX_MAGNITUDE:.0e} (larger values mean nothing for this system)")
+
+
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Base of every config section: unknown keys refused, every float finite (no nan, no inf) and
+    within +-MAX_MAGNITUDE. New sections inherit all three."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @field_validator("*", mode="after")
     @classmethod
-    def _ranges_ordered(cls, value: Any, info: ValidationInfo) -> Any:
+    def _sane_values(cls, value: Any, info: ValidationInfo) -> Any:
+        _within_magnitude(value)
         # Every key named *_range_* or *_bounds_* is an interval [low, high].
         if info.field_name.endswith(("_range_mm", "_range_deg", "_bounds_mm")):
             return _ordered_range(value)
@@ -106,8 +121,8 @@ class SynthesisConfig(Section):
     L3_bounds_mm: Pair
     L4_bounds_mm: Pair
     bits_per_gene: Annotated[int, Field(ge=2, le=16)]
-    population: Annotated[int, Field(ge=2)]
-    generations: Annotated[int, Field(ge=1)]
+    population: Annotated[int, Field(ge=2, le=10_000)]
+    generations: Annotated[int, Field(ge=1, le=100_000)]
     elite: Annotated[int, Field(ge=0)]
     tournament_size: Annotated[int, Field(ge=1)]
     crossover_rate: Annotated[float, Field(ge=0, le=1)]
@@ -138,10 +153,10 @@ class WorkspaceConfig(Section):
 class EquilibriumConfig(Section):
     """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
 
-    theta2_deg: float
+    theta2_deg: Annotated[float, Field(ge=-360, le=360)]
     s5_mm: float
-    alpha_deg: float
-    beta_deg: float
+    alpha_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta_deg: Annotated[float, Field(ge=-180, le=180)]
 
 
 class LQRConfig(Section):
@@ -180,6 +195,19 @@ class SOSMCConfig(Section):
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
+# A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it
+# would not end today (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
+MAX_STEPS = 10**8
+# A recorded run keeps state, estimate, command and disturbance per sample (22 float64): refused
+# when that alone would pass this many bytes, before any memory is taken.
+MAX_RECORDED_BYTES = 2**30
+RECORDED_BYTES_PER_SAMPLE = 22 * 8
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.3g} GiB"
+
+
 class SimulationConfig(Section):
     """Closed-loop run settings (section 4)."""
 
@@ -194,12 +222,26 @@ class SimulationConfig(Section):
     f5_max_N: PositiveFloat | None
     record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
 
+    @model_validator(mode="after")
+    def _run_fits(self) -> "SimulationConfig":
+        steps = self.duration_s / self.dt_s
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration_s = {self.duration_s:g} s at dt_s = {self.dt_s:g} s is {steps:.3g} RK4 steps; "
+                             f"at most {MAX_STEPS:.0e} are allowed (shorten duration_s or raise dt_s)")
+        samples = steps / max(1, round(self.record_interval_s / self.dt_s)) + 1
+        size = samples * RECORDED_BYTES_PER_SAMPLE
+        if size > MAX_RECORDED_BYTES:
+            raise ValueError(f"the recorded time series of duration_s = {self.duration_s:g} s every record_interval_s = "
+                             f"{self.record_interval_s:g} s would take {_gib(size)}; at most {_gib(MAX_RECORDED_BYTES)} "
+                             "per run is allowed (raise record_interval_s or shorten duration_s)")
+        return self
+
 
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
-    alpha0_deg: float
-    beta0_deg: float
+    alpha0_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta0_deg: Annotated[float, Field(ge=-180, le=180)]
     impulse_mNm: NonNegativeFloat
     impulse_axis: Literal["alpha", "beta"]
     impulse_start_s: NonNegativeFloat
@@ -220,7 +262,7 @@ class OutputConfig(Section):
 class Config(BaseModel):
     """The whole resolved configuration of one run."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     mechanism: MechanismConfig
     plant: PlantConfig

@@ -180,10 +180,19 @@ def _assemble_matrix(upper: tuple, batch: tuple[int, ...]) -> np.ndarray:
     return M
 
 
+def _evaluate(function, *groups: tuple) -> tuple:
+    """Generated code on (tuples of) floats or arrays. Python floats raise OverflowError where numpy
+    overflows to inf (a diverging single run): then redo it in numpy and hand back floats."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        try:
+            return function(*groups)
+        except OverflowError:
+            return tuple(float(v) for v in function(*(tuple(map(np.float64, g)) for g in groups)))
+
+
 def _mass_and_bias(q: np.ndarray, qd: np.ndarray, params: PlantParams):
     """Generated (M upper triangle, C) at broadcast-compatible (q, qd), as tuples of arrays or floats."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = gen.mass_and_bias_terms(_trig(_columns(q), params), _columns(qd), params.generated_args())
+    out = _evaluate(gen.mass_and_bias_terms, _trig(_columns(q), params), _columns(qd), params.generated_args())
     return out[:10], out[10:]
 
 
@@ -221,8 +230,7 @@ def _ldl_solve(m, r):
 def mass_matrix(q, params: PlantParams) -> np.ndarray:
     """M(q) of eq (8), shape (..., 4, 4), symmetric positive definite where the loop closes."""
     q = np.asarray(q, dtype=float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        upper = gen.mass_matrix_terms(_trig(_columns(q), params), params.generated_args())
+    upper = _evaluate(gen.mass_matrix_terms, _trig(_columns(q), params), params.generated_args())
     return _assemble_matrix(upper, q.shape[:-1])
 
 
@@ -338,8 +346,7 @@ def loop_rates(q, qd, params: PlantParams) -> tuple:
     """(a3, b3, a4, b4, k3, k4) as used by the generated code: theta3' = a3 s5' + b3 theta2',
     theta3'' = a3 s5'' + b3 theta2'' + k3, likewise for theta4 (cross-checked against kinematics)."""
     q, qd = _common_batch(q, qd)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rates = gen.loop_terms(_trig(_columns(q), params), _columns(qd), params.generated_args())
+    rates = _evaluate(gen.loop_terms, _trig(_columns(q), params), _columns(qd), params.generated_args())
     return tuple(np.reshape(r, q.shape[:-1]) for r in rates)
 
 

@@ -30,8 +30,17 @@ def figure_workspace(density: pd.DataFrame, title_suffix: str = "", pivot_mm: tu
     """Figure 3: the dexterous workspace - density of the pivot points O_j and their mean LCI per bin.
 
     `density` has one row per bin: x_mm, y_mm (bin centres), count, mean_lci (NaN in empty bins).
-    `pivot_mm` marks a pivot position (e.g. at the equilibrium x_e).
+    `pivot_mm` marks a pivot position (e.g. at the equilibrium x_e). A mechanism whose loop closes
+    nowhere has an empty workspace: the figure says so instead of drawing empty maps.
     """
+    title = f"Figure 3: dexterous workspace of the PRRRR mechanism{title_suffix}"
+    if not (density["count"] > 0).any():
+        fig, ax = plt.subplots(figsize=(8, 3), constrained_layout=True)
+        ax.text(0.5, 0.5, "no reachable pivot point:\nthe loop closes nowhere on the input grid",
+                ha="center", va="center", fontsize=14, transform=ax.transAxes)
+        ax.set_axis_off()
+        fig.suptitle(title)
+        return fig
     fig, axes = plt.subplots(1, 2, figsize=(10, 5.6), sharex=True, sharey=True, constrained_layout=True)
     x, y, counts = _bin_grid(density, "count")
     counts = np.where(counts > 0, counts, np.nan)
@@ -50,7 +59,7 @@ def figure_workspace(density: pd.DataFrame, title_suffix: str = "", pivot_mm: tu
     axes[0].set_ylabel("y of O_j [mm]")
     axes[0].set_title("density of the platform points")
     axes[1].set_title("dexterity (mean LCI)")
-    fig.suptitle(f"Figure 3: dexterous workspace of the PRRRR mechanism{title_suffix}")
+    fig.suptitle(title)
     return fig
 
 

@@ -1,25 +1,39 @@
-"""Run folders: one folder per run, atomic writes, and resume bookkeeping.
+"""Run folders: one folder per run, built aside and swapped in whole, locked while in use.
 
-Every file is written to a temporary name in the same folder and renamed into place, so a run that
-is interrupted never leaves a file that looks complete. A folder is marked as a spatialpend run;
-``force`` replaces only folders carrying that mark, so nothing a user made is ever deleted.
+- ``--out NAME`` names a folder under ``output.results_dir`` (``a/b`` nests); absolute paths,
+  ``..`` and names starting with ``.`` are refused, and so is a symbolic link on the way.
+- A run holds an exclusive OS lock (``fcntl.flock``) on ``.NAME.lock`` beside its folder for its
+  whole life; a second writer of the same folder fails at once, naming the holder's pid. The holder
+  removes the lock file before it lets go; a writer that locked a file since removed tries again,
+  so two writers never hold locks on two different files.
+- A new run is built in ``.NAME.partial`` and renamed to ``NAME`` when it succeeds, so readers
+  only ever see complete runs; a run that fails leaves nothing. An interrupted resumable run
+  (a sweep, the report) keeps its ``.partial`` folder, which ``--resume`` continues.
+- Continuing an existing folder (``--resume``, the report) works in place, under the lock alone.
+- Every file is written to a temporary ``.part`` name and renamed into place; ``.part`` files left
+  by a killed run are removed when the folder is next opened.
+- A folder is marked as a spatialpend run and records the command that made it; ``force``
+  replaces only folders carrying that mark (nothing a user made is deleted), and another command
+  may not continue it.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
 import tempfile
+import time
 from datetime import datetime
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
-MARKER = ".spatialpend-run"
+MARKER = ".spatialpend-run"          # its first line: the command that made the folder
 
 
 class RunFolderError(ValueError):
-    """A run folder cannot be used as asked (exists without --force, or is not a run folder)."""
+    """A run folder cannot be used as asked (exists, in use, made by another command, not a run folder)."""
 
 
 def _umask() -> int:
@@ -63,11 +77,102 @@ def to_json(obj: Any) -> str:
     return json.dumps(obj, indent=2, default=_json_default, allow_nan=True) + "\n"
 
 
-class RunFolder:
-    """The folder one run writes into; every write is atomic."""
+def run_path(root: Path | str, name: str) -> Path:
+    """Where ``--out name`` puts a run: ``root/name``; RunFolderError for a name that would leave root."""
+    parts = PurePath(name).parts
+    if not parts or PurePath(name).is_absolute() or any(p == ".." or p.startswith(".") for p in parts):
+        raise RunFolderError(f"--out {name!r}: give a folder name under {root} (no absolute path, no '..', "
+                             "no leading '.'); set output.results_dir to write elsewhere")
+    path = Path(root)
+    for part in parts:
+        path = path / part
+        if path.is_symlink():
+            raise RunFolderError(f"{path}: is a symbolic link; spatialpend does not write through links, "
+                                 "choose another --out")
+    return path
 
-    def __init__(self, path: Path):
+
+def made_by(path: Path) -> str | None:
+    """The command recorded in a run folder's marker, or None if ``path`` is not a run folder."""
+    try:
+        return (path / MARKER).read_text().split("\n", 1)[0].strip() or "unknown"
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+
+
+def _remove(path: Path) -> None:
+    if path.is_symlink() or path.is_file():
+        path.unlink()
+    elif path.exists():
+        shutil.rmtree(path)
+
+
+def _remove_part_files(folder: Path) -> None:
+    for stale in folder.rglob(".*.part"):   # under the lock every .part is a killed run's leftover
+        stale.unlink(missing_ok=True)
+
+
+def _lock_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.lock")
+
+
+def _lock(path: Path) -> int:
+    """An exclusive flock on ``.NAME.lock`` beside ``path`` (file descriptor); RunFolderError if held."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = _lock_path(path)
+    while True:
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+        except OSError as exc:
+            raise RunFolderError(f"{lock_path}: cannot open the run's lock file ({exc.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            os.close(fd)
+            raise RunFolderError(f"{path}: in use by another spatialpend run (pid {holder}); wait for it to end "
+                                 "or choose another --out") from None
+        try:
+            current = os.stat(lock_path, follow_symlinks=False)
+        except FileNotFoundError:
+            current = None
+        mine = os.fstat(fd)
+        if current is not None and (current.st_ino, current.st_dev) == (mine.st_ino, mine.st_dev):
+            break
+        os.close(fd)                   # the previous holder removed this file as we locked it
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def _holder(fd: int) -> str:
+    # The holder writes its pid right after it takes the lock: give it a moment to do so.
+    for _ in range(50):
+        text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+        if text:
+            return text
+        time.sleep(0.01)
+    return "unknown"
+
+
+def _refuse_other_command(path: Path, maker: str, command: str) -> None:
+    if maker != command:
+        raise RunFolderError(f"{path}: a run folder made by `{maker}`, not `{command}`; pass --force to "
+                             "replace it or choose another --out")
+
+
+class RunFolder:
+    """The folder one run writes into; every write is atomic. Use it as a context manager.
+
+    ``path`` is where the run lives once complete; ``file(name)`` is where to write now (inside
+    the ``.partial`` folder until the run is committed).
+    """
+
+    def __init__(self, path: Path, work: Path | None = None, lock_fd: int | None = None, resumable: bool = False):
         self.path = Path(path)
+        self.work = Path(work) if work is not None else self.path
+        self.resumable = resumable
+        self._lock_fd = lock_fd
 
     @classmethod
     def create(
@@ -77,31 +182,104 @@ class RunFolder:
         command: str = "run",
         force: bool = False,
         resume: bool = False,
+        resumable: bool | None = None,
     ) -> "RunFolder":
-        """Make the run folder ``root/name`` (``name`` defaults to command + time).
+        """Lock and open the run folder ``root/name`` (``name`` defaults to command + time).
 
-        A ``name`` with a path separator is used as a path of its own. An existing folder is an
-        error unless ``resume`` (keep its files) or ``force`` (replace it; only a run folder).
+        An existing folder is an error unless ``resume`` (continue it in place; only one made by
+        ``command``) or ``force`` (build a new run beside it that replaces it on commit; only a run
+        folder). ``resumable`` (default: ``resume``) says whether ``--resume`` exists for this
+        command: messages offer it, and an interrupted run keeps its partial folder for it.
         """
+        resumable = resume if resumable is None else resumable
         if name is None:
             name = f"{command}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-        path = Path(name) if (os.sep in name or Path(name).is_absolute()) else Path(root) / name
-        if path.exists():
-            is_run = (path / MARKER).exists()
-            if resume and is_run:
-                return cls(path)
-            if not is_run and (path.is_file() or any(path.iterdir())):
-                raise RunFolderError(f"{path}: exists and is not a spatialpend run folder; choose another --out")
-            if is_run and not force:
-                raise RunFolderError(f"{path}: a run folder already exists; pass --force to replace it or --resume to continue it")
-            if is_run:
-                shutil.rmtree(path)
-        path.mkdir(parents=True, exist_ok=True)
-        (path / MARKER).write_text(f"{command}\n")
-        return cls(path)
+        path = run_path(root, name)
+        lock_fd = _lock(path)
+        folder = cls(path, path, lock_fd, resumable)
+        try:
+            folder.work = cls._prepare(path, command, force, resume, resumable)
+        except BaseException:
+            folder.release()
+            raise
+        return folder
+
+    @staticmethod
+    def _prepare(path: Path, command: str, force: bool, resume: bool, resumable: bool) -> Path:
+        """Under the lock: check the existing folder, clear leftovers, return the folder to write into."""
+        partial = path.with_name(f".{path.name}.partial")
+        old = path.with_name(f".{path.name}.old")
+        if old.exists() and not path.exists():             # a swap killed half-way: the old run stays
+            os.replace(old, path)
+        _remove(old)
+        if partial.is_symlink():
+            partial.unlink()
+        existing = path.exists()
+        if existing and (path.is_file() or (made_by(path) is None and any(path.iterdir()))):
+            raise RunFolderError(f"{path}: exists and is not a spatialpend run folder; choose another --out")
+        maker = made_by(path) if existing else None
+        if resume and not force:
+            # continue the complete folder in place, else an interrupted or killed run's partial one
+            target = path if maker is not None else partial
+            maker = maker or made_by(partial)
+            if maker is not None:
+                _refuse_other_command(path, maker, command)
+                if target == path:
+                    _remove(partial)
+                _remove_part_files(target)
+                return target
+        elif maker is not None and not force:
+            _refuse_other_command(path, maker, command)
+            hint = " or --resume to continue it" if resumable else ""
+            raise RunFolderError(f"{path}: a run folder already exists; pass --force to replace it{hint}")
+        _remove(partial)
+        partial.mkdir()
+        (partial / MARKER).write_text(f"{command}\n")
+        return partial
+
+    # -- the life of a run ------------------------------------------------------------------
+
+    def __enter__(self) -> "RunFolder":
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        try:
+            if kind is None:
+                self.commit()
+            elif not (self.resumable and issubclass(kind, KeyboardInterrupt)):
+                self.discard()
+        finally:
+            self.release()
+
+    def commit(self) -> None:
+        """Swap the finished run into place (readers see the old run, nothing, or the new one)."""
+        if self.work == self.path:
+            return
+        if self.path.exists():
+            old = self.path.with_name(f".{self.path.name}.old")
+            os.replace(self.path, old)
+            os.replace(self.work, self.path)
+            _remove(old)
+        else:
+            os.replace(self.work, self.path)
+        self.work = self.path
+
+    def discard(self) -> None:
+        """Remove what this run built (a folder it continued in place is left as it was)."""
+        if self.work != self.path:
+            _remove(self.work)
+
+    def release(self) -> None:
+        """Remove the lock file and let go of the lock (in that order: see the module docstring)."""
+        if self._lock_fd is not None:
+            _lock_path(self.path).unlink(missing_ok=True)
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- writing --------------------------------------------------------------------------
 
     def file(self, name: str) -> Path:
-        return self.path / name
+        return self.work / name
 
     def has(self, name: str) -> bool:
         return self.file(name).exists()

@@ -101,7 +101,7 @@ def settings_from_config(cfg) -> SimulationSettings:
     return SimulationSettings(
         dt=s.dt_s, n_steps=n_steps,
         control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
-        record_stride=max(1, int(round(s.record_interval_s / s.dt_s))),   # sampling need not be exact
+        record_stride=min(n_steps, max(1, int(round(s.record_interval_s / s.dt_s)))),   # need not be exact
         fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
         settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
 

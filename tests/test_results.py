@@ -1,21 +1,24 @@
-"""Run folders: atomic writes, no silent overwrite, nothing a user made deleted."""
+"""Run folders: atomic writes, locked while in use, swapped in whole, nothing a user made deleted."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from spatialpend_cli.results import MARKER, RunFolder, RunFolderError, atomic_write_text
+from spatialpend_cli.results import MARKER, RunFolder, RunFolderError, atomic_write_text, made_by
 
 
 def test_writes_are_complete_and_leave_no_temporaries(tmp_path: Path):
-    folder = RunFolder.create(tmp_path, "run1", command="test")
-    folder.write_csv("t.csv", pd.DataFrame({"a": [1, 2]}))
-    folder.write_json("summary.json", {"x": 1.5})
-    assert pd.read_csv(folder.file("t.csv"))["a"].tolist() == [1, 2]
+    with RunFolder.create(tmp_path, "run1", command="test") as folder:
+        folder.write_csv("t.csv", pd.DataFrame({"a": [1, 2]}))
+        folder.write_json("summary.json", {"x": 1.5})
+        assert not folder.path.exists()          # built aside until it is complete
+    assert pd.read_csv(folder.path / "t.csv")["a"].tolist() == [1, 2]
     assert sorted(p.name for p in folder.path.iterdir()) == sorted([MARKER, "t.csv", "summary.json"])
+    assert [p.name for p in tmp_path.iterdir()] == ["run1"]   # no lock file, no partial folder left
 
 
 def test_interrupted_write_keeps_previous_file(tmp_path: Path):
@@ -35,15 +38,81 @@ def test_interrupted_write_keeps_previous_file(tmp_path: Path):
     assert [p.name for p in tmp_path.iterdir()] == ["data.txt"]
 
 
+def make_run(root: Path, name: str, command: str = "a", text: str = "1", **options) -> RunFolder:
+    with RunFolder.create(root, name, command=command, **options) as folder:
+        folder.write_text("keep.txt", text)
+    return folder
+
+
 def test_existing_run_needs_force_or_resume(tmp_path: Path):
-    first = RunFolder.create(tmp_path, "run", command="a")
-    first.write_text("keep.txt", "1")
-    with pytest.raises(RunFolderError, match="--force"):
+    make_run(tmp_path, "run")
+    with pytest.raises(RunFolderError, match="--force to replace it or --resume"):
+        RunFolder.create(tmp_path, "run", command="a", resumable=True)
+    with pytest.raises(RunFolderError, match="--force to replace it$"):   # no --resume where there is none
         RunFolder.create(tmp_path, "run", command="a")
-    resumed = RunFolder.create(tmp_path, "run", command="a", resume=True)
-    assert resumed.has("keep.txt")
-    replaced = RunFolder.create(tmp_path, "run", command="a", force=True)
-    assert not replaced.has("keep.txt")
+    with RunFolder.create(tmp_path, "run", command="a", resume=True) as resumed:
+        assert resumed.has("keep.txt") and resumed.file("keep.txt").parent == resumed.path   # in place
+    with RunFolder.create(tmp_path, "run", command="a", force=True) as replaced:
+        assert not replaced.has("keep.txt")
+        assert (tmp_path / "run" / "keep.txt").exists()    # the old run stays readable until the swap
+    assert not (tmp_path / "run" / "keep.txt").exists()
+
+
+def test_a_failed_run_leaves_nothing_and_keeps_the_old_one(tmp_path: Path):
+    with pytest.raises(RuntimeError):
+        with RunFolder.create(tmp_path, "new", command="a") as folder:
+            folder.write_text("half.txt", "x")
+            raise RuntimeError
+    assert list(tmp_path.iterdir()) == []
+    make_run(tmp_path, "old", text="old")
+    with pytest.raises(RuntimeError):
+        with RunFolder.create(tmp_path, "old", command="a", force=True) as folder:
+            folder.write_text("keep.txt", "new")
+            raise RuntimeError
+    assert (tmp_path / "old" / "keep.txt").read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["old"]
+
+
+def test_an_interrupted_resumable_run_is_continued_by_resume(tmp_path: Path):
+    with pytest.raises(KeyboardInterrupt):
+        with RunFolder.create(tmp_path, "sweep", command="s", resumable=True) as folder:
+            folder.write_text("chunk-0.csv", "done")
+            raise KeyboardInterrupt
+    assert not (tmp_path / "sweep").exists()              # readers never see the unfinished run
+    with RunFolder.create(tmp_path, "sweep", command="s", resume=True) as resumed:
+        assert resumed.has("chunk-0.csv")
+    assert (tmp_path / "sweep" / "chunk-0.csv").read_text() == "done"
+    with pytest.raises(KeyboardInterrupt):                # a fresh run does not keep another's leftovers
+        with RunFolder.create(tmp_path, "other", command="s", resumable=True) as folder:
+            folder.write_text("chunk-0.csv", "done")
+            raise KeyboardInterrupt
+    with RunFolder.create(tmp_path, "other", command="s", resumable=True) as fresh:
+        assert not fresh.has("chunk-0.csv")
+
+
+def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path: Path):
+    with RunFolder.create(tmp_path, "busy", command="a"):
+        for options in ({}, {"force": True}, {"resume": True}):
+            with pytest.raises(RunFolderError, match=rf"in use by another spatialpend run \(pid {os.getpid()}\)"):
+                RunFolder.create(tmp_path, "busy", command="a", **options)
+    make_run(tmp_path, "busy", force=True)                 # free again once the holder is done
+
+
+def test_the_folder_records_its_command_and_another_command_refuses_it(tmp_path: Path):
+    make_run(tmp_path, "run", command="simulate")
+    assert made_by(tmp_path / "run") == "simulate"
+    with pytest.raises(RunFolderError, match="made by `simulate`, not `sweep-impulse`; pass --force"):
+        RunFolder.create(tmp_path, "run", command="sweep-impulse", resume=True)
+    make_run(tmp_path, "run", command="sweep-impulse", force=True)
+    assert made_by(tmp_path / "run") == "sweep-impulse"
+
+
+def test_stale_part_files_are_removed_when_the_folder_is_next_opened(tmp_path: Path):
+    make_run(tmp_path, "run")
+    stale = tmp_path / "run" / ".chunk.csv.abc123.part"     # what a SIGKILL during a write leaves
+    stale.write_text("half")
+    with RunFolder.create(tmp_path, "run", command="a", resume=True):
+        assert not stale.exists()
 
 
 def test_force_never_deletes_a_folder_that_is_not_a_run(tmp_path: Path):
@@ -55,14 +124,31 @@ def test_force_never_deletes_a_folder_that_is_not_a_run(tmp_path: Path):
     assert (mine / "thesis.tex").read_text() == "precious"
 
 
+@pytest.mark.parametrize("name", ["../escape", "a/../../b", "/tmp/abs", ".hidden", "", "a/.b"])
+def test_out_names_stay_under_the_results_folder(tmp_path: Path, name: str):
+    with pytest.raises(RunFolderError, match="give a folder name under"):
+        RunFolder.create(tmp_path / "results", name, command="a")
+    assert not (tmp_path / "escape").exists() and not (tmp_path / "b").exists()
+
+
+def test_nested_names_and_symbolic_links(tmp_path: Path):
+    make_run(tmp_path, "paper/fig3")
+    assert (tmp_path / "paper" / "fig3" / "keep.txt").exists()
+    (tmp_path / "link").symlink_to(tmp_path / "paper" / "fig3")
+    (tmp_path / "via").symlink_to(tmp_path / "paper")
+    for name in ("link", "via/fig3"):
+        with pytest.raises(RunFolderError, match="is a symbolic link"):
+            RunFolder.create(tmp_path, name, command="a", force=True)
+    assert (tmp_path / "paper" / "fig3" / "keep.txt").exists()
+
+
 def test_default_name_comes_from_command(tmp_path: Path):
-    folder = RunFolder.create(tmp_path, None, command="workspace")
-    assert folder.path.parent == tmp_path and folder.path.name.startswith("workspace-")
+    with RunFolder.create(tmp_path, None, command="workspace") as folder:
+        pass
+    assert folder.path.parent == tmp_path and folder.path.name.startswith("workspace-") and folder.path.is_dir()
 
 
 def test_written_files_follow_the_umask(tmp_path: Path):
-    import os
-
     mask = os.umask(0o022)
     try:
         path = atomic_write_text(tmp_path / "a.txt", "x")

@@ -211,7 +211,7 @@ def reference_noise_csv(noise_spec, tmp_path_factory) -> str:
     spec = sweeps.load_spec(noise_spec, "noise")
     folder = RunFolder.create(root, "ref")
     sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
-    return (folder.path / "noise_cases.csv").read_text()
+    return folder.file("noise_cases.csv").read_text()
 
 
 def test_results_do_not_depend_on_the_number_of_workers(noise_spec, reference_noise_csv, run_cli, results_dir):
@@ -225,7 +225,7 @@ def test_results_do_not_depend_on_the_chunking_beyond_round_off(noise_spec, refe
     sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
     # Same seeds, same statuses; batched linear algebra may round differently for another batch size.
     reference = pd.read_csv(io.StringIO(reference_noise_csv))
-    pd.testing.assert_frame_equal(pd.read_csv(folder.path / "noise_cases.csv"), reference, check_exact=False, rtol=1e-12)
+    pd.testing.assert_frame_equal(pd.read_csv(folder.file("noise_cases.csv")), reference, check_exact=False, rtol=1e-12)
 
 
 def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
