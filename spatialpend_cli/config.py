@@ -424,6 +424,8 @@ def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, A
     parent_path = (path.parent / str(parent)).resolve()
     if parent_path in _seen:
         raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
+    if not parent_path.is_file():
+        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such config file ({shown_path(parent_path)})")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 

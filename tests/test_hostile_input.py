@@ -1,0 +1,293 @@
+"""Hostile and careless input through the CLI: one-line refusals naming the key or path (exit 2, no
+traceback), one-line warnings that let the run go on, failures that leave nothing behind, and run
+folders that two writers cannot corrupt.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from spatialpend_cli.config import Config, ConfigError, Section, validate_config
+from spatialpend_cli.results import RunFolder
+
+REPO = Path(__file__).resolve().parent.parent
+TINY_RUN = ["--duration", "0.01"]
+COARSE_GRID = ["--set", "mechanism.theta2_step_deg=10", "--set", "mechanism.s5_step_mm=30"]
+
+
+def refused(result, *expected: str) -> str:
+    """Assert exit 2 with one line on stderr holding every ``expected`` text; return that line."""
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.output and lines[0].startswith("error: ")
+    for text in expected:
+        assert text in lines[0], lines[0]
+    return lines[0]
+
+
+def leftovers(results_dir: Path) -> list[str]:
+    return sorted(p.name for p in results_dir.iterdir()) if results_dir.exists() else []
+
+
+# ---------------------------------------------------------------------------------------------
+# Values that are not numbers, or too large to mean anything
+
+@pytest.mark.parametrize("args, key", [
+    (["--alpha0", "nan"], "disturbance.alpha0_deg"),
+    (["--beta0", "-inf"], "disturbance.beta0_deg"),
+    (["--impulse", "inf"], "disturbance.impulse_mNm"),
+    (["--impulse", "1e300"], "disturbance.impulse_mNm"),
+    (["--duration", "inf"], "simulation.duration_s"),
+    (["--duration", "nan"], "simulation.duration_s"),
+    (["--dt", "nan"], "simulation.dt_s"),
+    (["--noise-tau", "inf"], "disturbance.noise_tau2_Nm"),
+    (["--alpha0", "400"], "disturbance.alpha0_deg"),
+    (["--set", "plant.pendulum_mass_kg=inf"], "plant.pendulum_mass_kg"),
+    (["--set", "plant.pendulum_length_mm=.nan"], "plant.pendulum_length_mm"),
+    (["--set", "mechanism.L3_mm=1e300"], "mechanism.L3_mm"),
+    (["--set", "mechanism.s5_range_mm=[-300, .inf]"], "mechanism.s5_range_mm"),
+    (["--set", "disturbance.impulse_repeat_starts_s=[nan]"], "disturbance.impulse_repeat_starts_s"),
+    (["--set", "synthesis.population=1000000000"], "synthesis.population"),
+])
+def test_non_finite_and_absurd_values_are_refused_naming_the_key(run_cli, results_dir, args, key):
+    refused(run_cli("simulate", *TINY_RUN, *args, "--out", "x"), key)
+    assert leftovers(results_dir) == []
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--duration", "1e9"], ["simulation", "duration_s", "1e+13 RK4 steps", "at most 1e+08"]),
+    (["--duration", "5000", "--set", "simulation.record_interval_s=1e-4"], ["record_interval_s", "GiB", "at most 1 GiB"]),
+])
+def test_a_run_too_long_or_too_large_to_record_is_refused_up_front_with_its_size(run_cli, results_dir, args, expected):
+    started = time.perf_counter()
+    refused(run_cli("simulate", *args, "--out", "x"), *expected)
+    assert time.perf_counter() - started < 10    # refused before any integration or allocation
+    assert leftovers(results_dir) == []
+
+
+def float_keys() -> list[tuple[str, str]]:
+    """Every (section, key) of Config whose value is or holds a float."""
+    return [(section, key) for section, field in Config.model_fields.items()
+            for key, info in field.annotation.model_fields.items() if "float" in str(info.annotation)]
+
+
+def test_every_config_section_inherits_the_checks():
+    assert all(issubclass(field.annotation, Section) for field in Config.model_fields.values())
+    assert len(float_keys()) > 70   # the walk finds them (79 today)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_every_float_field_of_config_rejects_nan_and_inf(default_config, bad):
+    for section, key in float_keys():
+        data = default_config.model_dump(mode="json")
+        current = data[section][key]
+        data[section][key] = [bad, *current[1:]] if isinstance(current, list) else bad
+        with pytest.raises(ConfigError, match=rf"{section}\.{key}(\.\d+)?: Input should be a finite number"):
+            validate_config(data, "test")
+
+
+# ---------------------------------------------------------------------------------------------
+# Settings that cannot give a meaningful run: one line of warning, and the run goes on
+
+@pytest.mark.parametrize("command, args, expected", [
+    ("simulate", ["--dt", "5e-4", "--duration", "5e-4"], "simulation.dt_s = 0.0005 s equals simulation.duration_s"),
+    ("linearize", ["--set", "equilibrium.theta2_deg=0", "--set", "equilibrium.s5_mm=-200"],
+     "near-singular: pivot LCI 0.00358 < workspace.near_singular_lci = 0.02"),
+])
+def test_meaningless_settings_warn_in_one_line_and_the_run_goes_on(run_cli, results_dir, command, args, expected):
+    result = run_cli(command, *args, "--out", "w")
+    assert result.exit_code == 0, result.output
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 1 and expected in warnings[0], result.stderr
+    assert (results_dir / "w" / "summary.json").exists()
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    (["disturbance.impulse_mNm=100", "simulation.duration_s=0.1"],
+     "disturbance.impulse_start_s: an impulse starting at 0.2 s never acts in a 0.1 s run"),
+    (["disturbance.impulse_mNm=100", "disturbance.impulse_repeat_starts_s=[0.5, 2.0]"],
+     "an impulse starting at 2 s never acts in a 1 s run"),
+    (["simulation.control_period_s=2e-3"], "simulation.control_period_s = 0.002 s: the sampled LQG loop"),
+    (["equilibrium.theta2_deg=0", "equilibrium.s5_mm=-200"], "near-singular: pivot LCI"),
+    ([], None),
+])
+def test_each_warning_is_one_line_naming_its_key(default_config, overrides, expected):
+    from spatialpend_cli.advisories import run_warnings
+    from spatialpend_cli.config import with_overrides
+
+    messages = run_warnings(with_overrides(default_config, overrides, "test"))
+    assert messages == [] if expected is None else (len(messages) == 1 and expected in messages[0]), messages
+    assert all("\n" not in m for m in messages)
+
+
+def test_the_sampled_loop_limit_it_states_holds_in_simulation(default_config):
+    from spatialpend_cli import simulate
+    from spatialpend_cli.advisories import control_period_warnings
+    from spatialpend_cli.config import with_overrides
+
+    def cfg(period):   # LQR, the law held for `period` (= the RK4 step), 600 periods from a 1 deg tilt
+        return with_overrides(default_config, [
+            "simulation.controller=lqr", f"simulation.control_period_s={period}", f"simulation.dt_s={period}",
+            f"simulation.duration_s={600 * period}", "simulation.settle_window_s=0.05", "disturbance.alpha0_deg=1"], "t")
+
+    assert control_period_warnings(cfg(1e-4)) == []
+    (message,) = control_period_warnings(cfg(2e-3))
+    limit = float(message.rsplit("below about ", 1)[1].removesuffix(" s"))
+    below, above = round(0.92 * limit, 5), round(1.05 * limit, 5)
+    assert control_period_warnings(cfg(below)) == [] and control_period_warnings(cfg(above))
+    assert simulate.simulate_configs([cfg(below)], record=False).status[0] == "stabilised"
+    assert simulate.simulate_configs([cfg(above)], record=False).status[0] == "fell"
+
+
+# ---------------------------------------------------------------------------------------------
+# Failures leave nothing behind
+
+def test_a_failed_linearisation_leaves_no_folder_and_the_retry_needs_no_force(run_cli, results_dir):
+    refused(run_cli("linearize", "--set", "mechanism.L3_mm=10", "--out", "x2"), "cannot close")
+    assert leftovers(results_dir) == []
+    assert run_cli("linearize", "--out", "x2").exit_code == 0
+
+
+def test_an_empty_workspace_is_a_result_that_says_so(run_cli, results_dir):
+    result = run_cli("workspace", *COARSE_GRID, "--set", "mechanism.L3_mm=1", "--set", "mechanism.L4_mm=1", "--out", "ws")
+    assert result.exit_code == 0 and "no reachable pivot point" in result.stdout, result.output
+    summary = json.loads((results_dir / "ws" / "summary.json").read_text())
+    assert summary["reachable_points"] == 0 and summary["lci_mean"] is None
+    assert (results_dir / "ws" / "fig3_workspace.png").stat().st_size > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Paths
+
+@pytest.mark.parametrize("out", ["../../escape", "a/../../b", "/tmp/spatialpend-absolute", ".hidden"])
+def test_out_cannot_leave_the_results_folder(run_cli, results_dir, tmp_path, out):
+    refused(run_cli("simulate", *TINY_RUN, "--out", out), f"--out '{out}'", "set output.results_dir")
+    assert not (tmp_path.parent / "escape").exists() and not Path("/tmp/spatialpend-absolute").exists()
+
+
+def test_out_through_a_symbolic_link_is_refused(run_cli, results_dir):
+    assert run_cli("linearize", "--out", "real").exit_code == 0
+    before = sorted(p.name for p in (results_dir / "real").iterdir())
+    (results_dir / "link").symlink_to(results_dir / "real")
+    refused(run_cli("linearize", "--out", "link", "--force"), f"{results_dir / 'link'}: is a symbolic link")
+    assert sorted(p.name for p in (results_dir / "real").iterdir()) == before
+
+
+def test_extends_to_a_missing_file_names_the_file_that_refers_to_it(run_cli, tmp_path):
+    child = tmp_path / "child.yaml"
+    child.write_text("extends: nowhere.yaml\n")
+    refused(run_cli("config", "show", "--config", str(child), redirect=False), "child.yaml: extends: nowhere.yaml")
+
+
+# ---------------------------------------------------------------------------------------------
+# Run folders of another command, messages
+
+def test_an_existing_simulate_folder_is_not_offered_resume(run_cli):
+    assert run_cli("linearize", "--out", "r").exit_code == 0
+    line = refused(run_cli("linearize", "--out", "r"), "already exists; pass --force")
+    assert "--resume" not in line
+
+
+def test_a_folder_made_by_another_command_is_refused_without_force(run_cli, results_dir):
+    assert run_cli("linearize", "--out", "mine").exit_code == 0
+    config_before = (results_dir / "mine" / "config.yaml").read_text()
+    refused(run_cli("sweep", "noise", "--out", "mine", "--resume"), "made by `linearize`, not `sweep-noise`")
+    refused(run_cli("report", "--out", "mine"), "made by `linearize`, not `report`")
+    assert (results_dir / "mine" / "config.yaml").read_text() == config_before
+
+
+def test_stale_part_files_are_cleaned_when_the_folder_is_continued(run_cli, results_dir, default_config):
+    with RunFolder.create(results_dir, "rep", command="report"):
+        pass
+    stale = results_dir / "rep" / ".report.md.x1y2.part"
+    stale.write_text("left by a SIGKILL")
+    with RunFolder.create(results_dir, "rep", command="report", resume=True):
+        assert not stale.exists()
+
+
+def help_text(run_cli, *command: str) -> str:
+    result = run_cli(*command, "--help", redirect=False)
+    assert result.exit_code == 0
+    return result.stdout
+
+
+def option(command: list[str], name: str):
+    """The click parameter ``name`` of ``spatialpend *command``."""
+    from typer.main import get_command
+
+    from spatialpend_cli.cli import app
+
+    node = get_command(app)
+    for part in command:
+        node = node.commands[part]
+    return next(p for p in node.params if name in p.opts)
+
+
+@pytest.mark.parametrize("command", [["simulate"], ["workspace"], ["sweep", "noise"], ["report"], ["calibrate"]])
+def test_help_texts(run_cli, command):
+    text = help_text(run_cli, *command)
+    assert "<bool>" not in text                       # flags take no value
+    assert str(REPO) not in text                      # no absolute default paths
+    assert ("--write-config" in option(command, "--force").help) == (command == ["calibrate"])  # calibrate only
+    assert "output.results_dir" in option(command, "--out").help and "'..'" in option(command, "--out").help
+
+
+def test_report_workers_has_the_short_option_of_the_sweeps():
+    assert "-j" in option(["report"], "--workers").opts and "-j" in option(["sweep", "noise"], "--workers").opts
+
+
+# ---------------------------------------------------------------------------------------------
+# Two processes, one run folder
+
+def spatialpend(results_dir: Path, *args: str) -> subprocess.Popen:
+    command = [str(Path(sys.executable).parent / "spatialpend"), *args, "--set", f"output.results_dir={results_dir}"]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=results_dir.parent)
+
+
+def assert_consistent(folder: Path) -> str:
+    """One run's files only: config.yaml and summary.json from the same run; nothing half-made beside."""
+    controller = yaml.safe_load((folder / "config.yaml").read_text())["simulation"]["controller"]
+    assert json.loads((folder / "summary.json").read_text())["controller"] == controller
+    assert sorted(p.name for p in folder.parent.iterdir()) == [folder.name]   # no .partial, .old or lock left
+    return controller
+
+
+def test_a_second_writer_fails_at_once_naming_the_holder(run_cli, results_dir):
+    writer = spatialpend(results_dir, "simulate", "--controller", "lqg", "--duration", "0.2", "--out", "conc")
+    lock = results_dir / ".conc.lock"
+    deadline = time.monotonic() + 60
+    while not (lock.exists() and lock.read_text().strip() == str(writer.pid)):
+        assert writer.poll() is None and time.monotonic() < deadline, writer.communicate()
+        time.sleep(0.02)
+    refused(run_cli("simulate", "--controller", "lqr", *TINY_RUN, "--out", "conc", "--force"),
+            f"{results_dir / 'conc'}: in use by another spatialpend run (pid {writer.pid})")
+    _, err = writer.communicate(timeout=120)
+    assert writer.returncode == 0, err
+    assert assert_consistent(results_dir / "conc") == "lqg"
+
+
+def test_two_racing_writers_leave_one_complete_run(results_dir):
+    first = spatialpend(results_dir, "simulate", "--controller", "lqg", "--alpha0", "1", "--duration", "0.3",
+                        "--out", "conc", "--force")
+    time.sleep(0.15)
+    second = spatialpend(results_dir, "simulate", "--controller", "lqr", "--alpha0", "3", "--duration", "0.3",
+                         "--out", "conc", "--force")
+    outcomes = [(p, *p.communicate(timeout=120)) for p in (first, second)]
+    codes = sorted(p.returncode for p, _, _ in outcomes)
+    assert codes in ([0, 0], [0, 2]), outcomes        # both in turn, or one refused; never a crash
+    for process, _, err in outcomes:
+        if process.returncode == 2:
+            (other,) = [p for p in (first, second) if p is not process]
+            assert err.strip() == (f"error: {results_dir / 'conc'}: in use by another spatialpend run "
+                                   f"(pid {other.pid}); wait for it to end or choose another --out")
+    assert_consistent(results_dir / "conc")
