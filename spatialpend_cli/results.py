@@ -8,7 +8,8 @@
   so two writers never hold locks on two different files.
 - A new run is built in ``.NAME.partial`` and renamed to ``NAME`` when it succeeds, so readers
   only ever see complete runs; a run that fails leaves nothing. An interrupted resumable run
-  (a sweep, the report) keeps its ``.partial`` folder, which ``--resume`` continues.
+  (a sweep, the report) keeps its ``.partial`` folder, which ``--resume`` continues (and which
+  only ``--force`` discards).
 - Continuing an existing folder (``--resume``, the report) works in place, under the lock alone.
 - Every file is written to a temporary ``.part`` name and renamed into place; ``.part`` files left
   by a killed run are removed when the folder is next opened.
@@ -232,6 +233,9 @@ class RunFolder:
             _refuse_other_command(path, maker, command)
             hint = " or --resume to continue it" if resumable else ""
             raise RunFolderError(f"{path}: a run folder already exists; pass --force to replace it{hint}")
+        elif resumable and not force and made_by(partial) == command:   # never discard resumable work unasked
+            raise RunFolderError(f"{path}: an interrupted run is kept in {partial.name}; pass --resume to continue "
+                                 "it or --force to start afresh")
         _remove(partial)
         partial.mkdir()
         (partial / MARKER).write_text(f"{command}\n")

@@ -82,12 +82,24 @@ def test_an_interrupted_resumable_run_is_continued_by_resume(tmp_path: Path):
     with RunFolder.create(tmp_path, "sweep", command="s", resume=True) as resumed:
         assert resumed.has("chunk-0.csv")
     assert (tmp_path / "sweep" / "chunk-0.csv").read_text() == "done"
-    with pytest.raises(KeyboardInterrupt):                # a fresh run does not keep another's leftovers
+    with pytest.raises(KeyboardInterrupt):
         with RunFolder.create(tmp_path, "other", command="s", resumable=True) as folder:
             folder.write_text("chunk-0.csv", "done")
             raise KeyboardInterrupt
-    with RunFolder.create(tmp_path, "other", command="s", resumable=True) as fresh:
+    with pytest.raises(RunFolderError, match="an interrupted run is kept in .other.partial; pass --resume"):
+        RunFolder.create(tmp_path, "other", command="s", resumable=True)    # resumable work is not dropped unasked
+    with RunFolder.create(tmp_path, "other", command="s", resumable=True, force=True) as fresh:
         assert not fresh.has("chunk-0.csv")
+
+
+def test_what_a_killed_run_leaves_is_cleared_by_the_next_run(tmp_path: Path):
+    killed = tmp_path / ".run.partial"                    # SIGKILL: no cleanup ran, the OS dropped the lock
+    killed.mkdir()
+    (killed / MARKER).write_text("simulate\n")
+    (killed / "timeseries.csv").write_text("half")
+    with RunFolder.create(tmp_path, "run", command="simulate") as folder:   # nothing to resume: no --force needed
+        assert not folder.has("timeseries.csv")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 def test_a_second_writer_fails_at_once_naming_the_holder(tmp_path: Path):

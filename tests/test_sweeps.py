@@ -261,8 +261,9 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
         patch.setattr(sweeps.ChunkRunner, "advance", ctrl_c_after_the_first_chunk)
         result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
     assert result.exit_code == 130 and "--resume" in result.output
-    assert len(calls) == 1 and not (folder / "noise_cases.csv").exists()
-    assert len(list((folder / "chunks").glob("*.csv"))) == 1
+    partial = results_dir / ".resumed.partial"       # kept aside: readers never see an unfinished run
+    assert len(calls) == 1 and not folder.exists()
+    assert len(list((partial / "chunks").glob("*.csv"))) == 1
 
     result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
     assert result.exit_code == 2 and "--resume" in result.output          # no silent overwrite
