@@ -127,7 +127,10 @@ def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
 
     cfg = load(config, set_)
     with open_run(cfg, out, force, "workspace") as folder:
-        tables = workspace_tables(cfg)
+        try:
+            tables = workspace_tables(cfg)
+        except ValueError as exc:       # density bins too fine for the workspace
+            fail(str(exc))
         s = tables.summary
         folder.write_csv("points.csv", tables.points)
         folder.write_csv("density.csv", tables.density)

@@ -66,10 +66,22 @@ class Section(BaseModel):
         return value
 
 
+# Input grids (Figures 3, 4 and eq 5) hold a few float64 maps per point: refused beyond this many
+# points (the paper's 1 deg x 1 mm grid has 216 360; 0.1 deg x 0.3 mm would be 7.2e6).
+MAX_GRID_POINTS = 4_000_000
+
+
 def _check_step(name: str, step: float, value_range: Pair) -> None:
     # a step wider than its range would leave an empty input grid
     if step > value_range[1] - value_range[0]:
         raise ValueError(f"{name} ({step:g}) is wider than its range [{value_range[0]:g}, {value_range[1]:g}]")
+
+
+def _check_grid_size(names: str, theta2_step: float, theta2_range: Pair, s5_step: float, s5_range: Pair) -> None:
+    points = ((theta2_range[1] - theta2_range[0]) / theta2_step + 1) * ((s5_range[1] - s5_range[0]) / s5_step + 1)
+    if points > MAX_GRID_POINTS:
+        raise ValueError(f"{names} give an input grid of {points:.3g} points; at most {MAX_GRID_POINTS:.0e} "
+                         "are allowed (coarsen the steps)")
 
 
 class MechanismConfig(Section):
@@ -89,6 +101,8 @@ class MechanismConfig(Section):
     def _steps_fit_ranges(self) -> "MechanismConfig":
         _check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
         _check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
+        _check_grid_size("theta2_step_deg and s5_step_mm", self.theta2_step_deg, self.theta2_range_deg,
+                         self.s5_step_mm, self.s5_range_mm)
         return self
 
 
@@ -133,7 +147,7 @@ class SynthesisConfig(Section):
     isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
     grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
     grid_s5_step_mm: PositiveFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
     @model_validator(mode="after")
     def _elite_fits(self) -> "SynthesisConfig":
@@ -252,7 +266,7 @@ class DisturbanceConfig(Section):
     noise_distribution: Literal["uniform", "gaussian"]
     measurement_noise_angle_deg: NonNegativeFloat
     measurement_noise_s5_mm: NonNegativeFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
 
 class OutputConfig(Section):
@@ -281,6 +295,8 @@ class Config(BaseModel):
         m, s = self.mechanism, self.synthesis
         _check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
         _check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
+        _check_grid_size("synthesis.grid_theta2_step_deg and grid_s5_step_mm", s.grid_theta2_step_deg,
+                         m.theta2_range_deg, s.grid_s5_step_mm, m.s5_range_mm)
         return self
 
     def link_lengths(self):

@@ -339,12 +339,20 @@ class Density(NamedTuple):
     y_edges: np.ndarray
 
 
+MAX_DENSITY_BINS = 10_000_000    # the default 5 mm bins cut the paper's workspace into ~8 000
+
+
 def workspace_density(wmap: WorkspaceMap, bin_size: float) -> Density:
     """Density of the reachable pivot points in the plane (Figure 3), square bins of `bin_size` m."""
     x, y, lci = wmap.x[wmap.valid], wmap.y[wmap.valid], wmap.lci[wmap.valid]
     if x.size == 0:
         edges = np.array([0.0, bin_size])
         return Density(np.zeros((1, 1)), np.full((1, 1), np.nan), edges, edges)
+    x_bins = np.ceil(x.max() / bin_size) - np.floor(x.min() / bin_size) + 1.0
+    y_bins = np.ceil(y.max() / bin_size) - np.floor(y.min() / bin_size) + 1.0
+    if x_bins * y_bins > MAX_DENSITY_BINS:
+        raise ValueError(f"bins of {bin_size * 1e3:g} mm would cut the workspace into {x_bins * y_bins:.3g} bins; "
+                         f"at most {MAX_DENSITY_BINS:.0e} are allowed (raise workspace.density_bin_mm)")
     x_edges = np.arange(np.floor(x.min() / bin_size), np.ceil(x.max() / bin_size) + 1.0) * bin_size
     y_edges = np.arange(np.floor(y.min() / bin_size), np.ceil(y.max() / bin_size) + 1.0) * bin_size
     counts, _, _ = np.histogram2d(x, y, bins=(x_edges, y_edges))

@@ -58,6 +58,9 @@ def leftovers(results_dir: Path) -> list[str]:
     (["--set", "mechanism.s5_range_mm=[-300, .inf]"], "mechanism.s5_range_mm"),
     (["--set", "disturbance.impulse_repeat_starts_s=[nan]"], "disturbance.impulse_repeat_starts_s"),
     (["--set", "synthesis.population=1000000000"], "synthesis.population"),
+    (["--seed", "-1"], "disturbance.seed"),
+    (["--set", "mechanism.theta2_step_deg=1e-9"], "mechanism: theta2_step_deg and s5_step_mm give an input grid of 2.16e+14"),
+    (["--set", "synthesis.grid_s5_step_mm=1e-6"], "synthesis.grid_theta2_step_deg and grid_s5_step_mm give"),
 ])
 def test_non_finite_and_absurd_values_are_refused_naming_the_key(run_cli, results_dir, args, key):
     refused(run_cli("simulate", *TINY_RUN, *args, "--out", "x"), key)
@@ -94,6 +97,12 @@ def test_every_float_field_of_config_rejects_nan_and_inf(default_config, bad):
         data[section][key] = [bad, *current[1:]] if isinstance(current, list) else bad
         with pytest.raises(ConfigError, match=rf"{section}\.{key}(\.\d+)?: Input should be a finite number"):
             validate_config(data, "test")
+
+
+def test_density_bins_too_fine_for_the_workspace_are_refused(run_cli, results_dir):
+    refused(run_cli("workspace", *COARSE_GRID, "--set", "workspace.density_bin_mm=1e-6", "--out", "ws"),
+            "workspace.density_bin_mm", "at most 1e+07")
+    assert leftovers(results_dir) == []
 
 
 # ---------------------------------------------------------------------------------------------
