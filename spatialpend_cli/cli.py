@@ -15,12 +15,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer
 
-from .config import DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config
+from .config import (CALIBRATE_TARGET, DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, SHIPPED_CONFIGS_DIR, Config, ConfigError,
+                     dump_config, load_config)
 from .results import RunFolder, RunFolderError
 
 app = typer.Typer(
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
-    "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report.",
+    "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report. "
+    "Results go under results/ in the current folder (output.results_dir); the default configs ship "
+    "with the package (spatialpend config path), and a config of yours can start with 'extends: default.yaml'.",
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
     add_completion=False,
@@ -30,7 +33,8 @@ app.add_typer(config_app, name="config")
 
 ConfigOption = Annotated[
     Path,
-    typer.Option("--config", "-c", help="YAML config file (units in the key names).", show_default=True),
+    typer.Option("--config", "-c", help="YAML config file (units in the key names); default: the shipped default.yaml.",
+                 show_default=False),
 ]
 SetOption = Annotated[
     list[str] | None,
@@ -38,7 +42,8 @@ SetOption = Annotated[
 ]
 OutOption = Annotated[
     str | None,
-    typer.Option("--out", "-o", help="Run folder name under output.results_dir (or a path); default: command + time."),
+    typer.Option("--out", "-o", help="Run folder name under output.results_dir (default results/ in the current "
+                                     "folder), or a path; default name: command + time."),
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name (and, for calibrate, an edited --write-config file).")]
 
@@ -89,6 +94,12 @@ def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
 def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -> None:
     """Print the resolved config (file + --set overrides) as YAML."""
     typer.echo(dump_config(load(config, set_)), nl=False)
+
+
+@config_app.command("path")
+def config_path() -> None:
+    """Print the folder of the shipped configs (default.yaml, paper_calibrated.yaml, sweeps/): copy from it to edit."""
+    typer.echo(str(SHIPPED_CONFIGS_DIR))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,9 +221,10 @@ def calibrate(
         "--fit", help="Parameter to fit (repeatable; default pendulum_mass, pendulum_com_distance, pivot_mass; "
                       "also Ipx, Ipy, Ipz, m2..m5, I2z..I4z).")] = None,
     write_config: Annotated[Path, typer.Option(
-        "--write-config", help="Where to write the calibrated config: it extends the --config file "
-                               "(--set overrides enter the fit but are not written).")]
-        = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
+        "--write-config", help="Where to write the calibrated config, relative to the current folder (never into "
+                               "the installed package): it extends the --config file (--set overrides enter the "
+                               "fit but are not written).")]
+        = CALIBRATE_TARGET,
 ) -> None:
     """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
     import pandas as pd
@@ -317,9 +329,8 @@ def simulate(
 sweep_app = typer.Typer(help="Experiment sweeps of section 4 (Figures 6-10); specs in configs/sweeps/.",
                         no_args_is_help=True)
 app.add_typer(sweep_app, name="sweep")
-SWEEP_SPECS = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
 
-SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default configs/sweeps/<sweep>.yaml).")]
+SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default: the shipped configs/sweeps/<sweep>.yaml).")]
 BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="Base config (default: the spec's base_config).")]
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
 WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
@@ -336,7 +347,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         fail(f"--workers must be at least 1 (got {workers})")
     if force and resume:
         fail("--force and --resume exclude each other")
-    spec_path = spec_path or SWEEP_SPECS / f"{kind}.yaml"
+    spec_path = spec_path or DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
     try:
         spec = sweeps.load_spec(spec_path, expected_kind=kind)
     except ConfigError as exc:
@@ -402,7 +413,7 @@ def report(
     set_: SetOption = None,
     out: Annotated[str, typer.Option("--out", "-o", help="Report folder under output.results_dir (or a path).")] = "report",
     quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 2 minutes).")] = False,
-    sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default configs/sweeps).")] = None,
+    sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default: the shipped configs/sweeps).")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Processes for the sweeps' chunks.")] = 1,
     rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
 ) -> None:
@@ -422,7 +433,7 @@ def report(
         folder = RunFolder.create(cfg.output.results_dir, out, command="report", resume=True)
     except RunFolderError as exc:
         fail(str(exc))
-    stages = reporting.report_stages(sweeps or reporting.DEFAULT_SWEEPS_DIR)
+    stages = reporting.report_stages(sweeps or DEFAULT_SWEEPS_DIR)
 
     def started(index: int, total: int, stage) -> None:
         typer.echo(f"[{index:>2}/{total}] {stage.name:<20}", nl=False)

@@ -1,8 +1,9 @@
 """Validated configuration: YAML files, ``--set`` overrides and one-line error messages.
 
 A config file is a YAML mapping of sections (``mechanism``, ``plant``, ...); ``configs/default.yaml``
-is the one place the defaults live, and a smaller file can start from it with ``extends:
-default.yaml`` and change only what it names. Every key carries its
+(shipped inside the package: :data:`DEFAULT_CONFIG`) is the one place the defaults live, and a
+smaller file anywhere can start from it with ``extends: default.yaml`` and change only what it
+names (see :func:`referenced_path`). Every key carries its
 unit in its name (``_mm``, ``_deg``, ``_mNm``, ``_s``, ...) because users edit these files; the
 converters at the bottom (:meth:`Config.link_lengths`, :meth:`Config.plant_params`) hand the
 numerical core plain SI parameter objects, so no module below this one sees a millimetre.
@@ -14,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+from importlib import resources
 from pathlib import Path
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
@@ -25,7 +27,15 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 Pair = tuple[float, float]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+# The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
+# as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
+SHIPPED_CONFIGS_DIR = Path(os.fspath(resources.files(__package__) / "configs"))
+DEFAULT_CONFIG = SHIPPED_CONFIGS_DIR / "default.yaml"
+DEFAULT_SWEEPS_DIR = SHIPPED_CONFIGS_DIR / "sweeps"
+DEFAULT_CALIBRATED_CONFIG = SHIPPED_CONFIGS_DIR / "paper_calibrated.yaml"
+# Where `spatialpend calibrate` writes by default: relative, so under the current folder (in a
+# checkout's root that is the shipped file, through the top-level configs link; never site-packages).
+CALIBRATE_TARGET = Path("configs") / "paper_calibrated.yaml"
 
 
 class ConfigError(ValueError):
@@ -373,13 +383,39 @@ def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED_CONFIGS_DIR) -> Path:
+    """The file a YAML file names (``extends:``, a sweep spec's ``base_config``): relative to the
+    referrer's folder, or, where no such file is there, ``shipped_dir / name`` (the configs shipped
+    with the package), so a user's file anywhere can say ``extends: default.yaml``. A file beside
+    the referrer always wins over the shipped one; an absolute name is taken as it is."""
+    beside = (Path(referrer).parent / name).resolve()
+    if beside.exists() or Path(name).is_absolute():
+        return beside
+    shipped = (shipped_dir / name).resolve()
+    return shipped if shipped.exists() else beside
+
+
+def extends_reference(base: Path | str, target: Path | str) -> str:
+    """How a file written to ``target`` names ``base`` in ``extends:``: a shipped config by its
+    shipped name when that resolves to it from ``target`` (so the file survives a reinstall or a new
+    Python), otherwise the path relative to ``target``'s folder."""
+    base, shipped = Path(base).resolve(), SHIPPED_CONFIGS_DIR.resolve()
+    if base.is_relative_to(shipped) and referenced_path(target, name := base.relative_to(shipped).as_posix()) == base:
+        return name
+    return os.path.relpath(base, Path(target).resolve().parent)
+
+
 def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The raw mapping of a config file, with ``extends: other.yaml`` (relative to it) merged under it."""
+    """The raw mapping of a config file, with ``extends: other.yaml`` merged under it (the other
+    file relative to this one or, failing that, a shipped config: :func:`referenced_path`)."""
     data = _read_yaml(path)
     parent = data.pop("extends", None)
     if parent is None:
         return data
-    parent_path = (path.parent / str(parent)).resolve()
+    parent_path = referenced_path(path, str(parent))
+    if not parent_path.exists():
+        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such file beside it "
+                          f"nor among the shipped configs ({shown_path(SHIPPED_CONFIGS_DIR)})")
     if parent_path in _seen:
         raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
@@ -457,12 +493,11 @@ def plant_values_in_key_units(values_si: Mapping[str, float]) -> dict[str, float
 def calibrated_config_text(base: Path, target: Path, fitted_si: Mapping[str, float], rms_relative: float) -> str:
     """The calibrated config: ``extends`` the base (relative to ``target``) and sets only the fitted
     plant keys, so it stays valid when the base gains keys (section 3.2, NOTES item 1)."""
-    relative_base = os.path.relpath(Path(base).resolve(), Path(target).resolve().parent)
     return (
         "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
         "# reproduces the paper's published A and B (section 3.2; NOTES item 1). Not Table 1: a separate,\n"
         f"# named parameter set. Fitted: {', '.join(fitted_si)}; rms relative residual {rms_relative:.2%}.\n"
-        f"extends: {relative_base}\n"
+        f"extends: {extends_reference(base, target)}\n"
         "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, value in plant_values_in_key_units(fitted_si).items())
     )
 

@@ -43,7 +43,7 @@ from typing import Any, Callable, Mapping, NamedTuple, Sequence
 import numpy as np
 import pandas as pd
 
-from .config import Config, with_overrides, with_sections
+from .config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_SWEEPS_DIR, Config, with_overrides, with_sections
 from .linearize import PAPER_A, PAPER_B, matrix_records
 from .mechanism import PAPER_LENGTHS_MM
 from .results import RunFolder, atomic_write_bytes, to_json
@@ -805,9 +805,6 @@ def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
     )
 
 
-DEFAULT_CALIBRATED_CONFIG = PACKAGE_DIR.parent / "configs" / "paper_calibrated.yaml"
-
-
 def _calibrated_settings(path: Path) -> Callable[[Config, bool], dict[str, Any]]:
     """The calibrated config's plant keys (``spatialpend calibrate --write-config`` writes them)."""
     def settings(cfg: Config, quick: bool) -> dict[str, Any]:
@@ -958,8 +955,6 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
 
 # ---------------------------------------------------------------------------------------------
 # Section 4: the sweeps (Figures 6-10), run through sweeps.py on the report's config
-
-DEFAULT_SWEEPS_DIR = PACKAGE_DIR.parent / "configs" / "sweeps"
 
 SWEEP_FIGURE_NAMES = {  # sweeps.py figure name -> the report's file stem (two-digit figure numbers)
     "fig6_impulse_alpha": "fig06_impulse_alpha",

@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
-from .config import Config, ConfigError, load_config, with_sections
+from .config import DEFAULT_SWEEPS_DIR, Config, ConfigError, load_config, referenced_path, with_sections
 from .results import RunFolder
 
 Axis = Literal["alpha", "beta"]
@@ -213,8 +213,8 @@ def load_spec(path: Path | str, expected_kind: str | None = None) -> SweepSpec:
 
 
 def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
-    """The spec's base config, relative to the spec file."""
-    return (Path(spec_path).parent / spec.base_config).resolve()
+    """The spec's base config, relative to the spec file or else to the shipped specs (config.referenced_path)."""
+    return referenced_path(spec_path, spec.base_config, DEFAULT_SWEEPS_DIR)
 
 
 def load_base_config(spec_path: Path | str, spec: SweepSpec, config: Path | None = None,
