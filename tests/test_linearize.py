@@ -135,9 +135,9 @@ def test_cli_calibrate_rejects_unknown_parameter(run_cli, tmp_path):
 
 def test_committed_calibrated_config_is_current():
     """configs/paper_calibrated.yaml is what `spatialpend calibrate` gives for today's default."""
-    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+    from spatialpend_cli.config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_CONFIG, load_config
 
-    calibrated = load_config(DEFAULT_CONFIG.parent / "paper_calibrated.yaml")
+    calibrated = load_config(DEFAULT_CALIBRATED_CONFIG)
     fresh = lz.calibrate(load_config(DEFAULT_CONFIG).plant_params())
     for name, value in fresh.fitted.items():
         assert lz.get_parameter(calibrated.plant_params(), name) == pytest.approx(value, rel=1e-6)
