@@ -10,6 +10,7 @@ import site
 import subprocess
 import sys
 import venv
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -127,17 +128,23 @@ def _venv_with(wheel: Path, where: Path) -> Path:
     python = where / "bin" / "python"
     purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                              capture_output=True, text=True, check=True).stdout.strip()
-    Path(purelib, "zz_dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    dependencies = [*site.getsitepackages(), *([site.getusersitepackages()] if site.ENABLE_USER_SITE else [])]
+    Path(purelib, "zz_dependencies.pth").write_text("\n".join(dependencies) + "\n")
     installed = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet",
                                 "--no-deps", "--no-index", str(wheel)], capture_output=True, text=True, timeout=120)
     assert installed.returncode == 0, installed.stderr
     return where
 
 
+@pytest.mark.wheel
 def test_the_installed_wheel_runs_from_a_folder_outside_the_repository(tmp_path: Path):
     if sys.platform == "win32":
         pytest.skip("the venv layout below is POSIX (bin/)")
-    environment = _venv_with(_build_wheel(tmp_path), tmp_path / "venv")
+    wheel = _build_wheel(tmp_path)
+    with zipfile.ZipFile(wheel) as archive:
+        shipped = {name for name in archive.namelist() if name.endswith(".yaml")}
+    assert shipped == {p.relative_to(REPO).as_posix() for p in SHIPPED_CONFIGS_DIR.rglob("*.yaml")}
+    environment = _venv_with(wheel, tmp_path / "venv")
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
 
@@ -160,9 +167,10 @@ def test_the_installed_wheel_runs_from_a_folder_outside_the_repository(tmp_path:
     assert shown.returncode == 0, shown.stderr
     assert shown.stdout == _config_show_here()
 
-    (elsewhere / "mine.yaml").write_text("extends: default.yaml\nsimulation:\n  duration_s: 0.05\n")
-    simulated = run(spatialpend, "simulate", "--config", "mine.yaml", "--out", "sim")
+    (elsewhere / "mine.yaml").write_text("extends: default.yaml\nsimulation:\n  controller: lqr\n")
+    simulated = run(spatialpend, "simulate", "--config", "mine.yaml", "--duration", "0.05", "--out", "sim")
     assert simulated.returncode == 0, simulated.stderr
+    assert simulated.stdout.startswith("lqr: stabilised (ended at 0.05 s)"), simulated.stdout
     assert (elsewhere / "results" / "sim" / "timeseries.csv").is_file()
     assert (elsewhere / "results" / "sim" / "summary.json").is_file()
     assert not list(environment.rglob("results")), "a run wrote into the venv"
