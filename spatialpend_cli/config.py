@@ -491,7 +491,7 @@ def plant_values_in_key_units(values_si: Mapping[str, float]) -> dict[str, float
 
 
 def calibrated_config_text(base: Path, target: Path, fitted_si: Mapping[str, float], rms_relative: float) -> str:
-    """The calibrated config: ``extends`` the base (relative to ``target``) and sets only the fitted
+    """The calibrated config: ``extends`` the base (named as :func:`extends_reference` says) and sets only the fitted
     plant keys, so it stays valid when the base gains keys (section 3.2, NOTES item 1)."""
     return (
         "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
