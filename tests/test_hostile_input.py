@@ -172,7 +172,7 @@ def test_an_empty_workspace_is_a_result_that_says_so(run_cli, results_dir):
     assert result.exit_code == 0 and "no reachable pivot point" in result.stdout, result.output
     summary = json.loads((results_dir / "ws" / "summary.json").read_text())
     assert summary["reachable_points"] == 0 and summary["lci_mean"] is None
-    assert (results_dir / "ws" / "fig3_workspace.png").stat().st_size > 0
+    assert (results_dir / "ws" / "fig03_workspace.png").stat().st_size > 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,13 +232,14 @@ def help_text(run_cli, *command: str) -> str:
 
 def option(command: list[str], name: str):
     """The click parameter ``name`` of ``spatialpend *command``."""
+    import typer
     from typer.main import get_command
 
     from spatialpend_cli.cli import app
 
     node = get_command(app)
     for part in command:
-        node = node.commands[part]
+        node = node.get_command(typer.Context(node), part)
     return next(p for p in node.params if name in p.opts)
 
 
