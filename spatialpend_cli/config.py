@@ -58,7 +58,7 @@ MAX_MAGNITUDE = 1e9
 
 
 def _within_magnitude(value: Any) -> None:
-    numbers = value if isinstance(value, tuple) else (value,)
+    numbers = value if isinstance(value, (tuple, list)) else (value,)
     if any(isinstance(v, float) and abs(v) > MAX_MAGNITUDE for v in numbers):
         raise ValueError(f"must be within +-{MAX_MAGNITUDE:.0e} (larger values mean nothing for this system)")
 
@@ -389,14 +389,16 @@ class Config(BaseModel):
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _describe(error: ValidationError) -> str:
+def describe_validation_error(error: ValidationError,
+                              missing_hint: str = " (a partial config can start with 'extends: default.yaml')") -> str:
+    """The first error of ``error`` in one line: the dotted key, then what is wrong (and the value given)."""
     first = error.errors()[0]
     key = ".".join(str(part) for part in first["loc"]) or "(top level)"
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{key}: unknown key"
     if kind == "missing":
-        return f"{key}: missing key (a partial config can start with 'extends: default.yaml')"
+        return f"{key}: missing key{missing_hint}"
     message = first["msg"].removeprefix("Value error, ")
     got = first.get("input")
     if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
@@ -484,21 +486,23 @@ def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, A
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 
-def apply_override(data: dict[str, Any], assignment: str) -> None:
-    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place."""
+def apply_override(data: dict[str, Any], assignment: str, origin: str = "--set") -> None:
+    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place.
+
+    ``origin`` names where the assignment came from in error messages."""
     dotted, sep, raw = assignment.partition("=")
     if not sep or not dotted.strip():
-        raise ConfigError(f"--set {assignment!r}: expected section.key=value")
+        raise ConfigError(f"{origin} {assignment!r}: expected section.key=value")
     parts = dotted.strip().split(".")
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
-        raise ConfigError(f"--set {assignment!r}: value is not valid YAML") from None
+        raise ConfigError(f"{origin} {assignment!r}: value is not valid YAML") from None
     node = data
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"--set {assignment!r}: {part} is not a section")
+            raise ConfigError(f"{origin} {assignment!r}: {part} is not a section")
         node = child
     node[parts[-1]] = value
 
@@ -508,7 +512,7 @@ def validate_config(data: dict[str, Any], source: str) -> Config:
     try:
         return Config.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{source}: {_describe(exc)}") from None
+        raise ConfigError(f"{source}: {describe_validation_error(exc)}") from None
 
 
 def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], source: str) -> Config:
@@ -519,11 +523,13 @@ def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], sourc
     return validate_config(data, source)
 
 
-def with_overrides(config: Config, assignments: Sequence[str], source: str) -> Config:
-    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated."""
+def with_overrides(config: Config, assignments: Sequence[str], source: str, origin: str = "--set") -> Config:
+    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated.
+
+    ``source`` names the result in validation errors, ``origin`` the assignments in syntax errors."""
     data = config.model_dump(mode="json")
     for assignment in assignments:
-        apply_override(data, assignment)
+        apply_override(data, assignment, origin)
     return validate_config(data, source)
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from spatialpend_cli.config import Config, ConfigError, Section, validate_config
+from spatialpend_cli.config import DEFAULT_CONFIG, Config, ConfigError, Section, validate_config
 from spatialpend_cli.results import RunFolder
 
 REPO = Path(__file__).resolve().parent.parent
@@ -222,6 +222,40 @@ def test_stale_part_files_are_cleaned_when_the_folder_is_continued(run_cli, resu
     stale.write_text("left by a SIGKILL")
     with RunFolder.create(results_dir, "rep", command="report", resume=True):
         assert not stale.exists()
+
+
+def write_spec(folder: Path, **changes) -> Path:
+    """A noise sweep spec on the shipped default config, with ``changes``."""
+    data = {"kind": "noise", "base_config": str(DEFAULT_CONFIG), "controllers": ["lqg"], "duration_s": 0.05,
+            "bands": [0.01], **changes}
+    path = folder / "spec.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize("kind, changes, expected", [
+    ("impulse", {"magnitudes_mNm": [1.0], "bisection": {"low": 50.0, "high": 10.0, "tolerance": 1.0}},
+     "bisection: low (50) must be below high (10)"),
+    ("impulse", {"magnitudes_mNm": [1.0], "bisection": {"high": 10.0, "tolerance": 20.0}},
+     "bisection: bracket [0.0, 10.0] must be wider than tolerance 20.0"),
+    ("noise", {"bands": [0.01, float("nan")]}, "bands.1: Input should be a finite number"),
+    ("noise", {"duration_s": float("inf")}, "duration_s: Input should be a finite number"),
+    ("noise", {"seed": -3}, "seed: Input should be greater than or equal to 0"),
+    ("noise", {"config_overrides": ["simulation.dt_s=-1"]},
+     "spec.yaml: config_overrides: simulation.dt_s: Input should be greater than 0"),
+    ("noise", {"config_overrides": ["simulation.dt_s"]},
+     "spec.yaml: config_overrides 'simulation.dt_s': expected section.key=value"),
+])
+def test_bad_sweep_specs_are_refused_naming_the_spec_and_key(run_cli, results_dir, tmp_path, kind, changes, expected):
+    spec = write_spec(tmp_path, kind=kind, **changes)
+    refused(run_cli("sweep", kind.replace("_", "-"), "--spec", str(spec), "--out", "s"), expected)
+    assert leftovers(results_dir) == []
+
+
+def test_a_bad_set_on_a_sweep_blames_the_set_not_the_spec(run_cli, tmp_path):
+    line = refused(run_cli("sweep", "noise", "--spec", str(write_spec(tmp_path)), "--set", "simulation.dt_s=0"),
+                   "(with --set overrides): simulation.dt_s: Input should be greater than 0")
+    assert "config_overrides" not in line
 
 
 def help_text(run_cli, *command: str) -> str:

@@ -18,7 +18,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..config import DEFAULT_SWEEPS_DIR, Config, ConfigError, load_config, referenced_path
+from ..config import (DEFAULT_SWEEPS_DIR, Config, ConfigError, describe_validation_error, load_config, referenced_path,
+                      shown_path, with_overrides)
 from ..results import RunFolder
 from . import impulse, initial_angle, length, long_hold, noise
 from ..plots import Plot
@@ -62,9 +63,7 @@ def load_spec(path: Path | str, expected_kind: str | None = None) -> SweepSpec:
     try:
         return parse_spec(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        key = ".".join(str(p) for p in first["loc"])
-        raise ConfigError(f"{path}: {key}: {first['msg']} (got {first.get('input')!r})") from None
+        raise ConfigError(f"{path}: {describe_validation_error(exc, missing_hint='')}") from None
 
 
 def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
@@ -74,8 +73,15 @@ def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
 
 def load_base_config(spec_path: Path | str, spec: SweepSpec, config: Path | None = None,
                      overrides: Sequence[str] = ()) -> Config:
-    """The sweep's base config: ``config`` or the spec's, the spec's overrides, then the user's."""
-    return load_config(config or base_config_path(spec_path, spec), [*spec.config_overrides, *overrides])
+    """The sweep's base config: ``config`` or the spec's, the spec's overrides, then the user's.
+
+    Each step is validated on its own, so an error names what caused it: the base config, the
+    spec's ``config_overrides`` or the user's ``--set``.
+    """
+    path = Path(config or base_config_path(spec_path, spec))
+    source = f"{shown_path(spec_path)}: config_overrides"
+    cfg = with_overrides(load_config(path), spec.config_overrides, source, origin=source)
+    return with_overrides(cfg, overrides, f"{shown_path(path)} (with --set overrides)") if overrides else cfg
 
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-from ..config import ControllerName
+from ..config import ControllerName, Section
 
 Axis = Literal["alpha", "beta"]
 RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
@@ -20,8 +20,8 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 STABILISED = "stabilised"
 
 
-class SpecModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class SpecModel(Section):
+    """Spec models share the config sections' checks: unknown keys refused, floats finite and sane."""
 
 
 class BisectionSpec(SpecModel):
@@ -34,6 +34,8 @@ class BisectionSpec(SpecModel):
 
     @model_validator(mode="after")
     def _bracket_wider_than_tolerance(self) -> "BisectionSpec":
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low:g}) must be below high ({self.high:g})")
         if not self.high - self.low > self.tolerance:
             raise ValueError(f"bracket [{self.low}, {self.high}] must be wider than tolerance {self.tolerance}")
         return self
@@ -47,7 +49,7 @@ class SweepSpec(SpecModel):
     controllers: list[ControllerName] = ["sosmc", "lqg"]
     duration_s: PositiveFloat = 1.0
     seeds_per_value: Annotated[int, Field(ge=1)] = 1
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0)] = 0
     chunk_size: Annotated[int, Field(ge=1)] = 64
     series_step_s: PositiveFloat = 2e-3             # sampling of the recorded time series in the CSVs
 
