@@ -13,9 +13,10 @@ import time
 from pathlib import Path
 
 from spatialpend_cli import sweeps
+from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
 from spatialpend_cli.results import RunFolder
 
-SPECS = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
+SPECS = DEFAULT_SWEEPS_DIR
 TARGET_S = 300.0
 
 
