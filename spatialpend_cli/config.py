@@ -174,7 +174,7 @@ class SOSMCConfig(Section):
     Ka2: Pair
     Ka3: Pair
     Ka4: Pair
-    combination: Literal["flat_output", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
+    combination: Literal["flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
     outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
     switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace

@@ -63,7 +63,7 @@ import numpy as np
 from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import StatelessController
 
-COMBINATIONS = ("flat_output", "actuated_outer", "pendulum_only", "switching")
+COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching")
 
 
 def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:
@@ -102,6 +102,11 @@ def noncollocated_torque(part: dynamics.Partition, qp_dd: np.ndarray, singular_t
 def twisting(s: np.ndarray, s_dot: np.ndarray, k1, k2, k3, k4) -> np.ndarray:
     """k1 s + k2 tanh(s) + k3 s' + k4 tanh(s') (section 3.1, tanh in place of sign)."""
     return k1 * s + k2 * np.tanh(s) + k3 * s_dot + k4 * np.tanh(s_dot)
+
+
+def twisting_rate(s: np.ndarray, s_dot: np.ndarray, s_ddot: np.ndarray, k1, k2, k3, k4) -> np.ndarray:
+    """d/dt of twisting(s, s'): (k1 + k2 sech^2 s) s' + (k3 + k4 sech^2 s') s''."""
+    return (k1 + k2 / np.cosh(s) ** 2) * s_dot + (k3 + k4 / np.cosh(s_dot) ** 2) * s_ddot
 
 
 def outer_loop_matrices(params, q_eq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,18 +159,37 @@ class TwistingSOSMC(StatelessController):
         """w: the outer twisting law (Ka gains, time-scaled) on the outer coordinate o about qa_e."""
         return twisting(self.q_eq[:2] - o, -o_dot, *self.actuated_gains)
 
+    def flat_output(self, qa, qp, qa_dot, qp_dot) -> tuple[np.ndarray, np.ndarray]:
+        """zeta = qa + M_pa^-1 M_pp qp and zeta' (units of qa)."""
+        return qa + qp @ self.zeta_pendulum.T, qa_dot + qp_dot @ self.zeta_pendulum.T
+
+    def angle_reference(self, qa, qp, qa_dot, qp_dot) -> tuple[np.ndarray, np.ndarray]:
+        """flat_angle_rate: the lean qp_r - qp_e = twist(z, z') and its rate, z = G^-1 M_pa (zeta - qa_e).
+
+        z'' = qp - qp_e on the linearised plant, so the rate uses that in place of z''.
+        """
+        zeta, zeta_dot = self.flat_output(qa, qp, qa_dot, qp_dot)
+        z, z_dot = (zeta - self.q_eq[:2]) @ self.lean.T, zeta_dot @ self.lean.T
+        z_ddot = qp - self.q_eq[2:]
+        lean = twisting(-z, -z_dot, *self.actuated_gains)
+        return lean, twisting_rate(-z, -z_dot, -z_ddot, *self.actuated_gains)
+
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
         q, qd = x[:, : dynamics.N_Q], x[:, dynamics.N_Q :]
         qa, qp, qa_dot, qp_dot = q[:, :2], q[:, 2:], qd[:, :2], qd[:, 2:]
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             part = dynamics.partition(q, qd, self.params)
-            if self.combination == "flat_output":
-                w = self.outer_acceleration(qa + qp @ self.zeta_pendulum.T, qa_dot + qp_dot @ self.zeta_pendulum.T)
+            if self.combination == "flat_angle_rate":
+                lean, lean_rate = self.angle_reference(qa, qp, qa_dot, qp_dot)
+                qp_dd = twisting(self.q_eq[2:] + lean - qp, lean_rate - qp_dot, *self.pendulum_gains)
             else:
-                w = self.outer_acceleration(qa, qa_dot)
-            sets_lean = self.combination in ("flat_output", "actuated_outer")
-            qp_ref = self.q_eq[2:] + (w @ self.lean.T if sets_lean else 0.0)
-            qp_dd = twisting(qp_ref - qp, -qp_dot, *self.pendulum_gains)
+                if self.combination == "flat_output":
+                    w = self.outer_acceleration(*self.flat_output(qa, qp, qa_dot, qp_dot))
+                else:
+                    w = self.outer_acceleration(qa, qa_dot)
+                sets_lean = self.combination in ("flat_output", "actuated_outer")
+                qp_ref = self.q_eq[2:] + (w @ self.lean.T if sets_lean else 0.0)
+                qp_dd = twisting(qp_ref - qp, -qp_dot, *self.pendulum_gains)
             tau = noncollocated_torque(part, qp_dd, self.singular_tolerance)
             if self.combination == "switching":
                 near_upright = np.all(np.abs(qp - self.q_eq[2:]) < self.switch_angle, axis=1)
