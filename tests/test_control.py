@@ -7,7 +7,8 @@ from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, build_controller
 from spatialpend_cli.control.lqg import (OUTPUT_MATRIX, kalman_design_from_config, kalman_gain, kalman_noise_model,
                                          lqr_gain, plant_linearisation)
-from spatialpend_cli.control.sosmc import collocated_torque, guarded_inverse_2x2, noncollocated_torque
+from spatialpend_cli.control.sosmc import (collocated_torque, guarded_inverse_2x2, noncollocated_torque, twisting,
+                                           twisting_rate)
 
 TOL = 1e-3                                   # singular tolerance used in the PFL identity tests
 
@@ -147,3 +148,29 @@ def test_pendulum_torque_noise_makes_the_filter_fast():
         eig = np.linalg.eigvals(A - kalman_design_from_config(cfg, A, q_eq) @ OUTPUT_MATRIX)
         slowest[sigma] = -np.max(eig.real)
     assert 4.0 < slowest[0.0] < 7.0 and slowest[0.01] > 20.0
+
+
+def test_twisting_rate_is_the_time_derivative_of_the_twisting_law():
+    t, h = np.linspace(0.0, 1.0, 7), 1e-6
+    s, s_dot, s_ddot = (lambda t: np.sin(3 * t) + 0.2, lambda t: 3 * np.cos(3 * t), lambda t: -9 * np.sin(3 * t))
+    gains = (17.5, 4.2, 15.0, 0.9)
+    numeric = (twisting(s(t + h), s_dot(t + h), *gains) - twisting(s(t - h), s_dot(t - h), *gains)) / (2 * h)
+    np.testing.assert_allclose(twisting_rate(s(t), s_dot(t), s_ddot(t), *gains), numeric, rtol=1e-6, atol=1e-6)
+
+
+def test_sosmc_flat_angle_rate_with_the_printed_gains_is_stable_and_matches_its_quartic():
+    """Per axis of z (z'' = qp): s^2 (s^2 + q3 s + q1) + (q3 s + q1)(k3 s + k1) = 0 with the linear parts
+    of the gains at x_e, q1 = Q1 + Q2, q3 = Q3 + Q4, k1 = Ka1 + Ka2, k3 = Ka3 + Ka4 (tanh slope 1).
+    Printed gains: -23.4 +- 13.7j, -23.3 +- 13.8j, -2.05, -2.06, and the slowest -1.52 rad/s on both axes."""
+    cfg = load_config(DEFAULT_CONFIG.parent / "sosmc_printed.yaml")
+    s = cfg.sosmc
+    assert (s.Q1, s.Q2, s.Q3, s.Q4) == ((100, 100), (6, 6), (50, 50), (0.4, 0.2)) and s.outer_time_scale == 1.0
+    assert (s.Ka1, s.Ka2, s.Ka3, s.Ka4) == ((17.5, 17.5), (4.2, 4.2), (15, 15), (0.9, 0.9))
+    eig = closed_loop_eigenvalues(cfg)
+    assert np.all(eig.real < 0)
+    quartics = []
+    for axis in (0, 1):
+        q1, q3 = s.Q1[axis] + s.Q2[axis], s.Q3[axis] + s.Q4[axis]
+        k1, k3 = s.Ka1[axis] + s.Ka2[axis], s.Ka3[axis] + s.Ka4[axis]
+        quartics.extend(np.roots([1.0, q3, q1 + q3 * k3, q1 * k3 + q3 * k1, q1 * k1]))
+    np.testing.assert_allclose(np.sort_complex(eig), np.sort_complex(np.array(quartics)), rtol=1e-5)

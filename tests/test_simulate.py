@@ -37,6 +37,16 @@ def test_no_disturbance_stays_at_equilibrium(controller):
     assert result.settling_time[0] == 0.0
 
 
+def test_sosmc_with_the_printed_gains_recovers_tilts_and_an_impulse_within_one_second():
+    """flat_angle_rate with every section 3.1 gain as printed: 3 deg on alpha, on beta, 300 mN m for 1 ms on alpha."""
+    printed = DEFAULT_CONFIG.parent / "sosmc_printed.yaml"
+    cases = ["disturbance.alpha0_deg=3.0", "disturbance.beta0_deg=3.0", "disturbance.impulse_mNm=300"]
+    result = simulate_configs([load_config(printed, FAST + [case]) for case in cases])
+    assert list(result.status) == [STABILISED] * 3
+    assert np.all(np.rad2deg(np.abs(result.x[:, -1, 2:4])) < 0.5)
+    assert np.all(result.settling_time < 1.0)
+
+
 def test_kalman_estimate_error_shrinks_with_measurement_noise():
     cfg = config("simulation.controller=lqg", "kalman.initial_estimate=equilibrium", "disturbance.alpha0_deg=2.0",
                  "disturbance.measurement_noise_angle_deg=0.05", "disturbance.measurement_noise_s5_mm=0.05",
