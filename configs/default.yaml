@@ -86,19 +86,20 @@ kalman:
   measurement_noise_s5_mm: 0.05
   initial_estimate: measured   # x_hat(0): measured positions, zero rates; or equilibrium (x_e)
 
-sosmc:                     # twisting gains of section 3.1 (diagonals)
-  Q1: [400.0, 400.0]       # paper: 100. With the paper's Q1 = 100, Q3 = 50 the pendulum loop is overdamped
-  Q2: [6.0, 6.0]           # (slow pole Q1/Q3 ~ 2 rad/s): a 3 deg tilt then drives theta2 / s5 out of range
-  Q3: [40.0, 40.0]         # paper: 50. (s + 20)^2: critically damped, 10x faster than the paper's (README)
+sosmc:                     # twisting gains of section 3.1 (diagonals), all as printed
+  Q1: [100.0, 100.0]
+  Q2: [6.0, 6.0]
+  Q3: [50.0, 50.0]
   Q4: [0.4, 0.2]
   Ka1: [17.5, 17.5]
   Ka2: [4.2, 4.2]
   Ka3: [15.0, 15.0]
   Ka4: [0.9, 0.9]
-  combination: flat_output  # outer loop on zeta = qa + M_pa^-1 M_pp qp sets the pendulum lean (README);
-                           # actuated_outer: outer loop on (theta2, s5); pendulum_only: eq 15 alone;
-                           # switching: eq 13 near upright, eq 15 otherwise (the last two fail, NOTES 10)
-  outer_time_scale: 0.2    # lambda: the K_a loop's poles (-1.6, -14.3 rad/s) times this, below the inner loop
+  combination: flat_angle_rate  # K_a law on the flat output z (pendulum-angle units, z'' = qp) sets the lean and
+                           # its rate for eq 15 (README); flat_output: K_a law on zeta = qa + M_pa^-1 M_pp qp sets
+                           # the lean (configs/sosmc_flat_output.yaml); actuated_outer: outer loop on (theta2, s5);
+                           # pendulum_only: eq 15 alone; switching: eq 13 near upright, eq 15 otherwise (the last two fail, NOTES 10)
+  outer_time_scale: 1.0    # lambda: the K_a loop's poles times this (1: the gains as printed)
   switch_angle_deg: 2.0    # switching only
   singular_tolerance: 1.0e-3   # near-singular M_pa / M_pp: the run ends as left_workspace
 

@@ -120,7 +120,7 @@ def closed_loop_eigenvalues(cfg, h=1e-6):
 
 
 def test_sosmc_flat_output_loop_is_stable_and_matches_the_documented_quartic():
-    cfg = config()
+    cfg = load_config(DEFAULT_CONFIG.parent / "sosmc_flat_output.yaml")
     eig = closed_loop_eigenvalues(cfg)
     assert np.all(eig.real < 0)
     s = cfg.sosmc

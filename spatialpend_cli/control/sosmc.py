@@ -16,36 +16,54 @@ leaves its range, and switching between eqs 13 and 15 is unstable, because the p
 has a non-minimum-phase zero near sqrt(g / l) (about 5.6 rad/s) where the paper's K_a gains place
 the actuator loop. Here the actuator loop becomes an *outer* loop that sets the pendulum
 reference instead of commanding tau. Linearising eq 11 about x_e with C_p ~ -G qp
-(G = -dC_p/dqp, the gravity stiffness) gives
+(G = -dC_p/dqp = -K_pp, the gravity stiffness, dynamics.potential_hessian) gives
 
     M_pa qa'' + M_pp qp'' = G qp,   so   zeta = qa + M_pa^-1 M_pp qp   has   zeta'' = M_pa^-1 G qp :
 
 zeta (in the units of qa) is a flat output of the linearised zero dynamics: leaning the pendulum
-by qp accelerates it by M_pa^-1 G qp, with no zero in between. An outer twisting law asks for the
-acceleration w of the outer coordinate o and sets the lean that produces it,
+by qp accelerates it by M_pa^-1 G qp, with no zero in between. Scaled into pendulum-angle units,
+
+    z = G^-1 M_pa (zeta - qa_e) = -K_pp^-1 (M_pa (qa - qa_e) + M_pp qp)   has   z'' = qp
+
+(qp about qp_e = 0): the pendulum angle *is* z's acceleration. G, M_pa, M_pp are taken at x_e.
+
+Default, ``flat_angle_rate``: the paper's actuated-loop twisting law on z gives the lean directly
+in radians, and its time derivative the lean rate, which eq 15 tracks too:
+
+    qp_r  = Ka1 s + Ka2 tanh(s) + Ka3 s' + Ka4 tanh(s'),   s = -z, s' = -z'
+    qp_r' = (Ka1 + Ka2 sech^2 s) s' + (Ka3 + Ka4 sech^2 s') s'',   s'' = -(qp - qp_e)   (z'' = qp)
+    qp''_d = Q1 e + Q2 tanh(e) + Q3 e' + Q4 tanh(e'),   e = qp_r - qp, e' = qp_r' - qp'   (eq 15)
+
+Linearised (tanh slope 1 at x_e, so q1 = Q1 + Q2, q3 = Q3 + Q4, k1 = Ka1 + Ka2, k3 = Ka3 + Ka4),
+qp'' = (q3 s + q1)(qp_r - qp) with qp_r = -(k3 s + k1) z and qp = s^2 z, so each axis of z obeys
+
+    z'''' + q3 z''' + (q1 + q3 k3) z'' + (q1 k3 + q3 k1) z' + q1 k1 z = 0
+
+With every gain as printed: -23.4 +- 13.7j (alpha row; -23.3 +- 13.8j beta), -2.05 and -1.52 rad/s,
+stable at lambda = 1 (checked against the closed-loop Jacobian in tests/test_control.py). The
+rate reference is what makes it work: without it (e' = -qp') the quartic is the flat_output one
+below at lambda = 1, whose pair -0.04 +- 5.8j sits on the zero, barely damped.
+
+``flat_output`` (the earlier default, configs/sosmc_flat_output.yaml): an outer twisting law asks
+for zeta's acceleration w and sets the lean that produces it, without its rate,
 
     qp_r = G^-1 M_pa w,
     w = lambda^2 (Ka1 s_o + Ka2 tanh(s_o)) + lambda (Ka3 s_o' + Ka4 tanh(s_o')),  s_o = qa_e - o, s_o' = -o',
 
-and the inner pendulum twisting law tracks qp_r through eq 15 (G, M_pa, M_pp taken at x_e).
-With Q1, Q3 multiples of I the linearised loop is, per axis of zeta, exactly
+and eq 15 tracks qp_r with e' = -qp'. With Q1, Q3 multiples of I the linearised loop is, per axis
+of zeta, zeta'''' + Q3 zeta''' + Q1 zeta'' + Q1 lambda Ka3 zeta' + Q1 lambda^2 Ka1 zeta = 0
+(linear parts of the gains). lambda (``outer_time_scale``) time-scales the actuator loop (its
+poles times lambda) so that it sits below the inner pendulum loop; it scales the K_a gains of
+every combination, 1 being the gains as printed. Without the rate reference the paper's
+Q1 = 100, Q3 = 50 leave the pendulum tilted for about half a second (overdamped inner loop, slow
+pole Q1/Q3 ~ 2 rad/s) while the base keeps accelerating under it, and a 3 deg beta tilt is lost
+for every lambda tried (0.1 to 0.45); that file therefore uses Q1 = 400, Q3 = 40 ((s + 20)^2)
+with lambda = 0.2 (outer poles -0.3 and -2.9 rad/s).
 
-    zeta'''' + Q3 zeta''' + Q1 zeta'' + Q1 lambda Ka3 zeta' + Q1 lambda^2 Ka1 zeta = 0
+``combination`` selects the reading (o the outer coordinate):
 
-(linear parts of the gains, tanh(s) ~ s). lambda (``outer_time_scale``) time-scales the paper's
-actuator loop (its poles times lambda) so that it sits below the inner pendulum loop.
-
-Gains: the four roots sum to -Q3, and the inner loop s^2 + Q3 s + Q1 bounds how fast the pendulum
-returns. With the paper's Q1 = 100, Q3 = 50 that loop is overdamped (slow pole Q1/Q3 ~ 2 rad/s):
-the pendulum stays tilted for about half a second while the base keeps accelerating under it,
-and a 3 deg beta tilt turns the crank by about 50 deg or more before the pendulum falls or the
-run leaves the workspace, for every lambda tried (0.1 to 0.45). The defaults therefore use Q1 = 400, Q3 = 40 (inner loop (s + 20)^2, critically
-damped) with lambda = 0.2 (outer poles -0.3 and -2.9 rad/s); Q2, Q4 and Ka1..Ka4 are the paper's.
-The paper's Q1, Q3 remain available through the config.
-
-``combination`` selects the outer coordinate o, or a literal reading for comparison:
-
-- ``flat_output`` (default): o = zeta, as above.
+- ``flat_angle_rate`` (default): the K_a law on z sets the lean and its rate, as above.
+- ``flat_output``: o = zeta, the lean without its rate.
 - ``actuated_outer``: o = qa, the outer loop on (theta2, s5) itself; without zeta's pendulum
   term the outer loop fights the base's initial reaction to a tilt (slower, see README).
 - ``pendulum_only``: eq 15 with qp_r = 0, the literal reading (it drifts, NOTES 10).
@@ -126,8 +144,8 @@ class TwistingSOSMC(StatelessController):
 
     name = "sosmc"
 
-    def __init__(self, params, q_eq, *, Q1, Q2, Q3, Q4, Ka1, Ka2, Ka3, Ka4, combination: str = "flat_output",
-                 outer_time_scale: float = 0.2, switch_angle: float = np.deg2rad(2.0),
+    def __init__(self, params, q_eq, *, Q1, Q2, Q3, Q4, Ka1, Ka2, Ka3, Ka4, combination: str = "flat_angle_rate",
+                 outer_time_scale: float = 1.0, switch_angle: float = np.deg2rad(2.0),
                  singular_tolerance: float = 1e-3):
         if combination not in COMBINATIONS:
             raise ValueError(f"unknown SOSMC combination {combination!r} ({' | '.join(COMBINATIONS)})")
