@@ -212,7 +212,7 @@ def test_cli_writes_series_figures_and_summary(tmp_path):
         assert (folder / name).is_file()
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["controller"] == "sosmc" and summary["status"] in ("stabilised", "unsettled")
-    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_output"
+    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_angle_rate"
     assert "last 0.2 s" in summary["stabilised_definition"]
     series = pd.read_csv(folder / "timeseries.csv")
     assert series.alpha_deg.iloc[0] == pytest.approx(2.0) and not series.isna().any().any()
