@@ -128,7 +128,8 @@ def twisting_rate(s: np.ndarray, s_dot: np.ndarray, s_ddot: np.ndarray, k1, k2, 
 
 
 def outer_loop_matrices(params, q_eq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(G^-1 M_pa, M_pa^-1 M_pp) at x_e: the lean per unit zeta acceleration, and zeta's pendulum term.
+    """(G^-1 M_pa, M_pa^-1 M_pp) at x_e: the lean per unit zeta acceleration (also z = G^-1 M_pa (zeta - qa_e)),
+    and zeta's pendulum term.
 
     G = -dC_p/dqp at x_e: at rest C_p is the gravity term dV/dqp, so G = -d2V/dqp2 exactly.
     """
