@@ -82,5 +82,6 @@ class Headline:
     tolerance: float = 0.1
 
 
-CONTROL_WHY = "different plant (NOTES 1), and SOSMC/Kalman choices the paper leaves open (NOTES 10, 11)"
+CONTROL_WHY = ("different plant (NOTES 1); the paper leaves open how SOSMC combines its loops (NOTES 10: ours is "
+               "flat_angle_rate with the printed gains) and the Kalman noise model (NOTES 11)")
 IMPULSE_WHY = "NOTES 5: the printed impulse unit/duration cannot give the reported deflections"
