@@ -3,7 +3,7 @@
 One call integrates a batch of runs that share the controller and the simulation settings and
 differ in their disturbances and, where a config's `plant_mismatch` section says so, in their
 plant: the controller is designed on the model (`plant`, `mechanism`), each run integrates its
-own plant (Config.simulated_plant_params), and parameters that differ between runs are (n,)
+own plant (simulated_plant), and parameters that differ between runs are (n,)
 arrays of dynamics.PlantParams (dynamics.per_run_plant; `select` follows the shrinking set of
 runs still integrated). The state of every run is x = [q, q'] in
 dynamics.STATE_NAMES order; the plant is eq 16, q'' = M(q)^-1 (Q - C(q, q')), with the
@@ -18,7 +18,7 @@ Time stepping
 - The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided
   by dt, so the angular impulse (N m s) is exact even when the window does not fall on step
   boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps. Pushes
-  (disturbance.push_*) are further windows of the same duration, each with its own torque.
+  (disturbance.pushes) are further windows of the same duration, each with its own torque.
 
 Statuses (every run gets exactly one; the library never raises for a run):
 - ``diverged``: a non-finite state where the plant itself was defined (overflow);
@@ -106,7 +106,7 @@ def settings_from_config(cfg) -> SimulationSettings:
     return SimulationSettings(
         dt=s.dt_s, n_steps=n_steps,
         control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
-        record_stride=max(1, int(round(s.record_interval_s / s.dt_s))),   # sampling need not be exact
+        record_stride=min(n_steps, max(1, int(round(s.record_interval_s / s.dt_s)))),   # need not be exact
         fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
         settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
 
@@ -132,22 +132,22 @@ def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbanc
     """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt.
 
     Impulse windows per run: the impulse at impulse_start_s and its repeats (impulse_mNm on
-    impulse_axis), then the pushes (push_starts_s with their own alpha and beta torques).
+    impulse_axis), then the pushes (each with its own alpha and beta torques).
     """
     d = [c.disturbance for c in configs]
     n = len(d)
     x0 = np.tile(dynamics.equilibrium_state(q_eq), (n, 1))
     x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
     x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
-    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s, *e.push_starts_s) for e in d]
+    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s, *(p.start_s for p in e.pushes)) for e in d]
     windows = np.full((n, max(map(len, starts)), 2), np.nan)
     torque = np.zeros(windows.shape)
     for i, (e, s) in enumerate(zip(d, starts)):
         windows[i, : len(s), 0] = s
         windows[i, : len(s), 1] = np.asarray(s) + e.impulse_duration_s
-        n_impulses = len(s) - len(e.push_starts_s)
+        n_impulses = len(s) - len(e.pushes)
         torque[i, :n_impulses, 0 if e.impulse_axis == "alpha" else 1] = e.impulse_mNm * 1e-3
-        torque[i, n_impulses : len(s)] = np.column_stack([e.push_alpha_mNm, e.push_beta_mNm]).reshape(-1, 2) * 1e-3
+        torque[i, n_impulses : len(s)] = np.reshape([(p.alpha_mNm, p.beta_mNm) for p in e.pushes], (-1, 2)) * 1e-3
     angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
     s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
     return Disturbances(
@@ -414,6 +414,11 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
 
 
+def simulated_plant(cfg) -> dynamics.PlantParams:
+    """The plant a run of `cfg` integrates: the model (cfg.plant_params()) scaled by its plant_mismatch factors."""
+    return dynamics.scaled_plant(cfg.plant_params(), cfg.plant_mismatch.factors)
+
+
 PER_RUN_SECTIONS = frozenset({"disturbance", "plant_mismatch"})   # may differ between the runs of a batch
 
 
@@ -440,7 +445,7 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     settings = settings_from_config(base)
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    plant = dynamics.per_run_plant(cfg.simulated_plant_params() for cfg in configs)
+    plant = dynamics.per_run_plant(simulated_plant(cfg) for cfg in configs)
     return simulate_batch(controller, plant, settings, dist, record=record)
 
 

@@ -99,9 +99,9 @@ def test_pushes_and_noise_seeds_come_from_the_spec_seed():
     again = category_cases(spec, base_config(spec), "random_pushes")
     other = category_cases(small_spec(seed=1), base_config(spec), "random_pushes")
     assert [c.update for c in pushes] == [c.update for c in again] != [c.update for c in other]
-    starts = pushes[0].update["disturbance"]["push_starts_s"]
+    starts = [p["start_s"] for p in pushes[0].update["disturbance"]["pushes"]]
     assert len(starts) == 3 and all(0.3 <= t <= 0.5 for t in starts)
-    torques = [abs(t) for c in pushes for t in c.update["disturbance"]["push_alpha_mNm"]]
+    torques = [abs(p[k]) for c in pushes for p in c.update["disturbance"]["pushes"] for k in ("alpha_mNm", "beta_mNm")]
     assert max(torques) <= 1000.0
 
 

@@ -38,6 +38,16 @@ def test_no_disturbance_stays_at_equilibrium(controller):
     assert result.settling_time[0] == 0.0
 
 
+def test_sosmc_with_the_printed_gains_recovers_tilts_and_an_impulse_within_one_second():
+    """flat_angle_rate with every section 3.1 gain as printed: 3 deg on alpha, on beta, 300 mN m for 1 ms on alpha."""
+    printed = DEFAULT_CONFIG.parent / "sosmc_printed.yaml"
+    cases = ["disturbance.alpha0_deg=3.0", "disturbance.beta0_deg=3.0", "disturbance.impulse_mNm=300"]
+    result = simulate_configs([load_config(printed, FAST + [case]) for case in cases])
+    assert list(result.status) == [STABILISED] * 3
+    assert np.all(np.rad2deg(np.abs(result.x[:, -1, 2:4])) < 0.5)
+    assert np.all(result.settling_time < 1.0)
+
+
 def test_kalman_estimate_error_shrinks_with_measurement_noise():
     cfg = config("simulation.controller=lqg", "kalman.initial_estimate=equilibrium", "disturbance.alpha0_deg=2.0",
                  "disturbance.measurement_noise_angle_deg=0.05", "disturbance.measurement_noise_s5_mm=0.05",
@@ -203,7 +213,7 @@ def test_cli_writes_series_figures_and_summary(tmp_path):
         assert (folder / name).is_file()
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["controller"] == "sosmc" and summary["status"] in ("stabilised", "unsettled")
-    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_output"
+    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_angle_rate"
     assert "last 0.2 s" in summary["stabilised_definition"]
     series = pd.read_csv(folder / "timeseries.csv")
     assert series.alpha_deg.iloc[0] == pytest.approx(2.0) and not series.isna().any().any()
@@ -270,8 +280,8 @@ def test_numerical_core_imports_neither_pandas_nor_matplotlib():
 def test_pushes_are_windows_with_their_own_torques():
     from spatialpend_cli.simulate import disturbances_from_configs
 
-    cfg = config("disturbance.push_starts_s=[0.3, 0.6]", "disturbance.push_alpha_mNm=[4.0, -2.0]",
-                 "disturbance.push_beta_mNm=[0.0, 3.0]")
+    cfg = config("disturbance.pushes=[{start_s: 0.3, alpha_mNm: 4.0, beta_mNm: 0.0}, "
+                 "{start_s: 0.6, alpha_mNm: -2.0, beta_mNm: 3.0}]")
     dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
     total = sum(impulse_force(dist.impulse_windows, dist.impulse_torque, k * 1e-4, 1e-4) * 1e-4 for k in range(10000))
     np.testing.assert_allclose(total, [[2e-6, 3e-6]], rtol=1e-9)   # N m s: (4 - 2, 0 + 3) mN m for 1 ms
@@ -283,7 +293,7 @@ MISMATCH_RUN = ("simulation.controller=lqr", "simulation.duration_s=0.3", "distu
 
 def test_a_plant_parameter_scaled_by_one_reproduces_the_nominal_run_exactly():
     nominal = config(*MISMATCH_RUN)
-    heavier = config(*MISMATCH_RUN, "plant_mismatch.pendulum_mass_factor=1.2")
+    heavier = config(*MISMATCH_RUN, "plant_mismatch.factors.pendulum_mass=1.2")
     mixed = simulate_configs([nominal, heavier])          # pendulum_mass is a per-run array here
     shared = simulate_configs([nominal, nominal])          # ... and a float here
     np.testing.assert_array_equal(mixed.x[0], shared.x[0])
@@ -291,8 +301,8 @@ def test_a_plant_parameter_scaled_by_one_reproduces_the_nominal_run_exactly():
 
 
 def test_a_batch_of_mixed_plants_equals_the_runs_one_by_one():
-    mismatches = ["plant_mismatch.pendulum_mass_factor=1.2", "plant_mismatch.L3_factor=0.8",
-                  "plant_mismatch.pendulum_com_distance_factor=0.9", "plant_mismatch.m5_factor=1.25"]
+    mismatches = ["plant_mismatch.factors.pendulum_mass=1.2", "plant_mismatch.factors.L3=0.8",
+                  "plant_mismatch.factors.pendulum_com_distance=0.9", "plant_mismatch.factors.m5=1.25"]
     configs = [config(*MISMATCH_RUN, m) for m in mismatches]
     batch = simulate_configs(configs)
     assert batch.status[1] == FELL and FELL not in batch.status[[0, 2, 3]]   # L3 0.8x defeats the nominal LQR

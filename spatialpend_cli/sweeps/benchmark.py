@@ -176,7 +176,7 @@ def tilt_update(spec: BenchmarkSpec) -> dict:
 
 
 def mismatch_update(factors: dict[str, float]) -> dict:
-    return {"plant_mismatch": {f"{name}_factor": float(f) for name, f in factors.items()}}
+    return {"plant_mismatch": {"factors": {name: float(f) for name, f in factors.items()}}}
 
 
 def assembles(base: Config, factors: dict[str, Any]) -> np.ndarray:
@@ -239,8 +239,8 @@ def category_cases(spec: BenchmarkSpec, base: Config, category: str) -> list[Cas
     if category == "random_pushes":
         starts, torques = push_draws(spec)
         return grid((_labels(c, category, "largest_pulse_mNm", i, np.abs(torques[i]).max()),
-                     {"disturbance": {"push_starts_s": starts[i].tolist(), "push_alpha_mNm": torques[i, :, 0].tolist(),
-                                      "push_beta_mNm": torques[i, :, 1].tolist()}})
+                     {"disturbance": {"pushes": [{"start_s": float(t), "alpha_mNm": float(a), "beta_mNm": float(b)}
+                                                 for t, (a, b) in zip(starts[i], torques[i])]}})
                     for c in spec.controllers for i in range(spec.random_pushes.runs))
     raise ValueError(f"unknown category {category!r} (one of {', '.join(CATEGORIES)})")
 
@@ -268,11 +268,11 @@ def monte_carlo_draws(spec: BenchmarkSpec, base: Config) -> pd.DataFrame:
 
 
 def monte_carlo_cases(spec: BenchmarkSpec, base: Config, draws: pd.DataFrame) -> list[Case]:
-    columns = [f"{p}_factor" for p in spec.monte_carlo.parameters]
+    parameters = spec.monte_carlo.parameters
     rows = draws[draws.assembles]
     return case_grid(spec.model_copy(update={"seeds_per_value": 1}), (
         ({"controller": c, "category": "monte_carlo", "spread": r["spread"], "draw": int(r["draw"])},
-         merge_updates(controller_update(c), tilt_update(spec), {"plant_mismatch": {k: float(r[k]) for k in columns}}))
+         merge_updates(controller_update(c), tilt_update(spec), mismatch_update({p: r[f"{p}_factor"] for p in parameters})))
         for c in spec.controllers for _, r in rows.iterrows()))
 
 
