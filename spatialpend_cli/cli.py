@@ -393,6 +393,64 @@ for _name, (_kind, _help) in SWEEP_COMMANDS.items():
 
 
 # ---------------------------------------------------------------------------------------------
+# Cross-check with an independent physics engine (MuJoCo)
+
+
+@app.command()
+def validate(
+    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    duration: Annotated[float, typer.Option(help="Simulated time of every case, s.")] = 1.0,
+    cases: Annotated[int, typer.Option(help="Random initial states (each run open loop and forced).")] = 20,
+    controller: Annotated[str, typer.Option(help="Closed-loop controller: lqr | lqg | sosmc.")] = "lqr",
+    seed: Annotated[int, typer.Option(help="Seed of the random states and inputs.")] = 0,
+) -> None:
+    """Our plant against MuJoCo's, built from the config: open loop, forced, closed loop, A and B at x_e
+    (validation.csv, linearisation.csv, PNGs, model.xml, summary.json). Exit 1 if a check fails."""
+    import math
+
+    from . import mujoco_model
+
+    if not mujoco_model.mujoco_available():
+        fail(f"validate needs MuJoCo, an optional extra: {mujoco_model.INSTALL_HINT}")
+    from . import figures
+    from .control import CONTROLLERS
+    from .simulate import whole_steps
+    from .validate import VALIDATION_STEPS, ValidationSettings, run_validation
+
+    if not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds (got {duration})")
+    if cases < 1:
+        fail(f"--cases must be at least 1 (got {cases})")
+    if controller not in CONTROLLERS or controller == "none":
+        fail(f"--controller {controller}: choose one of {', '.join(c for c in CONTROLLERS if c != 'none')}")
+    cfg = load(config, set_)
+    try:
+        mujoco_model.equilibrium_assembly(cfg)
+        whole_steps(duration, cfg.simulation.dt_s, "--duration")
+    except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
+        fail(str(exc))
+    folder = open_run(cfg, out, force, "validate")
+    settings = ValidationSettings(duration=duration, cases=cases, controller=controller, seed=seed)
+    with progress("validate", VALIDATION_STEPS) as advance:
+        result = run_validation(cfg, settings, advance)
+    folder.write_text("model.xml", result.mjcf)
+    folder.write_csv("validation.csv", result.table)
+    folder.write_csv("linearisation.csv", result.linearisation)
+    closed = list(result.summary["closed_loop"])
+    title = f"ours (solid) and MuJoCo (dashed), RK4 at dt = {cfg.simulation.dt_s:g} s"
+    folder.save_figure("validation_overlay.png", figures.figure_validation_overlay(result.overlay, closed, title))
+    folder.save_figure("validation_differences.png", figures.figure_validation_differences(
+        result.overlay, f"ours - MuJoCo over time, RK4 at dt = {cfg.simulation.dt_s:g} s"))
+    folder.write_json("summary.json", result.summary)
+    for check in result.checks:
+        typer.echo(check["line"])
+    passed = sum(c["passed"] for c in result.checks)
+    typer.echo(f"{passed}/{len(result.checks)} checks passed; wrote {folder.path}")
+    if passed < len(result.checks):
+        raise typer.Exit(code=1)
+
+
+# ---------------------------------------------------------------------------------------------
 # The reproduction report (every figure, the paper-versus-ours table, the animation)
 
 

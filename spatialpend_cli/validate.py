@@ -1,0 +1,573 @@
+"""Our plant checked against MuJoCo's, open loop, forced, closed loop and linearised (`spatialpend validate`).
+
+The MuJoCo model is built from the same resolved config (mujoco_model.mjcf_xml), so any
+difference is a difference between the two sets of equations or the engine's floor. Checks:
+
+1. open loop: from seeded random states (tilts up to max_tilt_deg, crank and slider rates of a
+   few rad/s and tens of mm/s, small offsets of theta2 and s5 from x_e) and from a 2 deg tilt of
+   alpha, integrate our model (classical RK4, simulate.rk4_step, the configured dt) and MuJoCo's
+   (its RK4, the same dt) with zero input and compare theta2, s5, alpha, beta at every step;
+2. forced: the same states under a seeded random actuator signal, uniform in +-forced_band and
+   held for one control period (the zero-order hold of the closed loop);
+3. closed loop: our controller (by name) driving MuJoCo's plant (simulate_mujoco) and our plant
+   (simulate.simulate_configs) from a tilt of alpha and after an impulsive torque on alpha; the
+   statuses must agree and the max |alpha| be within closed_loop_alpha_relative;
+4. A, B at x_e by central finite differences of MuJoCo's accelerations beside ours (exact,
+   dynamics.linearize).
+
+Floors (README "Cross-check with MuJoCo"): MuJoCo's `connect` is a soft constraint whose
+impedance d <= 0.9999 lets 1 - d = 1e-4 of the constraint force through at a single evaluation,
+so instantaneous accelerations differ by up to about 4e-5 relative (also what a finite-difference
+A, B sees; extrapolating two impedances to d = 1 removes it). Along a trajectory the
+constraint's stiff reference acceleration absorbs that leak, and the coordinates agree to about
+1e-10 over 0.3 s. The tolerances below are the issue's targets, far above those floors.
+
+Everything returns plain data (pandas tables, dicts of floats and lists); nothing is printed or
+written here.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from . import dynamics
+from . import simulate as sim
+from .config import with_sections
+from .control import build_controller
+from .mujoco_model import (
+    CONNECT_SOLIMP,
+    actuator_ids,
+    build_model,
+    from_mujoco,
+    mjcf_xml,
+    pendulum_dofs,
+    to_mujoco,
+)
+
+COORDINATES = ("theta2", "s5", "alpha", "beta")
+UNITS = {"theta2": "rad", "s5": "m", "alpha": "rad", "beta": "rad"}
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Pass/fail bounds (SI). All far above the measured floors (module docstring)."""
+
+    tilt_alpha_rad: float = 1e-5              # open loop from the 2 deg tilt: max |alpha difference|
+    trajectory: float = 1e-4                  # every coordinate of every open-loop / forced case (rad or m)
+    linearisation_relative: float = 1e-4      # A, B entries (zero entries: relative to their row's largest)
+    closed_loop_alpha_relative: float = 0.02  # max |alpha| of the two closed loops
+
+
+@dataclass(frozen=True)
+class ValidationSettings:
+    """What `validate` runs (SI unless the name says otherwise)."""
+
+    duration: float = 1.0
+    cases: int = 20
+    controller: str = "lqr"
+    seed: int = 0
+    max_tilt_deg: float = 10.0
+    max_pendulum_rate: float = 1.0            # rad/s
+    max_crank_rate: float = 3.0               # rad/s
+    max_slider_rate: float = 0.05             # m/s
+    max_crank_offset_deg: float = 15.0        # theta2 - theta2_e
+    max_slider_offset: float = 0.05           # m, s5 - s5_e
+    forced_band: tuple[float, float] = (0.1, 1.0)   # +- N m on tau2, +- N on f5
+    tilt_deg: float = 2.0                     # the single open-loop tilt case (alpha)
+    closed_tilt_deg: float = 3.0
+    closed_impulse_mNm: float = 300.0         # on alpha, at the config's impulse start and duration
+    tolerances: Tolerances = field(default_factory=Tolerances)
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs
+
+
+def random_states(cfg, settings: ValidationSettings, rng: np.random.Generator) -> np.ndarray:
+    """(cases, 8) states about x_e, uniform within the settings' bounds, on the loop (resampled where
+    dynamics.configuration_valid fails)."""
+    params, x_e = cfg.plant_params(), dynamics.equilibrium_state(cfg.equilibrium_q())
+    half_width = np.array([np.deg2rad(settings.max_crank_offset_deg), settings.max_slider_offset,
+                           np.deg2rad(settings.max_tilt_deg), np.deg2rad(settings.max_tilt_deg),
+                           settings.max_crank_rate, settings.max_slider_rate,
+                           settings.max_pendulum_rate, settings.max_pendulum_rate])
+    states = np.empty((0, dynamics.N_X))
+    for _ in range(100):
+        if len(states) >= settings.cases:
+            break
+        draw = x_e + rng.uniform(-1.0, 1.0, (settings.cases, dynamics.N_X)) * half_width
+        states = np.vstack([states, draw[dynamics.configuration_valid(draw[:, : dynamics.N_Q], params)]])
+    return states[: settings.cases]
+
+
+def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.random.Generator) -> np.ndarray:
+    """(n_runs, n_steps, 2) actuator signal, uniform in +-band, held for control_steps steps."""
+    n_periods = -(-n_steps // control_steps)
+    periods = rng.uniform(-1.0, 1.0, (n_runs, n_periods, dynamics.N_U)) * np.asarray(band, dtype=float)
+    return np.repeat(periods, control_steps, axis=1)[:, :n_steps]
+
+
+# ---------------------------------------------------------------------------------------------
+# The two integrators
+
+
+def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step)."""
+    n, n_steps = tau.shape[:2]
+    none = build_controller("none", None)
+    x, z = np.array(x0, dtype=float), np.zeros((n, 0))
+    zero_torque, no_noise = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q))
+    out = np.empty((n, n_steps + 1, dynamics.N_X))
+    out[:, 0] = x
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for k in range(n_steps):
+            x, z, _ = sim.rk4_step(none, params, x, z, tau[:, k], zero_torque, tau[:, k], no_noise, dt)
+            out[:, k + 1] = x
+    return out
+
+
+@dataclass
+class MujocoRun:
+    """MuJoCo trajectories in our state layout, with the engine's own loop residual and energy."""
+
+    x: np.ndarray              # (n, n_steps + 1, 8)
+    sample_steps: np.ndarray   # (n_samples,) the steps at which the two below were evaluated
+    loop_residual: np.ndarray  # (n, n_samples) |C on link 3 - C on link 4| in m
+    energy: np.ndarray         # (n, n_samples) MuJoCo's potential + kinetic energy in J
+
+
+def initial_mujoco_states(model, params, x0: np.ndarray) -> np.ndarray:
+    """(n, nstate) MuJoCo full-physics states at our states x0 (on the loop, time 0)."""
+    import mujoco
+
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    qpos, qvel = to_mujoco(model, x0, params)
+    data = mujoco.MjData(model)
+    states = np.empty((len(x0), mujoco.mj_stateSize(model, spec)))
+    for i in range(len(x0)):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
+        mujoco.mj_getState(model, data, states[i], spec)
+    return states
+
+
+def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stride: int = 10) -> MujocoRun:
+    """MuJoCo's RK4 (its timestep = our dt) from x0 under tau (n, n_steps, 2), in C (mujoco.rollout).
+
+    The loop residual and the energy are evaluated afterwards by mj_forward at every
+    sample_stride-th state (the rollout's own sensor record is not taken at the stored states).
+    """
+    import mujoco
+    from mujoco import rollout
+
+    n, n_steps = tau.shape[:2]
+    control = np.zeros((n, n_steps, model.nu))
+    control[..., actuator_ids(model)] = tau
+    data = mujoco.MjData(model)
+    initial = initial_mujoco_states(model, params, x0)
+    state, _ = rollout.rollout(model, data, initial, control, nstep=n_steps)
+    state = np.concatenate([initial[:, None], state], axis=1)
+    qpos, qvel = state[..., 1: 1 + model.nq], state[..., 1 + model.nq: 1 + model.nq + model.nv]
+    steps = np.arange(0, n_steps + 1, sample_stride)
+    residual, energy = np.empty((n, steps.size)), np.empty((n, steps.size))
+    site_3, site_4 = model.site("C_link3").id, model.site("C_link4").id
+    for i in range(n):
+        for j, k in enumerate(steps):
+            data.qpos[:], data.qvel[:] = qpos[i, k], qvel[i, k]
+            mujoco.mj_forward(model, data)
+            residual[i, j] = np.linalg.norm(data.site_xpos[site_3] - data.site_xpos[site_4])
+            energy[i, j] = data.energy[0] + data.energy[1]
+    return MujocoRun(x=from_mujoco(model, qpos, qvel), sample_steps=steps, loop_residual=residual, energy=energy)
+
+
+def difference_rows(check: str, cases: list[str], t: np.ndarray, ours: np.ndarray, theirs: np.ndarray) -> list[dict]:
+    """One row per (case, coordinate): the max |ours - MuJoCo| over the samples t and when it occurred.
+
+    Samples where our plant is undefined (NaN: the loop cannot close) are left out, and
+    compared_until_s says up to when both were defined.
+    """
+    rows = []
+    both = np.isfinite(ours).all(axis=-1) & np.isfinite(theirs).all(axis=-1)
+    for i, case in enumerate(cases):
+        keep = both[i]
+        for j, name in enumerate(COORDINATES):
+            diff = np.abs(ours[i, keep, j] - theirs[i, keep, j])
+            k = int(np.argmax(diff)) if diff.size else 0
+            rows.append({"check": check, "case": case, "signal": name, "unit": UNITS[name],
+                         "max_abs_difference": float(diff[k]) if diff.size else float("nan"),
+                         "at_time_s": float(t[keep][k]) if diff.size else float("nan"),
+                         "compared_until_s": float(t[keep][-1]) if diff.size else float("nan")})
+    return rows
+
+
+def acceleration_floor(model, params, states: np.ndarray) -> float:
+    """Max over states of max|q''_MuJoCo - q''_ours| / max|q''_ours| at zero input (one evaluation each):
+    the soft constraint's instantaneous leak."""
+    import mujoco
+
+    qpos, qvel = to_mujoco(model, states, params)
+    data = mujoco.MjData(model)
+    ours = dynamics.forward_dynamics(states[:, : dynamics.N_Q], states[:, dynamics.N_Q:], np.zeros(2), params)
+    worst = 0.0
+    for i in range(len(states)):
+        data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
+        mujoco.mj_forward(model, data)
+        theirs = from_mujoco(model, data.qpos, data.qacc)[dynamics.N_Q:]
+        worst = max(worst, float(np.max(np.abs(theirs - ours[i])) / np.max(np.abs(ours[i]))))
+    return worst
+
+
+# ---------------------------------------------------------------------------------------------
+# Linearisation
+
+
+def mujoco_linearisation(model, params, q_eq, step: float = 1e-5, input_step: float = 1e-3):
+    """(A, B) at x_e = (q_eq, 0) by central differences of MuJoCo's accelerations (mj_forward).
+
+    Each perturbed state is put on the loop exactly (to_mujoco). The step trades truncation
+    (O(step^2)) against the constraint stiffness times the loop-closure round-off (1e-16 m) / step.
+    """
+    import mujoco
+
+    data = mujoco.MjData(model)
+    act = actuator_ids(model)
+    x_e = dynamics.equilibrium_state(q_eq)
+
+    def acceleration(x, u):
+        qpos, qvel = to_mujoco(model, x, params)
+        data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
+        data.ctrl[:] = 0.0
+        data.ctrl[act] = u
+        mujoco.mj_forward(model, data)
+        return from_mujoco(model, data.qpos, data.qacc)[dynamics.N_Q:]
+
+    A = np.zeros((dynamics.N_X, dynamics.N_X))
+    B = np.zeros((dynamics.N_X, dynamics.N_U))
+    A[: dynamics.N_Q, dynamics.N_Q:] = np.eye(dynamics.N_Q)
+    zero_u = np.zeros(dynamics.N_U)
+    for j in range(dynamics.N_X):
+        e = np.zeros(dynamics.N_X)
+        e[j] = step
+        A[dynamics.N_Q:, j] = (acceleration(x_e + e, zero_u) - acceleration(x_e - e, zero_u)) / (2 * step)
+    for j in range(dynamics.N_U):
+        e = np.zeros(dynamics.N_U)
+        e[j] = input_step
+        B[dynamics.N_Q:, j] = (acceleration(x_e, e) - acceleration(x_e, -e)) / (2 * input_step)
+    return A, B
+
+
+def matrix_errors(ours: np.ndarray, theirs: np.ndarray) -> dict[str, float]:
+    """Relative error of the non-zero entries of `ours`, and of the zero entries relative to the
+    largest entry of their row (the dynamic rows only: the kinematic rows are identities in both)."""
+    ours, theirs = ours[dynamics.N_Q:], theirs[dynamics.N_Q:]
+    diff = np.abs(theirs - ours)
+    nonzero = ours != 0
+    row_scale = np.max(np.abs(ours), axis=1, keepdims=True) * np.ones_like(ours)
+    return {"max_relative_nonzero": float(np.max(diff[nonzero] / np.abs(ours[nonzero]))) if nonzero.any() else 0.0,
+            "max_relative_to_row_zero_entries": float(np.max(diff[~nonzero] / row_scale[~nonzero]))
+            if (~nonzero).any() else 0.0}
+
+
+def linearisation_check(cfg, model, tolerance: float) -> dict:
+    """A, B from MuJoCo beside ours at x_e; also extrapolated to a hard constraint (impedance d -> 1)
+    from d = 0.9999 and 0.9998, which shows that the impedance leak is the whole difference."""
+    params, q_eq = cfg.plant_params(), cfg.equilibrium_q()
+    A, B = dynamics.linearize(params, q_eq)
+    A_mj, B_mj = mujoco_linearisation(model, params, q_eq)
+    d1, *rest = CONNECT_SOLIMP
+    d2 = 1.0 - 2.0 * (1.0 - d1)
+    softer = build_model(cfg, solimp=(d2, d2, *rest[1:]))
+    A_soft, B_soft = mujoco_linearisation(softer, params, q_eq)
+    # the leak is linear in (1 - d): the value at d = 1 is 2 M(d1) - M(d2) when 1 - d2 = 2 (1 - d1)
+    A_hard, B_hard = 2 * A_mj - A_soft, 2 * B_mj - B_soft
+    errors = {"A": matrix_errors(A, A_mj), "B": matrix_errors(B, B_mj)}
+    worst = max(max(e.values()) for e in errors.values())
+    return {
+        "A_ours": A, "B_ours": B, "A_mujoco": A_mj, "B_mujoco": B_mj,
+        "errors": errors, "max_error": worst, "passed": bool(worst <= tolerance),
+        "errors_hard_constraint_extrapolated": {"A": matrix_errors(A, A_hard), "B": matrix_errors(B, B_hard)},
+    }
+
+
+def linearisation_rows(result: dict) -> list[dict]:
+    """Entries of the dynamic rows of A and B: ours, MuJoCo's, the difference."""
+    rows = []
+    for name, cols in (("A", dynamics.STATE_NAMES), ("B", dynamics.INPUT_NAMES)):
+        ours, theirs = result[f"{name}_ours"], result[f"{name}_mujoco"]
+        for i in range(dynamics.N_Q, dynamics.N_X):
+            for j, col in enumerate(cols):
+                rows.append({"matrix": name, "row": dynamics.STATE_NAMES[i], "column": col,
+                             "ours": float(ours[i, j]), "mujoco": float(theirs[i, j]),
+                             "difference": float(theirs[i, j] - ours[i, j])})
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed loop
+
+
+def simulate_mujoco(model, cfg) -> sim.BatchResult:
+    """One closed-loop run of cfg's controller on MuJoCo's plant, under cfg's disturbance section.
+
+    The same rules as simulate.simulate_batch: the law is evaluated at the start of each control
+    period and held, the impulse enters as its overlap with each step (simulate.impulse_force),
+    statuses from simulate.classify. No noise (validate sets none). A controller's internal state
+    (the Kalman estimate) is integrated by RK4 beside MuJoCo's step, with the measured output
+    interpolated linearly over the step (MuJoCo's own RK4 stages are not visible from outside).
+    """
+    import mujoco
+
+    settings = sim.settings_from_config(cfg)
+    params = cfg.plant_params()
+    controller = build_controller(cfg.simulation.controller, cfg)
+    dist = sim.disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    if np.any(dist.actuator_band > 0) or np.any(dist.measurement_std > 0):
+        raise ValueError("simulate_mujoco runs without noise; set the disturbance noise to zero")
+    data = mujoco.MjData(model)
+    qpos, qvel = to_mujoco(model, dist.x0, params)
+    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
+    act, dofs = actuator_ids(model), pendulum_dofs(model)
+    dt, n_steps, stride = settings.dt, settings.n_steps, settings.record_stride
+    x = dist.x0.copy()
+    z = controller.initial_internal(x[:, : dynamics.N_Q])
+    n_t = n_steps // stride + 1
+    t_rec = np.arange(n_t) * stride * dt
+    x_rec, u_rec = np.full((1, n_t, dynamics.N_X), np.nan), np.full((1, n_t, dynamics.N_U), np.nan)
+    code, end_time, k = sim._RUNNING, settings.duration, 0
+    max_alpha, max_beta = abs(x[0, 2]), abs(x[0, 3])
+    last_outside = 0.0 if max(max_alpha, max_beta) > settings.settle_tolerance else -np.inf
+    sum_u2 = np.zeros(dynamics.N_U)
+    u = np.zeros((1, dynamics.N_U))
+    no_fault = np.zeros(1, dtype=bool)
+    while k < n_steps:
+        t = k * dt
+        if k % settings.control_steps == 0:
+            u = np.clip(controller.output(t, x[:, : dynamics.N_Q], x, z), -settings.u_max, settings.u_max)
+            if not np.isfinite(u).all():
+                code, end_time = sim._CODE[sim.LEFT_WORKSPACE], t
+                break
+        if k % stride == 0:
+            x_rec[0, k // stride], u_rec[0, k // stride] = x[0], u[0]
+        sum_u2 += u[0] ** 2
+        data.ctrl[act] = u[0]
+        data.qfrc_applied[dofs] = sim.impulse_force(dist.impulse_windows, dist.impulse_torque, t, dt)[0]
+        mujoco.mj_step(model, data)
+        x_next = from_mujoco(model, data.qpos, data.qvel)[None]
+        if controller.n_internal:
+            z = _internal_rk4(controller, x[:, : dynamics.N_Q], x_next[:, : dynamics.N_Q], u, z, dt)
+        k += 1
+        x = x_next
+        alpha, beta = abs(x[0, 2]), abs(x[0, 3])
+        max_alpha, max_beta = max(max_alpha, alpha), max(max_beta, beta)
+        if max(alpha, beta) > settings.settle_tolerance:
+            last_outside = k * dt
+        step_code = int(sim.classify(x, z, no_fault, settings, params)[0])
+        if step_code != sim._RUNNING:
+            code, end_time = step_code, k * dt
+            break
+    if k % stride == 0:
+        x_rec[0, k // stride], u_rec[0, k // stride] = x[0], u[0]
+    if code == sim._RUNNING:
+        settled = last_outside <= settings.duration - settings.settle_window + 1e-12
+        code = sim._CODE[sim.STABILISED if settled else sim.UNSETTLED]
+    rms = np.sqrt(sum_u2 / max(k, 1))
+    return sim.BatchResult(
+        status=np.array([sim.STATUSES[code]]), end_time=np.array([end_time]),
+        max_abs_alpha=np.array([max_alpha]), max_abs_beta=np.array([max_beta]),
+        settling_time=np.array([max(last_outside, 0.0) if sim.STATUSES[code] == sim.STABILISED else np.nan]),
+        rms_tau2=rms[:1], rms_f5=rms[1:], stabilised_definition=settings.stabilised_definition(),
+        design=controller.design(), t=t_rec, x=x_rec, u=u_rec)
+
+
+def _internal_rk4(controller, y0: np.ndarray, y1: np.ndarray, u: np.ndarray, z: np.ndarray, dt: float) -> np.ndarray:
+    """RK4 of the controller's internal state over one step, the output interpolated from y0 to y1."""
+    y_mid = 0.5 * (y0 + y1)
+    k1 = controller.internal_derivative(y0, u, z)
+    k2 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k1)
+    k3 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k2)
+    k4 = controller.internal_derivative(y1, u, z + dt * k3)
+    return z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dict[str, object]:
+    """{case name: config} of the closed-loop checks: a tilt of alpha, and an impulse on alpha from x_e."""
+    quiet = {"noise_tau2_Nm": 0.0, "noise_f5_N": 0.0, "measurement_noise_angle_deg": 0.0,
+             "measurement_noise_s5_mm": 0.0, "impulse_repeat_starts_s": [], "beta0_deg": 0.0}
+    cases = {
+        f"{controller}_tilt_{settings.closed_tilt_deg:g}deg": {**quiet, "alpha0_deg": settings.closed_tilt_deg,
+                                                               "impulse_mNm": 0.0},
+        f"{controller}_impulse_{settings.closed_impulse_mNm:g}mNm": {**quiet, "alpha0_deg": 0.0, "impulse_axis": "alpha",
+                                                                     "impulse_mNm": settings.closed_impulse_mNm},
+    }
+    return {name: with_sections(cfg, {"disturbance": d, "simulation": {"controller": controller,
+                                                                       "duration_s": settings.duration}},
+                                f"validate closed loop {name}")
+            for name, d in cases.items()}
+
+
+def closed_loop_check(cfg, model, settings: ValidationSettings, controller: str) -> dict[str, dict]:
+    """{case: {ours, mujoco (BatchResult), statuses agree, max |alpha| relative difference, passed}}."""
+    out = {}
+    for name, case_cfg in closed_loop_cases(cfg, settings, controller).items():
+        ours = sim.simulate_configs([case_cfg])
+        theirs = simulate_mujoco(model, case_cfg)
+        relative = abs(theirs.max_abs_alpha[0] - ours.max_abs_alpha[0]) / ours.max_abs_alpha[0]
+        same = ours.status[0] == theirs.status[0]
+        out[name] = {"ours": ours, "mujoco": theirs, "same_status": bool(same), "max_alpha_relative": float(relative),
+                     "passed": bool(same and relative <= settings.tolerances.closed_loop_alpha_relative)}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole check
+
+
+@dataclass
+class Validation:
+    """Everything `validate` writes: plain tables and dicts (SI inside, units in the column names)."""
+
+    table: pd.DataFrame           # validation.csv: check, case, signal, unit, max_abs_difference, at_time_s, ...
+    linearisation: pd.DataFrame   # linearisation.csv: A and B entries, ours beside MuJoCo's
+    overlay: dict[str, dict]      # {case: {"t_s", "ours", "mujoco"}} (n_t,) and (n_t, 4) for the overlay figure
+    checks: list[dict]            # {"name", "passed", "measured", "tolerance", "line"}, in the order run
+    summary: dict
+    mjcf: str
+
+
+VALIDATION_STEPS = 5
+"""Progress units of run_validation: our open loop, MuJoCo's, the floors, A and B, the closed loops."""
+
+
+def _check(name: str, measured: float, tolerance: float, line: str) -> dict:
+    passed = bool(measured <= tolerance)
+    return {"name": name, "passed": passed, "measured": float(measured), "tolerance": float(tolerance),
+            "line": f"{'PASS' if passed else 'FAIL'}  {line}"}
+
+
+def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
+                   progress: Callable[[int], None] | None = None) -> Validation:
+    """All four checks for the resolved config (module docstring). ValueError for settings that do
+    not fit the config (a duration that is not whole steps, an unknown controller);
+    mujoco_model.LoopCannotClose where the linkage cannot be assembled at the equilibrium."""
+    import time
+
+    import mujoco
+
+    advance = progress or (lambda n=1: None)
+    tol = settings.tolerances
+    model = build_model(cfg)
+    params, dt = cfg.plant_params(), cfg.simulation.dt_s
+    n_steps = sim.whole_steps(settings.duration, dt, "--duration")
+    control_steps = sim.whole_steps(cfg.simulation.control_period_s, dt, "simulation.control_period_s")
+    stride = max(1, int(round(cfg.simulation.record_interval_s / dt)))
+    rng = np.random.default_rng(settings.seed)
+    states = random_states(cfg, settings, rng)
+    n = len(states)
+    tilt = dynamics.equilibrium_state(cfg.equilibrium_q())
+    tilt[2] += np.deg2rad(settings.tilt_deg)
+    x0 = np.vstack([tilt, states, states])           # the tilt, the open-loop cases, the forced cases
+    tau = np.zeros((len(x0), n_steps, dynamics.N_U))
+    tau[1 + n:] = held_inputs(n, n_steps, control_steps, settings.forced_band, rng)
+    names = ([f"tilt_{settings.tilt_deg:g}deg"] + [f"open_{i}" for i in range(n)] + [f"forced_{i}" for i in range(n)])
+    timings = {}
+
+    start = time.perf_counter()
+    ours = integrate_ours(params, x0, tau, dt)
+    timings["ours_open_loop_s"] = time.perf_counter() - start
+    advance(1)
+    start = time.perf_counter()
+    theirs = integrate_mujoco(model, params, x0, tau, stride)
+    timings["mujoco_open_loop_s"] = time.perf_counter() - start
+    advance(1)
+    run_steps = len(x0) * n_steps
+    timings["ours_us_per_run_step"] = 1e6 * timings["ours_open_loop_s"] / run_steps
+    timings["mujoco_us_per_run_step"] = 1e6 * timings["mujoco_open_loop_s"] / run_steps
+
+    t = np.arange(n_steps + 1) * dt
+    open_rows = difference_rows("open_loop", names[: 1 + n], t, ours[: 1 + n], theirs.x[: 1 + n])
+    forced_rows = difference_rows("forced", names[1 + n:], t, ours[1 + n:], theirs.x[1 + n:])
+    open_table, forced_table = pd.DataFrame(open_rows), pd.DataFrame(forced_rows)
+    tilt_alpha = float(open_table.query("case == @names[0] and signal == 'alpha'")["max_abs_difference"].iloc[0])
+    open_worst = float(open_table[open_table["case"] != names[0]]["max_abs_difference"].max())
+    forced_worst = float(forced_table["max_abs_difference"].max())
+    energy = theirs.energy[: 1 + n]                  # zero input: the energy is conserved
+    energy_drift = float(np.max(np.abs(energy - energy[:, :1]) / np.abs(energy[:, :1])))
+    residual = float(np.max(theirs.loop_residual))
+    floor = acceleration_floor(model, params, x0[: 1 + n])
+    advance(1)
+
+    lin = linearisation_check(cfg, model, tol.linearisation_relative)
+    advance(1)
+    closed = closed_loop_check(cfg, model, settings, settings.controller)
+    advance(1)
+
+    closed_rows = []
+    for case, result in closed.items():
+        ours_run, theirs_run = result["ours"], result["mujoco"]
+        closed_rows += difference_rows("closed_loop", [case], ours_run.t, ours_run.x, theirs_run.x)
+    table = pd.DataFrame(open_rows + forced_rows + closed_rows)
+
+    duration = f"{settings.duration:g} s"
+    checks = [
+        _check("open_loop_tilt", tilt_alpha, tol.tilt_alpha_rad,
+               f"open loop, {settings.tilt_deg:g} deg tilt, {duration}: max |alpha difference| {tilt_alpha:.2e} rad "
+               f"(tolerance {tol.tilt_alpha_rad:g})"),
+        _check("open_loop_random", open_worst, tol.trajectory,
+               f"open loop, {n} random states, {duration}: max difference {open_worst:.2e} rad or m "
+               f"(tolerance {tol.trajectory:g}); MuJoCo's loop residual <= {residual:.1e} m, energy drift "
+               f"<= {energy_drift:.1e} of its value"),
+        _check("forced_random", forced_worst, tol.trajectory,
+               f"forced, {n} random states and inputs (+-{settings.forced_band[0]:g} N m, +-{settings.forced_band[1]:g} N "
+               f"held per control period), {duration}: max difference {forced_worst:.2e} (tolerance {tol.trajectory:g})"),
+        _check("linearisation", lin["max_error"], tol.linearisation_relative,
+               f"A, B at x_e by finite differences of MuJoCo's accelerations: max relative difference "
+               f"{lin['max_error']:.2e} (tolerance {tol.linearisation_relative:g}; one evaluation's constraint leak "
+               f"<= {floor:.1e})"),
+    ]
+    for case, result in closed.items():
+        o, m = result["ours"], result["mujoco"]
+        check = _check(f"closed_loop_{case}", 0.0 if result["passed"] else 1.0, 0.0,
+                       f"closed loop {case}: ours {o.status[0]}, MuJoCo {m.status[0]}; max |alpha| "
+                       f"{np.rad2deg(o.max_abs_alpha[0]):.3f} vs {np.rad2deg(m.max_abs_alpha[0]):.3f} deg "
+                       f"({result['max_alpha_relative']:.2%}, tolerance {tol.closed_loop_alpha_relative:.0%})")
+        check["measured"] = result["max_alpha_relative"]
+        checks.append(check)
+
+    overlay_cases = {names[0]: 0, names[1]: 1, names[1 + n]: 1 + n}
+    overlay = {case: {"t_s": t[::stride], "ours": ours[i, ::stride, : dynamics.N_Q],
+                      "mujoco": theirs.x[i, ::stride, : dynamics.N_Q]} for case, i in overlay_cases.items()}
+    for case, result in closed.items():
+        overlay[case] = {"t_s": result["ours"].t, "ours": result["ours"].x[0, :, : dynamics.N_Q],
+                         "mujoco": result["mujoco"].x[0, :, : dynamics.N_Q]}
+
+    summary = {
+        "passed": all(c["passed"] for c in checks),
+        "checks": [{k: c[k] for k in ("name", "passed", "measured", "tolerance")} for c in checks],
+        "tolerances": asdict(tol),
+        "tolerances_note": ("the targets of the cross-check (trajectories in rad or m, A and B relative); the "
+                            "measured floors below are orders of magnitude smaller, so the tolerances are set by "
+                            "the targets, not widened to the engine (never wider than 1e-3)"),
+        "floors": {
+            "acceleration_relative_single_evaluation": floor,
+            "open_loop_max_difference": max(open_worst, tilt_alpha),
+            "forced_max_difference": forced_worst,
+            "mujoco_loop_residual_m": residual,
+            "mujoco_energy_drift_relative": energy_drift,
+            "linearisation_errors": lin["errors"],
+            "linearisation_errors_hard_constraint_extrapolated": lin["errors_hard_constraint_extrapolated"],
+        },
+        "settings": {**{k: v for k, v in asdict(settings).items() if k != "tolerances"}, "dt_s": dt,
+                     "control_period_s": cfg.simulation.control_period_s, "random_cases": n},
+        "closed_loop": {case: {"ours": r["ours"].summary_rows()[0], "mujoco": r["mujoco"].summary_rows()[0],
+                               "same_status": r["same_status"], "max_alpha_relative": r["max_alpha_relative"]}
+                        for case, r in closed.items()},
+        "engine": {"mujoco_version": mujoco.__version__, "integrator": "RK4", "timestep_s": float(model.opt.timestep),
+                   "connect_solref": [float(v) for v in model.eq_solref[0]],
+                   "connect_solimp": [float(v) for v in model.eq_solimp[0]], "nq": int(model.nq), "nv": int(model.nv)},
+        "timings": timings,
+    }
+    return Validation(table=table, linearisation=pd.DataFrame(linearisation_rows(lin)), overlay=overlay,
+                      checks=checks, summary=summary, mjcf=mjcf_xml(cfg))
