@@ -468,7 +468,7 @@ def figure_validation_overlay(overlay: dict, closed_loop_cases: list[str], title
                 run, colour = overlay[case], colours[(k + 3 * r) % len(colours)]
                 ax.plot(run["t_s"], run["ours"][:, j] * scale, color=colour, lw=1.6, label=f"{case}: ours")
                 ax.plot(run["t_s"], run["mujoco"][:, j] * scale, color="black", lw=0.9, ls=(0, (4, 3)),
-                        label=f"{case}: MuJoCo" if k == 0 else None)
+                        label="MuJoCo (every case)" if k == 0 else None)
             ax.set_xlabel("time (s)")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
