@@ -35,7 +35,6 @@ measured floor this leaves).
 """
 from __future__ import annotations
 
-import importlib.util
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -63,7 +62,11 @@ class LoopCannotClose(ValueError):
 
 def mujoco_available() -> bool:
     """True if the optional `mujoco` package can be imported."""
-    return importlib.util.find_spec("mujoco") is not None
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _num(value: float) -> str:
@@ -212,11 +215,17 @@ def to_mujoco(model, x: np.ndarray, params: dynamics.PlantParams) -> tuple[np.nd
     return qpos, qvel
 
 
-def from_mujoco(model, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """Our state (..., 8) in STATE_NAMES order from MuJoCo's qpos (..., nq) and qvel (..., nv)."""
+def coordinate_addresses(model) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos addresses, dof addresses) of our coordinates theta2, s5, alpha, beta, in that order."""
     qpos_adr, dof_adr = _addresses(model)
     pick = [JOINT_NAMES.index(name) for name in ("theta2", "s5", "alpha", "beta")]
-    return np.concatenate([qpos[..., qpos_adr[pick]], qvel[..., dof_adr[pick]]], axis=-1)
+    return qpos_adr[pick], dof_adr[pick]
+
+
+def from_mujoco(model, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """Our state (..., 8) in STATE_NAMES order from MuJoCo's qpos (..., nq) and qvel (..., nv)."""
+    qpos_adr, dof_adr = coordinate_addresses(model)
+    return np.concatenate([qpos[..., qpos_adr], qvel[..., dof_adr]], axis=-1)
 
 
 def actuator_ids(model) -> np.ndarray:
@@ -247,6 +256,6 @@ def equilibrium_residual(model) -> float:
 
 
 __all__ = ["CONNECT_SOLIMP", "CONNECT_TIME_STEPS", "connect_solref", "INSTALL_HINT", "JOINT_NAMES", "LoopCannotClose", "actuator_ids",
-           "body_pose", "build_model", "equilibrium_assembly", "from_mujoco", "mjcf_xml", "mujoco_available",
+           "body_pose", "build_model", "coordinate_addresses", "equilibrium_assembly", "from_mujoco", "mjcf_xml", "mujoco_available",
            "pendulum_dofs", "to_mujoco"]
 

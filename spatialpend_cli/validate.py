@@ -41,6 +41,7 @@ from .mujoco_model import (
     CONNECT_SOLIMP,
     actuator_ids,
     build_model,
+    coordinate_addresses,
     from_mujoco,
     mjcf_xml,
     pendulum_dofs,
@@ -314,9 +315,11 @@ def simulate_mujoco(model, cfg) -> sim.BatchResult:
 
     The same rules as simulate.simulate_batch: the law is evaluated at the start of each control
     period and held, the impulse enters as its overlap with each step (simulate.impulse_force),
-    statuses from simulate.classify. No noise (validate sets none). A controller's internal state
-    (the Kalman estimate) is integrated by RK4 beside MuJoCo's step, with the measured output
-    interpolated linearly over the step (MuJoCo's own RK4 stages are not visible from outside).
+    and the statuses come from simulate.classify, applied to the whole recorded run at once (the
+    stepping loop only stops early on a fall or s5 out of range). No noise (validate sets none).
+    A controller's internal state (the Kalman estimate) is integrated by RK4 beside MuJoCo's step,
+    with the measured output interpolated linearly over the step (MuJoCo's own RK4 stages are not
+    visible from outside).
     """
     import mujoco
 
@@ -330,56 +333,59 @@ def simulate_mujoco(model, cfg) -> sim.BatchResult:
     qpos, qvel = to_mujoco(model, dist.x0, params)
     data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
     act, dofs = actuator_ids(model), pendulum_dofs(model)
-    dt, n_steps, stride = settings.dt, settings.n_steps, settings.record_stride
-    x = dist.x0.copy()
-    z = controller.initial_internal(x[:, : dynamics.N_Q])
-    n_t = n_steps // stride + 1
-    t_rec = np.arange(n_t) * stride * dt
-    x_rec, u_rec = np.full((1, n_t, dynamics.N_X), np.nan), np.full((1, n_t, dynamics.N_U), np.nan)
-    code, end_time, k = sim._RUNNING, settings.duration, 0
-    max_alpha, max_beta = abs(x[0, 2]), abs(x[0, 3])
-    last_outside = 0.0 if max(max_alpha, max_beta) > settings.settle_tolerance else -np.inf
-    sum_u2 = np.zeros(dynamics.N_U)
-    u = np.zeros((1, dynamics.N_U))
-    no_fault = np.zeros(1, dtype=bool)
+    qpos_adr, dof_adr = coordinate_addresses(model)
+    dt, n_steps = settings.dt, settings.n_steps
+    (s5_low, s5_high), fall = settings.s5_range, settings.fall_angle
+    xs, us = np.full((n_steps + 1, dynamics.N_X), np.nan), np.full((n_steps + 1, dynamics.N_U), np.nan)
+    xs[0] = x = dist.x0[0]
+    z = controller.initial_internal(dist.x0[:, : dynamics.N_Q])
+    u, k, law_undefined = np.zeros((1, dynamics.N_U)), 0, False
     while k < n_steps:
         t = k * dt
         if k % settings.control_steps == 0:
-            u = np.clip(controller.output(t, x[:, : dynamics.N_Q], x, z), -settings.u_max, settings.u_max)
-            if not np.isfinite(u).all():
-                code, end_time = sim._CODE[sim.LEFT_WORKSPACE], t
+            u = np.clip(controller.output(t, x[None, : dynamics.N_Q], x[None], z), -settings.u_max, settings.u_max)
+            if not np.isfinite(u).all():      # near-singular M_pa / M_pp: the run ends (left_workspace)
+                law_undefined = True
                 break
-        if k % stride == 0:
-            x_rec[0, k // stride], u_rec[0, k // stride] = x[0], u[0]
-        sum_u2 += u[0] ** 2
+        us[k] = u[0]
         data.ctrl[act] = u[0]
         data.qfrc_applied[dofs] = sim.impulse_force(dist.impulse_windows, dist.impulse_torque, t, dt)[0]
         mujoco.mj_step(model, data)
-        x_next = from_mujoco(model, data.qpos, data.qvel)[None]
+        x_next = np.concatenate([data.qpos[qpos_adr], data.qvel[dof_adr]])
         if controller.n_internal:
-            z = _internal_rk4(controller, x[:, : dynamics.N_Q], x_next[:, : dynamics.N_Q], u, z, dt)
+            z = _internal_rk4(controller, x[None, : dynamics.N_Q], x_next[None, : dynamics.N_Q], u, z, dt)
         k += 1
-        x = x_next
-        alpha, beta = abs(x[0, 2]), abs(x[0, 3])
-        max_alpha, max_beta = max(max_alpha, alpha), max(max_beta, beta)
-        if max(alpha, beta) > settings.settle_tolerance:
-            last_outside = k * dt
-        step_code = int(sim.classify(x, z, no_fault, settings, params)[0])
-        if step_code != sim._RUNNING:
-            code, end_time = step_code, k * dt
-            break
-    if k % stride == 0:
-        x_rec[0, k // stride], u_rec[0, k // stride] = x[0], u[0]
+        xs[k] = x = x_next
+        if not (abs(x[2]) <= fall and abs(x[3]) <= fall and s5_low <= x[1] <= s5_high):
+            break                             # ends here (classified below); also stops on NaN
+    codes = sim.classify(xs[1: k + 1], np.zeros((k, 0)), np.zeros(k, dtype=bool), settings, params)
+    ended = np.flatnonzero(codes != sim._RUNNING)
+    last = int(ended[0]) + 1 if ended.size else k           # the last step of the run
+    if ended.size:
+        code = int(codes[ended[0]])
+    elif law_undefined:
+        code = sim._CODE[sim.LEFT_WORKSPACE]
+    else:
+        code = sim._RUNNING
+    xs[last + 1:], us[last:] = np.nan, np.nan
+    us[last] = u[0]                           # the command held from the last sample, as simulate records it
+    angles = np.max(np.abs(xs[: last + 1, 2:4]), axis=1)
+    outside = np.flatnonzero(angles > settings.settle_tolerance)
+    last_outside = outside[-1] * dt if outside.size else -np.inf
     if code == sim._RUNNING:
         settled = last_outside <= settings.duration - settings.settle_window + 1e-12
         code = sim._CODE[sim.STABILISED if settled else sim.UNSETTLED]
-    rms = np.sqrt(sum_u2 / max(k, 1))
+    status = sim.STATUSES[code]
+    rms = np.sqrt(np.mean(us[:last] ** 2, axis=0)) if last else np.zeros(dynamics.N_U)
+    stride = settings.record_stride
     return sim.BatchResult(
-        status=np.array([sim.STATUSES[code]]), end_time=np.array([end_time]),
-        max_abs_alpha=np.array([max_alpha]), max_abs_beta=np.array([max_beta]),
-        settling_time=np.array([max(last_outside, 0.0) if sim.STATUSES[code] == sim.STABILISED else np.nan]),
+        status=np.array([status]), end_time=np.array([last * dt]),
+        max_abs_alpha=np.array([np.max(np.abs(xs[: last + 1, 2]))]),
+        max_abs_beta=np.array([np.max(np.abs(xs[: last + 1, 3]))]),
+        settling_time=np.array([max(last_outside, 0.0) if status == sim.STABILISED else np.nan]),
         rms_tau2=rms[:1], rms_f5=rms[1:], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=t_rec, x=x_rec, u=u_rec)
+        design=controller.design(), t=np.arange(0, n_steps + 1, stride) * dt,
+        x=xs[None, ::stride], u=us[None, ::stride])
 
 
 def _internal_rk4(controller, y0: np.ndarray, y1: np.ndarray, u: np.ndarray, z: np.ndarray, dt: float) -> np.ndarray:
@@ -393,14 +399,20 @@ def _internal_rk4(controller, y0: np.ndarray, y1: np.ndarray, u: np.ndarray, z: 
 
 
 def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dict[str, object]:
-    """{case name: config} of the closed-loop checks: a tilt of alpha, and an impulse on alpha from x_e."""
+    """{case name: config} of the closed-loop checks: a tilt of alpha, and an impulse on alpha from x_e.
+
+    The impulse keeps the config's duration and start time (0.2 s), but starts no later than a
+    quarter of a shorter run, so that the run sees it and its recovery.
+    """
     quiet = {"noise_tau2_Nm": 0.0, "noise_f5_N": 0.0, "measurement_noise_angle_deg": 0.0,
              "measurement_noise_s5_mm": 0.0, "impulse_repeat_starts_s": [], "beta0_deg": 0.0}
+    start = min(cfg.disturbance.impulse_start_s, settings.duration / 4)
     cases = {
         f"{controller}_tilt_{settings.closed_tilt_deg:g}deg": {**quiet, "alpha0_deg": settings.closed_tilt_deg,
                                                                "impulse_mNm": 0.0},
-        f"{controller}_impulse_{settings.closed_impulse_mNm:g}mNm": {**quiet, "alpha0_deg": 0.0, "impulse_axis": "alpha",
-                                                                     "impulse_mNm": settings.closed_impulse_mNm},
+        f"{controller}_impulse_{settings.closed_impulse_mNm:g}mNm": {
+            **quiet, "alpha0_deg": 0.0, "impulse_axis": "alpha", "impulse_mNm": settings.closed_impulse_mNm,
+            "impulse_start_s": start},
     }
     return {name: with_sections(cfg, {"disturbance": d, "simulation": {"controller": controller,
                                                                        "duration_s": settings.duration}},
@@ -414,7 +426,7 @@ def closed_loop_check(cfg, model, settings: ValidationSettings, controller: str)
     for name, case_cfg in closed_loop_cases(cfg, settings, controller).items():
         ours = sim.simulate_configs([case_cfg])
         theirs = simulate_mujoco(model, case_cfg)
-        relative = abs(theirs.max_abs_alpha[0] - ours.max_abs_alpha[0]) / ours.max_abs_alpha[0]
+        relative = abs(theirs.max_abs_alpha[0] - ours.max_abs_alpha[0]) / max(ours.max_abs_alpha[0], 1e-300)
         same = ours.status[0] == theirs.status[0]
         out[name] = {"ours": ours, "mujoco": theirs, "same_status": bool(same), "max_alpha_relative": float(relative),
                      "passed": bool(same and relative <= settings.tolerances.closed_loop_alpha_relative)}

@@ -1,0 +1,226 @@
+"""Our plant against MuJoCo's (mujoco_model, validate): the MJCF follows the config, open loop,
+forced, linearised and closed loop agree within the stated tolerances, and the check can fail."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config, with_sections
+from spatialpend_cli.mujoco_model import INSTALL_HINT, LoopCannotClose, mjcf_xml
+
+mujoco = pytest.importorskip("mujoco")   # in the test extra; `validate` itself says how to install it
+
+from spatialpend_cli import mujoco_model as mm  # noqa: E402
+from spatialpend_cli import validate as val  # noqa: E402
+
+TOL = val.Tolerances()
+CALIBRATED = DEFAULT_CONFIG.parent / "paper_calibrated.yaml"
+
+
+def _config(name: str):
+    if name == "table1":
+        return load_config(DEFAULT_CONFIG)
+    if name == "pendulum_800mm":
+        return load_config(DEFAULT_CONFIG, ["plant.pendulum_length_mm=800"])
+    return load_config(CALIBRATED)
+
+
+CONFIGS = ["table1", "pendulum_800mm", "calibrated"]
+
+
+@pytest.fixture(scope="module", params=CONFIGS)
+def plant(request):
+    cfg = _config(request.param)
+    return request.param, cfg, mm.build_model(cfg)
+
+
+def _random_states(cfg, cases: int, seed: int = 0):
+    return val.random_states(cfg, val.ValidationSettings(cases=cases), np.random.default_rng(seed))
+
+
+def test_mjcf_pose_masses_and_reference_pose_follow_the_config(plant):
+    name, cfg, model = plant
+    params = cfg.plant_params()
+    states = _random_states(cfg, 6, seed=3)
+    qpos, qvel = mm.to_mujoco(model, states, params)
+    data = mujoco.MjData(model)
+    for i, x in enumerate(states):
+        data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
+        mujoco.mj_forward(model, data)
+        ours = dynamics.body_poses(x[:4], params)
+        for body in ("link2", "link3", "link4", "slider", "pendulum"):
+            pose = mm.body_pose(model, data, body)
+            np.testing.assert_allclose(pose.position, ours[body].position, atol=1e-12, err_msg=f"{name} {body}")
+            np.testing.assert_allclose(pose.rotation, ours[body].rotation, atol=1e-12, err_msg=f"{name} {body}")
+        assert np.linalg.norm(data.sensor("loop_residual").data) < 1e-12
+        np.testing.assert_allclose(mm.from_mujoco(model, data.qpos, data.qvel), x, atol=1e-15)
+    total = params.m2 + params.m3 + params.m4 + params.m5 + params.pendulum_mass + params.pivot_mass
+    assert mujoco.mj_getTotalmass(model) == pytest.approx(total, rel=1e-14)
+    assert mm.equilibrium_residual(model) < 1e-12
+    pendulum = model.body("pendulum")
+    assert pendulum.mass[0] == pytest.approx(params.pendulum_mass, rel=1e-14)
+    assert pendulum.ipos[2] == pytest.approx(params.pendulum_com_distance, rel=1e-14)
+    np.testing.assert_allclose(pendulum.inertia, params.pendulum_inertia, rtol=1e-14)
+    # the kinetic energy of the tree equals ours: M of the constrained tree is our M
+    T, V = dynamics.energy(states[:, :4], states[:, 4:], params)
+    data.qpos[:], data.qvel[:] = qpos[-1], qvel[-1]
+    mujoco.mj_forward(model, data)
+    assert data.energy[1] == pytest.approx(T[-1], rel=1e-12)
+    assert data.energy[0] == pytest.approx(V[-1], rel=1e-12, abs=1e-15)
+
+
+def test_open_loop_two_degree_tilt_table1():
+    cfg = _config("table1")
+    model, params = mm.build_model(cfg), cfg.plant_params()
+    x0 = dynamics.equilibrium_state(cfg.equilibrium_q())[None]
+    x0[0, 2] = np.deg2rad(2.0)
+    tau = np.zeros((1, 5000, 2))                     # 0.5 s at dt = 1e-4 s
+    ours = val.integrate_ours(params, x0, tau, cfg.simulation.dt_s)
+    theirs = val.integrate_mujoco(model, params, x0, tau)
+    alpha_difference = np.max(np.abs(ours[0, :, 2] - theirs.x[0, :, 2]))
+    assert alpha_difference < TOL.tilt_alpha_rad
+    assert np.rad2deg(ours[0, -1, 2]) > 4.0          # it really fell away from upright, the check is not idle
+
+
+@pytest.mark.parametrize("name, cases", [("table1", 20), ("pendulum_800mm", 3), ("calibrated", 3)])
+def test_open_loop_and_forced_random_cases(name, cases):
+    cfg = _config(name)
+    model, params, dt = mm.build_model(cfg), cfg.plant_params(), cfg.simulation.dt_s
+    rng = np.random.default_rng(1)
+    states = val.random_states(cfg, val.ValidationSettings(cases=cases), rng)
+    n_steps = 3000                                   # 0.3 s
+    tau = np.zeros((2 * cases, n_steps, 2))
+    tau[cases:] = val.held_inputs(cases, n_steps, 1, (0.1, 1.0), rng)
+    x0 = np.vstack([states, states])
+    ours = val.integrate_ours(params, x0, tau, dt)
+    theirs = val.integrate_mujoco(model, params, x0, tau)
+    difference = np.abs(ours - theirs.x)[..., :4]
+    assert np.isfinite(difference).all()
+    assert difference.max() < TOL.trajectory
+    moved = np.abs(ours[:, -1, :4] - ours[:, 0, :4]).max(axis=0)
+    assert moved[0] > 0.05 and moved[2] > 0.02      # the crank turned and the pendulum swung
+    # the engine's own diagnostics: a closed loop and a conserved energy under zero input
+    assert theirs.loop_residual.max() < 1e-8
+    energy = theirs.energy[:cases]
+    assert np.max(np.abs(energy - energy[:, :1]) / np.abs(energy[:, :1])) < 1e-8
+
+
+def test_linearisation_matches_ours(plant):
+    name, cfg, model = plant
+    result = val.linearisation_check(cfg, model, TOL.linearisation_relative)
+    assert result["passed"], (name, result["errors"])
+    # the difference is the soft constraint's impedance leak: it vanishes when extrapolated to d -> 1
+    hard = result["errors_hard_constraint_extrapolated"]
+    assert max(hard["A"]["max_relative_nonzero"], hard["B"]["max_relative_nonzero"]) < 1e-6
+    assert result["errors"]["A"]["max_relative_nonzero"] > 10 * hard["A"]["max_relative_nonzero"]
+
+
+def test_a_wrong_model_fails_the_checks():
+    """The tolerances have teeth: MuJoCo built with the pendulum's centre of mass 1 % further out."""
+    cfg = _config("table1")
+    wrong = with_sections(cfg, {"plant": {"pendulum_com_distance_mm": 202.0}}, "test")
+    model, params = mm.build_model(wrong), cfg.plant_params()
+    x0 = dynamics.equilibrium_state(cfg.equilibrium_q())[None]
+    x0[0, 2] = np.deg2rad(2.0)
+    tau = np.zeros((1, 5000, 2))
+    ours = val.integrate_ours(params, x0, tau, cfg.simulation.dt_s)
+    theirs = val.integrate_mujoco(model, params, x0, tau)
+    assert np.max(np.abs(ours[0, :, 2] - theirs.x[0, :, 2])) > 100 * TOL.tilt_alpha_rad
+    A, _ = dynamics.linearize(params, cfg.equilibrium_q())
+    A_wrong, _ = val.mujoco_linearisation(model, params, cfg.equilibrium_q())
+    assert val.matrix_errors(A, A_wrong)["max_relative_nonzero"] > 10 * TOL.linearisation_relative
+
+
+@pytest.fixture(scope="module")
+def table1_model():
+    cfg = _config("table1")
+    return cfg, mm.build_model(cfg)
+
+
+@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
+def test_closed_loop_statuses_and_peaks_agree(table1_model, controller):
+    cfg, model = table1_model
+    settings = val.ValidationSettings()               # 1 s, 3 deg tilt, 300 mN m for 1 ms at 0.2 s
+    results = val.closed_loop_check(cfg, model, settings, controller)
+    assert len(results) == 2
+    for case, result in results.items():
+        ours, theirs = result["ours"], result["mujoco"]
+        assert ours.status[0] == theirs.status[0], case
+        assert result["max_alpha_relative"] <= TOL.closed_loop_alpha_relative, case
+        assert ours.status[0] == "stabilised", case   # the defaults recover both: a status worth comparing
+        assert np.nanmax(np.abs(ours.x - theirs.x)[..., :4]) < TOL.trajectory, case
+    impulse = next(r for c, r in results.items() if "impulse" in c)
+    assert np.rad2deg(impulse["mujoco"].max_abs_alpha[0]) > 0.05   # the impulse reached MuJoCo's pendulum
+
+
+def test_simulate_mujoco_ends_a_fall_like_simulate(table1_model):
+    """Without control a 3 deg tilt falls: both plants say `fell`, within a step of each other."""
+    from spatialpend_cli import simulate as sim
+
+    cfg, model = table1_model
+    case = with_sections(cfg, {"simulation": {"controller": "none"}, "disturbance": {"alpha0_deg": 3.0}}, "test")
+    ours, theirs = sim.simulate_configs([case]), val.simulate_mujoco(model, case)
+    assert ours.status[0] == theirs.status[0] == "fell"
+    assert abs(ours.end_time[0] - theirs.end_time[0]) <= cfg.simulation.dt_s + 1e-12
+    assert np.isnan(theirs.x[0, -1]).all()                 # nothing recorded after the end
+
+
+def test_mjcf_refuses_a_pose_where_the_loop_cannot_close():
+    cfg = load_config(DEFAULT_CONFIG, ["equilibrium.s5_mm=700"])
+    with pytest.raises(LoopCannotClose, match="cannot close"):
+        mjcf_xml(cfg)
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+
+
+def test_validate_command_writes_its_outputs(run_cli, results_dir):
+    result = run_cli("validate", "--duration", "0.1", "--cases", "2", "--out", "v")
+    assert result.exit_code == 0, result.output
+    folder = results_dir / "v"
+    for name in ("validation.csv", "linearisation.csv", "validation_overlay.png", "validation_differences.png",
+                 "model.xml", "summary.json", "config.yaml"):
+        assert (folder / name).is_file(), name
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["passed"] is True
+    assert len(summary["checks"]) == 6
+    assert all(c["measured"] <= c["tolerance"] for c in summary["checks"][:4])
+    lines = [line for line in result.output.splitlines() if line.startswith(("PASS", "FAIL"))]
+    assert len(lines) == 6
+    import pandas as pd
+
+    table = pd.read_csv(folder / "validation.csv")
+    assert set(table["check"]) == {"open_loop", "forced", "closed_loop"}
+    assert len(table) == 4 * (1 + 2 + 2 + 2)               # 4 coordinates x (tilt, 2 open, 2 forced, 2 closed)
+    model = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))   # the written MJCF loads on its own
+    assert model.nv == 6 and model.neq == 1 and model.nu == 2
+
+
+def test_validate_where_the_loop_cannot_close_is_one_line(run_cli, results_dir):
+    result = run_cli("validate", "--set", "equilibrium.s5_mm=700", "--out", "v")
+    assert result.exit_code == 2
+    assert len(result.output.strip().splitlines()) == 1
+    assert "cannot close" in result.output and "equilibrium.s5_mm" in result.output
+    assert not (results_dir / "v").exists()
+
+
+@pytest.mark.parametrize("args, key", [(["--duration", "0"], "--duration"), (["--cases", "0"], "--cases"),
+                                       (["--controller", "pid"], "--controller"),
+                                       (["--duration", "0.00015"], "--duration")])
+def test_validate_refuses_bad_options_in_one_line(run_cli, args, key):
+    result = run_cli("validate", *args)
+    assert result.exit_code == 2
+    assert len(result.output.strip().splitlines()) == 1 and key in result.output
+
+
+def test_validate_without_mujoco_says_how_to_install(run_cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)       # import mujoco now raises ImportError
+    result = run_cli("validate")
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines() == [f"error: validate needs MuJoCo, an optional extra: {INSTALL_HINT}"]
