@@ -27,6 +27,9 @@ written here.
 """
 from __future__ import annotations
 
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -80,6 +83,7 @@ class ValidationSettings:
     tilt_deg: float = 2.0                     # the single open-loop tilt case (alpha)
     closed_tilt_deg: float = 3.0
     closed_impulse_mNm: float = 300.0         # on alpha, at the config's impulse start and duration
+    workers: int = 2                          # 2: the closed loops in a second process beside the open loop
     tolerances: Tolerances = field(default_factory=Tolerances)
 
 
@@ -155,26 +159,32 @@ def initial_mujoco_states(model, params, x0: np.ndarray) -> np.ndarray:
     return states
 
 
-def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stride: int = 10) -> MujocoRun:
-    """MuJoCo's RK4 (its timestep = our dt) from x0 under tau (n, n_steps, 2), in C (mujoco.rollout).
-
-    The loop residual and the energy are evaluated afterwards by mj_forward at every
-    sample_stride-th state (the rollout's own sensor record is not taken at the stored states).
-    """
+def rollout_states(model, params, x0: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """(n, n_steps + 1, nstate) MuJoCo full-physics states from x0 under tau (n, n_steps, 2): its RK4
+    (timestep = our dt) in C through mujoco.rollout, which releases the GIL while it runs."""
     import mujoco
     from mujoco import rollout
 
     n, n_steps = tau.shape[:2]
     control = np.zeros((n, n_steps, model.nu))
     control[..., actuator_ids(model)] = tau
-    data = mujoco.MjData(model)
     initial = initial_mujoco_states(model, params, x0)
-    state, _ = rollout.rollout(model, data, initial, control, nstep=n_steps)
-    state = np.concatenate([initial[:, None], state], axis=1)
+    state, _ = rollout.rollout(model, mujoco.MjData(model), initial, control, nstep=n_steps)
+    return np.concatenate([initial[:, None], state], axis=1)
+
+
+def mujoco_run(model, state: np.ndarray, sample_stride: int = 10) -> MujocoRun:
+    """Our state layout from rollout_states, with the loop residual and the energy evaluated by
+    mj_forward at every sample_stride-th state (the rollout's own sensor record is not taken at
+    the stored states)."""
+    import mujoco
+
     qpos, qvel = state[..., 1: 1 + model.nq], state[..., 1 + model.nq: 1 + model.nq + model.nv]
-    steps = np.arange(0, n_steps + 1, sample_stride)
+    steps = np.arange(0, state.shape[1], sample_stride)
+    n = state.shape[0]
     residual, energy = np.empty((n, steps.size)), np.empty((n, steps.size))
     site_3, site_4 = model.site("C_link3").id, model.site("C_link4").id
+    data = mujoco.MjData(model)
     for i in range(n):
         for j, k in enumerate(steps):
             data.qpos[:], data.qvel[:] = qpos[i, k], qvel[i, k]
@@ -182,6 +192,11 @@ def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stri
             residual[i, j] = np.linalg.norm(data.site_xpos[site_3] - data.site_xpos[site_4])
             energy[i, j] = data.energy[0] + data.energy[1]
     return MujocoRun(x=from_mujoco(model, qpos, qvel), sample_steps=steps, loop_residual=residual, energy=energy)
+
+
+def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stride: int = 10) -> MujocoRun:
+    """MuJoCo's RK4 from x0 under tau (n, n_steps, 2), with its loop residual and energy (mujoco_run)."""
+    return mujoco_run(model, rollout_states(model, params, x0, tau), sample_stride)
 
 
 def difference_rows(check: str, cases: list[str], t: np.ndarray, ours: np.ndarray, theirs: np.ndarray) -> list[dict]:
@@ -459,13 +474,29 @@ def _check(name: str, measured: float, tolerance: float, line: str) -> dict:
             "line": f"{'PASS' if passed else 'FAIL'}  {line}"}
 
 
+def _timed(function, *args):
+    start = time.perf_counter()
+    result = function(*args)
+    return time.perf_counter() - start, result
+
+
+def _closed_loop_job(cfg, settings: ValidationSettings) -> dict[str, dict]:
+    return closed_loop_check(cfg, build_model(cfg), settings, settings.controller)
+
+
+def _closed_loop_pool(workers: int) -> ProcessPoolExecutor | None:
+    """A one-process pool for the closed loops when a second worker is asked for and fork is
+    available (a forked child starts at once, without importing anything again)."""
+    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+
+
 def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
                    progress: Callable[[int], None] | None = None) -> Validation:
     """All four checks for the resolved config (module docstring). ValueError for settings that do
     not fit the config (a duration that is not whole steps, an unknown controller);
     mujoco_model.LoopCannotClose where the linkage cannot be assembled at the equilibrium."""
-    import time
-
     import mujoco
 
     advance = progress or (lambda n=1: None)
@@ -484,19 +515,22 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     tau = np.zeros((len(x0), n_steps, dynamics.N_U))
     tau[1 + n:] = held_inputs(n, n_steps, control_steps, settings.forced_band, rng)
     names = ([f"tilt_{settings.tilt_deg:g}deg"] + [f"open_{i}" for i in range(n)] + [f"forced_{i}" for i in range(n)])
-    timings = {}
+    timings = {"note": "wall seconds; our open loop, MuJoCo's and the closed loops run at the same time"}
+    wall_start = time.perf_counter()
 
+    # The two cores: the closed loops in a forked process, MuJoCo's open loop in a thread (in C,
+    # without the GIL) and ours in this one; the results do not depend on the order.
+    closed_pool = _closed_loop_pool(settings.workers)
+    closed_future = closed_pool.submit(_closed_loop_job, cfg, settings) if closed_pool else None
     start = time.perf_counter()
-    ours = integrate_ours(params, x0, tau, dt)
-    timings["ours_open_loop_s"] = time.perf_counter() - start
+    with ThreadPoolExecutor(1) as thread:
+        mujoco_states = thread.submit(_timed, rollout_states, model, params, x0, tau)
+        ours = integrate_ours(params, x0, tau, dt)
+        timings["ours_open_loop_s"] = time.perf_counter() - start
+        advance(1)
+        timings["mujoco_open_loop_s"], state = mujoco_states.result()
+    theirs = mujoco_run(model, state, stride)
     advance(1)
-    start = time.perf_counter()
-    theirs = integrate_mujoco(model, params, x0, tau, stride)
-    timings["mujoco_open_loop_s"] = time.perf_counter() - start
-    advance(1)
-    run_steps = len(x0) * n_steps
-    timings["ours_us_per_run_step"] = 1e6 * timings["ours_open_loop_s"] / run_steps
-    timings["mujoco_us_per_run_step"] = 1e6 * timings["mujoco_open_loop_s"] / run_steps
 
     t = np.arange(n_steps + 1) * dt
     open_rows = difference_rows("open_loop", names[: 1 + n], t, ours[: 1 + n], theirs.x[: 1 + n])
@@ -513,9 +547,14 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
 
     lin = linearisation_check(cfg, model, tol.linearisation_relative)
     advance(1)
-    closed = closed_loop_check(cfg, model, settings, settings.controller)
+    if closed_pool:
+        with closed_pool:
+            closed = closed_future.result()
+    else:
+        closed = _closed_loop_job(cfg, settings)
     advance(1)
 
+    timings["total_s"] = time.perf_counter() - wall_start
     closed_rows = []
     for case, result in closed.items():
         ours_run, theirs_run = result["ours"], result["mujoco"]
