@@ -480,7 +480,9 @@ def _timed(function, *args):
     return time.perf_counter() - start, result
 
 
-def _closed_loop_job(cfg, settings: ValidationSettings) -> dict[str, dict]:
+def closed_loop_for(cfg, settings: ValidationSettings) -> dict[str, dict]:
+    """closed_loop_check of settings.controller on a model built from cfg: an entry point that can
+    run in a worker process (it takes and returns only picklable values)."""
     return closed_loop_check(cfg, build_model(cfg), settings, settings.controller)
 
 
@@ -521,7 +523,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     # The two cores: the closed loops in a forked process, MuJoCo's open loop in a thread (in C,
     # without the GIL) and ours in this one; the results do not depend on the order.
     closed_pool = _closed_loop_pool(settings.workers)
-    closed_future = closed_pool.submit(_closed_loop_job, cfg, settings) if closed_pool else None
+    closed_future = closed_pool.submit(closed_loop_for, cfg, settings) if closed_pool else None
     start = time.perf_counter()
     with ThreadPoolExecutor(1) as thread:
         mujoco_states = thread.submit(_timed, rollout_states, model, params, x0, tau)
@@ -551,7 +553,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
         with closed_pool:
             closed = closed_future.result()
     else:
-        closed = _closed_loop_job(cfg, settings)
+        closed = closed_loop_for(cfg, settings)
     advance(1)
 
     timings["total_s"] = time.perf_counter() - wall_start

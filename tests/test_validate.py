@@ -3,8 +3,11 @@ forced, linearised and closed loop agree within the stated tolerances, and the c
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import multiprocessing
 import sys
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -137,16 +140,19 @@ def test_a_wrong_model_fails_the_checks():
 
 
 @pytest.fixture(scope="module")
-def table1_model():
+def closed_loops():
+    """Both closed-loop cases (1 s, 3 deg tilt; 300 mN m for 1 ms at 0.2 s) for each controller,
+    two controllers at a time in forked worker processes."""
     cfg = _config("table1")
-    return cfg, mm.build_model(cfg)
+    settings = {c: dataclasses.replace(val.ValidationSettings(), controller=c) for c in ("lqr", "lqg", "sosmc")}
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = {c: pool.submit(val.closed_loop_for, cfg, s) for c, s in settings.items()}
+        return {c: f.result() for c, f in futures.items()}
 
 
 @pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
-def test_closed_loop_statuses_and_peaks_agree(table1_model, controller):
-    cfg, model = table1_model
-    settings = val.ValidationSettings()               # 1 s, 3 deg tilt, 300 mN m for 1 ms at 0.2 s
-    results = val.closed_loop_check(cfg, model, settings, controller)
+def test_closed_loop_statuses_and_peaks_agree(closed_loops, controller):
+    results = closed_loops[controller]
     assert len(results) == 2
     for case, result in results.items():
         ours, theirs = result["ours"], result["mujoco"]
@@ -156,6 +162,12 @@ def test_closed_loop_statuses_and_peaks_agree(table1_model, controller):
         assert np.nanmax(np.abs(ours.x - theirs.x)[..., :4]) < TOL.trajectory, case
     impulse = next(r for c, r in results.items() if "impulse" in c)
     assert np.rad2deg(impulse["mujoco"].max_abs_alpha[0]) > 0.05   # the impulse reached MuJoCo's pendulum
+
+
+@pytest.fixture(scope="module")
+def table1_model():
+    cfg = _config("table1")
+    return cfg, mm.build_model(cfg)
 
 
 def test_simulate_mujoco_ends_a_fall_like_simulate(table1_model):
