@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from spatialpend_cli import mujoco_model as mm
+from spatialpend_cli import mujoco_sim as msim
 from spatialpend_cli import simulate as sim
 from spatialpend_cli import validate as val
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
@@ -54,14 +55,14 @@ def step_costs(cfg, n_steps: int) -> None:
         x0 = _states(cfg, batch)
         tau = np.zeros((batch, n_steps, 2))
         ours = _seconds(val.integrate_ours, params, x0, tau, dt) / (batch * n_steps) * 1e6
-        theirs = _seconds(val.integrate_mujoco, model, params, x0, tau, n_steps) / (batch * n_steps) * 1e6
+        theirs = _seconds(msim.integrate_mujoco, model, params, x0, tau, n_steps) / (batch * n_steps) * 1e6
         print(f"{batch:>6} {ours:>13.1f} {theirs:>15.1f} {ours / theirs:>14.1f}")
     loop = _seconds(mj_step_loop, model, params, _states(cfg, 1), n_steps) / n_steps * 1e6
     print(f"MuJoCo mj_step called from Python, one run: {loop:.1f} us per step")
     lqr = val.closed_loop_cases(cfg, val.ValidationSettings(), "lqr")
     case = next(iter(lqr.values()))
     ours = _seconds(sim.simulate_configs, [case])
-    theirs = _seconds(val.simulate_mujoco, model, case)
+    theirs = _seconds(msim.simulate_mujoco, model, case)
     print(f"closed loop, LQR, 3 deg tilt, 1 s: ours (simulate) {ours:.2f} s, MuJoCo (simulate_mujoco) "
           f"{theirs:.2f} s, ratio {ours / theirs:.1f}")
 
@@ -78,7 +79,7 @@ def floors(cfg) -> None:
         for steps in (1.0, 3.0, 10.0, 100.0):
             rate = 1.0 / (steps * dt)
             model = mm.build_model(cfg, solref=(-rate**2, -2 * rate), solimp=(d, d, 0.001, 0.5, 2.0))
-            theirs = val.integrate_mujoco(model, params, x0, tau, 100)
+            theirs = msim.integrate_mujoco(model, params, x0, tau, 100)
             difference = float(np.max(np.abs(ours - theirs.x)[..., :4]))
             leak = val.acceleration_floor(model, params, x0)
             print(f"{d:>12g} {steps:>20g} {difference:>15.2e} {leak:>13.2e} {theirs.loop_residual.max():>18.2e}")

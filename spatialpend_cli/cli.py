@@ -430,7 +430,7 @@ def validate(
     except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
         fail(str(exc))
     folder = open_run(cfg, out, force, "validate")
-    settings = ValidationSettings(duration=duration, cases=cases, controller=controller, seed=seed)
+    settings = ValidationSettings(duration_s=duration, cases=cases, controller=controller, seed=seed)
     with progress("validate", VALIDATION_STEPS) as advance:
         result = run_validation(cfg, settings, advance)
     folder.write_text("model.xml", result.mjcf)

@@ -7,7 +7,7 @@ difference is a difference between the two sets of equations or the engine's flo
    few rad/s and tens of mm/s, small offsets of theta2 and s5 from x_e) and from a 2 deg tilt of
    alpha, integrate our model (classical RK4, simulate.rk4_step, the configured dt) and MuJoCo's
    (its RK4, the same dt) with zero input and compare theta2, s5, alpha, beta at every step;
-2. forced: the same states under a seeded random actuator signal, uniform in +-forced_band and
+2. forced: the same states under a seeded random actuator signal, uniform in +-forced_band_Nm_N and
    held for one control period (the zero-order hold of the closed loop);
 3. closed loop: our controller (by name) driving MuJoCo's plant (simulate_mujoco) and our plant
    (simulate.simulate_configs) from a tilt of alpha and after an impulsive torque on alpha; the
@@ -40,16 +40,8 @@ from . import dynamics
 from . import simulate as sim
 from .config import with_sections
 from .control import build_controller
-from .mujoco_model import (
-    CONNECT_SOLIMP,
-    actuator_ids,
-    build_model,
-    coordinate_addresses,
-    from_mujoco,
-    mjcf_xml,
-    pendulum_dofs,
-    to_mujoco,
-)
+from .mujoco_model import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
+from .mujoco_sim import mujoco_run, rollout_states, simulate_mujoco
 
 COORDINATES = ("theta2", "s5", "alpha", "beta")
 UNITS = {"theta2": "rad", "s5": "m", "alpha": "rad", "beta": "rad"}
@@ -69,17 +61,17 @@ class Tolerances:
 class ValidationSettings:
     """What `validate` runs (SI unless the name says otherwise)."""
 
-    duration: float = 1.0
+    duration_s: float = 1.0
     cases: int = 20
     controller: str = "lqr"
     seed: int = 0
     max_tilt_deg: float = 10.0
-    max_pendulum_rate: float = 1.0            # rad/s
-    max_crank_rate: float = 3.0               # rad/s
-    max_slider_rate: float = 0.05             # m/s
+    max_pendulum_rate_rad_s: float = 1.0            # rad/s
+    max_crank_rate_rad_s: float = 3.0               # rad/s
+    max_slider_rate_m_s: float = 0.05             # m/s
     max_crank_offset_deg: float = 15.0        # theta2 - theta2_e
-    max_slider_offset: float = 0.05           # m, s5 - s5_e
-    forced_band: tuple[float, float] = (0.1, 1.0)   # +- N m on tau2, +- N on f5
+    max_slider_offset_m: float = 0.05           # m, s5 - s5_e
+    forced_band_Nm_N: tuple[float, float] = (0.1, 1.0)   # +- N m on tau2, +- N on f5
     tilt_deg: float = 2.0                     # the single open-loop tilt case (alpha)
     closed_tilt_deg: float = 3.0
     closed_impulse_mNm: float = 300.0         # on alpha, at the config's impulse start and duration
@@ -95,10 +87,10 @@ def random_states(cfg, settings: ValidationSettings, rng: np.random.Generator) -
     """(cases, 8) states about x_e, uniform within the settings' bounds, on the loop (resampled where
     dynamics.configuration_valid fails)."""
     params, x_e = cfg.plant_params(), dynamics.equilibrium_state(cfg.equilibrium_q())
-    half_width = np.array([np.deg2rad(settings.max_crank_offset_deg), settings.max_slider_offset,
+    half_width = np.array([np.deg2rad(settings.max_crank_offset_deg), settings.max_slider_offset_m,
                            np.deg2rad(settings.max_tilt_deg), np.deg2rad(settings.max_tilt_deg),
-                           settings.max_crank_rate, settings.max_slider_rate,
-                           settings.max_pendulum_rate, settings.max_pendulum_rate])
+                           settings.max_crank_rate_rad_s, settings.max_slider_rate_m_s,
+                           settings.max_pendulum_rate_rad_s, settings.max_pendulum_rate_rad_s])
     states = np.empty((0, dynamics.N_X))
     for _ in range(100):
         if len(states) >= settings.cases:
@@ -132,71 +124,6 @@ def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.nda
             x, z, _ = sim.rk4_step(none, params, x, z, tau[:, k], zero_torque, tau[:, k], no_noise, dt)
             out[:, k + 1] = x
     return out
-
-
-@dataclass
-class MujocoRun:
-    """MuJoCo trajectories in our state layout, with the engine's own loop residual and energy."""
-
-    x: np.ndarray              # (n, n_steps + 1, 8)
-    sample_steps: np.ndarray   # (n_samples,) the steps at which the two below were evaluated
-    loop_residual: np.ndarray  # (n, n_samples) |C on link 3 - C on link 4| in m
-    energy: np.ndarray         # (n, n_samples) MuJoCo's potential + kinetic energy in J
-
-
-def initial_mujoco_states(model, params, x0: np.ndarray) -> np.ndarray:
-    """(n, nstate) MuJoCo full-physics states at our states x0 (on the loop, time 0)."""
-    import mujoco
-
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    qpos, qvel = to_mujoco(model, x0, params)
-    data = mujoco.MjData(model)
-    states = np.empty((len(x0), mujoco.mj_stateSize(model, spec)))
-    for i in range(len(x0)):
-        mujoco.mj_resetData(model, data)
-        data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
-        mujoco.mj_getState(model, data, states[i], spec)
-    return states
-
-
-def rollout_states(model, params, x0: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """(n, n_steps + 1, nstate) MuJoCo full-physics states from x0 under tau (n, n_steps, 2): its RK4
-    (timestep = our dt) in C through mujoco.rollout, which releases the GIL while it runs."""
-    import mujoco
-    from mujoco import rollout
-
-    n, n_steps = tau.shape[:2]
-    control = np.zeros((n, n_steps, model.nu))
-    control[..., actuator_ids(model)] = tau
-    initial = initial_mujoco_states(model, params, x0)
-    state, _ = rollout.rollout(model, mujoco.MjData(model), initial, control, nstep=n_steps)
-    return np.concatenate([initial[:, None], state], axis=1)
-
-
-def mujoco_run(model, state: np.ndarray, sample_stride: int = 10) -> MujocoRun:
-    """Our state layout from rollout_states, with the loop residual and the energy evaluated by
-    mj_forward at every sample_stride-th state (the rollout's own sensor record is not taken at
-    the stored states)."""
-    import mujoco
-
-    qpos, qvel = state[..., 1: 1 + model.nq], state[..., 1 + model.nq: 1 + model.nq + model.nv]
-    steps = np.arange(0, state.shape[1], sample_stride)
-    n = state.shape[0]
-    residual, energy = np.empty((n, steps.size)), np.empty((n, steps.size))
-    site_3, site_4 = model.site("C_link3").id, model.site("C_link4").id
-    data = mujoco.MjData(model)
-    for i in range(n):
-        for j, k in enumerate(steps):
-            data.qpos[:], data.qvel[:] = qpos[i, k], qvel[i, k]
-            mujoco.mj_forward(model, data)
-            residual[i, j] = np.linalg.norm(data.site_xpos[site_3] - data.site_xpos[site_4])
-            energy[i, j] = data.energy[0] + data.energy[1]
-    return MujocoRun(x=from_mujoco(model, qpos, qvel), sample_steps=steps, loop_residual=residual, energy=energy)
-
-
-def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stride: int = 10) -> MujocoRun:
-    """MuJoCo's RK4 from x0 under tau (n, n_steps, 2), with its loop residual and energy (mujoco_run)."""
-    return mujoco_run(model, rollout_states(model, params, x0, tau), sample_stride)
 
 
 def difference_rows(check: str, cases: list[str], t: np.ndarray, ours: np.ndarray, theirs: np.ndarray) -> list[dict]:
@@ -325,94 +252,6 @@ def linearisation_rows(result: dict) -> list[dict]:
 # Closed loop
 
 
-def simulate_mujoco(model, cfg) -> sim.BatchResult:
-    """One closed-loop run of cfg's controller on MuJoCo's plant, under cfg's disturbance section.
-
-    The same rules as simulate.simulate_batch: the law is evaluated at the start of each control
-    period and held, the impulse enters as its overlap with each step (simulate.impulse_force),
-    and the statuses come from simulate.classify, applied to the whole recorded run at once (the
-    stepping loop only stops early on a fall or s5 out of range). No noise (validate sets none).
-    A controller's internal state (the Kalman estimate) is integrated by RK4 beside MuJoCo's step,
-    with the measured output interpolated linearly over the step (MuJoCo's own RK4 stages are not
-    visible from outside).
-    """
-    import mujoco
-
-    settings = sim.settings_from_config(cfg)
-    params = cfg.plant_params()
-    controller = build_controller(cfg.simulation.controller, cfg)
-    dist = sim.disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
-    if np.any(dist.actuator_band > 0) or np.any(dist.measurement_std > 0):
-        raise ValueError("simulate_mujoco runs without noise; set the disturbance noise to zero")
-    data = mujoco.MjData(model)
-    qpos, qvel = to_mujoco(model, dist.x0, params)
-    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
-    act, dofs = actuator_ids(model), pendulum_dofs(model)
-    qpos_adr, dof_adr = coordinate_addresses(model)
-    dt, n_steps = settings.dt, settings.n_steps
-    (s5_low, s5_high), fall = settings.s5_range, settings.fall_angle
-    xs, us = np.full((n_steps + 1, dynamics.N_X), np.nan), np.full((n_steps + 1, dynamics.N_U), np.nan)
-    xs[0] = x = dist.x0[0]
-    z = controller.initial_internal(dist.x0[:, : dynamics.N_Q])
-    u, k, law_undefined = np.zeros((1, dynamics.N_U)), 0, False
-    while k < n_steps:
-        t = k * dt
-        if k % settings.control_steps == 0:
-            u = np.clip(controller.output(t, x[None, : dynamics.N_Q], x[None], z), -settings.u_max, settings.u_max)
-            if not np.isfinite(u).all():      # near-singular M_pa / M_pp: the run ends (left_workspace)
-                law_undefined = True
-                break
-        us[k] = u[0]
-        data.ctrl[act] = u[0]
-        data.qfrc_applied[dofs] = sim.impulse_force(dist.impulse_windows, dist.impulse_torque, t, dt)[0]
-        mujoco.mj_step(model, data)
-        x_next = np.concatenate([data.qpos[qpos_adr], data.qvel[dof_adr]])
-        if controller.n_internal:
-            z = _internal_rk4(controller, x[None, : dynamics.N_Q], x_next[None, : dynamics.N_Q], u, z, dt)
-        k += 1
-        xs[k] = x = x_next
-        if not (abs(x[2]) <= fall and abs(x[3]) <= fall and s5_low <= x[1] <= s5_high):
-            break                             # ends here (classified below); also stops on NaN
-    codes = sim.classify(xs[1: k + 1], np.zeros((k, 0)), np.zeros(k, dtype=bool), settings, params)
-    ended = np.flatnonzero(codes != sim._RUNNING)
-    last = int(ended[0]) + 1 if ended.size else k           # the last step of the run
-    if ended.size:
-        code = int(codes[ended[0]])
-    elif law_undefined:
-        code = sim._CODE[sim.LEFT_WORKSPACE]
-    else:
-        code = sim._RUNNING
-    xs[last + 1:], us[last:] = np.nan, np.nan
-    us[last] = u[0]                           # the command held from the last sample, as simulate records it
-    angles = np.max(np.abs(xs[: last + 1, 2:4]), axis=1)
-    outside = np.flatnonzero(angles > settings.settle_tolerance)
-    last_outside = outside[-1] * dt if outside.size else -np.inf
-    if code == sim._RUNNING:
-        settled = last_outside <= settings.duration - settings.settle_window + 1e-12
-        code = sim._CODE[sim.STABILISED if settled else sim.UNSETTLED]
-    status = sim.STATUSES[code]
-    rms = np.sqrt(np.mean(us[:last] ** 2, axis=0)) if last else np.zeros(dynamics.N_U)
-    stride = settings.record_stride
-    return sim.BatchResult(
-        status=np.array([status]), end_time=np.array([last * dt]),
-        max_abs_alpha=np.array([np.max(np.abs(xs[: last + 1, 2]))]),
-        max_abs_beta=np.array([np.max(np.abs(xs[: last + 1, 3]))]),
-        settling_time=np.array([max(last_outside, 0.0) if status == sim.STABILISED else np.nan]),
-        rms_tau2=rms[:1], rms_f5=rms[1:], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=np.arange(0, n_steps + 1, stride) * dt,
-        x=xs[None, ::stride], u=us[None, ::stride])
-
-
-def _internal_rk4(controller, y0: np.ndarray, y1: np.ndarray, u: np.ndarray, z: np.ndarray, dt: float) -> np.ndarray:
-    """RK4 of the controller's internal state over one step, the output interpolated from y0 to y1."""
-    y_mid = 0.5 * (y0 + y1)
-    k1 = controller.internal_derivative(y0, u, z)
-    k2 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k1)
-    k3 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k2)
-    k4 = controller.internal_derivative(y1, u, z + dt * k3)
-    return z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
 def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dict[str, object]:
     """{case name: config} of the closed-loop checks: a tilt of alpha, and an impulse on alpha from x_e.
 
@@ -421,7 +260,7 @@ def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dic
     """
     quiet = {"noise_tau2_Nm": 0.0, "noise_f5_N": 0.0, "measurement_noise_angle_deg": 0.0,
              "measurement_noise_s5_mm": 0.0, "impulse_repeat_starts_s": [], "beta0_deg": 0.0}
-    start = min(cfg.disturbance.impulse_start_s, settings.duration / 4)
+    start = min(cfg.disturbance.impulse_start_s, settings.duration_s / 4)
     cases = {
         f"{controller}_tilt_{settings.closed_tilt_deg:g}deg": {**quiet, "alpha0_deg": settings.closed_tilt_deg,
                                                                "impulse_mNm": 0.0},
@@ -430,7 +269,7 @@ def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dic
             "impulse_start_s": start},
     }
     return {name: with_sections(cfg, {"disturbance": d, "simulation": {"controller": controller,
-                                                                       "duration_s": settings.duration}},
+                                                                       "duration_s": settings.duration_s}},
                                 f"validate closed loop {name}")
             for name, d in cases.items()}
 
@@ -505,7 +344,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     tol = settings.tolerances
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
-    n_steps = sim.whole_steps(settings.duration, dt, "--duration")
+    n_steps = sim.whole_steps(settings.duration_s, dt, "--duration")
     control_steps = sim.whole_steps(cfg.simulation.control_period_s, dt, "simulation.control_period_s")
     stride = max(1, int(round(cfg.simulation.record_interval_s / dt)))
     rng = np.random.default_rng(settings.seed)
@@ -515,7 +354,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     tilt[2] += np.deg2rad(settings.tilt_deg)
     x0 = np.vstack([tilt, states, states])           # the tilt, the open-loop cases, the forced cases
     tau = np.zeros((len(x0), n_steps, dynamics.N_U))
-    tau[1 + n:] = held_inputs(n, n_steps, control_steps, settings.forced_band, rng)
+    tau[1 + n:] = held_inputs(n, n_steps, control_steps, settings.forced_band_Nm_N, rng)
     names = ([f"tilt_{settings.tilt_deg:g}deg"] + [f"open_{i}" for i in range(n)] + [f"forced_{i}" for i in range(n)])
     timings = {"note": "wall seconds; our open loop, MuJoCo's and the closed loops run at the same time"}
     wall_start = time.perf_counter()
@@ -563,7 +402,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
         closed_rows += difference_rows("closed_loop", [case], ours_run.t, ours_run.x, theirs_run.x)
     table = pd.DataFrame(open_rows + forced_rows + closed_rows)
 
-    duration = f"{settings.duration:g} s"
+    duration = f"{settings.duration_s:g} s"
     checks = [
         _check("open_loop_tilt", tilt_alpha, tol.tilt_alpha_rad,
                f"open loop, {settings.tilt_deg:g} deg tilt, {duration}: max |alpha difference| {tilt_alpha:.2e} rad "
@@ -573,7 +412,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
                f"(tolerance {tol.trajectory:g}); MuJoCo's loop residual <= {residual:.1e} m, energy drift "
                f"<= {energy_drift:.1e} of its value"),
         _check("forced_random", forced_worst, tol.trajectory,
-               f"forced, {n} random states and inputs (+-{settings.forced_band[0]:g} N m, +-{settings.forced_band[1]:g} N "
+               f"forced, {n} random states and inputs (+-{settings.forced_band_Nm_N[0]:g} N m, +-{settings.forced_band_Nm_N[1]:g} N "
                f"held per control period), {duration}: max difference {forced_worst:.2e} (tolerance {tol.trajectory:g})"),
         _check("linearisation", lin["max_error"], tol.linearisation_relative,
                f"A, B at x_e by finite differences of MuJoCo's accelerations: max relative difference "

@@ -19,6 +19,7 @@ from spatialpend_cli.mujoco_model import INSTALL_HINT, LoopCannotClose, mjcf_xml
 mujoco = pytest.importorskip("mujoco")   # in the test extra; `validate` itself says how to install it
 
 from spatialpend_cli import mujoco_model as mm  # noqa: E402
+from spatialpend_cli import mujoco_sim as msim  # noqa: E402
 from spatialpend_cli import validate as val  # noqa: E402
 
 TOL = val.Tolerances()
@@ -84,7 +85,7 @@ def test_open_loop_two_degree_tilt_table1():
     x0[0, 2] = np.deg2rad(2.0)
     tau = np.zeros((1, 5000, 2))                     # 0.5 s at dt = 1e-4 s
     ours = val.integrate_ours(params, x0, tau, cfg.simulation.dt_s)
-    theirs = val.integrate_mujoco(model, params, x0, tau)
+    theirs = msim.integrate_mujoco(model, params, x0, tau)
     alpha_difference = np.max(np.abs(ours[0, :, 2] - theirs.x[0, :, 2]))
     assert alpha_difference < TOL.tilt_alpha_rad
     assert np.rad2deg(ours[0, -1, 2]) > 4.0          # it really fell away from upright, the check is not idle
@@ -101,7 +102,7 @@ def test_open_loop_and_forced_random_cases(name, cases):
     tau[cases:] = val.held_inputs(cases, n_steps, 1, (0.1, 1.0), rng)
     x0 = np.vstack([states, states])
     ours = val.integrate_ours(params, x0, tau, dt)
-    theirs = val.integrate_mujoco(model, params, x0, tau)
+    theirs = msim.integrate_mujoco(model, params, x0, tau)
     difference = np.abs(ours - theirs.x)[..., :4]
     assert np.isfinite(difference).all()
     assert difference.max() < TOL.trajectory
@@ -132,7 +133,7 @@ def test_a_wrong_model_fails_the_checks():
     x0[0, 2] = np.deg2rad(2.0)
     tau = np.zeros((1, 5000, 2))
     ours = val.integrate_ours(params, x0, tau, cfg.simulation.dt_s)
-    theirs = val.integrate_mujoco(model, params, x0, tau)
+    theirs = msim.integrate_mujoco(model, params, x0, tau)
     assert np.max(np.abs(ours[0, :, 2] - theirs.x[0, :, 2])) > 100 * TOL.tilt_alpha_rad
     A, _ = dynamics.linearize(params, cfg.equilibrium_q())
     A_wrong, _ = val.mujoco_linearisation(model, params, cfg.equilibrium_q())
@@ -176,7 +177,7 @@ def test_simulate_mujoco_ends_a_fall_like_simulate(table1_model):
 
     cfg, model = table1_model
     case = with_sections(cfg, {"simulation": {"controller": "none"}, "disturbance": {"alpha0_deg": 3.0}}, "test")
-    ours, theirs = sim.simulate_configs([case]), val.simulate_mujoco(model, case)
+    ours, theirs = sim.simulate_configs([case]), msim.simulate_mujoco(model, case)
     assert ours.status[0] == theirs.status[0] == "fell"
     assert abs(ours.end_time[0] - theirs.end_time[0]) <= cfg.simulation.dt_s + 1e-12
     assert np.isnan(theirs.x[0, -1]).all()                 # nothing recorded after the end
