@@ -415,7 +415,7 @@ def validate(
     from . import figures
     from .control import CONTROLLERS
     from .simulate import whole_steps
-    from .validate import VALIDATION_STEPS, ValidationSettings, run_validation
+    from .validate import MAX_RUN_STEPS, VALIDATION_STEPS, ValidationSettings, run_validation
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -426,13 +426,19 @@ def validate(
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)
-        whole_steps(duration, cfg.simulation.dt_s, "--duration")
+        run_steps = (2 * cases + 1) * whole_steps(duration, cfg.simulation.dt_s, "--duration")
     except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
         fail(str(exc))
-    folder = open_run(cfg, out, force, "validate")
+    if run_steps > MAX_RUN_STEPS:       # every step of every open-loop run is kept, twice
+        fail(f"--cases {cases} and --duration {duration:g} ask for {run_steps:.3g} run-steps (2 x cases + 1 runs); "
+             f"at most {MAX_RUN_STEPS:.0e}: fewer cases or a shorter duration")
     settings = ValidationSettings(duration_s=duration, cases=cases, controller=controller, seed=seed)
-    with progress("validate", VALIDATION_STEPS) as advance:
-        result = run_validation(cfg, settings, advance)
+    try:
+        with progress("validate", VALIDATION_STEPS) as advance:
+            result = run_validation(cfg, settings, advance)
+    except ValueError as exc:           # e.g. a controller that cannot be designed for this plant
+        fail(str(exc))
+    folder = open_run(cfg, out, force, "validate")
     folder.write_text("model.xml", result.mjcf)
     folder.write_csv("validation.csv", result.table)
     folder.write_csv("linearisation.csv", result.linearisation)

@@ -303,6 +303,9 @@ class Validation:
     mjcf: str
 
 
+MAX_RUN_STEPS = 1_000_000
+"""Open-loop run-steps (runs x steps) one validation may hold: our states, MuJoCo's (13 values) and
+their copies take about 400 bytes per run-step at the peak (400 MB here); the default is 41 x 10 000."""
 VALIDATION_STEPS = 5
 """Progress units of run_validation: our open loop, MuJoCo's, the floors, A and B, the closed loops."""
 

@@ -225,7 +225,8 @@ def test_validate_where_the_loop_cannot_close_is_one_line(run_cli, results_dir):
 
 @pytest.mark.parametrize("args, key", [(["--duration", "0"], "--duration"), (["--cases", "0"], "--cases"),
                                        (["--controller", "pid"], "--controller"),
-                                       (["--duration", "0.00015"], "--duration")])
+                                       (["--duration", "0.00015"], "--duration"),
+                                       (["--cases", "500", "--duration", "2"], "--cases")])
 def test_validate_refuses_bad_options_in_one_line(run_cli, args, key):
     result = run_cli("validate", *args)
     assert result.exit_code == 2
