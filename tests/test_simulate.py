@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.control import CONTROLLERS
 from spatialpend_cli.simulate import (
     DIVERGED, FELL, LEFT_WORKSPACE, STABILISED, STATUSES, classify, impulse_force, settings_from_config,
     simulate_configs)
@@ -16,7 +17,7 @@ def config(*overrides, fast=True):
     return load_config(DEFAULT_CONFIG, (FAST if fast else []) + list(overrides))
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
+@pytest.mark.parametrize("controller", [name for name in CONTROLLERS if name != "none"])   # every feedback law
 def test_three_degree_tilts_come_back_within_half_a_degree_by_one_second(controller):
     configs = [config(f"simulation.controller={controller}", f"disturbance.{axis}0_deg=3.0")
                for axis in ("alpha", "beta")]
@@ -27,7 +28,7 @@ def test_three_degree_tilts_come_back_within_half_a_degree_by_one_second(control
     assert np.all(np.isfinite(result.settling_time)) and np.all(result.settling_time < 1.0)
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc", "none"])
+@pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_no_disturbance_stays_at_equilibrium(controller):
     cfg = config(f"simulation.controller={controller}", "simulation.duration_s=0.2")
     result = simulate_configs([cfg])
@@ -35,6 +36,16 @@ def test_no_disturbance_stays_at_equilibrium(controller):
     assert result.status[0] == STABILISED
     assert np.max(np.abs(result.x[0] - x_e)) < 1e-9
     assert result.settling_time[0] == 0.0
+
+
+def test_sosmc_with_the_printed_gains_recovers_tilts_and_an_impulse_within_one_second():
+    """flat_angle_rate with every section 3.1 gain as printed: 3 deg on alpha, on beta, 300 mN m for 1 ms on alpha."""
+    printed = DEFAULT_CONFIG.parent / "sosmc_printed.yaml"
+    cases = ["disturbance.alpha0_deg=3.0", "disturbance.beta0_deg=3.0", "disturbance.impulse_mNm=300"]
+    result = simulate_configs([load_config(printed, FAST + [case]) for case in cases])
+    assert list(result.status) == [STABILISED] * 3
+    assert np.all(np.rad2deg(np.abs(result.x[:, -1, 2:4])) < 0.5)
+    assert np.all(result.settling_time < 1.0)
 
 
 def test_kalman_estimate_error_shrinks_with_measurement_noise():
@@ -202,7 +213,7 @@ def test_cli_writes_series_figures_and_summary(tmp_path):
         assert (folder / name).is_file()
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["controller"] == "sosmc" and summary["status"] in ("stabilised", "unsettled")
-    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_output"
+    assert summary["K_r"] is None and summary["design"]["combination"] == "flat_angle_rate"
     assert "last 0.2 s" in summary["stabilised_definition"]
     series = pd.read_csv(folder / "timeseries.csv")
     assert series.alpha_deg.iloc[0] == pytest.approx(2.0) and not series.isna().any().any()
