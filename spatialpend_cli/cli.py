@@ -433,7 +433,7 @@ def validate(
     from . import figures
     from .control import CONTROLLERS
     from .simulate import whole_steps
-    from .validate import MAX_RUN_STEPS, VALIDATION_STEPS, ValidationSettings, run_validation
+    from .validate import MAX_RUN_STEPS, ValidationSettings, run_validation, validation_size
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -450,9 +450,9 @@ def validate(
     if run_steps > MAX_RUN_STEPS:       # every step of every open-loop run is kept, twice
         fail(f"--cases {cases} and --duration {duration:g} ask for {run_steps:.3g} run-steps (2 x cases + 1 runs); "
              f"at most {MAX_RUN_STEPS:.0e}: fewer cases or a shorter duration")
-    settings = ValidationSettings(duration_s=duration, cases=cases, controller=controller, seed=seed)
+    settings = ValidationSettings(duration_s=duration, cases=cases, controllers=(controller,), seed=seed)
     try:
-        with progress("validate", VALIDATION_STEPS) as advance:
+        with progress("validate: runs on both plants", validation_size(settings)) as advance:
             result = run_validation(cfg, settings, advance)
     except ValueError as exc:           # e.g. a controller that cannot be designed for this plant
         fail(str(exc))
@@ -460,9 +460,8 @@ def validate(
     folder.write_text("model.xml", result.mjcf)
     folder.write_csv("validation.csv", result.table)
     folder.write_csv("linearisation.csv", result.linearisation)
-    closed = list(result.summary["closed_loop"])
     title = f"ours (solid) and MuJoCo (dashed), RK4 at dt = {cfg.simulation.dt_s:g} s"
-    folder.save_figure("validation_overlay.png", figures.figure_validation_overlay(result.overlay, closed, title))
+    folder.save_figure("validation_overlay.png", figures.figure_validation_overlay(result.overlay, title))
     folder.save_figure("validation_differences.png", figures.figure_validation_differences(
         result.overlay, f"ours - MuJoCo over time, RK4 at dt = {cfg.simulation.dt_s:g} s"))
     folder.write_json("summary.json", result.summary)

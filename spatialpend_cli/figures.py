@@ -458,39 +458,39 @@ _VALIDATE_PANELS = (("theta2", "theta2 (deg)", np.rad2deg(1.0)), ("s5", "s5 (mm)
                     ("alpha", "alpha (deg)", np.rad2deg(1.0)), ("beta", "beta (deg)", np.rad2deg(1.0)))
 
 
-def figure_validation_overlay(overlay: dict, closed_loop_cases: list[str], title: str):
-    """Our plant (solid) and MuJoCo's (dashed), one panel per coordinate: open-loop and forced cases on
-    the top row, the closed loops below. `overlay` maps case -> {"t_s", "ours", "mujoco"} with
-    (n_t, 4) coordinates in SI (validate.Validation.overlay)."""
-    rows = [[c for c in overlay if c not in closed_loop_cases], [c for c in overlay if c in closed_loop_cases]]
-    rows = [r for r in rows if r]
+def figure_validation_overlay(overlay: pd.DataFrame, title: str = "ours (solid) and MuJoCo (dashed)"):
+    """Our plant (solid) and MuJoCo's (dashed), one panel per coordinate: the open-loop and forced
+    cases on the top row, the closed loops below. `overlay` (validate.Validation.overlay) has the
+    columns case, loop (open | closed), t_s and <coordinate>_ours, <coordinate>_mujoco in SI."""
+    rows = [(loop, heading, overlay[overlay["loop"] == loop]) for loop, heading in
+            (("open", "open loop and forced"), ("closed", "closed loop"))]
+    rows = [row for row in rows if len(row[2])]
     fig, axes = plt.subplots(len(rows), 4, figsize=(15, 3.4 * len(rows)), squeeze=False, constrained_layout=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for r, cases in enumerate(rows):
-        for j, (_, label, scale) in enumerate(_VALIDATE_PANELS):
+    for r, (_, heading, runs) in enumerate(rows):
+        for j, (name, label, scale) in enumerate(_VALIDATE_PANELS):
             ax = axes[r, j]
-            for k, case in enumerate(cases):
-                run, colour = overlay[case], colours[(k + 3 * r) % len(colours)]
-                ax.plot(run["t_s"], run["ours"][:, j] * scale, color=colour, lw=1.6, label=f"{case}: ours")
-                ax.plot(run["t_s"], run["mujoco"][:, j] * scale, color="black", lw=0.9, ls=(0, (4, 3)),
+            for k, (case, run) in enumerate(runs.groupby("case", sort=False)):
+                ax.plot(run["t_s"], run[f"{name}_ours"] * scale, color=colours[(k + 3 * r) % len(colours)], lw=1.6,
+                        label=f"{case}: ours")
+                ax.plot(run["t_s"], run[f"{name}_mujoco"] * scale, color="black", lw=0.9, ls=(0, (4, 3)),
                         label="MuJoCo (every case)" if k == 0 else None)
             ax.set_xlabel("time (s)")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-        axes[r, 0].set_title("open loop and forced" if cases[0] not in closed_loop_cases else "closed loop",
-                             loc="left", fontsize="medium")
+        axes[r, 0].set_title(heading, loc="left", fontsize="medium")
         axes[r, -1].legend(fontsize="x-small", loc="best")
     fig.suptitle(title)
     return fig
 
 
-def figure_validation_differences(overlay: dict, title: str):
+def figure_validation_differences(overlay: pd.DataFrame, title: str = "ours - MuJoCo over time"):
     """|ours - MuJoCo| (rad or m, log scale) against time, one panel per coordinate, every overlay case."""
     fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), constrained_layout=True, sharey=True)
     for j, (name, _, _) in enumerate(_VALIDATE_PANELS):
         ax = axes[j]
-        for case, run in overlay.items():
-            diff = np.abs(run["ours"][:, j] - run["mujoco"][:, j])
+        for case, run in overlay.groupby("case", sort=False):
+            diff = np.abs(run[f"{name}_ours"] - run[f"{name}_mujoco"]).to_numpy()
             ax.semilogy(run["t_s"], np.where(diff > 0, diff, np.nan), lw=1, label=case)
         ax.set_xlabel("time (s)")
         ax.set_title(f"|{name} difference| ({'m' if name == 's5' else 'rad'})", fontsize="medium")

@@ -63,7 +63,7 @@ class ValidationSettings:
 
     duration_s: float = 1.0
     cases: int = 20
-    controller: str = "lqr"
+    controllers: tuple[str, ...] = ("lqr",)   # the closed loops: our controllers, by name
     seed: int = 0
     max_tilt_deg: float = 10.0
     max_pendulum_rate_rad_s: float = 1.0            # rad/s
@@ -297,7 +297,7 @@ class Validation:
 
     table: pd.DataFrame           # validation.csv: check, case, signal, unit, max_abs_difference, at_time_s, ...
     linearisation: pd.DataFrame   # linearisation.csv: A and B entries, ours beside MuJoCo's
-    overlay: dict[str, dict]      # {case: {"t_s", "ours", "mujoco"}} (n_t,) and (n_t, 4) for the overlay figure
+    overlay: pd.DataFrame         # case, loop (open | closed), t_s, <coordinate>_ours, <coordinate>_mujoco (SI)
     checks: list[dict]            # {"name", "passed", "measured", "tolerance", "line"}, in the order run
     summary: dict
     mjcf: str
@@ -306,8 +306,10 @@ class Validation:
 MAX_RUN_STEPS = 1_000_000
 """Open-loop run-steps (runs x steps) one validation may hold: our states, MuJoCo's (13 values) and
 their copies take about 400 bytes per run-step at the peak (400 MB here); the default is 41 x 10 000."""
-VALIDATION_STEPS = 5
-"""Progress units of run_validation: our open loop, MuJoCo's, the floors, A and B, the closed loops."""
+def validation_size(settings: ValidationSettings) -> int:
+    """Runs of run_validation on each plant (its progress unit): the tilt, the open-loop and forced
+    cases, and two closed loops per controller."""
+    return 1 + 2 * settings.cases + 2 * len(settings.controllers)
 
 
 def _check(name: str, measured: float, tolerance: float, line: str) -> dict:
@@ -322,10 +324,10 @@ def _timed(function, *args):
     return time.perf_counter() - start, result
 
 
-def closed_loop_for(cfg, settings: ValidationSettings) -> dict[str, dict]:
-    """closed_loop_check of settings.controller on a model built from cfg: an entry point that can
-    run in a worker process (it takes and returns only picklable values)."""
-    return closed_loop_check(cfg, build_model(cfg), settings, settings.controller)
+def closed_loop_for(cfg, settings: ValidationSettings, controller: str) -> dict[str, dict]:
+    """closed_loop_check of `controller` on a model built from cfg: an entry point that can run in
+    a worker process (it takes and returns only picklable values)."""
+    return closed_loop_check(cfg, build_model(cfg), settings, controller)
 
 
 def _closed_loop_pool(workers: int) -> ProcessPoolExecutor | None:
@@ -336,15 +338,31 @@ def _closed_loop_pool(workers: int) -> ProcessPoolExecutor | None:
     return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
 
 
+def _overlay_rows(case: str, loop: str, t: np.ndarray, ours: np.ndarray, theirs: np.ndarray) -> pd.DataFrame:
+    """One case of the overlay figure's table: the coordinates of both plants (SI) against time."""
+    columns = {"case": case, "loop": loop, "t_s": t}
+    for j, name in enumerate(COORDINATES):
+        columns[f"{name}_ours"], columns[f"{name}_mujoco"] = ours[:, j], theirs[:, j]
+    return pd.DataFrame(columns)
+
+
+def _shown_closed_loops(closed: dict[str, dict]) -> dict[str, dict]:
+    """The closed loops the overlay shows: both cases of the first controller and the tilt of the others."""
+    first = next(iter(closed))[: next(iter(closed)).index("_")]
+    return {case: r for case, r in closed.items() if case.startswith(first + "_") or "tilt" in case}
+
+
 def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
                    progress: Callable[[int], None] | None = None) -> Validation:
     """All four checks for the resolved config (module docstring). ValueError for settings that do
-    not fit the config (a duration that is not whole steps, an unknown controller);
+    not fit the config (a duration that is not whole steps, an unknown controller or `none`);
     mujoco_model.LoopCannotClose where the linkage cannot be assembled at the equilibrium."""
     import mujoco
 
     advance = progress or (lambda n=1: None)
     tol = settings.tolerances
+    if not settings.controllers or "none" in settings.controllers:
+        raise ValueError("validate's closed loops need at least one feedback controller (not 'none')")
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
     n_steps = sim.whole_steps(settings.duration_s, dt, "--duration")
@@ -365,16 +383,16 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     # The two cores: the closed loops in a forked process, MuJoCo's open loop in a thread (in C,
     # without the GIL) and ours in this one; the results do not depend on the order.
     closed_pool = _closed_loop_pool(settings.workers)
-    closed_future = closed_pool.submit(closed_loop_for, cfg, settings) if closed_pool else None
+    closed_futures = [closed_pool.submit(closed_loop_for, cfg, settings, c) for c in settings.controllers] \
+        if closed_pool else []
     start = time.perf_counter()
     with ThreadPoolExecutor(1) as thread:
         mujoco_states = thread.submit(_timed, rollout_states, model, params, x0, tau)
         ours = integrate_ours(params, x0, tau, dt)
         timings["ours_open_loop_s"] = time.perf_counter() - start
-        advance(1)
         timings["mujoco_open_loop_s"], state = mujoco_states.result()
     theirs = mujoco_run(model, state, stride)
-    advance(1)
+    advance(len(x0))
 
     t = np.arange(n_steps + 1) * dt
     open_rows = difference_rows("open_loop", names[: 1 + n], t, ours[: 1 + n], theirs.x[: 1 + n])
@@ -387,16 +405,15 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     energy_drift = float(np.max(np.abs(energy - energy[:, :1]) / np.abs(energy[:, :1])))
     residual = float(np.max(theirs.loop_residual))
     floor = acceleration_floor(model, params, x0[: 1 + n])
-    advance(1)
-
     lin = linearisation_check(cfg, model, tol.linearisation_relative)
-    advance(1)
-    if closed_pool:
-        with closed_pool:
-            closed = closed_future.result()
-    else:
-        closed = closed_loop_for(cfg, settings)
-    advance(1)
+    closed = {}
+    try:
+        for i, controller in enumerate(settings.controllers):
+            closed.update(closed_futures[i].result() if closed_pool else closed_loop_for(cfg, settings, controller))
+            advance(2)
+    finally:
+        if closed_pool:
+            closed_pool.shutdown(cancel_futures=True)
 
     timings["total_s"] = time.perf_counter() - wall_start
     closed_rows = []
@@ -431,12 +448,10 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
         check["measured"] = result["max_alpha_relative"]
         checks.append(check)
 
-    overlay_cases = {names[0]: 0, names[1]: 1, names[1 + n]: 1 + n}
-    overlay = {case: {"t_s": t[::stride], "ours": ours[i, ::stride, : dynamics.N_Q],
-                      "mujoco": theirs.x[i, ::stride, : dynamics.N_Q]} for case, i in overlay_cases.items()}
-    for case, result in closed.items():
-        overlay[case] = {"t_s": result["ours"].t, "ours": result["ours"].x[0, :, : dynamics.N_Q],
-                         "mujoco": result["mujoco"].x[0, :, : dynamics.N_Q]}
+    overlay = [_overlay_rows(case, "open", t[::stride], ours[i, ::stride], theirs.x[i, ::stride])
+               for case, i in {names[0]: 0, names[1]: 1, names[1 + n]: 1 + n}.items()]
+    overlay += [_overlay_rows(case, "closed", r["ours"].t, r["ours"].x[0], r["mujoco"].x[0])
+                for case, r in _shown_closed_loops(closed).items()]
 
     summary = {
         "passed": all(c["passed"] for c in checks),
@@ -464,5 +479,5 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
                    "connect_solimp": [float(v) for v in model.eq_solimp[0]], "nq": int(model.nq), "nv": int(model.nv)},
         "timings": timings,
     }
-    return Validation(table=table, linearisation=pd.DataFrame(linearisation_rows(lin)), overlay=overlay,
+    return Validation(table=table, linearisation=pd.DataFrame(linearisation_rows(lin)), overlay=pd.concat(overlay),
                       checks=checks, summary=summary, mjcf=mjcf_xml(cfg))

@@ -3,7 +3,6 @@ forced, linearised and closed loop agree within the stated tolerances, and the c
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import multiprocessing
 import sys
@@ -13,7 +12,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.config import DEFAULT_CONFIG, load_config, with_sections
+from spatialpend_cli.config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_CONFIG, load_config, with_sections
 from spatialpend_cli.mujoco_model import INSTALL_HINT, LoopCannotClose, mjcf_xml
 
 mujoco = pytest.importorskip("mujoco")   # in the test extra; `validate` itself says how to install it
@@ -23,7 +22,7 @@ from spatialpend_cli import mujoco_sim as msim  # noqa: E402
 from spatialpend_cli import validate as val  # noqa: E402
 
 TOL = val.Tolerances()
-CALIBRATED = DEFAULT_CONFIG.parent / "paper_calibrated.yaml"
+CALIBRATED = DEFAULT_CALIBRATED_CONFIG
 
 
 def _config(name: str):
@@ -145,9 +144,9 @@ def closed_loops():
     """Both closed-loop cases (1 s, 3 deg tilt; 300 mN m for 1 ms at 0.2 s) for each controller,
     two controllers at a time in forked worker processes."""
     cfg = _config("table1")
-    settings = {c: dataclasses.replace(val.ValidationSettings(), controller=c) for c in ("lqr", "lqg", "sosmc")}
+    settings = val.ValidationSettings()
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
-        futures = {c: pool.submit(val.closed_loop_for, cfg, s) for c, s in settings.items()}
+        futures = {c: pool.submit(val.closed_loop_for, cfg, settings, c) for c in ("lqr", "lqg", "sosmc")}
         return {c: f.result() for c, f in futures.items()}
 
 
