@@ -166,6 +166,11 @@ impulse_starts_s: [0.2, 0.4]
 impulse_mNm: 50.0
 series_step_s: 0.01
 """,
+    "validate.yaml": """kind: validate
+duration_s: 0.1
+cases: 2
+controllers: [lqr]
+""",
 }
 TINY_SETTINGS = [
     "mechanism.theta2_step_deg=10", "mechanism.s5_step_mm=10",

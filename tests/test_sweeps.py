@@ -36,6 +36,7 @@ TINY = {
     "length": {"length_factors": [1.0, 2.0], "bisection": {"high": 4000.0, "tolerance": 500.0, "points_per_round": 8},
                "criteria": {"survived": ["stabilised", "unsettled"]}},
     "long_hold": {"duration_s": 0.6, "impulse_starts_s": [0.1, 0.3], "impulse_mNm": 50.0, "series_step_s": 0.01},
+    "validate": {"controllers": ["lqr"], "cases": 2, "duration_s": 0.1},
 }
 
 
