@@ -237,3 +237,21 @@ def test_validate_without_mujoco_says_how_to_install(run_cli, monkeypatch):
     result = run_cli("validate")
     assert result.exit_code == 2
     assert result.output.strip().splitlines() == [f"error: validate needs MuJoCo, an optional extra: {INSTALL_HINT}"]
+
+
+def test_the_report_stage_is_skipped_with_a_note_without_mujoco(monkeypatch, tmp_path):
+    from spatialpend_cli import report
+    from spatialpend_cli.results import RunFolder
+    from spatialpend_cli.sweeps import validate as validate_kind
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    (specs / "validate.yaml").write_text("kind: validate\nduration_s: 0.1\ncases: 1\ncontrollers: [lqr]\n")
+    stages = [s for s in report.report_stages(specs) if s.name == "sweep_validate"]
+    folder = RunFolder.create(tmp_path, "report", command="report")
+    outcome = report.run_report(_config("table1"), folder, stages=stages)
+    assert [r.status for r in outcome.records] == ["ran"]
+    manifest = report.read_manifest(folder, "sweep_validate")
+    assert manifest["files"] == [] and validate_kind.SKIPPED in manifest["notes"]
+    assert INSTALL_HINT in folder.file("report.md").read_text()
