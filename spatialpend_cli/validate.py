@@ -457,9 +457,11 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
         "passed": all(c["passed"] for c in checks),
         "checks": [{k: c[k] for k in ("name", "passed", "measured", "tolerance")} for c in checks],
         "tolerances": asdict(tol),
-        "tolerances_note": ("the targets of the cross-check (trajectories in rad or m, A and B relative); the "
-                            "measured floors below are orders of magnitude smaller, so the tolerances are set by "
-                            "the targets, not widened to the engine (never wider than 1e-3)"),
+        "tolerances_note": ("the targets of the cross-check (trajectories in rad or m, A and B relative), never "
+                            "widened to the engine and never wider than 1e-3: the trajectories' measured floors "
+                            "(below) are orders of magnitude smaller; A and B sit near theirs, the soft loop "
+                            "constraint's impedance leak of one evaluation (1 - d = 1e-4 of the constraint force), "
+                            "which vanishes when extrapolated to a hard constraint"),
         "floors": {
             "acceleration_relative_single_evaluation": floor,
             "open_loop_max_difference": max(open_worst, tilt_alpha),
