@@ -9,7 +9,7 @@ difference is a difference between the two sets of equations or the engine's flo
    (its RK4, the same dt) with zero input and compare theta2, s5, alpha, beta at every step;
 2. forced: the same states under a seeded random actuator signal, uniform in +-forced_band_Nm_N and
    held for one control period (the zero-order hold of the closed loop);
-3. closed loop: our controller (by name) driving MuJoCo's plant (simulate_mujoco) and our plant
+3. closed loop: our controllers (by name) driving MuJoCo's plant (mujoco_sim.simulate_mujoco) and our plant
    (simulate.simulate_configs) from a tilt of alpha and after an impulsive torque on alpha; the
    statuses must agree and the max |alpha| be within closed_loop_alpha_relative;
 4. A, B at x_e by central finite differences of MuJoCo's accelerations beside ours (exact,
@@ -20,7 +20,8 @@ impedance d <= 0.9999 lets 1 - d = 1e-4 of the constraint force through at a sin
 so instantaneous accelerations differ by up to about 4e-5 relative (also what a finite-difference
 A, B sees; extrapolating two impedances to d = 1 removes it). Along a trajectory the
 constraint's stiff reference acceleration absorbs that leak, and the coordinates agree to about
-1e-10 over 0.3 s. The tolerances below are the issue's targets, far above those floors.
+1e-10 over 0.3 s. The tolerances below are the cross-check's targets: far above the trajectories'
+floors, 2.5x the linearisation's.
 
 Everything returns plain data (pandas tables, dicts of floats and lists); nothing is printed or
 written here.
@@ -49,7 +50,7 @@ UNITS = {"theta2": "rad", "s5": "m", "alpha": "rad", "beta": "rad"}
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Pass/fail bounds (SI). All far above the measured floors (module docstring)."""
+    """Pass/fail bounds (SI), set from the targets and the measured floors (module docstring)."""
 
     tilt_alpha_rad: float = 1e-5              # open loop from the 2 deg tilt: max |alpha difference|
     trajectory: float = 1e-4                  # every coordinate of every open-loop / forced case (rad or m)
@@ -66,11 +67,11 @@ class ValidationSettings:
     controllers: tuple[str, ...] = ("lqr",)   # the closed loops: our controllers, by name
     seed: int = 0
     max_tilt_deg: float = 10.0
-    max_pendulum_rate_rad_s: float = 1.0            # rad/s
-    max_crank_rate_rad_s: float = 3.0               # rad/s
-    max_slider_rate_m_s: float = 0.05             # m/s
+    max_pendulum_rate_rad_s: float = 1.0
+    max_crank_rate_rad_s: float = 3.0
+    max_slider_rate_m_s: float = 0.05
     max_crank_offset_deg: float = 15.0        # theta2 - theta2_e
-    max_slider_offset_m: float = 0.05           # m, s5 - s5_e
+    max_slider_offset_m: float = 0.05         # s5 - s5_e
     forced_band_Nm_N: tuple[float, float] = (0.1, 1.0)   # +- N m on tau2, +- N on f5
     tilt_deg: float = 2.0                     # the single open-loop tilt case (alpha)
     closed_tilt_deg: float = 3.0
