@@ -52,22 +52,49 @@ def _ordered_range(value: Pair) -> Pair:
     return value
 
 
+# No value of this system means anything beyond this magnitude in any key's unit (a 1e9 m link, a
+# 1e9 N m impulse); refusing larger ones keeps every product in the dynamics far from overflow.
+MAX_MAGNITUDE = 1e9
+
+
+def _within_magnitude(value: Any) -> None:
+    numbers = value if isinstance(value, (tuple, list)) else (value,)
+    if any(isinstance(v, float) and abs(v) > MAX_MAGNITUDE for v in numbers):
+        raise ValueError(f"must be within +-{MAX_MAGNITUDE:.0e} (larger values mean nothing for this system)")
+
+
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Base of every config section: unknown keys refused, every float finite (no nan, no inf) and
+    within +-MAX_MAGNITUDE. New sections inherit all three."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @field_validator("*", mode="after")
     @classmethod
-    def _ranges_ordered(cls, value: Any, info: ValidationInfo) -> Any:
+    def _sane_values(cls, value: Any, info: ValidationInfo) -> Any:
+        _within_magnitude(value)
         # Every key named *_range_* or *_bounds_* is an interval [low, high].
         if info.field_name.endswith(("_range_mm", "_range_deg", "_bounds_mm")):
             return _ordered_range(value)
         return value
 
 
+# Input grids (Figures 3, 4 and eq 5) hold a few float64 maps per point: refused beyond this many
+# points (the paper's 1 deg x 1 mm grid has 216 360; 0.1 deg x 0.3 mm would be 7.2e6).
+MAX_GRID_POINTS = 4_000_000
+
+
 def _check_step(name: str, step: float, value_range: Pair) -> None:
     # a step wider than its range would leave an empty input grid
     if step > value_range[1] - value_range[0]:
         raise ValueError(f"{name} ({step:g}) is wider than its range [{value_range[0]:g}, {value_range[1]:g}]")
+
+
+def _check_grid_size(names: str, theta2_step: float, theta2_range: Pair, s5_step: float, s5_range: Pair) -> None:
+    points = ((theta2_range[1] - theta2_range[0]) / theta2_step + 1) * ((s5_range[1] - s5_range[0]) / s5_step + 1)
+    if points > MAX_GRID_POINTS:
+        raise ValueError(f"{names} give an input grid of {points:.3g} points; at most {MAX_GRID_POINTS:.0e} "
+                         "are allowed (coarsen the steps)")
 
 
 class MechanismConfig(Section):
@@ -87,6 +114,8 @@ class MechanismConfig(Section):
     def _steps_fit_ranges(self) -> "MechanismConfig":
         _check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
         _check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
+        _check_grid_size("theta2_step_deg and s5_step_mm", self.theta2_step_deg, self.theta2_range_deg,
+                         self.s5_step_mm, self.s5_range_mm)
         return self
 
 
@@ -119,8 +148,8 @@ class SynthesisConfig(Section):
     L3_bounds_mm: Pair
     L4_bounds_mm: Pair
     bits_per_gene: Annotated[int, Field(ge=2, le=16)]
-    population: Annotated[int, Field(ge=2)]
-    generations: Annotated[int, Field(ge=1)]
+    population: Annotated[int, Field(ge=2, le=10_000)]
+    generations: Annotated[int, Field(ge=1, le=100_000)]
     elite: Annotated[int, Field(ge=0)]
     tournament_size: Annotated[int, Field(ge=1)]
     crossover_rate: Annotated[float, Field(ge=0, le=1)]
@@ -131,7 +160,7 @@ class SynthesisConfig(Section):
     isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
     grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
     grid_s5_step_mm: PositiveFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
     @model_validator(mode="after")
     def _elite_fits(self) -> "SynthesisConfig":
@@ -151,10 +180,10 @@ class WorkspaceConfig(Section):
 class EquilibriumConfig(Section):
     """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
 
-    theta2_deg: float
+    theta2_deg: Annotated[float, Field(ge=-360, le=360)]
     s5_mm: float
-    alpha_deg: float
-    beta_deg: float
+    alpha_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta_deg: Annotated[float, Field(ge=-180, le=180)]
 
 
 class LQRConfig(Section):
@@ -193,6 +222,19 @@ class SOSMCConfig(Section):
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
+# A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it
+# would not end today (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
+MAX_STEPS = 10**8
+# A recorded run keeps state, estimate, command and disturbance per sample (22 float64): refused
+# when that alone would pass this many bytes, before any memory is taken.
+MAX_RECORDED_BYTES = 2**30
+RECORDED_BYTES_PER_SAMPLE = 22 * 8
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.3g} GiB"
+
+
 class SimulationConfig(Section):
     """Closed-loop run settings (section 4)."""
 
@@ -207,12 +249,26 @@ class SimulationConfig(Section):
     f5_max_N: PositiveFloat | None
     record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
 
+    @model_validator(mode="after")
+    def _run_fits(self) -> "SimulationConfig":
+        steps = self.duration_s / self.dt_s
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration_s = {self.duration_s:g} s at dt_s = {self.dt_s:g} s is {steps:.3g} RK4 steps; "
+                             f"at most {MAX_STEPS:.0e} are allowed (shorten duration_s or raise dt_s)")
+        samples = steps / max(1, round(self.record_interval_s / self.dt_s)) + 1
+        size = samples * RECORDED_BYTES_PER_SAMPLE
+        if size > MAX_RECORDED_BYTES:
+            raise ValueError(f"the recorded time series of duration_s = {self.duration_s:g} s every record_interval_s = "
+                             f"{self.record_interval_s:g} s would take {_gib(size)}; at most {_gib(MAX_RECORDED_BYTES)} "
+                             "per run is allowed (raise record_interval_s or shorten duration_s)")
+        return self
+
 
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
-    alpha0_deg: float
-    beta0_deg: float
+    alpha0_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta0_deg: Annotated[float, Field(ge=-180, le=180)]
     impulse_mNm: NonNegativeFloat
     impulse_axis: Literal["alpha", "beta"]
     impulse_start_s: NonNegativeFloat
@@ -223,7 +279,7 @@ class DisturbanceConfig(Section):
     noise_distribution: Literal["uniform", "gaussian"]
     measurement_noise_angle_deg: NonNegativeFloat
     measurement_noise_s5_mm: NonNegativeFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
 
 class OutputConfig(Section):
@@ -233,7 +289,7 @@ class OutputConfig(Section):
 class Config(BaseModel):
     """The whole resolved configuration of one run."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     mechanism: MechanismConfig
     plant: PlantConfig
@@ -252,6 +308,8 @@ class Config(BaseModel):
         m, s = self.mechanism, self.synthesis
         _check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
         _check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
+        _check_grid_size("synthesis.grid_theta2_step_deg and grid_s5_step_mm", s.grid_theta2_step_deg,
+                         m.theta2_range_deg, s.grid_s5_step_mm, m.s5_range_mm)
         return self
 
     def link_lengths(self):
@@ -331,14 +389,16 @@ class Config(BaseModel):
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _describe(error: ValidationError) -> str:
+def describe_validation_error(error: ValidationError,
+                              missing_hint: str = " (a partial config can start with 'extends: default.yaml')") -> str:
+    """The first error of ``error`` in one line: the dotted key, then what is wrong (and the value given)."""
     first = error.errors()[0]
     key = ".".join(str(part) for part in first["loc"]) or "(top level)"
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{key}: unknown key"
     if kind == "missing":
-        return f"{key}: missing key (a partial config can start with 'extends: default.yaml')"
+        return f"{key}: missing key{missing_hint}"
     message = first["msg"].removeprefix("Value error, ")
     got = first.get("input")
     if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
@@ -421,24 +481,28 @@ def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, A
                           f"nor among the shipped configs ({shown_path(SHIPPED_CONFIGS_DIR)})")
     if parent_path in _seen:
         raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
+    if not parent_path.is_file():
+        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such config file ({shown_path(parent_path)})")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 
-def apply_override(data: dict[str, Any], assignment: str) -> None:
-    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place."""
+def apply_override(data: dict[str, Any], assignment: str, origin: str = "--set") -> None:
+    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place.
+
+    ``origin`` names where the assignment came from in error messages."""
     dotted, sep, raw = assignment.partition("=")
     if not sep or not dotted.strip():
-        raise ConfigError(f"--set {assignment!r}: expected section.key=value")
+        raise ConfigError(f"{origin} {assignment!r}: expected section.key=value")
     parts = dotted.strip().split(".")
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
-        raise ConfigError(f"--set {assignment!r}: value is not valid YAML") from None
+        raise ConfigError(f"{origin} {assignment!r}: value is not valid YAML") from None
     node = data
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"--set {assignment!r}: {part} is not a section")
+            raise ConfigError(f"{origin} {assignment!r}: {part} is not a section")
         node = child
     node[parts[-1]] = value
 
@@ -448,7 +512,7 @@ def validate_config(data: dict[str, Any], source: str) -> Config:
     try:
         return Config.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{source}: {_describe(exc)}") from None
+        raise ConfigError(f"{source}: {describe_validation_error(exc)}") from None
 
 
 def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], source: str) -> Config:
@@ -459,11 +523,13 @@ def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], sourc
     return validate_config(data, source)
 
 
-def with_overrides(config: Config, assignments: Sequence[str], source: str) -> Config:
-    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated."""
+def with_overrides(config: Config, assignments: Sequence[str], source: str, origin: str = "--set") -> Config:
+    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated.
+
+    ``source`` names the result in validation errors, ``origin`` the assignments in syntax errors."""
     data = config.model_dump(mode="json")
     for assignment in assignments:
-        apply_override(data, assignment)
+        apply_override(data, assignment, origin)
     return validate_config(data, source)
 
 

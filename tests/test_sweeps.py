@@ -212,7 +212,7 @@ def reference_noise_csv(noise_spec, tmp_path_factory) -> str:
     spec = sweeps.load_spec(noise_spec, "noise")
     folder = RunFolder.create(root, "ref")
     sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
-    return (folder.path / "noise_cases.csv").read_text()
+    return folder.file("noise_cases.csv").read_text()
 
 
 def test_results_do_not_depend_on_the_number_of_workers(noise_spec, reference_noise_csv, run_cli, results_dir):
@@ -226,7 +226,7 @@ def test_results_do_not_depend_on_the_chunking_beyond_round_off(noise_spec, refe
     sweeps.run_sweep(spec, sweeps.load_base_config(noise_spec, spec), folder)
     # Same seeds, same statuses; batched linear algebra may round differently for another batch size.
     reference = pd.read_csv(io.StringIO(reference_noise_csv))
-    pd.testing.assert_frame_equal(pd.read_csv(folder.path / "noise_cases.csv"), reference, check_exact=False, rtol=1e-12)
+    pd.testing.assert_frame_equal(pd.read_csv(folder.file("noise_cases.csv")), reference, check_exact=False, rtol=1e-12)
 
 
 def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir):
@@ -262,8 +262,9 @@ def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_nois
         patch.setattr(sweeps.ChunkRunner, "advance", ctrl_c_after_the_first_chunk)
         result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
     assert result.exit_code == 130 and "--resume" in result.output
-    assert len(calls) == 1 and not (folder / "noise_cases.csv").exists()
-    assert len(list((folder / "chunks").glob("*.csv"))) == 1
+    partial = results_dir / ".resumed.partial"       # kept aside: readers never see an unfinished run
+    assert len(calls) == 1 and not folder.exists()
+    assert len(list((partial / "chunks").glob("*.csv"))) == 1
 
     result = run_cli("sweep", "noise", "--spec", str(noise_spec), "--out", "resumed")
     assert result.exit_code == 2 and "--resume" in result.output          # no silent overwrite
