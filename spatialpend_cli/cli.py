@@ -465,9 +465,10 @@ def validate(
     if not mujoco_model.mujoco_available():
         fail(f"validate needs MuJoCo, an optional extra: {mujoco_model.INSTALL_HINT}")
     from . import figures
+    from .advisories import run_warnings
     from .control import CONTROLLERS
     from .simulate import whole_steps
-    from .validate import MAX_RUN_STEPS, ValidationSettings, run_validation, validation_size
+    from .validate import MAX_RUN_STEPS, ValidationSettings, closed_loop_cases, run_validation, validation_size
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -485,20 +486,22 @@ def validate(
         fail(f"--cases {cases} and --duration {duration:g} ask for {run_steps:.3g} run-steps (2 x cases + 1 runs); "
              f"at most {MAX_RUN_STEPS:.0e}: fewer cases or a shorter duration")
     settings = ValidationSettings(duration_s=duration, cases=cases, controllers=(controller,), seed=seed)
-    try:
-        with progress("validate: runs on both plants", validation_size(settings)) as advance:
-            result = run_validation(cfg, settings, advance)
-    except ValueError as exc:           # e.g. a controller that cannot be designed for this plant
-        fail(str(exc))
-    folder = open_run(cfg, out, force, "validate")
-    folder.write_text("model.xml", result.mjcf)
-    folder.write_csv("validation.csv", result.table)
-    folder.write_csv("linearisation.csv", result.linearisation)
-    title = f"ours (solid) and MuJoCo (dashed), RK4 at dt = {cfg.simulation.dt_s:g} s"
-    folder.save_figure("validation_overlay.png", figures.figure_validation_overlay(result.overlay, title))
-    folder.save_figure("validation_differences.png", figures.figure_validation_differences(
-        result.overlay, f"ours - MuJoCo over time, RK4 at dt = {cfg.simulation.dt_s:g} s"))
-    folder.write_json("summary.json", result.summary)
+    with open_run(cfg, out, force, "validate") as folder:
+        try:
+            warn(list(dict.fromkeys(m for case in closed_loop_cases(cfg, settings, controller).values()
+                                    for m in run_warnings(case))))     # about the closed loops' runs
+            with progress("validate: runs on both plants", validation_size(settings)) as advance:
+                result = run_validation(cfg, settings, advance)
+        except ValueError as exc:       # e.g. a controller that cannot be designed for this plant
+            fail(str(exc))
+        folder.write_text("model.xml", result.mjcf)
+        folder.write_csv("validation.csv", result.table)
+        folder.write_csv("linearisation.csv", result.linearisation)
+        title = f"ours (solid) and MuJoCo (dashed), RK4 at dt = {cfg.simulation.dt_s:g} s"
+        folder.save_figure("validation_overlay.png", figures.figure_validation_overlay(result.overlay, title))
+        folder.save_figure("validation_differences.png", figures.figure_validation_differences(
+            result.overlay, f"ours - MuJoCo over time, RK4 at dt = {cfg.simulation.dt_s:g} s"))
+        folder.write_json("summary.json", result.summary)
     for check in result.checks:
         typer.echo(check["line"])
     passed = sum(c["passed"] for c in result.checks)
