@@ -468,7 +468,8 @@ def validate(
     from .advisories import run_warnings
     from .control import CONTROLLERS
     from .simulate import whole_steps
-    from .validate import MAX_RUN_STEPS, ValidationSettings, closed_loop_cases, run_validation, validation_size
+    from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, closed_loop_cases, run_validation,
+                           validation_size)
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -490,6 +491,9 @@ def validate(
         try:
             warn(list(dict.fromkeys(m for case in closed_loop_cases(cfg, settings, controller).values()
                                     for m in run_warnings(case))))     # about the closed loops' runs
+            if duration > OPEN_LOOP_HORIZON_S:
+                warn([f"--duration {duration:g}: the open-loop runs fall and amplify round-off about 8x per 0.5 s "
+                      f"(README); beyond about {OPEN_LOOP_HORIZON_S:g} s their differences measure that, not the models"])
             with progress("validate: runs on both plants", validation_size(settings)) as advance:
                 result = run_validation(cfg, settings, advance)
         except ValueError as exc:       # e.g. a controller that cannot be designed for this plant

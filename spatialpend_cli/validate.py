@@ -307,6 +307,12 @@ class Validation:
 MAX_RUN_STEPS = 1_000_000
 """Open-loop run-steps (runs x steps) one validation may hold: our states, MuJoCo's (13 values) and
 their copies take about 400 bytes per run-step at the peak (400 MB here); the default is 41 x 10 000."""
+OPEN_LOOP_HORIZON_S = 3.0
+"""How long the open-loop comparison stays a comparison of models: the falling pendulums amplify
+round-off about 8x per 0.5 s (measured on 4 random cases: 1e-9 at 1 s, 2e-8 at 2 s, 7e-7 at 3 s),
+so beyond about 4 s it alone would reach the 1e-4 tolerance."""
+
+
 def validation_size(settings: ValidationSettings) -> int:
     """Runs of run_validation on each plant (its progress unit): the tilt, the open-loop and forced
     cases, and two closed loops per controller."""
