@@ -8,11 +8,14 @@ claims (``claim.*``), then the runs' set-up (``setup.*``), each group in stage o
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+import numpy as np
 import pandas as pd
 
 from .. import paper
+from ..dynamics import INPUT_NAMES, STATE_NAMES
 from ..paper import Headline
 from ..sweeps import SWEEPS
 from .engine import StageRecord
@@ -21,16 +24,41 @@ _A_WHY = "NOTES 1: the published A, B do not follow from Table 1 (different effe
 _K_WHY = "NOTES 2: the printed K_r destabilises the paper's own A, B; ours is computed from our A, B"
 
 
-def _matrix_headlines(name: str, values: Sequence[Sequence[float]], first_row: int, stage: str, why: str,
-                      skip_zeros: bool) -> list[Headline]:
-    """One headline per printed entry of a matrix, keyed ``name[i,j]`` (0-based, shown 1-based)."""
-    return [
-        Headline(f"{name}[{i},{j}]", f"{name}[{i + 1},{j + 1}]", float(value), "SI", "3.2", stage, why)
-        for i, row in enumerate(values, start=first_row)
-        for j, value in enumerate(row)
-        if not (skip_zeros and value == 0)
-    ]
+@dataclass(frozen=True)
+class MatrixHeadlines:
+    """A printed matrix of section 3.2 compared entry by entry, keyed ``name[i,j]`` (0-based).
 
+    Rows before ``first_row`` are not compared (the [0 I] / zero blocks of A and B); with
+    ``skip_zeros`` the printed zeros are structural (the sign pattern agrees, NOTES 1) and get no row.
+    The report shows each as ours, the paper's and the ratio side by side.
+    """
+
+    name: str
+    paper: np.ndarray
+    first_row: int
+    stage: str
+    why: str
+    skip_zeros: bool
+    row_names: tuple[str, ...]
+    column_names: tuple[str, ...]
+
+    def headlines(self) -> list[Headline]:
+        return [
+            Headline(f"{self.name}[{i},{j}]", f"{self.name}[{i + 1},{j + 1}]", float(value), "SI", "3.2", self.stage, self.why)
+            for i, row in enumerate(self.paper[self.first_row:], start=self.first_row)
+            for j, value in enumerate(row)
+            if not (self.skip_zeros and value == 0)
+        ]
+
+
+_DERIVATIVES = tuple(f"d/dt {name}" for name in STATE_NAMES)  # row i of A and B gives dx_i/dt
+
+MATRICES: tuple[MatrixHeadlines, ...] = (
+    MatrixHeadlines("A", paper.A, 4, "linearize", _A_WHY, True, _DERIVATIVES, STATE_NAMES),
+    MatrixHeadlines("B", paper.B, 4, "linearize", _A_WHY, True, _DERIVATIVES, INPUT_NAMES),
+    # K_r's zeros are claims (its decoupled pattern, NOTES 2)
+    MatrixHeadlines("K_r", np.asarray(paper.K_R, dtype=float), 0, "lqg", _K_WHY, False, INPUT_NAMES, STATE_NAMES),
+)
 
 
 SECTION_2_3_HEADLINES: tuple[Headline, ...] = (
@@ -38,10 +66,7 @@ SECTION_2_3_HEADLINES: tuple[Headline, ...] = (
                "NOTES 8: GA bounds, region and W are not given; ours are stated in the config")
       for name, value in zip(("L1", "L2", "L3", "L4"), paper.LENGTHS_MM)),
     Headline("joint_space_reachable_fraction", "joint space reachable, theta2 in [0, 360) deg, s5 in [-300, 300] mm", 1.0, "fraction (1 = complete)", "2.2", "jointspace", "", 1e-9),
-    # zeros of A and B are structural (the sign pattern agrees, NOTES 1); K_r's zeros are claims
-    *_matrix_headlines("A", paper.A[4:], 4, "linearize", _A_WHY, skip_zeros=True),
-    *_matrix_headlines("B", paper.B[4:], 4, "linearize", _A_WHY, skip_zeros=True),
-    *_matrix_headlines("K_r", paper.K_R, 0, "lqg", _K_WHY, skip_zeros=False),
+    *(h for matrix in MATRICES for h in matrix.headlines()),
 )
 
 
