@@ -15,10 +15,12 @@ import pandas as pd
 
 @dataclass(frozen=True)
 class Plot:
-    """``draw(data) -> matplotlib Figure``; ``data`` is the table the figure shows."""
+    """``draw(data) -> matplotlib Figure``; ``data`` is the table the figure shows; ``caption``
+    says what it shows, in a sentence or two (the report prints it under the figure)."""
 
     data: pd.DataFrame
     draw: Callable[[pd.DataFrame], Any]
+    caption: str = ""
 
     def figure(self):
         return self.draw(self.data)

@@ -4,7 +4,8 @@ A *stage* is a function from the resolved config and its own settings to tables,
 headline values and notes. Reuse: a stage's key is the hash of its settings, the config sections
 it reads and its *code version* (provenance.code_version of the modules it names, which include
 the module defining the stage). When the manifest ``.cache/<stage>.json`` holds the same key and
-every file it lists exists, the stage is not called again.
+every file it lists exists, the stage is not called again. The manifest also keeps each figure's
+caption (``plots.Plot.caption``) for the report's pages.
 """
 
 from __future__ import annotations
@@ -148,9 +149,10 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)
     seconds = time.perf_counter() - started
+    captions = {f"{stem}.png": plot.caption for stem, plot in result.figures.items() if plot.caption}
     folder.write_json(_manifest_name(stage.name), {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
-        "notes": list(result.notes), "seconds": seconds, "error": None,
+        "notes": list(result.notes), "captions": captions, "seconds": seconds, "error": None,
     })
     return StageRecord(stage.name, "ran", seconds, seconds, key)
 

@@ -28,7 +28,9 @@ def synth_study(cfg: Config, progress: Callable[[int], None] | None = None) -> S
     return StageResult(
         tables={"ga_convergence": tables.history},
         figures={"ga_convergence": Plot(tables.history, drawn_by("figure_ga_convergence",
-                                                                 paper_fitness=s["paper"]["fitness"]))},
+                                                                 paper_fitness=s["paper"]["fitness"]),
+                                        "Section 2.2: the best and mean fitness of eq 5 per generation of the "
+                                        "GA, and the paper's lengths under the same fitness (dotted).")},
         values={f"{name}_mm": value for name, value in best.items()},
         notes=[f"GA best L = {_mm_text(best.values())}; {s['comparison']}",
                f"{s['population']} individuals x {s['generations']} generations, seed {s['seed']}, "
@@ -47,7 +49,9 @@ def workspace_study(cfg: Config) -> StageResult:
     return StageResult(
         tables={"fig03_workspace": tables.density},
         figures={"fig03_workspace": Plot(tables.density, drawn_by(
-            "figure_workspace", title_suffix=f" (L = {lengths})", pivot_mm=s["equilibrium_pivot_mm"]))},
+            "figure_workspace", title_suffix=f" (L = {lengths})", pivot_mm=s["equilibrium_pivot_mm"]),
+            "The paper's Figure 3: where the pendulum's pivot can go, as the density of reachable points (left) "
+            "and their dexterity, the mean local conditioning index (right).")},
         notes=[f"L = {lengths}, {s['branch']} branch: {s['reachable_points']} reachable pivot points over "
                f"{s['grid']['theta2_points']} x {s['grid']['s5_points']} inputs, {s['occupied_area_mm2']:.0f} mm^2 "
                f"covered in {s['density_bin_mm']:g} mm bins; LCI from {s['lci_min']:.3g} to {s['lci_max']:.3g} "
@@ -66,7 +70,9 @@ def jointspace_study(cfg: Config) -> StageResult:
     return StageResult(
         tables={"fig04_jointspace": tables.joint},
         figures={"fig04_jointspace": Plot(tables.joint, drawn_by(
-            "figure_jointspace", title_suffix=f" (L = {_mm_text(s['link_lengths_mm'])})"))},
+            "figure_jointspace", title_suffix=f" (L = {_mm_text(s['link_lengths_mm'])})"),
+            "The paper's Figure 4: which inputs (theta2, s5) the mechanism reaches, with the near-singular ones "
+            "marked (NOTES item 7).")},
         values={"joint_space_reachable_fraction": s["reachable_fraction"]},
         notes=[s["statement"], f"near-singular ({s['near_singular_rule']}): {100 * s['near_singular_fraction']:.2f} % "
                f"of the inputs (NOTES item 7)"],

@@ -128,7 +128,9 @@ def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageRe
         tables={"fig05_lqg_diagram": diagram[["kind", "block", "source", "target", "label"]],
                 "lqg_K_r": _matrix_table(K_r, dynamics.INPUT_NAMES, dynamics.STATE_NAMES),
                 "lqg_K_f": _matrix_table(K_f, dynamics.STATE_NAMES, dynamics.OUTPUT_NAMES)},
-        figures={"fig05_lqg_diagram": Plot(diagram, lambda _: _block_diagram(blocks, signals))},
+        figures={"fig05_lqg_diagram": Plot(diagram, lambda _: _block_diagram(blocks, signals),
+                                           "The paper's Figure 5: the LQG loop as simulated, sized from this "
+                                           "design (gain, plant and filter eigenvalues in the blocks).")},
         values=_entries("K_r", K_r),
         notes=[f"Q = diag(1, 1, 1, 1, 1, 1, rho, rho), rho = {cfg.lqr.rho:g}; R = gamma I, gamma = {cfg.lqr.gamma:g} "
                "(symmetric reading of the printed Q, NOTES item 3)",

@@ -116,8 +116,11 @@ def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRu
     roa_plotted = roa[["controller", "alpha0_deg", "beta0_deg", "replicate", "status", "recovered",
                        "max_abs_alpha_deg", "max_abs_beta_deg", "settling_time_s"]]
     figs = {
-        "fig08_initial_angle": Plot(series, drawn_by("figure_initial_angle_responses")),
-        "roa_map": Plot(roa_plotted, drawn_by("figure_region_of_attraction")),
+        "fig08_initial_angle": Plot(series, drawn_by("figure_initial_angle_responses"),
+                                    "The paper's Figure 8: alpha and beta released from initial tilts, SOSMC and LQG."),
+        "roa_map": Plot(roa_plotted, drawn_by("figure_region_of_attraction"),
+                        "Beyond the paper's Figure 8: which combined initial tilts (alpha0, beta0) each controller "
+                        "recovers, coloured by settling time (grey: not recovered)."),
     }
     return SweepOutput({"initial_angle_cases": table, "initial_angle_bisection": evaluations,
                         "initial_angle_limits": limits, "roa": roa}, summary, figs)

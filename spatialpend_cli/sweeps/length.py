@@ -90,7 +90,9 @@ def run_length(spec: LengthSweepSpec, base: Config, runner: ChunkRunner) -> Swee
                      "paper_max_angle_deg"]
     primary = plotted[plotted.criterion == spec.primary_criterion]
     series = series.merge(primary[limit_columns], on=["controller", "length_factor"], how="left")
-    figs = {"fig10_length": Plot(series, drawn_by("figure_length_study"))}
+    figs = {"fig10_length": Plot(series, drawn_by("figure_length_study"),
+                                 "The paper's Figure 10: left, alpha at the largest recovered impulse for each "
+                                 "pendulum length; right, that impulse against length, ours beside the paper's.")}
     return SweepOutput({"length_bisection": evaluations, "length_limits": plotted, "length_at_limit": table},
                        summary, figs)
 

@@ -85,7 +85,9 @@ def run_long_hold(spec: LongHoldSweepSpec, base: Config, runner: ChunkRunner) ->
     }
     plotted = series[["controller", "replicate", "t_s", "alpha_deg", "beta_deg", "pivot_x_mm", "pivot_y_mm",
                       "s5_mm", "theta2_deg", "lci"]]
-    figs = {"fig09_long_hold": Plot(plotted, drawn_by("figure_long_hold", impulse_starts_s=spec.impulse_starts_s))}
+    figs = {"fig09_long_hold": Plot(plotted, drawn_by("figure_long_hold", impulse_starts_s=spec.impulse_starts_s),
+                                    "The paper's Figure 9: alpha, beta and the pivot's drift over the long hold, "
+                                    "SOSMC and LQG, with an impulse at each dotted line.")}
     return SweepOutput({"long_hold_runs": table}, summary, figs)
 
 

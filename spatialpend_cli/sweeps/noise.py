@@ -68,7 +68,10 @@ def run_noise(spec: NoiseSweepSpec, base: Config, runner: ChunkRunner) -> SweepO
     }
     plotted = rates.assign(required_success_rate=spec.required_success_rate)
     figs = {"noise_success_rate": Plot(plotted, drawn_by("figure_noise_success_rate",
-                                                         required_rate=spec.required_success_rate))}
+                                                         required_rate=spec.required_success_rate),
+                                       "Section 4's noise bands: the share of runs stabilised against the band of "
+                                       "uniform actuator noise on tau2 and f5, SOSMC and LQG; a band is tolerated "
+                                       "where the rate reaches the dashed line.")}
     return SweepOutput({"noise_cases": table, "noise_success": rates}, summary, figs)
 
 
