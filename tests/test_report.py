@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -13,6 +16,7 @@ from typer.testing import CliRunner
 from spatialpend_cli import report
 from spatialpend_cli.cli import app
 from spatialpend_cli.report import PAPER_HEADLINES, Stage, StageResult, run_report
+from spatialpend_cli.plots import Plot
 from spatialpend_cli.results import RunFolder
 from spatialpend_cli.sweeps import SWEEPS
 
@@ -136,6 +140,90 @@ def test_quick_sweeps_are_valid_smaller_specs_that_keep_the_papers_checks(kind, 
 
 
 # ---------------------------------------------------------------------------------------------
+# The pages, on toy stages standing in for the linearisation, the LQG design and a later section
+
+
+def _toy_figure(data):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot(data["x"], data["y"])
+    return fig
+
+
+def _toy_stage(name: str, values: dict, figures: dict) -> Stage:
+    def run(cfg, settings, workers):
+        plots = {stem: Plot(pd.DataFrame({"x": [0, 1], "y": [0, 1]}), _toy_figure, caption)
+                 for stem, caption in figures.items()}
+        return StageResult(tables={stem: plot.data for stem, plot in plots.items()}, figures=plots, values=values)
+
+    return Stage(name, f"Toy {name}", run, ("lqr",), ("kinematics",))
+
+
+@pytest.fixture(scope="module")
+def toy_report(tmp_path_factory, default_config):
+    """A report whose A entries all match the paper's but one (x2), with K_r[0,0] of the opposite sign."""
+    from spatialpend_cli import paper
+
+    matrices = {f"A[{i},{j}]": float(v) for (i, j), v in np.ndenumerate(paper.A)}
+    matrices["A[6,2]"] *= 2
+    matrices.update({f"B[{i},{j}]": float(v) for (i, j), v in np.ndenumerate(paper.B)})
+    gains = {f"K_r[{i},{j}]": float(v) for (i, j), v in np.ndenumerate(np.asarray(paper.K_R))}
+    gains["K_r[0,0]"] = -gains["K_r[0,0]"]
+    stages = [_toy_stage("linearize", matrices, {"fig05_toy": "The toy's Figure 5 caption."}),
+              _toy_stage("lqg", gains, {}),
+              _toy_stage("robustness", {}, {"robustness_map": "A section added later, with its own figure."})]
+    folder = RunFolder.create(tmp_path_factory.mktemp("toy"), "report", command="report")
+    run_report(default_config, folder, stages=stages)
+    return folder
+
+
+def test_findings_count_and_group_the_rows_by_cause(toy_report):
+    from spatialpend_cli.report.findings import findings
+
+    table = report.headline_table(report.collect_values(
+        [report.read_manifest(toy_report, n) for n in ("linearize", "lqg")]), {})
+    found = findings(table)
+    assert found.counts["number"]["agrees"] == 8 + 8 + 15 - 1
+    assert {c.why.split(":")[0]: len(c.keys) for c in found.causes} == {"NOTES 1": 1, "NOTES 2": 1}
+    assert found.missing and all(m.startswith("stage ") for m in found.missing)  # the sweeps are not in it
+    assert "the opposite sign" in found.key_differences[0] and "K_r[1,1]" in found.key_differences[0]
+
+
+def test_the_page_leads_with_findings_then_matrices_then_the_table(toy_report):
+    text = toy_report.file("report.html").read_text()
+    first = text.index("id='findings'")
+    assert first < text.index("id='matrices'") < text.index("id='headlines'") < text.index("id='linearize'")
+    assert "reproduces 30 of" in text[first:text.index("id='matrices'")]
+    # three matrices, each as ours / the paper's / the ratio
+    assert text.count("<caption>") == 9 and "<caption>K_r, the paper&#x27;s</caption>" in text
+    assert text.count("class='num flipped'") == 3  # K_r[0,0] in ours, the paper's and the ratio
+    # the detailed table leaves the matrix entries to the matrices; sorting is inline
+    body = text[text.index("<table class='sortable'>"):]
+    body = body[:body.index("</table>")]
+    assert "A[5,3]" not in body and "GA link length L1" in body and "<script>" in text and "<script src" not in text
+    assert not page_problems(toy_report.path)
+
+
+def test_gallery_and_contents_come_from_the_stages(toy_report):
+    page = parse_page(toy_report.path)
+    gallery = [h for h in page.hrefs if h.startswith("#figure-")]
+    assert gallery == ["#figure-fig05_toy", "#figure-robustness_map"]  # the paper's figures first, then the others
+    assert {"#linearize", "#lqg", "#robustness"} <= set(page.hrefs)
+    text = toy_report.file("report.html").read_text()
+    assert "A section added later, with its own figure. Data: <a href='robustness_map.csv'>" in text
+
+
+def test_markdown_has_the_same_order(toy_report):
+    text = toy_report.file("report.md").read_text()
+    order = ["## Findings", "## A, B and K_r beside the paper's", "## The paper's headline numbers beside ours",
+             "## Toy linearize"]
+    assert [text.index(h) for h in order] == sorted(text.index(h) for h in order)
+    assert "| d/dt alpha_dot | 0 (0) | 0 (0) | 97.12 (48.56, ×2) |" in text
+    assert "*The toy's Figure 5 caption.* Data: [fig05_toy.csv](fig05_toy.csv)" in text
+
+
+# ---------------------------------------------------------------------------------------------
 # A whole quick report through the CLI (test-sized: coarse grids, tiny sweeps, dt = 0.5 ms)
 
 TINY_SPECS = {
@@ -213,25 +301,103 @@ def test_quick_report_writes_every_listed_file(quick_report):
     assert (folder / "animation.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
 
 
-class _References(HTMLParser):
+class _Page(HTMLParser):
+    """The ids, links, images, tags and scripts of a page."""
+
     def __init__(self):
         super().__init__()
-        self.references: list[str] = []
+        self.ids: set[str] = set()
+        self.hrefs: list[str] = []
+        self.images: list[str] = []
         self.tags: list[str] = []
+        self.script_sources: list[str] = []
 
     def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
         self.tags.append(tag)
-        self.references += [value for key, value in attrs if key in ("src", "href") and value]
+        if attrs.get("id"):
+            self.ids.add(attrs["id"])
+        if attrs.get("href"):
+            self.hrefs.append(attrs["href"])
+        if tag == "img":
+            self.images.append(attrs.get("src") or "")
+        if tag == "script" and attrs.get("src"):
+            self.script_sources.append(attrs["src"])
 
 
-def test_html_parses_and_references_only_existing_files(quick_report):
+def parse_page(folder: Path) -> _Page:
+    page = _Page()
+    page.feed((folder / "report.html").read_text())
+    page.close()
+    return page
+
+
+def page_problems(folder: Path) -> list[str]:
+    """Links that resolve to neither an anchor of the page nor a file of ``folder``, and images
+    that neither decode (embedded) nor exist (linked)."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    page = parse_page(folder)
+    problems = [f"script from {s}" for s in page.script_sources]
+    for href in page.hrefs:
+        if href.startswith("#"):
+            problems += [] if href[1:] in page.ids else [f"no anchor {href}"]
+        elif not (folder / href).is_file():
+            problems.append(f"no file {href}")
+    for src in page.images:
+        if src.startswith("data:image/"):
+            try:
+                with Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1], validate=True))) as image:
+                    image.load()
+            except Exception as exc:  # any decoding failure is a broken image
+                problems.append(f"embedded image does not decode: {exc}")
+        elif not (folder / src).is_file():
+            problems.append(f"no image file {src}")
+    return problems
+
+
+def test_html_parses_and_every_link_and_image_resolves(quick_report):
     folder, _, _, _, _ = quick_report
-    parser = _References()
-    parser.feed((folder / "report.html").read_text())
-    parser.close()
-    assert parser.tags.count("img") >= 9 and "table" in parser.tags
-    local = [r for r in parser.references if not r.startswith(("data:", "http:", "https:", "#"))]
-    assert local and all((folder / r).is_file() for r in local), [r for r in local if not (folder / r).is_file()]
+    page = parse_page(folder)
+    assert page.images.count("animation.gif") == 1 and sum(s.startswith("data:image/png") for s in page.images) >= 18
+    assert page.tags.count("table") >= 10 and any(h.endswith(".csv") for h in page.hrefs)
+    assert not page_problems(folder)
+
+
+def test_html_gallery_links_every_paper_figure_to_its_section(quick_report):
+    folder, _, _, _, _ = quick_report
+    page = parse_page(folder)
+    gallery = [h for h in page.hrefs if h.startswith("#figure-fig")]
+    assert gallery[:8] == [f"#figure-{stem}" for stem in ("fig03_workspace", "fig04_jointspace", "fig05_lqg_diagram",
+                                                          "fig06_impulse_alpha", "fig07_impulse_beta",
+                                                          "fig08_initial_angle", "fig09_long_hold", "fig10_length")]
+    text = (folder / "report.html").read_text()
+    assert text.index("id='findings'") < text.index("id='matrices'") < text.index("id='headlines'") < text.index("id='synth'")
+    # every figure has its caption and its data
+    for stem in ("fig06_impulse_alpha", "fig10_length", "roa_map"):
+        figure = text[text.index(f"<figure id='figure-{stem}'>"):]
+        caption = figure[figure.index("<figcaption>"):figure.index("</figcaption>")]
+        assert f"href='{stem}.csv'" in caption and len(caption) > 120, caption
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None,
+                    reason="chromium is not installed (apt-get install -y chromium), so the page is not rendered")
+def test_chromium_renders_the_page(quick_report, tmp_path):
+    from PIL import Image, ImageStat
+
+    folder, _, _, _, _ = quick_report
+    screenshot = tmp_path / "page.png"
+    subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                    "--no-first-run", "--disable-sync", "--disable-component-update", f"--user-data-dir={tmp_path / 'profile'}",
+                    "--window-size=1280,900", f"--screenshot={screenshot}", (folder / "report.html").as_uri()],
+                   check=True, capture_output=True, timeout=120)
+    with Image.open(screenshot) as image:
+        grey = image.convert("L")
+        dark = sum(grey.histogram()[:128]) / (grey.width * grey.height)
+        assert grey.size == (1280, 900) and ImageStat.Stat(grey).stddev[0] > 20 and dark > 0.01, (dark,)
 
 
 def test_markdown_links_exist(quick_report):

@@ -34,7 +34,8 @@ from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
 from .recovery import _recovery_settings, stage_recovery
-from .render import README_FIGURES, readme_section, render_html, render_markdown, thumbnail
+from .html_page import render_html
+from .render import README_FIGURES, readme_section, render_markdown, thumbnail
 from .sweep_stages import find_spec, sweep_runner, sweep_settings
 
 

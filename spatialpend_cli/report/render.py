@@ -1,4 +1,5 @@
-"""Rendering: report.md, report.html (self-contained), the README section and its thumbnails.
+"""Rendering: report.md, the README section and its thumbnails, and what report.md and report.html
+(``html_page``) share: the opening sentences, the figures of each stage and the gallery.
 
 Everything here reads the stages' manifests and the headline table; nothing is computed, and no
 stage's key depends on this module (editing it reruns no stage).
@@ -6,19 +7,20 @@ stage's key depends on this module (editing it reruns no stage).
 
 from __future__ import annotations
 
-import base64
-import html
 import math
 import os
+import re
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import pandas as pd
 
 from ..provenance import package_version
-from ..results import RunFolder
 from .engine import StageRecord
+from .findings import (AGREES, DIFFERS, NO_VALUE, Cause, Findings, MatrixView, findings, format_value, matrix_keys,
+                       matrix_views)
+from .headlines import collect_values
 
 
 README_FIGURES = ("fig03_workspace.png", "fig06_impulse_alpha.png")
@@ -28,7 +30,7 @@ THUMBNAIL_WIDTH = 480
 
 
 def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
-    """A PNG scaled to ``width`` pixels (for the README)."""
+    """A PNG (or a GIF's first frame) scaled to ``width`` pixels, as PNG (the README's, the gallery's)."""
     import io
 
     from PIL import Image
@@ -53,7 +55,10 @@ def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: b
         "make report                      # spatialpend report: every figure, the table, the animation\n"
         "make report REPORT_ARGS=--quick  # coarse grids, few seeds, short sweeps\n"
         "```\n\n"
-        "Both write `results/report/`: `report.html` (opens from disk), `report.md`, `fig03_workspace.png` ... "
+        "Both write `results/report/`: `report.html` (one self-contained file that opens from disk: it leads with "
+        "the findings (how many of the paper's numbers we reproduce, the causes of the differences, the largest "
+        "ones, a gallery of the figures), then A, B and K_r beside the paper's, the sortable table and a section "
+        "per stage), `report.md` (the same order), `fig03_workspace.png` ... "
         "`fig10_length.png` each with its CSV, `animation.gif` and `provenance.json`. Each stage is reused "
         "while its config, settings and code are unchanged, so a second run takes seconds and editing one "
         "sweep spec reruns that sweep alone (`--rerun` forces everything). `--set section.key=value` changes "
@@ -69,19 +74,10 @@ def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: b
     )
 
 
-def _format(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, (int, float)):
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _table_cells(row: Mapping[str, Any]) -> list[str]:
+def table_cells(row: Mapping[str, Any]) -> list[str]:
     ratio = "" if row["ratio"] is None or pd.isna(row["ratio"]) else f"{row['ratio']:.3g}"
-    return [row["quantity"], f"§{row['section']}", row["unit"], _format(row["paper"]), _format(row["ours"]), ratio, row["comment"]]
+    return [row["quantity"], f"§{row['section']}", row["unit"], format_value(row["paper"]), format_value(row["ours"]),
+            ratio, row["comment"]]
 
 
 TABLE_HEADER = ["quantity", "paper §", "unit", "paper", "ours", "ours / paper", "comment"]
@@ -91,11 +87,11 @@ def markdown_headline_table(table: pd.DataFrame) -> str:
     """The headline table as GitHub markdown (also pasted into the README)."""
     lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
     for row in table.to_dict("records"):
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in _table_cells(row)) + " |")
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in table_cells(row)) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _stage_status_line(record: StageRecord | None) -> str:
+def stage_status_line(record: StageRecord | None) -> str:
     if record is None:
         return "not run"
     if record.status == "failed":
@@ -105,92 +101,153 @@ def _stage_status_line(record: StageRecord | None) -> str:
     return f"ran in {record.seconds:.1f} s"
 
 
+# ---------------------------------------------------------------------------------------------
+# What both pages show, in their order: findings, matrices, the detailed table, one section per stage
+
+
+class Figure(NamedTuple):
+    """A figure a stage wrote: its file, caption, data file (or None), the anchor of its section."""
+
+    name: str
+    caption: str
+    data: str | None
+    stage: str
+
+    @property
+    def anchor(self) -> str:
+        return "figure-" + Path(self.name).stem
+
+    @property
+    def paper_number(self) -> int | None:
+        """N of a ``figNN_*`` file (the paper's Figure N), else None."""
+        match = re.match(r"fig(\d+)_", self.name)
+        return int(match.group(1)) if match else None
+
+    @property
+    def label(self) -> str:
+        number = self.paper_number
+        return f"Fig. {number}" if number is not None else Path(self.name).stem.replace("_", " ")
+
+
+def stage_figures(stage, manifest: Mapping[str, Any]) -> list[Figure]:
+    """The stage's figures (PNG, GIF) in the order it wrote them, each with its caption (the
+    figure's own, else the stage's caption or title) and its data (the CSV of the same name)."""
+    files = manifest.get("files", [])
+    captions = manifest.get("captions", {})
+    out = []
+    for name in files:
+        if name.endswith((".png", ".gif")):
+            data = Path(name).stem + ".csv"
+            caption = (captions.get(name) or stage.caption or stage.title).rstrip()
+            out.append(Figure(name, caption if caption.endswith((".", "!", "?")) else caption + ".",
+                              data if data in files else None, stage.name))
+    return out
+
+
+def other_data(manifest: Mapping[str, Any], figures: Sequence[Figure]) -> list[str]:
+    """The stage's data files no figure links to."""
+    shown = {f.data for f in figures}
+    return [n for n in manifest.get("files", []) if n.endswith((".csv", ".mp4")) and n not in shown]
+
+
+def gallery(stages, manifests) -> list[Figure]:
+    """Every stage's figures: the paper's (``figNN_*``) in the paper's order, then the others in stage order."""
+    figures = [f for stage in stages for f in stage_figures(stage, manifests.get(stage.name, {}))]
+    paper = sorted((f for f in figures if f.paper_number is not None), key=lambda f: f.paper_number)
+    return paper + [f for f in figures if f.paper_number is None]
+
+
+def count_line(counts: Mapping[str, Mapping[str, int]], kind: str, noun: str) -> str:
+    c = counts[kind]
+    total = sum(c.values())
+    missing = f", {c[NO_VALUE]} without a value" if c[NO_VALUE] else ""
+    return f"{c[AGREES]} of {total} {noun}{missing}"
+
+
+def headline_summary(found: Findings, quick: bool) -> str:
+    """The opening sentences: how many of the paper's numbers and claims we reproduce."""
+    numbers = count_line(found.counts, "number", "numbers")
+    claims = count_line(found.counts, "claim", "claims")
+    setup = found.counts["setup"]
+    differ = " and ".join(f"{found.counts[kind][DIFFERS]} {noun}" for kind, noun in (("number", "numbers"), ("claim", "claims"))
+                          if found.counts[kind][DIFFERS])
+    return (f"This run reproduces {numbers} and {claims} of the paper's headlines; {differ or 'none'} differ, "
+            f"for the reasons below (a number agrees within 10 % unless its row says otherwise; the runs' "
+            f"set-up matches the paper's in {setup[AGREES]} of {sum(setup.values())} rows)."
+            + (" This is a --quick report: coarse grids, few seeds and short sweeps, so its numbers are rougher "
+               "than a full report's." if quick else ""))
+
+
+def cause_parts(cause: Cause) -> tuple[str, str]:
+    """("14 numbers, 2 claims", the reason)."""
+    return ", ".join(f"{n} {kind}{'s' if n > 1 else ''}" for kind, n in cause.counts.items() if n), cause.why
+
+
+def _matrix_cell(value: float) -> str:
+    return "—" if math.isnan(value) else f"{value:.4g}"
+
+
+def _markdown_matrix(view: MatrixView) -> str:
+    names = view.spec.column_names
+    lines = [f"| {view.spec.name} | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for i, row_name in enumerate(view.row_names):
+        cells = [f"{_matrix_cell(view.ours[i, j])} ({_matrix_cell(view.paper[i, j])}"
+                 + (f", ×{view.ratio[i, j]:.3g})" if not math.isnan(view.ratio[i, j]) else ")")
+                 for j in range(len(names))]
+        lines.append(f"| {row_name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def matrix_heading(view: MatrixView) -> str:
+    rows = (f"rows {view.spec.first_row + 1}-{view.spec.first_row + len(view.row_names)}"
+            if view.spec.first_row else "every row")
+    return (f"{view.spec.name} ({rows}, {view.spec.stage} stage): {view.agreeing} of {view.compared} "
+            f"printed entries agree. {view.spec.why}")
+
+
 def render_markdown(stages, manifests, records, table, quick) -> str:
     by_name = {r.name: r for r in records}
+    found = findings(table)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "# spatialpend: reproduction report\n",
         f"Generated {stamp} by `spatialpend report{' --quick' if quick else ''}` "
         f"(spatialpend {package_version()}). Provenance: [provenance.json](provenance.json).\n",
+        "## Findings\n",
+        headline_summary(found, quick) + "\n",
+        "Where ours differ, and why:\n",
+        *(f"- **{count}**: {why}" for count, why in map(cause_parts, found.causes)),
+        *(f"- no value: {m}" for m in found.missing),
+        "",
+        "The largest differences:\n",
+        *(f"{i}. {s}" for i, s in enumerate(found.key_differences, start=1)),
+        "",
+        "Figures: " + " · ".join(f"[{f.label}]({f.name})" for f in gallery(stages, manifests)) + "\n",
+        "## A, B and K_r beside the paper's\n",
+        "Each cell: ours (the paper's, ×ours / paper).\n",
+    ]
+    for view in matrix_views(collect_values(manifests.values()), table):
+        parts += [matrix_heading(view) + "\n", _markdown_matrix(view)]
+    keys = matrix_keys()
+    parts += [
         "## The paper's headline numbers beside ours\n",
         "Every number in the *ours* column comes from this run; the CSV is "
-        "[headline_numbers.csv](headline_numbers.csv).\n",
-        markdown_headline_table(table),
+        "[headline_numbers.csv](headline_numbers.csv) (it also holds the matrix entries above).\n",
+        markdown_headline_table(table[~table["key"].isin(keys)]),
     ]
     for stage in stages:
         manifest = manifests.get(stage.name, {})
         parts.append(f"## {stage.title}\n")
-        parts.append(f"*Stage `{stage.name}`: {_stage_status_line(by_name.get(stage.name))}.*\n")
+        parts.append(f"*Stage `{stage.name}`: {stage_status_line(by_name.get(stage.name))}.*\n")
         if stage.caption:
             parts.append(stage.caption + "\n")
         parts.extend(f"- {note}" for note in manifest.get("notes", []))
         parts.append("")
-        for name in manifest.get("files", []):
-            if name.endswith((".png", ".gif")):
-                parts.append(f"![{name}]({name})\n")
-        links = [f"[{n}]({n})" for n in manifest.get("files", []) if n.endswith((".csv", ".mp4"))]
+        figures = stage_figures(stage, manifest)
+        for figure in figures:
+            data = f" Data: [{figure.data}]({figure.data})." if figure.data else ""
+            parts.append(f"![{figure.name}]({figure.name})\n\n*{figure.caption}*{data}\n")
+        links = [f"[{n}]({n})" for n in other_data(manifest, figures)]
         if links:
-            parts.append("Data: " + ", ".join(links) + "\n")
+            parts.append("More data: " + ", ".join(links) + "\n")
     return "\n".join(parts)
-
-
-_CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; font-size: 0.85em; }
-th, td { border: 1px solid #ccc; padding: 3px 6px; text-align: left; vertical-align: top; }
-th { background: #f0f0f0; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; }
-tr.differs td.comment { color: #a33; }
-img { max-width: 100%; border: 1px solid #eee; margin: 0.5em 0; }
-.status { color: #666; font-style: italic; }
-"""
-
-
-def _data_uri(path: Path) -> str:
-    kind = "gif" if path.suffix == ".gif" else "png"
-    return f"data:image/{kind};base64," + base64.b64encode(path.read_bytes()).decode()
-
-
-def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> str:
-    """A self-contained page: PNGs embedded, the GIF and CSVs linked relatively."""
-    by_name = {r.name: r for r in records}
-    e = html.escape
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    out = [
-        "<!DOCTYPE html>", "<html lang='en'><head><meta charset='utf-8'>",
-        "<title>spatialpend: reproduction report</title>", f"<style>{_CSS}</style></head><body>",
-        "<h1>spatialpend: reproduction report</h1>",
-        f"<p>Generated {e(stamp)} by <code>spatialpend report{' --quick' if quick else ''}</code> "
-        f"(spatialpend {e(package_version())}). Provenance: <a href='provenance.json'>provenance.json</a>.</p>",
-        "<p>Contents: <a href='#headlines'>the paper's numbers beside ours</a>"
-        + "".join(f" &middot; <a href='#{e(stage.name)}'>{e(stage.title)}</a>" for stage in stages) + "</p>",
-        "<h2 id='headlines'>The paper's headline numbers beside ours</h2>",
-        "<p>Every number in the <em>ours</em> column comes from this run "
-        "(<a href='headline_numbers.csv'>headline_numbers.csv</a>).</p>",
-        "<table><tr>" + "".join(f"<th>{e(h)}</th>" for h in TABLE_HEADER) + "</tr>",
-    ]
-    for row in table.to_dict("records"):
-        cells = _table_cells(row)
-        css = " class='differs'" if row["comment"] not in ("", "agrees") else ""
-        kinds = ["", "", "", "num", "num", "num", "comment"]
-        out.append(f"<tr{css}>" + "".join(f"<td class='{k}'>{e(c)}</td>" for k, c in zip(kinds, cells)) + "</tr>")
-    out.append("</table>")
-    for stage in stages:
-        manifest = manifests.get(stage.name, {})
-        out.append(f"<h2 id='{e(stage.name)}'>{e(stage.title)}</h2>")
-        out.append(f"<p class='status'>Stage <code>{e(stage.name)}</code>: {e(_stage_status_line(by_name.get(stage.name)))}.</p>")
-        if stage.caption:
-            out.append(f"<p>{e(stage.caption)}</p>")
-        if manifest.get("notes"):
-            out.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in manifest["notes"]) + "</ul>")
-        for name in manifest.get("files", []):
-            if name.endswith(".png"):
-                out.append(f"<figure><img alt='{e(name)}' src='{_data_uri(folder.file(name))}'><figcaption>{e(name)}</figcaption></figure>")
-            elif name.endswith(".gif"):
-                out.append(f"<figure><img alt='{e(name)}' src='{e(name)}'><figcaption><a href='{e(name)}'>{e(name)}</a></figcaption></figure>")
-        links = [n for n in manifest.get("files", []) if n.endswith((".csv", ".mp4"))]
-        if links:
-            out.append("<p>Data: " + ", ".join(f"<a href='{e(n)}'>{e(n)}</a>" for n in links) + "</p>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
-
