@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -385,24 +386,35 @@ def test_html_gallery_links_every_paper_figure_to_its_section(quick_report):
 
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="chromium is not installed (apt-get install -y chromium), so the page is not rendered")
-def test_chromium_renders_the_page(quick_report, tmp_path):
+def test_chromium_renders_the_page_and_sorts_the_table(quick_report, tmp_path):
     from PIL import Image, ImageStat
 
     folder, _, _, _, _ = quick_report
+
+    def chromium(*args: str) -> str:
+        return subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                               "--no-first-run", "--disable-sync", "--disable-component-update",
+                               f"--user-data-dir={tmp_path / 'profile'}", *args],
+                              check=True, capture_output=True, text=True, timeout=120).stdout
+
     screenshot = tmp_path / "page.png"
-    subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                    "--no-first-run", "--disable-sync", "--disable-component-update", f"--user-data-dir={tmp_path / 'profile'}",
-                    "--window-size=1280,900", f"--screenshot={screenshot}", (folder / "report.html").as_uri()],
-                   check=True, capture_output=True, timeout=120)
+    chromium("--window-size=1280,900", f"--screenshot={screenshot}", (folder / "report.html").as_uri())
     with Image.open(screenshot) as image:
         grey = image.convert("L")
         dark = sum(grey.histogram()[:128]) / (grey.width * grey.height)
         assert grey.size == (1280, 900) and ImageStat.Stat(grey).stddev[0] > 20 and dark > 0.01, (dark,)
+    # a click on "ours / paper" puts the rows in the order of their ratios, the rows without one last
+    click = ("<script>document.querySelectorAll('table.sortable th')[5].click(); document.body.dataset.ratios = "
+             "Array.prototype.map.call(document.querySelector('table.sortable').tBodies[0].rows, "
+             "function (r) { return r.cells[5].dataset.v || 'none'; }).join(' ');</script></body>")
+    clicked = tmp_path / "clicked.html"
+    clicked.write_text((folder / "report.html").read_text().replace("</body>", click))
+    ratios = re.search(r'data-ratios="([^"]*)"', chromium("--dump-dom", clicked.as_uri())).group(1).split()
+    numbers = [float(r) for r in ratios if r != "none"]
+    assert numbers == sorted(numbers) and len(numbers) > 20 and ratios[len(numbers):] == ["none"] * (len(ratios) - len(numbers))
 
 
 def test_markdown_links_exist(quick_report):
-    import re
-
     folder, _, _, _, _ = quick_report
     links = re.findall(r"\]\(([^)]+)\)", (folder / "report.md").read_text())
     assert links and all((folder / link).is_file() for link in links)

@@ -135,7 +135,7 @@ def _matrices_html(views: Sequence[MatrixView]) -> list[str]:
            "[0 I] and 0 in both.</p>"]
     for view in views:
         name = view.spec.name
-        out += [f"<h3>{e(matrix_heading(view))}</h3><div class='matrices'>",
+        out += [f"<h3>{e(matrix_heading(view))}</h3><p>{e(view.spec.why)}.</p><div class='matrices'>",
                 _matrix_table(view, f"{name}, ours", view.ours, ".4g"),
                 _matrix_table(view, f"{name}, the paper's", view.paper, ".4g"),
                 _matrix_table(view, "ours / paper", view.ratio, ".3g"), "</div>"]

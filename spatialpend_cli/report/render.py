@@ -201,8 +201,7 @@ def _markdown_matrix(view: MatrixView) -> str:
 def matrix_heading(view: MatrixView) -> str:
     rows = (f"rows {view.spec.first_row + 1}-{view.spec.first_row + len(view.row_names)}"
             if view.spec.first_row else "every row")
-    return (f"{view.spec.name} ({rows}, {view.spec.stage} stage): {view.agreeing} of {view.compared} "
-            f"printed entries agree. {view.spec.why}")
+    return f"{view.spec.name} ({rows}, {view.spec.stage} stage): {view.agreeing} of {view.compared} printed entries agree"
 
 
 def render_markdown(stages, manifests, records, table, quick) -> str:
@@ -227,7 +226,7 @@ def render_markdown(stages, manifests, records, table, quick) -> str:
         "Each cell: ours (the paper's, ×ours / paper).\n",
     ]
     for view in matrix_views(collect_values(manifests.values()), table):
-        parts += [matrix_heading(view) + "\n", _markdown_matrix(view)]
+        parts += [f"{matrix_heading(view)}. {view.spec.why}.\n", _markdown_matrix(view)]
     keys = matrix_keys()
     parts += [
         "## The paper's headline numbers beside ours\n",
