@@ -49,6 +49,7 @@ tr.differs td.comment { color: #a33; }
 .matrices td, .matrices th { padding: 2px 5px; }
 td.agrees { background: #e2f3e2; } td.differs { background: #fbe1e1; } td.flipped { background: #f3b4b4; }
 td.structural { color: #999; } td.novalue { background: #eee; }
+p.why { margin: 0 0 0.4em; color: #555; font-size: 0.92em; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
 figcaption { font-size: 0.9em; color: #333; max-width: 900px; }
 """
@@ -135,7 +136,7 @@ def _matrices_html(views: Sequence[MatrixView]) -> list[str]:
            "[0 I] and 0 in both.</p>"]
     for view in views:
         name = view.spec.name
-        out += [f"<h3>{e(matrix_heading(view))}</h3><p>{e(view.spec.why)}.</p><div class='matrices'>",
+        out += [f"<h3>{e(matrix_heading(view))}</h3><p class='why'>{e(view.spec.why)}.</p><div class='matrices'>",
                 _matrix_table(view, f"{name}, ours", view.ours, ".4g"),
                 _matrix_table(view, f"{name}, the paper's", view.paper, ".4g"),
                 _matrix_table(view, "ours / paper", view.ratio, ".3g"), "</div>"]

@@ -76,8 +76,9 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
     for axis, number in (("alpha", 6), ("beta", 7)):
         if axis in spec.axes:
             draw = drawn_by("figure_impulse_responses", axis=axis, figure_number=number)
-            caption = (f"The paper's Figure {number}: {axis} after an impulsive torque on the {axis} joint, SOSMC "
-                       "and LQG, one panel per controller and swept magnitude.")
+            caption = (f"The paper's Figure {number}: {axis} after an impulsive torque on the {axis} joint, one "
+                       "column per controller; the top row holds the impulses of the paper's range, the bottom "
+                       "row the larger ones up to the limits we found.")
             figs[f"fig{number:02d}_impulse_{axis}"] = Plot(series[series.axis == axis], draw, caption)
     return SweepOutput({"impulse_cases": table, "impulse_bisection": evaluations, "impulse_limits": limits},
                        summary, figs)
