@@ -78,7 +78,7 @@ def run_impulse(spec: ImpulseSweepSpec, base: Config, runner: ChunkRunner) -> Sw
             draw = drawn_by("figure_impulse_responses", axis=axis, figure_number=number)
             caption = (f"The paper's Figure {number}: {axis} after an impulsive torque on the {axis} joint, one "
                        "column per controller; the top row holds the impulses of the paper's range, the bottom "
-                       "row the larger ones up to the limits we found.")
+                       "row the larger ones we swept.")
             figs[f"fig{number:02d}_impulse_{axis}"] = Plot(series[series.axis == axis], draw, caption)
     return SweepOutput({"impulse_cases": table, "impulse_bisection": evaluations, "impulse_limits": limits},
                        summary, figs)
