@@ -1,8 +1,9 @@
 """Validated configuration: YAML files, ``--set`` overrides and one-line error messages.
 
 A config file is a YAML mapping of sections (``mechanism``, ``plant``, ...); ``configs/default.yaml``
-is the one place the defaults live, and a smaller file can start from it with ``extends:
-default.yaml`` and change only what it names. Every key carries its
+(shipped inside the package: :data:`DEFAULT_CONFIG`) is the one place the defaults live, and a
+smaller file anywhere can start from it with ``extends: default.yaml`` and change only what it
+names (see :func:`referenced_path`). Every key carries its
 unit in its name (``_mm``, ``_deg``, ``_mNm``, ``_s``, ...) because users edit these files; the
 converters at the bottom (:meth:`Config.link_lengths`, :meth:`Config.plant_params`) hand the
 numerical core plain SI parameter objects, so no module below this one sees a millimetre.
@@ -14,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+from importlib import resources
 from pathlib import Path
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
@@ -27,9 +29,15 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 Pair = tuple[float, float]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
-DEFAULT_SWEEPS_DIR = DEFAULT_CONFIG.parent / "sweeps"   # the sweep specs, <kind>.yaml
-DEFAULT_CALIBRATED_CONFIG = DEFAULT_CONFIG.parent / "paper_calibrated.yaml"   # spatialpend calibrate writes it
+# The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
+# as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
+SHIPPED_CONFIGS_DIR = Path(os.fspath(resources.files(__package__) / "configs"))
+DEFAULT_CONFIG = SHIPPED_CONFIGS_DIR / "default.yaml"
+DEFAULT_SWEEPS_DIR = SHIPPED_CONFIGS_DIR / "sweeps"
+DEFAULT_CALIBRATED_CONFIG = SHIPPED_CONFIGS_DIR / "paper_calibrated.yaml"
+# Where `spatialpend calibrate` writes by default: relative, so under the current folder (in a
+# checkout's root that is the shipped file, through the top-level configs link; never site-packages).
+CALIBRATE_TARGET = Path("configs") / "paper_calibrated.yaml"
 ControllerName = Literal[tuple(CONTROLLERS)]   # simulation.controller: a name of control.CONTROLLERS
 
 
@@ -44,22 +52,49 @@ def _ordered_range(value: Pair) -> Pair:
     return value
 
 
+# No value of this system means anything beyond this magnitude in any key's unit (a 1e9 m link, a
+# 1e9 N m impulse); refusing larger ones keeps every product in the dynamics far from overflow.
+MAX_MAGNITUDE = 1e9
+
+
+def _within_magnitude(value: Any) -> None:
+    numbers = value if isinstance(value, (tuple, list)) else (value,)
+    if any(isinstance(v, float) and abs(v) > MAX_MAGNITUDE for v in numbers):
+        raise ValueError(f"must be within +-{MAX_MAGNITUDE:.0e} (larger values mean nothing for this system)")
+
+
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Base of every config section: unknown keys refused, every float finite (no nan, no inf) and
+    within +-MAX_MAGNITUDE. New sections inherit all three."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @field_validator("*", mode="after")
     @classmethod
-    def _ranges_ordered(cls, value: Any, info: ValidationInfo) -> Any:
+    def _sane_values(cls, value: Any, info: ValidationInfo) -> Any:
+        _within_magnitude(value)
         # Every key named *_range_* or *_bounds_* is an interval [low, high].
         if info.field_name.endswith(("_range_mm", "_range_deg", "_bounds_mm")):
             return _ordered_range(value)
         return value
 
 
+# Input grids (Figures 3, 4 and eq 5) hold a few float64 maps per point: refused beyond this many
+# points (the paper's 1 deg x 1 mm grid has 216 360; 0.1 deg x 0.3 mm would be 7.2e6).
+MAX_GRID_POINTS = 4_000_000
+
+
 def _check_step(name: str, step: float, value_range: Pair) -> None:
     # a step wider than its range would leave an empty input grid
     if step > value_range[1] - value_range[0]:
         raise ValueError(f"{name} ({step:g}) is wider than its range [{value_range[0]:g}, {value_range[1]:g}]")
+
+
+def _check_grid_size(names: str, theta2_step: float, theta2_range: Pair, s5_step: float, s5_range: Pair) -> None:
+    points = ((theta2_range[1] - theta2_range[0]) / theta2_step + 1) * ((s5_range[1] - s5_range[0]) / s5_step + 1)
+    if points > MAX_GRID_POINTS:
+        raise ValueError(f"{names} give an input grid of {points:.3g} points; at most {MAX_GRID_POINTS:.0e} "
+                         "are allowed (coarsen the steps)")
 
 
 class MechanismConfig(Section):
@@ -79,6 +114,8 @@ class MechanismConfig(Section):
     def _steps_fit_ranges(self) -> "MechanismConfig":
         _check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
         _check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
+        _check_grid_size("theta2_step_deg and s5_step_mm", self.theta2_step_deg, self.theta2_range_deg,
+                         self.s5_step_mm, self.s5_range_mm)
         return self
 
 
@@ -111,8 +148,8 @@ class SynthesisConfig(Section):
     L3_bounds_mm: Pair
     L4_bounds_mm: Pair
     bits_per_gene: Annotated[int, Field(ge=2, le=16)]
-    population: Annotated[int, Field(ge=2)]
-    generations: Annotated[int, Field(ge=1)]
+    population: Annotated[int, Field(ge=2, le=10_000)]
+    generations: Annotated[int, Field(ge=1, le=100_000)]
     elite: Annotated[int, Field(ge=0)]
     tournament_size: Annotated[int, Field(ge=1)]
     crossover_rate: Annotated[float, Field(ge=0, le=1)]
@@ -123,7 +160,7 @@ class SynthesisConfig(Section):
     isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
     grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
     grid_s5_step_mm: PositiveFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
     @model_validator(mode="after")
     def _elite_fits(self) -> "SynthesisConfig":
@@ -143,10 +180,10 @@ class WorkspaceConfig(Section):
 class EquilibriumConfig(Section):
     """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
 
-    theta2_deg: float
+    theta2_deg: Annotated[float, Field(ge=-360, le=360)]
     s5_mm: float
-    alpha_deg: float
-    beta_deg: float
+    alpha_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta_deg: Annotated[float, Field(ge=-180, le=180)]
 
 
 class LQRConfig(Section):
@@ -179,10 +216,23 @@ class SOSMCConfig(Section):
     Ka2: Pair
     Ka3: Pair
     Ka4: Pair
-    combination: Literal["flat_output", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
+    combination: Literal["flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
     outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
     switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
+
+
+# A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it
+# would not end today (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
+MAX_STEPS = 10**8
+# A recorded run keeps state, estimate, command and disturbance per sample (22 float64): refused
+# when that alone would pass this many bytes, before any memory is taken.
+MAX_RECORDED_BYTES = 2**30
+RECORDED_BYTES_PER_SAMPLE = 22 * 8
+
+
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.3g} GiB"
 
 
 class SimulationConfig(Section):
@@ -199,12 +249,26 @@ class SimulationConfig(Section):
     f5_max_N: PositiveFloat | None
     record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
 
+    @model_validator(mode="after")
+    def _run_fits(self) -> "SimulationConfig":
+        steps = self.duration_s / self.dt_s
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration_s = {self.duration_s:g} s at dt_s = {self.dt_s:g} s is {steps:.3g} RK4 steps; "
+                             f"at most {MAX_STEPS:.0e} are allowed (shorten duration_s or raise dt_s)")
+        samples = steps / max(1, round(self.record_interval_s / self.dt_s)) + 1
+        size = samples * RECORDED_BYTES_PER_SAMPLE
+        if size > MAX_RECORDED_BYTES:
+            raise ValueError(f"the recorded time series of duration_s = {self.duration_s:g} s every record_interval_s = "
+                             f"{self.record_interval_s:g} s would take {_gib(size)}; at most {_gib(MAX_RECORDED_BYTES)} "
+                             "per run is allowed (raise record_interval_s or shorten duration_s)")
+        return self
+
 
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
-    alpha0_deg: float
-    beta0_deg: float
+    alpha0_deg: Annotated[float, Field(ge=-180, le=180)]
+    beta0_deg: Annotated[float, Field(ge=-180, le=180)]
     impulse_mNm: NonNegativeFloat
     impulse_axis: Literal["alpha", "beta"]
     impulse_start_s: NonNegativeFloat
@@ -215,7 +279,7 @@ class DisturbanceConfig(Section):
     noise_distribution: Literal["uniform", "gaussian"]
     measurement_noise_angle_deg: NonNegativeFloat
     measurement_noise_s5_mm: NonNegativeFloat
-    seed: int
+    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
 
 
 class OutputConfig(Section):
@@ -225,7 +289,7 @@ class OutputConfig(Section):
 class Config(BaseModel):
     """The whole resolved configuration of one run."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     mechanism: MechanismConfig
     plant: PlantConfig
@@ -244,6 +308,8 @@ class Config(BaseModel):
         m, s = self.mechanism, self.synthesis
         _check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
         _check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
+        _check_grid_size("synthesis.grid_theta2_step_deg and grid_s5_step_mm", s.grid_theta2_step_deg,
+                         m.theta2_range_deg, s.grid_s5_step_mm, m.s5_range_mm)
         return self
 
     def link_lengths(self):
@@ -323,14 +389,16 @@ class Config(BaseModel):
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _describe(error: ValidationError) -> str:
+def describe_validation_error(error: ValidationError,
+                              missing_hint: str = " (a partial config can start with 'extends: default.yaml')") -> str:
+    """The first error of ``error`` in one line: the dotted key, then what is wrong (and the value given)."""
     first = error.errors()[0]
     key = ".".join(str(part) for part in first["loc"]) or "(top level)"
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{key}: unknown key"
     if kind == "missing":
-        return f"{key}: missing key (a partial config can start with 'extends: default.yaml')"
+        return f"{key}: missing key{missing_hint}"
     message = first["msg"].removeprefix("Value error, ")
     got = first.get("input")
     if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
@@ -378,33 +446,63 @@ def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED_CONFIGS_DIR) -> Path:
+    """The file a YAML file names (``extends:``, a sweep spec's ``base_config``): relative to the
+    referrer's folder, or, where no such file is there, ``shipped_dir / name`` (the configs shipped
+    with the package), so a user's file anywhere can say ``extends: default.yaml``. A file beside
+    the referrer always wins over the shipped one; an absolute name is taken as it is."""
+    beside = (Path(referrer).parent / name).resolve()
+    if beside.exists() or Path(name).is_absolute():
+        return beside
+    shipped = (shipped_dir / name).resolve()
+    return shipped if shipped.exists() else beside
+
+
+def extends_reference(base: Path | str, target: Path | str) -> str:
+    """How a file written to ``target`` names ``base`` in ``extends:``: a shipped config by its
+    shipped name when that resolves to it from ``target`` (so the file survives a reinstall or a new
+    Python), otherwise the path relative to ``target``'s folder."""
+    base, shipped = Path(base).resolve(), SHIPPED_CONFIGS_DIR.resolve()
+    if base.is_relative_to(shipped) and referenced_path(target, name := base.relative_to(shipped).as_posix()) == base:
+        return name
+    return os.path.relpath(base, Path(target).resolve().parent)
+
+
 def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The raw mapping of a config file, with ``extends: other.yaml`` (relative to it) merged under it."""
+    """The raw mapping of a config file, with ``extends: other.yaml`` merged under it (the other
+    file relative to this one or, failing that, a shipped config: :func:`referenced_path`)."""
     data = _read_yaml(path)
     parent = data.pop("extends", None)
     if parent is None:
         return data
-    parent_path = (path.parent / str(parent)).resolve()
+    parent_path = referenced_path(path, str(parent))
+    if not parent_path.exists():
+        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such file beside it "
+                          f"nor among the shipped configs ({shown_path(SHIPPED_CONFIGS_DIR)})")
     if parent_path in _seen:
         raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
+    if not parent_path.is_file():
+        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such config file ({shown_path(parent_path)})")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 
-def apply_override(data: dict[str, Any], assignment: str) -> None:
-    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place."""
+def apply_override(data: dict[str, Any], assignment: str, origin: str = "--set") -> None:
+    """Apply one ``section.key=value`` (value parsed as YAML) to the raw mapping, in place.
+
+    ``origin`` names where the assignment came from in error messages."""
     dotted, sep, raw = assignment.partition("=")
     if not sep or not dotted.strip():
-        raise ConfigError(f"--set {assignment!r}: expected section.key=value")
+        raise ConfigError(f"{origin} {assignment!r}: expected section.key=value")
     parts = dotted.strip().split(".")
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
-        raise ConfigError(f"--set {assignment!r}: value is not valid YAML") from None
+        raise ConfigError(f"{origin} {assignment!r}: value is not valid YAML") from None
     node = data
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"--set {assignment!r}: {part} is not a section")
+            raise ConfigError(f"{origin} {assignment!r}: {part} is not a section")
         node = child
     node[parts[-1]] = value
 
@@ -414,7 +512,7 @@ def validate_config(data: dict[str, Any], source: str) -> Config:
     try:
         return Config.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{source}: {_describe(exc)}") from None
+        raise ConfigError(f"{source}: {describe_validation_error(exc)}") from None
 
 
 def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], source: str) -> Config:
@@ -425,11 +523,13 @@ def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], sourc
     return validate_config(data, source)
 
 
-def with_overrides(config: Config, assignments: Sequence[str], source: str) -> Config:
-    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated."""
+def with_overrides(config: Config, assignments: Sequence[str], source: str, origin: str = "--set") -> Config:
+    """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated.
+
+    ``source`` names the result in validation errors, ``origin`` the assignments in syntax errors."""
     data = config.model_dump(mode="json")
     for assignment in assignments:
-        apply_override(data, assignment)
+        apply_override(data, assignment, origin)
     return validate_config(data, source)
 
 
@@ -460,14 +560,13 @@ def plant_values_in_key_units(values_si: Mapping[str, float]) -> dict[str, float
 
 
 def calibrated_config_text(base: Path, target: Path, fitted_si: Mapping[str, float], rms_relative: float) -> str:
-    """The calibrated config: ``extends`` the base (relative to ``target``) and sets only the fitted
+    """The calibrated config: ``extends`` the base (named as :func:`extends_reference` says) and sets only the fitted
     plant keys, so it stays valid when the base gains keys (section 3.2, NOTES item 1)."""
-    relative_base = os.path.relpath(Path(base).resolve(), Path(target).resolve().parent)
     return (
         "# Effective plant parameters fitted by `spatialpend calibrate` so that our linearisation at x_e\n"
         "# reproduces the paper's published A and B (section 3.2; NOTES item 1). Not Table 1: a separate,\n"
         f"# named parameter set. Fitted: {', '.join(fitted_si)}; rms relative residual {rms_relative:.2%}.\n"
-        f"extends: {relative_base}\n"
+        f"extends: {extends_reference(base, target)}\n"
         "plant:\n" + "".join(f"  {key}: {value!r}\n" for key, value in plant_values_in_key_units(fitted_si).items())
     )
 

@@ -55,7 +55,9 @@ def workspace_study(cfg: Config) -> StageResult:
         notes=[f"L = {lengths}, {s['branch']} branch: {s['reachable_points']} reachable pivot points over "
                f"{s['grid']['theta2_points']} x {s['grid']['s5_points']} inputs, {s['occupied_area_mm2']:.0f} mm^2 "
                f"covered in {s['density_bin_mm']:g} mm bins; LCI from {s['lci_min']:.3g} to {s['lci_max']:.3g} "
-               f"(mean {s['lci_mean']:.3g})"],
+               f"(mean {s['lci_mean']:.3g})" if s["reachable_points"] else
+               f"L = {lengths}, {s['branch']} branch: no reachable pivot point (the loop closes nowhere on the "
+               f"{s['grid']['theta2_points']} x {s['grid']['s5_points']} inputs)"],
         summary=s,
         details={"points": tables.points},
     )
