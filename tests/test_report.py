@@ -174,9 +174,9 @@ def toy_report(tmp_path_factory, default_config):
     stages = [_toy_stage("linearize", matrices, {"fig05_toy": "The toy's Figure 5 caption."}),
               _toy_stage("lqg", gains, {}),
               _toy_stage("robustness", {}, {"robustness_map": "A section added later, with its own figure."})]
-    folder = RunFolder.create(tmp_path_factory.mktemp("toy"), "report", command="report")
-    run_report(default_config, folder, stages=stages)
-    return folder
+    with RunFolder.create(tmp_path_factory.mktemp("toy"), "report", command="report") as folder:
+        run_report(default_config, folder, stages=stages)
+    return folder  # committed: its files are under folder.path
 
 
 def test_findings_count_and_group_the_rows_by_cause(toy_report):
