@@ -90,12 +90,11 @@ def _number_sentence(row: Mapping[str, Any], others: int) -> str:
     more = f"; {others} more number{'s' if others > 1 else ''} differ for the same reason" if others else ""
     quantity = row["quantity"][:1].upper() + row["quantity"][1:]
     return (f"{quantity} (§{row['section']}): ours {format_value(row['ours'])}{unit}, the paper's "
-            f"{format_value(row['paper'])}{unit}{size}{more}. Why: {row['comment']}.")
+            f"{format_value(row['paper'])}{unit}{size}{more}.")
 
 
 def _claim_sentence(row: Mapping[str, Any]) -> str:
-    return (f"The paper finds “{row['quantity']}” (§{row['section']}); we find {row['ours']}. "
-            f"Why: {row['comment']}.")
+    return f"The paper finds “{row['quantity']}” (§{row['section']}); we find {row['ours']}."
 
 
 def _how_far(row: Mapping[str, Any]) -> float:
@@ -110,15 +109,19 @@ def key_differences(rows: Sequence[Mapping[str, Any]], limit: int = 4) -> list[s
     """The ``limit`` largest differences, a sentence each: every differing claim (the paper's
     conclusions) first, then per cause its number furthest from the paper's, furthest first."""
     differing = [r for r in rows if row_status(r) == DIFFERS and row_kind(r["key"]) != "setup"]
-    sentences = [_claim_sentence(r) for r in differing if row_kind(r["key"]) == "claim"]
+    chosen = [(_claim_sentence(r), r["comment"]) for r in differing if row_kind(r["key"]) == "claim"]
     by_cause: dict[str, list[Mapping[str, Any]]] = {}
     for r in differing:
         if row_kind(r["key"]) == "number":
             by_cause.setdefault(r["comment"], []).append(r)
     worst = sorted(((max(group, key=_how_far), len(group) - 1) for group in by_cause.values()),
                    key=lambda item: -_how_far(item[0]))
-    sentences += [_number_sentence(row, others) for row, others in worst]
-    return sentences[:limit]
+    chosen += [(_number_sentence(row, others), row["comment"]) for row, others in worst]
+    sentences, said = [], {}
+    for number, (text, why) in enumerate(chosen[:limit], start=1):
+        sentences.append(f"{text} Why: as in {said[why]}." if why in said else f"{text} Why: {why}.")
+        said.setdefault(why, number)
+    return sentences
 
 
 def findings(table: pd.DataFrame) -> Findings:
