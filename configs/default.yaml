@@ -32,6 +32,13 @@ plant:                     # Table 1; inertias about the centres of mass
   length_scaling: uniform_rod   # how mass and inertias follow a changed pendulum length:
                                 # uniform_rod (mass ~ L, inertia ~ L^3) or constant
   gravity_m_s2: 9.81
+  friction:                # in the plant only (the controllers do not know it); the paper's model has none
+    theta2_viscous_Nms: 0.0      # viscous torque per crank rate
+    theta2_coulomb_Nm: 0.0       # Coulomb (dry) torque on the crank, smoothed: c tanh(v / v_s)
+    s5_viscous_Ns_m: 0.0         # viscous force per slider speed
+    s5_coulomb_N: 0.0            # Coulomb force on the slider, smoothed the same way
+    pendulum_viscous_Nms: 0.0    # viscous torque on each pendulum joint (alpha, beta)
+    coulomb_velocity_scale: 1.0e-3   # v_s: rad/s on theta2, m/s on s5; tanh reaches 76 % at v_s
 
 synthesis:                 # binary GA of section 2.2; the paper gives none of these (NOTES item 8)
                            # bounds bracket the paper's (300, 100, 350, 200) mm so it is a candidate;
@@ -74,6 +81,9 @@ equilibrium:               # x_e, read as theta2 = 90 deg, s5 = 0, pendulum upri
 lqr:                       # Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)
   rho: 0.75
   gamma: 0.015
+  design: continuous       # continuous (the paper's lqr) | discrete (control.dlqr on the zero-order-hold
+                           # model at simulation.control_period_s) | delay_aware (discrete, the model
+                           # augmented with the sensors.delay_samples held commands)
 
 kalman:
   noise_model: input       # input: generalised-force noise (actuators through B, pendulum joints);
@@ -85,6 +95,8 @@ kalman:
   measurement_noise_angle_deg: 0.05  # ... and R_se = diag(std^2) of the measurement noise (NOTES 4)
   measurement_noise_s5_mm: 0.05
   initial_estimate: measured   # x_hat(0): measured positions, zero rates; or equilibrium (x_e)
+  design: continuous       # continuous (filter ODE, eq 22) | discrete (filter form at the control period:
+                           # predict with the applied command, correct with y_k; control/discrete.py)
 
 sosmc:                     # twisting gains of section 3.1 (diagonals)
   Q1: [400.0, 400.0]       # paper: 100. With the paper's Q1 = 100, Q3 = 50 the pendulum loop is overdamped
@@ -113,6 +125,20 @@ simulation:
   tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
   f5_max_N: null
   record_interval_s: 1.0e-3   # sampling of the written time series (rounded to whole steps dt_s)
+
+sensors:                   # the rig's measurement chain at each control instant (defaults: the paper's ideal)
+  delay_samples: 0         # computation delay: the command computed at t_k is applied from t_k+d
+  counts_per_rev: null     # encoder counts per revolution on theta2, alpha, beta (quantum 2 pi / counts); null = exact
+  s5_resolution_um: null   # slider encoder resolution; null = exact
+  velocity_source: "true"  # rates seen by LQR and SOSMC: "true" (the plant's) | finite_difference (backward
+                           # difference of the measured positions at the control period) | filtered (that
+                           # difference through a first-order low-pass); LQG estimates its own
+  velocity_cutoff_hz: 100.0   # filtered only: the low-pass cut-off
+
+actuators:                 # between the command and the effort on the plant (saturation: simulation.*_max)
+  time_constant_s: 0.0     # first-order lag of the effort (motor current loop); 0 = none, else >= dt_s
+  tau2_rate_max_Nm_s: null # slew-rate limit of the applied torque; null = none
+  f5_rate_max_N_s: null    # ... and of the applied force
 
 disturbance:
   alpha0_deg: 0.0          # initial pendulum tilt

@@ -77,6 +77,20 @@ class MechanismConfig(Section):
         return self
 
 
+class FrictionConfig(Section):
+    """Joint friction of the plant alone (the controllers do not know it); all 0 in the paper's model.
+
+    Coulomb friction is smoothed, c tanh(v / v_s), so the right-hand side stays smooth for RK4.
+    """
+
+    theta2_viscous_Nms: NonNegativeFloat
+    theta2_coulomb_Nm: NonNegativeFloat
+    s5_viscous_Ns_m: NonNegativeFloat
+    s5_coulomb_N: NonNegativeFloat
+    pendulum_viscous_Nms: NonNegativeFloat    # on alpha and on beta
+    coulomb_velocity_scale: PositiveFloat     # v_s of tanh(v / v_s), rad/s on theta2 and m/s on s5
+
+
 class PlantConfig(Section):
     """Masses and inertias of Table 1 (inertias about the centres of mass, NOTES 'Links')."""
 
@@ -96,6 +110,7 @@ class PlantConfig(Section):
     pivot_mass_kg: NonNegativeFloat
     length_scaling: Literal["uniform_rod", "constant"]
     gravity_m_s2: PositiveFloat
+    friction: FrictionConfig
 
 
 class SynthesisConfig(Section):
@@ -149,6 +164,8 @@ class LQRConfig(Section):
 
     rho: PositiveFloat
     gamma: PositiveFloat
+    design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
+    # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
 
 
 class KalmanConfig(Section):
@@ -161,6 +178,32 @@ class KalmanConfig(Section):
     measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
     measurement_noise_s5_mm: PositiveFloat
     initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
+    design: Literal["continuous", "discrete"]  # filter ODE in the RK4 step, or a discrete filter at the control period
+
+
+def _true_as_name(value: Any) -> Any:
+    # YAML reads an unquoted `true` as a boolean; the velocity source named "true" means the same
+    return "true" if value is True else value
+
+
+class SensorsConfig(Section):
+    """What a rig measures at each control instant: delay, encoder quantisation, rates (README "On a rig")."""
+
+    delay_samples: Annotated[int, Field(ge=0)]   # whole control periods between a measurement and its command
+    counts_per_rev: Annotated[int, Field(ge=2)] | None    # theta2, alpha, beta encoders; null = exact
+    s5_resolution_um: PositiveFloat | None                # slider's linear encoder; null = exact
+    velocity_source: Literal["true", "finite_difference", "filtered"]  # rates the full-state laws see
+    velocity_cutoff_hz: PositiveFloat            # first-order low-pass of the filtered finite difference
+
+    _velocity_source_name = field_validator("velocity_source", mode="before")(_true_as_name)
+
+
+class ActuatorsConfig(Section):
+    """Actuator dynamics between the command and the effort on the plant (saturation: simulation.*_max)."""
+
+    time_constant_s: NonNegativeFloat            # first-order lag of the effort behind the command; 0 = none
+    tau2_rate_max_Nm_s: PositiveFloat | None     # slew-rate limit of the applied command; null = none
+    f5_rate_max_N_s: PositiveFloat | None
 
 
 class SOSMCConfig(Section):
@@ -231,6 +274,8 @@ class Config(BaseModel):
     kalman: KalmanConfig
     sosmc: SOSMCConfig
     simulation: SimulationConfig
+    sensors: SensorsConfig
+    actuators: ActuatorsConfig
     disturbance: DisturbanceConfig
     output: OutputConfig
 
@@ -239,6 +284,13 @@ class Config(BaseModel):
         m, s = self.mechanism, self.synthesis
         _check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
         _check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
+        return self
+
+    @model_validator(mode="after")
+    def _lag_resolved_by_the_step(self) -> "Config":
+        tau, dt = self.actuators.time_constant_s, self.simulation.dt_s
+        if 0 < tau < dt:   # RK4 cannot follow a lag faster than its step
+            raise ValueError(f"actuators.time_constant_s ({tau:g} s) is below simulation.dt_s ({dt:g} s); use 0 for no lag")
         return self
 
     def link_lengths(self):
@@ -289,9 +341,10 @@ class Config(BaseModel):
 
     def plant_params(self):
         """Table 1 in SI units (dynamics.PlantParams)."""
-        from .dynamics import PlantParams
+        from .dynamics import Friction, PlantParams
 
         p = self.plant
+        f = p.friction
         length = p.pendulum_length_mm / 1e3
         com = length / 2 if p.pendulum_com_distance_mm is None else p.pendulum_com_distance_mm / 1e3
         return PlantParams(
@@ -305,6 +358,9 @@ class Config(BaseModel):
             pendulum_inertia=(p.pendulum_Ix_kgm2, p.pendulum_Iy_kgm2, p.pendulum_Iz_kgm2),
             pivot_mass=p.pivot_mass_kg,
             gravity=p.gravity_m_s2,
+            friction=Friction(theta2_viscous=f.theta2_viscous_Nms, theta2_coulomb=f.theta2_coulomb_Nm,
+                              s5_viscous=f.s5_viscous_Ns_m, s5_coulomb=f.s5_coulomb_N,
+                              pendulum_viscous=f.pendulum_viscous_Nms, coulomb_velocity_scale=f.coulomb_velocity_scale),
         )
 
     def equilibrium_q(self) -> tuple[float, float, float, float]:

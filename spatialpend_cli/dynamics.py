@@ -53,6 +53,39 @@ def equilibrium_state(q_eq=EQUILIBRIUM_Q) -> np.ndarray:
     return np.concatenate([np.asarray(q_eq, dtype=float), np.zeros(N_Q)])
 
 
+@dataclass(frozen=True)
+class Friction:
+    """Joint friction of the plant (SI; all zero in Table 1's model). The controllers do not know it.
+
+    Viscous and tanh-smoothed Coulomb friction on theta2 and s5, viscous friction on alpha and beta;
+    coulomb_velocity_scale v_s is in rad/s on theta2 and m/s on s5.
+    """
+
+    theta2_viscous: float = 0.0       # N m s / rad
+    theta2_coulomb: float = 0.0       # N m
+    s5_viscous: float = 0.0           # N s / m
+    s5_coulomb: float = 0.0           # N
+    pendulum_viscous: float = 0.0     # N m s / rad, on alpha and on beta
+    coulomb_velocity_scale: float = 1e-3
+
+    @property
+    def active(self) -> bool:
+        return any((self.theta2_viscous, self.theta2_coulomb, self.s5_viscous, self.s5_coulomb, self.pendulum_viscous))
+
+
+def friction_force(qd, friction: Friction) -> np.ndarray:
+    """Generalised friction force (..., 4) on [theta2, s5, alpha, beta]; its power qd . F is never positive:
+
+    -b2 theta2' - c2 tanh(theta2' / v_s), -b5 s5' - c5 tanh(s5' / v_s), -bp alpha', -bp beta'.
+    """
+    qd = np.asarray(qd, dtype=float)
+    f, v_s = friction, friction.coulomb_velocity_scale
+    return -np.stack([
+        f.theta2_viscous * qd[..., 0] + f.theta2_coulomb * np.tanh(qd[..., 0] / v_s),
+        f.s5_viscous * qd[..., 1] + f.s5_coulomb * np.tanh(qd[..., 1] / v_s),
+        f.pendulum_viscous * qd[..., 2], f.pendulum_viscous * qd[..., 3]], axis=-1)
+
+
 _UPPER = [(i, j) for i in range(4) for j in range(i, 4)]  # order of the generated M entries
 
 
@@ -75,6 +108,7 @@ class PlantParams:
     pendulum_inertia: tuple[float, float, float]  # Ipx, Ipy, Ipz: principal, about the centre of mass
     pivot_mass: float = 0.0                       # lumped point mass at O_j
     gravity: float = 9.81
+    friction: Friction = Friction()               # joint friction; forward_dynamics applies it, linearize does not
 
     def generated_args(self) -> tuple[float, ...]:
         """Parameters in the order of `_dynamics_generated.PARAM_NAMES`."""
@@ -233,10 +267,11 @@ def bias_forces(q, qd, params: PlantParams) -> np.ndarray:
 
 
 def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.ndarray:
-    """q'' = M^-1 ([tau2, f5, t_alpha, t_beta] - C), eqs (8) and (16). NaN rows off the loop.
+    """q'' = M^-1 ([tau2, f5, t_alpha, t_beta] + F_friction - C), eqs (8) and (16). NaN rows off the loop.
 
     tau (..., 2) are the actuator inputs; joint_torque (..., 2), optional, a torque on the passive
-    pendulum joints (the impulsive disturbance of section 4, zero in the paper's model).
+    pendulum joints (the impulsive disturbance of section 4, zero in the paper's model);
+    F_friction = friction_force(qd, params.friction) (zero in the paper's model).
     """
     if joint_torque is None:
         q, qd, tau = _common_batch(q, qd, tau)
@@ -246,6 +281,8 @@ def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.n
         t_alpha, t_beta = _columns(joint_torque)
     m, c = _mass_and_bias(q, qd, params)
     tau2, f5 = _columns(tau)
+    if params.friction.active:
+        c = tuple(c_i - f_i for c_i, f_i in zip(c, _columns(friction_force(qd, params.friction))))
     rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
     try:
         with np.errstate(invalid="ignore", divide="ignore"):

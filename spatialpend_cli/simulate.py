@@ -6,11 +6,15 @@ dynamics.STATE_NAMES order; the plant is eq 16, q'' = M(q)^-1 (Q - C(q, q')), wi
 generalised force Q = [tau2 + noise, f5 + noise, impulse on alpha, impulse on beta].
 
 Time stepping
-- Classical RK4 with a fixed step dt. The controller's internal state (the Kalman estimate) is
-  integrated in the same RK4 step as the plant (eqs 28-30).
+- Classical RK4 with a fixed step dt. The controller's continuous internal state (the Kalman
+  estimate of a continuous filter) and the actuator lag are integrated in the same RK4 step as
+  the plant (eqs 28-30); a discrete controller's internal state jumps at the control instants.
 - The control law is evaluated at the start of each control period (a multiple of dt) and held
   (zero-order hold) until the next; measurement and actuator noise are drawn at the same
-  instants and held for one control period (NOTES item 9).
+  instants and held for one control period (NOTES item 9). Between the plant and the law sits
+  the rig (rig.py, RIG_SPEC.md): encoder quantisation, the rate estimate, the computation delay,
+  rate limit, saturation and the actuator lag; friction (dynamics.friction_force) is part of the
+  plant. All of them default to the paper's ideal, where they change nothing.
 - The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided
   by dt, so the angular impulse (N m s) is exact even when the window does not fall on step
   boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps.
@@ -40,7 +44,7 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, kinematics
+from spatialpend_cli import dynamics, kinematics, rig
 from spatialpend_cli.control import Controller, build_controller
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
@@ -75,6 +79,7 @@ class SimulationSettings:
     settle_window: float
     u_max: np.ndarray              # (2,) [tau2_max, f5_max]
     s5_range: tuple[float, float]
+    rig: rig.RigSettings           # encoders, rates, delay, rate limit, lag (rig.py)
 
     @property
     def duration(self) -> float:
@@ -98,12 +103,13 @@ def settings_from_config(cfg) -> SimulationSettings:
     u_max = np.array([np.inf if s.tau2_max_Nm is None else s.tau2_max_Nm,
                       np.inf if s.f5_max_N is None else s.f5_max_N])
     lo, hi = cfg.mechanism.s5_range_mm
+    control_steps = whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s")
     return SimulationSettings(
-        dt=s.dt_s, n_steps=n_steps,
-        control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
+        dt=s.dt_s, n_steps=n_steps, control_steps=control_steps,
         record_stride=max(1, int(round(s.record_interval_s / s.dt_s))),   # sampling need not be exact
         fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
-        settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
+        settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3),
+        rig=rig.rig_from_config(cfg, control_steps * s.dt_s))
 
 
 @dataclass(frozen=True)
@@ -198,33 +204,42 @@ class NoiseStreams:
         return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
 
 
-def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
-    """One classical RK4 step of plant and controller internal state together (eqs 16, 28-30).
+def rk4_step(controller: Controller, params, x, z, effort, u, actuator_noise, pendulum_torque, measurement_noise,
+             rig_settings: rig.RigSettings, dt):
+    """One classical RK4 step of plant, controller internal state and actuator lag together (eqs 16, 28-30).
 
-    tau = u + actuator noise and pendulum_torque are held over the step (zero-order hold), as is
-    the command u the estimator is told about; the estimator sees the measured
-    output y = q + noise at every stage. Returns (x_next, z_next, undefined): undefined marks
-    runs where the plant was undefined at some stage (NaN accelerations at a finite stage state
-    whose loop cannot close or is near its tangent assembly).
+    The applied command u, the actuator noise and pendulum_torque are held over the step
+    (zero-order hold). The effort on the plant is u (no lag) or the lag state `effort` following
+    u (rig.lag_derivative); the actuator noise adds to it. The estimator is told u and sees the
+    measured output y = quantise(q + noise) at every stage. Returns (x_next, z_next,
+    effort_next, undefined): undefined marks runs where the plant was undefined at some stage
+    (NaN accelerations at a finite stage state whose loop cannot close or is near its tangent
+    assembly).
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
+    lag = rig_settings.time_constant
 
-    def derivative(xs, zs):
+    def derivative(xs, zs, es):
         # eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta]; NaN rows off the loop
-        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], tau, params, pendulum_torque)
+        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], es + actuator_noise, params,
+                                        pendulum_torque)
         nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
             undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))
-        zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
-        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
+        y = rig.quantise(xs[:, : dynamics.N_Q] + measurement_noise, rig_settings.quantum)
+        zd = controller.internal_derivative(y, u, zs)
+        ed = rig.lag_derivative(es, u, lag) if lag else 0.0
+        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd, ed
 
-    k1x, k1z = derivative(x, z)
-    k2x, k2z = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z)
-    k3x, k3z = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z)
-    k4x, k4z = derivative(x + dt * k3x, z + dt * k3z)
+    e = effort if lag else u
+    k1x, k1z, k1e = derivative(x, z, e)
+    k2x, k2z, k2e = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z, e + 0.5 * dt * k1e)
+    k3x, k3z, k3e = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z, e + 0.5 * dt * k2e)
+    k4x, k4z, k4e = derivative(x + dt * k3x, z + dt * k3z, e + dt * k3e)
     x_next = x + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
     z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
-    return x_next, z_next, undefined
+    e_next = e + dt / 6.0 * (k1e + 2 * k2e + 2 * k3e + k4e) if lag else u
+    return x_next, z_next, e_next, undefined
 
 
 def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: SimulationSettings, params) -> np.ndarray:
@@ -250,9 +265,11 @@ class BatchResult:
 
     status: one of STATUSES per run; end_time: when the run ended (the duration if it survived);
     settling_time: from t = 0 to the last time either angle was outside the settle tolerance
-    (NaN unless stabilised); rms_tau2, rms_f5: RMS of the controller's command (after
-    saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs, n_t, 8),
-    u (n_runs, n_t, 2) the command held from each sample, disturbance (n_runs, n_t, 4) in
+    (NaN unless stabilised); rms_tau2, rms_f5: RMS of the applied command (after delay, rate
+    limit and saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs,
+    n_t, 8), u (n_runs, n_t, 2) the applied command held from each sample, effort (n_runs, n_t, 2)
+    the effort on the plant without the noise (u itself without an actuator lag), y (n_runs, n_t,
+    4) the measurement of the last control instant (quantised), disturbance (n_runs, n_t, 4) in
     DISTURBANCE_NAMES order, x_hat (n_runs, n_t, 8) or None; samples after end_time are NaN.
     """
 
@@ -270,6 +287,8 @@ class BatchResult:
     u: np.ndarray | None = None
     disturbance: np.ndarray | None = None
     x_hat: np.ndarray | None = None
+    y: np.ndarray | None = None
+    effort: np.ndarray | None = None
 
     def summary_rows(self) -> list[dict]:
         """One dict of plain floats / str per run (units in the keys)."""
@@ -284,6 +303,27 @@ class BatchResult:
         ]
 
 
+@dataclass
+class _Active:
+    """The per-run arrays of the runs still being integrated (rows of the full batch in `rows`)."""
+
+    rows: np.ndarray               # (m,) indices into the batch
+    x: np.ndarray                  # (m, 8) plant state
+    z: np.ndarray                  # (m, n_internal) controller internal state
+    y: np.ndarray                  # (m, 4) measurement of the last control instant
+    actuator: np.ndarray           # (m, 2) held actuator noise
+    measurement: np.ndarray        # (m, 4) held measurement noise
+    rig_state: rig.RigState
+
+    def take(self, keep) -> "_Active":
+        return _Active(self.rows[keep], self.x[keep], self.z[keep], self.y[keep], self.actuator[keep],
+                       self.measurement[keep], self.rig_state.take(keep))
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.rig_state.applied
+
+
 class _Recorder:
     """Samples of the runs every record_stride steps (NaN before a run's first and after its last)."""
 
@@ -294,41 +334,60 @@ class _Recorder:
         self.t = np.arange(n_t) * settings.record_stride * settings.dt
         self.x = np.full((n_runs, n_t, dynamics.N_X), np.nan)
         self.u = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.effort = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.y = np.full((n_runs, n_t, dynamics.N_Q), np.nan)
         self.disturbance = np.full((n_runs, n_t, len(DISTURBANCE_NAMES)), np.nan)
         self.x_hat = np.full((n_runs, n_t, dynamics.N_X), np.nan) if with_estimate else None
 
-    def sample(self, k: int, rows, x, z, u, actuator, impulse) -> None:
-        """Record the state at step k (time k dt) of `rows`, with the command and disturbance held from it."""
+    def sample(self, k: int, runs: _Active, impulse, u=None) -> None:
+        """Record the state at step k (time k dt) of `runs`, with the command (default: the applied one)
+        and the disturbance held from it."""
         if k % self.stride:
             return
-        r = k // self.stride
-        self.x[rows, r], self.u[rows, r] = x, u
-        self.disturbance[rows, r] = np.concatenate([actuator, impulse], 1)
+        r, rows = k // self.stride, runs.rows
+        self.x[rows, r], self.y[rows, r] = runs.x, runs.y
+        self.u[rows, r] = runs.u if u is None else u
+        self.effort[rows, r] = runs.rig_state.effort if u is None else u
+        self.disturbance[rows, r] = np.concatenate([runs.actuator, impulse], 1)
         if self.x_hat is not None:
-            self.x_hat[rows, r] = self.controller.state_estimate(z)
+            self.x_hat[rows, r] = self.controller.state_estimate(runs.z)
 
 
 class _NoRecorder:
-    t = x = u = disturbance = x_hat = None
+    t = x = u = disturbance = x_hat = y = effort = None
 
-    def sample(self, *args) -> None:
+    def sample(self, *args, **kwargs) -> None:
         pass
+
+
+def _control_instant(controller: Controller, settings: SimulationSettings, runs: _Active, k: int,
+                     t: float) -> tuple[_Active, np.ndarray]:
+    """At instant t_k: sense, update the controller's internal state (k >= 1), compute the command and
+    pass it through the rig. Returns (runs with the new measurement, internal state and rig state,
+    the law's command c_k) -- c_k has NaN rows where the law is undefined."""
+    y, x_seen, rig_state = rig.sense(settings.rig, runs.rig_state, runs.x, runs.measurement)
+    z = runs.z if k == 0 else controller.internal_update(y, rig_state.command, rig_state.applied, runs.z)
+    command = controller.output(t, y, x_seen, z)
+    _, rig_state = rig.actuate(settings.rig, rig_state, command, settings.u_max)
+    return _Active(runs.rows, runs.x, z, y, runs.actuator, runs.measurement, rig_state), command
 
 
 def simulate_batch(controller: Controller, params, settings: SimulationSettings, dist: Disturbances,
                    record: bool = True) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
-    Runs still being integrated are the rows `active` of the full arrays; x, z, u and the held
-    noise hold those rows only, and shrink when runs end.
+    The runs still being integrated are `runs` (_Active), whose arrays shrink when runs end.
     """
     n, dt = dist.n_runs, settings.dt
     noise = NoiseStreams(dist)
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
-    z = controller.initial_internal(x[:, : dynamics.N_Q] + measurement0)
+    y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, settings.rig.quantum)
+    z = controller.initial_internal(y0)
     with_estimate = controller.state_estimate(z[:1]) is not None
     recorder = _Recorder(n, settings, controller, with_estimate) if record else _NoRecorder()
+    runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
+                   rig.initial_rig_state(y0, settings.rig.delay))
 
     code = np.full(n, _RUNNING)
     end_time = np.full(n, settings.duration)
@@ -336,53 +395,50 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
     last_outside = np.where(np.maximum(max_alpha, max_beta) > settings.settle_tolerance, 0.0, -np.inf)
     sum_u2, n_u = np.zeros((n, dynamics.N_U)), np.zeros(n)
 
-    active = np.arange(n)
-    u = np.zeros((n, dynamics.N_U))
-    actuator, measurement = np.zeros((n, dynamics.N_U)), np.zeros((n, dynamics.N_Q))
     k = 0
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        while k < settings.n_steps and active.size:
+        while k < settings.n_steps and runs.rows.size:
             t = k * dt
-            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], t, dt)
+            impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows], t, dt)
             if k % settings.control_steps == 0:
                 actuator_all, measurement_all = noise.period(k // settings.control_steps)
-                actuator, measurement = actuator_all[active], measurement_all[active]
-                x_measured = x.copy()
-                x_measured[:, : dynamics.N_Q] += measurement
-                u = np.clip(controller.output(t, x_measured[:, : dynamics.N_Q], x_measured, z),
-                            -settings.u_max, settings.u_max)
-                undefined_law = ~np.isfinite(u).all(axis=1)   # near-singular M_pa / M_pp
+                runs.actuator, runs.measurement = actuator_all[runs.rows], measurement_all[runs.rows]
+                runs, command = _control_instant(controller, settings, runs, k, t)
+                undefined_law = ~np.isfinite(command).all(axis=1)   # near-singular M_pa / M_pp
                 if undefined_law.any():
                     ended = np.flatnonzero(undefined_law)
-                    recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
-                    code[active[ended]], end_time[active[ended]] = _CODE[LEFT_WORKSPACE], t
-                    keep = ~undefined_law
-                    active, x, z, u, actuator, measurement, impulse = (
-                        a[keep] for a in (active, x, z, u, actuator, measurement, impulse))
-                    if not active.size:
+                    recorder.sample(k, runs.take(ended), impulse[ended],
+                                    u=np.clip(command[ended], -settings.u_max, settings.u_max))
+                    code[runs.rows[ended]], end_time[runs.rows[ended]] = _CODE[LEFT_WORKSPACE], t
+                    runs, impulse = runs.take(~undefined_law), impulse[~undefined_law]
+                    if not runs.rows.size:
                         break
-            recorder.sample(k, active, x, z, u, actuator, impulse)
-            sum_u2[active] += u**2
-            n_u[active] += 1
-            x_next, z_next, undefined = rk4_step(controller, params, x, z, u + actuator, impulse, u, measurement, dt)
+            recorder.sample(k, runs, impulse)
+            sum_u2[runs.rows] += runs.u**2
+            n_u[runs.rows] += 1
+            x_next, z_next, effort_next, undefined = rk4_step(
+                controller, params, runs.x, runs.z, runs.rig_state.effort, runs.u, runs.actuator, impulse,
+                runs.measurement, settings.rig, dt)
             step_code = classify(x_next, z_next, undefined, settings, params)
             k += 1
             finite = np.isfinite(x_next).all(axis=1)
             alpha, beta = np.abs(x_next[:, _I_ALPHA]), np.abs(x_next[:, _I_BETA])
-            max_alpha[active[finite]] = np.maximum(max_alpha[active[finite]], alpha[finite])
-            max_beta[active[finite]] = np.maximum(max_beta[active[finite]], beta[finite])
-            last_outside[active[finite & (np.maximum(alpha, beta) > settings.settle_tolerance)]] = k * dt
-            x = np.where(finite[:, None], x_next, x)  # an ended run keeps its last finite state
-            z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, z)
+            rows = runs.rows
+            max_alpha[rows[finite]] = np.maximum(max_alpha[rows[finite]], alpha[finite])
+            max_beta[rows[finite]] = np.maximum(max_beta[rows[finite]], beta[finite])
+            last_outside[rows[finite & (np.maximum(alpha, beta) > settings.settle_tolerance)]] = k * dt
+            runs.x = np.where(finite[:, None], x_next, runs.x)  # an ended run keeps its last finite state
+            runs.z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, runs.z)
+            runs.rig_state.effort = effort_next
             ended = np.flatnonzero(step_code != _RUNNING)
             if ended.size:                           # record the end state, so the series reaches end_time
-                recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
-                code[active[ended]], end_time[active[ended]] = step_code[ended], k * dt
-                keep = step_code == _RUNNING
-                active, x, z, u, actuator, measurement = (a[keep] for a in (active, x, z, u, actuator, measurement))
-        if active.size:                              # the final sample, with the last held command
-            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], settings.duration, dt)
-            recorder.sample(settings.n_steps, active, x, z, u, actuator, impulse)
+                recorder.sample(k, runs.take(ended), impulse[ended])
+                code[rows[ended]], end_time[rows[ended]] = step_code[ended], k * dt
+                runs = runs.take(step_code == _RUNNING)
+        if runs.rows.size:                           # the final sample, with the last held command
+            impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows],
+                                    settings.duration, dt)
+            recorder.sample(settings.n_steps, runs, impulse)
 
     survived = code == _RUNNING
     settled = last_outside <= settings.duration - settings.settle_window + 1e-12
@@ -394,7 +450,8 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         status=np.array([STATUSES[c] for c in code]), end_time=end_time,
         max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
+        design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance,
+        x_hat=recorder.x_hat, y=recorder.y, effort=recorder.effort)
 
 
 def batch_key(cfg) -> str:
@@ -425,8 +482,9 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
 def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:
     """One recorded run as named columns in plot units (deg, mm, N m, N), up to its end time.
 
-    States, the estimate (``*_hat``, where a filter runs), the command, the disturbance and the
-    pivot position O_j in the plane (eqs 3-4).
+    States, the estimate (``*_hat``, where a filter runs), the measured coordinates (``*_measured``,
+    quantised by the encoders), the applied command and the effort on the plant, the disturbance
+    and the pivot position O_j in the plane (eqs 3-4).
     """
     keep = result.t <= result.end_time[run] + 1e-12
     x, u, d = result.x[run, keep], result.u[run, keep], result.disturbance[run, keep]
@@ -440,7 +498,14 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
             rate = name.endswith("_dot")
             label = f"{coordinate}{'_dot' if rate else ''}{suffix}_{unit[coordinate]}{'_s' if rate else ''}"
             columns[label] = states[:, i] * scale[coordinate]
+    if result.y is not None:            # what the controller measured (quantised), beside the true coordinates
+        y = result.y[run, keep]
+        for i, name in enumerate(dynamics.OUTPUT_NAMES):
+            columns[f"{name}_measured_{unit[name]}"] = y[:, i] * scale[name]
     columns["tau2_Nm"], columns["f5_N"] = u[:, 0], u[:, 1]
+    if result.effort is not None:
+        effort = result.effort[run, keep]
+        columns["tau2_effort_Nm"], columns["f5_effort_N"] = effort[:, 0], effort[:, 1]
     for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
         columns[f"{name}_{unit_name}"] = d[:, i]
     theta2, s5 = x[:, 0], x[:, 1]

@@ -28,6 +28,18 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
 With Table 1 and the paper's weights the LQR loop has a pole near -2.6e3 rad/s (the crank rate:
 gamma is small and the crank light), so under a zero-order hold the control period must stay
 below about 0.5 ms; at 1 ms the sampled loop is unstable.
+
+Sampled-data designs (control/discrete.py), chosen by ``lqr.design`` and ``kalman.design``:
+- ``discrete``: K_r from control.dlqr on the zero-order-hold model at the control period, the same
+  Q and R; ``delay_aware``: the same on the model augmented with the sensors.delay_samples held
+  commands, c_k = -K_r (x_k - x_e) - K_held [c_k-d, ..., c_k-1] (the law keeps them as its internal
+  state). The design records the spectral radius of the sampled linear loop at the configured
+  period and delay (below 1: stable), for every design.
+- the discrete Kalman filter runs in filter (current-estimate) form at the control instants:
+  x-_k = Ad x+_k-1 + Bd u_k-1 with the applied command, x+_k = x-_k + M (y_k - C x-_k), with the
+  filter gain M (not python-control's predictor gain Ad M). Its noise model is the continuous
+  one's held over a control period, as the simulator holds it: W = Gd Q_se Gd^T with Gd the
+  zero-order hold of G, V = R_se (the measurement variance per sample).
 """
 from __future__ import annotations
 
@@ -35,7 +47,7 @@ import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.control.base import StatelessController
+from spatialpend_cli.control import discrete
 from spatialpend_cli.linearize import complex_list
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
@@ -90,8 +102,12 @@ def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(A, dtype=float), np.asarray(B, dtype=float), q_eq
 
 
-def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray) -> np.ndarray:
-    """K_f from the `kalman` section (noise model and the design noise levels)."""
+def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: float | None = None) -> np.ndarray:
+    """The filter gain from the `kalman` section (noise model and the design noise levels).
+
+    period None: the continuous K_f of eq 27; else the filter-form gain M of the discrete filter at
+    that control period (module docstring).
+    """
     k = cfg.kalman
     M_eq = dynamics.mass_matrix(q_eq, cfg.plant_params())
     process_std = np.array([k.process_noise_tau2_Nm, k.process_noise_f5_N,
@@ -100,39 +116,94 @@ def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray) -> np.ndarra
     measurement_std = np.array([angle, k.measurement_noise_s5_mm * 1e-3, angle, angle])
     G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
                                        process_std=process_std, measurement_std=measurement_std)
-    return kalman_gain(A, G, Q_se, R_se)
+    if period is None:
+        return kalman_gain(A, G, Q_se, R_se)
+    Ad, Gd = discrete.zero_order_hold(A, G, period)
+    M, _ = discrete.filter_gain(Ad, OUTPUT_MATRIX, Gd @ Q_se @ Gd.T, R_se)
+    return M
 
 
-class LQR(StatelessController):
-    """Full-state LQR, u = -K_r (x - x_e) (eq 21)."""
+class LQR:
+    """LQR, c = -K_r (x - x_e) (eq 21), designed continuous, discrete or delay-aware (module docstring).
+
+    Internal state: the d commands still in flight, c_k-d .. c_k-1 flattened oldest first, when the
+    design is delay-aware (n_internal = 2 d), else none.
+    """
 
     name = "lqr"
 
-    def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray):
+    def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray, *,
+                 design: str = "continuous", period: float | None = None, delay: int = 0,
+                 K_held: np.ndarray | None = None):
         self.K_r = np.asarray(K_r, dtype=float)
         self.A, self.B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
         self.x_eq = dynamics.equilibrium_state(q_eq)
+        self.design_name, self.period, self.delay = design, period, int(delay)
+        self.K_held = None if K_held is None or K_held.size == 0 else np.asarray(K_held, dtype=float)
+        self.n_internal = 0 if self.K_held is None else self.K_held.shape[1]
 
     @classmethod
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
-        return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq)
+        design, period, delay = cfg.lqr.design, cfg.simulation.control_period_s, cfg.sensors.delay_samples
+        if design == "continuous":
+            return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq, period=period, delay=delay)
+        Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+        Ad, Bd = discrete.zero_order_hold(A, B, period)
+        K = discrete.dlqr_gain(Ad, Bd, Q, R, delay if design == "delay_aware" else 0)
+        return cls(K[:, : dynamics.N_X], A, B, q_eq, design=design, period=period, delay=delay,
+                   K_held=K[:, dynamics.N_X :])
+
+    def sampled_closed_loop(self) -> np.ndarray:
+        """The linear loop at the control instants, with the configured period and delay (discrete.sampled_closed_loop)."""
+        Ad, Bd = discrete.zero_order_hold(self.A, self.B, self.period)
+        return discrete.sampled_closed_loop(Ad, Bd, self.K_r, self.K_held, self.delay)
 
     def design(self) -> dict:
-        return {"K_r": self.K_r.tolist(),
-                "closed_loop_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.B @ self.K_r))}
+        out = {"K_r": self.K_r.tolist(), "lqr_design": self.design_name}
+        if self.design_name == "continuous":
+            out["closed_loop_eigenvalues"] = complex_list(np.linalg.eigvals(self.A - self.B @ self.K_r))
+        if self.K_held is not None:
+            out["K_held"] = self.K_held.tolist()
+        if self.period is not None:
+            out |= {"control_period_s": self.period, "delay_samples": self.delay,
+                    "sampled_spectral_radius": discrete.spectral_radius(self.sampled_closed_loop())}
+        return out
+
+    def command(self, deviation: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """c = -K_r (x - x_e) - K_held held."""
+        c = -deviation @ self.K_r.T
+        return c if self.K_held is None else c - held @ self.K_held.T
+
+    def shifted(self, held: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The commands in flight after `command` joins them (the oldest leaves)."""
+        return held if self.K_held is None else np.concatenate([held[:, dynamics.N_U :], command], axis=1)
+
+    def initial_internal(self, y0: np.ndarray) -> np.ndarray:
+        return np.zeros((y0.shape[0], self.n_internal))   # c_j = 0 for j < 0
 
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
-        return -(x - self.x_eq) @ self.K_r.T
+        return self.command(x - self.x_eq, internal)
+
+    def internal_update(self, y, command, applied, internal):
+        return self.shifted(internal, command)
+
+    def internal_derivative(self, y: np.ndarray, u: np.ndarray, internal: np.ndarray) -> np.ndarray:
+        return np.zeros_like(internal)
+
+    def state_estimate(self, internal: np.ndarray) -> None:
+        return None
 
 
 class LQG:
-    """LQR on the Kalman estimate (eqs 22-24, 28-30). Internal state: x_hat - x_e (n, 8)."""
+    """LQR on the Kalman estimate (eqs 22-24, 28-30). Internal state: [x_hat - x_e (8), the regulator's
+    commands in flight (2 d, delay-aware designs only)]; x_hat follows eq 22 between the control
+    instants (continuous filter) or jumps at them (discrete filter, filter form)."""
 
     name = "lqg"
-    n_internal = dynamics.N_X
 
-    def __init__(self, regulator: LQR, K_f: np.ndarray, initial_estimate: str = "measured"):
+    def __init__(self, regulator: LQR, K_f: np.ndarray, initial_estimate: str = "measured",
+                 filter_design: str = "continuous"):
         if initial_estimate not in ("measured", "equilibrium"):
             raise ValueError(f"unknown initial estimate {initial_estimate!r} (measured | equilibrium)")
         self.initial_estimate = initial_estimate
@@ -140,29 +211,56 @@ class LQG:
         self.K_r, self.A, self.B, self.x_eq = regulator.K_r, regulator.A, regulator.B, regulator.x_eq
         self.K_f = np.asarray(K_f, dtype=float)
         self.y_eq = self.x_eq[: dynamics.N_Q]
+        self.filter_design = filter_design
+        self.n_internal = dynamics.N_X + regulator.n_internal
+        if filter_design == "discrete":
+            self.Ad, self.Bd = discrete.zero_order_hold(self.A, self.B, regulator.period)
 
     @classmethod
     def from_config(cls, cfg) -> "LQG":
         regulator = LQR.from_config(cfg)
-        K_f = kalman_design_from_config(cfg, regulator.A, regulator.x_eq[: dynamics.N_Q])
-        return cls(regulator, K_f, cfg.kalman.initial_estimate)
+        period = cfg.simulation.control_period_s if cfg.kalman.design == "discrete" else None
+        K_f = kalman_design_from_config(cfg, regulator.A, regulator.x_eq[: dynamics.N_Q], period)
+        return cls(regulator, K_f, cfg.kalman.initial_estimate, cfg.kalman.design)
+
+    def _corrected(self, y: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+        """x+ = x- + M (y - C x-), in deviations from x_e."""
+        return estimate + ((y - self.y_eq) - estimate[:, : dynamics.N_Q]) @ self.K_f.T
 
     def initial_internal(self, y0: np.ndarray) -> np.ndarray:
-        z0 = np.zeros((y0.shape[0], dynamics.N_X))
+        z0 = np.zeros((y0.shape[0], self.n_internal))
         if self.initial_estimate == "measured":
             z0[:, : dynamics.N_Q] = y0 - self.y_eq
+        if self.filter_design == "discrete":      # the filter's estimate at t_0 has seen y_0
+            z0[:, : dynamics.N_X] = self._corrected(y0, z0[:, : dynamics.N_X])
         return z0
 
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
-        return -internal @ self.K_r.T
+        return self.regulator.command(internal[:, : dynamics.N_X], internal[:, dynamics.N_X :])
+
+    def internal_update(self, y, command, applied, internal):
+        estimate, held = internal[:, : dynamics.N_X], internal[:, dynamics.N_X :]
+        if self.filter_design == "discrete":
+            estimate = self._corrected(y, estimate @ self.Ad.T + applied @ self.Bd.T)
+        return np.concatenate([estimate, self.regulator.shifted(held, command)], axis=1)
 
     def internal_derivative(self, y: np.ndarray, u: np.ndarray, internal: np.ndarray) -> np.ndarray:
-        innovation = (y - self.y_eq) - internal[:, : dynamics.N_Q]          # eq 24 with C = [I 0]
-        return internal @ self.A.T + u @ self.B.T + innovation @ self.K_f.T  # eq 22
+        derivative = np.zeros_like(internal)
+        if self.filter_design == "continuous":
+            estimate = internal[:, : dynamics.N_X]
+            innovation = (y - self.y_eq) - estimate[:, : dynamics.N_Q]                    # eq 24 with C = [I 0]
+            derivative[:, : dynamics.N_X] = estimate @ self.A.T + u @ self.B.T + innovation @ self.K_f.T  # eq 22
+        return derivative
 
     def state_estimate(self, internal: np.ndarray) -> np.ndarray:
-        return internal + self.x_eq
+        return internal[:, : dynamics.N_X] + self.x_eq
 
     def design(self) -> dict:
-        return {**self.regulator.design(), "K_f": self.K_f.tolist(), "initial_estimate": self.initial_estimate,
-                "estimator_eigenvalues": complex_list(np.linalg.eigvals(self.A - self.K_f @ OUTPUT_MATRIX))}
+        out = {**self.regulator.design(), "K_f": self.K_f.tolist(), "initial_estimate": self.initial_estimate,
+               "kalman_design": self.filter_design}
+        if self.filter_design == "continuous":
+            out["estimator_eigenvalues"] = complex_list(np.linalg.eigvals(self.A - self.K_f @ OUTPUT_MATRIX))
+        else:   # the filter-form error x+ - x propagates by (I - M C) Ad
+            error = (np.eye(dynamics.N_X) - self.K_f @ OUTPUT_MATRIX) @ self.Ad
+            out["estimator_spectral_radius"] = discrete.spectral_radius(error)
+        return out
