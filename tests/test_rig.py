@@ -1,0 +1,180 @@
+"""The rig between plant and law (rig.py), friction in the plant, and the rig's config keys."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from spatialpend_cli import dynamics, rig
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+
+
+def test_quantise_rounds_to_the_encoder_quantum_half_to_even_and_leaves_exact_columns_alone():
+    quantum = rig.encoder_quantum(4, 1e-6)          # 90 deg on the angles, 1 um on s5
+    np.testing.assert_allclose(quantum, [np.pi / 2, 1e-6, np.pi / 2, np.pi / 2])
+    y = np.array([[0.3, 2.4e-6, np.pi / 4, -np.pi / 4 - 1e-9]])
+    np.testing.assert_allclose(rig.quantise(y, quantum), [[0.0, 2e-6, 0.0, -np.pi / 2]], atol=1e-15)
+    exact = rig.encoder_quantum(None, None)
+    assert rig.quantise(y, exact) is y
+    half_exact = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(rig.quantise(y, half_exact)[0, 1:], y[0, 1:])
+
+
+def test_quantisation_error_is_at_most_half_a_quantum():
+    quantum = rig.encoder_quantum(4096, 1e-6)
+    y = np.random.default_rng(0).uniform(-1, 1, (1000, 4)) * [1.0, 0.1, 0.3, 0.3]
+    error = np.abs(rig.quantise(y, quantum) - y)
+    assert np.all(error <= quantum / 2 + 1e-15)
+    assert np.all(error.max(axis=0) > 0.45 * quantum)
+
+
+def _rig(**changes) -> rig.RigSettings:
+    settings = dict(period=1e-3, quantum=np.zeros(4), velocity_source="true", low_pass_coefficient=1.0, delay=0,
+                    rate_step_max=np.full(2, np.inf), time_constant=0.0)
+    return rig.RigSettings(**(settings | changes))
+
+
+def test_finite_difference_rate_is_zero_at_the_first_instant_then_the_backward_difference():
+    settings = _rig(velocity_source="finite_difference")
+    positions = np.array([[0.0, 0.0, 0.01, 0.0], [0.0, 0.0, 0.03, 0.0], [0.0, 0.0, 0.06, 0.0]])
+    state = rig.initial_rig_state(positions[:1], 0)
+    rates = []
+    for q in positions:
+        x = np.concatenate([q, np.full(4, 99.0)])[None]        # the true rates must not be seen
+        _, x_seen, state = rig.sense(settings, state, x, np.zeros((1, 4)))
+        rates.append(x_seen[0, 6])
+    np.testing.assert_allclose(rates, [0.0, 20.0, 30.0])
+
+
+def test_filtered_rate_is_the_sampled_first_order_low_pass_of_the_difference():
+    a = rig.low_pass_coefficient(50.0, 1e-3)
+    assert a == pytest.approx(1 - np.exp(-2 * np.pi * 50 * 1e-3))
+    settings = _rig(velocity_source="filtered", low_pass_coefficient=a)
+    state = rig.initial_rig_state(np.zeros((1, 4)), 0)
+    seen = []
+    for k in range(6):                                          # a ramp of 1 rad/s on theta2
+        x = np.r_[k * 1e-3, 0, 0, 0, 1.0, 0, 0, 0][None]
+        _, x_seen, state = rig.sense(settings, state, x, np.zeros((1, 4)))
+        seen.append(x_seen[0, 4])
+    expected = [0.0] + [1 - (1 - a) ** k for k in range(1, 6)]   # v_0 = 0, then the step response
+    np.testing.assert_allclose(seen, expected, rtol=1e-12)
+
+
+def test_true_rates_and_noisy_quantised_positions_are_what_a_full_state_law_sees():
+    settings = _rig(quantum=rig.encoder_quantum(4096, 1e-6))
+    x = np.array([[1.0, 0.01, 0.02, -0.03, 0.1, 0.2, 0.3, 0.4]])
+    noise = np.array([[1e-3, 0.0, 0.0, 0.0]])
+    y, x_seen, _ = rig.sense(settings, rig.initial_rig_state(np.zeros((1, 4)), 0), x, noise)
+    np.testing.assert_array_equal(x_seen[:, :4], y)
+    np.testing.assert_array_equal(x_seen[:, 4:], x[:, 4:])
+    np.testing.assert_array_equal(y, rig.quantise(x[:, :4] + noise, settings.quantum))
+
+
+def test_delay_line_applies_each_command_d_instants_late_and_zero_before():
+    settings = _rig(delay=2)
+    state = rig.initial_rig_state(np.zeros((1, 4)), 2)
+    applied = []
+    for k in range(5):
+        u, state = rig.actuate(settings, state, np.array([[k + 1.0, -(k + 1.0)]]), np.full(2, np.inf))
+        applied.append(u[0].tolist())
+    assert applied == [[0, 0], [0, 0], [1, -1], [2, -2], [3, -3]]
+    assert state.command.tolist() == [[5.0, -5.0]]
+
+
+def test_rate_limit_then_saturation_and_exact_clip_without_a_limit():
+    u_max = np.array([0.5, 10.0])
+    limited = rig.rate_limit_and_saturate(np.array([[0.45, 0.0]]), np.array([[2.0, -30.0]]), np.array([0.1, 4.0]), u_max)
+    np.testing.assert_allclose(limited, [[0.5, -4.0]])               # +0.1 then clipped at 0.5; -4 per period
+    command = np.array([[0.1 + 0.2, -0.7]])
+    exact = rig.rate_limit_and_saturate(np.array([[0.3, 0.1]]), command, np.full(2, np.inf), u_max)
+    np.testing.assert_array_equal(exact, np.clip(command, -u_max, u_max))
+
+
+def test_actuator_lag_follows_a_step_like_a_first_order_system_in_simulation():
+    tau = 2e-3
+    cfg = load_config(DEFAULT_CONFIG, ["simulation.controller=lqr", "lqr.design=discrete", "simulation.dt_s=1e-4",
+                                       "simulation.control_period_s=1e-3", "simulation.record_interval_s=1e-4",
+                                       f"actuators.time_constant_s={tau}", "disturbance.alpha0_deg=1.0",
+                                       "simulation.duration_s=0.01"])
+    from spatialpend_cli.simulate import simulate_configs
+
+    result = simulate_configs([cfg])
+    u, effort, t = result.u[0], result.effort[0], result.t
+    assert np.all(effort[0] == 0) and np.all(u[0] != 0)
+    # within the first control period the command is a step u_0: e = u_0 (1 - exp(-t / tau)), RK4-accurate
+    first = t < 1e-3 - 1e-12
+    np.testing.assert_allclose(effort[first], u[0] * (1 - np.exp(-t[first] / tau))[:, None], rtol=1e-6, atol=1e-12)
+
+
+def _decay_with_friction(friction: dynamics.Friction):
+    cfg = load_config(DEFAULT_CONFIG)
+    params = cfg.plant_params()
+    from dataclasses import replace
+
+    params = replace(params, friction=friction)
+    x0 = np.r_[cfg.equilibrium_q(), 0.0, 0.0, 0.0, 0.0]
+    x0[2], x0[3], x0[4], x0[5] = 0.2, -0.1, 3.0, 0.2       # tilted and moving: every joint has a rate
+
+    def rhs(t, s):
+        x = s[:8]
+        qdd = dynamics.forward_dynamics(x[:4], x[4:], np.zeros(2), params)
+        power = x[4:] @ dynamics.friction_force(x[4:], friction)
+        return np.r_[x[4:], qdd, power]
+
+    sol = solve_ivp(rhs, (0, 0.4), np.r_[x0, 0.0], method="DOP853", rtol=1e-10, atol=1e-12, dense_output=True)
+    t = np.linspace(0, 0.4, 401)
+    s = sol.sol(t)
+    kinetic, potential = dynamics.energy(s[:4].T, s[4:8].T, params)
+    return kinetic + potential, s[8]
+
+
+def test_friction_only_removes_energy_and_exactly_its_power_integral():
+    energy_total, dissipated_work = _decay_with_friction(dynamics.Friction(
+        theta2_viscous=1e-3, theta2_coulomb=5e-3, s5_viscous=0.5, s5_coulomb=0.2, pendulum_viscous=1e-4))
+    change = energy_total - energy_total[0]
+    assert np.all(np.diff(energy_total) <= 1e-12)              # never gains energy
+    assert change[-1] < -1e-4                                  # and does lose some
+    np.testing.assert_allclose(change, dissipated_work, atol=1e-9)   # dE/dt = q' . F_friction
+
+
+def test_friction_force_opposes_every_rate():
+    friction = dynamics.Friction(theta2_viscous=1e-3, theta2_coulomb=5e-3, s5_viscous=0.5, s5_coulomb=0.2,
+                                 pendulum_viscous=1e-4, coulomb_velocity_scale=1e-3)
+    qd = np.random.default_rng(1).normal(size=(200, 4))
+    force = dynamics.friction_force(qd, friction)
+    assert np.all(force * qd <= 0)
+    np.testing.assert_allclose(force[:, 0], -(1e-3 * qd[:, 0] + 5e-3 * np.tanh(qd[:, 0] / 1e-3)))
+    assert not dynamics.Friction().active and np.all(dynamics.friction_force(qd, dynamics.Friction()) == 0)
+
+
+def test_rig_config_defaults_are_the_ideal():
+    cfg = load_config(DEFAULT_CONFIG)
+    settings = rig.rig_from_config(cfg, cfg.simulation.control_period_s)
+    assert settings.delay == 0 and not settings.quantised and settings.velocity_source == "true"
+    assert settings.time_constant == 0 and np.all(np.isinf(settings.rate_step_max))
+    assert not cfg.plant_params().friction.active
+    assert cfg.lqr.design == "continuous" and cfg.kalman.design == "continuous"
+
+
+def test_unquoted_true_velocity_source_means_the_true_rates():
+    assert load_config(DEFAULT_CONFIG, ["sensors.velocity_source=true"]).sensors.velocity_source == "true"
+
+
+@pytest.mark.parametrize("override, key", [
+    ("sensors.delay_samples=-1", "sensors.delay_samples"),
+    ("sensors.counts_per_rev=0", "sensors.counts_per_rev"),
+    ("sensors.s5_resolution_um=0", "sensors.s5_resolution_um"),
+    ("actuators.time_constant_s=5e-5", "actuators.time_constant_s"),
+    ("sensors.velocity_source=guess", "sensors.velocity_source"),
+    ("plant.friction.s5_coulomb_N=-0.1", "plant.friction.s5_coulomb_N"),
+])
+def test_bad_rig_input_is_one_line_naming_the_key_exit_2(run_cli, override, key):
+    result = run_cli("config", "show", "--set", override)
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in result.output
+
+
+def test_control_period_not_a_multiple_of_dt_is_one_line_exit_2(run_cli):
+    result = run_cli("simulate", "--duration", "0.01", "--set", "simulation.control_period_s=2.5e-4")
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "simulation.control_period_s" in lines[0]
