@@ -26,6 +26,7 @@ NonNegativeFloat = Annotated[float, Field(ge=0)]
 Pair = tuple[float, float]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+RIG_CONFIG = DEFAULT_CONFIG.parent / "rig.yaml"   # a plausible bench rig (extends the default)
 
 
 class ConfigError(ValueError):

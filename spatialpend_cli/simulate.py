@@ -39,13 +39,14 @@ the batch.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Sequence
 
 import numpy as np
 
 from spatialpend_cli import dynamics, kinematics, rig
 from spatialpend_cli.control import Controller, build_controller
+from spatialpend_cli.control.bank import ControllerBank
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
     "stabilised", "unsettled", "fell", "left_workspace", "diverged")
@@ -175,37 +176,44 @@ class NoiseStreams:
 
     def __init__(self, dist: Disturbances):
         self.dist = dist
+        n = dist.n_runs
         self.actuator_on = bool(np.any(dist.actuator_band > 0))
         self.measurement_on = bool(np.any(dist.measurement_std > 0))
         streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
         self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
         self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
-        self.chunk = -1
-
-    def _refill(self, chunk: int) -> None:
-        n = self.dist.n_runs
+        self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
         self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
         self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
-        if self.actuator_on:
-            for i, (rng, gaussian) in enumerate(zip(self.actuator_rngs, self.dist.gaussian)):
+
+    def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
+        for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time
+            if self.actuator_on:
                 shape = (NOISE_CHUNK, dynamics.N_U)
-                self.actuator[i] = rng.standard_normal(shape) if gaussian else rng.uniform(-1.0, 1.0, shape)
-            self.actuator *= self.dist.actuator_band[:, None, :]
-        if self.measurement_on:
-            for i, rng in enumerate(self.measurement_rngs):
-                self.measurement[i] = rng.standard_normal((NOISE_CHUNK, dynamics.N_Q))
-            self.measurement *= self.dist.measurement_std[:, None, :]
-        self.chunk = chunk
+                rng = self.actuator_rngs[i]
+                draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
+                self.actuator[i] = draw * self.dist.actuator_band[i]
+            if self.measurement_on:
+                self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
+                                       * self.dist.measurement_std[i])
+            self.chunk[i] = chunk
+
+    def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""
+        chunks = periods // NOISE_CHUNK
+        stale = chunks != self.chunk[rows]
+        if stale.any():
+            self._refill(rows[stale], chunks[stale])
+        return self.actuator[rows, periods % NOISE_CHUNK], self.measurement[rows, periods % NOISE_CHUNK]
 
     def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
         """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
-        if p // NOISE_CHUNK != self.chunk:
-            self._refill(p // NOISE_CHUNK)
-        return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
+        n = self.dist.n_runs
+        return self.at(np.arange(n), np.full(n, p))
 
 
-def rk4_step(controller: Controller, params, x, z, effort, u, actuator_noise, pendulum_torque, measurement_noise,
-             rig_settings: rig.RigSettings, dt):
+def rk4_step(controller: ControllerBank, group, params, x, z, effort, u, actuator_noise, pendulum_torque,
+             measurement_noise, rig_settings: rig.RigSettings, dt):
     """One classical RK4 step of plant, controller internal state and actuator lag together (eqs 16, 28-30).
 
     The applied command u, the actuator noise and pendulum_torque are held over the step
@@ -214,10 +222,11 @@ def rk4_step(controller: Controller, params, x, z, effort, u, actuator_noise, pe
     measured output y = quantise(q + noise) at every stage. Returns (x_next, z_next,
     effort_next, undefined): undefined marks runs where the plant was undefined at some stage
     (NaN accelerations at a finite stage state whose loop cannot close or is near its tangent
-    assembly).
+    assembly). `group` says which of the bank's controllers each row belongs to; the rig settings
+    are per row.
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
-    lag = rig_settings.time_constant
+    lag = rig_settings.lagged
 
     def derivative(xs, zs, es):
         # eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta]; NaN rows off the loop
@@ -227,11 +236,11 @@ def rk4_step(controller: Controller, params, x, z, effort, u, actuator_noise, pe
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
             undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q], params))
         y = rig.quantise(xs[:, : dynamics.N_Q] + measurement_noise, rig_settings.quantum)
-        zd = controller.internal_derivative(y, u, zs)
-        ed = rig.lag_derivative(es, u, lag) if lag else 0.0
+        zd = controller.internal_derivative(group, y, u, zs)
+        ed = rig.lag_derivative(es, u, rig_settings.time_constant) if lag else 0.0
         return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd, ed
 
-    e = effort if lag else u
+    e = np.where((rig_settings.time_constant > 0)[:, None], effort, u) if lag else u
     k1x, k1z, k1e = derivative(x, z, e)
     k2x, k2z, k2e = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z, e + 0.5 * dt * k1e)
     k3x, k3z, k3e = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z, e + 0.5 * dt * k2e)
@@ -289,6 +298,8 @@ class BatchResult:
     x_hat: np.ndarray | None = None
     y: np.ndarray | None = None
     effort: np.ndarray | None = None
+    designs: list | None = None    # every group's design, when the runs had different controllers
+    group: np.ndarray | None = None   # (n_runs,) index into designs
 
     def summary_rows(self) -> list[dict]:
         """One dict of plain floats / str per run (units in the keys)."""
@@ -303,6 +314,21 @@ class BatchResult:
         ]
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """Per run: which of the bank's controllers drives it, its control period in steps and its rig."""
+
+    group: np.ndarray              # (n,) index into ControllerBank.controllers
+    control_steps: np.ndarray      # (n,) the law is evaluated every this many steps
+    rig: rig.RigSettings           # n rows
+
+    @staticmethod
+    def uniform(settings: SimulationSettings, n_runs: int) -> "RunPlan":
+        """Every run with the one controller and the settings' period and rig."""
+        return RunPlan(np.zeros(n_runs, dtype=int), np.full(n_runs, settings.control_steps),
+                       settings.rig.take(np.zeros(n_runs, dtype=int)))
+
+
 @dataclass
 class _Active:
     """The per-run arrays of the runs still being integrated (rows of the full batch in `rows`)."""
@@ -314,10 +340,21 @@ class _Active:
     actuator: np.ndarray           # (m, 2) held actuator noise
     measurement: np.ndarray        # (m, 4) held measurement noise
     rig_state: rig.RigState
+    group: np.ndarray              # (m,) the run's controller in the bank
+    control_steps: np.ndarray      # (m,)
+    rig: rig.RigSettings           # m rows
 
     def take(self, keep) -> "_Active":
         return _Active(self.rows[keep], self.x[keep], self.z[keep], self.y[keep], self.actuator[keep],
-                       self.measurement[keep], self.rig_state.take(keep))
+                       self.measurement[keep], self.rig_state.take(keep), self.group[keep], self.control_steps[keep],
+                       self.rig.take(keep))
+
+    def put(self, at: np.ndarray, part: "_Active") -> None:
+        """Write `part` (the runs at positions `at`, after a control instant) back into these arrays."""
+        for name in ("x", "z", "y", "actuator", "measurement"):
+            getattr(self, name)[at] = getattr(part, name)
+        for f in fields(rig.RigState):
+            getattr(self.rig_state, f.name)[at] = getattr(part.rig_state, f.name)
 
     @property
     def u(self) -> np.ndarray:
@@ -327,7 +364,7 @@ class _Active:
 class _Recorder:
     """Samples of the runs every record_stride steps (NaN before a run's first and after its last)."""
 
-    def __init__(self, n_runs: int, settings: SimulationSettings, controller: Controller, with_estimate: bool):
+    def __init__(self, n_runs: int, settings: SimulationSettings, controller: ControllerBank, with_estimate: bool):
         n_t = settings.n_steps // settings.record_stride + 1
         self.stride = settings.record_stride
         self.controller = controller
@@ -350,7 +387,7 @@ class _Recorder:
         self.effort[rows, r] = runs.rig_state.effort if u is None else u
         self.disturbance[rows, r] = np.concatenate([runs.actuator, impulse], 1)
         if self.x_hat is not None:
-            self.x_hat[rows, r] = self.controller.state_estimate(runs.z)
+            self.x_hat[rows, r] = self.controller.state_estimate(runs.group, runs.z)
 
 
 class _NoRecorder:
@@ -360,34 +397,38 @@ class _NoRecorder:
         pass
 
 
-def _control_instant(controller: Controller, settings: SimulationSettings, runs: _Active, k: int,
+def _control_instant(bank: ControllerBank, settings: SimulationSettings, runs: _Active, k: int,
                      t: float) -> tuple[_Active, np.ndarray]:
-    """At instant t_k: sense, update the controller's internal state (k >= 1), compute the command and
-    pass it through the rig. Returns (runs with the new measurement, internal state and rig state,
-    the law's command c_k) -- c_k has NaN rows where the law is undefined."""
-    y, x_seen, rig_state = rig.sense(settings.rig, runs.rig_state, runs.x, runs.measurement)
-    z = runs.z if k == 0 else controller.internal_update(y, rig_state.command, rig_state.applied, runs.z)
-    command = controller.output(t, y, x_seen, z)
-    _, rig_state = rig.actuate(settings.rig, rig_state, command, settings.u_max)
-    return _Active(runs.rows, runs.x, z, y, runs.actuator, runs.measurement, rig_state), command
+    """At instant t_k of `runs`: sense, update the controllers' internal state (k >= 1), compute the
+    command and pass it through the rig. Returns (runs with the new measurement, internal state and
+    rig state, the laws' commands c_k) -- c_k has NaN rows where a law is undefined."""
+    y, x_seen, rig_state = rig.sense(runs.rig, runs.rig_state, runs.x, runs.measurement)
+    z = runs.z if k == 0 else bank.internal_update(runs.group, y, rig_state.command, rig_state.applied, runs.z)
+    command = bank.output(runs.group, t, y, x_seen, z)
+    _, rig_state = rig.actuate(runs.rig, rig_state, command, settings.u_max)
+    return replace(runs, z=z, y=y, rig_state=rig_state), command
 
 
-def simulate_batch(controller: Controller, params, settings: SimulationSettings, dist: Disturbances,
-                   record: bool = True) -> BatchResult:
+def simulate_batch(controller: Controller | ControllerBank, params, settings: SimulationSettings, dist: Disturbances,
+                   record: bool = True, plan: RunPlan | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
-    The runs still being integrated are `runs` (_Active), whose arrays shrink when runs end.
+    `plan` (default: every run with the one controller, the settings' control period and rig) lets
+    the runs of one batch differ in controller, control period and rig: `controller` is then a
+    ControllerBank and plan.group picks each run's controller. The runs still being integrated are
+    `runs` (_Active), whose arrays shrink when runs end.
     """
     n, dt = dist.n_runs, settings.dt
+    bank = controller if isinstance(controller, ControllerBank) else ControllerBank([controller])
+    plan = RunPlan.uniform(settings, n) if plan is None else plan
     noise = NoiseStreams(dist)
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
-    y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, settings.rig.quantum)
-    z = controller.initial_internal(y0)
-    with_estimate = controller.state_estimate(z[:1]) is not None
-    recorder = _Recorder(n, settings, controller, with_estimate) if record else _NoRecorder()
+    y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, plan.rig.quantum)
+    z = bank.initial_internal(plan.group, y0)
+    recorder = _Recorder(n, settings, bank, bank.estimates_state) if record else _NoRecorder()
     runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
-                   rig.initial_rig_state(y0, settings.rig.delay))
+                   rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig)
 
     code = np.full(n, _RUNNING)
     end_time = np.full(n, settings.duration)
@@ -400,15 +441,22 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
         while k < settings.n_steps and runs.rows.size:
             t = k * dt
             impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows], t, dt)
-            if k % settings.control_steps == 0:
-                actuator_all, measurement_all = noise.period(k // settings.control_steps)
-                runs.actuator, runs.measurement = actuator_all[runs.rows], measurement_all[runs.rows]
-                runs, command = _control_instant(controller, settings, runs, k, t)
-                undefined_law = ~np.isfinite(command).all(axis=1)   # near-singular M_pa / M_pp
+            due = np.flatnonzero(k % runs.control_steps == 0)
+            if due.size:
+                every = due.size == runs.rows.size
+                part = runs if every else runs.take(due)
+                part.actuator, part.measurement = noise.at(part.rows, k // part.control_steps)
+                part, command = _control_instant(bank, settings, part, k, t)
+                if every:
+                    runs = part
+                else:
+                    runs.put(due, part)
+                undefined_law = np.zeros(runs.rows.size, dtype=bool)   # near-singular M_pa / M_pp
+                undefined_law[due] = ~np.isfinite(command).all(axis=1)
                 if undefined_law.any():
                     ended = np.flatnonzero(undefined_law)
                     recorder.sample(k, runs.take(ended), impulse[ended],
-                                    u=np.clip(command[ended], -settings.u_max, settings.u_max))
+                                    u=np.clip(command[undefined_law[due]], -settings.u_max, settings.u_max))
                     code[runs.rows[ended]], end_time[runs.rows[ended]] = _CODE[LEFT_WORKSPACE], t
                     runs, impulse = runs.take(~undefined_law), impulse[~undefined_law]
                     if not runs.rows.size:
@@ -417,8 +465,8 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
             sum_u2[runs.rows] += runs.u**2
             n_u[runs.rows] += 1
             x_next, z_next, effort_next, undefined = rk4_step(
-                controller, params, runs.x, runs.z, runs.rig_state.effort, runs.u, runs.actuator, impulse,
-                runs.measurement, settings.rig, dt)
+                bank, runs.group, params, runs.x, runs.z, runs.rig_state.effort, runs.u, runs.actuator, impulse,
+                runs.measurement, runs.rig, dt)
             step_code = classify(x_next, z_next, undefined, settings, params)
             k += 1
             finite = np.isfinite(x_next).all(axis=1)
@@ -446,18 +494,31 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
     code[survived & ~settled] = _CODE[UNSETTLED]
     settling_time = np.where(code == _CODE[STABILISED], np.maximum(last_outside, 0.0), np.nan)
     rms = np.sqrt(sum_u2 / np.maximum(n_u, 1)[:, None])
+    designs = bank.designs()
     return BatchResult(
         status=np.array([STATUSES[c] for c in code]), end_time=end_time,
         max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance,
-        x_hat=recorder.x_hat, y=recorder.y, effort=recorder.effort)
+        design=designs[0], t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance,
+        x_hat=recorder.x_hat, y=recorder.y, effort=recorder.effort, designs=designs, group=plan.group)
+
+
+# Keys in which the runs of one batch may differ beyond the disturbance: each group of runs gets its own
+# controller (designed from its config), control period and rig.
+PER_GROUP_KEYS = {"lqr": True, "kalman": True, "sosmc": True, "sensors": True, "actuators": True,
+                  "simulation": {"controller", "control_period_s"}}
 
 
 def batch_key(cfg) -> str:
     """What the runs of one batch must share: every config section but the disturbance (and the
     output section, which no run reads)."""
     return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
+
+
+def shared_key(cfg) -> str:
+    """What the runs of one simulate_configs call must share: batch_key without the PER_GROUP_KEYS."""
+    return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance": True, "output": True, **PER_GROUP_KEYS}),
+                      sort_keys=True)
 
 
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
@@ -468,15 +529,38 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     """
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
-    base = configs[0]
-    shared = batch_key(base)
+    shared = batch_key(configs[0])
     for i, cfg in enumerate(configs[1:], start=1):
         if batch_key(cfg) != shared:
             raise ValueError(f"config {i} differs from config 0 outside the disturbance section")
-    settings = settings_from_config(base)
-    controller = build_controller(base.simulation.controller, base)
+    return simulate_groups(configs, record=record)
+
+
+def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
+    """One batched run of `configs`, which may differ in their disturbance and in PER_GROUP_KEYS.
+
+    Configs with the same batch_key form a group, with one controller designed from the group's
+    first config (simulation.controller), its control period and its rig; all groups are
+    integrated together (result.group, result.designs). ValueError if the configs differ
+    elsewhere (shared_key) or the time settings are not whole multiples of dt.
+    """
+    if not configs:
+        raise ValueError("simulate_groups needs at least one config")
+    base = configs[0]
+    shared = shared_key(base)
+    keys, group = {}, np.empty(len(configs), dtype=int)
+    for i, cfg in enumerate(configs):
+        if i and shared_key(cfg) != shared:
+            raise ValueError(f"config {i} differs from config 0 outside the disturbance section and the "
+                             "controller, sensors and actuators settings")
+        group[i] = keys.setdefault(batch_key(cfg), len(keys))
+    firsts = [configs[int(np.flatnonzero(group == g)[0])] for g in range(len(keys))]
+    settings = [settings_from_config(cfg) for cfg in firsts]
+    controllers = [build_controller(cfg.simulation.controller, cfg) for cfg in firsts]
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
+    plan = RunPlan(group, np.array([settings[g].control_steps for g in group]),
+                   rig.RigSettings.stack([settings[g].rig for g in group]))
+    return simulate_batch(ControllerBank(controllers), base.plant_params(), settings[0], dist, record=record, plan=plan)
 
 
 def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:

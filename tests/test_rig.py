@@ -27,9 +27,11 @@ def test_quantisation_error_is_at_most_half_a_quantum():
 
 
 def _rig(**changes) -> rig.RigSettings:
+    """One run's rig: the ideal one with `changes` (velocity_source by name)."""
     settings = dict(period=1e-3, quantum=np.zeros(4), velocity_source="true", low_pass_coefficient=1.0, delay=0,
-                    rate_step_max=np.full(2, np.inf), time_constant=0.0)
-    return rig.RigSettings(**(settings | changes))
+                    rate_step_max=np.full(2, np.inf), time_constant=0.0) | changes
+    settings["velocity_source"] = rig.VELOCITY_SOURCES.index(settings["velocity_source"])
+    return rig.RigSettings(**{key: np.asarray(value)[None] for key, value in settings.items()})
 
 
 def test_finite_difference_rate_is_zero_at_the_first_instant_then_the_backward_difference():
@@ -148,8 +150,8 @@ def test_friction_force_opposes_every_rate():
 def test_rig_config_defaults_are_the_ideal():
     cfg = load_config(DEFAULT_CONFIG)
     settings = rig.rig_from_config(cfg, cfg.simulation.control_period_s)
-    assert settings.delay == 0 and not settings.quantised and settings.velocity_source == "true"
-    assert settings.time_constant == 0 and np.all(np.isinf(settings.rate_step_max))
+    assert settings.max_delay == 0 and not settings.quantised and not settings.lagged
+    assert rig.VELOCITY_SOURCES[settings.velocity_source[0]] == "true" and np.all(np.isinf(settings.rate_step_max))
     assert not cfg.plant_params().friction.active
     assert cfg.lqr.design == "continuous" and cfg.kalman.design == "continuous"
 
@@ -178,3 +180,50 @@ def test_control_period_not_a_multiple_of_dt_is_one_line_exit_2(run_cli):
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and "simulation.control_period_s" in lines[0]
+
+
+def test_simulate_on_the_rig_config_writes_the_quantised_measurement_beside_the_true_angle(run_cli, results_dir):
+    import pandas as pd
+
+    from spatialpend_cli.config import RIG_CONFIG
+
+    result = run_cli("simulate", "--config", str(RIG_CONFIG), "--controller", "lqg", "--duration", "0.3",
+                     "--alpha0", "2", "--out", "rig")
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("lqg: ")
+    series = pd.read_csv(results_dir / "rig" / "timeseries.csv")
+    columns = list(series.columns)
+    assert columns.index("alpha_measured_deg") > columns.index("alpha_deg")
+    quantum_deg = 360 / load_config(RIG_CONFIG).sensors.counts_per_rev
+    counts = series["alpha_measured_deg"] / quantum_deg
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)          # whole encoder counts
+    assert np.all(np.abs(series["alpha_measured_deg"] - series["alpha_deg"]) <= quantum_deg)  # half a count + one period's motion
+    assert series["alpha_measured_deg"].nunique() > 3
+
+
+def test_one_batch_of_different_designs_periods_and_rigs_equals_separate_batches():
+    """simulate_groups groups runs by controller and rig settings, so a bisection round is one call."""
+    from spatialpend_cli.simulate import simulate_configs, simulate_groups
+
+    base = ["simulation.dt_s=5e-4", "simulation.record_interval_s=5e-4", "simulation.duration_s=0.3",
+            "disturbance.measurement_noise_angle_deg=0.02", "disturbance.noise_tau2_Nm=0.01"]
+    groups = [
+        ["simulation.controller=lqr", "lqr.design=discrete", "simulation.control_period_s=1e-3", "sensors.delay_samples=1"],
+        ["simulation.controller=lqr", "lqr.design=delay_aware", "simulation.control_period_s=2e-3",
+         "sensors.delay_samples=2", "sensors.velocity_source=filtered", "sensors.counts_per_rev=8192"],
+        ["simulation.controller=lqg", "lqr.design=discrete", "kalman.design=discrete", "simulation.control_period_s=1e-3",
+         "actuators.time_constant_s=2e-3", "actuators.tau2_rate_max_Nm_s=50"],
+        ["simulation.controller=sosmc", "simulation.control_period_s=5e-4", "sensors.velocity_source=finite_difference"],
+    ]
+    runs = [("disturbance.alpha0_deg=2", "disturbance.seed=1"), ("disturbance.impulse_mNm=200", "disturbance.seed=2")]
+    configs = [[load_config(DEFAULT_CONFIG, base + g + list(r)) for r in runs] for g in groups]
+    together = simulate_groups([c for group in configs for c in group])
+    assert list(together.group) == [0, 0, 1, 1, 2, 2, 3, 3]
+    for g, group in enumerate(configs):
+        alone = simulate_configs(group)
+        rows = slice(2 * g, 2 * g + 2)
+        assert list(together.status[rows]) == list(alone.status)
+        np.testing.assert_allclose(together.x[rows], alone.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(together.u[rows], alone.u, rtol=1e-12, atol=1e-15)
+        assert together.designs[g] == alone.design
+    assert np.isnan(together.x_hat[0]).all() and np.isfinite(together.x_hat[4, 0]).all()   # only LQG estimates
