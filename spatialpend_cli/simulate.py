@@ -582,10 +582,12 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
             rate = name.endswith("_dot")
             label = f"{coordinate}{'_dot' if rate else ''}{suffix}_{unit[coordinate]}{'_s' if rate else ''}"
             columns[label] = states[:, i] * scale[coordinate]
-    if result.y is not None:            # what the controller measured (quantised), beside the true coordinates
+    if result.y is not None:            # what the controller measured (quantised), beside each true coordinate
         y = result.y[run, keep]
-        for i, name in enumerate(dynamics.OUTPUT_NAMES):
-            columns[f"{name}_measured_{unit[name]}"] = y[:, i] * scale[name]
+        measured = {f"{name}_{unit[name]}": (f"{name}_measured_{unit[name]}", y[:, i] * scale[name])
+                    for i, name in enumerate(dynamics.OUTPUT_NAMES)}
+        columns = {key: value for label, column in columns.items()
+                   for key, value in [(label, column), *([measured[label]] if label in measured else [])]}
     columns["tau2_Nm"], columns["f5_N"] = u[:, 0], u[:, 1]
     if result.effort is not None:
         effort = result.effort[run, keep]

@@ -193,7 +193,7 @@ def test_simulate_on_the_rig_config_writes_the_quantised_measurement_beside_the_
     assert result.output.startswith("lqg: ")
     series = pd.read_csv(results_dir / "rig" / "timeseries.csv")
     columns = list(series.columns)
-    assert columns.index("alpha_measured_deg") > columns.index("alpha_deg")
+    assert columns.index("alpha_measured_deg") == columns.index("alpha_deg") + 1
     quantum_deg = 360 / load_config(RIG_CONFIG).sensors.counts_per_rev
     counts = series["alpha_measured_deg"] / quantum_deg
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)          # whole encoder counts
