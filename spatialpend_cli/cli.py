@@ -14,13 +14,18 @@ from typing import Annotated, Callable, Iterator, NoReturn
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer
+from typer.core import TyperGroup
 
-from .config import DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config
+from .config import (CALIBRATE_TARGET, DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, SHIPPED_CONFIGS_DIR, Config, ConfigError,
+                     dump_config, load_config)
+from .control import CONTROLLERS
 from .results import RunFolder, RunFolderError
 
 app = typer.Typer(
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
-    "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report.",
+    "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report. "
+    "Results go under results/ in the current folder (output.results_dir); the default configs ship "
+    "with the package (spatialpend config path), and a config of yours can start with 'extends: default.yaml'.",
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
     add_completion=False,
@@ -30,7 +35,8 @@ app.add_typer(config_app, name="config")
 
 ConfigOption = Annotated[
     Path,
-    typer.Option("--config", "-c", help="YAML config file (units in the key names).", show_default=True),
+    typer.Option("--config", "-c", help="YAML config file (units in the key names); default: the shipped default.yaml.",
+                 show_default=False),
 ]
 SetOption = Annotated[
     list[str] | None,
@@ -38,7 +44,8 @@ SetOption = Annotated[
 ]
 OutOption = Annotated[
     str | None,
-    typer.Option("--out", "-o", help="Run folder name under output.results_dir (or a path); default: command + time."),
+    typer.Option("--out", "-o", help="Run folder name under output.results_dir (default results/ in the current "
+                                     "folder), or a path; default name: command + time."),
 ]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name (and, for calibrate, an edited --write-config file).")]
 
@@ -91,6 +98,12 @@ def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -
     typer.echo(dump_config(load(config, set_)), nl=False)
 
 
+@config_app.command("path")
+def config_path() -> None:
+    """Print the folder of the shipped configs (default.yaml, paper_calibrated.yaml, sweeps/): copy from it to edit."""
+    typer.echo(str(SHIPPED_CONFIGS_DIR))
+
+
 # ---------------------------------------------------------------------------------------------
 # Section 2: workspace (Figure 3), joint space (Figure 4), GA synthesis (eq 5)
 
@@ -99,66 +112,65 @@ def _mm(values) -> str:
     return "(" + ", ".join(f"{v:g}" for v in values) + ") mm"
 
 
-@app.command()
-def workspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-              force: ForceOption = False) -> None:
-    """Figure 3: pivot points O_j over the input grid, their density and LCI (points.csv, density.csv, PNG)."""
-    from . import figures
-    from .mechanism import workspace_tables
-
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "workspace")
-    tables = workspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("points.csv", tables.points)
-    folder.write_csv("density.csv", tables.density)
-    folder.save_figure("fig3_workspace.png", figures.figure_workspace(
-        tables.density, f" (L = {_mm(s['link_lengths_mm'])})", s["equilibrium_pivot_mm"]))
-    folder.write_json("summary.json", s)
-    typer.echo(f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
-               f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}")
-    typer.echo(f"wrote {folder.path}")
+def _workspace_lines(s: dict) -> list[str]:
+    return [f"workspace of L = {_mm(s['link_lengths_mm'])}: {s['reachable_points']} reachable pivot points, "
+            f"{s['occupied_area_mm2']:.0f} mm^2 covered, mean LCI {s['lci_mean']:.3g}"]
 
 
-@app.command()
-def jointspace(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-               force: ForceOption = False) -> None:
-    """Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular (CSV, PNG, summary.json)."""
-    from . import figures
-    from .mechanism import jointspace_tables
-
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "jointspace")
-    tables = jointspace_tables(cfg)
-    s = tables.summary
-    folder.write_csv("jointspace.csv", tables.joint)
-    folder.save_figure("fig4_jointspace.png", figures.figure_jointspace(tables.joint, f" (L = {_mm(s['link_lengths_mm'])})"))
-    folder.write_json("summary.json", s)
-    typer.echo(f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
-               f"{s['statement']}")
-    typer.echo(f"wrote {folder.path}")
+def _jointspace_lines(s: dict) -> list[str]:
+    return [f"reachable fraction {s['reachable_fraction']:.4f}, near-singular {s['near_singular_fraction']:.4f}: "
+            f"{s['statement']}"]
 
 
-@app.command()
-def synth(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
-          force: ForceOption = False) -> None:
-    """Section 2.2: GA link synthesis with the fitness of eq 5 (generations.csv, convergence PNG, summary.json)."""
-    from . import figures
-    from .mechanism import synth_tables
+def _synth_lines(s: dict) -> list[str]:
+    return [f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
+            f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})",
+            f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
+            f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}"]
 
-    cfg = load(config, set_)
-    folder = open_run(cfg, out, force, "synth")
-    with progress("GA generations", cfg.synthesis.generations) as advance:
-        tables = synth_tables(cfg, advance)
-    s = tables.summary
-    folder.write_csv("generations.csv", tables.history)
-    folder.save_figure("ga_convergence.png", figures.figure_ga_convergence(tables.history, s["paper"]["fitness"]))
-    folder.write_json("summary.json", s)
-    typer.echo(f"best L = {_mm(s['best_lengths_mm'].values())}, f = {s['best']['fitness']:.6g} "
-               f"(T = {s['best']['T']:.0f}, eta = {s['best']['eta']:.1f}, reachable {s['best']['reachable_fraction']:.4f})")
-    typer.echo(f"paper's L = {_mm(s['paper_lengths_mm'].values())}, f = {s['paper']['fitness']:.6g} "
-               f"(T = {s['paper']['T']:.0f}, eta = {s['paper']['eta']:.1f}); best / paper = {s['best_over_paper_fitness']:.3g}")
-    typer.echo(f"wrote {folder.path}")
+
+def _run_study(command: str, cfg: Config, out: str | None, force: bool, lines: Callable[[dict], list[str]]) -> None:
+    """A section 2 study (report.mechanism_stages.<command>_study, as the report's stage runs it) into
+    its run folder: its tables and figures as the report writes them, its details and summary.json."""
+    from .report import mechanism_stages
+    from .report.engine import write_stage_result
+
+    folder = open_run(cfg, out, force, command)
+    study = getattr(mechanism_stages, f"{command}_study")
+    if command == "synth":   # the GA is the one slow study: a bar over its generations
+        with progress("GA generations", cfg.synthesis.generations) as advance:
+            result = study(cfg, advance)
+    else:
+        result = study(cfg)
+    write_stage_result(folder, result)
+    for name, table in result.details.items():
+        folder.write_csv(f"{name}.csv", table)
+    folder.write_json("summary.json", result.summary)
+    for line in [*lines(result.summary), f"wrote {folder.path}"]:
+        typer.echo(line)
+
+
+SECTION_2_COMMANDS = {
+    "workspace": ("Figure 3: pivot points O_j over the input grid (points.csv), their density and LCI "
+                  "(fig03_workspace.csv, PNG, summary.json).", _workspace_lines),
+    "jointspace": ("Figure 4: the (theta2, s5) plane marked reachable / unreachable / near-singular "
+                   "(fig04_jointspace CSV, PNG, summary.json).", _jointspace_lines),
+    "synth": ("Section 2.2: GA link synthesis with the fitness of eq 5 (ga_convergence CSV and PNG, summary.json).",
+              _synth_lines),
+}
+
+
+def _register_study(command_name: str, help_text: str, lines: Callable[[dict], list[str]]) -> None:
+    def command(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
+                force: ForceOption = False) -> None:
+        _run_study(command_name, load(config, set_), out, force, lines)
+
+    command.__name__ = command_name
+    app.command(command_name, help=help_text)(command)
+
+
+for _name, (_help, _lines) in SECTION_2_COMMANDS.items():
+    _register_study(_name, _help, _lines)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,9 +222,10 @@ def calibrate(
         "--fit", help="Parameter to fit (repeatable; default pendulum_mass, pendulum_com_distance, pivot_mass; "
                       "also Ipx, Ipy, Ipz, m2..m5, I2z..I4z).")] = None,
     write_config: Annotated[Path, typer.Option(
-        "--write-config", help="Where to write the calibrated config: it extends the --config file "
-                               "(--set overrides enter the fit but are not written).")]
-        = DEFAULT_CONFIG.parent / "paper_calibrated.yaml",
+        "--write-config", help="Where to write the calibrated config, relative to the current folder (never into "
+                               "the installed package): it extends the --config file (--set overrides enter the "
+                               "fit but are not written).")]
+        = CALIBRATE_TARGET,
 ) -> None:
     """Fit effective parameters so our A, B at x_e reproduce the paper's (NOTES item 1); write the calibrated config."""
     import pandas as pd
@@ -270,7 +283,7 @@ def _simulate_overrides(**options) -> list[str]:
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
-    controller: Annotated[str | None, typer.Option(help="lqg | lqr | sosmc | none (simulation.controller).")] = None,
+    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)} (simulation.controller).")] = None,
     impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
     axis: Annotated[str | None, typer.Option(help="Impulse axis: alpha | beta.")] = None,
     alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
@@ -314,12 +327,30 @@ def simulate(
     typer.echo(f"wrote {folder.path}")
 
 
-sweep_app = typer.Typer(help="Experiment sweeps of section 4 (Figures 6-10); specs in configs/sweeps/.",
-                        no_args_is_help=True)
-app.add_typer(sweep_app, name="sweep")
-SWEEP_SPECS = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
+class SweepCommands(TyperGroup):
+    """``spatialpend sweep <command>``: one command per sweeps.SWEEPS entry, looked up when asked for."""
 
-SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default configs/sweeps/<sweep>.yaml).")]
+    def list_commands(self, ctx) -> list[str]:
+        self._add_registered()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx, name: str):
+        self._add_registered()
+        return super().get_command(ctx, name)
+
+    def _add_registered(self) -> None:
+        from .sweeps import SWEEPS
+
+        for sweep in SWEEPS.values():
+            if sweep.command not in self.commands:
+                self.add_command(_sweep_command(sweep), sweep.command)
+
+
+sweep_app = typer.Typer(cls=SweepCommands, help="Experiment sweeps of section 4 (Figures 6-10 and more); specs in "
+                        "configs/sweeps/<kind>.yaml.", no_args_is_help=True)
+app.add_typer(sweep_app, name="sweep")
+
+SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default: the shipped configs/sweeps/<kind>.yaml).")]
 BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="Base config (default: the spec's base_config).")]
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
 WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
@@ -336,7 +367,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
         fail(f"--workers must be at least 1 (got {workers})")
     if force and resume:
         fail("--force and --resume exclude each other")
-    spec_path = spec_path or SWEEP_SPECS / f"{kind}.yaml"
+    spec_path = spec_path or DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
     try:
         spec = sweeps.load_spec(spec_path, expected_kind=kind)
     except ConfigError as exc:
@@ -367,29 +398,16 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     typer.echo(f"wrote {folder.path}")
 
 
-SWEEP_COMMANDS = {
-    "impulse": ("impulse", "Figures 6 and 7: impulse on alpha / beta, responses and the largest recoverable impulse (bisection)."),
-    "initial-angle": ("initial_angle", "Figure 8: initial tilts, the largest recoverable one (bisection) and the (alpha0, beta0) basin map."),
-    "noise": ("noise", "Actuator noise bands, several seeds each: success rate per band and the largest band tolerated."),
-    "length": ("length", "Figure 10: pendulum lengths L/2 .. 3L (LQG), the largest recoverable alpha impulse and its max angle."),
-    "long-hold": ("long_hold", "Figure 9: a 45 s hold with impulses at 15 s and 30 s; angles, pivot drift, dexterous region."),
-}
-
-
-def _register_sweep(command_name: str, kind: str, help_text: str) -> None:
-    # One typer command per sweep kind; they differ only in the kind they pass on.
+def _sweep_command(sweep):
+    """The click command of one sweep kind (they differ only in the kind they pass on)."""
     def command(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
                 workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-        _sweep(kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
+        _sweep(sweep.kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
 
-    command.__name__ = f"sweep_{kind}"
-    command.__doc__ = help_text
-    sweep_app.command(command_name)(command)
-
-
-for _name, (_kind, _help) in SWEEP_COMMANDS.items():
-    _register_sweep(_name, _kind, _help)
+    single = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False)
+    single.command(sweep.command, help=sweep.help)(command)
+    return typer.main.get_command(single)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -402,7 +420,7 @@ def report(
     set_: SetOption = None,
     out: Annotated[str, typer.Option("--out", "-o", help="Report folder under output.results_dir (or a path).")] = "report",
     quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 2 minutes).")] = False,
-    sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default configs/sweeps).")] = None,
+    sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default: the shipped configs/sweeps).")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Processes for the sweeps' chunks.")] = 1,
     rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
 ) -> None:
@@ -422,7 +440,7 @@ def report(
         folder = RunFolder.create(cfg.output.results_dir, out, command="report", resume=True)
     except RunFolderError as exc:
         fail(str(exc))
-    stages = reporting.report_stages(sweeps or reporting.DEFAULT_SWEEPS_DIR)
+    stages = reporting.report_stages(sweeps or DEFAULT_SWEEPS_DIR)
 
     def started(index: int, total: int, stage) -> None:
         typer.echo(f"[{index:>2}/{total}] {stage.name:<20}", nl=False)
