@@ -516,6 +516,18 @@ def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], sourc
     return validate_config(data, source)
 
 
+def read_config_sections(path: Path) -> dict[str, Any]:
+    """A config file's own sections, its ``extends`` left out (what it changes in its parent)."""
+    data = _read_yaml(Path(path))
+    data.pop("extends", None)
+    return data
+
+
+def merged_config(config: Config, sections: Mapping[str, Any], source: str) -> Config:
+    """``config`` with ``sections`` deep-merged over it (as a file that ``extends`` it would), validated."""
+    return validate_config(_deep_merge(config.model_dump(mode="json"), dict(sections)), source)
+
+
 def with_overrides(config: Config, assignments: Sequence[str], source: str) -> Config:
     """``config`` with ``--set`` style ``section.key=value`` assignments applied, validated."""
     data = config.model_dump(mode="json")

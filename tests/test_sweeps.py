@@ -36,6 +36,14 @@ TINY = {
     "length": {"length_factors": [1.0, 2.0], "bisection": {"high": 4000.0, "tolerance": 500.0, "points_per_round": 8},
                "criteria": {"survived": ["stabilised", "unsettled"]}},
     "long_hold": {"duration_s": 0.6, "impulse_starts_s": [0.1, 0.3], "impulse_mNm": 50.0, "series_step_s": 0.01},
+    "control_period": {"controllers": ["lqr"], "designs": ["discrete"], "delays_samples": [0],
+                       "recovery": [{"alpha0_deg": 2.0}], "period_range_ms": [0.5, 5.0], "tolerance_decades": 0.5,
+                       "points_per_round": 2},
+    "delay": {"controllers": ["lqr"], "designs": ["delay_aware"], "max_delay_samples": 4, "points_per_round": 2,
+              "recovery": [{"alpha0_deg": 2.0}]},
+    "quantisation": {"controllers": ["lqr"], "counts_per_rev": [1024, 65536], "velocity_sources": ["true"],
+                     "recovery": [{"alpha0_deg": 2.0}], "seeds_per_value": 1, "error_from_s": 0.1},
+    "rig_hold": {"controllers": ["lqg"]},
 }
 
 

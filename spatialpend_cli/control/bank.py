@@ -35,6 +35,8 @@ class ControllerBank:
         """Rows of call(rows, controller) for each group, written into an (n, width) array."""
         out = np.zeros((group.shape[0], width))
         for rows, controller in self._groups(group):
+            if width == self.n_internal and controller.n_internal == 0:
+                continue                     # no internal state: nothing to update or integrate
             value = call(rows, controller)
             out[rows, : value.shape[1]] = value
         return out

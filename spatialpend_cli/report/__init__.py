@@ -101,7 +101,7 @@ def quick_overrides(cfg: Config) -> list[str]:
 PLANT = ("mechanism", "plant", "equilibrium")
 
 
-CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "disturbance")
+CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "sensors", "actuators", "disturbance")
 
 
 
@@ -122,12 +122,13 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               ("dynamics", "report.model_stages")),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
               PLANT, ("linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
-        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "disturbance"),
+        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               CLOSED_LOOP, ("simulate", "figures", "report.recovery"), _recovery_settings),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
-                ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind))
+                ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
+                table=sweep.section_table)
           for kind, sweep in SWEEPS.items()),
     )
 

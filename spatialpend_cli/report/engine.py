@@ -62,6 +62,7 @@ class Stage:
     modules: tuple[str, ...]
     settings: Callable[[Config, bool], dict[str, Any]] = lambda cfg, quick: {}
     caption: str = ""
+    table: Callable[[Mapping[str, Any]], pd.DataFrame] | None = None   # shown in the section, from all stages' values
 
 
 class StageRecord(NamedTuple):

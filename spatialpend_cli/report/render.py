@@ -105,8 +105,23 @@ def _stage_status_line(record: StageRecord | None) -> str:
     return f"ran in {record.seconds:.1f} s"
 
 
+def _section_tables(stages, manifests) -> dict[str, pd.DataFrame]:
+    """The tables stages show in their sections (Stage.table), arranged from every stage's values."""
+    values: dict[str, Any] = {}
+    for manifest in manifests.values():
+        values.update(manifest.get("values", {}))
+    return {stage.name: stage.table(values) for stage in stages if getattr(stage, "table", None) is not None}
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + "---|" * len(frame.columns)]
+    lines += ["| " + " | ".join(_format(v).replace("|", "\\|") for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(stages, manifests, records, table, quick) -> str:
     by_name = {r.name: r for r in records}
+    section_tables = _section_tables(stages, manifests)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "# spatialpend: reproduction report\n",
@@ -125,6 +140,8 @@ def render_markdown(stages, manifests, records, table, quick) -> str:
             parts.append(stage.caption + "\n")
         parts.extend(f"- {note}" for note in manifest.get("notes", []))
         parts.append("")
+        if stage.name in section_tables:
+            parts.append(markdown_table(section_tables[stage.name]))
         for name in manifest.get("files", []):
             if name.endswith((".png", ".gif")):
                 parts.append(f"![{name}]({name})\n")
@@ -154,6 +171,7 @@ def _data_uri(path: Path) -> str:
 def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> str:
     """A self-contained page: PNGs embedded, the GIF and CSVs linked relatively."""
     by_name = {r.name: r for r in records}
+    section_tables = _section_tables(stages, manifests)
     e = html.escape
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     out = [
@@ -183,6 +201,11 @@ def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> 
             out.append(f"<p>{e(stage.caption)}</p>")
         if manifest.get("notes"):
             out.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in manifest["notes"]) + "</ul>")
+        if stage.name in section_tables:
+            frame = section_tables[stage.name]
+            out.append("<table><tr>" + "".join(f"<th>{e(str(c))}</th>" for c in frame.columns) + "</tr>"
+                       + "".join("<tr>" + "".join(f"<td>{e(_format(v))}</td>" for v in row) + "</tr>"
+                                 for row in frame.itertuples(index=False)) + "</table>")
         for name in manifest.get("files", []):
             if name.endswith(".png"):
                 out.append(f"<figure><img alt='{e(name)}' src='{_data_uri(folder.file(name))}'><figcaption>{e(name)}</figcaption></figure>")

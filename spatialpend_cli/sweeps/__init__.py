@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from ..config import DEFAULT_SWEEPS_DIR, Config, ConfigError, load_config, referenced_path
 from ..results import RunFolder
-from . import impulse, initial_angle, length, long_hold, noise
+from . import control_period, delay, impulse, initial_angle, length, long_hold, noise, quantisation, rig_hold
 from ..plots import Plot
 from .base import Sweep, SweepOutput
 from .chunks import BatchFunction, ChunkRunner, check_scheduler
@@ -33,6 +33,10 @@ SWEEPS: dict[str, Sweep] = {sweep.kind: sweep for sweep in (
     noise.SWEEP,
     long_hold.SWEEP,
     length.SWEEP,
+    control_period.SWEEP,
+    delay.SWEEP,
+    quantisation.SWEEP,
+    rig_hold.SWEEP,
 )}
 """Sweep kind -> its :class:`Sweep` (the CLI's sweep commands and the report's stages follow this order)."""
 

@@ -70,6 +70,8 @@ class Sweep:
       quotes added.
     - ``values(output, spec, cfg)``: (headline values keyed like ``headlines``' keys, notes).
     - ``headlines``: the paper's numbers it is compared with in the report's table (may be empty).
+    - ``section_table(values)``: optionally, a table the report shows in the kind's section, arranged
+      (not computed) from the headline values of every stage, e.g. several sweeps' limits side by side.
     """
 
     kind: str
@@ -82,6 +84,7 @@ class Sweep:
     report_spec: Callable[[dict[str, Any]], dict[str, Any]] = same_spec
     values: Callable[[SweepOutput, Any, "Config"], tuple[dict[str, Any], list[str]]] = no_values
     headlines: tuple[Headline, ...] = ()
+    section_table: Callable[[Mapping[str, Any]], pd.DataFrame] | None = None
 
     @property
     def command(self) -> str:

@@ -49,14 +49,19 @@ class Chunk:
 
 
 def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int,
-                record: bool = False, series_step_s: float = 2e-3) -> list[Chunk]:
-    """Validated configs of ``cases``, grouped by simulate.batch_key (first-appearance order), cut in chunks."""
-    from ..simulate import batch_key
+                record: bool = False, series_step_s: float = 2e-3, mixed: bool = False) -> list[Chunk]:
+    """Validated configs of ``cases``, grouped by simulate.batch_key (first-appearance order), cut in chunks.
+
+    ``mixed``: grouped by simulate.shared_key instead, so runs of different controllers, control
+    periods and rigs share a chunk (one simulate_groups call evaluates them all).
+    """
+    from ..simulate import batch_key, shared_key
 
     configs = [build_config(base, case.update) for case in cases]
+    key = shared_key if mixed else batch_key
     groups: dict[str, list[int]] = {}
     for position, config in enumerate(configs):
-        groups.setdefault(batch_key(config), []).append(position)
+        groups.setdefault(key(config), []).append(position)
     chunks = []
     for members in groups.values():
         for start in range(0, len(members), chunk_size):
@@ -92,13 +97,13 @@ class ChunkResult:
     series: pd.DataFrame | None = None   # recorded time series, long format (labels + t_s + signals)
 
 
-BatchFunction = Callable[..., Any]   # simulate_configs(configs, record) -> BatchResult
+BatchFunction = Callable[..., Any]   # simulate_groups(configs, record) -> BatchResult
 
 
 def default_batch_function() -> BatchFunction:
-    from ..simulate import simulate_configs
+    from ..simulate import simulate_groups
 
-    return simulate_configs
+    return simulate_groups
 
 
 def outcome_table(labels: Sequence[Mapping[str, Any]], result) -> pd.DataFrame:
@@ -248,7 +253,7 @@ class ChunkRunner:
 def run_stage(runner: ChunkRunner, stage: str, cases: Sequence[Case], base: Config, spec: SweepSpec,
               record: bool = False) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     """All cases of a stage: outcome table (in case order) and, when ``record``, the time series."""
-    chunks = plan_chunks(stage, cases, base, spec.chunk_size, record, spec.series_step_s)
+    chunks = plan_chunks(stage, cases, base, spec.chunk_size, record, spec.series_step_s, spec.mixed_batches)
     results = runner.run(chunks)
     table = pd.concat([r.table for r in results], ignore_index=True).sort_values("case", kind="stable")
     series = None

@@ -50,6 +50,7 @@ class SweepSpec(SpecModel):
     seed: int = 0
     chunk_size: Annotated[int, Field(ge=1)] = 64
     series_step_s: PositiveFloat = 2e-3             # sampling of the recorded time series in the CSVs
+    mixed_batches: bool = False                     # one chunk may hold runs of different controllers / rigs
 
 
 class BisectingSweepSpec(SweepSpec):

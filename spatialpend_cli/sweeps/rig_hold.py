@@ -1,0 +1,107 @@
+"""Each controller on the bench rig of configs/rig.yaml for 10 s with its noise (does it hold the
+pendulum?), and the "On a rig" table: each controller's limits from the rig sweeps beside it."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Literal
+
+import pandas as pd
+
+from ..config import RIG_CONFIG, Config, ControllerName, merged_config, read_config_sections
+from ..plots import Plot
+from .base import Sweep, SweepOutput
+from .cases import case_grid, controller_update, stabilised_definition
+from .chunks import ChunkRunner, run_stage
+from .rig_common import DESIGNS, drawn_by_rig
+from .specs import RunStatus, SweepSpec
+
+
+class RigHoldSweepSpec(SweepSpec):
+    """The rig's sections (read from `rig_config`, a shipped config, unless given) over the base config."""
+
+    kind: Literal["rig_hold"] = "rig_hold"
+    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    rig_config: str = RIG_CONFIG.name            # beside the shipped default config
+    rig_sections: dict[str, Any] | None = None   # the rig file's own sections (filled in for the report's key)
+    duration_s: float = 10.0
+    statuses: list[RunStatus] = ["stabilised"]
+    mixed_batches: bool = True
+    series_step_s: float = 5e-3
+
+
+def rig_base(spec: RigHoldSweepSpec, base: Config) -> Config:
+    """The base config with the rig file's sections merged over it (as its `extends` would)."""
+    sections = spec.rig_sections if spec.rig_sections is not None else read_config_sections(
+        RIG_CONFIG.with_name(spec.rig_config))
+    return merged_config(base, sections, f"{spec.rig_config} over the sweep's base config")
+
+
+def run_rig_hold(spec: RigHoldSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
+    rig = rig_base(spec, base)
+    cases = case_grid(spec, (({"controller": c}, controller_update(c)) for c in spec.controllers))
+    table, series = run_stage(runner, "hold", cases, rig, spec, record=True)
+    table = table.assign(holds=table["status"].isin(spec.statuses))
+    summary = {"sweep": "rig_hold", "stabilised_means": stabilised_definition(rig, spec),
+               "rig": {s: rig.model_dump(mode="json")[s] for s in ("sensors", "actuators", "lqr", "kalman")},
+               "holds": dict(zip(table["controller"], table["holds"].astype(bool))),
+               "status": dict(zip(table["controller"], table["status"])), "paper_comparison": []}
+    figures = {"rig_hold": Plot(series[["controller", "t_s", "alpha_deg", "beta_deg"]], drawn_by_rig("figure_rig_hold"))}
+    return SweepOutput({"rig_hold": table}, summary, figures)
+
+
+def rig_hold_values(output: SweepOutput, spec: RigHoldSweepSpec, cfg: Config):
+    table = pd.DataFrame(output.summary["status"].items(), columns=["controller", "status"])
+    values = {f"rig.holds.{r.controller}": r.status for r in table.itertuples()}
+    rig = output.summary["rig"]
+    notes = [f"{spec.rig_config} over the report's config, {spec.duration_s:g} s with its noise: "
+             f"lqr.design {rig['lqr']['design']}, kalman.design {rig['kalman']['design']}, "
+             f"delay {rig['sensors']['delay_samples']} sample(s), {rig['sensors']['counts_per_rev']} counts per rev, "
+             f"rates: {rig['sensors']['velocity_source']}, actuator lag {rig['actuators']['time_constant_s']:g} s"]
+    notes += [f"{r.controller}: {r.status}" for r in table.itertuples()]
+    return values, notes
+
+
+def report_spec(data: dict[str, Any]) -> dict[str, Any]:
+    """The report's stage key follows the rig file's contents."""
+    return {**data, "rig_sections": read_config_sections(RIG_CONFIG.with_name(data.get("rig_config", RIG_CONFIG.name)))}
+
+
+def _best(values: Mapping[str, Any], prefix: str, higher: bool = True) -> str:
+    """The best value among keys `prefix.*` and where it comes from, as one cell."""
+    found = {key[len(prefix) + 1:]: v for key, v in values.items() if key.startswith(prefix + ".") and v is not None}
+    if not found:
+        return "—" if not any(k.startswith(prefix + ".") for k in values) else "fails everywhere"
+    where, value = (max if higher else min)(found.items(), key=lambda item: item[1])
+    return f"{value:.4g} ({where.replace('.', ', ').replace('_', ' ')})"
+
+
+def rig_table(values: Mapping[str, Any]) -> pd.DataFrame:
+    """For each controller: the largest control period (without and with a sample of delay), the largest
+    delay at 1 kHz, the coarsest encoder tolerated (each with the design or rate source achieving it),
+    and how it ends on configs/rig.yaml."""
+    rows = []
+    for c in DESIGNS:
+        rows.append({
+            "controller": c.upper(),
+            "largest control period, ms (design)": _period_cell(values, c, 0),
+            "with one sample of delay, ms (design)": _period_cell(values, c, 1),
+            "largest delay at 1 kHz, samples (design)": _best(values, f"rig.delay_samples.{c}"),
+            "coarsest encoder, counts/rev (rates)": _best(values, f"rig.coarsest_counts.{c}", higher=False),
+            "on configs/rig.yaml for 10 s": values.get(f"rig.holds.{c}", "—"),
+        })
+    return pd.DataFrame(rows)
+
+
+def _period_cell(values: Mapping[str, Any], controller: str, delay: int) -> str:
+    prefix = f"rig.period_ms.{controller}"
+    picked = {k.removesuffix(f".d{delay}"): v for k, v in values.items() if k.startswith(prefix) and k.endswith(f".d{delay}")}
+    return _best(picked, prefix)
+
+
+SWEEP = Sweep(
+    kind="rig_hold", spec=RigHoldSweepSpec, title="On a rig: ten seconds on configs/rig.yaml, and each controller's limits",
+    help="Each controller on configs/rig.yaml (1 kHz, delay, encoders, lag, friction) for 10 s with its noise.",
+    size=lambda spec: len(spec.controllers), run=run_rig_hold, report_spec=report_spec, values=rig_hold_values,
+    section_table=rig_table,
+)
