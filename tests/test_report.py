@@ -166,6 +166,36 @@ impulse_starts_s: [0.2, 0.4]
 impulse_mNm: 50.0
 series_step_s: 0.01
 """,
+    "control_period.yaml": """kind: control_period
+duration_s: 0.4
+controllers: [lqr]
+designs: [discrete]
+delays_samples: [0]
+recovery: [{alpha0_deg: 2.0}]
+period_range_ms: [0.5, 2.0]
+tolerance_decades: 0.5
+points_per_round: 2
+""",
+    "delay.yaml": """kind: delay
+duration_s: 0.4
+controllers: [lqr]
+designs: [delay_aware]
+max_delay_samples: 2
+points_per_round: 2
+recovery: [{alpha0_deg: 2.0}]
+""",
+    "quantisation.yaml": """kind: quantisation
+duration_s: 0.4
+controllers: [lqr]
+counts_per_rev: [1024, 65536]
+velocity_sources: ["true"]
+recovery: [{alpha0_deg: 2.0}]
+error_from_s: 0.2
+""",
+    "rig_hold.yaml": """kind: rig_hold
+duration_s: 0.4
+controllers: [lqg]
+""",
 }
 TINY_SETTINGS = [
     "mechanism.theta2_step_deg=10", "mechanism.s5_step_mm=10",

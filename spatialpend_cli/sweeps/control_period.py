@@ -107,7 +107,9 @@ def control_period_values(output: SweepOutput, spec: ControlPeriodSweepSpec, cfg
     for r in limits.itertuples():
         where = (f"fails already at {spec.period_range_ms[0]:g} ms" if not r.holds_at_low else
                  f"{r.limit_period_ms:.3g} ms" + ("" if r.bracketed else " (the bracket's top: never failed)"))
-        radius = "" if not np.isfinite(r.linear_radius_at_limit) else f"; sampled linear loop's spectral radius there {r.linear_radius_at_limit:.4f}"
+        radius = "" if not np.isfinite(r.linear_radius_at_limit) else (
+            f"; sampled linear loop's spectral radius there {r.linear_radius_at_limit:.4f}"
+            + (" (above 1: a slow instability that grows past the end of the run)" if r.linear_radius_at_limit > 1 else ""))
         notes.append(f"{r.controller} {r.design}, delay {r.delay_samples}: {where}{radius}")
     return values, notes
 

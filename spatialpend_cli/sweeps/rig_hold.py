@@ -47,7 +47,7 @@ def run_rig_hold(spec: RigHoldSweepSpec, base: Config, runner: ChunkRunner) -> S
                "holds": dict(zip(table["controller"], table["holds"].astype(bool))),
                "status": dict(zip(table["controller"], table["status"])), "paper_comparison": []}
     figures = {"rig_hold": Plot(series[["controller", "t_s", "alpha_deg", "beta_deg"]], drawn_by_rig("figure_rig_hold"))}
-    return SweepOutput({"rig_hold": table}, summary, figures)
+    return SweepOutput({"rig_hold_runs": table}, summary, figures)
 
 
 def rig_hold_values(output: SweepOutput, spec: RigHoldSweepSpec, cfg: Config):
