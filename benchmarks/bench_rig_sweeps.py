@@ -4,7 +4,7 @@ Target (issue 10): the three together under 2 minutes on the 2-core machine. Eve
 (or the quantisation grid) is one batched simulate_groups call of all its candidates; the baseline
 of the ratio is the same number of runs simulated one call per run, estimated from the time of a
 one-run call of the sweep's first run measured in this process. Each sweep writes into a temporary folder.
-Run: .venv/bin/python benchmarks/bench_rig_sweeps.py [--only delay ...] [--quick]
+Run: .venv/bin/python benchmarks/bench_rig_sweeps.py [--only delay ...] [--quick] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -52,11 +52,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="+", choices=KINDS, default=list(KINDS))
     parser.add_argument("--quick", action="store_true", help="the --quick versions of the specs")
+    parser.add_argument("--keep", type=Path, help="write the sweeps' run folders here instead of a temporary folder")
     args = parser.parse_args()
     total = 0.0
     with tempfile.TemporaryDirectory() as tmp:
         for kind in args.only:
-            seconds, runs, single = time_sweep(kind, Path(tmp), args.quick)
+            seconds, runs, single = time_sweep(kind, args.keep or Path(tmp), args.quick)
             total += seconds
             print(f"{kind:<15} {seconds:7.1f} s  ({runs} runs; one call per run would take ~{runs * single:.0f} s, "
                   f"{runs * single / seconds:.1f}x longer)", flush=True)

@@ -49,7 +49,8 @@ def figure_period_limits(limits: pd.DataFrame, lowest_ms: float = 0.1):
     fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
     _bars(ax, [_pair(*p) for p in pairs], heights, failed, lowest_ms, f"fails at {lowest_ms:g} ms")
     ax.set_yscale("log")
-    ax.set_ylim(bottom=lowest_ms * 0.8)
+    shown = [v for values in heights.values() for v in values if np.isfinite(v)]
+    ax.set_ylim(lowest_ms * 0.8, max(shown + [lowest_ms * 10]) * 1.3)
     ax.set_ylabel("largest control period recovered (ms)")
     ax.set_title("Largest control period: 3 deg tilts on alpha and beta, a 300 mN m 1 ms impulse")
     ax.grid(True, axis="y", which="both", alpha=0.3)
@@ -83,8 +84,10 @@ def figure_delay_limits(limits: pd.DataFrame, period_ms: float):
     x = np.arange(len(pairs))
     ok = np.isfinite(values)
     ax.bar(x[ok], values[ok], 0.6, color="C0")
+    top = max([*values[ok], 4.0]) * 1.1
+    ax.set_ylim(0, top)
     for xi in x[~ok]:
-        ax.text(xi, 0.2, "fails without delay", rotation=90, ha="center", va="bottom", fontsize=7)
+        ax.text(xi, 0.02 * top, "fails without delay", rotation=90, ha="center", va="bottom", fontsize=7)
     ax.set_xticks(x, [_pair(*p) for p in pairs])
     ax.set_ylabel(f"largest delay tolerated (samples of {period_ms:g} ms)")
     secondary = ax.secondary_yaxis("right", functions=(lambda s: s * period_ms, lambda ms: ms / period_ms))

@@ -356,9 +356,7 @@ class _Active:
         for f in fields(rig.RigState):
             getattr(self.rig_state, f.name)[at] = getattr(part.rig_state, f.name)
 
-    @property
-    def u(self) -> np.ndarray:
-        return self.rig_state.applied
+    u = property(lambda self: self.rig_state.applied)   # the applied command
 
 
 class _Recorder:

@@ -35,7 +35,7 @@ def test_every_round_of_a_bisection_is_one_batched_call(monkeypatch):
     monkeypatch.setattr(chunks, "default_batch_function", lambda: counted)
     spec = control_period.ControlPeriodSweepSpec(
         controllers=["lqr"], designs=["continuous", "discrete"], delays_samples=[0], recovery=[{"alpha0_deg": 2.0}],
-        period_range_ms=(0.5, 4.0), tolerance_decades=0.3, points_per_round=3, duration_s=0.4,
+        period_range_ms=(0.5, 4.0), tolerance_decades=0.3, points_per_round=3, duration_s=1.0,
         config_overrides=[])
     base = load_config(DEFAULT_CONFIG, ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4"])
     output = control_period.run_control_period(spec, base, ChunkRunner())

@@ -167,7 +167,7 @@ def test_each_sweep_writes_its_tables_figures_and_summary(kind, tmp_path, run_cl
             assert len(pd.read_csv(folder / name)) > 0
     for png in pngs:   # each figure beside the data it shows
         assert png.replace(".png", ".csv") in summary["files"]
-    assert summary["paper_comparison"]
+    assert summary["paper_comparison"] or not sweeps.SWEEPS[kind].headlines   # empty where the paper has no numbers
     assert (folder / "config.yaml").exists() and (folder / "spec.yaml").exists()
 
 

@@ -47,7 +47,8 @@ import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.control import discrete
+from spatialpend_cli.control.discrete import (dlqr_gain, filter_gain, sampled_closed_loop, spectral_radius,
+                                              zero_order_hold)
 from spatialpend_cli.linearize import complex_list
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
@@ -118,8 +119,8 @@ def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: floa
                                        process_std=process_std, measurement_std=measurement_std)
     if period is None:
         return kalman_gain(A, G, Q_se, R_se)
-    Ad, Gd = discrete.zero_order_hold(A, G, period)
-    M, _ = discrete.filter_gain(Ad, OUTPUT_MATRIX, Gd @ Q_se @ Gd.T, R_se)
+    Ad, Gd = zero_order_hold(A, G, period)
+    M, _ = filter_gain(Ad, OUTPUT_MATRIX, Gd @ Q_se @ Gd.T, R_se)
     return M
 
 
@@ -149,15 +150,15 @@ class LQR:
         if design == "continuous":
             return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq, period=period, delay=delay)
         Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
-        Ad, Bd = discrete.zero_order_hold(A, B, period)
-        K = discrete.dlqr_gain(Ad, Bd, Q, R, delay if design == "delay_aware" else 0)
+        Ad, Bd = zero_order_hold(A, B, period)
+        K = dlqr_gain(Ad, Bd, Q, R, delay if design == "delay_aware" else 0)
         return cls(K[:, : dynamics.N_X], A, B, q_eq, design=design, period=period, delay=delay,
                    K_held=K[:, dynamics.N_X :])
 
     def sampled_closed_loop(self) -> np.ndarray:
-        """The linear loop at the control instants, with the configured period and delay (discrete.sampled_closed_loop)."""
-        Ad, Bd = discrete.zero_order_hold(self.A, self.B, self.period)
-        return discrete.sampled_closed_loop(Ad, Bd, self.K_r, self.K_held, self.delay)
+        """The linear loop at the control instants, with the configured period and delay (sampled_closed_loop)."""
+        Ad, Bd = zero_order_hold(self.A, self.B, self.period)
+        return sampled_closed_loop(Ad, Bd, self.K_r, self.K_held, self.delay)
 
     def design(self) -> dict:
         out = {"K_r": self.K_r.tolist(), "lqr_design": self.design_name}
@@ -167,7 +168,7 @@ class LQR:
             out["K_held"] = self.K_held.tolist()
         if self.period is not None:
             out |= {"control_period_s": self.period, "delay_samples": self.delay,
-                    "sampled_spectral_radius": discrete.spectral_radius(self.sampled_closed_loop())}
+                    "sampled_spectral_radius": spectral_radius(self.sampled_closed_loop())}
         return out
 
     def command(self, deviation: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -214,7 +215,7 @@ class LQG:
         self.filter_design = filter_design
         self.n_internal = dynamics.N_X + regulator.n_internal
         if filter_design == "discrete":
-            self.Ad, self.Bd = discrete.zero_order_hold(self.A, self.B, regulator.period)
+            self.Ad, self.Bd = zero_order_hold(self.A, self.B, regulator.period)
 
     @classmethod
     def from_config(cls, cfg) -> "LQG":
@@ -262,5 +263,5 @@ class LQG:
             out["estimator_eigenvalues"] = complex_list(np.linalg.eigvals(self.A - self.K_f @ OUTPUT_MATRIX))
         else:   # the filter-form error x+ - x propagates by (I - M C) Ad
             error = (np.eye(dynamics.N_X) - self.K_f @ OUTPUT_MATRIX) @ self.Ad
-            out["estimator_spectral_radius"] = discrete.spectral_radius(error)
+            out["estimator_spectral_radius"] = spectral_radius(error)
         return out
