@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 _LABEL = {"lqr": "LQR", "lqg": "LQG", "sosmc": "SOSMC"}
-_SOURCE = {"true": "true rates", "finite_difference": "finite difference", "filtered": "filtered difference",
+_SOURCE = {"true_rates": "true rates", "finite_difference": "finite difference", "filtered": "filtered difference",
            "estimated": "Kalman estimate"}
 
 

@@ -513,6 +513,14 @@ def batch_key(cfg) -> str:
     return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
 
 
+def controller_key(cfg) -> str:
+    """What a controller's design reads: runs that agree on it share one controller of the bank."""
+    data = cfg.model_dump(mode="json", include={"lqr", "kalman", "sosmc", "simulation", "sensors"})
+    data["simulation"] = {k: data["simulation"][k] for k in ("controller", "control_period_s")}
+    data["sensors"] = {"delay_samples": data["sensors"]["delay_samples"]}
+    return json.dumps(data, sort_keys=True)
+
+
 def shared_key(cfg) -> str:
     """What the runs of one simulate_configs call must share: batch_key without the PER_GROUP_KEYS."""
     return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance": True, "output": True, **PER_GROUP_KEYS}),
@@ -537,27 +545,31 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
 def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
     """One batched run of `configs`, which may differ in their disturbance and in PER_GROUP_KEYS.
 
-    Configs with the same batch_key form a group, with one controller designed from the group's
-    first config (simulation.controller), its control period and its rig; all groups are
-    integrated together (result.group, result.designs). ValueError if the configs differ
-    elsewhere (shared_key) or the time settings are not whole multiples of dt.
+    Each run gets the control period and rig of its own config; runs that agree on controller_key
+    share one controller, designed from the first of them (result.group indexes result.designs);
+    all are integrated together. ValueError if the configs differ elsewhere (shared_key) or the
+    time settings are not whole multiples of dt.
     """
     if not configs:
         raise ValueError("simulate_groups needs at least one config")
     base = configs[0]
     shared = shared_key(base)
-    keys, group = {}, np.empty(len(configs), dtype=int)
+    rigs, designs = {}, {}          # batch_key -> the runs' settings, controller_key -> its controller
+    group, settings = np.empty(len(configs), dtype=int), []
     for i, cfg in enumerate(configs):
         if i and shared_key(cfg) != shared:
             raise ValueError(f"config {i} differs from config 0 outside the disturbance section and the "
                              "controller, sensors and actuators settings")
-        group[i] = keys.setdefault(batch_key(cfg), len(keys))
-    firsts = [configs[int(np.flatnonzero(group == g)[0])] for g in range(len(keys))]
-    settings = [settings_from_config(cfg) for cfg in firsts]
-    controllers = [build_controller(cfg.simulation.controller, cfg) for cfg in firsts]
+        key = batch_key(cfg)
+        if key not in rigs:
+            rigs[key] = settings_from_config(cfg)
+        settings.append(rigs[key])
+        if (ckey := controller_key(cfg)) not in designs:
+            designs[ckey] = (len(designs), build_controller(cfg.simulation.controller, cfg))
+        group[i] = designs[ckey][0]
+    controllers = [controller for _, controller in designs.values()]
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    plan = RunPlan(group, np.array([settings[g].control_steps for g in group]),
-                   rig.RigSettings.stack([settings[g].rig for g in group]))
+    plan = RunPlan(group, np.array([s.control_steps for s in settings]), rig.RigSettings.stack([s.rig for s in settings]))
     return simulate_batch(ControllerBank(controllers), base.plant_params(), settings[0], dist, record=record, plan=plan)
 
 

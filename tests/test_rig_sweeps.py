@@ -52,14 +52,14 @@ def test_the_rig_table_takes_each_controllers_best_design_and_says_where_it_come
     values = {"rig.period_ms.lqr.continuous.d0": 0.5, "rig.period_ms.lqr.discrete.d0": 20.0,
               "rig.period_ms.lqr.continuous.d1": None, "rig.period_ms.lqr.delay_aware.d1": 16.0,
               "rig.delay_samples.lqr.discrete": 1.0, "rig.delay_samples.lqr.delay_aware": 40.0,
-              "rig.coarsest_counts.lqr.true": 1024.0, "rig.coarsest_counts.lqr.filtered": None,
+              "rig.coarsest_counts.lqr.true_rates": 1024.0, "rig.coarsest_counts.lqr.filtered": None,
               "rig.holds.lqr": "unsettled"}
     table = rig_hold.rig_table(values).set_index("controller")
     row = table.loc["LQR"]
     assert row["largest control period, ms (design)"] == "20 (discrete)"
     assert row["with one sample of delay, ms (design)"] == "16 (delay aware)"
     assert row["largest delay at 1 kHz, samples (design)"] == "40 (delay aware)"
-    assert row["coarsest encoder, counts/rev (rates)"] == "1024 (true)"
+    assert row["coarsest encoder, counts/rev (rates)"] == "1024 (true rates)"
     assert row["on configs/rig.yaml for 10 s"] == "unsettled"
     assert table.loc["SOSMC", "largest control period, ms (design)"] == "—"      # no sweep gave a value
 

@@ -26,10 +26,8 @@ class ControllerBank:
         self.n_internal = max(c.n_internal for c in self.controllers)
 
     def _groups(self, group: np.ndarray):
-        for g, controller in enumerate(self.controllers):
-            rows = np.flatnonzero(group == g)
-            if rows.size:
-                yield rows, controller
+        for g in np.unique(group):       # only the groups present (runs end, instants differ)
+            yield np.flatnonzero(group == g), self.controllers[g]
 
     def _padded(self, group: np.ndarray, width: int, call) -> np.ndarray:
         """Rows of call(rows, controller) for each group, written into an (n, width) array."""
@@ -63,8 +61,11 @@ class ControllerBank:
     def internal_derivative(self, group, y, u, z) -> np.ndarray:
         if len(self.controllers) == 1:
             return self.controllers[0].internal_derivative(y, u, z)
-        return self._padded(group, self.n_internal, lambda rows, c: c.internal_derivative(
-            y[rows], u[rows], self._own(z, rows, c)))
+        out = np.zeros((group.shape[0], self.n_internal))
+        for rows, c in self._groups(group):   # a state that only jumps (integrates_internal False) has zero derivative
+            if c.n_internal and getattr(c, "integrates_internal", True):
+                out[rows, : c.n_internal] = c.internal_derivative(y[rows], u[rows], self._own(z, rows, c))
+        return out
 
     @property
     def estimates_state(self) -> bool:
@@ -83,3 +84,4 @@ class ControllerBank:
 
     def designs(self) -> list[dict]:
         return [c.design() for c in self.controllers]
+

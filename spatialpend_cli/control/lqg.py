@@ -132,6 +132,7 @@ class LQR:
     """
 
     name = "lqr"
+    integrates_internal = False    # the commands in flight only jump at the instants
 
     def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray, *,
                  design: str = "continuous", period: float | None = None, delay: int = 0,
@@ -214,6 +215,7 @@ class LQG:
         self.y_eq = self.x_eq[: dynamics.N_Q]
         self.filter_design = filter_design
         self.n_internal = dynamics.N_X + regulator.n_internal
+        self.integrates_internal = filter_design == "continuous"
         if filter_design == "discrete":
             self.Ad, self.Bd = zero_order_hold(self.A, self.B, regulator.period)
 

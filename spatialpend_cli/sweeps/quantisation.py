@@ -18,6 +18,7 @@ from .rig_common import DESIGNS, Disturbance, design_update, drawn_by_rig
 from .specs import RunStatus, SweepSpec
 
 ESTIMATED = "estimated"    # LQG's rates come from its filter, not from sensors.velocity_source
+LABELS = {"true": "true_rates"}   # a CSV cell "true" would read back as a boolean
 
 
 class QuantisationSweepSpec(SweepSpec):
@@ -75,7 +76,7 @@ def run_quantisation(spec: QuantisationSweepSpec, base: Config, runner: ChunkRun
                                             "sensors": {"counts_per_rev": int(counts),
                                                         **({} if source == ESTIMATED else {"velocity_source": source})},
                                             "disturbance": d.model_dump()})
-                    grid.append(({"controller": c, "velocity_source": source, "counts_per_rev": int(counts),
+                    grid.append(({"controller": c, "velocity_source": LABELS.get(source, source), "counts_per_rev": int(counts),
                                   "disturbance": d.label}, update))
     table, series = run_stage(runner, "encoders", case_grid(spec, grid), base, spec, record=True)
     error = rms_angle_error(series, spec.error_from_s)
