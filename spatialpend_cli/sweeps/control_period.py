@@ -14,6 +14,7 @@ from pydantic import Field
 from ..config import Config, ControllerName
 from ..plots import Plot
 from .base import Sweep, SweepOutput
+from .bisection import bisection_rounds
 from .cases import merge_updates, stabilised_definition
 from .chunks import ChunkRunner
 from .rig_common import (DEFAULT_RECOVERY, Disturbance, bisect_checked, design_update, designs_of, drawn_by_rig,
@@ -49,15 +50,11 @@ def period_of(value: float, dt: float) -> float:
     return max(1, round(10**value * 1e-3 / dt)) * dt
 
 
-def rounds(spec: ControlPeriodSweepSpec) -> int:
-    width, n = math.log10(spec.period_range_ms[1] / spec.period_range_ms[0]) / spec.points_per_round, 2
-    while width > spec.tolerance_decades:
-        width, n = width / (spec.points_per_round + 1), n + 1
-    return n
-
-
 def control_period_size(spec: ControlPeriodSweepSpec) -> int:
-    return len(problems_of(spec)) * len(spec.recovery) * (1 + (rounds(spec) - 1) * spec.points_per_round)
+    """The low-end check and at most bisection_rounds rounds of points_per_round candidates, per problem."""
+    low, high = (math.log10(v) for v in spec.period_range_ms)
+    rounds = bisection_rounds(low, high, spec.tolerance_decades, spec.points_per_round)
+    return len(problems_of(spec)) * len(spec.recovery) * (1 + rounds * spec.points_per_round)
 
 
 def run_control_period(spec: ControlPeriodSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:

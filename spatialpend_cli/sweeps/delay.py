@@ -12,6 +12,7 @@ from pydantic import Field
 from ..config import Config, ControllerName
 from ..plots import Plot
 from .base import Sweep, SweepOutput
+from .bisection import bisection_rounds
 from .cases import merge_updates, stabilised_definition
 from .chunks import ChunkRunner
 from .rig_common import (DEFAULT_RECOVERY, Disturbance, bisect_checked, design_update, designs_of, drawn_by_rig,
@@ -34,16 +35,9 @@ class DelaySweepSpec(SweepSpec):
     mixed_batches: bool = True           # every candidate of a round in one batched call
 
 
-def rounds(spec: DelaySweepSpec) -> int:
-    width, n = spec.max_delay_samples / spec.points_per_round, 2
-    while width > 1:
-        width, n = width / (spec.points_per_round + 1), n + 1
-    return n
-
-
 def delay_size(spec: DelaySweepSpec) -> int:
-    pairs = len(designs_of(spec.controllers, spec.designs))
-    return pairs * len(spec.recovery) * (1 + (rounds(spec) - 1) * spec.points_per_round)
+    rounds = bisection_rounds(0.0, float(spec.max_delay_samples), 1.0, spec.points_per_round)
+    return len(designs_of(spec.controllers, spec.designs)) * len(spec.recovery) * (1 + rounds * spec.points_per_round)
 
 
 def run_delay(spec: DelaySweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:

@@ -14,7 +14,7 @@ from ..plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
-from .rig_common import DESIGNS, Disturbance, design_update, drawn_by_rig
+from .rig_common import Disturbance, design_update, drawn_by_rig
 from .specs import RunStatus, SweepSpec
 
 ESTIMATED = "estimated"    # LQG's rates come from its filter, not from sensors.velocity_source
@@ -65,7 +65,7 @@ def coarsest_tolerated(rates: pd.Series) -> float | None:
 
 
 def run_quantisation(spec: QuantisationSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
-    design = spec.design if spec.design in DESIGNS["lqr"] else "discrete"
+    design = spec.design
     grid = []
     for c in spec.controllers:
         for source in sources_of(spec, c):
