@@ -97,7 +97,7 @@ def figure_delay_limits(limits: pd.DataFrame, period_ms: float):
     return fig
 
 
-def figure_quantisation(rates: pd.DataFrame):
+def figure_quantisation(rates: pd.DataFrame, from_s: float = 0.0):
     """Success rate and RMS angle error against encoder counts per revolution, per controller and rate source."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True)
     for i, ((controller, source), rows) in enumerate(rates.groupby(["controller", "velocity_source"], sort=False)):
@@ -113,7 +113,7 @@ def figure_quantisation(rates: pd.DataFrame):
     bottom.set_xscale("log", base=2)
     bottom.set_yscale("log")
     bottom.set_xlabel("encoder counts per revolution")
-    bottom.set_ylabel("RMS tilt after 0.5 s (deg)")
+    bottom.set_ylabel(f"RMS tilt over t >= {from_s:g} s (deg)")
     for ax in (top, bottom):
         ax.grid(True, which="both", alpha=0.3)
     top.legend(fontsize=7, ncol=2)

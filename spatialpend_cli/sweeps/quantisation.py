@@ -95,7 +95,7 @@ def run_quantisation(spec: QuantisationSweepSpec, base: Config, runner: ChunkRun
                "control_period_s": base.simulation.control_period_s, "design": design,
                "recovery_test": [d.label for d in spec.recovery], "coarsest_tolerated_counts": coarsest,
                "paper_comparison": []}
-    figures = {"rig_quantisation": Plot(rates, drawn_by_rig("figure_quantisation"))}
+    figures = {"rig_quantisation": Plot(rates, drawn_by_rig("figure_quantisation", from_s=spec.error_from_s))}
     return SweepOutput({"quantisation_cases": table, "quantisation_rates": rates}, summary, figures)
 
 
