@@ -17,7 +17,7 @@ from pathlib import Path
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
 from spatialpend_cli.results import RunFolder
-from spatialpend_cli.simulate import simulate_groups
+from spatialpend_cli.mixed_batches import simulate_groups
 
 KINDS = ("control_period", "delay", "quantisation")
 TARGET_S = 120.0

@@ -501,76 +501,30 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
         x_hat=recorder.x_hat, y=recorder.y, effort=recorder.effort, designs=designs, group=plan.group)
 
 
-# Keys in which the runs of one batch may differ beyond the disturbance: each group of runs gets its own
-# controller (designed from its config), control period and rig.
-PER_GROUP_KEYS = {"lqr": True, "kalman": True, "sosmc": True, "sensors": True, "actuators": True,
-                  "simulation": {"controller", "control_period_s"}}
-
-
 def batch_key(cfg) -> str:
     """What the runs of one batch must share: every config section but the disturbance (and the
     output section, which no run reads)."""
     return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance", "output"}), sort_keys=True)
 
 
-def controller_key(cfg) -> str:
-    """What a controller's design reads: runs that agree on it share one controller of the bank."""
-    data = cfg.model_dump(mode="json", include={"lqr", "kalman", "sosmc", "simulation", "sensors"})
-    data["simulation"] = {k: data["simulation"][k] for k in ("controller", "control_period_s")}
-    data["sensors"] = {"delay_samples": data["sensors"]["delay_samples"]}
-    return json.dumps(data, sort_keys=True)
-
-
-def shared_key(cfg) -> str:
-    """What the runs of one simulate_configs call must share: batch_key without the PER_GROUP_KEYS."""
-    return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance": True, "output": True, **PER_GROUP_KEYS}),
-                      sort_keys=True)
-
-
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     """One batched run of `configs`, which must agree on everything but the `disturbance` section (batch_key).
 
     The controller is designed once from configs[0] (simulation.controller). ValueError if the
-    configs disagree elsewhere or the time settings are not whole multiples of dt.
+    configs disagree elsewhere or the time settings are not whole multiples of dt. (Runs that
+    differ in controller, control period or rig: mixed_batches.simulate_groups.)
     """
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
-    shared = batch_key(configs[0])
+    base = configs[0]
+    shared = batch_key(base)
     for i, cfg in enumerate(configs[1:], start=1):
         if batch_key(cfg) != shared:
             raise ValueError(f"config {i} differs from config 0 outside the disturbance section")
-    return simulate_groups(configs, record=record)
-
-
-def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
-    """One batched run of `configs`, which may differ in their disturbance and in PER_GROUP_KEYS.
-
-    Each run gets the control period and rig of its own config; runs that agree on controller_key
-    share one controller, designed from the first of them (result.group indexes result.designs);
-    all are integrated together. ValueError if the configs differ elsewhere (shared_key) or the
-    time settings are not whole multiples of dt.
-    """
-    if not configs:
-        raise ValueError("simulate_groups needs at least one config")
-    base = configs[0]
-    shared = shared_key(base)
-    rigs, designs = {}, {}          # batch_key -> the runs' settings, controller_key -> its controller
-    group, settings = np.empty(len(configs), dtype=int), []
-    for i, cfg in enumerate(configs):
-        if i and shared_key(cfg) != shared:
-            raise ValueError(f"config {i} differs from config 0 outside the disturbance section and the "
-                             "controller, sensors and actuators settings")
-        key = batch_key(cfg)
-        if key not in rigs:
-            rigs[key] = settings_from_config(cfg)
-        settings.append(rigs[key])
-        if (ckey := controller_key(cfg)) not in designs:
-            designs[ckey] = (len(designs), build_controller(cfg.simulation.controller, cfg))
-        group[i] = designs[ckey][0]
-    controllers = [controller for _, controller in designs.values()]
+    settings = settings_from_config(base)
+    controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    plan = RunPlan(group, np.array([s.control_steps for s in settings]), rig.RigSettings.stack([s.rig for s in settings]))
-    return simulate_batch(ControllerBank(controllers), base.plant_params(), settings[0], dist, record=record, plan=plan)
+    return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
 
 
 def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:

@@ -203,7 +203,8 @@ def test_simulate_on_the_rig_config_writes_the_quantised_measurement_beside_the_
 
 def test_one_batch_of_different_designs_periods_and_rigs_equals_separate_batches():
     """simulate_groups groups runs by controller and rig settings, so a bisection round is one call."""
-    from spatialpend_cli.simulate import simulate_configs, simulate_groups
+    from spatialpend_cli.mixed_batches import simulate_groups
+    from spatialpend_cli.simulate import simulate_configs
 
     base = ["simulation.dt_s=5e-4", "simulation.record_interval_s=5e-4", "simulation.duration_s=0.3",
             "disturbance.measurement_noise_angle_deg=0.02", "disturbance.noise_tau2_Nm=0.01"]

@@ -52,10 +52,11 @@ def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int
                 record: bool = False, series_step_s: float = 2e-3, mixed: bool = False) -> list[Chunk]:
     """Validated configs of ``cases``, grouped by simulate.batch_key (first-appearance order), cut in chunks.
 
-    ``mixed``: grouped by simulate.shared_key instead, so runs of different controllers, control
+    ``mixed``: grouped by mixed_batches.shared_key instead, so runs of different controllers, control
     periods and rigs share a chunk (one simulate_groups call evaluates them all).
     """
-    from ..simulate import batch_key, shared_key
+    from ..mixed_batches import shared_key
+    from ..simulate import batch_key
 
     configs = [build_config(base, case.update) for case in cases]
     key = shared_key if mixed else batch_key
@@ -79,7 +80,7 @@ def simulation_code_version() -> str:
     """The package version and a hash of the simulator's and this module's source (read once per process)."""
     from ..provenance import code_version
 
-    return code_version(("simulate", "sweeps.chunks"))
+    return code_version(("simulate", "mixed_batches", "sweeps.chunks"))
 
 
 def chunk_digest(labels, configs, record: bool, series_step_s: float) -> str:
@@ -101,7 +102,7 @@ BatchFunction = Callable[..., Any]   # simulate_groups(configs, record) -> Batch
 
 
 def default_batch_function() -> BatchFunction:
-    from ..simulate import simulate_groups
+    from ..mixed_batches import simulate_groups
 
     return simulate_groups
 

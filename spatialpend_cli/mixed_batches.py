@@ -1,0 +1,68 @@
+"""Batches whose runs differ in controller, design, control period and rig (the rig sweeps' bisection rounds).
+
+simulate.simulate_batch integrates such runs together when it is handed a control.bank.ControllerBank
+and a simulate.RunPlan; this module builds both from configs. Runs that agree on controller_key share
+one controller; each run keeps its own control period and rig (sensors, actuators).
+"""
+from __future__ import annotations
+
+import json
+from typing import Sequence
+
+import numpy as np
+
+from spatialpend_cli import rig
+from spatialpend_cli.control import build_controller
+from spatialpend_cli.control.bank import ControllerBank
+from spatialpend_cli.simulate import (BatchResult, RunPlan, batch_key, disturbances_from_configs, settings_from_config,
+                                      simulate_batch)
+
+# Keys in which the runs of one batch may differ beyond the disturbance: each group of runs gets its own
+# controller (designed from its config), control period and rig.
+PER_GROUP_KEYS = {"lqr": True, "kalman": True, "sosmc": True, "sensors": True, "actuators": True,
+                  "simulation": {"controller", "control_period_s"}}
+
+
+def controller_key(cfg) -> str:
+    """What a controller's design reads: runs that agree on it share one controller of the bank."""
+    data = cfg.model_dump(mode="json", include={"lqr", "kalman", "sosmc", "simulation", "sensors"})
+    data["simulation"] = {k: data["simulation"][k] for k in ("controller", "control_period_s")}
+    data["sensors"] = {"delay_samples": data["sensors"]["delay_samples"]}
+    return json.dumps(data, sort_keys=True)
+
+
+def shared_key(cfg) -> str:
+    """What the runs of one simulate_groups call must share: batch_key without the PER_GROUP_KEYS."""
+    return json.dumps(cfg.model_dump(mode="json", exclude={"disturbance": True, "output": True, **PER_GROUP_KEYS}),
+                      sort_keys=True)
+
+
+def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
+    """One batched run of `configs`, which may differ in their disturbance and in PER_GROUP_KEYS.
+
+    Each run gets the control period and rig of its own config; runs that agree on controller_key
+    share one controller, designed from the first of them (result.group indexes result.designs);
+    all are integrated together. ValueError if the configs differ elsewhere (shared_key) or the
+    time settings are not whole multiples of dt.
+    """
+    if not configs:
+        raise ValueError("simulate_groups needs at least one config")
+    base = configs[0]
+    shared = shared_key(base)
+    rigs, designs = {}, {}          # batch_key -> the runs' settings, controller_key -> its controller
+    group, settings = np.empty(len(configs), dtype=int), []
+    for i, cfg in enumerate(configs):
+        if i and shared_key(cfg) != shared:
+            raise ValueError(f"config {i} differs from config 0 outside the disturbance section and the "
+                             "controller, sensors and actuators settings")
+        key = batch_key(cfg)
+        if key not in rigs:
+            rigs[key] = settings_from_config(cfg)
+        settings.append(rigs[key])
+        if (ckey := controller_key(cfg)) not in designs:
+            designs[ckey] = (len(designs), build_controller(cfg.simulation.controller, cfg))
+        group[i] = designs[ckey][0]
+    controllers = [controller for _, controller in designs.values()]
+    dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
+    plan = RunPlan(group, np.array([s.control_steps for s in settings]), rig.RigSettings.stack([s.rig for s in settings]))
+    return simulate_batch(ControllerBank(controllers), base.plant_params(), settings[0], dist, record=record, plan=plan)
