@@ -19,10 +19,10 @@ import pandas as pd
 
 from ..provenance import package_version
 from ..results import RunFolder
-from .findings import AGREES, DIFFERS, NO_VALUE, MatrixView, findings, matrix_keys, matrix_views, row_status
+from .findings import AGREES, DIFFERS, NO_VALUE, MatrixView, findings, format_value, matrix_keys, matrix_views, row_status
 from .headlines import collect_values
 from .render import (TABLE_HEADER, Figure, table_cells, cause_parts, gallery, headline_summary, matrix_heading,
-                     other_data, stage_figures, stage_status_line, thumbnail)
+                     other_data, section_tables, stage_figures, stage_status_line, thumbnail)
 
 GALLERY_WIDTH = 240  # px of a gallery thumbnail (shown at half that, sharp on high-density screens)
 
@@ -178,13 +178,22 @@ def _figure_html(figure: Figure, folder: RunFolder) -> str:
             f"<figcaption><a href='{e(figure.name)}'>{e(figure.name)}</a>: {e(figure.caption)}{data}</figcaption></figure>")
 
 
-def _stage_html(stage, manifest: Mapping[str, Any], record, folder: RunFolder) -> list[str]:
+def _frame_html(frame: pd.DataFrame) -> str:
+    return ("<table><tr>" + "".join(f"<th>{e(str(c))}</th>" for c in frame.columns) + "</tr>"
+            + "".join("<tr>" + "".join(f"<td>{e(format_value(v))}</td>" for v in row) + "</tr>"
+                      for row in frame.itertuples(index=False)) + "</table>")
+
+
+def _stage_html(stage, manifest: Mapping[str, Any], record, folder: RunFolder,
+                section_table: pd.DataFrame | None = None) -> list[str]:
     out = [f"<section id='{e(stage.name)}'><h2>{e(stage.title)}</h2>",
            f"<p class='status'>Stage <code>{e(stage.name)}</code>: {e(stage_status_line(record))}.</p>"]
     if stage.caption:
         out.append(f"<p>{e(stage.caption)}</p>")
     if manifest.get("notes"):
         out.append("<ul>" + "".join(f"<li>{e(n)}</li>" for n in manifest["notes"]) + "</ul>")
+    if section_table is not None:
+        out.append(_frame_html(section_table))
     figures = [f for f in stage_figures(stage, manifest) if folder.has(f.name)]
     out += [_figure_html(f, folder) for f in figures]
     links = other_data(manifest, figures)
@@ -209,7 +218,8 @@ def render_html(stages, manifests, records, table, quick, folder: RunFolder) -> 
         *_matrices_html(matrix_views(collect_values(manifests.values()), table)),
         *_table_html(table),
     ]
+    tables = section_tables(stages, manifests)
     for stage in stages:
-        out += _stage_html(stage, manifests.get(stage.name, {}), by_name.get(stage.name), folder)
+        out += _stage_html(stage, manifests.get(stage.name, {}), by_name.get(stage.name), folder, tables.get(stage.name))
     out += [f"<script>{_SORT_JS}</script>", "</body></html>"]
     return "\n".join(out) + "\n"

@@ -204,9 +204,22 @@ def matrix_heading(view: MatrixView) -> str:
     return f"{view.spec.name} ({rows}, {view.spec.stage} stage): {view.agreeing} of {view.compared} printed entries agree"
 
 
+def section_tables(stages, manifests) -> dict[str, pd.DataFrame]:
+    """The tables stages show in their sections (Stage.table), arranged from every stage's values."""
+    values = collect_values(manifests.values())
+    return {stage.name: stage.table(values) for stage in stages if getattr(stage, "table", None) is not None}
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + "---|" * len(frame.columns)]
+    lines += ["| " + " | ".join(format_value(v).replace("|", "\\|") for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(stages, manifests, records, table, quick) -> str:
     by_name = {r.name: r for r in records}
     found = findings(table)
+    tables = section_tables(stages, manifests)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         "# spatialpend: reproduction report\n",
@@ -242,6 +255,8 @@ def render_markdown(stages, manifests, records, table, quick) -> str:
             parts.append(stage.caption + "\n")
         parts.extend(f"- {note}" for note in manifest.get("notes", []))
         parts.append("")
+        if stage.name in tables:
+            parts.append(markdown_table(tables[stage.name]))
         figures = stage_figures(stage, manifest)
         for figure in figures:
             data = f" Data: [{figure.data}]({figure.data})." if figure.data else ""
