@@ -10,11 +10,15 @@ dynamics.STATE_NAMES order; the plant is eq 16, q'' = M(q)^-1 (Q - C(q, q')), wi
 generalised force Q = [tau2 + noise, f5 + noise, impulse on alpha, impulse on beta].
 
 Time stepping
-- Classical RK4 with a fixed step dt. The controller's internal state (the Kalman estimate) is
-  integrated in the same RK4 step as the plant (eqs 28-30).
+- Classical RK4 with a fixed step dt. The controller's continuous internal state (the Kalman
+  estimate of a continuous filter) and the actuator lag are integrated in the same RK4 step as
+  the plant (eqs 28-30); a discrete controller's internal state jumps at the control instants.
 - The control law is evaluated at the start of each control period (a multiple of dt) and held
   (zero-order hold) until the next; measurement and actuator noise are drawn at the same
-  instants and held for one control period (NOTES item 9).
+  instants and held for one control period (NOTES item 9). Between the plant and the law sits
+  the rig (rig.py, RIG_SPEC.md): encoder quantisation, the rate estimate, the computation delay,
+  rate limit, saturation and the actuator lag; friction (dynamics.friction_force) is part of the
+  plant. All of them default to the paper's ideal, where they change nothing.
 - The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided
   by dt, so the angular impulse (N m s) is exact even when the window does not fall on step
   boundaries; with dt = 1e-4 s the default 1 ms window at 0.2 s covers exactly 10 steps. Pushes
@@ -40,13 +44,14 @@ the batch.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, kinematics
+from spatialpend_cli import dynamics, kinematics, rig
 from spatialpend_cli.control import Controller, build_controller
+from spatialpend_cli.control.bank import ControllerBank
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
     "stabilised", "unsettled", "fell", "left_workspace", "diverged")
@@ -80,6 +85,7 @@ class SimulationSettings:
     settle_window: float
     u_max: np.ndarray              # (2,) [tau2_max, f5_max]
     s5_range: tuple[float, float]
+    rig: rig.RigSettings           # encoders, rates, delay, rate limit, lag (rig.py)
 
     @property
     def duration(self) -> float:
@@ -103,12 +109,13 @@ def settings_from_config(cfg) -> SimulationSettings:
     u_max = np.array([np.inf if s.tau2_max_Nm is None else s.tau2_max_Nm,
                       np.inf if s.f5_max_N is None else s.f5_max_N])
     lo, hi = cfg.mechanism.s5_range_mm
+    control_steps = whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s")
     return SimulationSettings(
-        dt=s.dt_s, n_steps=n_steps,
-        control_steps=whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s"),
+        dt=s.dt_s, n_steps=n_steps, control_steps=control_steps,
         record_stride=min(n_steps, max(1, int(round(s.record_interval_s / s.dt_s)))),   # need not be exact
         fall_angle=np.deg2rad(s.fall_angle_deg), settle_tolerance=np.deg2rad(s.settle_tolerance_deg),
-        settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3))
+        settle_window=s.settle_window_s, u_max=u_max, s5_range=(lo * 1e-3, hi * 1e-3),
+        rig=rig.rig_from_config(cfg, control_steps * s.dt_s))
 
 
 @dataclass(frozen=True)
@@ -181,63 +188,80 @@ class NoiseStreams:
 
     def __init__(self, dist: Disturbances):
         self.dist = dist
+        n = dist.n_runs
         self.actuator_on = bool(np.any(dist.actuator_band > 0))
         self.measurement_on = bool(np.any(dist.measurement_std > 0))
         streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
         self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
         self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
-        self.chunk = -1
-
-    def _refill(self, chunk: int) -> None:
-        n = self.dist.n_runs
+        self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
         self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
         self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
-        if self.actuator_on:
-            for i, (rng, gaussian) in enumerate(zip(self.actuator_rngs, self.dist.gaussian)):
+
+    def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
+        for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time
+            if self.actuator_on:
                 shape = (NOISE_CHUNK, dynamics.N_U)
-                self.actuator[i] = rng.standard_normal(shape) if gaussian else rng.uniform(-1.0, 1.0, shape)
-            self.actuator *= self.dist.actuator_band[:, None, :]
-        if self.measurement_on:
-            for i, rng in enumerate(self.measurement_rngs):
-                self.measurement[i] = rng.standard_normal((NOISE_CHUNK, dynamics.N_Q))
-            self.measurement *= self.dist.measurement_std[:, None, :]
-        self.chunk = chunk
+                rng = self.actuator_rngs[i]
+                draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
+                self.actuator[i] = draw * self.dist.actuator_band[i]
+            if self.measurement_on:
+                self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
+                                       * self.dist.measurement_std[i])
+            self.chunk[i] = chunk
+
+    def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""
+        chunks = periods // NOISE_CHUNK
+        stale = chunks != self.chunk[rows]
+        if stale.any():
+            self._refill(rows[stale], chunks[stale])
+        return self.actuator[rows, periods % NOISE_CHUNK], self.measurement[rows, periods % NOISE_CHUNK]
 
     def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
         """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
-        if p // NOISE_CHUNK != self.chunk:
-            self._refill(p // NOISE_CHUNK)
-        return self.actuator[:, p % NOISE_CHUNK], self.measurement[:, p % NOISE_CHUNK]
+        n = self.dist.n_runs
+        return self.at(np.arange(n), np.full(n, p))
 
 
-def rk4_step(controller: Controller, params, x, z, tau, pendulum_torque, u, measurement_noise, dt):
-    """One classical RK4 step of plant and controller internal state together (eqs 16, 28-30).
+def rk4_step(controller: ControllerBank, group, params, x, z, effort, u, actuator_noise, pendulum_torque,
+             measurement_noise, rig_settings: rig.RigSettings, dt):
+    """One classical RK4 step of plant, controller internal state and actuator lag together (eqs 16, 28-30).
 
-    tau = u + actuator noise and pendulum_torque are held over the step (zero-order hold), as is
-    the command u the estimator is told about; the estimator sees the measured
-    output y = q + noise at every stage. Returns (x_next, z_next, undefined): undefined marks
-    runs where the plant was undefined at some stage (NaN accelerations at a finite stage state
-    whose loop cannot close or is near its tangent assembly).
+    The applied command u, the actuator noise and pendulum_torque are held over the step
+    (zero-order hold). The effort on the plant is u (no lag) or the lag state `effort` following
+    u (rig.lag_derivative); the actuator noise adds to it. The estimator is told u and sees the
+    measured output y = quantise(q + noise) at every stage. Returns (x_next, z_next,
+    effort_next, undefined): undefined marks runs where the plant was undefined at some stage
+    (NaN accelerations at a finite stage state whose loop cannot close or is near its tangent
+    assembly). `group` says which of the bank's controllers each row belongs to; the rig settings
+    are per row.
     """
     undefined = np.zeros(x.shape[0], dtype=bool)
+    lag = rig_settings.lagged
 
-    def derivative(xs, zs):
+    def derivative(xs, zs, es):
         # eq 16 with the generalised force [tau2, f5, torque on alpha, torque on beta]; NaN rows off the loop
-        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], tau, params, pendulum_torque)
+        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], es + actuator_noise, params,
+                                        pendulum_torque)
         nan_rows = np.flatnonzero(np.isnan(qdd[:, 0]) & np.isfinite(xs).all(axis=1))
         if nan_rows.size:            # NaN from a valid configuration is a numerical blow-up (diverged)
             undefined[nan_rows] |= ~np.asarray(dynamics.configuration_valid(xs[nan_rows, : dynamics.N_Q],
                                                                             params.select(nan_rows)))
-        zd = controller.internal_derivative(xs[:, : dynamics.N_Q] + measurement_noise, u, zs)
-        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd
+        y = rig.quantise(xs[:, : dynamics.N_Q] + measurement_noise, rig_settings.quantum)
+        zd = controller.internal_derivative(group, y, u, zs)
+        ed = rig.lag_derivative(es, u, rig_settings.time_constant) if lag else 0.0
+        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1), zd, ed
 
-    k1x, k1z = derivative(x, z)
-    k2x, k2z = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z)
-    k3x, k3z = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z)
-    k4x, k4z = derivative(x + dt * k3x, z + dt * k3z)
+    e = np.where((rig_settings.time_constant > 0)[:, None], effort, u) if lag else u
+    k1x, k1z, k1e = derivative(x, z, e)
+    k2x, k2z, k2e = derivative(x + 0.5 * dt * k1x, z + 0.5 * dt * k1z, e + 0.5 * dt * k1e)
+    k3x, k3z, k3e = derivative(x + 0.5 * dt * k2x, z + 0.5 * dt * k2z, e + 0.5 * dt * k2e)
+    k4x, k4z, k4e = derivative(x + dt * k3x, z + dt * k3z, e + dt * k3e)
     x_next = x + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
     z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
-    return x_next, z_next, undefined
+    e_next = e + dt / 6.0 * (k1e + 2 * k2e + 2 * k3e + k4e) if lag else u
+    return x_next, z_next, e_next, undefined
 
 
 def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: SimulationSettings, params) -> np.ndarray:
@@ -264,9 +288,11 @@ class BatchResult:
 
     status: one of STATUSES per run; end_time: when the run ended (the duration if it survived);
     settling_time: from t = 0 to the last time either angle was outside the settle tolerance
-    (NaN unless stabilised); rms_tau2, rms_f5: RMS of the controller's command (after
-    saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs, n_t, 8),
-    u (n_runs, n_t, 2) the command held from each sample, disturbance (n_runs, n_t, 4) in
+    (NaN unless stabilised); rms_tau2, rms_f5: RMS of the applied command (after delay, rate
+    limit and saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs,
+    n_t, 8), u (n_runs, n_t, 2) the applied command held from each sample, effort (n_runs, n_t, 2)
+    the effort on the plant without the noise (u itself without an actuator lag), y (n_runs, n_t,
+    4) the measurement of the last control instant (quantised), disturbance (n_runs, n_t, 4) in
     DISTURBANCE_NAMES order, x_hat (n_runs, n_t, 8) or None; samples after end_time are NaN.
     """
 
@@ -284,6 +310,10 @@ class BatchResult:
     u: np.ndarray | None = None
     disturbance: np.ndarray | None = None
     x_hat: np.ndarray | None = None
+    y: np.ndarray | None = None
+    effort: np.ndarray | None = None
+    designs: list | None = None    # every group's design, when the runs had different controllers
+    group: np.ndarray | None = None   # (n_runs,) index into designs
 
     def summary_rows(self) -> list[dict]:
         """One dict of plain floats / str per run (units in the keys)."""
@@ -298,52 +328,122 @@ class BatchResult:
         ]
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """Per run: which of the bank's controllers drives it, its control period in steps and its rig."""
+
+    group: np.ndarray              # (n,) index into ControllerBank.controllers
+    control_steps: np.ndarray      # (n,) the law is evaluated every this many steps
+    rig: rig.RigSettings           # n rows
+
+    @staticmethod
+    def uniform(settings: SimulationSettings, n_runs: int) -> "RunPlan":
+        """Every run with the one controller and the settings' period and rig."""
+        return RunPlan(np.zeros(n_runs, dtype=int), np.full(n_runs, settings.control_steps),
+                       settings.rig.take(np.zeros(n_runs, dtype=int)))
+
+
+@dataclass
+class _Active:
+    """The per-run arrays of the runs still being integrated (rows of the full batch in `rows`)."""
+
+    rows: np.ndarray               # (m,) indices into the batch
+    x: np.ndarray                  # (m, 8) plant state
+    z: np.ndarray                  # (m, n_internal) controller internal state
+    y: np.ndarray                  # (m, 4) measurement of the last control instant
+    actuator: np.ndarray           # (m, 2) held actuator noise
+    measurement: np.ndarray        # (m, 4) held measurement noise
+    rig_state: rig.RigState
+    group: np.ndarray              # (m,) the run's controller in the bank
+    control_steps: np.ndarray      # (m,)
+    rig: rig.RigSettings           # m rows
+    plant: dynamics.PlantParams    # shared, or per run (m rows)
+
+    def take(self, keep) -> "_Active":
+        return _Active(self.rows[keep], self.x[keep], self.z[keep], self.y[keep], self.actuator[keep],
+                       self.measurement[keep], self.rig_state.take(keep), self.group[keep], self.control_steps[keep],
+                       self.rig.take(keep), self.plant.select(keep))
+
+    def put(self, at: np.ndarray, part: "_Active") -> None:
+        """Write `part` (the runs at positions `at`, after a control instant) back into these arrays."""
+        for name in ("x", "z", "y", "actuator", "measurement"):
+            getattr(self, name)[at] = getattr(part, name)
+        for f in fields(rig.RigState):
+            getattr(self.rig_state, f.name)[at] = getattr(part.rig_state, f.name)
+
+    u = property(lambda self: self.rig_state.applied)   # the applied command
+
+
 class _Recorder:
     """Samples of the runs every record_stride steps (NaN before a run's first and after its last)."""
 
-    def __init__(self, n_runs: int, settings: SimulationSettings, controller: Controller, with_estimate: bool):
+    def __init__(self, n_runs: int, settings: SimulationSettings, controller: ControllerBank, with_estimate: bool):
         n_t = settings.n_steps // settings.record_stride + 1
         self.stride = settings.record_stride
         self.controller = controller
         self.t = np.arange(n_t) * settings.record_stride * settings.dt
         self.x = np.full((n_runs, n_t, dynamics.N_X), np.nan)
         self.u = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.effort = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.y = np.full((n_runs, n_t, dynamics.N_Q), np.nan)
         self.disturbance = np.full((n_runs, n_t, len(DISTURBANCE_NAMES)), np.nan)
         self.x_hat = np.full((n_runs, n_t, dynamics.N_X), np.nan) if with_estimate else None
 
-    def sample(self, k: int, rows, x, z, u, actuator, impulse) -> None:
-        """Record the state at step k (time k dt) of `rows`, with the command and disturbance held from it."""
+    def sample(self, k: int, runs: _Active, impulse, u=None) -> None:
+        """Record the state at step k (time k dt) of `runs`, with the command (default: the applied one)
+        and the disturbance held from it."""
         if k % self.stride:
             return
-        r = k // self.stride
-        self.x[rows, r], self.u[rows, r] = x, u
-        self.disturbance[rows, r] = np.concatenate([actuator, impulse], 1)
+        r, rows = k // self.stride, runs.rows
+        self.x[rows, r], self.y[rows, r] = runs.x, runs.y
+        self.u[rows, r] = runs.u if u is None else u
+        self.effort[rows, r] = runs.rig_state.effort if u is None else u
+        self.disturbance[rows, r] = np.concatenate([runs.actuator, impulse], 1)
         if self.x_hat is not None:
-            self.x_hat[rows, r] = self.controller.state_estimate(z)
+            self.x_hat[rows, r] = self.controller.state_estimate(runs.group, runs.z)
 
 
 class _NoRecorder:
-    t = x = u = disturbance = x_hat = None
+    t = x = u = disturbance = x_hat = y = effort = None
 
-    def sample(self, *args) -> None:
+    def sample(self, *args, **kwargs) -> None:
         pass
 
 
-def simulate_batch(controller: Controller, params, settings: SimulationSettings, dist: Disturbances,
-                   record: bool = True) -> BatchResult:
+def _control_instant(bank: ControllerBank, settings: SimulationSettings, runs: _Active, k: int,
+                     t: float) -> tuple[_Active, np.ndarray]:
+    """At instant t_k of `runs`: sense, update the controllers' internal state (k >= 1), compute the
+    command and pass it through the rig. Returns (runs with the new measurement, internal state and
+    rig state, the laws' commands c_k) -- c_k has NaN rows where a law is undefined."""
+    y, x_seen, rig_state = rig.sense(runs.rig, runs.rig_state, runs.x, runs.measurement)
+    z = runs.z if k == 0 else bank.internal_update(runs.group, y, rig_state.command, rig_state.applied, runs.z)
+    command = bank.output(runs.group, t, y, x_seen, z)
+    _, rig_state = rig.actuate(runs.rig, rig_state, command, settings.u_max)
+    return replace(runs, z=z, y=y, rig_state=rig_state), command
+
+
+def simulate_batch(controller: Controller | ControllerBank, params, settings: SimulationSettings, dist: Disturbances,
+                   record: bool = True, plan: RunPlan | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
-    `params` is the plant every run integrates, shared or per run (dynamics.per_run_plant). Runs
-    still being integrated are the rows `active` of the full arrays; x, z, u, the held noise and
-    a per-run plant hold those rows only, and shrink when runs end.
+    `plan` (default: every run with the one controller, the settings' control period and rig) lets
+    the runs of one batch differ in controller, control period and rig: `controller` is then a
+    ControllerBank and plan.group picks each run's controller. The runs still being integrated are
+    `runs` (_Active), whose arrays shrink when runs end.
+    `params` is the plant every run integrates, shared or per run (dynamics.per_run_plant); a per-run
+    plant shrinks with `runs`.
     """
     n, dt = dist.n_runs, settings.dt
+    bank = controller if isinstance(controller, ControllerBank) else ControllerBank([controller])
+    plan = RunPlan.uniform(settings, n) if plan is None else plan
     noise = NoiseStreams(dist)
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
-    z = controller.initial_internal(x[:, : dynamics.N_Q] + measurement0)
-    with_estimate = controller.state_estimate(z[:1]) is not None
-    recorder = _Recorder(n, settings, controller, with_estimate) if record else _NoRecorder()
+    y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, plan.rig.quantum)
+    z = bank.initial_internal(plan.group, y0)
+    recorder = _Recorder(n, settings, bank, bank.estimates_state) if record else _NoRecorder()
+    runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
+                   rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig, params)
 
     code = np.full(n, _RUNNING)
     end_time = np.full(n, settings.duration)
@@ -351,55 +451,57 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
     last_outside = np.where(np.maximum(max_alpha, max_beta) > settings.settle_tolerance, 0.0, -np.inf)
     sum_u2, n_u = np.zeros((n, dynamics.N_U)), np.zeros(n)
 
-    active = np.arange(n)
-    u = np.zeros((n, dynamics.N_U))
-    actuator, measurement = np.zeros((n, dynamics.N_U)), np.zeros((n, dynamics.N_Q))
     k = 0
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        while k < settings.n_steps and active.size:
+        while k < settings.n_steps and runs.rows.size:
             t = k * dt
-            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], t, dt)
-            if k % settings.control_steps == 0:
-                actuator_all, measurement_all = noise.period(k // settings.control_steps)
-                actuator, measurement = actuator_all[active], measurement_all[active]
-                x_measured = x.copy()
-                x_measured[:, : dynamics.N_Q] += measurement
-                u = np.clip(controller.output(t, x_measured[:, : dynamics.N_Q], x_measured, z),
-                            -settings.u_max, settings.u_max)
-                undefined_law = ~np.isfinite(u).all(axis=1)   # near-singular M_pa / M_pp
+            impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows], t, dt)
+            due = np.flatnonzero(k % runs.control_steps == 0)
+            if due.size:
+                every = due.size == runs.rows.size
+                part = runs if every else runs.take(due)
+                part.actuator, part.measurement = noise.at(part.rows, k // part.control_steps)
+                part, command = _control_instant(bank, settings, part, k, t)
+                if every:
+                    runs = part
+                else:
+                    runs.put(due, part)
+                undefined_law = np.zeros(runs.rows.size, dtype=bool)   # near-singular M_pa / M_pp
+                undefined_law[due] = ~np.isfinite(command).all(axis=1)
                 if undefined_law.any():
                     ended = np.flatnonzero(undefined_law)
-                    recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
-                    code[active[ended]], end_time[active[ended]] = _CODE[LEFT_WORKSPACE], t
-                    keep = ~undefined_law
-                    active, x, z, u, actuator, measurement, impulse = (
-                        a[keep] for a in (active, x, z, u, actuator, measurement, impulse))
-                    params = params.select(keep)
-                    if not active.size:
+                    recorder.sample(k, runs.take(ended), impulse[ended],
+                                    u=np.clip(command[undefined_law[due]], -settings.u_max, settings.u_max))
+                    code[runs.rows[ended]], end_time[runs.rows[ended]] = _CODE[LEFT_WORKSPACE], t
+                    runs, impulse = runs.take(~undefined_law), impulse[~undefined_law]
+                    if not runs.rows.size:
                         break
-            recorder.sample(k, active, x, z, u, actuator, impulse)
-            sum_u2[active] += u**2
-            n_u[active] += 1
-            x_next, z_next, undefined = rk4_step(controller, params, x, z, u + actuator, impulse, u, measurement, dt)
-            step_code = classify(x_next, z_next, undefined, settings, params)
+            recorder.sample(k, runs, impulse)
+            sum_u2[runs.rows] += runs.u**2
+            n_u[runs.rows] += 1
+            x_next, z_next, effort_next, undefined = rk4_step(
+                bank, runs.group, runs.plant, runs.x, runs.z, runs.rig_state.effort, runs.u, runs.actuator, impulse,
+                runs.measurement, runs.rig, dt)
+            step_code = classify(x_next, z_next, undefined, settings, runs.plant)
             k += 1
             finite = np.isfinite(x_next).all(axis=1)
             alpha, beta = np.abs(x_next[:, _I_ALPHA]), np.abs(x_next[:, _I_BETA])
-            max_alpha[active[finite]] = np.maximum(max_alpha[active[finite]], alpha[finite])
-            max_beta[active[finite]] = np.maximum(max_beta[active[finite]], beta[finite])
-            last_outside[active[finite & (np.maximum(alpha, beta) > settings.settle_tolerance)]] = k * dt
-            x = np.where(finite[:, None], x_next, x)  # an ended run keeps its last finite state
-            z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, z)
+            rows = runs.rows
+            max_alpha[rows[finite]] = np.maximum(max_alpha[rows[finite]], alpha[finite])
+            max_beta[rows[finite]] = np.maximum(max_beta[rows[finite]], beta[finite])
+            last_outside[rows[finite & (np.maximum(alpha, beta) > settings.settle_tolerance)]] = k * dt
+            runs.x = np.where(finite[:, None], x_next, runs.x)  # an ended run keeps its last finite state
+            runs.z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, runs.z)
+            runs.rig_state.effort = effort_next
             ended = np.flatnonzero(step_code != _RUNNING)
             if ended.size:                           # record the end state, so the series reaches end_time
-                recorder.sample(k, active[ended], x[ended], z[ended], u[ended], actuator[ended], impulse[ended])
-                code[active[ended]], end_time[active[ended]] = step_code[ended], k * dt
-                keep = step_code == _RUNNING
-                active, x, z, u, actuator, measurement = (a[keep] for a in (active, x, z, u, actuator, measurement))
-                params = params.select(keep)
-        if active.size:                              # the final sample, with the last held command
-            impulse = impulse_force(dist.impulse_windows[active], dist.impulse_torque[active], settings.duration, dt)
-            recorder.sample(settings.n_steps, active, x, z, u, actuator, impulse)
+                recorder.sample(k, runs.take(ended), impulse[ended])
+                code[rows[ended]], end_time[rows[ended]] = step_code[ended], k * dt
+                runs = runs.take(step_code == _RUNNING)
+        if runs.rows.size:                           # the final sample, with the last held command
+            impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows],
+                                    settings.duration, dt)
+            recorder.sample(settings.n_steps, runs, impulse)
 
     survived = code == _RUNNING
     settled = last_outside <= settings.duration - settings.settle_window + 1e-12
@@ -407,11 +509,13 @@ def simulate_batch(controller: Controller, params, settings: SimulationSettings,
     code[survived & ~settled] = _CODE[UNSETTLED]
     settling_time = np.where(code == _CODE[STABILISED], np.maximum(last_outside, 0.0), np.nan)
     rms = np.sqrt(sum_u2 / np.maximum(n_u, 1)[:, None])
+    designs = bank.designs()
     return BatchResult(
         status=np.array([STATUSES[c] for c in code]), end_time=end_time,
         max_abs_alpha=max_alpha, max_abs_beta=max_beta, settling_time=settling_time,
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance, x_hat=recorder.x_hat)
+        design=designs[0], t=recorder.t, x=recorder.x, u=recorder.u, disturbance=recorder.disturbance,
+        x_hat=recorder.x_hat, y=recorder.y, effort=recorder.effort, designs=designs, group=plan.group)
 
 
 def simulated_plant(cfg) -> dynamics.PlantParams:
@@ -433,7 +537,8 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
 
     The controller is designed once from configs[0] (simulation.controller) on the model; each
     run integrates its own plant, the model with its plant_mismatch factors. ValueError if the
-    configs disagree elsewhere or the time settings are not whole multiples of dt.
+    configs disagree elsewhere or the time settings are not whole multiples of dt. (Runs that
+    differ in controller, control period or rig: mixed_batches.simulate_groups.)
     """
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
@@ -452,8 +557,9 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
 def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:
     """One recorded run as named columns in plot units (deg, mm, N m, N), up to its end time.
 
-    States, the estimate (``*_hat``, where a filter runs), the command, the disturbance and the
-    pivot position O_j in the plane (eqs 3-4).
+    States, the estimate (``*_hat``, where a filter runs), the measured coordinates (``*_measured``,
+    quantised by the encoders), the applied command and the effort on the plant, the disturbance
+    and the pivot position O_j in the plane (eqs 3-4).
     """
     keep = result.t <= result.end_time[run] + 1e-12
     x, u, d = result.x[run, keep], result.u[run, keep], result.disturbance[run, keep]
@@ -467,7 +573,16 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
             rate = name.endswith("_dot")
             label = f"{coordinate}{'_dot' if rate else ''}{suffix}_{unit[coordinate]}{'_s' if rate else ''}"
             columns[label] = states[:, i] * scale[coordinate]
+    if result.y is not None:            # what the controller measured (quantised), beside each true coordinate
+        y = result.y[run, keep]
+        measured = {f"{name}_{unit[name]}": (f"{name}_measured_{unit[name]}", y[:, i] * scale[name])
+                    for i, name in enumerate(dynamics.OUTPUT_NAMES)}
+        columns = {key: value for label, column in columns.items()
+                   for key, value in [(label, column), *([measured[label]] if label in measured else [])]}
     columns["tau2_Nm"], columns["f5_N"] = u[:, 0], u[:, 1]
+    if result.effort is not None:
+        effort = result.effort[run, keep]
+        columns["tau2_effort_Nm"], columns["f5_effort_N"] = effort[:, 0], effort[:, 1]
     for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
         columns[f"{name}_{unit_name}"] = d[:, i]
     theta2, s5 = x[:, 0], x[:, 1]

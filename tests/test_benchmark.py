@@ -18,6 +18,7 @@ SMALL = {
     "model_parameters": {"parameters": ["pendulum_mass", "L3"], "levels": 3},
     "measurement_noise": {"max_angle_std_deg": 2.0, "max_s5_std_mm": 2.0, "levels": 3, "seeds": 2},
     "actuator_noise": {"max_tau2_std_Nm": 2.0, "max_f5_std_N": 2.0, "levels": 3, "seeds": 2},
+    "actuator_lag": {"levels": 3}, "delay": {"levels": 3},
     "random_pushes": {"runs": 3, "max_torque_mNm": 1000.0, "start_window_s": [0.3, 0.5]},
 }
 
@@ -44,7 +45,8 @@ def test_the_shipped_spec_validates_and_has_the_issue_s_sizes():
     assert (spec.actuator_noise.levels, spec.actuator_noise.seeds) == (21, 10)
     assert (spec.random_pushes.runs, spec.random_pushes.pulses_per_run) == (50, 3)
     quick = quick_spec(spec)
-    assert quick.model_parameters.levels == 5 and quick.random_pushes.runs == 10
+    assert quick.model_parameters.levels == 5 and quick.random_pushes.runs == 10 and quick.delay.levels == 5
+    assert (spec.actuator_lag.levels, spec.delay.levels, spec.delay.max_delay_ms) == (21, 21, 20.0)
 
 
 def test_the_none_controller_scores_zero_everywhere_and_scores_lie_in_0_1(small_run):
@@ -105,6 +107,15 @@ def test_pushes_and_noise_seeds_come_from_the_spec_seed():
     assert max(torques) <= 1000.0
 
 
+def test_delay_levels_are_whole_control_periods_and_lag_levels_time_constants():
+    spec = small_spec(delay={"levels": 5, "max_delay_ms": 2.0}, actuator_lag={"levels": 3, "max_time_constant_ms": 4.0})
+    base = base_config(spec)                       # control period 0.5 ms
+    delays = [c.update["sensors"]["delay_samples"] for c in category_cases(spec, base, "delay") if c.labels["controller"] == "lqr"]
+    assert delays == [0, 1, 2, 3, 4]
+    lags = [c.update["actuators"]["time_constant_s"] for c in category_cases(spec, base, "actuator_lag")][:3]
+    np.testing.assert_allclose(lags, [0.0, 2e-3, 4e-3])
+
+
 def test_link_lengths_that_cannot_close_the_loop_are_not_run():
     # L3 at 2.5x: |L3 - L4| = 675 mm exceeds |D - B| = 316 mm at x_e, the loop cannot close
     spec = small_spec(model_parameters={"parameters": ["L3"], "levels": 2, "factor_range": [1.0, 2.5]})
@@ -157,7 +168,7 @@ def tiny_spec_file(folder, **changes):
 
 @pytest.mark.parametrize("args, key", [
     (["--spread", "-0.1"], "spreads"), (["--spread", "0.95"], "spreads"), (["--monte-carlo", "0"], "runs"),
-    (["--spread", "0.1,x"], "--spread"), (["--categories", "model_parameters,delay"], "categories"),
+    (["--spread", "0.1,x"], "--spread"), (["--categories", "model_parameters,latency"], "categories"),
     (["--controllers", "lqr,pid"], "controllers"),
 ])
 def test_cli_bad_options_get_one_line_and_exit_2(tmp_path, run_cli, args, key):

@@ -36,9 +36,19 @@ TINY = {
     "length": {"length_factors": [1.0, 2.0], "bisection": {"high": 4000.0, "tolerance": 500.0, "points_per_round": 8},
                "criteria": {"survived": ["stabilised", "unsettled"]}},
     "long_hold": {"duration_s": 0.6, "impulse_starts_s": [0.1, 0.3], "impulse_mNm": 50.0, "series_step_s": 0.01},
+    "validate": {"controllers": ["lqr"], "cases": 2, "duration_s": 0.1},
+    "control_period": {"controllers": ["lqr"], "designs": ["discrete"], "delays_samples": [0],
+                       "recovery": [{"alpha0_deg": 2.0}], "period_range_ms": [0.5, 5.0], "tolerance_decades": 0.5,
+                       "points_per_round": 2},
+    "delay": {"controllers": ["lqr"], "designs": ["delay_aware"], "max_delay_samples": 4, "points_per_round": 2,
+              "recovery": [{"alpha0_deg": 2.0}]},
+    "quantisation": {"controllers": ["lqr"], "counts_per_rev": [1024, 65536], "velocity_sources": ["true"],
+                     "recovery": [{"alpha0_deg": 2.0}], "seeds_per_value": 1, "error_from_s": 0.1},
+    "rig_hold": {"controllers": ["lqg"]},
     "benchmark": {"controllers": ["lqr"], "model_parameters": {"parameters": ["L3"], "levels": 2},
                   "measurement_noise": {"max_angle_std_deg": 1.0, "max_s5_std_mm": 1.0, "levels": 2, "seeds": 1},
                   "actuator_noise": {"max_tau2_std_Nm": 1.0, "max_f5_std_N": 1.0, "levels": 2, "seeds": 1},
+                  "actuator_lag": {"levels": 2}, "delay": {"levels": 2},
                   "random_pushes": {"runs": 2, "max_torque_mNm": 300.0, "start_window_s": [0.1, 0.2]}},
 }
 
@@ -163,8 +173,7 @@ def test_each_sweep_writes_its_tables_figures_and_summary(kind, tmp_path, run_cl
             assert len(pd.read_csv(folder / name)) > 0
     for png in pngs:   # each figure beside the data it shows
         assert png.replace(".png", ".csv") in summary["files"]
-    if sweeps.SWEEPS[kind].headlines:       # a kind the paper has numbers for prints them beside ours
-        assert summary["paper_comparison"]
+    assert summary["paper_comparison"] or not sweeps.SWEEPS[kind].headlines   # empty where the paper has no numbers
     assert (folder / "config.yaml").exists() and (folder / "spec.yaml").exists()
 
 

@@ -21,7 +21,8 @@ from pydantic import ValidationError
 from ..config import (DEFAULT_SWEEPS_DIR, Config, ConfigError, describe_validation_error, load_config, referenced_path,
                       shown_path, with_overrides)
 from ..results import RunFolder
-from . import benchmark, impulse, initial_angle, length, long_hold, noise
+from . import (benchmark, control_period, delay, impulse, initial_angle, length, long_hold, noise, quantisation,
+               rig_hold, validate)
 from ..plots import Plot
 from .base import Sweep, SweepOutput
 from .chunks import BatchFunction, ChunkRunner, check_scheduler
@@ -34,6 +35,11 @@ SWEEPS: dict[str, Sweep] = {sweep.kind: sweep for sweep in (
     noise.SWEEP,
     long_hold.SWEEP,
     length.SWEEP,
+    control_period.SWEEP,
+    delay.SWEEP,
+    quantisation.SWEEP,
+    rig_hold.SWEEP,
+    validate.SWEEP,
     benchmark.SWEEP,
 )}
 """Sweep kind -> its :class:`Sweep` (the CLI's sweep commands and the report's stages follow this order)."""

@@ -13,13 +13,17 @@ succeed (a level with several seeds succeeds when more than half of them do):
 - ``measurement_noise``: Gaussian noise on all four measured coordinates, std from 0 up to the
   spec's maximum (angles in deg, s5 in mm, scaled together), ``seeds`` seeds per level.
 - ``actuator_noise``: Gaussian noise on tau2 and f5, likewise.
+- ``actuator_lag``: a first-order lag of the effort behind the command (rig: actuators.time_constant_s),
+  ``levels`` time constants from 0 to the maximum; ``delay``: a computation delay from 0 to the
+  maximum in whole control periods (rig: sensors.delay_samples). The designs stay as configured
+  (continuous by default: they know neither).
 - ``random_pushes``: ``runs`` runs, each with ``pulses_per_run`` torque pulses of the base
   config's impulse duration at uniform random times, each with a torque on alpha and one on
   beta uniform in +- ``max_torque_mNm``; every run is its own level.
 
 The overall score is the mean of the category scores. The runs go through the sweeps' chunks
-(sweeps.run_stage): runs that differ only in disturbance or plant mismatch share one batched
-simulation, so every category of a controller is one call per chunk.
+(sweeps.run_stage) as mixed batches (mixed_batches.simulate_groups): runs that differ in
+disturbance, plant mismatch, controller, lag or delay share one batched simulation per chunk.
 
 Monte Carlo (``monte_carlo``): every parameter of the list drawn jointly, factor uniform in
 1 +- spread (a Latin hypercube, scipy.stats.qmc, the same unit sample for every spread), the
@@ -47,7 +51,7 @@ from .cases import Case, case_grid, controller_update, merge_updates, stabilised
 from .chunks import ChunkRunner, run_stage
 from .specs import STABILISED, SpecModel, SweepSpec
 
-CATEGORIES = ("model_parameters", "measurement_noise", "actuator_noise", "random_pushes")
+CATEGORIES = ("model_parameters", "measurement_noise", "actuator_noise", "actuator_lag", "delay", "random_pushes")
 Category = Literal[CATEGORIES]
 Parameter = Literal[MISMATCH_PARAMETERS]
 PositiveInt = Annotated[int, Field(ge=1)]
@@ -75,6 +79,16 @@ class MeasurementNoiseSpec(NoiseLevelsSpec):
 class ActuatorNoiseSpec(NoiseLevelsSpec):
     max_tau2_std_Nm: PositiveFloat
     max_f5_std_N: PositiveFloat
+
+
+class ActuatorLagSpec(SpecModel):
+    max_time_constant_ms: PositiveFloat = 20.0   # first-order lag of the effort (actuators.time_constant_s)
+    levels: Annotated[int, Field(ge=2)] = 21     # from 0 to the maximum, evenly spaced
+
+
+class DelaySpec(SpecModel):
+    max_delay_ms: PositiveFloat = 20.0           # computation delay, in whole control periods (sensors.delay_samples)
+    levels: Annotated[int, Field(ge=2)] = 21
 
 
 class RandomPushesSpec(SpecModel):
@@ -115,10 +129,13 @@ class BenchmarkSpec(SweepSpec):
     model_parameters: ModelParametersSpec = ModelParametersSpec()
     measurement_noise: MeasurementNoiseSpec
     actuator_noise: ActuatorNoiseSpec
+    actuator_lag: ActuatorLagSpec = ActuatorLagSpec()
+    delay: DelaySpec = DelaySpec()
     random_pushes: RandomPushesSpec
     monte_carlo: MonteCarloSpec | None = None    # set: the run is the Monte Carlo study instead of the scorecard
     quick: QuickSpec = QuickSpec()
     chunk_size: PositiveInt = 256
+    mixed_batches: bool = True   # lag and delay levels, and the controllers, share batched calls (mixed_batches)
 
     @model_validator(mode="after")
     def _pushes_inside_run(self) -> "BenchmarkSpec":
@@ -160,6 +177,8 @@ def quick_spec(spec: BenchmarkSpec) -> BenchmarkSpec:
             "levels": min(q.levels, spec.measurement_noise.levels), "seeds": min(q.seeds, spec.measurement_noise.seeds)}),
         "actuator_noise": spec.actuator_noise.model_copy(update={
             "levels": min(q.levels, spec.actuator_noise.levels), "seeds": min(q.seeds, spec.actuator_noise.seeds)}),
+        "actuator_lag": spec.actuator_lag.model_copy(update={"levels": min(q.levels, spec.actuator_lag.levels)}),
+        "delay": spec.delay.model_copy(update={"levels": min(q.levels, spec.delay.levels)}),
         "random_pushes": spec.random_pushes.model_copy(update={"runs": min(q.push_runs, spec.random_pushes.runs)}),
     }
     if spec.monte_carlo is not None:
@@ -236,6 +255,16 @@ def category_cases(spec: BenchmarkSpec, base: Config, category: str) -> list[Cas
                       {"disturbance": {"noise_tau2_Nm": f * a.max_tau2_std_Nm, "noise_f5_N": f * a.max_f5_std_N,
                                        "noise_distribution": "gaussian"}})
                      for c in spec.controllers for i, f in enumerate(fractions)), a.seeds)
+    if category == "actuator_lag":
+        lag = spec.actuator_lag
+        return grid((_labels(c, category, "time_constant_ms", i, tau),
+                     {"actuators": {"time_constant_s": float(tau) * 1e-3}})
+                    for c in spec.controllers for i, tau in enumerate(np.linspace(0.0, lag.max_time_constant_ms, lag.levels)))
+    if category == "delay":
+        period_ms = base.simulation.control_period_s * 1e3
+        samples = np.round(np.linspace(0.0, spec.delay.max_delay_ms, spec.delay.levels) / period_ms).astype(int)
+        return grid((_labels(c, category, "delay_ms", i, d * period_ms), {"sensors": {"delay_samples": int(d)}})
+                    for c in spec.controllers for i, d in enumerate(samples))
     if category == "random_pushes":
         starts, torques = push_draws(spec)
         return grid((_labels(c, category, "largest_pulse_mNm", i, np.abs(torques[i]).max()),
@@ -359,6 +388,8 @@ def benchmark_size(spec: BenchmarkSpec) -> int:
         "model_parameters": len(spec.model_parameters.parameters) * spec.model_parameters.levels,
         "measurement_noise": spec.measurement_noise.levels * spec.measurement_noise.seeds,
         "actuator_noise": spec.actuator_noise.levels * spec.actuator_noise.seeds,
+        "actuator_lag": spec.actuator_lag.levels,
+        "delay": spec.delay.levels,
         "random_pushes": spec.random_pushes.runs,
     }
     return n * sum(per_category[c] for c in spec.categories)
@@ -434,7 +465,8 @@ def quick_update(spec: BenchmarkSpec) -> dict[str, Any]:
     """``--quick``: the spec's ``quick`` counts of levels, seeds, pushes and draws."""
     thinned = quick_spec(spec)
     return {name: getattr(thinned, name).model_dump(mode="json")
-            for name in ("model_parameters", "measurement_noise", "actuator_noise", "random_pushes", "monte_carlo")
+            for name in ("model_parameters", "measurement_noise", "actuator_noise", "actuator_lag", "delay",
+                         "random_pushes", "monte_carlo")
             if getattr(thinned, name) is not None}
 
 

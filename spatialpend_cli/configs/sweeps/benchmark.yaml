@@ -12,9 +12,9 @@ config_overrides: [simulation.dt_s=5.0e-4, simulation.control_period_s=5.0e-4]
 controllers: [lqr, lqg, sosmc]
 duration_s: 3.0
 tilt_deg: 3.0
-categories: [model_parameters, measurement_noise, actuator_noise, random_pushes]
+categories: [model_parameters, measurement_noise, actuator_noise, actuator_lag, delay, random_pushes]
 seed: 0
-chunk_size: 1024          # one batched simulation per controller and category
+chunk_size: 1024          # mixed batches: every controller and category of a chunk in one batched call
 
 model_parameters:         # one at a time, the plant's parameter times each factor (plant_mismatch)
   parameters: [pendulum_mass, pendulum_com_distance, Ipx, Ipy, Ipz, m2, m3, m4, m5, I2z, I3z, I4z, L2, L3, L4]
@@ -32,6 +32,14 @@ actuator_noise:           # Gaussian on tau2 and f5, std from 0 to the maximum, 
   max_f5_std_N: 2.0
   levels: 21
   seeds: 10
+
+actuator_lag:             # first-order lag of the effort behind the command (actuators.time_constant_s)
+  max_time_constant_ms: 20.0   # 0, 1, ..., 20 ms; the designs do not know it
+  levels: 21
+
+delay:                    # computation delay, whole control periods (sensors.delay_samples)
+  max_delay_ms: 20.0      # 0, 1, ..., 20 ms (0, 2, ..., 40 periods of 0.5 ms); continuous designs do not know it
+  levels: 21
 
 random_pushes:            # `runs` runs, each with `pulses_per_run` pulses lasting disturbance.impulse_duration_s (1 ms)
   runs: 50
