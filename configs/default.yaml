@@ -113,6 +113,7 @@ simulation:
   tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
   f5_max_N: null
   record_interval_s: 1.0e-3   # sampling of the written time series (rounded to whole steps dt_s)
+  engine: compiled         # compiled (numba kernel, spatialpend_cli/engine) | numpy (the reference); equal to 1e-10
 
 disturbance:
   alpha0_deg: 0.0          # initial pendulum tilt

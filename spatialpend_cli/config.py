@@ -193,6 +193,7 @@ class SimulationConfig(Section):
     tau2_max_Nm: PositiveFloat | None
     f5_max_N: PositiveFloat | None
     record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
+    engine: Literal["compiled", "numpy"]  # compiled (numba) closed loop, or the numpy reference engine
 
 
 class DisturbanceConfig(Section):

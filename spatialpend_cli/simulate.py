@@ -406,8 +406,9 @@ def batch_key(cfg) -> str:
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     """One batched run of `configs`, which must agree on everything but the `disturbance` section (batch_key).
 
-    The controller is designed once from configs[0] (simulation.controller). ValueError if the
-    configs disagree elsewhere or the time settings are not whole multiples of dt.
+    The controller is designed once from configs[0] (simulation.controller) and run on the engine
+    simulation.engine names. ValueError if the configs disagree elsewhere or the time settings are
+    not whole multiples of dt.
     """
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
@@ -419,6 +420,9 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     settings = settings_from_config(base)
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
+    if base.simulation.engine == "compiled":        # same contract and results, compiled (engine/)
+        from spatialpend_cli import engine
+        return engine.simulate_batch(controller, base.plant_params(), settings, dist, record=record)
     return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
 
 

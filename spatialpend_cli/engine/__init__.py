@@ -1,0 +1,146 @@
+"""The compiled closed loop (`simulation.engine: compiled`): simulate.simulate_batch in numba.
+
+Same contract, rules and results as the numpy reference engine in simulate.py (equal to 1e-10,
+tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
+code, engine/plant.py), RK4, impulse and noise injection, statuses, the controllers' laws and
+their internal states (engine/controllers.py), looping over steps and runs in one compiled
+function (engine/kernel.py, prange over runs). Why numba: it compiles the generated
+straight-line code as it is, caches the machine code on disk and parallelises over runs.
+
+Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators) and handed to the
+kernel in segments of whole noise chunks, so both engines see identical noise and memory stays
+bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
+of one per run.
+
+A controller whose class has no compiled form runs on the numpy engine (one warning per class,
+EngineNotice). The first call after an install or a change of the engine's code compiles for
+a few tens of seconds and says so once (EngineNotice); later processes load it from numba's
+on-disk cache. Importing this package does not import numba.
+"""
+from __future__ import annotations
+
+import hashlib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+PACKAGE_DIR = Path(__file__).resolve().parent.parent
+SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
+_warned: set[str] = set()
+
+
+class EngineNotice(UserWarning):
+    """What the compiled engine tells the user: compiling now, or running a controller on numpy."""
+
+
+def _notify(key: str, message: str) -> None:
+    if key not in _warned:
+        _warned.add(key)
+        warnings.warn(message, EngineNotice, stacklevel=3)
+
+
+def _source_digest() -> str:
+    """Hash of the code compiled into the kernel (numba's cache tracks only the kernel's own file)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")) + [PACKAGE_DIR / "_dynamics_generated.py",
+                                                               PACKAGE_DIR / "dynamics.py"]:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _prepare_cache(advance) -> None:
+    """Drop the kernel's cached machine code if the code it was built from changed; say when compiling."""
+    try:
+        cache = advance._cache
+        stamp = Path(cache.cache_path) / "spatialpend_kernel.digest"
+        digest = _source_digest()
+        if not stamp.is_file() or stamp.read_text() != digest:
+            for index in Path(cache.cache_path).glob("kernel.advance-*.nbi"):
+                index.unlink()
+            Path(cache.cache_path).mkdir(parents=True, exist_ok=True)
+            stamp.write_text(digest)
+        cached = bool(cache._cache_file._load_index())
+    except (AttributeError, OSError):     # another numba layout or a read-only cache: just compile
+        cached = False
+    if not cached and not advance.signatures:
+        _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")
+
+
+def simulate_batch(controller, params, settings, dist, record: bool = True, rig=None):
+    """simulate.simulate_batch on the compiled kernel (module docstring); rig: kernel.RigData or None."""
+    from spatialpend_cli import simulate
+    from spatialpend_cli.engine import controllers, kernel, plant
+
+    data = controllers.compiled_form(controller)
+    if data is None:
+        _notify(f"fallback:{type(controller).__name__}",
+                f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
+        return simulate.simulate_batch(controller, params, settings, dist, record=record)
+    rig = kernel.rig_ideal() if rig is None else rig
+    _prepare_cache(kernel.advance)
+    n, cs = dist.n_runs, settings.control_steps
+    rows = plant.plant_rows(params, n)
+    noise = simulate.NoiseStreams(dist)
+    x = np.ascontiguousarray(dist.x0, dtype=float)
+    z = np.zeros((n, 8))
+    z[:, : controller.n_internal] = controller.initial_internal(x[:, :4] + noise.period(0)[1])
+    state = kernel.RunState(
+        x=x.copy(), z=z, effort=np.zeros((n, 2)), u=np.zeros((n, 2)), actuator=np.zeros((n, 2)),
+        measurement=np.zeros((n, 4)), y_previous=np.zeros((n, 4)), rates=np.zeros((n, 4)),
+        commands=np.zeros((n, rig.delay_samples + 1, 2)), code=np.full(n, kernel.RUNNING, dtype=np.int64),
+        end_time=np.full(n, settings.duration), max_alpha=np.abs(x[:, 2]), max_beta=np.abs(x[:, 3]),
+        last_outside=np.where(np.maximum(np.abs(x[:, 2]), np.abs(x[:, 3])) > settings.settle_tolerance, 0.0, -np.inf),
+        sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
+    n_t = settings.n_steps // settings.record_stride + 1 if record else 0
+    recording = kernel.Recording(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8)))
+    loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
+                               settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
+                               np.asarray(settings.u_max, dtype=float))
+    windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
+    torque = np.ascontiguousarray(dist.impulse_torque, dtype=float)
+
+    n_periods = -(-settings.n_steps // cs)
+    noisy = noise.actuator_on or noise.measurement_on
+    chunks_per_call = max(1, SEGMENT_RUN_PERIODS // (n * simulate.NOISE_CHUNK)) if noisy else n_periods
+    first = 0
+    while first < n_periods and np.any(state.code == kernel.RUNNING):
+        last = min(n_periods, first + chunks_per_call * simulate.NOISE_CHUNK)
+        actuator, measurement = _noise_segment(noise, first, last, n, simulate.NOISE_CHUNK)
+        kernel.advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
+                       actuator, measurement, state, recording)
+        first = last
+    return _result(simulate, controller, settings, state, recording, data.has_estimate, record)
+
+
+def _noise_segment(noise, first: int, last: int, n: int, chunk: int):
+    """Held noise of control periods [first, last), (n, periods, 2) and (n, periods, 4); 0 periods when off."""
+    if not (noise.actuator_on or noise.measurement_on):
+        return np.zeros((n, 0, 2)), np.zeros((n, 0, 4))
+    parts = []
+    for c in range(first // chunk, -(-last // chunk)):
+        noise.period(c * chunk)               # refills the chunk's arrays (simulate.NoiseStreams)
+        parts.append((noise.actuator, noise.measurement))
+    actuator = np.concatenate([a for a, _ in parts], axis=1)[:, first % chunk: first % chunk + last - first]
+    measurement = np.concatenate([m for _, m in parts], axis=1)[:, first % chunk: first % chunk + last - first]
+    return np.ascontiguousarray(actuator), np.ascontiguousarray(measurement)
+
+
+def _result(simulate, controller, settings, state, recording, has_estimate: bool, record: bool):
+    """BatchResult from the kernel's run state: final statuses as in simulate.simulate_batch."""
+    code = state.code.copy()
+    survived = code == -1
+    settled = state.last_outside <= settings.duration - settings.settle_window + 1e-12
+    code[survived] = np.where(settled[survived], simulate.STATUSES.index(simulate.STABILISED),
+                              simulate.STATUSES.index(simulate.UNSETTLED))
+    settling_time = np.where(code == simulate.STATUSES.index(simulate.STABILISED),
+                             np.maximum(state.last_outside, 0.0), np.nan)
+    rms = np.sqrt(state.sum_u2 / np.maximum(state.n_u, 1)[:, None])
+    samples = dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
+                   u=recording.u, disturbance=recording.disturbance,
+                   x_hat=recording.x_hat if has_estimate else None) if record else {}
+    return simulate.BatchResult(
+        status=np.array([simulate.STATUSES[c] for c in code]), end_time=state.end_time,
+        max_abs_alpha=state.max_alpha, max_abs_beta=state.max_beta, settling_time=settling_time,
+        rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
+        design=controller.design(), **samples)

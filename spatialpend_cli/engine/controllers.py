@@ -1,0 +1,190 @@
+"""Compiled forms of the registered controllers: their designed arrays packed once, their laws in numba.
+
+`compiled_form(controller)` packs a Python controller (control.CONTROLLERS) into ControllerData,
+or returns None when its class has no compiled law (the simulator then runs it on the numpy
+engine). The laws below restate control/lqg.py and control/sosmc.py for one state at a time,
+with the same operations; tests/test_engine.py holds both engines to 1e-10.
+A new compiled controller: a KIND code, a packing function in PACKERS, a branch in `output`
+(and in `internal_derivative` / `state_estimate` if it keeps a state).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.control import LQG, LQR, TwistingSOSMC, ZeroInput
+from spatialpend_cli.control import sosmc as sosmc_module
+from spatialpend_cli.engine.plant import JIT, PLANT_ROW_NAMES, mass_and_bias, plant_row
+
+NONE, LQR_KIND, LQG_KIND, SOSMC_KIND = range(4)
+COMBINATION_CODES = {name: i for i, name in enumerate(sosmc_module.COMBINATIONS)}
+FLAT_OUTPUT, ACTUATED_OUTER, PENDULUM_ONLY, SWITCHING = (
+    COMBINATION_CODES[n] for n in ("flat_output", "actuated_outer", "pendulum_only", "switching"))
+
+
+class ControllerData(NamedTuple):
+    """Everything a compiled law reads (unused fields are zero-filled, fixed shapes keep one signature)."""
+
+    kind: int
+    n_internal: int
+    has_estimate: bool
+    K_r: np.ndarray              # (2, 8) state feedback
+    x_eq: np.ndarray             # (8,)
+    A: np.ndarray                # (8, 8) filter model
+    B: np.ndarray                # (8, 2)
+    K_f: np.ndarray              # (8, 4) filter gain
+    gains: np.ndarray            # (8, 2) SOSMC Q1..Q4, then the lambda-scaled Ka1..Ka4 (diagonals)
+    lean: np.ndarray             # (2, 2) G^-1 M_pa at x_e
+    zeta_pendulum: np.ndarray    # (2, 2) M_pa^-1 M_pp at x_e
+    combination: int
+    switch_angle: float
+    singular_tolerance: float
+    model: np.ndarray            # the controller's plant model (plant row) for the SOSMC law
+
+
+def _data(kind: int, x_eq, **fields) -> ControllerData:
+    base = dict(n_internal=0, has_estimate=False, K_r=np.zeros((2, 8)), A=np.zeros((8, 8)), B=np.zeros((8, 2)),
+                K_f=np.zeros((8, 4)), gains=np.zeros((8, 2)), lean=np.zeros((2, 2)), zeta_pendulum=np.zeros((2, 2)),
+                combination=0, switch_angle=0.0, singular_tolerance=0.0, model=np.zeros(len(PLANT_ROW_NAMES)))
+    base.update(fields)
+    arrays = {k: np.ascontiguousarray(v, dtype=float) if isinstance(v, np.ndarray) else v for k, v in base.items()}
+    return ControllerData(kind=kind, x_eq=np.ascontiguousarray(x_eq, dtype=float), **arrays)
+
+
+def _pack_none(c: ZeroInput) -> ControllerData:
+    return _data(NONE, np.zeros(8))
+
+
+def _pack_lqr(c: LQR) -> ControllerData:
+    return _data(LQR_KIND, c.x_eq, K_r=c.K_r)
+
+
+def _pack_lqg(c: LQG) -> ControllerData:
+    return _data(LQG_KIND, c.x_eq, n_internal=dynamics.N_X, has_estimate=True, K_r=c.K_r, A=c.A, B=c.B, K_f=c.K_f)
+
+
+def _pack_sosmc(c: TwistingSOSMC) -> ControllerData | None:
+    if c.combination not in COMBINATION_CODES:
+        return None
+    x_eq = dynamics.equilibrium_state(c.q_eq)
+    return _data(SOSMC_KIND, x_eq, gains=np.vstack([*c.pendulum_gains, *c.actuated_gains]), lean=c.lean,
+                 zeta_pendulum=c.zeta_pendulum, combination=COMBINATION_CODES[c.combination],
+                 switch_angle=c.switch_angle, singular_tolerance=c.singular_tolerance, model=plant_row(c.params))
+
+
+PACKERS = {ZeroInput: _pack_none, LQR: _pack_lqr, LQG: _pack_lqg, TwistingSOSMC: _pack_sosmc}
+
+
+def compiled_form(controller) -> ControllerData | None:
+    """The controller's ControllerData, or None if its class (exactly) has no compiled law."""
+    packer = PACKERS.get(type(controller))
+    return None if packer is None else packer(controller)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled laws (one state; 2 x 2 blocks as row-major tuples (a, b, c, d))
+
+
+@njit(**JIT)
+def _twisting(s, s_dot, k1, k2, k3, k4):
+    return k1 * s + k2 * math.tanh(s) + k3 * s_dot + k4 * math.tanh(s_dot)
+
+
+@njit(**JIT)
+def _mul(P, Q):
+    return (P[0] * Q[0] + P[1] * Q[2], P[0] * Q[1] + P[1] * Q[3],
+            P[2] * Q[0] + P[3] * Q[2], P[2] * Q[1] + P[3] * Q[3])
+
+
+@njit(**JIT)
+def _vec(P, v0, v1):
+    return P[0] * v0 + P[1] * v1, P[2] * v0 + P[3] * v1
+
+
+@njit(**JIT)
+def _guarded_inverse(M, tol):
+    """sosmc.guarded_inverse_2x2 for one block: NaN where |det| < tol * max|entry|^2."""
+    a, b, c, d = M
+    det = a * d - b * c
+    scale = max(max(abs(a), abs(b)), max(abs(c), abs(d)))
+    inv_det = 1.0 / det if abs(det) > tol * scale**2 else math.nan
+    return d * inv_det, -b * inv_det, -c * inv_det, a * inv_det
+
+
+@njit(**JIT)
+def _sosmc_output(c, xm, out):
+    """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13)."""
+    q, qd = xm[:4], xm[4:]
+    m, C = mass_and_bias(q, qd, c.model)
+    m11, m12, m13, m14, m22, m23, m24, m33, m34, m44 = m
+    M_aa, M_ap, M_pa, M_pp = (m11, m12, m12, m22), (m13, m14, m23, m24), (m13, m23, m14, m24), (m33, m34, m34, m44)
+    g, q_eq, tol = c.gains, c.x_eq, c.singular_tolerance
+    o0, o1, od0, od1 = q[0], q[1], qd[0], qd[1]
+    if c.combination == FLAT_OUTPUT:
+        Z = c.zeta_pendulum
+        o0, o1 = q[0] + (q[2] * Z[0, 0] + q[3] * Z[0, 1]), q[1] + (q[2] * Z[1, 0] + q[3] * Z[1, 1])
+        od0, od1 = qd[0] + (qd[2] * Z[0, 0] + qd[3] * Z[0, 1]), qd[1] + (qd[2] * Z[1, 0] + qd[3] * Z[1, 1])
+    w0 = _twisting(q_eq[0] - o0, -od0, g[4, 0], g[5, 0], g[6, 0], g[7, 0])
+    w1 = _twisting(q_eq[1] - o1, -od1, g[4, 1], g[5, 1], g[6, 1], g[7, 1])
+    r0, r1 = q_eq[2] + 0.0, q_eq[3] + 0.0
+    if c.combination == FLAT_OUTPUT or c.combination == ACTUATED_OUTER:
+        L = c.lean
+        r0, r1 = q_eq[2] + (w0 * L[0, 0] + w1 * L[0, 1]), q_eq[3] + (w0 * L[1, 0] + w1 * L[1, 1])
+    if (c.combination == SWITCHING and abs(q[2] - q_eq[2]) < c.switch_angle
+            and abs(q[3] - q_eq[3]) < c.switch_angle):
+        # eq 13: tau = Mbar_a qa'' + Cbar_a
+        G = _mul(M_ap, _guarded_inverse(M_pp, tol))
+        GM = _mul(G, M_pa)
+        Mbar = (M_aa[0] - GM[0], M_aa[1] - GM[1], M_aa[2] - GM[2], M_aa[3] - GM[3])
+        a0, a1 = w0, w1
+    else:
+        # eq 15: tau = Mbar_p qp'' + Cbar_p with the pendulum twisting law
+        a0 = _twisting(r0 - q[2], -qd[2], g[0, 0], g[1, 0], g[2, 0], g[3, 0])
+        a1 = _twisting(r1 - q[3], -qd[3], g[0, 1], g[1, 1], g[2, 1], g[3, 1])
+        G = _mul(M_aa, _guarded_inverse(M_pa, tol))
+        GM = _mul(G, M_pp)
+        Mbar = (M_ap[0] - GM[0], M_ap[1] - GM[1], M_ap[2] - GM[2], M_ap[3] - GM[3])
+    gc0, gc1 = _vec(G, C[2], C[3])
+    t0, t1 = _vec(Mbar, a0, a1)
+    out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
+
+
+@njit(**JIT)
+def output(c, xm, z, out):
+    """u (2,) from the measured state xm (positions with noise) and the internal state z."""
+    if c.kind == LQR_KIND or c.kind == LQG_KIND:
+        for i in range(2):
+            acc = 0.0
+            for j in range(8):
+                acc += (xm[j] - c.x_eq[j]) * c.K_r[i, j] if c.kind == LQR_KIND else z[j] * c.K_r[i, j]
+            out[i] = -acc
+    elif c.kind == SOSMC_KIND:
+        _sosmc_output(c, xm, out)
+    else:
+        out[0], out[1] = 0.0, 0.0
+
+
+@njit(**JIT)
+def internal_derivative(c, y, u, z, out):
+    """dz/dt: the Kalman filter of eq 22, d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat) (deviations)."""
+    if c.kind != LQG_KIND:
+        return
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += c.A[i, j] * z[j]
+        acc += c.B[i, 0] * u[0] + c.B[i, 1] * u[1]
+        for j in range(4):
+            acc += c.K_f[i, j] * ((y[j] - c.x_eq[j]) - z[j])
+        out[i] = acc
+
+
+@njit(**JIT)
+def state_estimate(c, z, out):
+    """The controller's estimate of the full state (LQG: x_e + z)."""
+    for i in range(8):
+        out[i] = z[i] + c.x_eq[i]

@@ -1,0 +1,115 @@
+"""The plant of eq 16 for the compiled loop: one state at a time, parameters as a flat row.
+
+The equations are not written again here: `mass_and_bias_terms` and `_ldl_solve` are the very
+functions of the sympy-generated `_dynamics_generated.py` and of dynamics.py, compiled by numba
+as they are (they use nothing but + - * / on tuples). Only the loop closure is restated for a
+single state, because kinematics.closure_unit_vectors is written for broadcast arrays; it keeps
+that function's operations in the same order.
+
+A plant row (float64, PLANT_ROW_NAMES order) holds the generated parameters, L1, the assembly
+branch and the friction coefficients of the rig model (RIG_SPEC, all zero by default), so a batch
+can give every run its own plant as an (n_runs, n_params) array.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from spatialpend_cli import _dynamics_generated as gen
+from spatialpend_cli import dynamics
+
+FRICTION_NAMES = ("theta2_viscous", "theta2_coulomb", "s5_viscous", "s5_coulomb", "pendulum_viscous",
+                  "coulomb_velocity_scale")
+PLANT_ROW_NAMES = gen.PARAM_NAMES + ("L1", "branch") + FRICTION_NAMES
+N_GENERATED = len(gen.PARAM_NAMES)
+_L1, _BRANCH = N_GENERATED, N_GENERATED + 1
+_FRICTION = N_GENERATED + 2
+LOOP_SIN_TOLERANCE = 0.1           # dynamics.configuration_valid's default
+
+JIT = dict(cache=True, error_model="numpy")   # numpy semantics: 1/0 is inf, never an exception
+
+mass_and_bias_terms = njit(**JIT)(gen.mass_and_bias_terms)
+ldl_solve = njit(**JIT)(dynamics._ldl_solve)
+
+
+def plant_row(params: dynamics.PlantParams, friction=None) -> np.ndarray:
+    """The plant row of `params`; friction: the six FRICTION_NAMES values in SI (None: no friction)."""
+    row = np.zeros(len(PLANT_ROW_NAMES))
+    row[:N_GENERATED] = params.generated_args()
+    row[_L1], row[_BRANCH] = params.links.L1, params.branch
+    row[_FRICTION:] = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0) if friction is None else friction
+    return row
+
+
+def plant_rows(params, n_runs: int) -> np.ndarray:
+    """(n_runs, n_params): one PlantParams for every run, or a sequence of n_runs PlantParams."""
+    if isinstance(params, dynamics.PlantParams):
+        return np.tile(plant_row(params), (n_runs, 1))
+    if len(params) != n_runs:
+        raise ValueError(f"{len(params)} plant parameter sets for {n_runs} runs")
+    return np.array([plant_row(p) for p in params])
+
+
+@njit(**JIT)
+def closure(c2, s2, s5, row):
+    """(c3, s3, c4, s4, valid) of eqs 1-2 for one state: kinematics.closure_unit_vectors, scalar."""
+    L2, L3, L4 = row[0], row[1], row[2]
+    L1, branch = row[_L1], row[_BRANCH]
+    bx = L1 + L2 * c2
+    by = L2 * s2
+    dx = -bx
+    dy = s5 - by
+    dist2 = dx * dx + dy * dy
+    p = (L3 * L3 - L4 * L4 + dist2) / (2.0 * dist2)
+    q2 = L3 * L3 / dist2 - p * p
+    valid = q2 > 0.0
+    q = math.sqrt(q2) if valid else math.nan
+    sigma_q = -branch * q
+    cbx = p * dx - sigma_q * dy
+    cby = p * dy + sigma_q * dx
+    return cbx / L3, cby / L3, (cbx - dx) / L4, (cby - dy) / L4, valid
+
+
+@njit(**JIT)
+def trig(q, row):
+    """(s2, c2, s3, c3, s4, c4, sa, ca, sb, cb) as the generated code takes them; NaN off the loop."""
+    c2, s2 = math.cos(q[0]), math.sin(q[0])
+    c3, s3, c4, s4, _ = closure(c2, s2, q[1], row)
+    return (s2, c2, s3, c3, s4, c4, math.sin(q[2]), math.cos(q[2]), math.sin(q[3]), math.cos(q[3]))
+
+
+@njit(**JIT)
+def configuration_valid(q, row):
+    """dynamics.configuration_valid for one state: the loop closes with |sin(theta3 - theta4)| >= 0.1."""
+    c3, s3, c4, s4, valid = closure(math.cos(q[0]), math.sin(q[0]), q[1], row)
+    return valid and abs(s3 * c4 - c3 * s4) >= LOOP_SIN_TOLERANCE
+
+
+@njit(**JIT)
+def mass_and_bias(q, qd, row):
+    """Generated (M upper triangle (10,), C (4,)) at one state."""
+    out = mass_and_bias_terms(trig(q, row), qd, row[:N_GENERATED])
+    return out[:10], out[10:]
+
+
+@njit(**JIT)
+def friction_force(qd, row):
+    """Generalised friction force on q (RIG_SPEC item 7); exactly zero with zero coefficients."""
+    b2, c2, b5, c5, bp, vs = row[_FRICTION:]
+    return (-b2 * qd[0] - c2 * math.tanh(qd[0] / vs), -b5 * qd[1] - c5 * math.tanh(qd[1] / vs),
+            -bp * qd[2], -bp * qd[3])
+
+
+@njit(**JIT)
+def accelerations(q, qd, tau2, f5, t_alpha, t_beta, row, with_friction, out):
+    """q'' = M^-1 (Q - C) (eq 16) into out (4,); Q = [tau2, f5, t_alpha, t_beta] (+ friction)."""
+    m, c = mass_and_bias(q, qd, row)
+    if with_friction:
+        f = friction_force(qd, row)
+        rhs = (tau2 + f[0] - c[0], f5 + f[1] - c[1], t_alpha + f[2] - c[2], t_beta + f[3] - c[3])
+    else:
+        rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
+    x1, x2, x3, x4 = ldl_solve(m, rhs)
+    out[0], out[1], out[2], out[3] = x1, x2, x3, x4

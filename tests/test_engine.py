@@ -1,0 +1,153 @@
+"""The compiled engine against the numpy reference: every controller, noise, impulses, tilts, statuses."""
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from spatialpend_cli import engine, simulate
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.control import LQR, build_controller
+from spatialpend_cli.control.sosmc import COMBINATIONS
+
+FAST = ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4"]
+DISTURBED = ["disturbance.noise_tau2_Nm=0.05", "disturbance.noise_f5_N=0.05",
+             "disturbance.measurement_noise_angle_deg=0.02", "disturbance.measurement_noise_s5_mm=0.02"]
+
+
+def configs(*overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0), ("alpha", 0.0, 3000.0))):
+    """One config per run: (impulse axis, initial tilt about that axis in deg, impulse in mN m), seed per run."""
+    return [load_config(DEFAULT_CONFIG, FAST + DISTURBED + list(overrides) + [
+        f"disturbance.impulse_axis={axis}", f"disturbance.{axis}0_deg={tilt}", f"disturbance.impulse_mNm={impulse}",
+        f"disturbance.seed={seed}"]) for seed, (axis, tilt, impulse) in enumerate(runs)]
+
+
+def both_engines(cfgs, record=True):
+    results = []
+    for name in ("numpy", "compiled"):
+        batch = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": name})}) for c in cfgs]
+        results.append(simulate.simulate_configs(batch, record=record))
+    return results
+
+
+def assert_same_runs(reference, compiled, rtol=1e-10):
+    """Statuses identical; every recorded series within rtol of its own scale (max |value| of that
+    component over the run), NaN where the reference is NaN; the per-run summaries likewise."""
+    assert list(compiled.status) == list(reference.status)
+    np.testing.assert_allclose(compiled.end_time, reference.end_time, rtol=0, atol=1e-12)
+    for name in ("x", "u", "disturbance", "x_hat"):
+        ref, got = getattr(reference, name), getattr(compiled, name)
+        if ref is None:
+            assert got is None, name
+            continue
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(ref), err_msg=name)
+        scale = np.max(np.abs(np.nan_to_num(ref)), axis=1, keepdims=True)     # (runs, 1, components)
+        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1e-300)
+        assert np.nanmax(np.abs(got - ref) / scale, initial=0.0) <= rtol, name
+    for name in ("max_abs_alpha", "max_abs_beta", "settling_time", "rms_tau2", "rms_f5"):
+        np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name), rtol=rtol, atol=0,
+                                   equal_nan=True, err_msg=name)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["simulation.controller=lqr"],
+    ["simulation.controller=lqg"],
+    ["simulation.controller=lqg", "kalman.initial_estimate=equilibrium", "disturbance.noise_distribution=gaussian"],
+    ["simulation.controller=none"],
+    *(["simulation.controller=sosmc", f"sosmc.combination={c}"] for c in COMBINATIONS),
+], ids=lambda o: "-".join(v.split("=")[1] for v in o))
+def test_engines_agree_with_noise_impulse_and_tilt(overrides):
+    reference, compiled = both_engines(configs(*overrides, "simulation.duration_s=0.6"))
+    assert_same_runs(reference, compiled)
+
+
+def test_engines_agree_under_hold_saturation_and_repeated_impulses():
+    reference, compiled = both_engines(configs(
+        "simulation.controller=lqg", "simulation.dt_s=2.5e-4", "simulation.control_period_s=5e-4",
+        "simulation.tau2_max_Nm=0.05", "simulation.f5_max_N=1.0", "disturbance.impulse_repeat_starts_s=[0.35]",
+        "simulation.duration_s=0.6", "simulation.record_interval_s=7.5e-4"))
+    assert_same_runs(reference, compiled)
+
+
+@pytest.mark.parametrize("overrides, status", [
+    (["simulation.controller=none"], simulate.FELL),
+    (["simulation.controller=lqr", "mechanism.s5_range_mm=[-2.0, 2.0]"], simulate.LEFT_WORKSPACE),
+    (["simulation.controller=sosmc", "sosmc.singular_tolerance=0.9"], simulate.LEFT_WORKSPACE),
+    (["simulation.controller=lqr", "simulation.dt_s=1e-3", "simulation.control_period_s=1e-3",
+      "simulation.record_interval_s=1e-3"], None),
+])
+def test_engines_end_runs_the_same_way(overrides, status):
+    reference, compiled = both_engines(configs(*overrides, "simulation.duration_s=1.0"))
+    assert_same_runs(reference, compiled)
+    if status is not None:
+        assert status in reference.status
+    else:                                                       # 1 ms hold: the LQR loop blows up
+        assert set(reference.status) & {simulate.FELL, simulate.DIVERGED, simulate.LEFT_WORKSPACE}
+
+
+def test_unrecorded_batches_agree_and_record_nothing():
+    reference, compiled = both_engines(configs("simulation.controller=lqg", "simulation.duration_s=0.3"), record=False)
+    assert compiled.x is None and compiled.t is None
+    assert_same_runs(reference, compiled)
+
+
+def test_noise_is_handed_over_in_segments_without_changing_a_run(monkeypatch):
+    cfgs = configs("simulation.controller=lqg", "simulation.duration_s=0.6")
+    whole = simulate.simulate_configs(cfgs)
+    monkeypatch.setattr(engine, "SEGMENT_RUN_PERIODS", 1)      # one 256-period noise chunk per kernel call
+    pieces = simulate.simulate_configs(cfgs)
+    np.testing.assert_array_equal(pieces.x, whole.x)
+    np.testing.assert_array_equal(pieces.disturbance, whole.disturbance)
+
+
+def test_a_plant_per_run_equals_separate_runs_on_the_reference():
+    cfgs = configs("simulation.controller=lqr", "simulation.duration_s=0.4")
+    plants = [cfgs[0].plant_params(), load_config(DEFAULT_CONFIG, ["plant.pendulum_length_mm=600"]).plant_params(),
+              load_config(DEFAULT_CONFIG, ["plant.m5_kg=0.5"]).plant_params()]
+    base = cfgs[0]
+    controller = build_controller("lqr", base)
+    settings = simulate.settings_from_config(base)
+    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    batch = engine.simulate_batch(controller, plants, settings, dist)
+    for i, params in enumerate(plants):
+        one = simulate.disturbances_from_configs([cfgs[i]], np.asarray(base.equilibrium_q()))
+        reference = simulate.simulate_batch(controller, params, settings, one)
+        np.testing.assert_allclose(batch.x[i], reference.x[0], rtol=0, atol=1e-10 * np.nanmax(np.abs(reference.x[0])))
+        assert batch.status[i] == reference.status[0]
+    assert not np.allclose(batch.x[0], batch.x[1], equal_nan=True)
+
+
+class TunedLQR(LQR):
+    """A controller registered from Python without a compiled form."""
+
+    name = "tuned_lqr"
+
+    def output(self, t, y, x, internal):
+        return 0.5 * super().output(t, y, x, internal)
+
+
+def test_a_controller_without_compiled_form_runs_on_numpy_with_one_warning():
+    cfgs = configs("simulation.controller=lqr", "simulation.duration_s=0.1")
+    base = cfgs[0]
+    plain = LQR.from_config(base)
+    controller = TunedLQR(plain.K_r, plain.A, plain.B, base.equilibrium_q())
+    settings = simulate.settings_from_config(base)
+    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    engine._warned.discard("fallback:TunedLQR")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        first = engine.simulate_batch(controller, base.plant_params(), settings, dist)
+        engine.simulate_batch(controller, base.plant_params(), settings, dist)
+    notices = [w for w in caught if issubclass(w.category, engine.EngineNotice)]
+    assert len(notices) == 1 and "tuned_lqr" in str(notices[0].message)
+    reference = simulate.simulate_batch(controller, base.plant_params(), settings, dist)
+    np.testing.assert_array_equal(first.x, reference.x)
+
+
+def test_help_does_not_import_the_kernel():
+    code = ("import sys\nfrom spatialpend_cli.cli import app\n"
+            "try:\n    app(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print('numba' in sys.modules, 'spatialpend_cli.engine.kernel' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "False False"
