@@ -1,42 +1,71 @@
-"""Closed-loop RK4 throughput of simulate.simulate_batch, against scipy's solve_ivp one run at a time.
+"""Closed-loop RK4 cost per run-step of both engines, against MuJoCo's RK4 step and scipy's solve_ivp.
 
-For each controller: steps per second (and state-steps per second) for batches of 1, 100 and
-1000 runs at dt = 1e-4 s, each run starting from a 3 deg alpha tilt; the time a batch of 1000
-one-second runs would take (target: under 60 s on one core); and the same one-second run through
-solve_ivp (RK45, rtol 1e-8, the control law evaluated continuously), with the ratio of its time
-per run to the batched time per run.
+For each controller: microseconds per run-step (one RK4 step of one run, four plant
+evaluations, the law and the filter) of the numpy reference engine and the compiled engine at
+batch 1 and 1000 on one core, dt = 1e-4 s, each run from a 3 deg alpha tilt; the ratio to one
+MuJoCo RK4 step of the same mechanism (spatialpend_cli.mujoco_model.build_model, measured in the
+same run; skipped with the reason when MuJoCo or the model builder is missing); the compiled
+engine's speed-up from 1 to 2 threads at batch 1000; and one run through solve_ivp (RK45,
+rtol 1e-8, the law evaluated continuously) against the batched time per run.
 
     python benchmarks/bench_simulate.py [--duration 0.1] [--full]
 
---duration sets the simulated time of the batched runs (throughput is per step, so a short run
-measures the same thing); --full runs the batch of 1000 one-second runs for real.
+--duration sets the simulated time of the batched runs (cost is per step, so a short run
+measures the same thing); --full also runs a batch of 1000 one-second runs on each engine.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")        # one core for numpy's BLAS too
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import dynamics
+from spatialpend_cli import dynamics, engine
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller
 from spatialpend_cli.simulate import disturbances_from_configs, settings_from_config, simulate_batch
 
 CONTROLLERS = ("lqr", "lqg", "sosmc")
-BATCHES = (1, 100, 1000)
+BATCHES = (1, 1000)
+ENGINES = {"numpy": simulate_batch, "compiled": engine.simulate_batch}
 
 
-def batched_seconds(controller_name: str, n_runs: int, duration: float) -> tuple[float, int]:
+def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float) -> tuple[float, int]:
+    """Wall time of one batch of n_runs runs (controller design and set-up excluded), and its steps."""
     cfg = load_config(DEFAULT_CONFIG, [f"simulation.controller={controller_name}", f"simulation.duration_s={duration}",
                                        "disturbance.alpha0_deg=3.0"])
     controller = build_controller(controller_name, cfg)
     settings = settings_from_config(cfg)
     dist = disturbances_from_configs([cfg] * n_runs, np.asarray(cfg.equilibrium_q()))
     start = time.perf_counter()
-    simulate_batch(controller, cfg.plant_params(), settings, dist, record=False)
+    ENGINES[engine_name](controller, cfg.plant_params(), settings, dist, record=False)
     return time.perf_counter() - start, settings.n_steps
+
+
+def mujoco_step_us() -> tuple[float | None, str]:
+    """Microseconds per mj_step of the mechanism with MuJoCo's RK4 at dt = 1e-4 s, or (None, reason)."""
+    try:
+        import mujoco
+    except ImportError:
+        return None, "mujoco is not installed (pip install mujoco)"
+    try:
+        from spatialpend_cli.mujoco_model import build_model
+    except ImportError:
+        return None, "spatialpend_cli.mujoco_model (the MJCF builder of `spatialpend validate`) is not in this tree"
+    model = build_model(load_config(DEFAULT_CONFIG))
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    model.opt.timestep = 1e-4
+    data = mujoco.MjData(model)
+    n = 20000
+    start = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(model, data)
+    return (time.perf_counter() - start) / n * 1e6, "MuJoCo RK4, same mechanism, dt = 1e-4 s"
 
 
 def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[float, int]:
@@ -61,26 +90,45 @@ def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[floa
 
 
 def main() -> None:
+    import numba
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=0.1, help="simulated seconds per batched run")
-    parser.add_argument("--full", action="store_true", help="also run 1000 one-second runs for real")
+    parser.add_argument("--full", action="store_true", help="also run 1000 one-second runs on each engine")
     args = parser.parse_args()
-    print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run (4 plant evaluations per step)")
-    print(f"{'controller':<10} {'batch':>6} {'wall (s)':>9} {'steps/s':>9} {'state-steps/s':>14} {'1000 x 1 s (s)':>15}")
+    for name in CONTROLLERS:                           # compile (or load from the cache) outside the timings
+        batched_seconds("compiled", name, 2, 0.001)
+    mujoco_us, mujoco_note = mujoco_step_us()
+    print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run, one core unless stated")
+    print(f"baseline: {f'{mujoco_us:.2f} us per step ({mujoco_note})' if mujoco_us else 'MuJoCo skipped: ' + mujoco_note}")
+    print(f"{'controller':<10} {'engine':<9} {'batch':>6} {'threads':>7} {'wall (s)':>9} {'us/run-step':>12} "
+          f"{'/ MuJoCo':>9} {'/ numpy':>8}")
     for name in CONTROLLERS:
-        per_run_batched = None
+        per_run_step = {}
         for n in BATCHES:
-            seconds, steps = batched_seconds(name, n, args.duration)
-            rate = steps / seconds
-            projected = 1.0 / args.duration * seconds * 1000 / n
-            print(f"{name:<10} {n:>6} {seconds:>9.3f} {rate:>9.0f} {rate * n:>14.3g} {projected:>15.1f}")
-            per_run_batched = seconds / n / args.duration          # s per simulated second per run, batch 1000
+            for engine_name in ENGINES:
+                numba.set_num_threads(1)
+                seconds, steps = batched_seconds(engine_name, name, n, args.duration)
+                us = seconds / (steps * n) * 1e6
+                per_run_step[engine_name, n] = us
+                versus_mujoco = f"{us / mujoco_us:9.3f}" if mujoco_us else f"{'-':>9}"
+                versus_numpy = f"{per_run_step['numpy', n] / us:7.1f}x" if engine_name == "compiled" else f"{'':>8}"
+                print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>12.3f} {versus_mujoco} {versus_numpy}")
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        seconds, steps = batched_seconds("compiled", name, 1000, args.duration)
+        us = seconds / (steps * 1000) * 1e6
+        print(f"{name:<10} {'compiled':<9} {1000:>6} {numba.get_num_threads():>7} {seconds:>9.3f} {us:>12.3f} "
+              f"{f'{us / mujoco_us:9.3f}' if mujoco_us else f'{chr(45):>9}'}   1 -> {numba.get_num_threads()} threads: "
+              f"{per_run_step['compiled', 1000] / us:.2f}x")
         ivp_seconds, nfev = solve_ivp_seconds(name)
-        print(f"{name:<10} solve_ivp RK45 one 1 s run: {ivp_seconds:.2f} s ({nfev} evaluations); "
-              f"batched RK4 at batch 1000 is {ivp_seconds / per_run_batched:.0f}x faster per run")
+        per_run_second = per_run_step["compiled", 1000] * 1e-6 * 1e4
+        print(f"{name:<10} solve_ivp RK45 one 1 s run: {ivp_seconds:.2f} s ({nfev} evaluations); the compiled "
+              f"engine at batch 1000 is {ivp_seconds / per_run_second:.0f}x faster per run")
         if args.full:
-            seconds, _ = batched_seconds(name, 1000, 1.0)
-            print(f"{name:<10} full batch of 1000 one-second runs: {seconds:.1f} s (target < 60 s)")
+            for engine_name in ENGINES:
+                numba.set_num_threads(1)
+                seconds, _ = batched_seconds(engine_name, name, 1000, 1.0)
+                print(f"{name:<10} {engine_name:<9} batch of 1000 one-second runs, one core: {seconds:.1f} s")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ input of any kind ends with one line on stderr and exit code 2, never a tracebac
 from __future__ import annotations
 
 import os
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Callable, Iterator, NoReturn
@@ -25,6 +26,15 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
     add_completion=False,
 )
+
+
+@app.callback()
+def _one_line_warnings() -> None:
+    """The library's warnings (such as the compiled engine's notices) as one line each on stderr."""
+    warnings.showwarning = lambda message, category, *args, **kwargs: typer.echo(
+        f"{'note' if category.__name__ == 'EngineNotice' else 'warning'}: {message}", err=True)
+
+
 config_app = typer.Typer(help="Inspect configurations.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
 

@@ -50,20 +50,25 @@ def _source_digest() -> str:
 
 
 def _prepare_cache(advance) -> None:
-    """Drop the kernel's cached machine code if the code it was built from changed; say when compiling."""
+    """Drop the kernel's cached machine code if the code it was built from changed; say when compiling.
+
+    Once per dispatcher and process (after that numba holds the machine code in memory)."""
+    if advance.signatures:
+        return
     try:
         cache = advance._cache
         stamp = Path(cache.cache_path) / "spatialpend_kernel.digest"
         digest = _source_digest()
         if not stamp.is_file() or stamp.read_text() != digest:
-            for index in Path(cache.cache_path).glob("kernel.advance-*.nbi"):
-                index.unlink()
+            for module in ("kernel", "controllers", "plant"):   # callees are cached by their own file only
+                for index in Path(cache.cache_path).glob(f"{module}.*.nbi"):
+                    index.unlink()
             Path(cache.cache_path).mkdir(parents=True, exist_ok=True)
             stamp.write_text(digest)
         cached = bool(cache._cache_file._load_index())
     except (AttributeError, OSError):     # another numba layout or a read-only cache: just compile
         cached = False
-    if not cached and not advance.signatures:
+    if not cached:
         _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")
 
 
@@ -78,7 +83,10 @@ def simulate_batch(controller, params, settings, dist, record: bool = True, rig=
                 f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
         return simulate.simulate_batch(controller, params, settings, dist, record=record)
     rig = kernel.rig_ideal() if rig is None else rig
-    _prepare_cache(kernel.advance)
+    import numba
+
+    advance = kernel.advance if n_runs_parallel(dist.n_runs, numba.get_num_threads()) else kernel.advance_serial
+    _prepare_cache(advance)
     n, cs = dist.n_runs, settings.control_steps
     rows = plant.plant_rows(params, n)
     noise = simulate.NoiseStreams(dist)
@@ -107,10 +115,15 @@ def simulate_batch(controller, params, settings, dist, record: bool = True, rig=
     while first < n_periods and np.any(state.code == kernel.RUNNING):
         last = min(n_periods, first + chunks_per_call * simulate.NOISE_CHUNK)
         actuator, measurement = _noise_segment(noise, first, last, n, simulate.NOISE_CHUNK)
-        kernel.advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
+        advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
                        actuator, measurement, state, recording)
         first = last
     return _result(simulate, controller, settings, state, recording, data.has_estimate, record)
+
+
+def n_runs_parallel(n_runs: int, threads: int) -> bool:
+    """Whether a batch runs on the thread pool (prange over runs) or serially in the calling thread."""
+    return n_runs > 1 and threads > 1
 
 
 def _noise_segment(noise, first: int, last: int, n: int, chunk: int):

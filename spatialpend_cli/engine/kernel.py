@@ -114,56 +114,61 @@ def _all_finite(v):
 
 
 @njit(**JIT)
-def _derivative(c, rig, row, xs, zs, es, u, act, meas, imp0, imp1, dx, dz, de, y):
-    """Stage derivatives of plant, filter and lag; True where the plant is undefined (off the loop)."""
-    lag = rig.time_constant > 0.0
-    tau2 = (es[0] if lag else u[0]) + act[0]
-    f5 = (es[1] if lag else u[1]) + act[1]
-    for i in range(4):
-        dx[i] = xs[4 + i]
-    accelerations(xs[:4], xs[4:], tau2, f5, imp0, imp1, row, rig.friction, dx[4:])
-    undefined = math.isnan(dx[4]) and _all_finite(xs) and not configuration_valid(xs[:4], row)
-    if c.n_internal:
-        for i in range(4):
-            y[i] = _quantised(xs[i] + meas[i], rig.resolution[i])
-        ctl.internal_derivative(c, y, u, zs, dz)
-    if lag:
-        for i in range(2):
-            de[i] = (u[i] - es[i]) / rig.time_constant
-    return undefined
+def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stages, kx, ke, xn, en):
+    """One classical RK4 step of the plant and the actuator lag e into (xn, en); stages (4, 8) keeps the
+    stage states for the filter. True if the plant was undefined at a stage (NaN off the loop).
 
-
-@njit(**JIT)
-def _rk4(c, rig, row, x, z, e, u, act, meas, imp0, imp1, dt, work, xn, zn, en):
-    """One classical RK4 step of (x, z, e) into (xn, zn, en); True if the plant was undefined at a stage."""
-    kx, kz, ke = work[0], work[1], work[2]          # (4, .) stage derivatives
-    xs, zs, es, y = work[3], work[4], work[5], work[6]   # stage values, the filter's measurement
+    The generalised force is e + noise with lag (e' = (u - e) / tau), else u + noise (held)."""
+    lag = time_constant > 0.0
     undefined = False
     for s in range(4):
         h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
+        xs, dx = stages[s], kx[s]
         for i in range(8):
             xs[i] = x[i] + h * kx[s - 1, i] if s else x[i]
-            zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
-        for i in range(2):
-            es[i] = e[i] + h * ke[s - 1, i] if s else e[i]
-        undefined |= _derivative(c, rig, row, xs, zs, es, u, act, meas, imp0, imp1, kx[s], kz[s], ke[s], y)
+        for i in range(4):
+            dx[i] = xs[4 + i]
+        e0 = e[0] + h * ke[s - 1, 0] if s else e[0]
+        e1 = e[1] + h * ke[s - 1, 1] if s else e[1]
+        tau2 = (e0 if lag else u[0]) + act[0]
+        f5 = (e1 if lag else u[1]) + act[1]
+        accelerations(xs[:4], xs[4:], tau2, f5, imp0, imp1, row, friction, dx[4:])
+        if math.isnan(dx[4]) and _all_finite(xs):   # NaN at a valid configuration is a blow-up (diverged)
+            undefined |= not configuration_valid(xs[:4], row)
+        if lag:
+            ke[s, 0], ke[s, 1] = (u[0] - e0) / time_constant, (u[1] - e1) / time_constant
     w = dt / 6.0
     for i in range(8):
         xn[i] = x[i] + w * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
-        zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
     for i in range(2):
-        en[i] = e[i] + w * (ke[0, i] + 2 * ke[1, i] + 2 * ke[2, i] + ke[3, i])
+        en[i] = e[i] + w * (ke[0, i] + 2 * ke[1, i] + 2 * ke[2, i] + ke[3, i]) if lag else e[i]
     return undefined
 
 
 @njit(**JIT)
-def _status(s, row, xn, zn, undefined):
+def _filter_rk4(c, resolution, stages, z, u, meas, dt, kz, zs, y, zn):
+    """The controller's internal state over the same RK4 step, seeing y = q + noise at each plant stage
+    (the plant does not read it within a step, so this is the combined step of simulate.rk4_step)."""
+    for s in range(4):
+        h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
+        for i in range(8):
+            zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
+        for i in range(4):
+            y[i] = _quantised(stages[s, i] + meas[i], resolution[i])
+        ctl.internal_derivative(c, y, u, zs, kz[s])
+    w = dt / 6.0
+    for i in range(8):
+        zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
+
+
+@njit(**JIT)
+def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
     """simulate.classify for one run."""
     if not (_all_finite(xn) and _all_finite(zn)):
         return LEFT_WORKSPACE if undefined else DIVERGED
-    if undefined or xn[1] < s.s5_lo or xn[1] > s.s5_hi or not configuration_valid(xn[:4], row):
+    if undefined or xn[1] < s5_lo or xn[1] > s5_hi or not configuration_valid(xn[:4], row):
         return LEFT_WORKSPACE
-    if max(abs(xn[2]), abs(xn[3])) > s.fall_angle:
+    if max(abs(xn[2]), abs(xn[3])) > fall_angle:
         return FELL
     return RUNNING
 
@@ -229,8 +234,10 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
     x, z, e = st.x[r], st.z[r], st.effort[r]
     xn, zn, en = np.empty(8), np.empty(8), np.empty(2)
     xm, command, x_hat = np.empty(8), np.empty(2), np.empty(8)
-    work = (np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2)), np.empty(8), np.empty(8), np.empty(2),
-            np.empty(4))
+    stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2))
+    zs, y = np.empty(8), np.empty(4)
+    dt, lo, hi, fall = s.dt, s.s5_lo, s.s5_hi, s.fall_angle
+    time_constant, friction, resolution = rig.time_constant, rig.friction, rig.resolution
     imp0 = imp1 = 0.0
     ended = False
     for k in range(k0, k1):
@@ -253,9 +260,13 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
         for i in range(2):
             st.sum_u2[r, i] += st.u[r, i] ** 2
         st.n_u[r] += 1
-        undefined = _rk4(c, rig, row, x, z, e, st.u[r], st.actuator[r], st.measurement[r], imp0, imp1, s.dt,
-                         work, xn, zn, en)
-        code = _status(s, row, xn, zn, undefined)
+        u, act, meas = st.u[r], st.actuator[r], st.measurement[r]
+        undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stages, kx, ke, xn, en)
+        if c.n_internal:
+            _filter_rk4(c, resolution, stages, z, u, meas, dt, kz, zs, y, zn)
+        else:
+            zn[:] = z
+        code = _status(lo, hi, fall, row, xn, zn, undefined)
         if _all_finite(xn):
             a, b = abs(xn[2]), abs(xn[3])
             st.max_alpha[r] = max(st.max_alpha[r], a)
@@ -281,5 +292,13 @@ def advance(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measu
     """Integrate steps [k0, k1) of every running run; noise arrays hold control periods p0, p0 + 1, ..."""
     # (the body is a function of its own: numba's prange loses writes to arrays reached through a tuple)
     for r in prange(st.x.shape[0]):
+        if st.code[r] == RUNNING:
+            _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
+
+
+@njit(**JIT)
+def advance_serial(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
+    """`advance` in the calling thread (single runs: no thread-pool start-up per call)."""
+    for r in range(st.x.shape[0]):
         if st.code[r] == RUNNING:
             _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)

@@ -24,6 +24,7 @@ FRICTION_NAMES = ("theta2_viscous", "theta2_coulomb", "s5_viscous", "s5_coulomb"
                   "coulomb_velocity_scale")
 PLANT_ROW_NAMES = gen.PARAM_NAMES + ("L1", "branch") + FRICTION_NAMES
 N_GENERATED = len(gen.PARAM_NAMES)
+assert N_GENERATED == 16, "mass_and_bias passes the generated parameters as a 16-tuple"
 _L1, _BRANCH = N_GENERATED, N_GENERATED + 1
 _FRICTION = N_GENERATED + 2
 LOOP_SIN_TOLERANCE = 0.1           # dynamics.configuration_valid's default
@@ -52,7 +53,7 @@ def plant_rows(params, n_runs: int) -> np.ndarray:
     return np.array([plant_row(p) for p in params])
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def closure(c2, s2, s5, row):
     """(c3, s3, c4, s4, valid) of eqs 1-2 for one state: kinematics.closure_unit_vectors, scalar."""
     L2, L3, L4 = row[0], row[1], row[2]
@@ -72,7 +73,7 @@ def closure(c2, s2, s5, row):
     return cbx / L3, cby / L3, (cbx - dx) / L4, (cby - dy) / L4, valid
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def trig(q, row):
     """(s2, c2, s3, c3, s4, c4, sa, ca, sb, cb) as the generated code takes them; NaN off the loop."""
     c2, s2 = math.cos(q[0]), math.sin(q[0])
@@ -87,14 +88,17 @@ def configuration_valid(q, row):
     return valid and abs(s3 * c4 - c3 * s4) >= LOOP_SIN_TOLERANCE
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def mass_and_bias(q, qd, row):
     """Generated (M upper triangle (10,), C (4,)) at one state."""
-    out = mass_and_bias_terms(trig(q, row), qd, row[:N_GENERATED])
+    p = row   # as tuples: numba unpacks them without the size checks of an array
+    out = mass_and_bias_terms(trig(q, row), (qd[0], qd[1], qd[2], qd[3]),
+                              (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
+                               p[13], p[14], p[15]))
     return out[:10], out[10:]
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def friction_force(qd, row):
     """Generalised friction force on q (RIG_SPEC item 7); exactly zero with zero coefficients."""
     b2, c2, b5, c5, bp, vs = row[_FRICTION:]
@@ -102,7 +106,7 @@ def friction_force(qd, row):
             -bp * qd[2], -bp * qd[3])
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def accelerations(q, qd, tau2, f5, t_alpha, t_beta, row, with_friction, out):
     """q'' = M^-1 (Q - C) (eq 16) into out (4,); Q = [tau2, f5, t_alpha, t_beta] (+ friction)."""
     m, c = mass_and_bias(q, qd, row)
