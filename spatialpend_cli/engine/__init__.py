@@ -73,7 +73,12 @@ def _prepare_cache(advance) -> None:
 
 
 def simulate_batch(controller, params, settings, dist, record: bool = True, rig=None):
-    """simulate.simulate_batch on the compiled kernel (module docstring); rig: kernel.RigData or None."""
+    """simulate.simulate_batch on the compiled kernel (module docstring).
+
+    rig: a kernel.RigData, or None for the settings' own rig (the ideal one where they have none).
+    """
+    import numba
+
     from spatialpend_cli import simulate
     from spatialpend_cli.engine import controllers, kernel, plant
 
@@ -82,29 +87,29 @@ def simulate_batch(controller, params, settings, dist, record: bool = True, rig=
         _notify(f"fallback:{type(controller).__name__}",
                 f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
         return simulate.simulate_batch(controller, params, settings, dist, record=record)
-    rig = kernel.rig_ideal() if rig is None else rig
-    import numba
-
+    rig = kernel.rig_data(settings) if rig is None else rig
     advance = kernel.advance if n_runs_parallel(dist.n_runs, numba.get_num_threads()) else kernel.advance_serial
     _prepare_cache(advance)
     n, cs = dist.n_runs, settings.control_steps
-    rows = plant.plant_rows(params, n)
     noise = simulate.NoiseStreams(dist)
-    x = np.ascontiguousarray(dist.x0, dtype=float)
-    z = np.zeros((n, 8))
-    z[:, : controller.n_internal] = controller.initial_internal(x[:, :4] + noise.period(0)[1])
+    x = np.array(dist.x0, dtype=float)
+    y0 = x[:, :4] + noise.period(0)[1]
+    y0 = np.where(rig.quantum > 0, np.round(y0 / np.where(rig.quantum > 0, rig.quantum, 1.0)) * rig.quantum, y0)
+    alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
     state = kernel.RunState(
-        x=x.copy(), z=z, effort=np.zeros((n, 2)), u=np.zeros((n, 2)), actuator=np.zeros((n, 2)),
-        measurement=np.zeros((n, 4)), y_previous=np.zeros((n, 4)), rates=np.zeros((n, 4)),
-        commands=np.zeros((n, rig.delay_samples + 1, 2)), code=np.full(n, kernel.RUNNING, dtype=np.int64),
-        end_time=np.full(n, settings.duration), max_alpha=np.abs(x[:, 2]), max_beta=np.abs(x[:, 3]),
-        last_outside=np.where(np.maximum(np.abs(x[:, 2]), np.abs(x[:, 3])) > settings.settle_tolerance, 0.0, -np.inf),
+        x=x, z=controllers.internal_layout(data, controller.initial_internal(y0)), effort=np.zeros((n, 2)),
+        u=np.zeros((n, 2)), command=np.zeros((n, 2)), actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)),
+        y=y0, rates=np.zeros((n, 4)), in_flight=np.zeros((n, rig.delay + 1, 2)),
+        code=np.full(n, kernel.RUNNING, dtype=np.int64), end_time=np.full(n, settings.duration),
+        max_alpha=alpha, max_beta=beta,
+        last_outside=np.where(np.maximum(alpha, beta) > settings.settle_tolerance, 0.0, -np.inf),
         sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
     n_t = settings.n_steps // settings.record_stride + 1 if record else 0
-    recording = kernel.Recording(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8)))
+    recording = kernel.Recording(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
     loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
                                settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
                                np.asarray(settings.u_max, dtype=float))
+    rows = plant.plant_rows(params, n)
     windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
     torque = np.ascontiguousarray(dist.impulse_torque, dtype=float)
 
@@ -116,7 +121,7 @@ def simulate_batch(controller, params, settings, dist, record: bool = True, rig=
         last = min(n_periods, first + chunks_per_call * simulate.NOISE_CHUNK)
         actuator, measurement = _noise_segment(noise, first, last, n, simulate.NOISE_CHUNK)
         advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
-                       actuator, measurement, state, recording)
+                actuator, measurement, state, recording)
         first = last
     return _result(simulate, controller, settings, state, recording, data.has_estimate, record)
 
@@ -152,6 +157,8 @@ def _result(simulate, controller, settings, state, recording, has_estimate: bool
     samples = dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
                    u=recording.u, disturbance=recording.disturbance,
                    x_hat=recording.x_hat if has_estimate else None) if record else {}
+    if record and "effort" in simulate.BatchResult.__dataclass_fields__:     # the rig's extra series
+        samples |= dict(y=recording.y, effort=recording.effort)
     return simulate.BatchResult(
         status=np.array([simulate.STATUSES[c] for c in code]), end_time=state.end_time,
         max_abs_alpha=state.max_alpha, max_abs_beta=state.max_beta, settling_time=settling_time,

@@ -30,13 +30,16 @@ class ControllerData(NamedTuple):
     """Everything a compiled law reads (unused fields are zero-filled, fixed shapes keep one signature)."""
 
     kind: int
-    n_internal: int
     has_estimate: bool
     K_r: np.ndarray              # (2, 8) state feedback
+    K_held: np.ndarray           # (2, 2 d) feedback of the commands in flight (delay-aware designs), else (2, 0)
     x_eq: np.ndarray             # (8,)
-    A: np.ndarray                # (8, 8) filter model
+    A: np.ndarray                # (8, 8) continuous filter model
     B: np.ndarray                # (8, 2)
-    K_f: np.ndarray              # (8, 4) filter gain
+    K_f: np.ndarray              # (8, 4) filter gain: K_f of eq 27, or the filter-form M of the discrete filter
+    discrete_filter: bool        # the estimate jumps at the control instants (filter form) instead of eq 22
+    Ad: np.ndarray               # (8, 8) zero-order-hold model of the discrete filter
+    Bd: np.ndarray               # (8, 2)
     gains: np.ndarray            # (8, 2) SOSMC Q1..Q4, then the lambda-scaled Ka1..Ka4 (diagonals)
     lean: np.ndarray             # (2, 2) G^-1 M_pa at x_e
     zeta_pendulum: np.ndarray    # (2, 2) M_pa^-1 M_pp at x_e
@@ -47,8 +50,9 @@ class ControllerData(NamedTuple):
 
 
 def _data(kind: int, x_eq, **fields) -> ControllerData:
-    base = dict(n_internal=0, has_estimate=False, K_r=np.zeros((2, 8)), A=np.zeros((8, 8)), B=np.zeros((8, 2)),
-                K_f=np.zeros((8, 4)), gains=np.zeros((8, 2)), lean=np.zeros((2, 2)), zeta_pendulum=np.zeros((2, 2)),
+    base = dict(has_estimate=False, K_r=np.zeros((2, 8)), K_held=np.zeros((2, 0)), A=np.zeros((8, 8)),
+                B=np.zeros((8, 2)), K_f=np.zeros((8, 4)), discrete_filter=False, Ad=np.zeros((8, 8)), Bd=np.zeros((8, 2)),
+                gains=np.zeros((8, 2)), lean=np.zeros((2, 2)), zeta_pendulum=np.zeros((2, 2)),
                 combination=0, switch_angle=0.0, singular_tolerance=0.0, model=np.zeros(len(PLANT_ROW_NAMES)))
     base.update(fields)
     arrays = {k: np.ascontiguousarray(v, dtype=float) if isinstance(v, np.ndarray) else v for k, v in base.items()}
@@ -59,12 +63,20 @@ def _pack_none(c: ZeroInput) -> ControllerData:
     return _data(NONE, np.zeros(8))
 
 
+def _held_gain(regulator: LQR) -> np.ndarray:
+    K_held = getattr(regulator, "K_held", None)        # delay-aware designs (lqg.LQR)
+    return np.zeros((2, 0)) if K_held is None else K_held
+
+
 def _pack_lqr(c: LQR) -> ControllerData:
-    return _data(LQR_KIND, c.x_eq, K_r=c.K_r)
+    return _data(LQR_KIND, c.x_eq, K_r=c.K_r, K_held=_held_gain(c))
 
 
 def _pack_lqg(c: LQG) -> ControllerData:
-    return _data(LQG_KIND, c.x_eq, n_internal=dynamics.N_X, has_estimate=True, K_r=c.K_r, A=c.A, B=c.B, K_f=c.K_f)
+    discrete = getattr(c, "filter_design", "continuous") == "discrete"
+    return _data(LQG_KIND, c.x_eq, has_estimate=True, K_r=c.K_r, K_held=_held_gain(c.regulator), A=c.A, B=c.B,
+                 K_f=c.K_f, discrete_filter=discrete, Ad=c.Ad if discrete else np.zeros((8, 8)),
+                 Bd=c.Bd if discrete else np.zeros((8, 2)))
 
 
 def _pack_sosmc(c: TwistingSOSMC) -> ControllerData | None:
@@ -83,6 +95,17 @@ def compiled_form(controller) -> ControllerData | None:
     """The controller's ControllerData, or None if its class (exactly) has no compiled law."""
     packer = PACKERS.get(type(controller))
     return None if packer is None else packer(controller)
+
+
+def internal_layout(data: ControllerData, internal: np.ndarray) -> np.ndarray:
+    """The kernel's z (n, 8 + 2 d) from the controller's own internal state (n, n_internal):
+    [estimate, commands in flight] for LQG, [commands in flight] for LQR, nothing otherwise."""
+    z = np.zeros((internal.shape[0], 8 + data.K_held.shape[1]))
+    if data.has_estimate:
+        z[:, : internal.shape[1]] = internal
+    else:
+        z[:, 8 : 8 + internal.shape[1]] = internal
+    return z
 
 
 # ---------------------------------------------------------------------------------------------
@@ -154,25 +177,49 @@ def _sosmc_output(c, xm, out):
 
 
 @njit(**JIT)
-def output(c, xm, z, out):
-    """u (2,) from the measured state xm (positions with noise) and the internal state z."""
+def output(c, seen, z, out):
+    """c_k (2,) from the state the law sees (measured positions, rates of the velocity source) and z."""
     if c.kind == LQR_KIND or c.kind == LQG_KIND:
         for i in range(2):
             acc = 0.0
             for j in range(8):
-                acc += (xm[j] - c.x_eq[j]) * c.K_r[i, j] if c.kind == LQR_KIND else z[j] * c.K_r[i, j]
-            out[i] = -acc
+                acc += (seen[j] - c.x_eq[j]) * c.K_r[i, j] if c.kind == LQR_KIND else z[j] * c.K_r[i, j]
+            held = 0.0
+            for j in range(c.K_held.shape[1]):
+                held += z[8 + j] * c.K_held[i, j]
+            out[i] = -acc - held if c.K_held.shape[1] else -acc
     elif c.kind == SOSMC_KIND:
-        _sosmc_output(c, xm, out)
+        _sosmc_output(c, seen, out)
     else:
         out[0], out[1] = 0.0, 0.0
 
 
 @njit(**JIT)
+def internal_update(c, y, last_command, applied, z, scratch):
+    """The jump of z at an instant t_k, k >= 1 (lqg.LQG / LQR.internal_update): the discrete filter's
+    predict x- = Ad x+ + Bd u_k-1 and correct x+ = x- + M (y_k - C x-), then c_k-1 joins the commands
+    in flight (the oldest leaves)."""
+    if c.discrete_filter:
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += c.Ad[i, j] * z[j]
+            scratch[i] = acc + (c.Bd[i, 0] * applied[0] + c.Bd[i, 1] * applied[1])
+        for i in range(8):
+            acc = 0.0
+            for j in range(4):
+                acc += c.K_f[i, j] * ((y[j] - c.x_eq[j]) - scratch[j])
+            z[i] = scratch[i] + acc
+    n_held = c.K_held.shape[1]
+    if n_held:
+        for j in range(8, 6 + n_held):
+            z[j] = z[j + 2]
+        z[6 + n_held], z[7 + n_held] = last_command[0], last_command[1]
+
+
+@njit(**JIT)
 def internal_derivative(c, y, u, z, out):
-    """dz/dt: the Kalman filter of eq 22, d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat) (deviations)."""
-    if c.kind != LQG_KIND:
-        return
+    """d(estimate)/dt of the continuous filter, eq 22: A x_hat + B u + K_f (y - C x_hat) (deviations)."""
     for i in range(8):
         acc = 0.0
         for j in range(8):

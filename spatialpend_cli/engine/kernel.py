@@ -1,11 +1,20 @@
 """The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
 
 `advance` integrates every running run from step k0 to k1 (prange over runs: runs are
-independent) with the rules of simulate.py's module docstring and the rig model of RIG_SPEC:
-held noise and command per control period, impulse as its overlap with the step, statuses after
-every step, frozen state once a run ends, samples every record_stride steps. All per-run state
-lives in RunState arrays that the caller keeps between calls, so the noise can be handed over in
-segments (drawn in numpy by simulate.NoiseStreams, the same values both engines see).
+independent) with the rules of simulate.py's module docstring and the rig model of RIG_SPEC.md
+(rig.py in the numpy engine): held noise and command per control period, the impulse as its
+overlap with the step, statuses after every step, the state frozen once a run ends, samples every
+record_stride steps. At each control instant t_k:
+
+    sense      y_k = quantise(q + noise), the rates the full-state laws see (true, difference, filtered)
+    update     the controller's internal state jumps (k >= 1): discrete filter, commands in flight
+    law        c_k = output(...)
+    actuate    u_k = saturate(rate_limit(c_k-d)), d the delay in control periods
+
+All per-run state lives in RunState arrays the caller keeps between calls, so the noise can be
+handed over in segments (drawn in numpy by simulate.NoiseStreams: the values both engines see).
+The internal state z is laid out [estimate (8), commands in flight c_k-d .. c_k-1 (2 d)] for
+every controller (unused parts stay zero).
 """
 from __future__ import annotations
 
@@ -16,9 +25,11 @@ import numpy as np
 from numba import njit, prange
 
 from spatialpend_cli.engine import controllers as ctl
-from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid
+from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
 
 RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order
+VELOCITY_SOURCES = ("true", "finite_difference", "filtered")
+VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = range(3)
 
 
 class LoopSettings(NamedTuple):
@@ -36,36 +47,45 @@ class LoopSettings(NamedTuple):
 
 
 class RigData(NamedTuple):
-    """The rig model of RIG_SPEC in SI; the defaults of rig_ideal() change nothing."""
+    """rig.RigSettings as plain numbers (SI); rig_ideal() changes nothing."""
 
-    delay_samples: int
-    resolution: np.ndarray       # (4,) quantisation step per measured output, 0 = none
+    period: float                # control period T
+    quantum: np.ndarray          # (4,) on y = [theta2, s5, alpha, beta], 0 = exact
     velocity_source: int         # VELOCITY_TRUE | VELOCITY_FINITE_DIFFERENCE | VELOCITY_FILTERED
-    velocity_gain: float         # a = 1 - exp(-2 pi f_c Tc) of the filtered rates
-    rate_max: np.ndarray         # (2,) command rate limit, N m/s and N/s, inf = none
-    time_constant: float         # actuator lag, s; 0 = none
-    friction: bool               # the plant rows carry non-zero friction
+    low_pass_coefficient: float  # a of the filtered rate
+    delay: int                   # d, whole control periods
+    rate_step_max: np.ndarray    # (2,) r T per control period, inf = no rate limit
+    time_constant: float         # actuator lag tau, s; 0 = none
 
 
-VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = range(3)
+def rig_ideal(period: float) -> RigData:
+    return RigData(period, np.zeros(4), VELOCITY_TRUE, 0.0, 0, np.full(2, np.inf), 0.0)
 
 
-def rig_ideal() -> RigData:
-    return RigData(0, np.zeros(4), VELOCITY_TRUE, 0.0, np.full(2, np.inf), 0.0, False)
+def rig_data(settings) -> RigData:
+    """RigData from rig.RigSettings (the numpy engine's), or the ideal rig where the settings have none."""
+    rig = getattr(settings, "rig", None)
+    period = settings.control_steps * settings.dt
+    if rig is None:
+        return rig_ideal(period)
+    return RigData(float(rig.period), np.asarray(rig.quantum, dtype=float), VELOCITY_SOURCES.index(rig.velocity_source),
+                   float(rig.low_pass_coefficient), int(rig.delay), np.asarray(rig.rate_step_max, dtype=float),
+                   float(rig.time_constant))
 
 
 class RunState(NamedTuple):
     """Per-run arrays carried from one `advance` call to the next (first axis: run)."""
 
     x: np.ndarray                # (n, 8) state
-    z: np.ndarray                # (n, 8) controller internal state (first n_internal used)
-    effort: np.ndarray           # (n, 2) actuator effort e acting on the plant (lag state)
-    u: np.ndarray                # (n, 2) applied command held over the control period
+    z: np.ndarray                # (n, 8 + 2 d) controller internal state (module docstring)
+    effort: np.ndarray           # (n, 2) the lagged effort e on the plant (lag only)
+    u: np.ndarray                # (n, 2) applied command u_k-1, held over the control period
+    command: np.ndarray          # (n, 2) the law's last command c_k-1
     actuator: np.ndarray         # (n, 2) held actuator noise
     measurement: np.ndarray      # (n, 4) held measurement noise
-    y_previous: np.ndarray       # (n, 4) previous quantised measurement (finite-difference rates)
-    rates: np.ndarray            # (n, 4) filtered rate estimate
-    commands: np.ndarray         # (n, delay + 1, 2) ring buffer of computed commands
+    y: np.ndarray                # (n, 4) the last measurement y_k-1 (quantised)
+    rates: np.ndarray            # (n, 4) the filtered rate v_k-1
+    in_flight: np.ndarray        # (n, d + 1, 2) ring buffer of computed commands (the delay line)
     code: np.ndarray             # (n,) int64 status code, RUNNING while integrated
     end_time: np.ndarray         # (n,)
     max_alpha: np.ndarray
@@ -76,12 +96,14 @@ class RunState(NamedTuple):
 
 
 class Recording(NamedTuple):
-    """Samples (n, n_t, .); n_t = 0 when not recording."""
+    """Samples (n, n_t, .) in BatchResult's meaning; n_t = 0 when not recording."""
 
     x: np.ndarray
     u: np.ndarray
     disturbance: np.ndarray
     x_hat: np.ndarray
+    y: np.ndarray
+    effort: np.ndarray
 
 
 @njit(**JIT)
@@ -101,8 +123,9 @@ def impulse_force(windows, torque, t, dt):
 
 
 @njit(**JIT)
-def _quantised(value, step):
-    return np.rint(value / step) * step if step > 0.0 else value
+def _quantised(value, quantum):
+    """rig.quantise for one value: round(y / D) D (half to even); D = 0 passes it unchanged."""
+    return np.round(value / quantum) * quantum if quantum > 0.0 else value
 
 
 @njit(**JIT)
@@ -115,10 +138,10 @@ def _all_finite(v):
 
 @njit(**JIT)
 def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stages, kx, ke, xn, en):
-    """One classical RK4 step of the plant and the actuator lag e into (xn, en); stages (4, 8) keeps the
+    """One classical RK4 step of the plant and the actuator lag into (xn, en); stages (4, 8) keeps the
     stage states for the filter. True if the plant was undefined at a stage (NaN off the loop).
 
-    The generalised force is e + noise with lag (e' = (u - e) / tau), else u + noise (held)."""
+    The generalised force is e + noise with a lag (e' = (u - e) / tau), else u + noise (held)."""
     lag = time_constant > 0.0
     undefined = False
     for s in range(4):
@@ -146,19 +169,21 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stage
 
 
 @njit(**JIT)
-def _filter_rk4(c, resolution, stages, z, u, meas, dt, kz, zs, y, zn):
-    """The controller's internal state over the same RK4 step, seeing y = q + noise at each plant stage
-    (the plant does not read it within a step, so this is the combined step of simulate.rk4_step)."""
+def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
+    """A continuous filter's estimate over the same RK4 step, seeing y = quantise(q + noise) at each
+    plant stage (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
     for s in range(4):
         h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
         for i in range(8):
             zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
         for i in range(4):
-            y[i] = _quantised(stages[s, i] + meas[i], resolution[i])
+            y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
         ctl.internal_derivative(c, y, u, zs, kz[s])
     w = dt / 6.0
     for i in range(8):
         zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
+    for i in range(8, z.shape[0]):
+        zn[i] = z[i]
 
 
 @njit(**JIT)
@@ -174,52 +199,61 @@ def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
 
 
 @njit(**JIT)
-def _command(c, rig, s, st, r, k, x, z, xm, command):
-    """Measurement, rate estimate and law at a control instant (RIG_SPEC steps 1-3) into command."""
-    Tc = s.control_steps * s.dt
+def _control_instant(c, rig, st, r, k, x, z, seen, scratch, command):
+    """Sense, update the internal state (k >= 1) and evaluate the law at instant k: c_k into command."""
     for i in range(4):
-        y = _quantised(x[i] + st.measurement[r, i], rig.resolution[i])
-        if k == 0:
-            st.y_previous[r, i] = y
-        difference = (y - st.y_previous[r, i]) / Tc
-        if rig.velocity_source == VELOCITY_FINITE_DIFFERENCE:
-            xm[4 + i] = difference
-        elif rig.velocity_source == VELOCITY_FILTERED:
-            st.rates[r, i] += rig.velocity_gain * (difference - st.rates[r, i])
-            xm[4 + i] = st.rates[r, i]
+        y = _quantised(x[i] + st.measurement[r, i], rig.quantum[i])
+        if rig.velocity_source == VELOCITY_TRUE:
+            seen[4 + i] = x[4 + i]
         else:
-            xm[4 + i] = x[4 + i]
-        xm[i] = y
-        st.y_previous[r, i] = y
-    ctl.output(c, xm, z, command)
+            rate = (y - st.y[r, i]) / rig.period
+            if rig.velocity_source == VELOCITY_FILTERED:
+                rate = st.rates[r, i] + rig.low_pass_coefficient * (rate - st.rates[r, i])
+                st.rates[r, i] = rate
+            seen[4 + i] = rate
+        seen[i] = st.y[r, i] = y
+    if k > 0:
+        ctl.internal_update(c, st.y[r], st.command[r], st.u[r], z, scratch)
+    ctl.output(c, seen, z, command)
+    st.command[r, 0], st.command[r, 1] = command[0], command[1]
 
 
 @njit(**JIT)
-def _apply(rig, s, st, r, p, command):
-    """Delay, rate limit and saturation (RIG_SPEC steps 4-5): the applied command into st.u[r]."""
-    d = rig.delay_samples
-    slot = p % (d + 1)
-    st.commands[r, slot, 0], st.commands[r, slot, 1] = command[0], command[1]
-    Tc = s.control_steps * s.dt
+def _actuate(rig, u_max, st, r, p, command):
+    """Delay, rate limit and saturation: u_k from c_k-d (c_j = 0 for j < 0) into st.u[r] (rig.actuate)."""
+    d = rig.delay
+    st.in_flight[r, p % (d + 1), 0], st.in_flight[r, p % (d + 1), 1] = command[0], command[1]
     for i in range(2):
-        target = st.commands[r, (p - d) % (d + 1), i] if p >= d else 0.0
-        if math.isfinite(rig.rate_max[i]):
-            step = rig.rate_max[i] * Tc
+        target = st.in_flight[r, (p - d) % (d + 1), i] if p >= d else 0.0
+        if math.isfinite(rig.rate_step_max[i]):
+            step = rig.rate_step_max[i]
             target = st.u[r, i] + min(max(target - st.u[r, i], -step), step)
-        if target > s.u_max[i]:          # np.clip, NaN stays NaN
-            target = s.u_max[i]
-        elif target < -s.u_max[i]:
-            target = -s.u_max[i]
-        st.u[r, i] = target
+        st.u[r, i] = _clip(target, u_max[i])
 
 
 @njit(**JIT)
-def _sample(c, s, st, rec, r, k, x, z, imp0, imp1, x_hat):
+def _clip(value, limit):
+    """np.clip(value, -limit, limit); NaN stays NaN."""
+    if value > limit:
+        return limit
+    if value < -limit:
+        return -limit
+    return value
+
+
+@njit(**JIT)
+def _sample(c, s, lag, st, rec, r, k, x, z, imp0, imp1, x_hat, u0, u1):
+    """Record step k of run r with the command (u0, u1) and the disturbance held from it."""
     if rec.x.shape[1] == 0 or k % s.record_stride:
         return
     j = k // s.record_stride
     rec.x[r, j] = x
-    rec.u[r, j] = st.u[r]
+    rec.y[r, j] = st.y[r]
+    rec.u[r, j, 0], rec.u[r, j, 1] = u0, u1
+    if lag:
+        rec.effort[r, j] = st.effort[r]
+    else:
+        rec.effort[r, j, 0], rec.effort[r, j, 1] = u0, u1
     rec.disturbance[r, j, 0], rec.disturbance[r, j, 1] = st.actuator[r, 0], st.actuator[r, 1]
     rec.disturbance[r, j, 2], rec.disturbance[r, j, 3] = imp0, imp1
     if c.has_estimate:
@@ -232,38 +266,41 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
     """Steps [k0, k1) of run r (the body of `advance`)."""
     row = plant[r]
     x, z, e = st.x[r], st.z[r], st.effort[r]
-    xn, zn, en = np.empty(8), np.empty(8), np.empty(2)
-    xm, command, x_hat = np.empty(8), np.empty(2), np.empty(8)
+    xn, zn, en = np.empty(8), np.empty(z.shape[0]), np.empty(2)
+    seen, scratch, command, x_hat = np.empty(8), np.empty(8), np.empty(2), np.empty(8)
     stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2))
     zs, y = np.empty(8), np.empty(4)
-    dt, lo, hi, fall = s.dt, s.s5_lo, s.s5_hi, s.fall_angle
-    time_constant, friction, resolution = rig.time_constant, rig.friction, rig.resolution
+    dt, lo, hi, fall, u_max = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max
+    time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
+    lag, continuous_filter = time_constant > 0.0, c.kind == ctl.LQG_KIND and not c.discrete_filter
     imp0 = imp1 = 0.0
     ended = False
     for k in range(k0, k1):
-        t = k * s.dt
-        imp0, imp1 = impulse_force(windows[r], torque[r], t, s.dt)
+        t = k * dt
+        imp0, imp1 = impulse_force(windows[r], torque[r], t, dt)
         if k % s.control_steps == 0:
             p = k // s.control_steps
             if actuator_noise.shape[1]:
                 st.actuator[r] = actuator_noise[r, p - p0]
             if measurement_noise.shape[1]:
                 st.measurement[r] = measurement_noise[r, p - p0]
-            _command(c, rig, s, st, r, k, x, z, xm, command)
-            _apply(rig, s, st, r, p, command)
+            _control_instant(c, rig, st, r, k, x, z, seen, scratch, command)
             if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
-                _sample(c, s, st, rec, r, k, x, z, imp0, imp1, x_hat)
+                _sample(c, s, False, st, rec, r, k, x, z, imp0, imp1, x_hat, _clip(command[0], u_max[0]),
+                        _clip(command[1], u_max[1]))
                 st.code[r], st.end_time[r] = LEFT_WORKSPACE, t
                 ended = True
                 break
-        _sample(c, s, st, rec, r, k, x, z, imp0, imp1, x_hat)
+            _actuate(rig, u_max, st, r, p, command)
+        u = st.u[r]
+        _sample(c, s, lag, st, rec, r, k, x, z, imp0, imp1, x_hat, u[0], u[1])
         for i in range(2):
-            st.sum_u2[r, i] += st.u[r, i] ** 2
+            st.sum_u2[r, i] += u[i] ** 2
         st.n_u[r] += 1
-        u, act, meas = st.u[r], st.actuator[r], st.measurement[r]
-        undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stages, kx, ke, xn, en)
-        if c.n_internal:
-            _filter_rk4(c, resolution, stages, z, u, meas, dt, kz, zs, y, zn)
+        undefined = _plant_rk4(row, x, e, u, st.actuator[r], imp0, imp1, dt, time_constant, friction, stages, kx, ke,
+                               xn, en)
+        if continuous_filter:
+            _filter_rk4(c, quantum, stages, z, u, st.measurement[r], dt, kz, zs, y, zn)
         else:
             zn[:] = z
         code = _status(lo, hi, fall, row, xn, zn, undefined)
@@ -272,19 +309,19 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
             st.max_alpha[r] = max(st.max_alpha[r], a)
             st.max_beta[r] = max(st.max_beta[r], b)
             if max(a, b) > s.settle_tolerance:
-                st.last_outside[r] = (k + 1) * s.dt
+                st.last_outside[r] = (k + 1) * dt
             x[:] = xn                           # an ended run keeps its last finite state
-            e[:] = en
+        e[:] = en
         if _all_finite(zn):
             z[:] = zn
         if code != RUNNING:                     # the end state, so the series reaches end_time
-            _sample(c, s, st, rec, r, k + 1, x, z, imp0, imp1, x_hat)
-            st.code[r], st.end_time[r] = code, (k + 1) * s.dt
+            _sample(c, s, lag, st, rec, r, k + 1, x, z, imp0, imp1, x_hat, u[0], u[1])
+            st.code[r], st.end_time[r] = code, (k + 1) * dt
             ended = True
             break
     if not ended and k1 == s.n_steps:           # the final sample, with the last held command
-        imp0, imp1 = impulse_force(windows[r], torque[r], s.n_steps * s.dt, s.dt)
-        _sample(c, s, st, rec, r, s.n_steps, x, z, imp0, imp1, x_hat)
+        imp0, imp1 = impulse_force(windows[r], torque[r], s.n_steps * dt, dt)
+        _sample(c, s, lag, st, rec, r, s.n_steps, x, z, imp0, imp1, x_hat, st.u[r, 0], st.u[r, 1])
 
 
 @njit(parallel=True, **JIT)

@@ -35,12 +35,14 @@ mass_and_bias_terms = njit(**JIT)(gen.mass_and_bias_terms)
 ldl_solve = njit(**JIT)(dynamics._ldl_solve)
 
 
-def plant_row(params: dynamics.PlantParams, friction=None) -> np.ndarray:
-    """The plant row of `params`; friction: the six FRICTION_NAMES values in SI (None: no friction)."""
+def plant_row(params: dynamics.PlantParams) -> np.ndarray:
+    """The plant row of `params` (with its friction where the plant has one)."""
     row = np.zeros(len(PLANT_ROW_NAMES))
     row[:N_GENERATED] = params.generated_args()
     row[_L1], row[_BRANCH] = params.links.L1, params.branch
-    row[_FRICTION:] = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0) if friction is None else friction
+    friction = getattr(params, "friction", None)       # dynamics.Friction (rig model), absent: none
+    row[_FRICTION:] = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0) if friction is None else [
+        getattr(friction, name) for name in FRICTION_NAMES]
     return row
 
 
@@ -100,19 +102,28 @@ def mass_and_bias(q, qd, row):
 
 @njit(inline="always", **JIT)
 def friction_force(qd, row):
-    """Generalised friction force on q (RIG_SPEC item 7); exactly zero with zero coefficients."""
+    """dynamics.friction_force: the generalised friction force on q (RIG_SPEC item 7)."""
     b2, c2, b5, c5, bp, vs = row[_FRICTION:]
-    return (-b2 * qd[0] - c2 * math.tanh(qd[0] / vs), -b5 * qd[1] - c5 * math.tanh(qd[1] / vs),
-            -bp * qd[2], -bp * qd[3])
+    return (-(b2 * qd[0] + c2 * math.tanh(qd[0] / vs)), -(b5 * qd[1] + c5 * math.tanh(qd[1] / vs)),
+            -(bp * qd[2]), -(bp * qd[3]))
+
+
+@njit(**JIT)
+def has_friction(row):
+    """Friction.active: any non-zero coefficient (the velocity scale does not count)."""
+    for i in range(_FRICTION, _FRICTION + 5):
+        if row[i] != 0.0:
+            return True
+    return False
 
 
 @njit(inline="always", **JIT)
 def accelerations(q, qd, tau2, f5, t_alpha, t_beta, row, with_friction, out):
     """q'' = M^-1 (Q - C) (eq 16) into out (4,); Q = [tau2, f5, t_alpha, t_beta] (+ friction)."""
     m, c = mass_and_bias(q, qd, row)
-    if with_friction:
+    if with_friction:           # as dynamics.forward_dynamics: C less the friction force, then Q - C
         f = friction_force(qd, row)
-        rhs = (tau2 + f[0] - c[0], f5 + f[1] - c[1], t_alpha + f[2] - c[2], t_beta + f[3] - c[3])
+        rhs = (tau2 - (c[0] - f[0]), f5 - (c[1] - f[1]), t_alpha - (c[2] - f[2]), t_beta - (c[3] - f[3]))
     else:
         rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
     x1, x2, x3, x4 = ldl_solve(m, rhs)
