@@ -31,23 +31,38 @@ def both_engines(cfgs, record=True):
     return results
 
 
+ENDGAME_S, ENDGAME_RTOL = 0.01, 1e-6
+
+
 def assert_same_runs(reference, compiled, rtol=1e-10):
-    """Statuses identical; every recorded series within rtol of its own scale (max |value| of that
-    component over the run), NaN where the reference is NaN; the per-run summaries likewise."""
+    """Statuses and end times identical; every recorded series within rtol of its own scale (max
+    |value| of that component over the run), NaN where the reference is NaN; the summaries likewise.
+
+    Except the last ENDGAME_S of a run that ended by falling or leaving the workspace (and its
+    summaries, whose maxima sit at its end): a blow-up amplifies round-off by orders of magnitude in
+    its last milliseconds (the printed-gain SOSMC after 3000 mN m: 1e-15 until 6 ms before the end,
+    7e-9 at the end state), so there ENDGAME_RTOL.
+    """
     assert list(compiled.status) == list(reference.status)
     np.testing.assert_allclose(compiled.end_time, reference.end_time, rtol=0, atol=1e-12)
-    for name in ("x", "u", "disturbance", "x_hat"):
-        ref, got = getattr(reference, name), getattr(compiled, name)
+    ended = np.isin(reference.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
+    endgame = ended[:, None] & (reference.t[None, :] > reference.end_time[:, None] - ENDGAME_S) \
+        if reference.t is not None else None
+    for name in ("x", "u", "disturbance", "x_hat", "y", "effort"):
+        ref, got = getattr(reference, name, None), getattr(compiled, name, None)
         if ref is None:
             assert got is None, name
             continue
         np.testing.assert_array_equal(np.isnan(got), np.isnan(ref), err_msg=name)
         scale = np.max(np.abs(np.nan_to_num(ref)), axis=1, keepdims=True)     # (runs, 1, components)
         scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1e-300)
-        assert np.nanmax(np.abs(got - ref) / scale, initial=0.0) <= rtol, name
-    for name in ("max_abs_alpha", "max_abs_beta", "settling_time", "rms_tau2", "rms_f5"):
-        np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name), rtol=rtol, atol=0,
-                                   equal_nan=True, err_msg=name)
+        error = np.nan_to_num(np.abs(got - ref) / scale)
+        assert np.max(error[~endgame], initial=0.0) <= rtol, name
+        assert np.max(error[endgame], initial=0.0) <= ENDGAME_RTOL, name
+    for name in ("max_abs_alpha", "max_abs_beta", "settling_time", "rms_tau2", "rms_f5"):   # ended: reached at the end
+        for runs, tolerance in ((~ended, rtol), (ended, ENDGAME_RTOL)):
+            np.testing.assert_allclose(getattr(compiled, name)[runs], getattr(reference, name)[runs], rtol=tolerance,
+                                       atol=0, equal_nan=True, err_msg=name)
 
 
 @pytest.mark.parametrize("overrides", [

@@ -17,13 +17,12 @@ from numba import njit
 
 from spatialpend_cli import dynamics
 from spatialpend_cli.control import LQG, LQR, TwistingSOSMC, ZeroInput
-from spatialpend_cli.control import sosmc as sosmc_module
 from spatialpend_cli.engine.plant import JIT, PLANT_ROW_NAMES, mass_and_bias, plant_row
 
 NONE, LQR_KIND, LQG_KIND, SOSMC_KIND = range(4)
-COMBINATION_CODES = {name: i for i, name in enumerate(sosmc_module.COMBINATIONS)}
-FLAT_OUTPUT, ACTUATED_OUTER, PENDULUM_ONLY, SWITCHING = (
-    COMBINATION_CODES[n] for n in ("flat_output", "actuated_outer", "pendulum_only", "switching"))
+COMPILED_COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching")
+COMBINATION_CODES = {name: i for i, name in enumerate(COMPILED_COMBINATIONS)}   # sosmc.COMBINATIONS readings
+FLAT_OUTPUT, FLAT_ANGLE_RATE, ACTUATED_OUTER, PENDULUM_ONLY, SWITCHING = range(len(COMPILED_COMBINATIONS))
 
 
 class ControllerData(NamedTuple):
@@ -80,7 +79,7 @@ def _pack_lqg(c: LQG) -> ControllerData:
 
 
 def _pack_sosmc(c: TwistingSOSMC) -> ControllerData | None:
-    if c.combination not in COMBINATION_CODES:
+    if c.combination not in COMPILED_COMBINATIONS:      # a reading added later without its compiled law
         return None
     x_eq = dynamics.equilibrium_state(c.q_eq)
     return _data(SOSMC_KIND, x_eq, gains=np.vstack([*c.pendulum_gains, *c.actuated_gains]), lean=c.lean,
@@ -139,6 +138,38 @@ def _guarded_inverse(M, tol):
 
 
 @njit(**JIT)
+def _twisting_rate(s, s_dot, s_ddot, k1, k2, k3, k4):
+    """sosmc.twisting_rate: d/dt of the twisting law, (k1 + k2 sech^2 s) s' + (k3 + k4 sech^2 s') s''."""
+    return (k1 + k2 / math.cosh(s) ** 2) * s_dot + (k3 + k4 / math.cosh(s_dot) ** 2) * s_ddot
+
+
+@njit(**JIT)
+def _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out):
+    """flat_angle_rate (TwistingSOSMC.angle_reference, then eq 15): the K_a law on z = G^-1 M_pa (zeta - qa_e)
+    sets the lean and its rate, which the pendulum twisting law tracks."""
+    g, q_eq, Z, L = c.gains, c.x_eq, c.zeta_pendulum, c.lean
+    zeta0, zeta1 = q[0] + (q[2] * Z[0, 0] + q[3] * Z[0, 1]), q[1] + (q[2] * Z[1, 0] + q[3] * Z[1, 1])
+    zd0, zd1 = qd[0] + (qd[2] * Z[0, 0] + qd[3] * Z[0, 1]), qd[1] + (qd[2] * Z[1, 0] + qd[3] * Z[1, 1])
+    d0, d1 = zeta0 - q_eq[0], zeta1 - q_eq[1]
+    z0, z1 = d0 * L[0, 0] + d1 * L[0, 1], d0 * L[1, 0] + d1 * L[1, 1]
+    v0, v1 = zd0 * L[0, 0] + zd1 * L[0, 1], zd0 * L[1, 0] + zd1 * L[1, 1]
+    a0, a1 = q[2] - q_eq[2], q[3] - q_eq[3]                     # z'' = qp - qp_e
+    lean0 = _twisting(-z0, -v0, g[4, 0], g[5, 0], g[6, 0], g[7, 0])
+    lean1 = _twisting(-z1, -v1, g[4, 1], g[5, 1], g[6, 1], g[7, 1])
+    rate0 = _twisting_rate(-z0, -v0, -a0, g[4, 0], g[5, 0], g[6, 0], g[7, 0])
+    rate1 = _twisting_rate(-z1, -v1, -a1, g[4, 1], g[5, 1], g[6, 1], g[7, 1])
+    p0 = _twisting(q_eq[2] + lean0 - q[2], rate0 - qd[2], g[0, 0], g[1, 0], g[2, 0], g[3, 0])
+    p1 = _twisting(q_eq[3] + lean1 - q[3], rate1 - qd[3], g[0, 1], g[1, 1], g[2, 1], g[3, 1])
+    M_pa = (M_ap[0], M_ap[2], M_ap[1], M_ap[3])
+    G = _mul(M_aa, _guarded_inverse(M_pa, c.singular_tolerance))
+    GM = _mul(G, M_pp)
+    Mbar = (M_ap[0] - GM[0], M_ap[1] - GM[1], M_ap[2] - GM[2], M_ap[3] - GM[3])
+    gc0, gc1 = _vec(G, C[2], C[3])
+    t0, t1 = _vec(Mbar, p0, p1)
+    out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
+
+
+@njit(**JIT)
 def _sosmc_output(c, xm, out):
     """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13)."""
     q, qd = xm[:4], xm[4:]
@@ -146,6 +177,9 @@ def _sosmc_output(c, xm, out):
     m11, m12, m13, m14, m22, m23, m24, m33, m34, m44 = m
     M_aa, M_ap, M_pa, M_pp = (m11, m12, m12, m22), (m13, m14, m23, m24), (m13, m23, m14, m24), (m33, m34, m34, m44)
     g, q_eq, tol = c.gains, c.x_eq, c.singular_tolerance
+    if c.combination == FLAT_ANGLE_RATE:
+        _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out)
+        return
     o0, o1, od0, od1 = q[0], q[1], qd[0], qd[1]
     if c.combination == FLAT_OUTPUT:
         Z = c.zeta_pendulum
