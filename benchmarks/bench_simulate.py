@@ -28,11 +28,12 @@ from scipy.integrate import solve_ivp
 from spatialpend_cli import dynamics, engine
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller
-from spatialpend_cli.simulate import disturbances_from_configs, settings_from_config, simulate_batch
+from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs, settings_from_config, simulate_batch
 
 CONTROLLERS = ("lqr", "lqg", "sosmc")
 BATCHES = (1, 1000)
-ENGINES = {"numpy": simulate_batch, "compiled": engine.simulate_batch}
+ENGINES = {"numpy": lambda c, p, s, d, record: simulate_batch(c, p, s, d, record=record),
+           "compiled": lambda c, p, s, d, record: engine.simulate_batch(c, p, s, d, NoiseStreams(d), record)}
 
 
 def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float) -> tuple[float, int]:

@@ -420,9 +420,11 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     settings = settings_from_config(base)
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    if base.simulation.engine == "compiled":        # same contract and results, compiled (engine/)
+    if base.simulation.engine == "compiled":        # the same loop compiled (engine/); numpy stays the reference
         from spatialpend_cli import engine
-        return engine.simulate_batch(controller, base.plant_params(), settings, dist, record=record)
+        fields = engine.simulate_batch(controller, base.plant_params(), settings, dist, NoiseStreams(dist), record)
+        if fields is not None:                      # None: no compiled form (the engine warned), run on numpy
+            return BatchResult(**fields)
     return simulate_batch(controller, base.plant_params(), settings, dist, record=record)
 
 

@@ -23,6 +23,12 @@ def configs(*overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0), ("al
         f"disturbance.seed={seed}"]) for seed, (axis, tilt, impulse) in enumerate(runs)]
 
 
+def compiled_batch(controller, params, settings, dist, record=True, rig=None):
+    """engine.simulate_batch as a BatchResult (what simulate.simulate_configs returns for it)."""
+    fields = engine.simulate_batch(controller, params, settings, dist, simulate.NoiseStreams(dist), record, rig)
+    return simulate.BatchResult(**fields)
+
+
 def both_engines(cfgs, record=True):
     results = []
     for name in ("numpy", "compiled"):
@@ -124,7 +130,7 @@ def test_a_plant_per_run_equals_separate_runs_on_the_reference():
     controller = build_controller("lqr", base)
     settings = simulate.settings_from_config(base)
     dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
-    batch = engine.simulate_batch(controller, plants, settings, dist)
+    batch = compiled_batch(controller, plants, settings, dist)
     for i, params in enumerate(plants):
         one = simulate.disturbances_from_configs([cfgs[i]], np.asarray(base.equilibrium_q()))
         reference = simulate.simulate_batch(controller, params, settings, one)
@@ -152,12 +158,29 @@ def test_a_controller_without_compiled_form_runs_on_numpy_with_one_warning():
     engine._warned.discard("fallback:TunedLQR")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        first = engine.simulate_batch(controller, base.plant_params(), settings, dist)
-        engine.simulate_batch(controller, base.plant_params(), settings, dist)
+        for _ in range(2):
+            assert engine.simulate_batch(controller, base.plant_params(), settings, dist,
+                                         simulate.NoiseStreams(dist)) is None
     notices = [w for w in caught if issubclass(w.category, engine.EngineNotice)]
     assert len(notices) == 1 and "tuned_lqr" in str(notices[0].message)
-    reference = simulate.simulate_batch(controller, base.plant_params(), settings, dist)
-    np.testing.assert_array_equal(first.x, reference.x)
+
+
+def test_simulate_configs_runs_a_controller_without_compiled_form_on_numpy(monkeypatch):
+    from spatialpend_cli import control
+
+    monkeypatch.setitem(control.CONTROLLERS, "lqr", TunedLQR)
+    cfgs = configs("simulation.controller=lqr", "simulation.duration_s=0.1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", engine.EngineNotice)
+        compiled, reference = (simulate.simulate_configs(
+            [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": e})}) for c in cfgs])
+            for e in ("compiled", "numpy"))
+    np.testing.assert_array_equal(compiled.x, reference.x)
+    assert compiled.design == reference.design
+
+
+def test_the_engine_names_the_statuses_as_simulate_does():
+    assert engine.STATUSES == simulate.STATUSES
 
 
 def test_help_does_not_import_the_kernel():

@@ -1,19 +1,21 @@
 """The compiled closed loop (`simulation.engine: compiled`): simulate.simulate_batch in numba.
 
-Same contract, rules and results as the numpy reference engine in simulate.py (equal to 1e-10,
+simulate.simulate_configs dispatches here; this package never imports simulate (no import cycle):
+it is handed the noise streams and returns the BatchResult fields. Same contract, rules and
+results as the numpy reference engine in simulate.py (equal to 1e-10,
 tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
 code, engine/plant.py), RK4, impulse and noise injection, statuses, the controllers' laws and
 their internal states (engine/controllers.py), looping over steps and runs in one compiled
 function (engine/kernel.py, prange over runs). Why numba: it compiles the generated
 straight-line code as it is, caches the machine code on disk and parallelises over runs.
 
-Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators) and handed to the
-kernel in segments of whole noise chunks, so both engines see identical noise and memory stays
+Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators, created by the
+caller) and handed to the kernel in segments of whole noise chunks, so both engines see identical noise and memory stays
 bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
 of one per run.
 
-A controller whose class has no compiled form runs on the numpy engine (one warning per class,
-EngineNotice). The first call after an install or a change of the engine's code compiles for
+A controller whose class has no compiled form gets None back, and one warning per class
+(EngineNotice): the caller runs it on the numpy engine. The first call after an install or a change of the engine's code compiles for
 a few tens of seconds and says so once (EngineNotice); later processes load it from numba's
 on-disk cache. Importing this package does not import numba.
 """
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
+STATUSES = ("stabilised", "unsettled", "fell", "left_workspace", "diverged")   # simulate.STATUSES, kernel codes
 SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
 _warned: set[str] = set()
 
@@ -72,28 +75,29 @@ def _prepare_cache(advance) -> None:
         _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")
 
 
-def simulate_batch(controller, params, settings, dist, record: bool = True, rig=None):
-    """simulate.simulate_batch on the compiled kernel (module docstring).
+def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None) -> dict | None:
+    """simulate.simulate_batch on the compiled kernel: the fields of its BatchResult, or None (and a
+    warning) if the controller has no compiled form.
 
-    rig: a kernel.RigData, or None for the settings' own rig (the ideal one where they have none).
+    noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
+    kernel.RigData, or None for the settings' own rig (the ideal one where they have none).
     """
     import numba
 
-    from spatialpend_cli import simulate
     from spatialpend_cli.engine import controllers, kernel, plant
 
     data = controllers.compiled_form(controller)
     if data is None:
         _notify(f"fallback:{type(controller).__name__}",
                 f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
-        return simulate.simulate_batch(controller, params, settings, dist, record=record)
+        return None
     rig = kernel.rig_data(settings) if rig is None else rig
     advance = kernel.advance if n_runs_parallel(dist.n_runs, numba.get_num_threads()) else kernel.advance_serial
     _prepare_cache(advance)
     n, cs = dist.n_runs, settings.control_steps
-    noise = simulate.NoiseStreams(dist)
     x = np.array(dist.x0, dtype=float)
     y0 = x[:, :4] + noise.period(0)[1]
+    chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
     y0 = np.where(rig.quantum > 0, np.round(y0 / np.where(rig.quantum > 0, rig.quantum, 1.0)) * rig.quantum, y0)
     alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
     state = kernel.RunState(
@@ -115,15 +119,15 @@ def simulate_batch(controller, params, settings, dist, record: bool = True, rig=
 
     n_periods = -(-settings.n_steps // cs)
     noisy = noise.actuator_on or noise.measurement_on
-    chunks_per_call = max(1, SEGMENT_RUN_PERIODS // (n * simulate.NOISE_CHUNK)) if noisy else n_periods
+    chunks_per_call = max(1, SEGMENT_RUN_PERIODS // (n * chunk)) if noisy else n_periods
     first = 0
     while first < n_periods and np.any(state.code == kernel.RUNNING):
-        last = min(n_periods, first + chunks_per_call * simulate.NOISE_CHUNK)
-        actuator, measurement = _noise_segment(noise, first, last, n, simulate.NOISE_CHUNK)
+        last = min(n_periods, first + chunks_per_call * chunk)
+        actuator, measurement = _noise_segment(noise, first, last, n, chunk)
         advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
                 actuator, measurement, state, recording)
         first = last
-    return _result(simulate, controller, settings, state, recording, data.has_estimate, record)
+    return _result(controller, settings, state, recording, data.has_estimate, record)
 
 
 def n_runs_parallel(n_runs: int, threads: int) -> bool:
@@ -144,23 +148,22 @@ def _noise_segment(noise, first: int, last: int, n: int, chunk: int):
     return np.ascontiguousarray(actuator), np.ascontiguousarray(measurement)
 
 
-def _result(simulate, controller, settings, state, recording, has_estimate: bool, record: bool):
-    """BatchResult from the kernel's run state: final statuses as in simulate.simulate_batch."""
+def _result(controller, settings, state, recording, has_estimate: bool, record: bool) -> dict:
+    """The BatchResult fields from the kernel's run state: final statuses as in simulate.simulate_batch."""
     code = state.code.copy()
     survived = code == -1
     settled = state.last_outside <= settings.duration - settings.settle_window + 1e-12
-    code[survived] = np.where(settled[survived], simulate.STATUSES.index(simulate.STABILISED),
-                              simulate.STATUSES.index(simulate.UNSETTLED))
-    settling_time = np.where(code == simulate.STATUSES.index(simulate.STABILISED),
-                             np.maximum(state.last_outside, 0.0), np.nan)
+    code[survived] = np.where(settled[survived], STATUSES.index("stabilised"), STATUSES.index("unsettled"))
     rms = np.sqrt(state.sum_u2 / np.maximum(state.n_u, 1)[:, None])
-    samples = dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
-                   u=recording.u, disturbance=recording.disturbance,
-                   x_hat=recording.x_hat if has_estimate else None) if record else {}
-    if record and "effort" in simulate.BatchResult.__dataclass_fields__:     # the rig's extra series
-        samples |= dict(y=recording.y, effort=recording.effort)
-    return simulate.BatchResult(
-        status=np.array([simulate.STATUSES[c] for c in code]), end_time=state.end_time,
-        max_abs_alpha=state.max_alpha, max_abs_beta=state.max_beta, settling_time=settling_time,
+    fields = dict(
+        status=np.array([STATUSES[c] for c in code]), end_time=state.end_time, max_abs_alpha=state.max_alpha,
+        max_abs_beta=state.max_beta, settling_time=np.where(code == 0, np.maximum(state.last_outside, 0.0), np.nan),
         rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), **samples)
+        design=controller.design())
+    if record:
+        fields |= dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
+                       u=recording.u, disturbance=recording.disturbance,
+                       x_hat=recording.x_hat if has_estimate else None)
+        if getattr(settings, "rig", None) is not None:         # the rig's series (BatchResult.y, .effort)
+            fields |= dict(y=recording.y, effort=recording.effort)
+    return fields

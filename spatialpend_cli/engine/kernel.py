@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from spatialpend_cli.engine import controllers as ctl
+import spatialpend_cli.engine.controllers as ctl   # the module alone: the package __init__ is not a dependency
 from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
 
 RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order
