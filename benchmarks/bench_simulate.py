@@ -36,16 +36,19 @@ ENGINES = {"numpy": lambda c, p, s, d, record: simulate_batch(c, p, s, d, record
            "compiled": lambda c, p, s, d, record: engine.simulate_batch(c, p, s, d, NoiseStreams(d), record)}
 
 
-def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float) -> tuple[float, int]:
-    """Wall time of one batch of n_runs runs (controller design and set-up excluded), and its steps."""
+def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float) -> tuple[float, float, int]:
+    """(wall, CPU) seconds of one batch of n_runs runs (controller design and set-up excluded), and its steps.
+
+    The CPU time is the figure on a shared machine (it excludes waiting for a core); with two threads
+    it adds up both, so the speed-up from 1 to 2 threads is taken from the wall time."""
     cfg = load_config(DEFAULT_CONFIG, [f"simulation.controller={controller_name}", f"simulation.duration_s={duration}",
                                        "disturbance.alpha0_deg=3.0"])
     controller = build_controller(controller_name, cfg)
     settings = settings_from_config(cfg)
     dist = disturbances_from_configs([cfg] * n_runs, np.asarray(cfg.equilibrium_q()))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     ENGINES[engine_name](controller, cfg.plant_params(), settings, dist, record=False)
-    return time.perf_counter() - start, settings.n_steps
+    return time.perf_counter() - start, time.process_time() - cpu, settings.n_steps
 
 
 def mujoco_step_us() -> tuple[float | None, str]:
@@ -63,10 +66,10 @@ def mujoco_step_us() -> tuple[float | None, str]:
     model.opt.timestep = 1e-4
     data = mujoco.MjData(model)
     n = 20000
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(n):
         mujoco.mj_step(model, data)
-    return (time.perf_counter() - start) / n * 1e6, "MuJoCo RK4, same mechanism, dt = 1e-4 s"
+    return (time.process_time() - start) / n * 1e6, "CPU time of MuJoCo's RK4 step, same mechanism, dt = 1e-4 s"
 
 
 def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[float, int]:
@@ -98,29 +101,30 @@ def main() -> None:
     parser.add_argument("--full", action="store_true", help="also run 1000 one-second runs on each engine")
     args = parser.parse_args()
     for name in CONTROLLERS:                           # compile (or load from the cache) outside the timings
-        batched_seconds("compiled", name, 2, 0.001)
+        for n, threads in ((1, 1), (2, 2)):             # the serial and the parallel kernel
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+            batched_seconds("compiled", name, n, 0.001)
     mujoco_us, mujoco_note = mujoco_step_us()
-    print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run, one core unless stated")
+    print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run; CPU time per run-step on one core, "
+          f"wall time for the thread speed-up")
     print(f"baseline: {f'{mujoco_us:.2f} us per step ({mujoco_note})' if mujoco_us else 'MuJoCo skipped: ' + mujoco_note}")
-    print(f"{'controller':<10} {'engine':<9} {'batch':>6} {'threads':>7} {'wall (s)':>9} {'us/run-step':>12} "
+    print(f"{'controller':<10} {'engine':<9} {'batch':>6} {'threads':>7} {'wall (s)':>9} {'CPU us/run-step':>16} "
           f"{'/ MuJoCo':>9} {'/ numpy':>8}")
     for name in CONTROLLERS:
-        per_run_step = {}
+        per_run_step, wall = {}, {}
         for n in BATCHES:
             for engine_name in ENGINES:
                 numba.set_num_threads(1)
-                seconds, steps = batched_seconds(engine_name, name, n, args.duration)
-                us = seconds / (steps * n) * 1e6
-                per_run_step[engine_name, n] = us
+                seconds, cpu, steps = batched_seconds(engine_name, name, n, args.duration)
+                us = cpu / (steps * n) * 1e6
+                per_run_step[engine_name, n], wall[engine_name, n] = us, seconds
                 versus_mujoco = f"{us / mujoco_us:9.3f}" if mujoco_us else f"{'-':>9}"
                 versus_numpy = f"{per_run_step['numpy', n] / us:7.1f}x" if engine_name == "compiled" else f"{'':>8}"
-                print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>12.3f} {versus_mujoco} {versus_numpy}")
+                print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>16.3f} {versus_mujoco} {versus_numpy}")
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-        seconds, steps = batched_seconds("compiled", name, 1000, args.duration)
-        us = seconds / (steps * 1000) * 1e6
-        print(f"{name:<10} {'compiled':<9} {1000:>6} {numba.get_num_threads():>7} {seconds:>9.3f} {us:>12.3f} "
-              f"{f'{us / mujoco_us:9.3f}' if mujoco_us else f'{chr(45):>9}'}   1 -> {numba.get_num_threads()} threads: "
-              f"{per_run_step['compiled', 1000] / us:.2f}x")
+        seconds, _, steps = batched_seconds("compiled", name, 1000, args.duration)
+        print(f"{name:<10} {'compiled':<9} {1000:>6} {numba.get_num_threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
+              f"1 -> {numba.get_num_threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
         ivp_seconds, nfev = solve_ivp_seconds(name)
         per_run_second = per_run_step["compiled", 1000] * 1e-6 * 1e4
         print(f"{name:<10} solve_ivp RK45 one 1 s run: {ivp_seconds:.2f} s ({nfev} evaluations); the compiled "
@@ -128,8 +132,9 @@ def main() -> None:
         if args.full:
             for engine_name in ENGINES:
                 numba.set_num_threads(1)
-                seconds, _ = batched_seconds(engine_name, name, 1000, 1.0)
-                print(f"{name:<10} {engine_name:<9} batch of 1000 one-second runs, one core: {seconds:.1f} s")
+                seconds, cpu, _ = batched_seconds(engine_name, name, 1000, 1.0)
+                print(f"{name:<10} {engine_name:<9} batch of 1000 one-second runs, one core: {seconds:.1f} s wall, "
+                      f"{cpu:.1f} s CPU")
 
 
 if __name__ == "__main__":

@@ -69,7 +69,7 @@ def _prepare_cache(advance) -> None:
             Path(cache.cache_path).mkdir(parents=True, exist_ok=True)
             stamp.write_text(digest)
         cached = bool(cache._cache_file._load_index())
-    except (AttributeError, OSError):     # another numba layout or a read-only cache: just compile
+    except (AttributeError, OSError, TypeError):     # another numba layout, no cache or a read-only one: compile
         cached = False
     if not cached:
         _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")

@@ -173,7 +173,7 @@ def _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out):
 def _sosmc_output(c, xm, out):
     """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13)."""
     q, qd = xm[:4], xm[4:]
-    m, C = mass_and_bias(q, qd, c.model)
+    m, C = mass_and_bias(xm, c.model)
     m11, m12, m13, m14, m22, m23, m24, m33, m34, m44 = m
     M_aa, M_ap, M_pa, M_pp = (m11, m12, m12, m22), (m13, m14, m23, m24), (m13, m23, m14, m24), (m33, m34, m34, m44)
     g, q_eq, tol = c.gains, c.x_eq, c.singular_tolerance
@@ -210,39 +210,46 @@ def _sosmc_output(c, xm, out):
     out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def output(c, seen, z, out):
-    """c_k (2,) from the state the law sees (measured positions, rates of the velocity source) and z."""
-    if c.kind == LQR_KIND or c.kind == LQG_KIND:
+    """c_k (2,) from the state the law sees (measured positions, rates of the velocity source) and z.
+
+    Fields are bound to locals first: reaching an array through the tuple in a loop costs a
+    reference count each time."""
+    kind = c.kind
+    if kind == LQR_KIND or kind == LQG_KIND:
+        K, K_held, x_eq = c.K_r, c.K_held, c.x_eq
+        n_held = K_held.shape[1]
         for i in range(2):
             acc = 0.0
             for j in range(8):
-                acc += (seen[j] - c.x_eq[j]) * c.K_r[i, j] if c.kind == LQR_KIND else z[j] * c.K_r[i, j]
+                acc += (seen[j] - x_eq[j]) * K[i, j] if kind == LQR_KIND else z[j] * K[i, j]
             held = 0.0
-            for j in range(c.K_held.shape[1]):
-                held += z[8 + j] * c.K_held[i, j]
-            out[i] = -acc - held if c.K_held.shape[1] else -acc
-    elif c.kind == SOSMC_KIND:
+            for j in range(n_held):
+                held += z[8 + j] * K_held[i, j]
+            out[i] = -acc - held if n_held else -acc
+    elif kind == SOSMC_KIND:
         _sosmc_output(c, seen, out)
     else:
         out[0], out[1] = 0.0, 0.0
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def internal_update(c, y, last_command, applied, z, scratch):
     """The jump of z at an instant t_k, k >= 1 (lqg.LQG / LQR.internal_update): the discrete filter's
     predict x- = Ad x+ + Bd u_k-1 and correct x+ = x- + M (y_k - C x-), then c_k-1 joins the commands
     in flight (the oldest leaves)."""
     if c.discrete_filter:
+        Ad, Bd, M, x_eq = c.Ad, c.Bd, c.K_f, c.x_eq
         for i in range(8):
             acc = 0.0
             for j in range(8):
-                acc += c.Ad[i, j] * z[j]
-            scratch[i] = acc + (c.Bd[i, 0] * applied[0] + c.Bd[i, 1] * applied[1])
+                acc += Ad[i, j] * z[j]
+            scratch[i] = acc + (Bd[i, 0] * applied[0] + Bd[i, 1] * applied[1])
         for i in range(8):
             acc = 0.0
             for j in range(4):
-                acc += c.K_f[i, j] * ((y[j] - c.x_eq[j]) - scratch[j])
+                acc += M[i, j] * ((y[j] - x_eq[j]) - scratch[j])
             z[i] = scratch[i] + acc
     n_held = c.K_held.shape[1]
     if n_held:
@@ -251,21 +258,23 @@ def internal_update(c, y, last_command, applied, z, scratch):
         z[6 + n_held], z[7 + n_held] = last_command[0], last_command[1]
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def internal_derivative(c, y, u, z, out):
     """d(estimate)/dt of the continuous filter, eq 22: A x_hat + B u + K_f (y - C x_hat) (deviations)."""
+    A, B, K_f, x_eq = c.A, c.B, c.K_f, c.x_eq
     for i in range(8):
         acc = 0.0
         for j in range(8):
-            acc += c.A[i, j] * z[j]
-        acc += c.B[i, 0] * u[0] + c.B[i, 1] * u[1]
+            acc += A[i, j] * z[j]
+        acc += B[i, 0] * u[0] + B[i, 1] * u[1]
         for j in range(4):
-            acc += c.K_f[i, j] * ((y[j] - c.x_eq[j]) - z[j])
+            acc += K_f[i, j] * ((y[j] - x_eq[j]) - z[j])
         out[i] = acc
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def state_estimate(c, z, out):
     """The controller's estimate of the full state (LQG: x_e + z)."""
+    x_eq = c.x_eq
     for i in range(8):
-        out[i] = z[i] + c.x_eq[i]
+        out[i] = z[i] + x_eq[i]

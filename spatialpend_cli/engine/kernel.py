@@ -106,7 +106,7 @@ class Recording(NamedTuple):
     effort: np.ndarray
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def impulse_force(windows, torque, t, dt):
     """simulate.impulse_force for one run: torque times the open fraction of [t, t + dt)."""
     total = 0.0
@@ -122,13 +122,13 @@ def impulse_force(windows, torque, t, dt):
     return torque[0] * fraction, torque[1] * fraction
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _quantised(value, quantum):
     """rig.quantise for one value: round(y / D) D (half to even); D = 0 passes it unchanged."""
     return np.round(value / quantum) * quantum if quantum > 0.0 else value
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _all_finite(v):
     for e in v:
         if not math.isfinite(e):
@@ -136,8 +136,8 @@ def _all_finite(v):
     return True
 
 
-@njit(**JIT)
-def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stages, kx, ke, xn, en):
+@njit(inline="always", **JIT)
+def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke, xn, en):
     """One classical RK4 step of the plant and the actuator lag into (xn, en); stages (4, 8) keeps the
     stage states for the filter. True if the plant was undefined at a stage (NaN off the loop).
 
@@ -146,18 +146,17 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stage
     undefined = False
     for s in range(4):
         h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
-        xs, dx = stages[s], kx[s]
         for i in range(8):
-            xs[i] = x[i] + h * kx[s - 1, i] if s else x[i]
-        for i in range(4):
-            dx[i] = xs[4 + i]
+            xs[i] = stages[s, i] = x[i] + h * kx[s - 1, i] if s else x[i]
         e0 = e[0] + h * ke[s - 1, 0] if s else e[0]
         e1 = e[1] + h * ke[s - 1, 1] if s else e[1]
         tau2 = (e0 if lag else u[0]) + act[0]
         f5 = (e1 if lag else u[1]) + act[1]
-        accelerations(xs[:4], xs[4:], tau2, f5, imp0, imp1, row, friction, dx[4:])
-        if math.isnan(dx[4]) and _all_finite(xs):   # NaN at a valid configuration is a blow-up (diverged)
-            undefined |= not configuration_valid(xs[:4], row)
+        qdd = accelerations(xs, tau2, f5, imp0, imp1, row, friction)
+        for i in range(4):
+            kx[s, i], kx[s, 4 + i] = xs[4 + i], qdd[i]
+        if math.isnan(qdd[0]) and _all_finite(xs):   # NaN at a valid configuration is a blow-up (diverged)
+            undefined |= not configuration_valid(xs, row)
         if lag:
             ke[s, 0], ke[s, 1] = (u[0] - e0) / time_constant, (u[1] - e1) / time_constant
     w = dt / 6.0
@@ -168,7 +167,7 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, stage
     return undefined
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
     """A continuous filter's estimate over the same RK4 step, seeing y = quantise(q + noise) at each
     plant stage (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
@@ -186,52 +185,56 @@ def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
         zn[i] = z[i]
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
     """simulate.classify for one run."""
     if not (_all_finite(xn) and _all_finite(zn)):
         return LEFT_WORKSPACE if undefined else DIVERGED
-    if undefined or xn[1] < s5_lo or xn[1] > s5_hi or not configuration_valid(xn[:4], row):
+    if undefined or xn[1] < s5_lo or xn[1] > s5_hi or not configuration_valid(xn, row):
         return LEFT_WORKSPACE
     if max(abs(xn[2]), abs(xn[3])) > fall_angle:
         return FELL
     return RUNNING
 
 
-@njit(**JIT)
-def _control_instant(c, rig, st, r, k, x, z, seen, scratch, command):
-    """Sense, update the internal state (k >= 1) and evaluate the law at instant k: c_k into command."""
+@njit(inline="always", **JIT)
+def _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates, last_command, u,
+                     seen, scratch, command):
+    """Sense, update the internal state (k >= 1) and evaluate the law at instant k: c_k into command.
+
+    The per-run rows (meas, y_last, rates, last_command, u) are views bound once per run: reaching an
+    array through a tuple inside the step loop costs a reference count each time."""
     for i in range(4):
-        y = _quantised(x[i] + st.measurement[r, i], rig.quantum[i])
-        if rig.velocity_source == VELOCITY_TRUE:
+        y = _quantised(x[i] + meas[i], quantum[i])
+        if velocity_source == VELOCITY_TRUE:
             seen[4 + i] = x[4 + i]
         else:
-            rate = (y - st.y[r, i]) / rig.period
-            if rig.velocity_source == VELOCITY_FILTERED:
-                rate = st.rates[r, i] + rig.low_pass_coefficient * (rate - st.rates[r, i])
-                st.rates[r, i] = rate
+            rate = (y - y_last[i]) / period
+            if velocity_source == VELOCITY_FILTERED:
+                rate = rates[i] + low_pass * (rate - rates[i])
+                rates[i] = rate
             seen[4 + i] = rate
-        seen[i] = st.y[r, i] = y
+        seen[i] = y
+        y_last[i] = y
     if k > 0:
-        ctl.internal_update(c, st.y[r], st.command[r], st.u[r], z, scratch)
+        ctl.internal_update(c, y_last, last_command, u, z, scratch)
     ctl.output(c, seen, z, command)
-    st.command[r, 0], st.command[r, 1] = command[0], command[1]
+    last_command[0], last_command[1] = command[0], command[1]
 
 
-@njit(**JIT)
-def _actuate(rig, u_max, st, r, p, command):
-    """Delay, rate limit and saturation: u_k from c_k-d (c_j = 0 for j < 0) into st.u[r] (rig.actuate)."""
-    d = rig.delay
-    st.in_flight[r, p % (d + 1), 0], st.in_flight[r, p % (d + 1), 1] = command[0], command[1]
+@njit(inline="always", **JIT)
+def _actuate(delay, rate_step_max, u_max, in_flight, u, p, command):
+    """Delay, rate limit and saturation: u_k from c_k-d (c_j = 0 for j < 0) into u (rig.actuate)."""
+    in_flight[p % (delay + 1), 0], in_flight[p % (delay + 1), 1] = command[0], command[1]
     for i in range(2):
-        target = st.in_flight[r, (p - d) % (d + 1), i] if p >= d else 0.0
-        if math.isfinite(rig.rate_step_max[i]):
-            step = rig.rate_step_max[i]
-            target = st.u[r, i] + min(max(target - st.u[r, i], -step), step)
-        st.u[r, i] = _clip(target, u_max[i])
+        target = in_flight[(p - delay) % (delay + 1), i] if p >= delay else 0.0
+        if math.isfinite(rate_step_max[i]):
+            step = rate_step_max[i]
+            target = u[i] + min(max(target - u[i], -step), step)
+        u[i] = _clip(target, u_max[i])
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _clip(value, limit):
     """np.clip(value, -limit, limit); NaN stays NaN."""
     if value > limit:
@@ -241,87 +244,97 @@ def _clip(value, limit):
     return value
 
 
-@njit(**JIT)
-def _sample(c, s, lag, st, rec, r, k, x, z, imp0, imp1, x_hat, u0, u1):
-    """Record step k of run r with the command (u0, u1) and the disturbance held from it."""
-    if rec.x.shape[1] == 0 or k % s.record_stride:
-        return
-    j = k // s.record_stride
-    rec.x[r, j] = x
-    rec.y[r, j] = st.y[r]
-    rec.u[r, j, 0], rec.u[r, j, 1] = u0, u1
+@njit(inline="always", **JIT)
+def _sample(c, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx, ry, ru, reffort, rdist, rx_hat):
+    """Record sample j of a run (its rows of the Recording) with the command (u0, u1) held from it."""
+    rx[j] = x
+    ry[j] = y_last
+    ru[j, 0], ru[j, 1] = u0, u1
     if lag:
-        rec.effort[r, j] = st.effort[r]
+        reffort[j] = effort
     else:
-        rec.effort[r, j, 0], rec.effort[r, j, 1] = u0, u1
-    rec.disturbance[r, j, 0], rec.disturbance[r, j, 1] = st.actuator[r, 0], st.actuator[r, 1]
-    rec.disturbance[r, j, 2], rec.disturbance[r, j, 3] = imp0, imp1
+        reffort[j, 0], reffort[j, 1] = u0, u1
+    rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
     if c.has_estimate:
         ctl.state_estimate(c, z, x_hat)
-        rec.x_hat[r, j] = x_hat
+        rx_hat[j] = x_hat
 
 
 @njit(**JIT)
 def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
     """Steps [k0, k1) of run r (the body of `advance`)."""
-    row = plant[r]
-    x, z, e = st.x[r], st.z[r], st.effort[r]
+    row, window, push = plant[r], windows[r], torque[r]
+    x, z, e, u, act, meas = st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r], st.measurement[r]
+    y_last, rates, last_command, in_flight = st.y[r], st.rates[r], st.command[r], st.in_flight[r]
+    recording = rec.x.shape[1] > 0
+    rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
     xn, zn, en = np.empty(8), np.empty(z.shape[0]), np.empty(2)
     seen, scratch, command, x_hat = np.empty(8), np.empty(8), np.empty(2), np.empty(8)
     stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2))
-    zs, y = np.empty(8), np.empty(4)
-    dt, lo, hi, fall, u_max = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max
+    xs, zs, y = np.empty(8), np.empty(8), np.empty(4)
+    dt, lo, hi, fall, u_max, stride = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max, s.record_stride
+    settle, control_steps, n_steps = s.settle_tolerance, s.control_steps, s.n_steps
     time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
+    velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
+    delay, rate_step_max = rig.delay, rig.rate_step_max
     lag, continuous_filter = time_constant > 0.0, c.kind == ctl.LQG_KIND and not c.discrete_filter
+    max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
+        st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
+    code, end_time = RUNNING, st.end_time[r]
     imp0 = imp1 = 0.0
-    ended = False
     for k in range(k0, k1):
         t = k * dt
-        imp0, imp1 = impulse_force(windows[r], torque[r], t, dt)
-        if k % s.control_steps == 0:
-            p = k // s.control_steps
+        imp0, imp1 = impulse_force(window, push, t, dt)
+        if k % control_steps == 0:
+            p = k // control_steps
             if actuator_noise.shape[1]:
-                st.actuator[r] = actuator_noise[r, p - p0]
+                act[:] = actuator_noise[r, p - p0]
             if measurement_noise.shape[1]:
-                st.measurement[r] = measurement_noise[r, p - p0]
-            _control_instant(c, rig, st, r, k, x, z, seen, scratch, command)
+                meas[:] = measurement_noise[r, p - p0]
+            _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates,
+                             last_command, u, seen, scratch, command)
             if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
-                _sample(c, s, False, st, rec, r, k, x, z, imp0, imp1, x_hat, _clip(command[0], u_max[0]),
-                        _clip(command[1], u_max[1]))
-                st.code[r], st.end_time[r] = LEFT_WORKSPACE, t
-                ended = True
+                if recording and k % stride == 0:
+                    _sample(c, k // stride, False, x, z, y_last, e, act, imp0, imp1, x_hat, _clip(command[0], u_max[0]),
+                            _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist, rx_hat)
+                code, end_time = LEFT_WORKSPACE, t
                 break
-            _actuate(rig, u_max, st, r, p, command)
-        u = st.u[r]
-        _sample(c, s, lag, st, rec, r, k, x, z, imp0, imp1, x_hat, u[0], u[1])
-        for i in range(2):
-            st.sum_u2[r, i] += u[i] ** 2
-        st.n_u[r] += 1
-        undefined = _plant_rk4(row, x, e, u, st.actuator[r], imp0, imp1, dt, time_constant, friction, stages, kx, ke,
+            _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
+        if recording and k % stride == 0:
+            _sample(c, k // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
+                    rdist, rx_hat)
+        sum_u0 += u[0] ** 2
+        sum_u1 += u[1] ** 2
+        n_u += 1
+        undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
                                xn, en)
         if continuous_filter:
-            _filter_rk4(c, quantum, stages, z, u, st.measurement[r], dt, kz, zs, y, zn)
+            _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
         else:
             zn[:] = z
         code = _status(lo, hi, fall, row, xn, zn, undefined)
         if _all_finite(xn):
             a, b = abs(xn[2]), abs(xn[3])
-            st.max_alpha[r] = max(st.max_alpha[r], a)
-            st.max_beta[r] = max(st.max_beta[r], b)
-            if max(a, b) > s.settle_tolerance:
-                st.last_outside[r] = (k + 1) * dt
+            max_alpha, max_beta = max(max_alpha, a), max(max_beta, b)
+            if max(a, b) > settle:
+                last_outside = (k + 1) * dt
             x[:] = xn                           # an ended run keeps its last finite state
         e[:] = en
         if _all_finite(zn):
             z[:] = zn
         if code != RUNNING:                     # the end state, so the series reaches end_time
-            _sample(c, s, lag, st, rec, r, k + 1, x, z, imp0, imp1, x_hat, u[0], u[1])
-            st.code[r], st.end_time[r] = code, (k + 1) * dt
-            ended = True
+            if recording and (k + 1) % stride == 0:
+                _sample(c, (k + 1) // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru,
+                        reffort, rdist, rx_hat)
+            end_time = (k + 1) * dt
             break
-    if not ended and k1 == s.n_steps:           # the final sample, with the last held command
-        imp0, imp1 = impulse_force(windows[r], torque[r], s.n_steps * dt, dt)
-        _sample(c, s, lag, st, rec, r, s.n_steps, x, z, imp0, imp1, x_hat, st.u[r, 0], st.u[r, 1])
+    if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
+        imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
+        _sample(c, n_steps // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
+                rdist, rx_hat)
+    st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
+    st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
+    st.code[r], st.end_time[r] = code, end_time
 
 
 @njit(parallel=True, **JIT)

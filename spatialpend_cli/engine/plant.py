@@ -77,7 +77,8 @@ def closure(c2, s2, s5, row):
 
 @njit(inline="always", **JIT)
 def trig(q, row):
-    """(s2, c2, s3, c3, s4, c4, sa, ca, sb, cb) as the generated code takes them; NaN off the loop."""
+    """(s2, c2, s3, c3, s4, c4, sa, ca, sb, cb) as the generated code takes them (q: the first four
+    entries of q or x); NaN off the loop."""
     c2, s2 = math.cos(q[0]), math.sin(q[0])
     c3, s3, c4, s4, _ = closure(c2, s2, q[1], row)
     return (s2, c2, s3, c3, s4, c4, math.sin(q[2]), math.cos(q[2]), math.sin(q[3]), math.cos(q[3]))
@@ -91,21 +92,21 @@ def configuration_valid(q, row):
 
 
 @njit(inline="always", **JIT)
-def mass_and_bias(q, qd, row):
-    """Generated (M upper triangle (10,), C (4,)) at one state."""
+def mass_and_bias(x, row):
+    """Generated (M upper triangle (10,), C (4,)) at one state x = [q, q'] (8,)."""
     p = row   # as tuples: numba unpacks them without the size checks of an array
-    out = mass_and_bias_terms(trig(q, row), (qd[0], qd[1], qd[2], qd[3]),
+    out = mass_and_bias_terms(trig(x, row), (x[4], x[5], x[6], x[7]),
                               (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12],
                                p[13], p[14], p[15]))
     return out[:10], out[10:]
 
 
 @njit(inline="always", **JIT)
-def friction_force(qd, row):
-    """dynamics.friction_force: the generalised friction force on q (RIG_SPEC item 7)."""
+def friction_force(x, row):
+    """dynamics.friction_force at x = [q, q']: the generalised friction force on q (RIG_SPEC item 7)."""
     b2, c2, b5, c5, bp, vs = row[_FRICTION:]
-    return (-(b2 * qd[0] + c2 * math.tanh(qd[0] / vs)), -(b5 * qd[1] + c5 * math.tanh(qd[1] / vs)),
-            -(bp * qd[2]), -(bp * qd[3]))
+    return (-(b2 * x[4] + c2 * math.tanh(x[4] / vs)), -(b5 * x[5] + c5 * math.tanh(x[5] / vs)),
+            -(bp * x[6]), -(bp * x[7]))
 
 
 @njit(**JIT)
@@ -118,13 +119,12 @@ def has_friction(row):
 
 
 @njit(inline="always", **JIT)
-def accelerations(q, qd, tau2, f5, t_alpha, t_beta, row, with_friction, out):
-    """q'' = M^-1 (Q - C) (eq 16) into out (4,); Q = [tau2, f5, t_alpha, t_beta] (+ friction)."""
-    m, c = mass_and_bias(q, qd, row)
+def accelerations(x, tau2, f5, t_alpha, t_beta, row, with_friction):
+    """q'' = M^-1 (Q - C) (eq 16) at x = [q, q'] as a 4-tuple; Q = [tau2, f5, t_alpha, t_beta] (+ friction)."""
+    m, c = mass_and_bias(x, row)
     if with_friction:           # as dynamics.forward_dynamics: C less the friction force, then Q - C
-        f = friction_force(qd, row)
+        f = friction_force(x, row)
         rhs = (tau2 - (c[0] - f[0]), f5 - (c[1] - f[1]), t_alpha - (c[2] - f[2]), t_beta - (c[3] - f[3]))
     else:
         rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
-    x1, x2, x3, x4 = ldl_solve(m, rhs)
-    out[0], out[1], out[2], out[3] = x1, x2, x3, x4
+    return ldl_solve(m, rhs)
