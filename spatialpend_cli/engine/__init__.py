@@ -21,6 +21,7 @@ on-disk cache. Importing this package does not import numba.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import warnings
 from pathlib import Path
@@ -130,6 +131,44 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     return _result(controller, settings, state, recording, data.has_estimate, record)
 
 
+def simulate_groups(controllers, settings, group: np.ndarray, params, dist, noise_streams, record: bool = True
+                    ) -> dict | None:
+    """simulate.simulate_groups on the compiled kernel: the fields of its BatchResult, or None (and a
+    warning) if a group's controller has no compiled form.
+
+    One kernel call per group of runs (its controller, control period and rig: settings[g]); the runs
+    are independent, so splitting the batch changes no run. noise_streams(dist) makes the noise
+    streams of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
+    """
+    from spatialpend_cli.engine import controllers as compiled, plant
+
+    missing = [c for c in controllers if compiled.compiled_form(c) is None]
+    if missing:
+        _notify(f"fallback:{type(missing[0]).__name__}",
+                f"controller {missing[0].name!r} has no compiled form: the batch runs on the numpy engine")
+        return None
+    rows = plant.plant_rows(params, dist.n_runs)
+    parts = []
+    for g, (controller, group_settings) in enumerate(zip(controllers, settings)):
+        runs = np.flatnonzero(group == g)
+        part = dataclasses.replace(dist, **{f.name: getattr(dist, f.name)[runs] for f in dataclasses.fields(dist)})
+        parts.append((runs, simulate_batch(controller, rows[runs], group_settings, part, noise_streams(part), record)))
+    fields = {}
+    for name, value in parts[0][1].items():       # per-run arrays back in run order, NaN where a group has none
+        arrays = [f[name] for _, f in parts]
+        if name in ("t", "stabilised_definition", "design") or all(a is None for a in arrays):
+            fields[name] = value
+            continue
+        like = next(a for a in arrays if a is not None)
+        merged = np.full((dist.n_runs, *like.shape[1:]), np.nan) if like.dtype.kind == "f" else np.empty(
+            (dist.n_runs, *like.shape[1:]), dtype=like.dtype)
+        for (runs, _), array in zip(parts, arrays):
+            if array is not None:
+                merged[runs] = array
+        fields[name] = merged
+    return fields | {"designs": [f["design"] for _, f in parts], "group": group}
+
+
 def n_runs_parallel(n_runs: int, threads: int) -> bool:
     """Whether a batch runs on the thread pool (prange over runs) or serially in the calling thread."""
     return n_runs > 1 and threads > 1
@@ -141,8 +180,8 @@ def _noise_segment(noise, first: int, last: int, n: int, chunk: int):
         return np.zeros((n, 0, 2)), np.zeros((n, 0, 4))
     parts = []
     for c in range(first // chunk, -(-last // chunk)):
-        noise.period(c * chunk)               # refills the chunk's arrays (simulate.NoiseStreams)
-        parts.append((noise.actuator, noise.measurement))
+        noise.period(c * chunk)               # refills the chunk's arrays (simulate.NoiseStreams), maybe in place
+        parts.append((noise.actuator.copy(), noise.measurement.copy()))
     actuator = np.concatenate([a for a, _ in parts], axis=1)[:, first % chunk: first % chunk + last - first]
     measurement = np.concatenate([m for _, m in parts], axis=1)[:, first % chunk: first % chunk + last - first]
     return np.ascontiguousarray(actuator), np.ascontiguousarray(measurement)

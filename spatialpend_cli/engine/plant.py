@@ -35,24 +35,31 @@ mass_and_bias_terms = njit(**JIT)(gen.mass_and_bias_terms)
 ldl_solve = njit(**JIT)(dynamics._ldl_solve)
 
 
+def _columns(params: dynamics.PlantParams) -> list:
+    """The plant row's entries of `params` (floats, or (n,) arrays where the runs' plants differ)."""
+    friction = getattr(params, "friction", None)       # dynamics.Friction (rig model), absent: none
+    friction_values = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0] if friction is None else [
+        getattr(friction, name) for name in FRICTION_NAMES]
+    return [*params.generated_args(), params.links.L1, params.branch, *friction_values]
+
+
 def plant_row(params: dynamics.PlantParams) -> np.ndarray:
     """The plant row of `params` (with its friction where the plant has one)."""
-    row = np.zeros(len(PLANT_ROW_NAMES))
-    row[:N_GENERATED] = params.generated_args()
-    row[_L1], row[_BRANCH] = params.links.L1, params.branch
-    friction = getattr(params, "friction", None)       # dynamics.Friction (rig model), absent: none
-    row[_FRICTION:] = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0) if friction is None else [
-        getattr(friction, name) for name in FRICTION_NAMES]
-    return row
+    return np.array(_columns(params), dtype=float)
 
 
 def plant_rows(params, n_runs: int) -> np.ndarray:
-    """(n_runs, n_params): one PlantParams for every run, or a sequence of n_runs PlantParams."""
-    if isinstance(params, dynamics.PlantParams):
-        return np.tile(plant_row(params), (n_runs, 1))
-    if len(params) != n_runs:
-        raise ValueError(f"{len(params)} plant parameter sets for {n_runs} runs")
-    return np.array([plant_row(p) for p in params])
+    """(n_runs, n_params): from one PlantParams (its fields floats, or (n_runs,) arrays for a plant per
+    run), a sequence of n_runs PlantParams, or such rows already."""
+    if isinstance(params, np.ndarray):
+        rows = params
+    elif isinstance(params, dynamics.PlantParams):
+        rows = np.column_stack([np.broadcast_to(np.asarray(c, dtype=float), (n_runs,)) for c in _columns(params)])
+    else:
+        rows = np.array([plant_row(p) for p in params])
+    if rows.shape != (n_runs, len(PLANT_ROW_NAMES)):
+        raise ValueError(f"plant parameters of shape {rows.shape} for {n_runs} runs")
+    return np.ascontiguousarray(rows, dtype=float)
 
 
 @njit(inline="always", **JIT)
