@@ -136,9 +136,10 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
     """simulate.simulate_groups on the compiled kernel: the fields of its BatchResult, or None (and a
     warning) if a group's controller has no compiled form.
 
-    One kernel call per group of runs (its controller, control period and rig: settings[g]); the runs
-    are independent, so splitting the batch changes no run. noise_streams(dist) makes the noise
-    streams of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
+    settings: one SimulationSettings per run (its control period and rig), group: each run's index
+    into controllers. One kernel call per set of runs sharing controller and settings; the runs are
+    independent, so splitting the batch changes no run. noise_streams(dist) makes the noise streams
+    of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
     """
     from spatialpend_cli.engine import controllers as compiled, plant
 
@@ -148,11 +149,15 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
                 f"controller {missing[0].name!r} has no compiled form: the batch runs on the numpy engine")
         return None
     rows = plant.plant_rows(params, dist.n_runs)
+    sets: dict[tuple, list[int]] = {}
+    for i, (g, run_settings) in enumerate(zip(group, settings)):
+        sets.setdefault((int(g), id(run_settings)), []).append(i)
     parts = []
-    for g, (controller, group_settings) in enumerate(zip(controllers, settings)):
-        runs = np.flatnonzero(group == g)
+    for (g, _), members in sets.items():
+        runs = np.array(members)
         part = dataclasses.replace(dist, **{f.name: getattr(dist, f.name)[runs] for f in dataclasses.fields(dist)})
-        parts.append((runs, simulate_batch(controller, rows[runs], group_settings, part, noise_streams(part), record)))
+        parts.append((runs, simulate_batch(controllers[g], rows[runs], settings[members[0]], part, noise_streams(part),
+                                           record)))
     fields = {}
     for name, value in parts[0][1].items():       # per-run arrays back in run order, NaN where a group has none
         arrays = [f[name] for _, f in parts]
@@ -166,7 +171,8 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
             if array is not None:
                 merged[runs] = array
         fields[name] = merged
-    return fields | {"designs": [f["design"] for _, f in parts], "group": group}
+    designs = [c.design() for c in controllers]
+    return fields | {"design": designs[0], "designs": designs, "group": group}
 
 
 def n_runs_parallel(n_runs: int, threads: int) -> bool:

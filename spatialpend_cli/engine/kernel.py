@@ -63,14 +63,21 @@ def rig_ideal(period: float) -> RigData:
 
 
 def rig_data(settings) -> RigData:
-    """RigData from rig.RigSettings (the numpy engine's), or the ideal rig where the settings have none."""
+    """RigData from settings.rig (rig.RigSettings, one row: the settings of one group of runs), or the
+    ideal rig where the settings have none."""
     rig = getattr(settings, "rig", None)
-    period = settings.control_steps * settings.dt
     if rig is None:
-        return rig_ideal(period)
-    return RigData(float(rig.period), np.asarray(rig.quantum, dtype=float), VELOCITY_SOURCES.index(rig.velocity_source),
-                   float(rig.low_pass_coefficient), int(rig.delay), np.asarray(rig.rate_step_max, dtype=float),
-                   float(rig.time_constant))
+        return rig_ideal(settings.control_steps * settings.dt)
+
+    def first(value, width=None):
+        value = np.asarray(value)
+        return value.reshape(-1)[0] if width is None else np.ascontiguousarray(value.reshape(-1, width)[0], dtype=float)
+
+    source = first(rig.velocity_source)
+    return RigData(float(first(rig.period)), first(rig.quantum, 4),
+                   VELOCITY_SOURCES.index(source) if isinstance(source, str) else int(source),
+                   float(first(rig.low_pass_coefficient)), int(first(rig.delay)), first(rig.rate_step_max, 2),
+                   float(first(rig.time_constant)))
 
 
 class RunState(NamedTuple):
