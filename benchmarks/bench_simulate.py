@@ -36,8 +36,10 @@ ENGINES = {"numpy": lambda c, p, s, d, record: simulate_batch(c, p, s, d, record
            "compiled": lambda c, p, s, d, record: engine.simulate_batch(c, p, s, d, NoiseStreams(d), record)}
 
 
-def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float) -> tuple[float, float, int]:
-    """(wall, CPU) seconds of one batch of n_runs runs (controller design and set-up excluded), and its steps.
+def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float,
+                    repeats: int = 1) -> tuple[float, float, int]:
+    """(wall, CPU) seconds of one batch of n_runs runs (controller design and set-up excluded; the
+    least of `repeats`), and its steps.
 
     The CPU time is the figure on a shared machine (it excludes waiting for a core); with two threads
     it adds up both, so the speed-up from 1 to 2 threads is taken from the wall time."""
@@ -46,9 +48,12 @@ def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duratio
     controller = build_controller(controller_name, cfg)
     settings = settings_from_config(cfg)
     dist = disturbances_from_configs([cfg] * n_runs, np.asarray(cfg.equilibrium_q()))
-    start, cpu = time.perf_counter(), time.process_time()
-    ENGINES[engine_name](controller, cfg.plant_params(), settings, dist, record=False)
-    return time.perf_counter() - start, time.process_time() - cpu, settings.n_steps
+    wall = cpu = np.inf
+    for _ in range(repeats):
+        start, cpu_start = time.perf_counter(), time.process_time()
+        ENGINES[engine_name](controller, cfg.plant_params(), settings, dist, record=False)
+        wall, cpu = min(wall, time.perf_counter() - start), min(cpu, time.process_time() - cpu_start)
+    return wall, cpu, settings.n_steps
 
 
 def mujoco_step_us() -> tuple[float | None, str]:
@@ -65,11 +70,13 @@ def mujoco_step_us() -> tuple[float | None, str]:
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     model.opt.timestep = 1e-4
     data = mujoco.MjData(model)
-    n = 20000
-    start = time.process_time()
-    for _ in range(n):
-        mujoco.mj_step(model, data)
-    return (time.process_time() - start) / n * 1e6, "CPU time of MuJoCo's RK4 step, same mechanism, dt = 1e-4 s"
+    n, best = 20000, np.inf
+    for _ in range(3):                                  # the least of three: the machine is shared
+        start = time.process_time()
+        for _ in range(n):
+            mujoco.mj_step(model, data)
+        best = min(best, time.process_time() - start)
+    return best / n * 1e6, "CPU time of MuJoCo's RK4 step, same mechanism, dt = 1e-4 s, least of 3 x 20000"
 
 
 def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[float, int]:
@@ -115,14 +122,15 @@ def main() -> None:
         for n in BATCHES:
             for engine_name in ENGINES:
                 numba.set_num_threads(1)
-                seconds, cpu, steps = batched_seconds(engine_name, name, n, args.duration)
+                repeats = 3 if engine_name == "compiled" or n == 1 else 1
+                seconds, cpu, steps = batched_seconds(engine_name, name, n, args.duration, repeats)
                 us = cpu / (steps * n) * 1e6
                 per_run_step[engine_name, n], wall[engine_name, n] = us, seconds
                 versus_mujoco = f"{us / mujoco_us:9.3f}" if mujoco_us else f"{'-':>9}"
                 versus_numpy = f"{per_run_step['numpy', n] / us:7.1f}x" if engine_name == "compiled" else f"{'':>8}"
                 print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>16.3f} {versus_mujoco} {versus_numpy}")
         numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-        seconds, _, steps = batched_seconds("compiled", name, 1000, args.duration)
+        seconds, _, steps = batched_seconds("compiled", name, 1000, args.duration, repeats=3)
         print(f"{name:<10} {'compiled':<9} {1000:>6} {numba.get_num_threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
               f"1 -> {numba.get_num_threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
         ivp_seconds, nfev = solve_ivp_seconds(name)
