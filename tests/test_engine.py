@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from spatialpend_cli import engine, simulate
+from spatialpend_cli import engine, mixed_batches, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
@@ -29,11 +29,11 @@ def compiled_batch(controller, params, settings, dist, record=True, rig=None):
     return simulate.BatchResult(**fields)
 
 
-def both_engines(cfgs, record=True):
+def both_engines(cfgs, record=True, batch_function=simulate.simulate_configs):
     results = []
     for name in ("numpy", "compiled"):
         batch = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": name})}) for c in cfgs]
-        results.append(simulate.simulate_configs(batch, record=record))
+        results.append(batch_function(batch, record=record))
     return results
 
 
@@ -189,3 +189,42 @@ def test_help_does_not_import_the_kernel():
             "print('numba' in sys.modules, 'spatialpend_cli.engine.kernel' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "False False"
+
+
+RIG = ["plant.friction.theta2_viscous_Nms=1e-4", "plant.friction.theta2_coulomb_Nm=2e-3",
+       "plant.friction.s5_viscous_Ns_m=0.5", "plant.friction.s5_coulomb_N=0.2",
+       "plant.friction.pendulum_viscous_Nms=1e-5", "sensors.counts_per_rev=4096", "sensors.s5_resolution_um=1.0",
+       "simulation.dt_s=2.5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4",
+       "simulation.tau2_max_Nm=0.5", "simulation.f5_max_N=10.0"]
+
+
+@pytest.mark.parametrize("overrides", [
+    ["simulation.controller=lqr", "lqr.design=delay_aware", "sensors.delay_samples=1",
+     "sensors.velocity_source=filtered", "actuators.time_constant_s=2e-3"],
+    ["simulation.controller=lqr", "lqr.design=discrete", "sensors.velocity_source=finite_difference",
+     "actuators.tau2_rate_max_Nm_s=20", "actuators.f5_rate_max_N_s=400"],
+    ["simulation.controller=lqg", "lqr.design=delay_aware", "kalman.design=discrete", "sensors.delay_samples=2",
+     "actuators.time_constant_s=1e-3"],
+    ["simulation.controller=lqg", "sensors.delay_samples=1", "actuators.tau2_rate_max_Nm_s=20"],
+    ["simulation.controller=sosmc", "sensors.velocity_source=filtered", "actuators.time_constant_s=1e-3"],
+    ["simulation.controller=none", "sensors.delay_samples=1"],
+], ids=["lqr-delay_aware-filtered-lag", "lqr-discrete-difference-rate", "lqg-discrete-delay2-lag",
+        "lqg-continuous-delay-rate", "sosmc-filtered-lag", "none-delay"])
+def test_engines_agree_on_the_rig(overrides):
+    """RIG_SPEC: encoders, rate estimate, delay, rate limit, saturation, lag, friction, discrete designs."""
+    reference, compiled = both_engines(configs(*RIG, *overrides, "simulation.duration_s=0.6",
+                                               runs=(("alpha", 2.0, 100.0), ("beta", -1.0, 300.0), ("alpha", 0.0, 50.0))))
+    assert_same_runs(reference, compiled)
+    assert np.any(reference.y[:, 1:] != reference.x[:, 1:, :4])           # the encoders quantise what is measured
+
+
+def test_engines_agree_on_a_mixed_batch():
+    """simulate_groups: runs of one call with different controllers, control periods and rigs."""
+    cfgs = (configs("simulation.controller=lqg", "simulation.duration_s=0.4")
+            + configs("simulation.controller=lqr", "simulation.control_period_s=1e-3", "sensors.delay_samples=1",
+                      "lqr.design=delay_aware", "simulation.duration_s=0.4")
+            + configs("simulation.controller=sosmc", "sensors.counts_per_rev=4096", "simulation.duration_s=0.4"))
+    reference, compiled = both_engines(cfgs, batch_function=mixed_batches.simulate_groups)
+    assert_same_runs(reference, compiled)
+    np.testing.assert_array_equal(compiled.group, reference.group)
+    assert compiled.designs == reference.designs
