@@ -81,11 +81,12 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     warning) if the controller has no compiled form.
 
     noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
-    kernel.RigData, or None for the settings' own rig (the ideal one where they have none).
+    kernel.RigData, or None for the settings' own rig.
     """
     import numba
 
     from spatialpend_cli.engine import controllers, kernel, plant
+    from spatialpend_cli.rig import quantise
 
     data = controllers.compiled_form(controller)
     if data is None:
@@ -97,9 +98,8 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     _prepare_cache(advance)
     n, cs = dist.n_runs, settings.control_steps
     x = np.array(dist.x0, dtype=float)
-    y0 = x[:, :4] + noise.period(0)[1]
+    y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
     chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
-    y0 = np.where(rig.quantum > 0, np.round(y0 / np.where(rig.quantum > 0, rig.quantum, 1.0)) * rig.quantum, y0)
     alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
     state = kernel.RunState(
         x=x, z=controllers.internal_layout(data, controller.initial_internal(y0)), effort=np.zeros((n, 2)),
@@ -209,6 +209,5 @@ def _result(controller, settings, state, recording, has_estimate: bool, record: 
         fields |= dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
                        u=recording.u, disturbance=recording.disturbance,
                        x_hat=recording.x_hat if has_estimate else None)
-        if getattr(settings, "rig", None) is not None:         # the rig's series (BatchResult.y, .effort)
-            fields |= dict(y=recording.y, effort=recording.effort)
+        fields |= dict(y=recording.y, effort=recording.effort)
     return fields

@@ -63,8 +63,8 @@ def _pack_none(c: ZeroInput) -> ControllerData:
 
 
 def _held_gain(regulator: LQR) -> np.ndarray:
-    K_held = getattr(regulator, "K_held", None)        # delay-aware designs (lqg.LQR)
-    return np.zeros((2, 0)) if K_held is None else K_held
+    """The feedback of the commands in flight (delay-aware designs), else none."""
+    return np.zeros((2, 0)) if regulator.K_held is None else regulator.K_held
 
 
 def _pack_lqr(c: LQR) -> ControllerData:
@@ -72,7 +72,7 @@ def _pack_lqr(c: LQR) -> ControllerData:
 
 
 def _pack_lqg(c: LQG) -> ControllerData:
-    discrete = getattr(c, "filter_design", "continuous") == "discrete"
+    discrete = c.filter_design == "discrete"
     return _data(LQG_KIND, c.x_eq, has_estimate=True, K_r=c.K_r, K_held=_held_gain(c.regulator), A=c.A, B=c.B,
                  K_f=c.K_f, discrete_filter=discrete, Ad=c.Ad if discrete else np.zeros((8, 8)),
                  Bd=c.Bd if discrete else np.zeros((8, 2)))

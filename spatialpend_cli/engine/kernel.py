@@ -26,10 +26,11 @@ from numba import njit, prange
 
 import spatialpend_cli.engine.controllers as ctl   # the module alone: the package __init__ is not a dependency
 from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
+from spatialpend_cli.rig import VELOCITY_SOURCES
 
 RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order
-VELOCITY_SOURCES = ("true", "finite_difference", "filtered")
-VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = range(3)
+VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = (
+    VELOCITY_SOURCES.index(name) for name in ("true", "finite_difference", "filtered"))
 
 
 class LoopSettings(NamedTuple):
@@ -47,7 +48,7 @@ class LoopSettings(NamedTuple):
 
 
 class RigData(NamedTuple):
-    """rig.RigSettings as plain numbers (SI); rig_ideal() changes nothing."""
+    """rig.RigSettings of one group of runs as plain numbers (SI)."""
 
     period: float                # control period T
     quantum: np.ndarray          # (4,) on y = [theta2, s5, alpha, beta], 0 = exact
@@ -58,26 +59,12 @@ class RigData(NamedTuple):
     time_constant: float         # actuator lag tau, s; 0 = none
 
 
-def rig_ideal(period: float) -> RigData:
-    return RigData(period, np.zeros(4), VELOCITY_TRUE, 0.0, 0, np.full(2, np.inf), 0.0)
-
-
 def rig_data(settings) -> RigData:
-    """RigData from settings.rig (rig.RigSettings, one row: the settings of one group of runs), or the
-    ideal rig where the settings have none."""
-    rig = getattr(settings, "rig", None)
-    if rig is None:
-        return rig_ideal(settings.control_steps * settings.dt)
-
-    def first(value, width=None):
-        value = np.asarray(value)
-        return value.reshape(-1)[0] if width is None else np.ascontiguousarray(value.reshape(-1, width)[0], dtype=float)
-
-    source = first(rig.velocity_source)
-    return RigData(float(first(rig.period)), first(rig.quantum, 4),
-                   VELOCITY_SOURCES.index(source) if isinstance(source, str) else int(source),
-                   float(first(rig.low_pass_coefficient)), int(first(rig.delay)), first(rig.rate_step_max, 2),
-                   float(first(rig.time_constant)))
+    """RigData from settings.rig (rig.RigSettings with one row: the settings of one group of runs)."""
+    rig = settings.rig
+    return RigData(float(rig.period[0]), np.ascontiguousarray(rig.quantum[0], dtype=float), int(rig.velocity_source[0]),
+                   float(rig.low_pass_coefficient[0]), int(rig.delay[0]),
+                   np.ascontiguousarray(rig.rate_step_max[0], dtype=float), float(rig.time_constant[0]))
 
 
 class RunState(NamedTuple):

@@ -37,10 +37,8 @@ ldl_solve = njit(**JIT)(dynamics._ldl_solve)
 
 def _columns(params: dynamics.PlantParams) -> list:
     """The plant row's entries of `params` (floats, or (n,) arrays where the runs' plants differ)."""
-    friction = getattr(params, "friction", None)       # dynamics.Friction (rig model), absent: none
-    friction_values = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0] if friction is None else [
-        getattr(friction, name) for name in FRICTION_NAMES]
-    return [*params.generated_args(), params.links.L1, params.branch, *friction_values]
+    friction = [getattr(params.friction, name) for name in FRICTION_NAMES]      # dynamics.Friction
+    return [*params.generated_args(), params.links.L1, params.branch, *friction]
 
 
 def plant_row(params: dynamics.PlantParams) -> np.ndarray:
