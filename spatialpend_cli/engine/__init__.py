@@ -116,7 +116,8 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
                                np.asarray(settings.u_max, dtype=float))
     rows = plant.plant_rows(params, n)
     windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
-    torque = np.ascontiguousarray(dist.impulse_torque, dtype=float)
+    torque = np.asarray(dist.impulse_torque, dtype=float)      # (n, 2) one torque for all windows, or (n, k, 2)
+    torque = np.ascontiguousarray(torque if torque.ndim == 3 else np.broadcast_to(torque[:, None], windows.shape))
 
     n_periods = -(-settings.n_steps // cs)
     noisy = noise.actuator_on or noise.measurement_on

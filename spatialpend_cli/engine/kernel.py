@@ -101,19 +101,20 @@ class Recording(NamedTuple):
 
 
 @njit(inline="always", **JIT)
-def impulse_force(windows, torque, t, dt):
-    """simulate.impulse_force for one run: torque times the open fraction of [t, t + dt)."""
-    total = 0.0
+def impulse_force(windows, torques, t, dt):
+    """simulate.impulse_force for one run: each window's torque (k, 2) times its open fraction of
+    [t, t + dt) (snapped to 0 or 1 within 1e-9), summed over the windows (NaN rows: padding)."""
+    f0 = f1 = 0.0
     for w in range(windows.shape[0]):
         overlap = min(windows[w, 1], t + dt) - max(windows[w, 0], t)
-        if overlap > 0.0:                       # NaN (padding) rows compare False
-            total += overlap
-    fraction = total / dt
-    if fraction < 1e-9:
-        fraction = 0.0
-    elif abs(fraction - 1.0) < 1e-9:
-        fraction = 1.0
-    return torque[0] * fraction, torque[1] * fraction
+        fraction = overlap / dt if overlap > 0.0 else 0.0      # NaN (padding) compares False
+        if fraction < 1e-9:
+            fraction = 0.0
+        elif abs(fraction - 1.0) < 1e-9:
+            fraction = 1.0
+        f0 += fraction * torques[w, 0]
+        f1 += fraction * torques[w, 1]
+    return f0, f1
 
 
 @njit(inline="always", **JIT)
