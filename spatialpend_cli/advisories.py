@@ -49,7 +49,12 @@ def sampled_loop_radius(A: np.ndarray, B: np.ndarray, K_r: np.ndarray, period: f
 
 
 def control_period_warnings(cfg: Config) -> list[str]:
-    """A control period beyond the sampled LQR / LQG loop's stability limit (known from the linearisation)."""
+    """A control period beyond the sampled LQR / LQG loop's stability limit (known from the linearisation).
+
+    For a continuous design held at the period (no delay) the limit is found by bisection and stated;
+    for a discrete or delay-aware design, or with a delay, the regulator's own sampled loop
+    (control.lqg.LQR.sampled_closed_loop) at the configured period and delay is checked.
+    """
     s = cfg.simulation
     if s.controller not in ("lqr", "lqg"):
         return []                      # no cheap limit for the sliding-mode law
@@ -57,6 +62,14 @@ def control_period_warnings(cfg: Config) -> list[str]:
         controller = build_controller(s.controller, cfg)
     except ValueError:
         return []                      # the run itself reports a design that fails
+    regulator = getattr(controller, "regulator", controller)
+    what = f"the sampled {s.controller.upper()} loop ({cfg.lqr.design} design, {cfg.sensors.delay_samples} sample(s) of delay"
+    if cfg.lqr.design != "continuous" or cfg.sensors.delay_samples or cfg.kalman.design != "continuous":
+        radius = float(np.max(np.abs(np.linalg.eigvals(regulator.sampled_closed_loop()))))
+        if radius < 1:
+            return []
+        return [f"simulation.control_period_s = {s.control_period_s:g} s: {what}, linearised at x_e) is unstable "
+                f"(spectral radius {radius:.3g})"]
     args = (controller.A, controller.B, controller.K_r)
     K_f = getattr(controller, "K_f", None)
     radius = sampled_loop_radius(*args, s.control_period_s, K_f)
@@ -66,9 +79,8 @@ def control_period_warnings(cfg: Config) -> list[str]:
     for _ in range(30):
         middle = 0.5 * (stable + unstable)
         stable, unstable = (middle, unstable) if sampled_loop_radius(*args, middle, K_f) < 1 else (stable, middle)
-    return [f"simulation.control_period_s = {s.control_period_s:g} s: the sampled {s.controller.upper()} loop "
-            f"(zero-order hold, linearised at x_e) is unstable (spectral radius {radius:.3g}); it is stable "
-            f"below about {stable:.2g} s"]
+    return [f"simulation.control_period_s = {s.control_period_s:g} s: {what}, zero-order hold, linearised at x_e) "
+            f"is unstable (spectral radius {radius:.3g}); it is stable below about {stable:.2g} s"]
 
 
 def run_warnings(cfg: Config) -> list[str]:
