@@ -40,7 +40,6 @@ import pandas as pd
 from . import dynamics
 from . import simulate as sim
 from .config import with_sections
-from .control import build_controller
 from .mujoco_model import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_sim import mujoco_run, rollout_states, simulate_mujoco
 
@@ -113,16 +112,25 @@ def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.ran
 
 
 def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
-    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step)."""
+    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2): classical RK4 of eq 16
+    (dynamics.forward_dynamics), as simulate.rk4_step integrates it with the rig's ideal defaults."""
     n, n_steps = tau.shape[:2]
-    none = build_controller("none", None)
-    x, z = np.array(x0, dtype=float), np.zeros((n, 0))
-    zero_torque, no_noise = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q))
+    x = np.array(x0, dtype=float)
     out = np.empty((n, n_steps + 1, dynamics.N_X))
     out[:, 0] = x
+
+    def derivative(xs, held):
+        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], held, params)
+        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1)
+
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for k in range(n_steps):
-            x, z, _ = sim.rk4_step(none, params, x, z, tau[:, k], zero_torque, tau[:, k], no_noise, dt)
+            held = tau[:, k]
+            k1 = derivative(x, held)
+            k2 = derivative(x + 0.5 * dt * k1, held)
+            k3 = derivative(x + 0.5 * dt * k2, held)
+            k4 = derivative(x + dt * k3, held)
+            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             out[:, k + 1] = x
     return out
 
