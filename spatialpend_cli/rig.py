@@ -59,6 +59,12 @@ class RigSettings:
         return RigSettings(*(getattr(self, f.name)[rows] for f in fields(self)))
 
     @staticmethod
+    def ideal(n_runs: int, period: float) -> "RigSettings":
+        """The paper's ideal rig for n_runs runs: exact encoders, true rates, no delay, limit or lag."""
+        return RigSettings(np.full(n_runs, period), np.zeros((n_runs, 4)), np.full(n_runs, TRUE_RATES), np.ones(n_runs),
+                           np.zeros(n_runs, dtype=int), np.full((n_runs, 2), np.inf), np.zeros(n_runs))
+
+    @staticmethod
     def stack(rigs: "list[RigSettings]") -> "RigSettings":
         return RigSettings(*(np.concatenate([getattr(r, f.name) for r in rigs]) for f in fields(RigSettings)))
 

@@ -41,8 +41,10 @@ from . import dynamics
 from . import simulate as sim
 from .config import with_sections
 from .control import build_controller
+from .control.bank import ControllerBank
 from .mujoco_model import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_sim import mujoco_run, rollout_states, simulate_mujoco
+from .rig import RigSettings
 
 COORDINATES = ("theta2", "s5", "alpha", "beta")
 UNITS = {"theta2": "rad", "s5": "m", "alpha": "rad", "beta": "rad"}
@@ -115,14 +117,16 @@ def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.ran
 def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
     """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step)."""
     n, n_steps = tau.shape[:2]
-    none = build_controller("none", None)
+    none = ControllerBank([build_controller("none", None)])
     x, z = np.array(x0, dtype=float), np.zeros((n, 0))
-    zero_torque, no_noise = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q))
+    zeros, no_noise, ideal = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q)), RigSettings.ideal(n, dt)
+    group = np.zeros(n, dtype=int)
     out = np.empty((n, n_steps + 1, dynamics.N_X))
     out[:, 0] = x
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for k in range(n_steps):
-            x, z, _ = sim.rk4_step(none, params, x, z, tau[:, k], zero_torque, tau[:, k], no_noise, dt)
+        for k in range(n_steps):   # the input is the effort itself: no actuator noise, lag or rig
+            x, z, _, _ = sim.rk4_step(none, group, params, x, z, tau[:, k], tau[:, k], zeros, zeros, no_noise,
+                                      ideal, dt)
             out[:, k + 1] = x
     return out
 
