@@ -40,8 +40,11 @@ import pandas as pd
 from . import dynamics
 from . import simulate as sim
 from .config import with_sections
+from .control import build_controller
+from .control.bank import ControllerBank
 from .mujoco_model import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_sim import mujoco_run, rollout_states, simulate_mujoco
+from .rig import RigSettings
 
 COORDINATES = ("theta2", "s5", "alpha", "beta")
 UNITS = {"theta2": "rad", "s5": "m", "alpha": "rad", "beta": "rad"}
@@ -112,25 +115,18 @@ def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.ran
 
 
 def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
-    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2): classical RK4 of eq 16
-    (dynamics.forward_dynamics), as simulate.rk4_step integrates it with the rig's ideal defaults."""
+    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step)."""
     n, n_steps = tau.shape[:2]
-    x = np.array(x0, dtype=float)
+    none = ControllerBank([build_controller("none", None)])
+    x, z = np.array(x0, dtype=float), np.zeros((n, 0))
+    zeros, no_noise, ideal = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q)), RigSettings.ideal(n, dt)
+    group = np.zeros(n, dtype=int)
     out = np.empty((n, n_steps + 1, dynamics.N_X))
     out[:, 0] = x
-
-    def derivative(xs, held):
-        qdd = dynamics.forward_dynamics(xs[:, : dynamics.N_Q], xs[:, dynamics.N_Q :], held, params)
-        return np.concatenate([xs[:, dynamics.N_Q :], qdd], 1)
-
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for k in range(n_steps):
-            held = tau[:, k]
-            k1 = derivative(x, held)
-            k2 = derivative(x + 0.5 * dt * k1, held)
-            k3 = derivative(x + 0.5 * dt * k2, held)
-            k4 = derivative(x + dt * k3, held)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        for k in range(n_steps):   # the input is the effort itself: no actuator noise, lag or rig
+            x, z, _, _ = sim.rk4_step(none, group, params, x, z, tau[:, k], tau[:, k], zeros, zeros, no_noise,
+                                      ideal, dt)
             out[:, k + 1] = x
     return out
 
