@@ -228,3 +228,21 @@ def test_engines_agree_on_a_mixed_batch():
     assert_same_runs(reference, compiled)
     np.testing.assert_array_equal(compiled.group, reference.group)
     assert compiled.designs == reference.designs
+
+
+def test_a_plant_whose_fields_are_per_run_arrays_gives_the_same_rows_as_one_plant_per_run():
+    """The per-run plant of a batch may come as one PlantParams with (n,) arrays where the runs differ."""
+    import dataclasses
+
+    from spatialpend_cli.engine.plant import plant_rows
+
+    plants = [load_config(DEFAULT_CONFIG, overrides).plant_params()
+              for overrides in ([], ["plant.pendulum_length_mm=600"], ["plant.m5_kg=0.5", "plant.pivot_mass_kg=0.01"])]
+    base, changes = plants[0], {}
+    for field in dataclasses.fields(base):
+        values = [getattr(p, field.name) for p in plants]
+        if field.name == "pendulum_inertia":
+            changes[field.name] = tuple(np.array(v) for v in zip(*values))
+        elif isinstance(values[0], float) and len(set(values)) > 1:
+            changes[field.name] = np.array(values)
+    np.testing.assert_array_equal(plant_rows(dataclasses.replace(base, **changes), 3), plant_rows(plants, 3))
