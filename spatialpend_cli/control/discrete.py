@@ -22,7 +22,6 @@ with P the same prior covariance (the DARE solution `dlqe` returns), so L_p = Ad
 """
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 from scipy.linalg import expm
 
@@ -57,6 +56,7 @@ def dlqr_gain(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray, dela
     A_aug, B_aug = delay_augmented(Ad, Bd, delay)
     Q_aug = np.zeros_like(A_aug)
     Q_aug[: Q.shape[0], : Q.shape[0]] = Q
+    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
     K, _, _ = ct.dlqr(A_aug, B_aug, Q_aug, R)
     return np.asarray(K)
 
@@ -91,6 +91,7 @@ def filter_gain(Ad: np.ndarray, C: np.ndarray, W: np.ndarray, V: np.ndarray) -> 
     S = np.linalg.cholesky(V)
     C_n = np.linalg.solve(S, C)
     W = 0.5 * (W + W.T)
+    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
     L_n, P, _ = ct.dlqe(Ad, np.eye(Ad.shape[0]), C_n, W, np.eye(len(V)))
     P = np.asarray(P)
     M = P @ C.T @ np.linalg.inv(C @ P @ C.T + V)

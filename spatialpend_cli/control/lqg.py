@@ -43,7 +43,6 @@ Sampled-data designs (control/discrete.py), chosen by ``lqr.design`` and ``kalma
 """
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 
 from spatialpend_cli import dynamics
@@ -64,6 +63,7 @@ def lqr_weights(rho: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:
     """K_r = R^-1 B^T L (2, 8) of eqs 19-20, from python-control's `lqr`."""
     Q, R = lqr_weights(rho, gamma)
+    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
     K, _, _ = ct.lqr(A, B, Q, R)
     return np.asarray(K)
 
@@ -92,6 +92,7 @@ def kalman_gain(A: np.ndarray, G: np.ndarray, Q_se: np.ndarray, R_se: np.ndarray
     # equation, but a measurement noise of 1e-3 rad beside process noise on 1e2-scale entries of
     # M^-1 makes the unscaled pencil too ill-conditioned for the Schur reordering (at Lp/2).
     L = np.linalg.cholesky(R_se)
+    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
     K_normalised, _, _ = ct.lqe(A, np.eye(A.shape[0]), np.linalg.solve(L, OUTPUT_MATRIX), W, np.eye(len(R_se)))
     return np.asarray(K_normalised) @ np.linalg.inv(L)
 
