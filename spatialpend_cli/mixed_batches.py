@@ -14,8 +14,8 @@ import numpy as np
 from spatialpend_cli import dynamics, rig
 from spatialpend_cli.control import build_controller
 from spatialpend_cli.control.bank import ControllerBank
-from spatialpend_cli.simulate import (PER_RUN_SECTIONS, BatchResult, RunPlan, batch_key, disturbances_from_configs,
-                                      settings_from_config, simulate_batch, simulated_plant)
+from spatialpend_cli.simulate import (PER_RUN_SECTIONS, BatchResult, NoiseStreams, RunPlan, batch_key,
+                                      disturbances_from_configs, settings_from_config, simulate_batch, simulated_plant)
 
 # Keys in which the runs of one batch may differ beyond the disturbance: each group of runs gets its own
 # controller (designed from its config), control period and rig.
@@ -64,6 +64,11 @@ def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
         group[i] = designs[ckey][0]
     controllers = [controller for _, controller in designs.values()]
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
-    plan = RunPlan(group, np.array([s.control_steps for s in settings]), rig.RigSettings.stack([s.rig for s in settings]))
     plant = dynamics.per_run_plant(simulated_plant(cfg) for cfg in configs)
+    if base.simulation.engine == "compiled":        # the compiled loop (engine/), one call per controller and rig
+        from spatialpend_cli import engine
+        fields = engine.simulate_groups(controllers, settings, group, plant, dist, NoiseStreams, record)
+        if fields is not None:                      # None: no compiled form (the engine warned), run on numpy
+            return BatchResult(**fields)
+    plan = RunPlan(group, np.array([s.control_steps for s in settings]), rig.RigSettings.stack([s.rig for s in settings]))
     return simulate_batch(ControllerBank(controllers), plant, settings[0], dist, record=record, plan=plan)

@@ -535,10 +535,11 @@ def batch_key(cfg) -> str:
 def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     """One batched run of `configs`, which must agree on everything but PER_RUN_SECTIONS (batch_key).
 
-    The controller is designed once from configs[0] (simulation.controller) on the model; each
-    run integrates its own plant, the model with its plant_mismatch factors. ValueError if the
-    configs disagree elsewhere or the time settings are not whole multiples of dt. (Runs that
-    differ in controller, control period or rig: mixed_batches.simulate_groups.)
+    The controller is designed once from configs[0] (simulation.controller) on the model and run on
+    the engine simulation.engine names; each run integrates its own plant, the model with its
+    plant_mismatch factors. ValueError if the configs disagree elsewhere or the time settings are
+    not whole multiples of dt. (Runs that differ in controller, control period or rig:
+    mixed_batches.simulate_groups.)
     """
     if not configs:
         raise ValueError("simulate_configs needs at least one config")
@@ -551,6 +552,11 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     controller = build_controller(base.simulation.controller, base)
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
     plant = dynamics.per_run_plant(simulated_plant(cfg) for cfg in configs)
+    if base.simulation.engine == "compiled":        # the same loop compiled (engine/); numpy stays the reference
+        from spatialpend_cli import engine
+        fields = engine.simulate_batch(controller, plant, settings, dist, NoiseStreams(dist), record)
+        if fields is not None:                      # None: no compiled form (the engine warned), run on numpy
+            return BatchResult(**fields)
     return simulate_batch(controller, plant, settings, dist, record=record)
 
 

@@ -126,6 +126,7 @@ simulation:
   tau2_max_Nm: null        # actuator saturation; null = none (the paper states none)
   f5_max_N: null
   record_interval_s: 1.0e-3   # sampling of the written time series (rounded to whole steps dt_s)
+  engine: compiled         # compiled (numba kernel, spatialpend_cli/engine) | numpy (the reference); equal to 1e-10
 
 sensors:                   # the rig's measurement chain at each control instant (defaults: the paper's ideal)
   delay_samples: 0         # computation delay: the command computed at t_k is applied from t_k+d

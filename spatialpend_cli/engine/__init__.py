@@ -1,0 +1,215 @@
+"""The compiled closed loop (`simulation.engine: compiled`): simulate.simulate_batch in numba.
+
+simulate.simulate_configs dispatches here; this package never imports simulate (no import cycle):
+it is handed the noise streams and returns the BatchResult fields. Same contract, rules and
+results as the numpy reference engine in simulate.py (equal to 1e-10,
+tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
+code, engine/plant.py), RK4, impulse and noise injection, statuses, the controllers' laws and
+their internal states (engine/controllers.py), looping over steps and runs in one compiled
+function (engine/kernel.py, prange over runs). Why numba: it compiles the generated
+straight-line code as it is, caches the machine code on disk and parallelises over runs.
+
+Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators, created by the
+caller) and handed to the kernel in segments of whole noise chunks, so both engines see identical noise and memory stays
+bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
+of one per run.
+
+A controller whose class has no compiled form gets None back, and one warning per class
+(EngineNotice): the caller runs it on the numpy engine. The first call after an install or a change of the engine's code compiles for
+a few tens of seconds and says so once (EngineNotice); later processes load it from numba's
+on-disk cache. Importing this package does not import numba.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+PACKAGE_DIR = Path(__file__).resolve().parent.parent
+STATUSES = ("stabilised", "unsettled", "fell", "left_workspace", "diverged")   # simulate.STATUSES, kernel codes
+SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
+_warned: set[str] = set()
+
+
+class EngineNotice(UserWarning):
+    """What the compiled engine tells the user: compiling now, or running a controller on numpy."""
+
+
+def _notify(key: str, message: str) -> None:
+    if key not in _warned:
+        _warned.add(key)
+        warnings.warn(message, EngineNotice, stacklevel=3)
+
+
+def _source_digest() -> str:
+    """Hash of the code compiled into the kernel (numba's cache tracks only the kernel's own file)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")) + [PACKAGE_DIR / "_dynamics_generated.py",
+                                                               PACKAGE_DIR / "dynamics.py"]:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _prepare_cache(advance) -> None:
+    """Drop the kernel's cached machine code if the code it was built from changed; say when compiling.
+
+    Once per dispatcher and process (after that numba holds the machine code in memory)."""
+    if advance.signatures:
+        return
+    try:
+        cache = advance._cache
+        stamp = Path(cache.cache_path) / "spatialpend_kernel.digest"
+        digest = _source_digest()
+        if not stamp.is_file() or stamp.read_text() != digest:
+            for module in ("kernel", "controllers", "plant"):   # callees are cached by their own file only
+                for index in Path(cache.cache_path).glob(f"{module}.*.nbi"):
+                    index.unlink()
+            Path(cache.cache_path).mkdir(parents=True, exist_ok=True)
+            stamp.write_text(digest)
+        cached = bool(cache._cache_file._load_index())
+    except (AttributeError, OSError, TypeError):     # another numba layout, no cache or a read-only one: compile
+        cached = False
+    if not cached:
+        _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")
+
+
+def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None) -> dict | None:
+    """simulate.simulate_batch on the compiled kernel: the fields of its BatchResult, or None (and a
+    warning) if the controller has no compiled form.
+
+    noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
+    kernel.RigData, or None for the settings' own rig.
+    """
+    import numba
+
+    from spatialpend_cli.engine import controllers, kernel, plant
+    from spatialpend_cli.rig import quantise
+
+    data = controllers.compiled_form(controller)
+    if data is None:
+        _notify(f"fallback:{type(controller).__name__}",
+                f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
+        return None
+    rig = kernel.rig_data(settings) if rig is None else rig
+    advance = kernel.advance if n_runs_parallel(dist.n_runs, numba.get_num_threads()) else kernel.advance_serial
+    _prepare_cache(advance)
+    n, cs = dist.n_runs, settings.control_steps
+    x = np.array(dist.x0, dtype=float)
+    y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
+    chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
+    alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
+    state = kernel.RunState(
+        x=x, z=controllers.internal_layout(data, controller.initial_internal(y0)), effort=np.zeros((n, 2)),
+        u=np.zeros((n, 2)), command=np.zeros((n, 2)), actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)),
+        y=y0, rates=np.zeros((n, 4)), in_flight=np.zeros((n, rig.delay + 1, 2)),
+        code=np.full(n, kernel.RUNNING, dtype=np.int64), end_time=np.full(n, settings.duration),
+        max_alpha=alpha, max_beta=beta,
+        last_outside=np.where(np.maximum(alpha, beta) > settings.settle_tolerance, 0.0, -np.inf),
+        sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
+    n_t = settings.n_steps // settings.record_stride + 1 if record else 0
+    recording = kernel.Recording(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
+    loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
+                               settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
+                               np.asarray(settings.u_max, dtype=float))
+    rows = plant.plant_rows(params, n)
+    windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
+    torque = np.asarray(dist.impulse_torque, dtype=float)      # (n, 2) one torque for all windows, or (n, k, 2)
+    torque = np.ascontiguousarray(torque if torque.ndim == 3 else np.broadcast_to(torque[:, None], windows.shape))
+
+    n_periods = -(-settings.n_steps // cs)
+    noisy = noise.actuator_on or noise.measurement_on
+    chunks_per_call = max(1, SEGMENT_RUN_PERIODS // (n * chunk)) if noisy else n_periods
+    first = 0
+    while first < n_periods and np.any(state.code == kernel.RUNNING):
+        last = min(n_periods, first + chunks_per_call * chunk)
+        actuator, measurement = _noise_segment(noise, first, last, n, chunk)
+        advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
+                actuator, measurement, state, recording)
+        first = last
+    return _result(controller, settings, state, recording, data.has_estimate, record)
+
+
+def simulate_groups(controllers, settings, group: np.ndarray, params, dist, noise_streams, record: bool = True
+                    ) -> dict | None:
+    """simulate.simulate_groups on the compiled kernel: the fields of its BatchResult, or None (and a
+    warning) if a group's controller has no compiled form.
+
+    settings: one SimulationSettings per run (its control period and rig), group: each run's index
+    into controllers. One kernel call per set of runs sharing controller and settings; the runs are
+    independent, so splitting the batch changes no run. noise_streams(dist) makes the noise streams
+    of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
+    """
+    from spatialpend_cli.engine import controllers as compiled, plant
+
+    missing = [c for c in controllers if compiled.compiled_form(c) is None]
+    if missing:
+        _notify(f"fallback:{type(missing[0]).__name__}",
+                f"controller {missing[0].name!r} has no compiled form: the batch runs on the numpy engine")
+        return None
+    rows = plant.plant_rows(params, dist.n_runs)
+    sets: dict[tuple, list[int]] = {}
+    for i, (g, run_settings) in enumerate(zip(group, settings)):
+        sets.setdefault((int(g), id(run_settings)), []).append(i)
+    parts = []
+    for (g, _), members in sets.items():
+        runs = np.array(members)
+        part = dataclasses.replace(dist, **{f.name: getattr(dist, f.name)[runs] for f in dataclasses.fields(dist)})
+        parts.append((runs, simulate_batch(controllers[g], rows[runs], settings[members[0]], part, noise_streams(part),
+                                           record)))
+    fields = {}
+    for name, value in parts[0][1].items():       # per-run arrays back in run order, NaN where a group has none
+        arrays = [f[name] for _, f in parts]
+        if name in ("t", "stabilised_definition", "design") or all(a is None for a in arrays):
+            fields[name] = value
+            continue
+        like = next(a for a in arrays if a is not None)
+        dtype = np.result_type(*(a for a in arrays if a is not None))   # statuses: the longest string of any group
+        merged = np.full((dist.n_runs, *like.shape[1:]), np.nan) if like.dtype.kind == "f" else np.empty(
+            (dist.n_runs, *like.shape[1:]), dtype=dtype)
+        for (runs, _), array in zip(parts, arrays):
+            if array is not None:
+                merged[runs] = array
+        fields[name] = merged
+    designs = [c.design() for c in controllers]
+    return fields | {"design": designs[0], "designs": designs, "group": group}
+
+
+def n_runs_parallel(n_runs: int, threads: int) -> bool:
+    """Whether a batch runs on the thread pool (prange over runs) or serially in the calling thread."""
+    return n_runs > 1 and threads > 1
+
+
+def _noise_segment(noise, first: int, last: int, n: int, chunk: int):
+    """Held noise of control periods [first, last), (n, periods, 2) and (n, periods, 4); 0 periods when off."""
+    if not (noise.actuator_on or noise.measurement_on):
+        return np.zeros((n, 0, 2)), np.zeros((n, 0, 4))
+    parts = []
+    for c in range(first // chunk, -(-last // chunk)):
+        noise.period(c * chunk)               # refills the chunk's arrays (simulate.NoiseStreams), maybe in place
+        parts.append((noise.actuator.copy(), noise.measurement.copy()))
+    actuator = np.concatenate([a for a, _ in parts], axis=1)[:, first % chunk: first % chunk + last - first]
+    measurement = np.concatenate([m for _, m in parts], axis=1)[:, first % chunk: first % chunk + last - first]
+    return np.ascontiguousarray(actuator), np.ascontiguousarray(measurement)
+
+
+def _result(controller, settings, state, recording, has_estimate: bool, record: bool) -> dict:
+    """The BatchResult fields from the kernel's run state: final statuses as in simulate.simulate_batch."""
+    code = state.code.copy()
+    survived = code == -1
+    settled = state.last_outside <= settings.duration - settings.settle_window + 1e-12
+    code[survived] = np.where(settled[survived], STATUSES.index("stabilised"), STATUSES.index("unsettled"))
+    rms = np.sqrt(state.sum_u2 / np.maximum(state.n_u, 1)[:, None])
+    fields = dict(
+        status=np.array([STATUSES[c] for c in code]), end_time=state.end_time, max_abs_alpha=state.max_alpha,
+        max_abs_beta=state.max_beta, settling_time=np.where(code == 0, np.maximum(state.last_outside, 0.0), np.nan),
+        rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
+        design=controller.design())
+    if record:
+        fields |= dict(t=np.arange(recording.x.shape[1]) * settings.record_stride * settings.dt, x=recording.x,
+                       u=recording.u, disturbance=recording.disturbance,
+                       x_hat=recording.x_hat if has_estimate else None)
+        fields |= dict(y=recording.y, effort=recording.effort)
+    return fields

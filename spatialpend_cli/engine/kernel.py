@@ -1,0 +1,349 @@
+"""The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
+
+`advance` integrates every running run from step k0 to k1 (prange over runs: runs are
+independent) with the rules of simulate.py's module docstring and the rig model of RIG_SPEC.md
+(rig.py in the numpy engine): held noise and command per control period, the impulse as its
+overlap with the step, statuses after every step, the state frozen once a run ends, samples every
+record_stride steps. At each control instant t_k:
+
+    sense      y_k = quantise(q + noise), the rates the full-state laws see (true, difference, filtered)
+    update     the controller's internal state jumps (k >= 1): discrete filter, commands in flight
+    law        c_k = output(...)
+    actuate    u_k = saturate(rate_limit(c_k-d)), d the delay in control periods
+
+All per-run state lives in RunState arrays the caller keeps between calls, so the noise can be
+handed over in segments (drawn in numpy by simulate.NoiseStreams: the values both engines see).
+The internal state z is laid out [estimate (8), commands in flight c_k-d .. c_k-1 (2 d)] for
+every controller (unused parts stay zero).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+import spatialpend_cli.engine.controllers as ctl   # the module alone: the package __init__ is not a dependency
+from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
+from spatialpend_cli.rig import VELOCITY_SOURCES
+
+RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order
+VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = (
+    VELOCITY_SOURCES.index(name) for name in ("true", "finite_difference", "filtered"))
+
+
+class LoopSettings(NamedTuple):
+    """simulate.SimulationSettings as plain numbers (SI)."""
+
+    dt: float
+    n_steps: int
+    control_steps: int
+    record_stride: int
+    fall_angle: float
+    settle_tolerance: float
+    s5_lo: float
+    s5_hi: float
+    u_max: np.ndarray            # (2,), inf = no saturation
+
+
+class RigData(NamedTuple):
+    """rig.RigSettings of one group of runs as plain numbers (SI)."""
+
+    period: float                # control period T
+    quantum: np.ndarray          # (4,) on y = [theta2, s5, alpha, beta], 0 = exact
+    velocity_source: int         # VELOCITY_TRUE | VELOCITY_FINITE_DIFFERENCE | VELOCITY_FILTERED
+    low_pass_coefficient: float  # a of the filtered rate
+    delay: int                   # d, whole control periods
+    rate_step_max: np.ndarray    # (2,) r T per control period, inf = no rate limit
+    time_constant: float         # actuator lag tau, s; 0 = none
+
+
+def rig_data(settings) -> RigData:
+    """RigData from settings.rig (rig.RigSettings with one row: the settings of one group of runs)."""
+    rig = settings.rig
+    return RigData(float(rig.period[0]), np.ascontiguousarray(rig.quantum[0], dtype=float), int(rig.velocity_source[0]),
+                   float(rig.low_pass_coefficient[0]), int(rig.delay[0]),
+                   np.ascontiguousarray(rig.rate_step_max[0], dtype=float), float(rig.time_constant[0]))
+
+
+class RunState(NamedTuple):
+    """Per-run arrays carried from one `advance` call to the next (first axis: run)."""
+
+    x: np.ndarray                # (n, 8) state
+    z: np.ndarray                # (n, 8 + 2 d) controller internal state (module docstring)
+    effort: np.ndarray           # (n, 2) the lagged effort e on the plant (lag only)
+    u: np.ndarray                # (n, 2) applied command u_k-1, held over the control period
+    command: np.ndarray          # (n, 2) the law's last command c_k-1
+    actuator: np.ndarray         # (n, 2) held actuator noise
+    measurement: np.ndarray      # (n, 4) held measurement noise
+    y: np.ndarray                # (n, 4) the last measurement y_k-1 (quantised)
+    rates: np.ndarray            # (n, 4) the filtered rate v_k-1
+    in_flight: np.ndarray        # (n, d + 1, 2) ring buffer of computed commands (the delay line)
+    code: np.ndarray             # (n,) int64 status code, RUNNING while integrated
+    end_time: np.ndarray         # (n,)
+    max_alpha: np.ndarray
+    max_beta: np.ndarray
+    last_outside: np.ndarray     # last time either angle was beyond the settle tolerance
+    sum_u2: np.ndarray           # (n, 2)
+    n_u: np.ndarray              # (n,)
+
+
+class Recording(NamedTuple):
+    """Samples (n, n_t, .) in BatchResult's meaning; n_t = 0 when not recording."""
+
+    x: np.ndarray
+    u: np.ndarray
+    disturbance: np.ndarray
+    x_hat: np.ndarray
+    y: np.ndarray
+    effort: np.ndarray
+
+
+@njit(inline="always", **JIT)
+def impulse_force(windows, torques, t, dt):
+    """simulate.impulse_force for one run: each window's torque (k, 2) times its open fraction of
+    [t, t + dt) (snapped to 0 or 1 within 1e-9), summed over the windows (NaN rows: padding)."""
+    f0 = f1 = 0.0
+    for w in range(windows.shape[0]):
+        overlap = min(windows[w, 1], t + dt) - max(windows[w, 0], t)
+        fraction = overlap / dt if overlap > 0.0 else 0.0      # NaN (padding) compares False
+        if fraction < 1e-9:
+            fraction = 0.0
+        elif abs(fraction - 1.0) < 1e-9:
+            fraction = 1.0
+        f0 += fraction * torques[w, 0]
+        f1 += fraction * torques[w, 1]
+    return f0, f1
+
+
+@njit(inline="always", **JIT)
+def _quantised(value, quantum):
+    """rig.quantise for one value: round(y / D) D (half to even); D = 0 passes it unchanged."""
+    return np.round(value / quantum) * quantum if quantum > 0.0 else value
+
+
+@njit(inline="always", **JIT)
+def _all_finite(v):
+    for e in v:
+        if not math.isfinite(e):
+            return False
+    return True
+
+
+@njit(inline="always", **JIT)
+def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke, xn, en):
+    """One classical RK4 step of the plant and the actuator lag into (xn, en); stages (4, 8) keeps the
+    stage states for the filter. True if the plant was undefined at a stage (NaN off the loop).
+
+    The generalised force is e + noise with a lag (e' = (u - e) / tau), else u + noise (held)."""
+    lag = time_constant > 0.0
+    undefined = False
+    for s in range(4):
+        h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
+        for i in range(8):
+            xs[i] = stages[s, i] = x[i] + h * kx[s - 1, i] if s else x[i]
+        e0 = e[0] + h * ke[s - 1, 0] if s else e[0]
+        e1 = e[1] + h * ke[s - 1, 1] if s else e[1]
+        tau2 = (e0 if lag else u[0]) + act[0]
+        f5 = (e1 if lag else u[1]) + act[1]
+        qdd = accelerations(xs, tau2, f5, imp0, imp1, row, friction)
+        for i in range(4):
+            kx[s, i], kx[s, 4 + i] = xs[4 + i], qdd[i]
+        if math.isnan(qdd[0]) and _all_finite(xs):   # NaN at a valid configuration is a blow-up (diverged)
+            undefined |= not configuration_valid(xs, row)
+        if lag:
+            ke[s, 0], ke[s, 1] = (u[0] - e0) / time_constant, (u[1] - e1) / time_constant
+    w = dt / 6.0
+    for i in range(8):
+        xn[i] = x[i] + w * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+    for i in range(2):
+        en[i] = e[i] + w * (ke[0, i] + 2 * ke[1, i] + 2 * ke[2, i] + ke[3, i]) if lag else e[i]
+    return undefined
+
+
+@njit(inline="always", **JIT)
+def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
+    """A continuous filter's estimate over the same RK4 step, seeing y = quantise(q + noise) at each
+    plant stage (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
+    for s in range(4):
+        h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
+        for i in range(8):
+            zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
+        for i in range(4):
+            y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
+        ctl.internal_derivative(c, y, u, zs, kz[s])
+    w = dt / 6.0
+    for i in range(8):
+        zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
+    for i in range(8, z.shape[0]):
+        zn[i] = z[i]
+
+
+@njit(inline="always", **JIT)
+def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
+    """simulate.classify for one run."""
+    if not (_all_finite(xn) and _all_finite(zn)):
+        return LEFT_WORKSPACE if undefined else DIVERGED
+    if undefined or xn[1] < s5_lo or xn[1] > s5_hi or not configuration_valid(xn, row):
+        return LEFT_WORKSPACE
+    if max(abs(xn[2]), abs(xn[3])) > fall_angle:
+        return FELL
+    return RUNNING
+
+
+@njit(inline="always", **JIT)
+def _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates, last_command, u,
+                     seen, scratch, command):
+    """Sense, update the internal state (k >= 1) and evaluate the law at instant k: c_k into command.
+
+    The per-run rows (meas, y_last, rates, last_command, u) are views bound once per run: reaching an
+    array through a tuple inside the step loop costs a reference count each time."""
+    for i in range(4):
+        y = _quantised(x[i] + meas[i], quantum[i])
+        if velocity_source == VELOCITY_TRUE:
+            seen[4 + i] = x[4 + i]
+        else:
+            rate = (y - y_last[i]) / period
+            if velocity_source == VELOCITY_FILTERED:
+                rate = rates[i] + low_pass * (rate - rates[i])
+                rates[i] = rate
+            seen[4 + i] = rate
+        seen[i] = y
+        y_last[i] = y
+    if k > 0:
+        ctl.internal_update(c, y_last, last_command, u, z, scratch)
+    ctl.output(c, seen, z, command)
+    last_command[0], last_command[1] = command[0], command[1]
+
+
+@njit(inline="always", **JIT)
+def _actuate(delay, rate_step_max, u_max, in_flight, u, p, command):
+    """Delay, rate limit and saturation: u_k from c_k-d (c_j = 0 for j < 0) into u (rig.actuate)."""
+    in_flight[p % (delay + 1), 0], in_flight[p % (delay + 1), 1] = command[0], command[1]
+    for i in range(2):
+        target = in_flight[(p - delay) % (delay + 1), i] if p >= delay else 0.0
+        if math.isfinite(rate_step_max[i]):
+            step = rate_step_max[i]
+            target = u[i] + min(max(target - u[i], -step), step)
+        u[i] = _clip(target, u_max[i])
+
+
+@njit(inline="always", **JIT)
+def _clip(value, limit):
+    """np.clip(value, -limit, limit); NaN stays NaN."""
+    if value > limit:
+        return limit
+    if value < -limit:
+        return -limit
+    return value
+
+
+@njit(inline="always", **JIT)
+def _sample(c, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx, ry, ru, reffort, rdist, rx_hat):
+    """Record sample j of a run (its rows of the Recording) with the command (u0, u1) held from it."""
+    rx[j] = x
+    ry[j] = y_last
+    ru[j, 0], ru[j, 1] = u0, u1
+    if lag:
+        reffort[j] = effort
+    else:
+        reffort[j, 0], reffort[j, 1] = u0, u1
+    rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
+    if c.has_estimate:
+        ctl.state_estimate(c, z, x_hat)
+        rx_hat[j] = x_hat
+
+
+@njit(**JIT)
+def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
+    """Steps [k0, k1) of run r (the body of `advance`)."""
+    row, window, push = plant[r], windows[r], torque[r]
+    x, z, e, u, act, meas = st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r], st.measurement[r]
+    y_last, rates, last_command, in_flight = st.y[r], st.rates[r], st.command[r], st.in_flight[r]
+    recording = rec.x.shape[1] > 0
+    rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
+    xn, zn, en = np.empty(8), np.empty(z.shape[0]), np.empty(2)
+    seen, scratch, command, x_hat = np.empty(8), np.empty(8), np.empty(2), np.empty(8)
+    stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2))
+    xs, zs, y = np.empty(8), np.empty(8), np.empty(4)
+    dt, lo, hi, fall, u_max, stride = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max, s.record_stride
+    settle, control_steps, n_steps = s.settle_tolerance, s.control_steps, s.n_steps
+    time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
+    velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
+    delay, rate_step_max = rig.delay, rig.rate_step_max
+    lag, continuous_filter = time_constant > 0.0, c.kind == ctl.LQG_KIND and not c.discrete_filter
+    max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
+        st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
+    code, end_time = RUNNING, st.end_time[r]
+    imp0 = imp1 = 0.0
+    for k in range(k0, k1):
+        t = k * dt
+        imp0, imp1 = impulse_force(window, push, t, dt)
+        if k % control_steps == 0:
+            p = k // control_steps
+            if actuator_noise.shape[1]:
+                act[:] = actuator_noise[r, p - p0]
+            if measurement_noise.shape[1]:
+                meas[:] = measurement_noise[r, p - p0]
+            _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates,
+                             last_command, u, seen, scratch, command)
+            if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
+                if recording and k % stride == 0:
+                    _sample(c, k // stride, False, x, z, y_last, e, act, imp0, imp1, x_hat, _clip(command[0], u_max[0]),
+                            _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist, rx_hat)
+                code, end_time = LEFT_WORKSPACE, t
+                break
+            _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
+        if recording and k % stride == 0:
+            _sample(c, k // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
+                    rdist, rx_hat)
+        sum_u0 += u[0] ** 2
+        sum_u1 += u[1] ** 2
+        n_u += 1
+        undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
+                               xn, en)
+        if continuous_filter:
+            _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
+        else:
+            zn[:] = z
+        code = _status(lo, hi, fall, row, xn, zn, undefined)
+        if _all_finite(xn):
+            a, b = abs(xn[2]), abs(xn[3])
+            max_alpha, max_beta = max(max_alpha, a), max(max_beta, b)
+            if max(a, b) > settle:
+                last_outside = (k + 1) * dt
+            x[:] = xn                           # an ended run keeps its last finite state
+        e[:] = en
+        if _all_finite(zn):
+            z[:] = zn
+        if code != RUNNING:                     # the end state, so the series reaches end_time
+            if recording and (k + 1) % stride == 0:
+                _sample(c, (k + 1) // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru,
+                        reffort, rdist, rx_hat)
+            end_time = (k + 1) * dt
+            break
+    if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
+        imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
+        _sample(c, n_steps // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
+                rdist, rx_hat)
+    st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
+    st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
+    st.code[r], st.end_time[r] = code, end_time
+
+
+@njit(parallel=True, **JIT)
+def advance(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
+    """Integrate steps [k0, k1) of every running run; noise arrays hold control periods p0, p0 + 1, ..."""
+    # (the body is a function of its own: numba's prange loses writes to arrays reached through a tuple)
+    for r in prange(st.x.shape[0]):
+        if st.code[r] == RUNNING:
+            _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
+
+
+@njit(**JIT)
+def advance_serial(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
+    """`advance` in the calling thread (single runs: no thread-pool start-up per call)."""
+    for r in range(st.x.shape[0]):
+        if st.code[r] == RUNNING:
+            _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
