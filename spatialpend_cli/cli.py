@@ -461,16 +461,6 @@ def _sweep_command(sweep):
     return typer.main.get_command(single)
 
 
-def _list(option: str, text: str | None, parse: Callable = str) -> list | None:
-    """A comma-separated option as a list (None if not given); a one-line error if an item does not parse."""
-    if text is None:
-        return None
-    try:
-        return [parse(item.strip()) for item in text.split(",") if item.strip()]
-    except ValueError:
-        fail(f"{option} {text!r}: expected a comma-separated list of numbers")
-
-
 @app.command()
 def benchmark(
     controllers: Annotated[str | None, typer.Option("--controllers", help="Comma-separated, e.g. lqr,lqg,sosmc (default: the spec's).")] = None,
@@ -485,8 +475,7 @@ def benchmark(
     random pushes (configs/sweeps/benchmark.yaml); with --monte-carlo, jointly drawn plant parameters."""
     from .sweeps.benchmark import with_options
 
-    options = {"controllers": _list("--controllers", controllers), "categories": _list("--categories", categories),
-               "monte_carlo_runs": monte_carlo, "spreads": _list("--spread", spread, float)}
+    options = {"controllers": controllers, "categories": categories, "monte_carlo_runs": monte_carlo, "spreads": spread}
     output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick,
                     adjust=lambda s: with_options(s, **options))
     for line in output.summary.get("score_lines", []):

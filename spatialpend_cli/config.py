@@ -24,6 +24,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .config_base import ConfigError, NonNegativeFloat, Pair, PositiveFloat, Section, check_grid_size, check_step
+from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig, PushConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
 from .control import CONTROLLERS
 
 # The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
@@ -250,14 +251,6 @@ class SimulationConfig(Section):
         return self
 
 
-class PushConfig(Section):
-    """One push: a torque pulse on the pendulum joints starting at start_s (signed torques)."""
-
-    start_s: NonNegativeFloat
-    alpha_mNm: float
-    beta_mNm: float
-
-
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
@@ -275,17 +268,6 @@ class DisturbanceConfig(Section):
     measurement_noise_s5_mm: NonNegativeFloat
     seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
     pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
-
-
-MISMATCH_PARAMETERS = ("pendulum_mass", "pendulum_com_distance", "Ipx", "Ipy", "Ipz", "m2", "m3", "m4", "m5",
-                       "I2z", "I3z", "I4z", "L2", "L3", "L4")   # dynamics.PARAMETER_NAMES a run's plant may scale
-
-
-class PlantMismatchConfig(Section):
-    """The plant a run integrates: factors in (0, 10] on the model's parameters (`plant`, `mechanism`),
-    keyed by name (MISMATCH_PARAMETERS). Controllers are designed on the model. Empty: no mismatch."""
-
-    factors: dict[Literal[MISMATCH_PARAMETERS], Annotated[float, Field(gt=0, le=10)]]
 
 
 class OutputConfig(Section):

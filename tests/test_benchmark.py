@@ -168,7 +168,7 @@ def tiny_spec_file(folder, **changes):
 
 @pytest.mark.parametrize("args, key", [
     (["--spread", "-0.1"], "spreads"), (["--spread", "0.95"], "spreads"), (["--monte-carlo", "0"], "runs"),
-    (["--spread", "0.1,x"], "--spread"), (["--categories", "model_parameters,latency"], "categories"),
+    (["--spread", "0.1,x"], "spreads"), (["--categories", "model_parameters,latency"], "categories"),
     (["--controllers", "lqr,pid"], "controllers"),
 ])
 def test_cli_bad_options_get_one_line_and_exit_2(tmp_path, run_cli, args, key):

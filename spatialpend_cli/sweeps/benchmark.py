@@ -147,9 +147,10 @@ class BenchmarkSpec(SweepSpec):
 def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
     """The spec with command-line options applied and validated (ConfigError, one line naming the option).
 
-    Options: controllers, categories (lists), monte_carlo_runs (N) and spreads (list); None leaves a
-    field as it is.
+    Options: controllers, categories (lists or comma-separated text), monte_carlo_runs (N) and spreads
+    (numbers or comma-separated text); None leaves a field as it is.
     """
+    options = {key: _items(value) if isinstance(value, str) else value for key, value in options.items()}
     data = spec.model_dump(mode="json")
     for key in ("controllers", "categories"):
         if options.get(key) is not None:
@@ -166,6 +167,10 @@ def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
         key = ".".join(str(p) for p in first["loc"])
         raise ConfigError(f"benchmark {key}: {first['msg'].removeprefix('Value error, ')} "
                           f"(got {first.get('input')!r})") from None
+
+
+def _items(text: str) -> list[str]:
+    return [item.strip() for item in text.split(",") if item.strip()]
 
 
 def quick_spec(spec: BenchmarkSpec) -> BenchmarkSpec:
