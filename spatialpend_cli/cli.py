@@ -53,10 +53,8 @@ ConfigOption = Annotated[
     typer.Option("--config", "-c", help="YAML config file (units in the key names); default: the shipped default.yaml.",
                  show_default=False),
 ]
-SetOption = Annotated[
-    list[str] | None,
-    typer.Option("--set", "-s", help="Override one key, e.g. --set mechanism.L2_mm=120 (repeatable)."),
-]
+SetOption = Annotated[list[str] | None, typer.Option(
+    "--set", "-s", help="Override one key, e.g. --set mechanism.L2_mm=120 (repeatable).")]
 OUT_HELP = ("Run folder name under output.results_dir (default results/ in the current folder; a/b nests; no "
             "absolute path, no '..': set output.results_dir to write elsewhere)")
 OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default name: command + time.")]
@@ -507,7 +505,7 @@ def validate(
     from .control import CONTROLLERS
     from .simulate import whole_steps
     from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, closed_loop_cases, run_validation,
-                           validation_size)
+                           check_modelled, validation_size)
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -518,6 +516,7 @@ def validate(
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)
+        check_modelled(cfg)
         run_steps = (2 * cases + 1) * whole_steps(duration, cfg.simulation.dt_s, "--duration")
     except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
         fail(str(exc))

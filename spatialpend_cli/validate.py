@@ -363,6 +363,34 @@ def _shown_closed_loops(closed: dict[str, dict]) -> dict[str, dict]:
     return {case: r for case, r in closed.items() if case.startswith(first + "_") or "tilt" in case}
 
 
+def unmodelled_settings(cfg) -> list[str]:
+    """The keys of cfg whose setting the cross-check does not model: the MJCF is the ideal plant (no
+    friction, no plant mismatch) and MuJoCo's closed loop (mujoco_sim) the paper's, without the rig
+    (exact encoders, true rates, no delay, lag or rate limit) and with continuous designs."""
+    friction = cfg.plant.friction
+    ideal = {
+        "plant.friction": not any(v for k, v in friction.model_dump().items() if k != "coulomb_velocity_scale"),
+        "plant_mismatch.factors": not cfg.plant_mismatch.factors,
+        "sensors.delay_samples": cfg.sensors.delay_samples == 0,
+        "sensors.counts_per_rev": cfg.sensors.counts_per_rev is None,
+        "sensors.s5_resolution_um": cfg.sensors.s5_resolution_um is None,
+        "sensors.velocity_source": cfg.sensors.velocity_source == "true",
+        "actuators.time_constant_s": cfg.actuators.time_constant_s == 0,
+        "actuators.tau2_rate_max_Nm_s": cfg.actuators.tau2_rate_max_Nm_s is None,
+        "actuators.f5_rate_max_N_s": cfg.actuators.f5_rate_max_N_s is None,
+        "lqr.design": cfg.lqr.design == "continuous",
+        "kalman.design": cfg.kalman.design == "continuous",
+    }
+    return [key for key, holds in ideal.items() if not holds]
+
+
+def check_modelled(cfg) -> None:
+    """ValueError naming the keys of cfg the cross-check does not model (unmodelled_settings)."""
+    if unmodelled := unmodelled_settings(cfg):
+        raise ValueError(f"{', '.join(unmodelled)}: validate checks the ideal plant and loop (no friction, mismatch "
+                         "or rig, continuous designs); set these to their defaults")
+
+
 def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
                    progress: Callable[[int], None] | None = None) -> Validation:
     """All four checks for the resolved config (module docstring). ValueError for settings that do
@@ -374,6 +402,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     tol = settings.tolerances
     if not settings.controllers or "none" in settings.controllers:
         raise ValueError("validate's closed loops need at least one feedback controller (not 'none')")
+    check_modelled(cfg)
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
     n_steps = sim.whole_steps(settings.duration_s, dt, "--duration")

@@ -222,6 +222,16 @@ def test_validate_where_the_loop_cannot_close_is_one_line(run_cli, results_dir):
     assert not (results_dir / "v").exists()
 
 
+@pytest.mark.parametrize("setting, key", [("sensors.delay_samples=1", "sensors.delay_samples"),
+                                          ("plant.friction.theta2_viscous_Nms=0.01", "plant.friction"),
+                                          ("lqr.design=discrete", "lqr.design")])
+def test_validate_refuses_what_the_mujoco_model_does_not_model(run_cli, results_dir, setting, key):
+    result = run_cli("validate", "--set", setting, "--out", "v")
+    assert result.exit_code == 2
+    assert len(result.output.strip().splitlines()) == 1 and key in result.output
+    assert not (results_dir / "v").exists()
+
+
 @pytest.mark.parametrize("args, key", [(["--duration", "0"], "--duration"), (["--cases", "0"], "--cases"),
                                        (["--controller", "pid"], "--controller"),
                                        (["--duration", "0.00015"], "--duration"),
