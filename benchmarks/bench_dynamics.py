@@ -1,6 +1,6 @@
 """forward_dynamics throughput: batches of 1, 100 and 10 000 states against a per-state Python loop.
 
-Target (issue 3): >= 1e6 states/s per core at batch 10 000 (<= 1 us per state), < 50 us for a
+Target: >= 1e6 states/s per core at batch 10 000 (<= 1 us per state), < 50 us for a
 single state. Run: python benchmarks/bench_dynamics.py
 """
 

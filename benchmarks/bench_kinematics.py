@@ -1,6 +1,6 @@
 """Benchmark of the section 2 numerics: full-grid kinematics + LCI, one eq 5 fitness, a default GA run.
 
-Targets (issue 2): one fitness over the full 360 x 601 grid < 50 ms on one core, a default `synth`
+Targets: one fitness over the full 360 x 601 grid < 50 ms on one core, a default `synth`
 < 30 s on the 2-core machine. The baseline is a naive per-point Python loop (math module, same
 closed form), timed on a random subsample of the grid and extrapolated to the full grid.
 Run: .venv/bin/python benchmarks/bench_kinematics.py

@@ -1,6 +1,6 @@
 """Benchmark of `spatialpend report`: per-stage wall time of a cold report and of a warm (reused) one.
 
-Targets (issue 6): the quick report under 2 minutes and the full reproduction under 10 minutes
+Targets: the quick report under 2 minutes and the full reproduction under 10 minutes
 on the 2-core machine; a second report with nothing changed in seconds. The baseline ratio
 printed is cold / warm: what reuse by content hash saves.
 

@@ -1,6 +1,6 @@
 """Wall time of the rig sweeps (control_period, delay, quantisation; configs/sweeps/), each alone and together.
 
-Target (issue 10): the three together under 2 minutes on the 2-core machine. Every bisection round
+Target: the three together under 2 minutes on the 2-core machine. Every bisection round
 (or the quantisation grid) is one batched simulate_groups call of all its candidates; the baseline
 of the ratio is the same number of runs simulated one call per run, estimated from the time of a
 one-run call of the sweep's first run measured in this process. Each sweep writes into a temporary folder.

@@ -1,6 +1,6 @@
 """Wall time of every default sweep (configs/sweeps/*.yaml), alone and all together, with 1 and 2 workers.
 
-Target (issue 5): all default sweeps together under 5 minutes on the 2-core machine. The baseline
+Target: all default sweeps together under 5 minutes on the 2-core machine. The baseline
 of the ratio is the same sweeps with 1 worker. Each run writes into a temporary folder.
 Run: .venv/bin/python benchmarks/bench_sweeps.py [--workers 1 2] [--only impulse noise ...]
 """

@@ -1,5 +1,5 @@
 """The rig between the plant and the control law: encoders, rate estimation, computation delay,
-slew-rate limit, saturation and actuator lag (the semantics both engines implement: RIG_SPEC.md).
+slew-rate limit, saturation and actuator lag (the semantics both engines implement: docs/RIG.md).
 
 At each control instant t_k = k T (T the control period):
 

@@ -16,7 +16,7 @@ Time stepping
 - The control law is evaluated at the start of each control period (a multiple of dt) and held
   (zero-order hold) until the next; measurement and actuator noise are drawn at the same
   instants and held for one control period (NOTES item 9). Between the plant and the law sits
-  the rig (rig.py, RIG_SPEC.md): encoder quantisation, the rate estimate, the computation delay,
+  the rig (rig.py, docs/RIG.md): encoder quantisation, the rate estimate, the computation delay,
   rate limit, saturation and the actuator lag; friction (dynamics.friction_force) is part of the
   plant. All of them default to the paper's ideal, where they change nothing.
 - The impulsive torque (NOTES item 5) is applied per step as its overlap with the step divided

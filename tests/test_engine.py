@@ -211,7 +211,7 @@ RIG = ["plant.friction.theta2_viscous_Nms=1e-4", "plant.friction.theta2_coulomb_
 ], ids=["lqr-delay_aware-filtered-lag", "lqr-discrete-difference-rate", "lqg-discrete-delay2-lag",
         "lqg-continuous-delay-rate", "sosmc-filtered-lag", "none-delay"])
 def test_engines_agree_on_the_rig(overrides):
-    """RIG_SPEC: encoders, rate estimate, delay, rate limit, saturation, lag, friction, discrete designs."""
+    """docs/RIG.md: encoders, rate estimate, delay, rate limit, saturation, lag, friction, discrete designs."""
     reference, compiled = both_engines(configs(*RIG, *overrides, "simulation.duration_s=0.6",
                                                runs=(("alpha", 2.0, 100.0), ("beta", -1.0, 300.0), ("alpha", 0.0, 50.0))))
     assert_same_runs(reference, compiled)

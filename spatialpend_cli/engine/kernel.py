@@ -1,7 +1,7 @@
 """The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
 
 `advance` integrates every running run from step k0 to k1 (prange over runs: runs are
-independent) with the rules of simulate.py's module docstring and the rig model of RIG_SPEC.md
+independent) with the rules of simulate.py's module docstring and the rig model of docs/RIG.md
 (rig.py in the numpy engine): held noise and command per control period, the impulse as its
 overlap with the step, statuses after every step, the state frozen once a run ends, samples every
 record_stride steps. At each control instant t_k:

@@ -7,7 +7,7 @@ single state, because kinematics.closure_unit_vectors is written for broadcast a
 that function's operations in the same order.
 
 A plant row (float64, PLANT_ROW_NAMES order) holds the generated parameters, L1, the assembly
-branch and the friction coefficients of the rig model (RIG_SPEC, all zero by default), so a batch
+branch and the friction coefficients of the rig model (docs/RIG.md, all zero by default), so a batch
 can give every run its own plant as an (n_runs, n_params) array.
 """
 from __future__ import annotations
@@ -108,7 +108,7 @@ def mass_and_bias(x, row):
 
 @njit(inline="always", **JIT)
 def friction_force(x, row):
-    """dynamics.friction_force at x = [q, q']: the generalised friction force on q (RIG_SPEC item 7)."""
+    """dynamics.friction_force at x = [q, q']: the generalised friction force on q (docs/RIG.md, step 7)."""
     b2, c2, b5, c5, bp, vs = row[_FRICTION:]
     return (-(b2 * x[4] + c2 * math.tanh(x[4] / vs)), -(b5 * x[5] + c5 * math.tanh(x[5] / vs)),
             -(bp * x[6]), -(bp * x[7]))

@@ -7,7 +7,7 @@ config_overrides: []            # dt 0.1 ms (the default): periods down to 0.1 m
 controllers: [lqr, lqg, sosmc]
 designs: [continuous, discrete, delay_aware]   # sosmc has no design choice: it is sampled as it is
 delays_samples: [0, 1]
-recovery:                       # the issue's test: tilts on both axes and the 300 mN m, 1 ms alpha impulse
+recovery:                       # the test: tilts on both axes and the 300 mN m, 1 ms alpha impulse
   - {alpha0_deg: 3.0}
   - {beta0_deg: 3.0}
   - {impulse_mNm: 300.0, impulse_axis: alpha}
