@@ -2,7 +2,6 @@
 bisection round, and the "On a rig" table the report arranges from their values."""
 import math
 
-import numpy as np
 import pandas as pd
 import pytest
 

@@ -3,7 +3,6 @@ nonlinear closed loop agree on which designs hold at which control period, delay
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller, discrete
 from spatialpend_cli.control.lqg import OUTPUT_MATRIX, lqr_weights, plant_linearisation
