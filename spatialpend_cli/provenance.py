@@ -10,6 +10,7 @@ reruns nothing.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import platform
 import subprocess
@@ -39,6 +40,14 @@ def module_path(module: str) -> Path | None:
 
 def in_package_imports(path: Path) -> set[str]:
     """Modules of this package that the file imports (relative or absolute, also inside functions)."""
+    stat = path.stat()
+    return set(_imports_of_version(path, stat.st_mtime_ns, stat.st_size))
+
+
+@functools.lru_cache(maxsize=None)
+def _imports_of_version(path: Path, mtime_ns: int, size: int) -> frozenset[str]:
+    """in_package_imports of one version of a file (keyed by its modification time and size: the
+    report asks for the same closures once per stage, and parsing is the cost)."""
     package = path.relative_to(PACKAGE_DIR).with_suffix("").parts[:-1]
     if path.name == "__init__.py":
         package = path.relative_to(PACKAGE_DIR).parts[:-1]
@@ -56,7 +65,7 @@ def in_package_imports(path: Path) -> set[str]:
             found.update(".".join([*stem, alias.name]) for alias in node.names)
         elif isinstance(node, ast.Import):
             found.update(".".join(a.name.split(".")[1:]) for a in node.names if a.name.startswith(PACKAGE_DIR.name + "."))
-    return {name for name in found if name and module_path(name) is not None}
+    return frozenset(name for name in found if name and module_path(name) is not None)
 
 
 def _package_files(path: Path) -> list[Path]:
