@@ -404,69 +404,6 @@ def lqg_block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
 
 
 # ---------------------------------------------------------------------------------------------
-# Animation of the mechanism and the pendulum (the paper's Online Resource 1; report)
-
-
-def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
-                            rail: np.ndarray, path, frames: np.ndarray, fps: int = 15, title: str = "",
-                            tilt_scale: float = 1.0) -> None:
-    """Write an animation (GIF, or MP4 through ffmpeg when ``path`` ends in .mp4) of the linkage
-    and the pendulum in 3-D, beside alpha and beta against time.
-
-    Per sample: ``t`` (n,) s; ``linkage`` (n, k, 3) m, the linkage's polyline (A, B, C, D);
-    ``pendulum`` (n, 2, 3) m, pivot and tip; ``angles_deg`` (n, 2), alpha and beta. ``rail``
-    (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. ``tilt_scale``: how
-    much the drawn pendulum's tilt is exaggerated (named in the legend). Axes in mm and deg.
-    """
-    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-
-    mm = 1e3
-    fig = plt.figure(figsize=(10, 4.6))
-    ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
-    every = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3), rail]) * mm
-    low, high = every.min(axis=0), every.max(axis=0)
-    centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(min(0.0, low[2]), min(0.0, low[2]) + 2 * half)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.view_init(elev=22, azim=-60)
-    ax.plot(*(rail * mm).T, color="#999", lw=3, label="slider rail (s5)")
-    (links_line,) = ax.plot([], [], [], "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
-    pendulum_label = "pendulum" + (f" (tilt x{tilt_scale:g})" if tilt_scale != 1 else "")
-    (pend_line,) = ax.plot([], [], [], "-", color="#c33", lw=3, label=pendulum_label)
-    ax.legend(loc="upper left", fontsize=8)
-
-    trace = fig.add_subplot(1, 2, 2)
-    trace.plot(t, angles_deg[:, 0], color="#c33", label="alpha")
-    trace.plot(t, angles_deg[:, 1], color="#245", label="beta")
-    cursor = trace.axvline(t[0], color="#666", lw=1)
-    (dots,) = trace.plot([], [], "o", color="black", ms=4)
-    trace.set_xlabel("time (s)")
-    trace.set_ylabel("pendulum angle (deg)")
-    trace.grid(True, alpha=0.3)
-    trace.legend(loc="upper right")
-    caption = trace.set_title("")
-    fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0.02, right=0.97, bottom=0.12, top=0.86, wspace=0.15)
-
-    def draw(i: int):
-        links_line.set_data_3d(*(linkage[i] * mm).T)
-        pend_line.set_data_3d(*(pendulum[i] * mm).T)
-        cursor.set_xdata([t[i], t[i]])
-        dots.set_data([t[i], t[i]], angles_deg[i])
-        caption.set_text(f"t = {t[i]:4.2f} s: alpha = {angles_deg[i, 0]:+.2f} deg, beta = {angles_deg[i, 1]:+.2f} deg")
-        return links_line, pend_line, cursor, dots, caption
-
-    animation = FuncAnimation(fig, draw, frames=list(frames), blit=False)
-    writer = FFMpegWriter(fps=fps) if str(path).endswith(".mp4") else PillowWriter(fps=fps)
-    animation.save(str(path), writer=writer, dpi=80)
-    plt.close(fig)
-
-
-# ---------------------------------------------------------------------------------------------
 # Robustness benchmark (`spatialpend benchmark`)
 
 

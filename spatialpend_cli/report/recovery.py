@@ -45,7 +45,7 @@ def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
 def _recovery_settings(cfg: Config, quick: bool) -> dict[str, Any]:
     # Large enough to see the recovery (the tolerable alpha impulse is a few hundred mN m for 1 ms,
     # NOTES item 5), small enough to be recovered.
-    return {"impulse_mNm": 400.0, "axis": "alpha", "duration_s": 2.0, "frames": 40 if quick else 100, "fps": 20,
+    return {"impulse_mNm": 400.0, "axis": "alpha", "duration_s": 2.0, "frames": 100, "fps": 20,
             "tilt_scale": 20.0}
 
 
@@ -53,7 +53,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     """One LQG recovery from an alpha impulse on the nonlinear plant: time series and animation.gif."""
     import tempfile
 
-    from .. import figures, simulate
+    from .. import animation, simulate
 
     run_cfg = recovery_config(cfg, settings)
     result = simulate.simulate_configs([run_cfg], record=True)
@@ -80,12 +80,11 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     from matplotlib import animation as mpl_animation
 
     names = ["animation.gif"] + (["animation.mp4"] if mpl_animation.writers.is_available("ffmpeg") else [])
-    files = {}
     with tempfile.TemporaryDirectory() as scratch:
-        for name in names:
-            figures.mechanism_animation(series["t_s"].to_numpy(), linkage, pendulum, angles, rail, Path(scratch) / name,
-                                        frames, fps=settings["fps"], title=title, tilt_scale=settings["tilt_scale"])
-            files[name] = (Path(scratch) / name).read_bytes()
+        animation.mechanism_animation(series["t_s"].to_numpy(), linkage, pendulum, angles, rail,
+                                      [Path(scratch) / name for name in names], frames, fps=settings["fps"],
+                                      title=title, tilt_scale=settings["tilt_scale"])
+        files = {name: (Path(scratch) / name).read_bytes() for name in names}
     return StageResult(
         tables={"animation": series},
         files=files,
