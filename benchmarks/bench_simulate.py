@@ -101,16 +101,12 @@ def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[floa
 
 
 def main() -> None:
-    import numba
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=0.1, help="simulated seconds per batched run")
     parser.add_argument("--full", action="store_true", help="also run 1000 one-second runs on each engine")
     args = parser.parse_args()
     for name in CONTROLLERS:                           # compile (or load from the cache) outside the timings
-        for n, threads in ((1, 1), (2, 2)):             # the serial and the parallel kernel
-            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-            batched_seconds("compiled", name, n, 0.001)
+        batched_seconds("compiled", name, 1, 0.001)
     mujoco_us, mujoco_note = mujoco_step_us()
     print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run; CPU time per run-step on one core, "
           f"wall time for the thread speed-up")
@@ -121,7 +117,7 @@ def main() -> None:
         per_run_step, wall = {}, {}
         for n in BATCHES:
             for engine_name in ENGINES:
-                numba.set_num_threads(1)
+                engine.set_threads(1)
                 repeats = 3 if engine_name == "compiled" or n == 1 else 1
                 seconds, cpu, steps = batched_seconds(engine_name, name, n, args.duration, repeats)
                 us = cpu / (steps * n) * 1e6
@@ -129,17 +125,17 @@ def main() -> None:
                 versus_mujoco = f"{us / mujoco_us:9.3f}" if mujoco_us else f"{'-':>9}"
                 versus_numpy = f"{per_run_step['numpy', n] / us:7.1f}x" if engine_name == "compiled" else f"{'':>8}"
                 print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>16.3f} {versus_mujoco} {versus_numpy}")
-        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        engine.set_threads(2)
         seconds, _, steps = batched_seconds("compiled", name, 1000, args.duration, repeats=3)
-        print(f"{name:<10} {'compiled':<9} {1000:>6} {numba.get_num_threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
-              f"1 -> {numba.get_num_threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
+        print(f"{name:<10} {'compiled':<9} {1000:>6} {engine.threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
+              f"1 -> {engine.threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
         ivp_seconds, nfev = solve_ivp_seconds(name)
         per_run_second = per_run_step["compiled", 1000] * 1e-6 * 1e4
         print(f"{name:<10} solve_ivp RK45 one 1 s run: {ivp_seconds:.2f} s ({nfev} evaluations); the compiled "
               f"engine at batch 1000 is {ivp_seconds / per_run_second:.0f}x faster per run")
         if args.full:
             for engine_name in ENGINES:
-                numba.set_num_threads(1)
+                engine.set_threads(1)
                 seconds, cpu, _ = batched_seconds(engine_name, name, 1000, 1.0)
                 print(f"{name:<10} {engine_name:<9} batch of 1000 one-second runs, one core: {seconds:.1f} s wall, "
                       f"{cpu:.1f} s CPU")

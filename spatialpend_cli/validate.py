@@ -114,8 +114,13 @@ def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.ran
 # The two integrators
 
 
-def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
-    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step)."""
+def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float, engine: str = "numpy") -> np.ndarray:
+    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step),
+    on the named simulation.engine (the compiled one: engine.integrate_held_input)."""
+    if engine == "compiled":
+        from . import engine as compiled
+
+        return compiled.integrate_held_input(params, x0, tau, dt)
     n, n_steps = tau.shape[:2]
     none = ControllerBank([build_controller("none", None)])
     x, z = np.array(x0, dtype=float), np.zeros((n, 0))
@@ -428,7 +433,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     start = time.perf_counter()
     with ThreadPoolExecutor(1) as thread:
         mujoco_states = thread.submit(_timed, rollout_states, model, params, x0, tau)
-        ours = integrate_ours(params, x0, tau, dt)
+        ours = integrate_ours(params, x0, tau, dt, cfg.simulation.engine)
         timings["ours_open_loop_s"] = time.perf_counter() - start
         timings["mujoco_open_loop_s"], state = mujoco_states.result()
     theirs = mujoco_run(model, state, stride)

@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +34,8 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent
 STATUSES = ("stabilised", "unsettled", "fell", "left_workspace", "diverged")   # simulate.STATUSES, kernel codes
 SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
 _warned: set[str] = set()
+_threads: int | None = None
+_pools: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
 
 class EngineNotice(UserWarning):
@@ -73,7 +77,7 @@ def _prepare_cache(advance) -> None:
     except (AttributeError, OSError, TypeError):     # another numba layout, no cache or a read-only one: compile
         cached = False
     if not cached:
-        _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about a minute ...")
+        _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about 20 s ...")
 
 
 def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None) -> dict | None:
@@ -83,8 +87,6 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
     kernel.RigData, or None for the settings' own rig.
     """
-    import numba
-
     from spatialpend_cli.engine import controllers, kernel, plant
     from spatialpend_cli.rig import quantise
 
@@ -94,8 +96,7 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
                 f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
         return None
     rig = kernel.rig_data(settings) if rig is None else rig
-    advance = kernel.advance if n_runs_parallel(dist.n_runs, numba.get_num_threads()) else kernel.advance_serial
-    _prepare_cache(advance)
+    _prepare_cache(kernel.advance)
     n, cs = dist.n_runs, settings.control_steps
     x = np.array(dist.x0, dtype=float)
     y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
@@ -126,10 +127,47 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     while first < n_periods and np.any(state.code == kernel.RUNNING):
         last = min(n_periods, first + chunks_per_call * chunk)
         actuator, measurement = _noise_segment(noise, first, last, n, chunk)
-        advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
-                actuator, measurement, state, recording)
+        _advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
+                 actuator, measurement, state, recording)
         first = last
     return _result(controller, settings, state, recording, data.has_estimate, record)
+
+
+def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+    """(n, n_steps + 1, 8): the plant alone from x0 (n, 8) under the input tau (n, n_steps, 2), each
+    row held over its step, RK4 (validate's open loops).
+
+    The kernel with no controller, no fall angle and no slider limit: a run ends (NaN after) where
+    its loop cannot close or nears its tangent assembly (dynamics.configuration_valid) or the state
+    stops being finite."""
+    from spatialpend_cli.engine import controllers, kernel, plant
+
+    n, n_steps = tau.shape[:2]
+    none = controllers.compiled_form(controllers.ZeroInput())
+    _prepare_cache(kernel.advance)
+    x = np.array(x0, dtype=float)
+    state = kernel.RunState(
+        x=x, z=np.zeros((n, 8)), effort=np.zeros((n, 2)), u=np.zeros((n, 2)), command=np.zeros((n, 2)),
+        actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)), y=x[:, :4].copy(), rates=np.zeros((n, 4)),
+        in_flight=np.zeros((n, 1, 2)), code=np.full(n, kernel.RUNNING, dtype=np.int64), end_time=np.zeros(n),
+        max_alpha=np.zeros(n), max_beta=np.zeros(n), last_outside=np.zeros(n), sum_u2=np.zeros((n, 2)),
+        n_u=np.zeros(n))
+    recording = kernel.Recording(*(np.full((n, n_steps + 1, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
+    loop = kernel.LoopSettings(dt, n_steps, 1, 1, np.inf, 0.0, -np.inf, np.inf, np.full(2, np.inf))
+    ideal = kernel.RigData(dt, np.zeros(4), kernel.VELOCITY_TRUE, 1.0, 0, np.full(2, np.inf), 0.0)
+    no_push = np.full((n, 1, 2), np.nan)
+    _advance(0, n_steps, 0, loop, none, ideal, plant.plant_rows(params, n), no_push, np.zeros((n, 1, 2)),
+            np.ascontiguousarray(tau, dtype=float), np.zeros((n, 0, 4)), state, recording)
+    return recording.x
+
+
+def load_kernel() -> None:
+    """Compile the kernel, or load it from the disk cache, now (before forking processes that use it):
+    one step of a placeholder plant, whose NaN ends the run at once."""
+    from spatialpend_cli.engine.plant import PLANT_ROW_NAMES
+
+    with np.errstate(all="ignore"):
+        integrate_held_input(np.zeros((1, len(PLANT_ROW_NAMES))), np.zeros((1, 8)), np.zeros((1, 1, 2)), 1e-4)
 
 
 def simulate_groups(controllers, settings, group: np.ndarray, params, dist, noise_streams, record: bool = True
@@ -177,9 +215,44 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
     return fields | {"design": designs[0], "designs": designs, "group": group}
 
 
-def n_runs_parallel(n_runs: int, threads: int) -> bool:
-    """Whether a batch runs on the thread pool (prange over runs) or serially in the calling thread."""
-    return n_runs > 1 and threads > 1
+def threads() -> int:
+    """Threads a batch is split over: set_threads(n), else the CPUs this process may use
+    (NUMBA_NUM_THREADS overrides, as for numba's own thread pool)."""
+    return _threads or int(os.environ.get("NUMBA_NUM_THREADS") or len(os.sched_getaffinity(0)))
+
+
+def set_threads(n: int | None) -> None:
+    """Split batches over n threads from now on (None: back to the default of `threads`)."""
+    global _threads
+    if n is not None and n < 1:
+        raise ValueError(f"threads must be at least 1, got {n}")
+    _threads = n
+
+
+def _advance(k0, k1, p0, *args) -> None:
+    """kernel.advance of every running run, the runs dealt round-robin to `threads()` threads (the
+    kernel releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even)."""
+    from spatialpend_cli.engine import kernel
+
+    state = args[-2]
+    running = np.flatnonzero(state.code == kernel.RUNNING)
+    n_threads = min(threads(), len(running))
+    if n_threads <= 1:
+        kernel.advance(running, k0, k1, p0, *args)
+        return
+    pool = _thread_pool(n_threads)
+    shares = [pool.submit(kernel.advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(n_threads)]
+    for share in shares:
+        share.result()
+
+
+def _thread_pool(n_threads: int) -> ThreadPoolExecutor:
+    """A pool of n_threads threads of this process, kept between calls (a forked child makes its own:
+    it inherits the pool but not its threads)."""
+    key = (os.getpid(), n_threads)
+    if key not in _pools:
+        _pools[key] = ThreadPoolExecutor(n_threads, thread_name_prefix="spatialpend-engine")
+    return _pools[key]
 
 
 def _noise_segment(noise, first: int, last: int, n: int, chunk: int):

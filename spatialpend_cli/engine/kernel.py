@@ -1,7 +1,7 @@
 """The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
 
-`advance` integrates every running run from step k0 to k1 (prange over runs: runs are
-independent) with the rules of simulate.py's module docstring and the rig model of docs/RIG.md
+`advance` integrates the given running runs from step k0 to k1 (without the GIL: the caller
+splits a batch over threads, runs being independent) with the rules of simulate.py's module docstring and the rig model of docs/RIG.md
 (rig.py in the numpy engine): held noise and command per control period, the impulse as its
 overlap with the step, statuses after every step, the state frozen once a run ends, samples every
 record_stride steps. At each control instant t_k:
@@ -22,7 +22,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 import spatialpend_cli.engine.controllers as ctl   # the module alone: the package __init__ is not a dependency
 from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
@@ -332,18 +332,10 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
     st.code[r], st.end_time[r] = code, end_time
 
 
-@njit(parallel=True, **JIT)
-def advance(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
-    """Integrate steps [k0, k1) of every running run; noise arrays hold control periods p0, p0 + 1, ..."""
-    # (the body is a function of its own: numba's prange loses writes to arrays reached through a tuple)
-    for r in prange(st.x.shape[0]):
-        if st.code[r] == RUNNING:
-            _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
-
-
-@njit(**JIT)
-def advance_serial(k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
-    """`advance` in the calling thread (single runs: no thread-pool start-up per call)."""
-    for r in range(st.x.shape[0]):
+@njit(nogil=True, **JIT)
+def advance(runs, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
+    """Integrate steps [k0, k1) of the runs `runs` (indices) still running; noise arrays hold control
+    periods p0, p0 + 1, ... Without the GIL: threads may advance disjoint sets of runs at once."""
+    for r in runs:
         if st.code[r] == RUNNING:
             _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
