@@ -563,9 +563,10 @@ def report(
                                                          "there is continued.")] = "report",
     force: Annotated[bool, typer.Option("--force", help="Replace the folder --out names (even one made by "
                                                         "another command) instead of continuing it.")] = False,
-    quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 2 minutes).")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 15 s).")] = False,
     sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default: the shipped configs/sweeps).")] = None,
-    workers: Annotated[int, typer.Option("--workers", "-j", help="Processes for the sweeps' chunks.")] = 1,
+    workers: Annotated[int | None, typer.Option("--workers", "-j", help="Stages run side by side on this many "
+                                                "processes (default: one per CPU).")] = None,
     rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
 ) -> None:
     """Figures 3-10, the paper-versus-ours table, an animation: report.html / report.md.
@@ -575,6 +576,8 @@ def report(
     """
     from . import report as reporting
 
+    if workers is None:
+        workers = len(os.sched_getaffinity(0))
     if workers < 1:
         fail(f"--workers must be at least 1 (got {workers})")
     cfg = load(config, set_)
@@ -582,16 +585,13 @@ def report(
         cfg = load(config, [*(set_ or []), *reporting.quick_overrides(cfg)])
     stages = reporting.report_stages(sweeps or DEFAULT_SWEEPS_DIR)
 
-    def started(index: int, total: int, stage) -> None:
-        typer.echo(f"[{index:>2}/{total}] {stage.name:<20}", nl=False)
-
     def finished(index: int, total: int, record) -> None:
         detail = f": {record.error}" if record.error else ""
-        typer.echo(f" {record.status:<7} {record.seconds:7.1f} s{detail}")
+        typer.echo(f"[{index:>2}/{total}] {record.name:<30} {record.status:<7} {record.seconds:7.1f} s{detail}")
 
     with open_run(cfg, out, force, "report", resume=True, resumable=True) as folder:
         outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
-                                       on_start=started, on_done=finished)
+                                       on_done=finished)
     counts = {status: sum(r.status == status for r in outcome.records) for status in ("ran", "reused", "failed")}
     typer.echo(f"report in {outcome.wall_time:.1f} s ({counts['ran']} ran, {counts['reused']} reused, "
                f"{counts['failed']} failed): {folder.file('report.html')}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -82,6 +83,35 @@ def test_a_failing_stage_is_recorded_and_the_others_still_run(tmp_path: Path, de
     assert [r.status for r in outcome.records] == ["failed", "ran"]
     assert outcome.records[0].error == "RuntimeError: boom / second line"
     assert "failed after" in folder.file("report.md").read_text()
+
+
+def _dying_stage(name: str) -> Stage:
+    def run(cfg, settings, workers):
+        os._exit(3)     # the stage's process dies (as if killed): no exception reaches run_stage
+
+    return Stage(name, f"toy stage {name}", run, ("lqr",), ("kinematics",))
+
+
+def test_stages_side_by_side_give_the_records_and_files_of_one_process(tmp_path: Path, default_config):
+    stages = [counting_stage(name, [], value) for name, value in (("a", 1.0), ("b", 2.0), ("c", 3.0))]
+    one, two = (RunFolder.create(tmp_path, name, command="report") for name in ("one", "two"))
+    serial = run_report(default_config, one, stages=stages)
+    done: list[str] = []
+    parallel = run_report(default_config, two, stages=stages, workers=2, on_done=lambda i, n, record: done.append(record.name))
+    assert [(r.name, r.status, r.key) for r in parallel.records] == [(r.name, r.status, r.key) for r in serial.records]
+    assert sorted(done) == ["a", "b", "c"]
+    for name in ("a_table.csv", "b_table.csv", "c_table.csv", "headline_numbers.csv"):
+        assert two.file(name).read_bytes() == one.file(name).read_bytes()
+    again = run_report(default_config, two, stages=stages, workers=2)
+    assert [r.status for r in again.records] == ["reused"] * 3
+
+
+def test_a_stage_whose_process_dies_is_failed_and_the_others_still_run(tmp_path: Path, default_config):
+    outcome = run_report(default_config, RunFolder.create(tmp_path, "report", command="report"),
+                         stages=[_dying_stage("dies"), counting_stage("b", [])], workers=2)
+    statuses = dict((r.name, r.status) for r in outcome.records)
+    assert statuses["dies"] == "failed" and "BrokenProcessPool" in outcome.records[0].error
+    assert "failed after" in outcome.folder.file("report.md").read_text()
 
 
 def test_code_version_follows_in_package_imports():

@@ -55,15 +55,22 @@ def run_report(
     on_start: Callable[[int, int, Stage], None] = lambda i, n, s: None,
     on_done: Callable[[int, int, StageRecord], None] = lambda i, n, r: None,
 ) -> ReportOutcome:
-    """Run (or reuse) every stage, then write report.md, report.html and provenance.json."""
+    """Run (or reuse) every stage, then write report.md, report.html and provenance.json.
+
+    ``workers`` > 1 runs that many stages side by side, each in a forked process of its own (its
+    sweeps then in that one process); ``on_done`` is called as each finishes, in that order. The
+    records, files and page do not depend on it."""
     stages = report_stages() if stages is None else stages
     started = time.perf_counter()
-    records = []
-    for index, stage in enumerate(stages, start=1):
-        on_start(index, len(stages), stage)
-        record = run_stage(stage, cfg, folder, quick, force, workers)
-        records.append(record)
-        on_done(index, len(stages), record)
+    if workers > 1 and len(stages) > 1:
+        records = _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_done)
+    else:
+        records = []
+        for index, stage in enumerate(stages, start=1):
+            on_start(index, len(stages), stage)
+            record = run_stage(stage, cfg, folder, quick, force, workers)
+            records.append(record)
+            on_done(index, len(stages), record)
     manifests = {stage.name: read_manifest(folder, stage.name) or {} for stage in stages}
     table = headline_table(collect_values(manifests.values()), {r.name: r for r in records})
     folder.write_csv("headline_numbers.csv", table)
@@ -78,6 +85,52 @@ def run_report(
             atomic_write_bytes(folder.file(f"thumbnails/{name}"), thumbnail(folder.file(name)))
     folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time))
     return ReportOutcome(folder, records, wall_time)
+
+
+_SHARED: tuple = ()    # (stages, cfg, folder, quick, force) of the report whose processes are being forked
+
+
+def _run_shared_stage(index: int) -> StageRecord:
+    stages, cfg, folder, quick, force = _SHARED
+    return run_stage(stages[index], cfg, folder, quick, force, workers=1)
+
+
+def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_done) -> list[StageRecord]:
+    """run_stage of every stage on `workers` forked processes; the records in stage order.
+
+    Forked, so the stages (closures, stages registered at run time) and the compiled kernel
+    (loaded here once, not compiled by every process) need not be pickled; a process that dies
+    is one failed stage."""
+    global _SHARED
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    import control  # noqa: F401  (what every process would import again: imported once, before forking)
+
+    from .. import animation, figures  # noqa: F401
+    if cfg.simulation.engine == "compiled":
+        from .. import engine
+
+        engine.load_kernel()
+    _SHARED = (tuple(stages), cfg, folder, quick, force)
+    records: list[StageRecord | None] = [None] * len(stages)
+    try:
+        with ProcessPoolExecutor(min(workers, len(stages)), mp_context=multiprocessing.get_context("fork")) as pool:
+            futures = {}
+            for index, stage in enumerate(stages):
+                on_start(index + 1, len(stages), stage)
+                futures[pool.submit(_run_shared_stage, index)] = index
+            for future in as_completed(futures):
+                index = futures[future]
+                try:
+                    records[index] = future.result()
+                except Exception as exc:     # the process died (killed, out of memory): the stage failed
+                    records[index] = StageRecord(stages[index].name, "failed", 0.0, 0.0, "",
+                                                 f"{type(exc).__name__}: {exc}"[:300])
+                on_done(index + 1, len(stages), records[index])
+    finally:
+        _SHARED = ()
+    return records
 
 
 def quick_overrides(cfg: Config) -> list[str]:
@@ -126,7 +179,7 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
         Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              CLOSED_LOOP, ("simulate", "figures", "report.recovery"), _recovery_settings),
+              CLOSED_LOOP, ("simulate", "animation", "report.recovery"), _recovery_settings),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table)
