@@ -4,8 +4,9 @@
 or returns None when its class has no compiled law (the simulator then runs it on the numpy
 engine). The laws below restate control/lqg.py and control/sosmc.py for one state at a time,
 with the same operations; tests/test_engine.py holds both engines to 1e-10.
-A new compiled controller: a KIND code, a packing function in PACKERS, a branch in `output`
-(and in `internal_derivative` / `state_estimate` if it keeps a state).
+A new compiled controller: a KIND code, a packing function in PACKERS, its law here and a branch
+on its KIND in the kernel's control instant (and in `internal_derivative` / `state_estimate` if it
+keeps a state).
 """
 from __future__ import annotations
 
@@ -144,10 +145,9 @@ def _twisting_rate(s, s_dot, s_ddot, k1, k2, k3, k4):
 
 
 @njit(**JIT)
-def _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out):
+def _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pp, C, out):
     """flat_angle_rate (TwistingSOSMC.angle_reference, then eq 15): the K_a law on z = G^-1 M_pa (zeta - qa_e)
     sets the lean and its rate, which the pendulum twisting law tracks."""
-    g, q_eq, Z, L = c.gains, c.x_eq, c.zeta_pendulum, c.lean
     zeta0, zeta1 = q[0] + (q[2] * Z[0, 0] + q[3] * Z[0, 1]), q[1] + (q[2] * Z[1, 0] + q[3] * Z[1, 1])
     zd0, zd1 = qd[0] + (qd[2] * Z[0, 0] + qd[3] * Z[0, 1]), qd[1] + (qd[2] * Z[1, 0] + qd[3] * Z[1, 1])
     d0, d1 = zeta0 - q_eq[0], zeta1 - q_eq[1]
@@ -161,7 +161,7 @@ def _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out):
     p0 = _twisting(q_eq[2] + lean0 - q[2], rate0 - qd[2], g[0, 0], g[1, 0], g[2, 0], g[3, 0])
     p1 = _twisting(q_eq[3] + lean1 - q[3], rate1 - qd[3], g[0, 1], g[1, 1], g[2, 1], g[3, 1])
     M_pa = (M_ap[0], M_ap[2], M_ap[1], M_ap[3])
-    G = _mul(M_aa, _guarded_inverse(M_pa, c.singular_tolerance))
+    G = _mul(M_aa, _guarded_inverse(M_pa, tol))
     GM = _mul(G, M_pp)
     Mbar = (M_ap[0] - GM[0], M_ap[1] - GM[1], M_ap[2] - GM[2], M_ap[3] - GM[3])
     gc0, gc1 = _vec(G, C[2], C[3])
@@ -170,29 +170,27 @@ def _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out):
 
 
 @njit(**JIT)
-def _sosmc_output(c, xm, out):
-    """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13)."""
+def sosmc_output(g, Z, L, q_eq, combination, switch_angle, tol, model, xm, out):
+    """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13); g the gains,
+    Z zeta_pendulum, L lean (ControllerData)."""
     q, qd = xm[:4], xm[4:]
-    m, C = mass_and_bias(xm, c.model)
+    m, C = mass_and_bias(xm, model)
     m11, m12, m13, m14, m22, m23, m24, m33, m34, m44 = m
     M_aa, M_ap, M_pa, M_pp = (m11, m12, m12, m22), (m13, m14, m23, m24), (m13, m23, m14, m24), (m33, m34, m34, m44)
-    g, q_eq, tol = c.gains, c.x_eq, c.singular_tolerance
-    if c.combination == FLAT_ANGLE_RATE:
-        _flat_angle_rate_output(c, q, qd, M_aa, M_ap, M_pp, C, out)
+    if combination == FLAT_ANGLE_RATE:
+        _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pp, C, out)
         return
     o0, o1, od0, od1 = q[0], q[1], qd[0], qd[1]
-    if c.combination == FLAT_OUTPUT:
-        Z = c.zeta_pendulum
+    if combination == FLAT_OUTPUT:
         o0, o1 = q[0] + (q[2] * Z[0, 0] + q[3] * Z[0, 1]), q[1] + (q[2] * Z[1, 0] + q[3] * Z[1, 1])
         od0, od1 = qd[0] + (qd[2] * Z[0, 0] + qd[3] * Z[0, 1]), qd[1] + (qd[2] * Z[1, 0] + qd[3] * Z[1, 1])
     w0 = _twisting(q_eq[0] - o0, -od0, g[4, 0], g[5, 0], g[6, 0], g[7, 0])
     w1 = _twisting(q_eq[1] - o1, -od1, g[4, 1], g[5, 1], g[6, 1], g[7, 1])
     r0, r1 = q_eq[2] + 0.0, q_eq[3] + 0.0
-    if c.combination == FLAT_OUTPUT or c.combination == ACTUATED_OUTER:
-        L = c.lean
+    if combination == FLAT_OUTPUT or combination == ACTUATED_OUTER:
         r0, r1 = q_eq[2] + (w0 * L[0, 0] + w1 * L[0, 1]), q_eq[3] + (w0 * L[1, 0] + w1 * L[1, 1])
-    if (c.combination == SWITCHING and abs(q[2] - q_eq[2]) < c.switch_angle
-            and abs(q[3] - q_eq[3]) < c.switch_angle):
+    if (combination == SWITCHING and abs(q[2] - q_eq[2]) < switch_angle
+            and abs(q[3] - q_eq[3]) < switch_angle):
         # eq 13: tau = Mbar_a qa'' + Cbar_a
         G = _mul(M_ap, _guarded_inverse(M_pp, tol))
         GM = _mul(G, M_pa)
@@ -210,37 +208,32 @@ def _sosmc_output(c, xm, out):
     out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
 
 
-@njit(inline="always", **JIT)
-def output(c, seen, z, out):
-    """c_k (2,) from the state the law sees (measured positions, rates of the velocity source) and z.
-
-    Fields are bound to locals first: reaching an array through the tuple in a loop costs a
-    reference count each time."""
-    kind = c.kind
-    if kind == LQR_KIND or kind == LQG_KIND:
-        K, K_held, x_eq = c.K_r, c.K_held, c.x_eq
-        n_held = K_held.shape[1]
-        for i in range(2):
-            acc = 0.0
-            for j in range(8):
-                acc += (seen[j] - x_eq[j]) * K[i, j] if kind == LQR_KIND else z[j] * K[i, j]
-            held = 0.0
-            for j in range(n_held):
-                held += z[8 + j] * K_held[i, j]
-            out[i] = -acc - held if n_held else -acc
-    elif kind == SOSMC_KIND:
-        _sosmc_output(c, seen, out)
-    else:
-        out[0], out[1] = 0.0, 0.0
+# The kernel binds a ControllerData's fields to locals once per run and hands the laws below arrays and
+# numbers: a tuple of arrays passed into a function in the step loop costs a reference count per array
+# (tens of nanoseconds a step for each such call).
 
 
 @njit(inline="always", **JIT)
-def internal_update(c, y, last_command, applied, z, scratch):
+def linear_output(K, K_held, x_eq, from_estimate, seen, z, out):
+    """LQR / LQG: c_k = -K_r (x - x_e) - K_held (commands in flight), x - x_e the seen state's deviation
+    (LQR) or the estimate z (LQG)."""
+    n_held = K_held.shape[1]
+    for i in range(2):
+        acc = 0.0
+        for j in range(8):
+            acc += z[j] * K[i, j] if from_estimate else (seen[j] - x_eq[j]) * K[i, j]
+        held = 0.0
+        for j in range(n_held):
+            held += z[8 + j] * K_held[i, j]
+        out[i] = -acc - held if n_held else -acc
+
+
+@njit(inline="always", **JIT)
+def internal_update(discrete_filter, Ad, Bd, M, x_eq, n_held, y, last_command, applied, z, scratch):
     """The jump of z at an instant t_k, k >= 1 (lqg.LQG / LQR.internal_update): the discrete filter's
-    predict x- = Ad x+ + Bd u_k-1 and correct x+ = x- + M (y_k - C x-), then c_k-1 joins the commands
-    in flight (the oldest leaves)."""
-    if c.discrete_filter:
-        Ad, Bd, M, x_eq = c.Ad, c.Bd, c.K_f, c.x_eq
+    predict x- = Ad x+ + Bd u_k-1 and correct x+ = x- + M (y_k - C x-) (M: ControllerData.K_f), then
+    c_k-1 joins the n_held / 2 commands in flight (the oldest leaves)."""
+    if discrete_filter:
         for i in range(8):
             acc = 0.0
             for j in range(8):
@@ -251,7 +244,6 @@ def internal_update(c, y, last_command, applied, z, scratch):
             for j in range(4):
                 acc += M[i, j] * ((y[j] - x_eq[j]) - scratch[j])
             z[i] = scratch[i] + acc
-    n_held = c.K_held.shape[1]
     if n_held:
         for j in range(8, 6 + n_held):
             z[j] = z[j + 2]
@@ -259,9 +251,8 @@ def internal_update(c, y, last_command, applied, z, scratch):
 
 
 @njit(inline="always", **JIT)
-def internal_derivative(c, y, u, z, out):
+def internal_derivative(A, B, K_f, x_eq, y, u, z, out):
     """d(estimate)/dt of the continuous filter, eq 22: A x_hat + B u + K_f (y - C x_hat) (deviations)."""
-    A, B, K_f, x_eq = c.A, c.B, c.K_f, c.x_eq
     for i in range(8):
         acc = 0.0
         for j in range(8):
@@ -273,8 +264,7 @@ def internal_derivative(c, y, u, z, out):
 
 
 @njit(inline="always", **JIT)
-def state_estimate(c, z, out):
+def state_estimate(x_eq, z, out):
     """The controller's estimate of the full state (LQG: x_e + z)."""
-    x_eq = c.x_eq
     for i in range(8):
         out[i] = z[i] + x_eq[i]

@@ -1,7 +1,8 @@
 """The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
 
 `advance` integrates the given running runs from step k0 to k1 (without the GIL: the caller
-splits a batch over threads, runs being independent) with the rules of simulate.py's module docstring and the rig model of docs/RIG.md
+splits a batch over threads, runs being independent) with the rules of simulate.py's module
+docstring and the rig model of docs/RIG.md
 (rig.py in the numpy engine): held noise and command per control period, the impulse as its
 overlap with the step, statuses after every step, the state frozen once a run ends, samples every
 record_stride steps. At each control instant t_k:
@@ -124,6 +125,13 @@ def _quantised(value, quantum):
 
 
 @njit(inline="always", **JIT)
+def _copy(source, target):
+    """target[:] = source for arrays of one length, without slicing's shape checks."""
+    for i in range(source.shape[0]):
+        target[i] = source[i]
+
+
+@njit(inline="always", **JIT)
 def _all_finite(v):
     for e in v:
         if not math.isfinite(e):
@@ -163,7 +171,7 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, s
 
 
 @njit(inline="always", **JIT)
-def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
+def _filter_rk4(A, B, K_f, x_eq, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
     """A continuous filter's estimate over the same RK4 step, seeing y = quantise(q + noise) at each
     plant stage (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
     for s in range(4):
@@ -172,7 +180,7 @@ def _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
             zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
         for i in range(4):
             y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
-        ctl.internal_derivative(c, y, u, zs, kz[s])
+        ctl.internal_derivative(A, B, K_f, x_eq, y, u, zs, kz[s])
     w = dt / 6.0
     for i in range(8):
         zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
@@ -193,12 +201,9 @@ def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
 
 
 @njit(inline="always", **JIT)
-def _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates, last_command, u,
-                     seen, scratch, command):
-    """Sense, update the internal state (k >= 1) and evaluate the law at instant k: c_k into command.
-
-    The per-run rows (meas, y_last, rates, last_command, u) are views bound once per run: reaching an
-    array through a tuple inside the step loop costs a reference count each time."""
+def _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen):
+    """y_k = quantise(q + noise) into y_last and, with the rates of the velocity source, into seen (what
+    a full-state law sees)."""
     for i in range(4):
         y = _quantised(x[i] + meas[i], quantum[i])
         if velocity_source == VELOCITY_TRUE:
@@ -211,10 +216,6 @@ def _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, mea
             seen[4 + i] = rate
         seen[i] = y
         y_last[i] = y
-    if k > 0:
-        ctl.internal_update(c, y_last, last_command, u, z, scratch)
-    ctl.output(c, seen, z, command)
-    last_command[0], last_command[1] = command[0], command[1]
 
 
 @njit(inline="always", **JIT)
@@ -240,7 +241,8 @@ def _clip(value, limit):
 
 
 @njit(inline="always", **JIT)
-def _sample(c, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx, ry, ru, reffort, rdist, rx_hat):
+def _sample(has_estimate, x_eq, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx, ry, ru, reffort,
+            rdist, rx_hat):
     """Record sample j of a run (its rows of the Recording) with the command (u0, u1) held from it."""
     rx[j] = x
     ry[j] = y_last
@@ -250,8 +252,8 @@ def _sample(c, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx,
     else:
         reffort[j, 0], reffort[j, 1] = u0, u1
     rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
-    if c.has_estimate:
-        ctl.state_estimate(c, z, x_hat)
+    if has_estimate:
+        ctl.state_estimate(x_eq, z, x_hat)
         rx_hat[j] = x_hat
 
 
@@ -273,6 +275,12 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
     velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
     delay, rate_step_max = rig.delay, rig.rate_step_max
     lag, continuous_filter = time_constant > 0.0, c.kind == ctl.LQG_KIND and not c.discrete_filter
+    # the controller's fields as locals (controllers.py: no tuple of arrays inside the step loop)
+    kind, K, K_held, x_eq, has_estimate = c.kind, c.K_r, c.K_held, c.x_eq, c.has_estimate
+    A, B, K_f, discrete_filter, Ad, Bd = c.A, c.B, c.K_f, c.discrete_filter, c.Ad, c.Bd
+    gains, zeta_pendulum, lean, model = c.gains, c.zeta_pendulum, c.lean, c.model
+    combination, switch_angle, singular_tolerance = c.combination, c.switch_angle, c.singular_tolerance
+    n_held = K_held.shape[1]
     max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
         st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
     code, end_time = RUNNING, st.end_time[r]
@@ -283,50 +291,60 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
         if k % control_steps == 0:
             p = k // control_steps
             if actuator_noise.shape[1]:
-                act[:] = actuator_noise[r, p - p0]
+                act[0], act[1] = actuator_noise[r, p - p0, 0], actuator_noise[r, p - p0, 1]
             if measurement_noise.shape[1]:
-                meas[:] = measurement_noise[r, p - p0]
-            _control_instant(c, velocity_source, low_pass, period, quantum, k, x, z, meas, y_last, rates,
-                             last_command, u, seen, scratch, command)
+                for i in range(4):
+                    meas[i] = measurement_noise[r, p - p0, i]
+            _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen)
+            if k > 0 and (discrete_filter or n_held):
+                ctl.internal_update(discrete_filter, Ad, Bd, K_f, x_eq, n_held, y_last, last_command, u, z, scratch)
+            if kind == ctl.LQR_KIND or kind == ctl.LQG_KIND:
+                ctl.linear_output(K, K_held, x_eq, kind == ctl.LQG_KIND, seen, z, command)
+            elif kind == ctl.SOSMC_KIND:
+                ctl.sosmc_output(gains, zeta_pendulum, lean, x_eq, combination, switch_angle, singular_tolerance, model,
+                                 seen, command)
+            else:
+                command[0], command[1] = 0.0, 0.0
+            last_command[0], last_command[1] = command[0], command[1]
             if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
                 if recording and k % stride == 0:
-                    _sample(c, k // stride, False, x, z, y_last, e, act, imp0, imp1, x_hat, _clip(command[0], u_max[0]),
-                            _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist, rx_hat)
+                    _sample(has_estimate, x_eq, k // stride, False, x, z, y_last, e, act, imp0, imp1, x_hat,
+                            _clip(command[0], u_max[0]), _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist, rx_hat)
                 code, end_time = LEFT_WORKSPACE, t
                 break
             _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
         if recording and k % stride == 0:
-            _sample(c, k // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
-                    rdist, rx_hat)
+            _sample(has_estimate, x_eq, k // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru,
+                    reffort, rdist, rx_hat)
         sum_u0 += u[0] ** 2
         sum_u1 += u[1] ** 2
         n_u += 1
         undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
                                xn, en)
         if continuous_filter:
-            _filter_rk4(c, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
+            _filter_rk4(A, B, K_f, x_eq, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
         else:
-            zn[:] = z
+            _copy(z, zn)
         code = _status(lo, hi, fall, row, xn, zn, undefined)
         if _all_finite(xn):
             a, b = abs(xn[2]), abs(xn[3])
             max_alpha, max_beta = max(max_alpha, a), max(max_beta, b)
             if max(a, b) > settle:
                 last_outside = (k + 1) * dt
-            x[:] = xn                           # an ended run keeps its last finite state
-        e[:] = en
+            _copy(xn, x)                        # an ended run keeps its last finite state
+        e[0], e[1] = en[0], en[1]
         if _all_finite(zn):
-            z[:] = zn
+            _copy(zn, z)
         if code != RUNNING:                     # the end state, so the series reaches end_time
             if recording and (k + 1) % stride == 0:
-                _sample(c, (k + 1) // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru,
-                        reffort, rdist, rx_hat)
+                _sample(has_estimate, x_eq, (k + 1) // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1],
+                        rx, ry, ru, reffort, rdist, rx_hat)
             end_time = (k + 1) * dt
             break
     if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
         imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
-        _sample(c, n_steps // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru, reffort,
-                rdist, rx_hat)
+        _sample(has_estimate, x_eq, n_steps // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry,
+                ru, reffort, rdist, rx_hat)
     st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
     st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
     st.code[r], st.end_time[r] = code, end_time
