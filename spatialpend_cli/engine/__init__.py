@@ -240,8 +240,9 @@ def _advance(k0, k1, p0, *args) -> None:
     if n_threads <= 1:
         kernel.advance(running, k0, k1, p0, *args)
         return
-    pool = _thread_pool(n_threads)
-    shares = [pool.submit(kernel.advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(n_threads)]
+    pool = _thread_pool(n_threads - 1)           # the calling thread takes the first share itself
+    shares = [pool.submit(kernel.advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
+    kernel.advance(running[::n_threads].copy(), k0, k1, p0, *args)
     for share in shares:
         share.result()
 

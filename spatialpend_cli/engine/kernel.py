@@ -261,8 +261,11 @@ def _sample(has_estimate, x_eq, j, lag, x, z, y_last, effort, act, imp0, imp1, x
 def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
     """Steps [k0, k1) of run r (the body of `advance`)."""
     row, window, push = plant[r], windows[r], torque[r]
-    x, z, e, u, act, meas = st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r], st.measurement[r]
-    y_last, rates, last_command, in_flight = st.y[r], st.rates[r], st.command[r], st.in_flight[r]
+    # the run's state as private copies, written back at the end: rows of neighbouring runs share cache
+    # lines, and threads stepping neighbouring runs would fight over them every step
+    x, z, e, u, act = st.x[r].copy(), st.z[r].copy(), st.effort[r].copy(), st.u[r].copy(), st.actuator[r].copy()
+    meas, y_last, rates, last_command = st.measurement[r].copy(), st.y[r].copy(), st.rates[r].copy(), st.command[r].copy()
+    in_flight = st.in_flight[r].copy()
     recording = rec.x.shape[1] > 0
     rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
     xn, zn, en = np.empty(8), np.empty(z.shape[0]), np.empty(2)
@@ -348,6 +351,8 @@ def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_nois
     st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
     st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
     st.code[r], st.end_time[r] = code, end_time
+    st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r] = x, z, e, u, act
+    st.measurement[r], st.y[r], st.rates[r], st.command[r], st.in_flight[r] = meas, y_last, rates, last_command, in_flight
 
 
 @njit(nogil=True, **JIT)
