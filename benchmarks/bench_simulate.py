@@ -5,13 +5,15 @@ evaluations, the law and the filter) of the numpy reference engine and the compi
 batch 1 and 1000 on one core, dt = 1e-4 s, each run from a 3 deg alpha tilt; the ratio to one
 MuJoCo RK4 step of the same mechanism (spatialpend_cli.mujoco_model.build_model, measured in the
 same run; skipped with the reason when MuJoCo or the model builder is missing); the compiled
-engine's speed-up from 1 to 2 threads at batch 1000; and one run through solve_ivp (RK45,
+engine's speed-up from 1 to 2 threads at batch 1000, beside what two threads of plain arithmetic
+give the machine (two vCPUs of a shared host need not give 2x); and one run through solve_ivp (RK45,
 rtol 1e-8, the law evaluated continuously) against the batched time per run.
 
     python benchmarks/bench_simulate.py [--duration 0.1] [--full]
 
 --duration sets the simulated time of the batched runs (cost is per step, so a short run
 measures the same thing); --full also runs a batch of 1000 one-second runs on each engine.
+Targets: batch 1 at most 0.5 MuJoCo steps, batch 1000 at most 0.1, 1 -> 2 threads 1.8x.
 """
 from __future__ import annotations
 
@@ -100,6 +102,35 @@ def solve_ivp_seconds(controller_name: str, duration: float = 1.0) -> tuple[floa
     return time.perf_counter() - start, solution.nfev
 
 
+def thread_ceiling(n: int = 20_000_000) -> float:
+    """What two threads give this machine on plain compiled arithmetic (sin and cos in a loop, no memory
+    traffic), wall time, least of 3: the ceiling the kernel's 1 -> 2 thread speed-up is read against."""
+    import math
+    from concurrent.futures import ThreadPoolExecutor
+
+    from numba import njit
+
+    @njit(nogil=True)
+    def work(n, a):
+        s = 0.0
+        for i in range(n):
+            s += math.sin(a + i * 1e-7) * math.cos(a - i * 1e-7)
+        return s
+
+    work(10, 0.1)
+    one = two = np.inf
+    with ThreadPoolExecutor(1) as pool:
+        for _ in range(3):
+            start = time.perf_counter()
+            work(n, 0.1), work(n, 0.2)
+            one = min(one, time.perf_counter() - start)
+            start = time.perf_counter()
+            other = pool.submit(work, n, 0.1)
+            work(n, 0.2), other.result()
+            two = min(two, time.perf_counter() - start)
+    return one / two
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=0.1, help="simulated seconds per batched run")
@@ -111,6 +142,8 @@ def main() -> None:
     print(f"closed-loop RK4, dt = 1e-4 s, {args.duration:g} s per run; CPU time per run-step on one core, "
           f"wall time for the thread speed-up")
     print(f"baseline: {f'{mujoco_us:.2f} us per step ({mujoco_note})' if mujoco_us else 'MuJoCo skipped: ' + mujoco_note}")
+    print(f"machine: two threads of plain compiled arithmetic run {thread_ceiling():.2f}x one (the ceiling for the "
+          f"thread speed-up below)")
     print(f"{'controller':<10} {'engine':<9} {'batch':>6} {'threads':>7} {'wall (s)':>9} {'CPU us/run-step':>16} "
           f"{'/ MuJoCo':>9} {'/ numpy':>8}")
     for name in CONTROLLERS:
