@@ -1,10 +1,11 @@
 """Benchmark of `spatialpend report`: per-stage wall time of a cold report and of a warm (reused) one.
 
-Targets: the quick report under 2 minutes and the full reproduction under 10 minutes
-on the 2-core machine; a second report with nothing changed in seconds. The baseline ratio
-printed is cold / warm: what reuse by content hash saves.
+Targets: the quick report under 20 s and the full reproduction under 60 s on the 2-core
+machine, with the simulation kernel already compiled (`spatialpend` compiles it once per install
+and says so); a second report with nothing changed in seconds. The baseline ratio printed is
+cold / warm: what reuse by content hash saves.
 
-    python benchmarks/bench_report.py            # quick, then full (about 12 minutes)
+    python benchmarks/bench_report.py            # quick, then full (about 1.5 minutes)
     python benchmarks/bench_report.py --quick    # quick only
 """
 
@@ -21,7 +22,7 @@ from spatialpend_cli.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from spatialpend_cli.report import quick_overrides, run_report  # noqa: E402
 from spatialpend_cli.results import RunFolder  # noqa: E402
 
-TARGET_S = {True: 120.0, False: 600.0}
+TARGET_S = {True: 20.0, False: 60.0}
 
 
 def timed_report(quick: bool, root: str, workers: int) -> tuple[float, float, list]:
@@ -41,7 +42,8 @@ def timed_report(quick: bool, root: str, workers: int) -> tuple[float, float, li
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="benchmark the quick report only")
-    parser.add_argument("--workers", type=int, default=1, help="processes for the sweeps")
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)),
+                        help="processes the stages run on (default: one per CPU, as `spatialpend report`)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as root:
         for quick in (True,) if args.quick else (True, False):

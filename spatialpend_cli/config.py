@@ -518,10 +518,17 @@ def validate_config(data: dict[str, Any], source: str) -> Config:
 
 
 def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], source: str) -> Config:
-    """``config`` with ``update`` ({section: {key: value}}) applied, validated like a config file."""
-    data = config.model_dump(mode="json")
+    """``config`` with ``update`` ({section: {key: value}}) applied, validated like a config file.
+
+    The sections it changes are validated again from their values; the others are handed over as
+    the validated models they are (pydantic does not revalidate them), and the whole-config checks
+    run as for a file: the same result as validating the merged mapping, at a fraction of the cost
+    (sweeps build one config per run)."""
+    data: dict[str, Any] = {name: getattr(config, name) for name in type(config).model_fields}
     for section, values in update.items():
-        data[section] = {**data[section], **values}
+        if section not in data:
+            raise ConfigError(f"{source}: unknown section {section!r}")
+        data[section] = {**getattr(config, section).model_dump(mode="json"), **values}
     return validate_config(data, source)
 
 

@@ -68,6 +68,13 @@ def _imports_of_version(path: Path, mtime_ns: int, size: int) -> frozenset[str]:
     return frozenset(name for name in found if name and module_path(name) is not None)
 
 
+def preload_imports() -> None:
+    """Parse the imports of every module of the package now (before forking processes: they then share
+    the parsed result instead of each parsing every file again)."""
+    for path in PACKAGE_DIR.rglob("*.py"):
+        in_package_imports(path)
+
+
 def _package_files(path: Path) -> list[Path]:
     """A package's __init__ brings every module in its folder (registries import by name)."""
     if path.name == "__init__.py":

@@ -108,6 +108,9 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
     import control  # noqa: F401  (what every process would import again: imported once, before forking)
 
     from .. import animation, figures  # noqa: F401
+    from ..provenance import preload_imports
+
+    preload_imports()
     if cfg.simulation.engine == "compiled":
         from .. import engine
 

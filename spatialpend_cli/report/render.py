@@ -38,7 +38,7 @@ def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
     with Image.open(png) as image:
         scaled = image.convert("RGB").resize((width, round(image.height * width / image.width)), Image.LANCZOS)
     buffer = io.BytesIO()
-    scaled.save(buffer, format="PNG", optimize=True)
+    scaled.save(buffer, format="PNG")
     return buffer.getvalue()
 
 
