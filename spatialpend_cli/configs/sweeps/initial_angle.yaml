@@ -14,10 +14,10 @@ bisection:
   high: 45.0             # deg
   tolerance: 0.05        # deg
   points_per_round: 24
-roa:                     # 25 x 25 initial tilts (1.25 deg apart) per controller, two batched calls each
+roa:                     # 31 x 31 initial tilts (1 deg apart) per controller, two batched calls each
   alpha0_range_deg: [-15.0, 15.0]
   beta0_range_deg: [-15.0, 15.0]
-  points_per_axis: 25
+  points_per_axis: 31
 chunk_size: 512
 seeds_per_value: 1
 seed: 0

@@ -7,7 +7,7 @@ config_overrides: [simulation.dt_s=5.0e-4, simulation.control_period_s=5.0e-4]  
 controllers: [sosmc, lqg]
 duration_s: 1.0
 bands: [0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0]
-seeds_per_value: 8                  # the same 8 noise realisations (scaled) for every band
+seeds_per_value: 20                 # the same 20 noise realisations (scaled) for every band
 required_success_rate: 1.0          # "tolerated": every seed stabilised, and at every smaller band
 chunk_size: 512
 seed: 0
