@@ -10,8 +10,12 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# The install also compiles the simulation kernel (numba, cached on disk: about 20 s, once), so no
+# later command pays for it.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
+	@echo "compiling the simulation kernel (once; numba caches it on disk) ..."
+	$(BIN)/python -W ignore -c "from spatialpend_cli import engine; engine.load_kernel()"
 	touch $(STAMP)
 
 report: $(STAMP)
