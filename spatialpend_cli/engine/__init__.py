@@ -6,18 +6,19 @@ results as the numpy reference engine in simulate.py (equal to 1e-10,
 tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
 code, engine/plant.py), RK4, impulse and noise injection, statuses, the controllers' laws and
 their internal states (engine/controllers.py), looping over steps and runs in one compiled
-function (engine/kernel.py, prange over runs). Why numba: it compiles the generated
-straight-line code as it is, caches the machine code on disk and parallelises over runs.
+function (engine/kernel.py) that releases the GIL, so a batch is dealt round-robin to
+`threads()` threads (one dispatcher to compile, nothing to launch for a single run). Why numba:
+it compiles the generated straight-line code as it is and caches the machine code on disk.
 
 Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators, created by the
-caller) and handed to the kernel in segments of whole noise chunks, so both engines see identical noise and memory stays
-bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
+caller) and handed to the kernel in segments of whole noise chunks, so both engines see identical
+noise and memory stays bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
 of one per run.
 
 A controller whose class has no compiled form gets None back, and one warning per class
-(EngineNotice): the caller runs it on the numpy engine. The first call after an install or a change of the engine's code compiles for
-a few tens of seconds and says so once (EngineNotice); later processes load it from numba's
-on-disk cache. Importing this package does not import numba.
+(EngineNotice): the caller runs it on the numpy engine. The first call after an install or a
+change of the engine's code compiles for about 20 s and says so once (EngineNotice); later
+processes load it from numba's on-disk cache. Importing this package does not import numba.
 """
 from __future__ import annotations
 
