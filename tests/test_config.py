@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from spatialpend_cli.config import DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config
+from spatialpend_cli.config import (DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config, validate_config,
+                                    with_sections)
 
 
 
@@ -100,3 +101,22 @@ def test_cycle_in_extends_is_reported(tmp_path: Path):
     write(tmp_path, "extends: a.yaml\n", "b.yaml")
     with pytest.raises(ConfigError, match="cycle"):
         load_config(tmp_path / "a.yaml")
+
+
+def test_with_sections_equals_validating_the_merged_mapping(default_config: Config):
+    update = {"disturbance": {"alpha0_deg": 3.0, "seed": 7}, "simulation": {"duration_s": 0.5}}
+    data = default_config.model_dump(mode="json")
+    for section, values in update.items():
+        data[section] = {**data[section], **values}
+    assert with_sections(default_config, update, "case") == validate_config(data, "case")
+
+
+@pytest.mark.parametrize("update, message", [
+    ({"disturbance": {"alpha0_deg": float("inf")}}, "disturbance.alpha0_deg"),
+    ({"disturbance": {"no_such_key": 1.0}}, "disturbance.no_such_key"),
+    ({"no_such_section": {"a": 1.0}}, "no_such_section"),
+    ({"synthesis": {"grid_theta2_step_deg": 1000.0}}, "grid_theta2_step_deg"),   # a whole-config check
+])
+def test_with_sections_refuses_what_a_file_would(default_config: Config, update, message):
+    with pytest.raises(ConfigError, match=message):
+        with_sections(default_config, update, "case")

@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from spatialpend_cli import engine, mixed_batches, simulate
+from spatialpend_cli import dynamics, engine, mixed_batches, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
@@ -246,3 +246,38 @@ def test_a_plant_whose_fields_are_per_run_arrays_gives_the_same_rows_as_one_plan
         elif isinstance(values[0], float) and len(set(values)) > 1:
             changes[field.name] = np.array(values)
     np.testing.assert_array_equal(plant_rows(dataclasses.replace(base, **changes), 3), plant_rows(plants, 3))
+
+
+def test_a_batch_split_over_threads_gives_the_runs_of_one_thread():
+    cfgs = configs("simulation.controller=lqg", runs=[("alpha", 3.0, 300.0), ("beta", -2.0, 600.0),
+                                                       ("alpha", 0.0, 3000.0), ("beta", 1.0, 0.0), ("alpha", 2.0, 900.0)])
+    cfgs = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": "compiled"})}) for c in cfgs]
+    try:
+        engine.set_threads(1)
+        one = simulate.simulate_configs(cfgs)
+        engine.set_threads(3)      # more threads than cores: the shares interleave
+        three = simulate.simulate_configs(cfgs)
+    finally:
+        engine.set_threads(None)
+    assert list(three.status) == list(one.status)
+    for name in ("x", "u", "x_hat", "y", "effort", "end_time", "max_abs_alpha", "settling_time"):
+        np.testing.assert_array_equal(getattr(three, name), getattr(one, name), err_msg=name)
+
+
+def test_threads_must_be_at_least_one():
+    with pytest.raises(ValueError, match="at least 1"):
+        engine.set_threads(0)
+
+
+def test_the_open_loop_on_the_kernel_is_the_numpy_loop():
+    from spatialpend_cli import validate
+
+    cfg = load_config(DEFAULT_CONFIG)
+    rng = np.random.default_rng(4)
+    x0 = np.tile(dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
+    x0[:, 2:4] += np.deg2rad(rng.uniform(-5, 5, (3, 2)))
+    tau = validate.held_inputs(3, 400, 10, (0.5, 2.0), rng)
+    tau[0] = 0.0
+    ours = {name: validate.integrate_ours(cfg.plant_params(), x0, tau, 1e-4, name) for name in ("numpy", "compiled")}
+    assert ours["compiled"].shape == (3, 401, 8) and np.isfinite(ours["compiled"]).all()
+    np.testing.assert_allclose(ours["compiled"], ours["numpy"], rtol=0, atol=1e-12)

@@ -83,7 +83,7 @@ def run_report(
     for name in README_FIGURES:
         if folder.has(name):
             atomic_write_bytes(folder.file(f"thumbnails/{name}"), thumbnail(folder.file(name)))
-    folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time))
+    folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time, workers))
     return ReportOutcome(folder, records, wall_time)
 
 

@@ -42,7 +42,8 @@ def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
     return buffer.getvalue()
 
 
-def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: bool, wall_time: float) -> str:
+def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: bool, wall_time: float,
+                   workers: int = 1) -> str:
     """The README's "Reproducing the paper" section as of this report (thumbnails under docs/img/)."""
     command = "spatialpend report" + (" --quick" if quick else "")
     cold = sum(r.compute_seconds for r in records)
@@ -62,11 +63,14 @@ def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: b
         "`fig10_length.png` each with its CSV, `animation.gif` and `provenance.json`. Each stage is reused "
         "while its config, settings and code are unchanged, so a second run takes seconds and editing one "
         "sweep spec reruns that sweep alone (`--rerun` forces everything). `--set section.key=value` changes "
-        "the config of every stage, `--sweeps DIR` reads other sweep specs, `--workers N` runs the sweeps' "
-        "chunks in N processes, and a stage that fails is reported in its section and in the table while the "
-        "others still run (exit code 1).\n\n"
-        f"On a {os.cpu_count()}-core machine `{command}` took {cold / 60:.1f} min from scratch ({stage_times}); "
-        f"this run took {wall_time:.0f} s ({sum(r.status == 'reused' for r in records)} of {len(records)} stages reused).\n\n"
+        "the config of every stage, `--sweeps DIR` reads other sweep specs, `--workers N` runs N stages side by "
+        "side (default: one process per CPU), and a stage that fails is reported in its section and in the table "
+        "while the others still run (exit code 1).\n\n"
+        f"On a {os.cpu_count()}-core machine `{command}` ran its {len(records)} stages on {workers} "
+        f"process{'es' if workers > 1 else ''} and took {wall_time:.0f} s "
+        f"({sum(r.status == 'reused' for r in records)} of {len(records)} stages reused, the simulation kernel "
+        f"already compiled). Each stage's own time, in the run that computed it: {stage_times} "
+        f"({cold:.0f} s added up).\n\n"
         f"{images}\n\n"
         f"The paper's headline numbers beside ours, from `{command}` on {stamp} "
         "(`results/report/headline_numbers.csv`):\n\n"
