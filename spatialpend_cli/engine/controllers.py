@@ -145,7 +145,7 @@ def _twisting_rate(s, s_dot, s_ddot, k1, k2, k3, k4):
 
 
 @njit(**JIT)
-def _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pp, C, out):
+def _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pa, M_pp, C, out):
     """flat_angle_rate (TwistingSOSMC.angle_reference, then eq 15): the K_a law on z = G^-1 M_pa (zeta - qa_e)
     sets the lean and its rate, which the pendulum twisting law tracks."""
     zeta0, zeta1 = q[0] + (q[2] * Z[0, 0] + q[3] * Z[0, 1]), q[1] + (q[2] * Z[1, 0] + q[3] * Z[1, 1])
@@ -160,12 +160,24 @@ def _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pp, C, out)
     rate1 = _twisting_rate(-z1, -v1, -a1, g[4, 1], g[5, 1], g[6, 1], g[7, 1])
     p0 = _twisting(q_eq[2] + lean0 - q[2], rate0 - qd[2], g[0, 0], g[1, 0], g[2, 0], g[3, 0])
     p1 = _twisting(q_eq[3] + lean1 - q[3], rate1 - qd[3], g[0, 1], g[1, 1], g[2, 1], g[3, 1])
-    M_pa = (M_ap[0], M_ap[2], M_ap[1], M_ap[3])
+    _pendulum_torque(M_aa, M_ap, M_pa, M_pp, C, tol, p0, p1, out)
+
+
+@njit(inline="always", **JIT)
+def _pendulum_torque(M_aa, M_ap, M_pa, M_pp, C, tol, a0, a1, out):
+    """eq 15: tau = Mbar_p qp'' + Cbar_p for the pendulum acceleration (a0, a1), with G = M_aa M_pa^-1,
+    Mbar_p = M_ap - G M_pp and Cbar_p = C_a - G C_p."""
     G = _mul(M_aa, _guarded_inverse(M_pa, tol))
     GM = _mul(G, M_pp)
     Mbar = (M_ap[0] - GM[0], M_ap[1] - GM[1], M_ap[2] - GM[2], M_ap[3] - GM[3])
+    _torque(G, Mbar, C, a0, a1, out)
+
+
+@njit(inline="always", **JIT)
+def _torque(G, Mbar, C, a0, a1, out):
+    """tau = Mbar a + C_a - G C_p (eqs 13 and 15)."""
     gc0, gc1 = _vec(G, C[2], C[3])
-    t0, t1 = _vec(Mbar, p0, p1)
+    t0, t1 = _vec(Mbar, a0, a1)
     out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
 
 
@@ -178,7 +190,7 @@ def sosmc_output(g, Z, L, q_eq, combination, switch_angle, tol, model, xm, out):
     m11, m12, m13, m14, m22, m23, m24, m33, m34, m44 = m
     M_aa, M_ap, M_pa, M_pp = (m11, m12, m12, m22), (m13, m14, m23, m24), (m13, m23, m14, m24), (m33, m34, m34, m44)
     if combination == FLAT_ANGLE_RATE:
-        _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pp, C, out)
+        _flat_angle_rate_output(g, Z, L, q_eq, tol, q, qd, M_aa, M_ap, M_pa, M_pp, C, out)
         return
     o0, o1, od0, od1 = q[0], q[1], qd[0], qd[1]
     if combination == FLAT_OUTPUT:
@@ -195,17 +207,12 @@ def sosmc_output(g, Z, L, q_eq, combination, switch_angle, tol, model, xm, out):
         G = _mul(M_ap, _guarded_inverse(M_pp, tol))
         GM = _mul(G, M_pa)
         Mbar = (M_aa[0] - GM[0], M_aa[1] - GM[1], M_aa[2] - GM[2], M_aa[3] - GM[3])
-        a0, a1 = w0, w1
+        _torque(G, Mbar, C, w0, w1, out)
     else:
-        # eq 15: tau = Mbar_p qp'' + Cbar_p with the pendulum twisting law
+        # eq 15 with the pendulum twisting law
         a0 = _twisting(r0 - q[2], -qd[2], g[0, 0], g[1, 0], g[2, 0], g[3, 0])
         a1 = _twisting(r1 - q[3], -qd[3], g[0, 1], g[1, 1], g[2, 1], g[3, 1])
-        G = _mul(M_aa, _guarded_inverse(M_pa, tol))
-        GM = _mul(G, M_pp)
-        Mbar = (M_ap[0] - GM[0], M_ap[1] - GM[1], M_ap[2] - GM[2], M_ap[3] - GM[3])
-    gc0, gc1 = _vec(G, C[2], C[3])
-    t0, t1 = _vec(Mbar, a0, a1)
-    out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
+        _pendulum_torque(M_aa, M_ap, M_pa, M_pp, C, tol, a0, a1, out)
 
 
 # The kernel binds a ControllerData's fields to locals once per run and hands the laws below arrays and
