@@ -1,0 +1,114 @@
+"""What every ``spatialpend`` command shares: the app, the common options, one-line failure and
+warnings, the locked run folder, the progress bar (cli.py and cli_experiments.py hold the commands).
+
+Bad input of any kind ends with one line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Callable, Iterator, NoReturn
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import typer
+import typer.core
+
+from .config import Config, ConfigError, load_config
+from .results import RunFolder, RunFolderError
+
+# typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
+_shown_type = typer.core.TyperOption.display_type_rich
+typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
+
+app = typer.Typer(
+    help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
+    "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report. "
+    "Results go under results/ in the current folder (output.results_dir); the default configs ship "
+    "with the package (spatialpend config path), and a config of yours can start with 'extends: default.yaml'.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+    add_completion=False,
+)
+
+
+@app.callback()
+def _one_line_warnings() -> None:
+    """The library's warnings (such as the compiled engine's notices) as one line each on stderr."""
+    warnings.showwarning = lambda message, category, *args, **kwargs: typer.echo(
+        f"{'note' if category.__name__ == 'EngineNotice' else 'warning'}: {message}", err=True)
+
+
+config_app = typer.Typer(help="Inspect configurations.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+ConfigOption = Annotated[
+    Path,
+    typer.Option("--config", "-c", help="YAML config file (units in the key names); default: the shipped default.yaml.",
+                 show_default=False),
+]
+SetOption = Annotated[list[str] | None, typer.Option(
+    "--set", "-s", help="Override one key, e.g. --set mechanism.L2_mm=120 (repeatable).")]
+OUT_HELP = ("Run folder name under output.results_dir (default results/ in the current folder; a/b nests; no "
+            "absolute path, no '..': set output.results_dir to write elsewhere)")
+OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default name: command + time.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
+
+
+def fail(message: str) -> NoReturn:
+    """End the command with one line on stderr and exit code 2."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code=2)
+
+
+def load(config: Path, overrides: list[str] | None) -> Config:
+    """The validated config, or a one-line error."""
+    try:
+        return load_config(config, overrides or [])
+    except ConfigError as exc:
+        fail(str(exc))
+
+
+def warn(messages: list[str]) -> None:
+    """Settings that are valid but cannot give a meaningful run: one line each on stderr; the run goes on."""
+    for message in messages:
+        typer.echo(f"warning: {message}", err=True)
+
+
+@contextmanager
+def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bool = False,
+             resumable: bool = False) -> Iterator[RunFolder]:
+    """Lock the run folder for the command's life and write the resolved config first.
+
+    The folder appears (complete) when the block ends without error; a failed command leaves
+    nothing (results.py). The lock is taken first, so a second writer fails before any work.
+    """
+    try:
+        folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume,
+                                  resumable=resumable)
+    except RunFolderError as exc:
+        fail(str(exc))
+    with folder:
+        folder.write_config(cfg)
+        yield folder
+
+
+@contextmanager
+def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
+    """A progress bar (done / total, ETA); yields ``advance(n)`` for the library's callback."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, transient=False) as bar:
+        task = bar.add_task(description, total=total)
+        yield lambda n=1: bar.advance(task, n)
