@@ -22,6 +22,7 @@ sweep's spec reruns that sweep alone. Nothing here prints: progress goes to the 
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
@@ -58,11 +59,12 @@ def run_report(
     """Run (or reuse) every stage, then write report.md, report.html and provenance.json.
 
     ``workers`` > 1 runs that many stages side by side, each in a forked process of its own (its
-    sweeps then in that one process); ``on_done`` is called as each finishes, in that order. The
-    records, files and page do not depend on it."""
+    sweeps then in that one process; where processes cannot fork, one after the other here);
+    ``on_done`` is called as each finishes, in that order. The records, files and page do not
+    depend on it."""
     stages = report_stages() if stages is None else stages
     started = time.perf_counter()
-    if workers > 1 and len(stages) > 1:
+    if workers > 1 and len(stages) > 1 and "fork" in multiprocessing.get_all_start_methods():
         records = _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_done)
     else:
         records = []
@@ -102,7 +104,6 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
     (loaded here once, not compiled by every process) need not be pickled; a process that dies
     is one failed stage."""
     global _SHARED
-    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     import control  # noqa: F401  (what every process would import again: imported once, before forking)
