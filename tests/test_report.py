@@ -544,3 +544,52 @@ def test_changing_one_sweep_spec_reruns_that_sweep_alone(quick_report):
 def test_bad_workers_is_one_line(runner):
     result = runner.invoke(app, ["report", "--workers", "0"])
     assert result.exit_code == 2 and "--workers" in result.output
+
+
+_SLOW_REPORT = """
+import sys, time
+from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.report import Stage, StageResult, run_report
+from spatialpend_cli.results import RunFolder
+
+def slow(cfg, settings, workers):
+    time.sleep(60)
+    return StageResult()
+
+stages = [Stage(name, name, slow, ("lqr",), ("kinematics",)) for name in ("a", "b", "c", "d")]
+folder = RunFolder.create(sys.argv[1], "report", command="report")
+print("started", flush=True)
+run_report(load_config(DEFAULT_CONFIG), folder, stages=stages, workers=2)
+"""
+
+
+def _children(pid: int) -> list[int]:
+    """The live child processes of pid (from /proc: field 4 of /proc/<child>/stat is the parent)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_ctrl_c_stops_stages_side_by_side_at_once(tmp_path: Path):
+    import signal
+    import sys
+    import time
+
+    process = subprocess.Popen([sys.executable, "-c", _SLOW_REPORT, str(tmp_path)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert process.stdout.readline().strip() == "started"
+    time.sleep(1.5)                                  # the two stage processes are sleeping in their stages
+    children = _children(process.pid)
+    assert len(children) == 2
+    os.killpg(process.pid, signal.SIGINT)            # what Ctrl-C sends: the whole process group
+    process.wait(timeout=15)                         # not the 60 s of the stages, nor the two stages still queued
+    assert process.returncode != 0 and "KeyboardInterrupt" in process.stderr.read()
+    for pid in children:                             # ended with it, not left sleeping as orphans
+        status = Path(f"/proc/{pid}/status")
+        assert not status.exists() or "zombie" in status.read_text().lower(), status.read_text()

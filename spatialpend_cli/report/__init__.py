@@ -23,6 +23,7 @@ sweep's spec reruns that sweep alone. Nothing here prints: progress goes to the 
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
@@ -118,21 +119,29 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
         engine.load_kernel()
     _SHARED = (tuple(stages), cfg, folder, quick, force)
     records: list[StageRecord | None] = [None] * len(stages)
+    pool = ProcessPoolExecutor(min(workers, len(stages)), mp_context=multiprocessing.get_context("fork"),
+                               initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
     try:
-        with ProcessPoolExecutor(min(workers, len(stages)), mp_context=multiprocessing.get_context("fork")) as pool:
-            futures = {}
-            for index, stage in enumerate(stages):
-                on_start(index + 1, len(stages), stage)
-                futures[pool.submit(_run_shared_stage, index)] = index
-            for future in as_completed(futures):
-                index = futures[future]
-                try:
-                    records[index] = future.result()
-                except Exception as exc:     # the process died (killed, out of memory): the stage failed
-                    records[index] = StageRecord(stages[index].name, "failed", 0.0, 0.0, "",
-                                                 f"{type(exc).__name__}: {exc}"[:300])
-                on_done(index + 1, len(stages), records[index])
+        futures = {}
+        for index, stage in enumerate(stages):
+            on_start(index + 1, len(stages), stage)
+            futures[pool.submit(_run_shared_stage, index)] = index
+        for future in as_completed(futures):
+            index = futures[future]
+            try:
+                records[index] = future.result()
+            except Exception as exc:     # the process died (killed, out of memory): the stage failed
+                records[index] = StageRecord(stages[index].name, "failed", 0.0, 0.0, "",
+                                             f"{type(exc).__name__}: {exc}"[:300])
+            on_done(index + 1, len(stages), records[index])
+    except BaseException:
+        # Ctrl-C (which the stages' processes leave to this one): stop the running stages too; this
+        # process has no children but the pool's
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)     # stages not yet started are dropped
         _SHARED = ()
     return records
 
