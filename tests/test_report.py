@@ -584,9 +584,11 @@ def test_ctrl_c_stops_stages_side_by_side_at_once(tmp_path: Path):
     process = subprocess.Popen([sys.executable, "-c", _SLOW_REPORT, str(tmp_path)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)
     assert process.stdout.readline().strip() == "started"
-    time.sleep(1.5)                                  # the two stage processes are sleeping in their stages
-    children = _children(process.pid)
+    deadline = time.monotonic() + 30                 # the report loads its imports and the kernel, then forks
+    while len(children := _children(process.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
     assert len(children) == 2
+    time.sleep(0.5)                                  # the two stage processes are sleeping in their stages
     os.killpg(process.pid, signal.SIGINT)            # what Ctrl-C sends: the whole process group
     process.wait(timeout=15)                         # not the 60 s of the stages, nor the two stages still queued
     assert process.returncode != 0 and "KeyboardInterrupt" in process.stderr.read()
