@@ -595,3 +595,26 @@ def test_ctrl_c_stops_stages_side_by_side_at_once(tmp_path: Path):
     for pid in children:                             # ended with it, not left sleeping as orphans
         status = Path(f"/proc/{pid}/status")
         assert not status.exists() or "zombie" in status.read_text().lower(), status.read_text()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="the stage processes' parent-death signal is Linux's")
+def test_stage_processes_end_when_the_report_is_killed(tmp_path: Path):
+    import signal
+    import sys
+    import time
+
+    process = subprocess.Popen([sys.executable, "-c", _SLOW_REPORT, str(tmp_path)], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    assert process.stdout.readline().strip() == "started"
+    deadline = time.monotonic() + 30
+    while len(children := _children(process.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert len(children) == 2
+    process.kill()                                   # SIGKILL: no clean-up of its own can run
+    process.wait(timeout=5)
+    deadline = time.monotonic() + 10
+    while any(Path(f"/proc/{pid}").exists() for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = [pid for pid in children if Path(f"/proc/{pid}/status").exists()
+             and "zombie" not in Path(f"/proc/{pid}/status").read_text().lower()]
+    assert alive == []

@@ -23,6 +23,7 @@ sweep's spec reruns that sweep alone. Nothing here prints: progress goes to the 
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import time
 from pathlib import Path
@@ -98,6 +99,22 @@ def _run_shared_stage(index: int) -> StageRecord:
     return run_stage(stages[index], cfg, folder, quick, force, workers=1)
 
 
+def _stage_process_init(parent: int) -> None:
+    """A stage process leaves Ctrl-C to the report (which then ends it), dies on SIGTERM, and on Linux
+    is sent SIGTERM when the report's process dies, however it dies (else it would wait for work
+    forever, holding the run folder's lock)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):                 # not Linux: the report still ends them on Ctrl-C
+        pass
+    if os.getppid() != parent:                        # the report died before prctl took effect
+        os._exit(1)
+
+
 def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_done) -> list[StageRecord]:
     """run_stage of every stage on `workers` forked processes; the records in stage order.
 
@@ -120,7 +137,7 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
     _SHARED = (tuple(stages), cfg, folder, quick, force)
     records: list[StageRecord | None] = [None] * len(stages)
     pool = ProcessPoolExecutor(min(workers, len(stages)), mp_context=multiprocessing.get_context("fork"),
-                               initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
+                               initializer=_stage_process_init, initargs=(os.getpid(),))
     try:
         futures = {}
         for index, stage in enumerate(stages):
