@@ -134,22 +134,22 @@ def simulate_mujoco(model, cfg) -> sim.BatchResult:
         if not (abs(x[2]) <= fall and abs(x[3]) <= fall and s5_low <= x[1] <= s5_high):
             break                             # ends here (classified below); also stops on NaN
     codes = sim.classify(xs[1: k + 1], np.zeros((k, 0)), np.zeros(k, dtype=bool), settings, params)
-    ended = np.flatnonzero(codes != sim._RUNNING)
+    ended = np.flatnonzero(codes != sim.RUNNING_CODE)
     last = int(ended[0]) + 1 if ended.size else k           # the last step of the run
     if ended.size:
         code = int(codes[ended[0]])
     elif law_undefined:
-        code = sim._CODE[sim.LEFT_WORKSPACE]
+        code = sim.STATUS_CODES[sim.LEFT_WORKSPACE]
     else:
-        code = sim._RUNNING
+        code = sim.RUNNING_CODE
     xs[last + 1:], us[last:] = np.nan, np.nan
     us[last] = u[0]                           # the command held from the last sample, as simulate records it
     angles = np.max(np.abs(xs[: last + 1, 2:4]), axis=1)
     outside = np.flatnonzero(angles > settings.settle_tolerance)
     last_outside = outside[-1] * dt if outside.size else -np.inf
-    if code == sim._RUNNING:
+    if code == sim.RUNNING_CODE:
         settled = last_outside <= settings.duration - settings.settle_window + 1e-12
-        code = sim._CODE[sim.STABILISED if settled else sim.UNSETTLED]
+        code = sim.STATUS_CODES[sim.STABILISED if settled else sim.UNSETTLED]
     status = sim.STATUSES[code]
     rms = np.sqrt(np.mean(us[:last] ** 2, axis=0)) if last else np.zeros(dynamics.N_U)
     stride = settings.record_stride

@@ -52,14 +52,15 @@ import numpy as np
 from spatialpend_cli import dynamics, kinematics, rig
 from spatialpend_cli.control import Controller, build_controller
 from spatialpend_cli.control.bank import ControllerBank
+# the disturbances of a batch have a module of their own; simulate.<name> stays their address too
+from spatialpend_cli.disturbances import (DISTURBANCE_NAMES, NOISE_CHUNK, Disturbances, NoiseStreams,  # noqa: F401
+                                          disturbances_from_configs, impulse_force)
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
     "stabilised", "unsettled", "fell", "left_workspace", "diverged")
 STATUSES = (STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED)
-_RUNNING = -1                      # status code of a run still being integrated
-_CODE = {name: i for i, name in enumerate(STATUSES)}
-DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
-NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)
+RUNNING_CODE = -1                  # status code of a run still being integrated (the engines' and MuJoCo's loop)
+STATUS_CODES = {name: i for i, name in enumerate(STATUSES)}   # status -> code while integrating
 
 _I_S5, _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("s5", "alpha", "beta"))
 
@@ -118,112 +119,6 @@ def settings_from_config(cfg) -> SimulationSettings:
         rig=rig.rig_from_config(cfg, control_steps * s.dt_s))
 
 
-@dataclass(frozen=True)
-class Disturbances:
-    """Per-run disturbances (SI), one row per run."""
-
-    x0: np.ndarray                 # (n, 8) initial state
-    impulse_torque: np.ndarray     # (n, k, 2) torque on [alpha, beta] while impulse window k is open
-    impulse_windows: np.ndarray    # (n, k, 2) [start, end) in s; NaN rows (zero torque) pad runs with fewer windows
-    actuator_band: np.ndarray      # (n, 2) noise band on [tau2, f5]: half-width (uniform) or sigma
-    gaussian: np.ndarray           # (n,) bool: Gaussian actuator noise instead of uniform
-    measurement_std: np.ndarray    # (n, 4) std of the noise on y = [theta2, s5, alpha, beta]
-    seeds: np.ndarray              # (n,) int
-
-    @property
-    def n_runs(self) -> int:
-        return self.x0.shape[0]
-
-
-def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbances:
-    """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt.
-
-    Impulse windows per run: the impulse at impulse_start_s and its repeats (impulse_mNm on
-    impulse_axis), then the pushes (each with its own alpha and beta torques).
-    """
-    d = [c.disturbance for c in configs]
-    n = len(d)
-    x0 = np.tile(dynamics.equilibrium_state(q_eq), (n, 1))
-    x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
-    x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
-    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s, *(p.start_s for p in e.pushes)) for e in d]
-    windows = np.full((n, max(map(len, starts)), 2), np.nan)
-    torque = np.zeros(windows.shape)
-    for i, (e, s) in enumerate(zip(d, starts)):
-        windows[i, : len(s), 0] = s
-        windows[i, : len(s), 1] = np.asarray(s) + e.impulse_duration_s
-        n_impulses = len(s) - len(e.pushes)
-        torque[i, :n_impulses, 0 if e.impulse_axis == "alpha" else 1] = e.impulse_mNm * 1e-3
-        torque[i, n_impulses : len(s)] = np.reshape([(p.alpha_mNm, p.beta_mNm) for p in e.pushes], (-1, 2)) * 1e-3
-    angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
-    s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
-    return Disturbances(
-        x0=x0, impulse_torque=torque, impulse_windows=windows,
-        actuator_band=np.array([[e.noise_tau2_Nm, e.noise_f5_N] for e in d]),
-        gaussian=np.array([e.noise_distribution == "gaussian" for e in d]),
-        measurement_std=np.column_stack([angle_std, s5_std, angle_std, angle_std]),
-        seeds=np.array([e.seed for e in d]))
-
-
-def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) -> np.ndarray:
-    """Generalised force (n, 2) on [alpha, beta] over the step [t, t + dt): each window's torque
-    (n, k, 2) times its open fraction, summed over the windows.
-
-    The fraction is the overlap of the step with a window divided by dt, so the angular impulse
-    is exact; fractions within 1e-9 of 0 or 1 are snapped (round-off of k dt).
-    """
-    overlap = np.minimum(windows[..., 1], t + dt) - np.maximum(windows[..., 0], t)
-    fraction = np.clip(np.nan_to_num(overlap), 0.0, None) / dt
-    fraction = np.where(fraction < 1e-9, 0.0, np.where(np.abs(fraction - 1.0) < 1e-9, 1.0, fraction))
-    return np.einsum("nk,nkc->nc", fraction, torque)
-
-
-class NoiseStreams:
-    """Held actuator and measurement noise per control period, from per-run seeded Generators.
-
-    Each run owns two Generators spawned from SeedSequence(seed) (actuator, measurement) and
-    draws NOISE_CHUNK periods at a time, so its noise sequence depends only on its own seed.
-    Actuator noise: uniform in +-band (NOTES item 9) or Gaussian with sigma = band.
-    """
-
-    def __init__(self, dist: Disturbances):
-        self.dist = dist
-        n = dist.n_runs
-        self.actuator_on = bool(np.any(dist.actuator_band > 0))
-        self.measurement_on = bool(np.any(dist.measurement_std > 0))
-        streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
-        self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
-        self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
-        self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
-        self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
-        self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
-
-    def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
-        for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time
-            if self.actuator_on:
-                shape = (NOISE_CHUNK, dynamics.N_U)
-                rng = self.actuator_rngs[i]
-                draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
-                self.actuator[i] = draw * self.dist.actuator_band[i]
-            if self.measurement_on:
-                self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
-                                       * self.dist.measurement_std[i])
-            self.chunk[i] = chunk
-
-    def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""
-        chunks = periods // NOISE_CHUNK
-        stale = chunks != self.chunk[rows]
-        if stale.any():
-            self._refill(rows[stale], chunks[stale])
-        return self.actuator[rows, periods % NOISE_CHUNK], self.measurement[rows, periods % NOISE_CHUNK]
-
-    def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
-        """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
-        n = self.dist.n_runs
-        return self.at(np.arange(n), np.full(n, p))
-
-
 def rk4_step(controller: ControllerBank, group, params, x, z, effort, u, actuator_noise, pendulum_torque,
              measurement_noise, rig_settings: rig.RigSettings, dt):
     """One classical RK4 step of plant, controller internal state and actuator lag together (eqs 16, 28-30).
@@ -265,7 +160,7 @@ def rk4_step(controller: ControllerBank, group, params, x, z, effort, u, actuato
 
 
 def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: SimulationSettings, params) -> np.ndarray:
-    """Status code per run after a step: _RUNNING, or the code of the reason it ends (see module doc)."""
+    """Status code per run after a step: RUNNING_CODE, or the code of the reason it ends (see module doc)."""
     finite = np.isfinite(x).all(axis=1) & np.isfinite(z).all(axis=1)
     s5 = x[:, _I_S5]
     lo, hi = settings.s5_range
@@ -275,10 +170,10 @@ def classify(x: np.ndarray, z: np.ndarray, undefined: np.ndarray, settings: Simu
         invalid[finite] = ~np.asarray(dynamics.configuration_valid(x[finite, : dynamics.N_Q], params.select(finite)),
                                       dtype=bool)
         fell = finite & (np.maximum(np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])) > settings.fall_angle)
-    code = np.full(x.shape[0], _RUNNING)
-    code[fell] = _CODE[FELL]
-    code[undefined | outside | invalid] = _CODE[LEFT_WORKSPACE]
-    code[~finite & ~undefined] = _CODE[DIVERGED]
+    code = np.full(x.shape[0], RUNNING_CODE)
+    code[fell] = STATUS_CODES[FELL]
+    code[undefined | outside | invalid] = STATUS_CODES[LEFT_WORKSPACE]
+    code[~finite & ~undefined] = STATUS_CODES[DIVERGED]
     return code
 
 
@@ -445,7 +340,7 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
                    rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig, params)
 
-    code = np.full(n, _RUNNING)
+    code = np.full(n, RUNNING_CODE)
     end_time = np.full(n, settings.duration)
     max_alpha, max_beta = np.abs(x[:, _I_ALPHA]), np.abs(x[:, _I_BETA])
     last_outside = np.where(np.maximum(max_alpha, max_beta) > settings.settle_tolerance, 0.0, -np.inf)
@@ -472,7 +367,7 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
                     ended = np.flatnonzero(undefined_law)
                     recorder.sample(k, runs.take(ended), impulse[ended],
                                     u=np.clip(command[undefined_law[due]], -settings.u_max, settings.u_max))
-                    code[runs.rows[ended]], end_time[runs.rows[ended]] = _CODE[LEFT_WORKSPACE], t
+                    code[runs.rows[ended]], end_time[runs.rows[ended]] = STATUS_CODES[LEFT_WORKSPACE], t
                     runs, impulse = runs.take(~undefined_law), impulse[~undefined_law]
                     if not runs.rows.size:
                         break
@@ -493,21 +388,21 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
             runs.x = np.where(finite[:, None], x_next, runs.x)  # an ended run keeps its last finite state
             runs.z = np.where(np.isfinite(z_next).all(axis=1)[:, None], z_next, runs.z)
             runs.rig_state.effort = effort_next
-            ended = np.flatnonzero(step_code != _RUNNING)
+            ended = np.flatnonzero(step_code != RUNNING_CODE)
             if ended.size:                           # record the end state, so the series reaches end_time
                 recorder.sample(k, runs.take(ended), impulse[ended])
                 code[rows[ended]], end_time[rows[ended]] = step_code[ended], k * dt
-                runs = runs.take(step_code == _RUNNING)
+                runs = runs.take(step_code == RUNNING_CODE)
         if runs.rows.size:                           # the final sample, with the last held command
             impulse = impulse_force(dist.impulse_windows[runs.rows], dist.impulse_torque[runs.rows],
                                     settings.duration, dt)
             recorder.sample(settings.n_steps, runs, impulse)
 
-    survived = code == _RUNNING
+    survived = code == RUNNING_CODE
     settled = last_outside <= settings.duration - settings.settle_window + 1e-12
-    code[survived & settled] = _CODE[STABILISED]
-    code[survived & ~settled] = _CODE[UNSETTLED]
-    settling_time = np.where(code == _CODE[STABILISED], np.maximum(last_outside, 0.0), np.nan)
+    code[survived & settled] = STATUS_CODES[STABILISED]
+    code[survived & ~settled] = STATUS_CODES[UNSETTLED]
+    settling_time = np.where(code == STATUS_CODES[STABILISED], np.maximum(last_outside, 0.0), np.nan)
     rms = np.sqrt(sum_u2 / np.maximum(n_u, 1)[:, None])
     designs = bank.designs()
     return BatchResult(

@@ -1,0 +1,126 @@
+"""The disturbances of a batch of runs (section 4): initial tilt, impulse windows, held noise.
+
+`Disturbances` holds them per run (SI), `disturbances_from_configs` reads them from each config's
+`disturbance` section, `impulse_force` spreads an impulse over the steps it overlaps, and
+`NoiseStreams` draws each run's actuator and measurement noise from its own seeded Generators,
+held per control period (the numbers both simulation engines see).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from spatialpend_cli import dynamics
+
+DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
+NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)
+
+_I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("alpha", "beta"))
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Per-run disturbances (SI), one row per run."""
+
+    x0: np.ndarray                 # (n, 8) initial state
+    impulse_torque: np.ndarray     # (n, k, 2) torque on [alpha, beta] while impulse window k is open
+    impulse_windows: np.ndarray    # (n, k, 2) [start, end) in s; NaN rows (zero torque) pad runs with fewer windows
+    actuator_band: np.ndarray      # (n, 2) noise band on [tau2, f5]: half-width (uniform) or sigma
+    gaussian: np.ndarray           # (n,) bool: Gaussian actuator noise instead of uniform
+    measurement_std: np.ndarray    # (n, 4) std of the noise on y = [theta2, s5, alpha, beta]
+    seeds: np.ndarray              # (n,) int
+
+    @property
+    def n_runs(self) -> int:
+        return self.x0.shape[0]
+
+
+def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbances:
+    """Disturbances from each config's `disturbance` section; the state starts at rest at q_e + tilt.
+
+    Impulse windows per run: the impulse at impulse_start_s and its repeats (impulse_mNm on
+    impulse_axis), then the pushes (each with its own alpha and beta torques).
+    """
+    d = [c.disturbance for c in configs]
+    n = len(d)
+    x0 = np.tile(dynamics.equilibrium_state(q_eq), (n, 1))
+    x0[:, _I_ALPHA] += np.deg2rad([e.alpha0_deg for e in d])
+    x0[:, _I_BETA] += np.deg2rad([e.beta0_deg for e in d])
+    starts = [(e.impulse_start_s, *e.impulse_repeat_starts_s, *(p.start_s for p in e.pushes)) for e in d]
+    windows = np.full((n, max(map(len, starts)), 2), np.nan)
+    torque = np.zeros(windows.shape)
+    for i, (e, s) in enumerate(zip(d, starts)):
+        windows[i, : len(s), 0] = s
+        windows[i, : len(s), 1] = np.asarray(s) + e.impulse_duration_s
+        n_impulses = len(s) - len(e.pushes)
+        torque[i, :n_impulses, 0 if e.impulse_axis == "alpha" else 1] = e.impulse_mNm * 1e-3
+        torque[i, n_impulses : len(s)] = np.reshape([(p.alpha_mNm, p.beta_mNm) for p in e.pushes], (-1, 2)) * 1e-3
+    angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
+    s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
+    return Disturbances(
+        x0=x0, impulse_torque=torque, impulse_windows=windows,
+        actuator_band=np.array([[e.noise_tau2_Nm, e.noise_f5_N] for e in d]),
+        gaussian=np.array([e.noise_distribution == "gaussian" for e in d]),
+        measurement_std=np.column_stack([angle_std, s5_std, angle_std, angle_std]),
+        seeds=np.array([e.seed for e in d]))
+
+
+def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) -> np.ndarray:
+    """Generalised force (n, 2) on [alpha, beta] over the step [t, t + dt): each window's torque
+    (n, k, 2) times its open fraction, summed over the windows.
+
+    The fraction is the overlap of the step with a window divided by dt, so the angular impulse
+    is exact; fractions within 1e-9 of 0 or 1 are snapped (round-off of k dt).
+    """
+    overlap = np.minimum(windows[..., 1], t + dt) - np.maximum(windows[..., 0], t)
+    fraction = np.clip(np.nan_to_num(overlap), 0.0, None) / dt
+    fraction = np.where(fraction < 1e-9, 0.0, np.where(np.abs(fraction - 1.0) < 1e-9, 1.0, fraction))
+    return np.einsum("nk,nkc->nc", fraction, torque)
+
+
+class NoiseStreams:
+    """Held actuator and measurement noise per control period, from per-run seeded Generators.
+
+    Each run owns two Generators spawned from SeedSequence(seed) (actuator, measurement) and
+    draws NOISE_CHUNK periods at a time, so its noise sequence depends only on its own seed.
+    Actuator noise: uniform in +-band (NOTES item 9) or Gaussian with sigma = band.
+    """
+
+    def __init__(self, dist: Disturbances):
+        self.dist = dist
+        n = dist.n_runs
+        self.actuator_on = bool(np.any(dist.actuator_band > 0))
+        self.measurement_on = bool(np.any(dist.measurement_std > 0))
+        streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
+        self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
+        self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
+        self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
+        self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
+        self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
+
+    def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
+        for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time
+            if self.actuator_on:
+                shape = (NOISE_CHUNK, dynamics.N_U)
+                rng = self.actuator_rngs[i]
+                draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
+                self.actuator[i] = draw * self.dist.actuator_band[i]
+            if self.measurement_on:
+                self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
+                                       * self.dist.measurement_std[i])
+            self.chunk[i] = chunk
+
+    def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""
+        chunks = periods // NOISE_CHUNK
+        stale = chunks != self.chunk[rows]
+        if stale.any():
+            self._refill(rows[stale], chunks[stale])
+        return self.actuator[rows, periods % NOISE_CHUNK], self.measurement[rows, periods % NOISE_CHUNK]
+
+    def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
+        """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
+        n = self.dist.n_runs
+        return self.at(np.arange(n), np.full(n, p))
