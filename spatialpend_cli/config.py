@@ -1,5 +1,8 @@
 """Validated configuration: YAML files, ``--set`` overrides and one-line error messages.
 
+The sections (one model per YAML section) are in config_sections.py; Config, which holds them,
+its whole-config checks and SI converters, and the file handling are here.
+
 A config file is a YAML mapping of sections (``mechanism``, ``plant``, ...); ``configs/default.yaml``
 (shipped inside the package: :data:`DEFAULT_CONFIG`) is the one place the defaults live, and a
 smaller file anywhere can start from it with ``extends: default.yaml`` and change only what it
@@ -18,14 +21,17 @@ import os
 from importlib import resources
 from pathlib import Path
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
-from .config_base import ConfigError, NonNegativeFloat, Pair, PositiveFloat, Section, check_grid_size, check_step
-from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig, PushConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
-from .control import CONTROLLERS
+from .config_base import ConfigError, Section, check_grid_size, check_step  # noqa: F401 (Section: re-exported)
+from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
+from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
+from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, KalmanConfig, LQRConfig,
+                              MechanismConfig, OutputConfig, PlantConfig, SensorsConfig, SimulationConfig, SOSMCConfig,
+                              SynthesisConfig, WorkspaceConfig)
 
 # The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
 # as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
@@ -37,241 +43,6 @@ RIG_CONFIG = SHIPPED_CONFIGS_DIR / "rig.yaml"   # a plausible bench rig (extends
 # Where `spatialpend calibrate` writes by default: relative, so under the current folder (in a
 # checkout's root that is the shipped file, through the top-level configs link; never site-packages).
 CALIBRATE_TARGET = Path("configs") / "paper_calibrated.yaml"
-ControllerName = Literal[tuple(CONTROLLERS)]   # simulation.controller: a name of control.CONTROLLERS
-
-
-class MechanismConfig(Section):
-    """The PRRRR linkage and its actuator ranges (section 2.1)."""
-
-    L1_mm: PositiveFloat
-    L2_mm: PositiveFloat
-    L3_mm: PositiveFloat
-    L4_mm: PositiveFloat
-    branch: Literal["positive", "negative"]
-    theta2_range_deg: Pair
-    theta2_step_deg: PositiveFloat
-    s5_range_mm: Pair
-    s5_step_mm: PositiveFloat
-
-    @model_validator(mode="after")
-    def _steps_fit_ranges(self) -> "MechanismConfig":
-        check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
-        check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
-        check_grid_size("theta2_step_deg and s5_step_mm", self.theta2_step_deg, self.theta2_range_deg,
-                         self.s5_step_mm, self.s5_range_mm)
-        return self
-
-
-class FrictionConfig(Section):
-    """Joint friction of the plant alone (the controllers do not know it); all 0 in the paper's model.
-
-    Coulomb friction is smoothed, c tanh(v / v_s), so the right-hand side stays smooth for RK4.
-    """
-
-    theta2_viscous_Nms: NonNegativeFloat
-    theta2_coulomb_Nm: NonNegativeFloat
-    s5_viscous_Ns_m: NonNegativeFloat
-    s5_coulomb_N: NonNegativeFloat
-    pendulum_viscous_Nms: NonNegativeFloat    # on alpha and on beta
-    coulomb_velocity_scale: PositiveFloat     # v_s of tanh(v / v_s), rad/s on theta2 and m/s on s5
-
-
-class PlantConfig(Section):
-    """Masses and inertias of Table 1 (inertias about the centres of mass, NOTES 'Links')."""
-
-    m2_kg: PositiveFloat
-    m3_kg: PositiveFloat
-    m4_kg: PositiveFloat
-    m5_kg: PositiveFloat
-    I2z_kgm2: PositiveFloat
-    I3z_kgm2: PositiveFloat
-    I4z_kgm2: PositiveFloat
-    pendulum_mass_kg: PositiveFloat
-    pendulum_length_mm: PositiveFloat
-    pendulum_com_distance_mm: PositiveFloat | None
-    pendulum_Ix_kgm2: PositiveFloat
-    pendulum_Iy_kgm2: PositiveFloat
-    pendulum_Iz_kgm2: PositiveFloat
-    pivot_mass_kg: NonNegativeFloat
-    length_scaling: Literal["uniform_rod", "constant"]
-    gravity_m_s2: PositiveFloat
-    friction: FrictionConfig
-
-
-class SynthesisConfig(Section):
-    """Binary GA of section 2.2 (NOTES item 8: the paper gives none of these numbers)."""
-
-    L1_bounds_mm: Pair
-    L2_bounds_mm: Pair
-    L3_bounds_mm: Pair
-    L4_bounds_mm: Pair
-    bits_per_gene: Annotated[int, Field(ge=2, le=16)]
-    population: Annotated[int, Field(ge=2, le=10_000)]
-    generations: Annotated[int, Field(ge=1, le=100_000)]
-    elite: Annotated[int, Field(ge=0)]
-    tournament_size: Annotated[int, Field(ge=1)]
-    crossover_rate: Annotated[float, Field(ge=0, le=1)]
-    mutation_rate: Annotated[float, Field(ge=0, le=1)]
-    weight_W: NonNegativeFloat
-    region_x_range_mm: Pair
-    region_y_range_mm: Pair
-    isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
-    grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
-    grid_s5_step_mm: PositiveFloat
-    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
-
-    @model_validator(mode="after")
-    def _elite_fits(self) -> "SynthesisConfig":
-        if self.elite >= self.population:
-            raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
-        return self
-
-
-class WorkspaceConfig(Section):
-    """Workspace and joint-space maps (Figures 3 and 4) over the mechanism's input grid."""
-
-    near_singular_lci: Annotated[float, Field(ge=0, le=1)]  # LCI below this: near-singular pivot
-    near_singular_loop_sin: Annotated[float, Field(ge=0, le=1)]  # |sin(theta3 - theta4)| below this
-    density_bin_mm: PositiveFloat   # square bins of the pivot density (Figure 3)
-
-
-class EquilibriumConfig(Section):
-    """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
-
-    theta2_deg: Annotated[float, Field(ge=-360, le=360)]
-    s5_mm: float
-    alpha_deg: Annotated[float, Field(ge=-180, le=180)]
-    beta_deg: Annotated[float, Field(ge=-180, le=180)]
-
-
-class LQRConfig(Section):
-    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
-
-    rho: PositiveFloat
-    gamma: PositiveFloat
-    design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
-    # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
-
-
-class KalmanConfig(Section):
-    """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
-
-    noise_model: Literal["input", "full"]
-    process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
-    process_noise_f5_N: PositiveFloat
-    process_noise_pendulum_Nm: NonNegativeFloat  # design std of torque noise on alpha, beta (impulses)
-    measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
-    measurement_noise_s5_mm: PositiveFloat
-    initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
-    design: Literal["continuous", "discrete"]  # filter ODE in the RK4 step, or a discrete filter at the control period
-
-
-def _true_as_name(value: Any) -> Any:
-    # YAML reads an unquoted `true` as a boolean; the velocity source named "true" means the same
-    return "true" if value is True else value
-
-
-class SensorsConfig(Section):
-    """What a rig measures at each control instant: delay, encoder quantisation, rates (README "On a rig")."""
-
-    delay_samples: Annotated[int, Field(ge=0)]   # whole control periods between a measurement and its command
-    counts_per_rev: Annotated[int, Field(ge=2)] | None    # theta2, alpha, beta encoders; null = exact
-    s5_resolution_um: PositiveFloat | None                # slider's linear encoder; null = exact
-    velocity_source: Literal["true", "finite_difference", "filtered"]  # rates the full-state laws see
-    velocity_cutoff_hz: PositiveFloat            # first-order low-pass of the filtered finite difference
-
-    _velocity_source_name = field_validator("velocity_source", mode="before")(_true_as_name)
-
-
-class ActuatorsConfig(Section):
-    """Actuator dynamics between the command and the effort on the plant (saturation: simulation.*_max)."""
-
-    time_constant_s: NonNegativeFloat            # first-order lag of the effort behind the command; 0 = none
-    tau2_rate_max_Nm_s: PositiveFloat | None     # slew-rate limit of the applied command; null = none
-    f5_rate_max_N_s: PositiveFloat | None
-
-
-class SOSMCConfig(Section):
-    """Twisting second-order sliding-mode gains of section 3.1 (diagonals)."""
-
-    Q1: Pair
-    Q2: Pair
-    Q3: Pair
-    Q4: Pair
-    Ka1: Pair
-    Ka2: Pair
-    Ka3: Pair
-    Ka4: Pair
-    combination: Literal["flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
-    outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
-    switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
-    singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
-
-
-# A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it
-# would not end today (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
-MAX_STEPS = 10**8
-# A recorded run keeps state, estimate, command and disturbance per sample (22 float64): refused
-# when that alone would pass this many bytes, before any memory is taken.
-MAX_RECORDED_BYTES = 2**30
-RECORDED_BYTES_PER_SAMPLE = 22 * 8
-
-
-def _gib(n_bytes: float) -> str:
-    return f"{n_bytes / 2**30:.3g} GiB"
-
-
-class SimulationConfig(Section):
-    """Closed-loop run settings (section 4)."""
-
-    controller: ControllerName
-    dt_s: PositiveFloat
-    duration_s: PositiveFloat
-    control_period_s: PositiveFloat
-    fall_angle_deg: PositiveFloat
-    settle_tolerance_deg: PositiveFloat
-    settle_window_s: PositiveFloat
-    tau2_max_Nm: PositiveFloat | None
-    f5_max_N: PositiveFloat | None
-    record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
-    engine: Literal["compiled", "numpy"]  # compiled (numba) closed loop, or the numpy reference engine
-
-    @model_validator(mode="after")
-    def _run_fits(self) -> "SimulationConfig":
-        steps = self.duration_s / self.dt_s
-        if steps > MAX_STEPS:
-            raise ValueError(f"duration_s = {self.duration_s:g} s at dt_s = {self.dt_s:g} s is {steps:.3g} RK4 steps; "
-                             f"at most {MAX_STEPS:.0e} are allowed (shorten duration_s or raise dt_s)")
-        samples = steps / max(1, round(self.record_interval_s / self.dt_s)) + 1
-        size = samples * RECORDED_BYTES_PER_SAMPLE
-        if size > MAX_RECORDED_BYTES:
-            raise ValueError(f"the recorded time series of duration_s = {self.duration_s:g} s every record_interval_s = "
-                             f"{self.record_interval_s:g} s would take {_gib(size)}; at most {_gib(MAX_RECORDED_BYTES)} "
-                             "per run is allowed (raise record_interval_s or shorten duration_s)")
-        return self
-
-
-class DisturbanceConfig(Section):
-    """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
-
-    alpha0_deg: Annotated[float, Field(ge=-180, le=180)]
-    beta0_deg: Annotated[float, Field(ge=-180, le=180)]
-    impulse_mNm: NonNegativeFloat
-    impulse_axis: Literal["alpha", "beta"]
-    impulse_start_s: NonNegativeFloat
-    impulse_repeat_starts_s: tuple[NonNegativeFloat, ...]  # further starts of the same impulse (Figure 9)
-    impulse_duration_s: PositiveFloat
-    noise_tau2_Nm: NonNegativeFloat
-    noise_f5_N: NonNegativeFloat
-    noise_distribution: Literal["uniform", "gaussian"]
-    measurement_noise_angle_deg: NonNegativeFloat
-    measurement_noise_s5_mm: NonNegativeFloat
-    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
-    pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
-
-
-class OutputConfig(Section):
-    results_dir: str
 
 
 class Config(BaseModel):

@@ -1,6 +1,6 @@
 """The base every config section shares (config.Section) and the checks several sections use.
 
-Kept apart from config.py, which holds the sections themselves, the Config model and the file handling.
+Kept apart from config_sections.py (the sections themselves) and config.py (the Config model and the file handling).
 """
 
 from __future__ import annotations
