@@ -106,12 +106,17 @@ def test_stages_side_by_side_give_the_records_and_files_of_one_process(tmp_path:
     assert [r.status for r in again.records] == ["reused"] * 3
 
 
-def test_a_stage_whose_process_dies_is_failed_and_the_others_still_run(tmp_path: Path, default_config):
-    outcome = run_report(default_config, RunFolder.create(tmp_path, "report", command="report"),
-                         stages=[_dying_stage("dies"), counting_stage("b", [])], workers=2)
+def test_a_stage_whose_process_dies_is_failed_and_the_next_report_runs_what_did_not_finish(tmp_path: Path,
+                                                                                           default_config):
+    folder = RunFolder.create(tmp_path, "report", command="report")
+    stages = [_dying_stage("dies"), counting_stage("b", [])]
+    outcome = run_report(default_config, folder, stages=stages, workers=2)
     statuses = dict((r.name, r.status) for r in outcome.records)
     assert statuses["dies"] == "failed" and "BrokenProcessPool" in outcome.records[0].error
+    assert statuses["b"] in ("ran", "failed")        # finished before the pool broke, or not
     assert "failed after" in outcome.folder.file("report.md").read_text()
+    again = run_report(default_config, folder, stages=[counting_stage("b", [])], workers=2)
+    assert [r.status for r in again.records] == ["reused" if statuses["b"] == "ran" else "ran"]
 
 
 def test_code_version_follows_in_package_imports():

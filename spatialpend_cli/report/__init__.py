@@ -119,8 +119,10 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
     """run_stage of every stage on `workers` forked processes; the records in stage order.
 
     Forked, so the stages (closures, stages registered at run time) and the compiled kernel
-    (loaded here once, not compiled by every process) need not be pickled; a process that dies
-    is one failed stage."""
+    (loaded here once, not compiled by every process) need not be pickled. A process that dies
+    (killed, out of memory) breaks the pool: its stage and every stage not finished by then are
+    recorded as failed, the finished ones are kept, and the next report reuses those and runs the
+    rest."""
     global _SHARED
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -147,7 +149,7 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
             index = futures[future]
             try:
                 records[index] = future.result()
-            except Exception as exc:     # the process died (killed, out of memory): the stage failed
+            except Exception as exc:     # a process died (the pool is broken): this stage did not finish
                 records[index] = StageRecord(stages[index].name, "failed", 0.0, 0.0, "",
                                              f"{type(exc).__name__}: {exc}"[:300])
             on_done(index + 1, len(stages), records[index])
