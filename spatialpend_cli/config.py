@@ -26,7 +26,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
-from .config_base import ConfigError, Section, check_grid_size, check_step  # noqa: F401 (Section: re-exported)
+from .config_base import ConfigError, Section, check_input_grid  # noqa: F401 (Section: re-exported)
 from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
 from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
 from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, KalmanConfig, LQRConfig,
@@ -68,10 +68,8 @@ class Config(BaseModel):
     @model_validator(mode="after")
     def _ga_grid_fits_ranges(self) -> "Config":
         m, s = self.mechanism, self.synthesis
-        check_step("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg)
-        check_step("synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
-        check_grid_size("synthesis.grid_theta2_step_deg and grid_s5_step_mm", s.grid_theta2_step_deg,
-                         m.theta2_range_deg, s.grid_s5_step_mm, m.s5_range_mm)
+        check_input_grid("synthesis.grid_theta2_step_deg", s.grid_theta2_step_deg, m.theta2_range_deg,
+                         "synthesis.grid_s5_step_mm", s.grid_s5_step_mm, m.s5_range_mm)
         return self
 
     @model_validator(mode="after")

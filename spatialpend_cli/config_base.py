@@ -57,14 +57,19 @@ class Section(BaseModel):
 MAX_GRID_POINTS = 4_000_000
 
 
-def check_step(name: str, step: float, value_range: Pair) -> None:
+def _check_step(name: str, step: float, value_range: Pair) -> None:
     # a step wider than its range would leave an empty input grid
     if step > value_range[1] - value_range[0]:
         raise ValueError(f"{name} ({step:g}) is wider than its range [{value_range[0]:g}, {value_range[1]:g}]")
 
 
-def check_grid_size(names: str, theta2_step: float, theta2_range: Pair, s5_step: float, s5_range: Pair) -> None:
+def check_input_grid(theta2_name: str, theta2_step: float, theta2_range: Pair, s5_name: str, s5_step: float,
+                     s5_range: Pair) -> None:
+    """An input grid over (theta2, s5): each step within its range, and at most MAX_GRID_POINTS points.
+    The names are the step keys as the messages give them (s5's last part only in the joint one)."""
+    _check_step(theta2_name, theta2_step, theta2_range)
+    _check_step(s5_name, s5_step, s5_range)
     points = ((theta2_range[1] - theta2_range[0]) / theta2_step + 1) * ((s5_range[1] - s5_range[0]) / s5_step + 1)
     if points > MAX_GRID_POINTS:
-        raise ValueError(f"{names} give an input grid of {points:.3g} points; at most {MAX_GRID_POINTS:.0e} "
-                         "are allowed (coarsen the steps)")
+        raise ValueError(f"{theta2_name} and {s5_name.rsplit('.', 1)[-1]} give an input grid of {points:.3g} points; "
+                         f"at most {MAX_GRID_POINTS:.0e} are allowed (coarsen the steps)")

@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from .config_base import NonNegativeFloat, Pair, PositiveFloat, Section, check_grid_size, check_step
+from .config_base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
 from .config_runs import PushConfig
 from .control import CONTROLLERS
 
@@ -33,10 +33,8 @@ class MechanismConfig(Section):
 
     @model_validator(mode="after")
     def _steps_fit_ranges(self) -> "MechanismConfig":
-        check_step("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg)
-        check_step("s5_step_mm", self.s5_step_mm, self.s5_range_mm)
-        check_grid_size("theta2_step_deg and s5_step_mm", self.theta2_step_deg, self.theta2_range_deg,
-                         self.s5_step_mm, self.s5_range_mm)
+        check_input_grid("theta2_step_deg", self.theta2_step_deg, self.theta2_range_deg,
+                         "s5_step_mm", self.s5_step_mm, self.s5_range_mm)
         return self
 
 
