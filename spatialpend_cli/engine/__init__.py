@@ -102,17 +102,9 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     x = np.array(dist.x0, dtype=float)
     y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
     chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
-    alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
-    state = kernel.RunState(
-        x=x, z=controllers.internal_layout(data, controller.initial_internal(y0)), effort=np.zeros((n, 2)),
-        u=np.zeros((n, 2)), command=np.zeros((n, 2)), actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)),
-        y=y0, rates=np.zeros((n, 4)), in_flight=np.zeros((n, rig.delay + 1, 2)),
-        code=np.full(n, kernel.RUNNING, dtype=np.int64), end_time=np.full(n, settings.duration),
-        max_alpha=alpha, max_beta=beta,
-        last_outside=np.where(np.maximum(alpha, beta) > settings.settle_tolerance, 0.0, -np.inf),
-        sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
-    n_t = settings.n_steps // settings.record_stride + 1 if record else 0
-    recording = kernel.Recording(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
+    state = kernel.RunState.start(x, controllers.internal_layout(data, controller.initial_internal(y0)), y0,
+                                  rig.delay, settings.duration, settings.settle_tolerance)
+    recording = kernel.Recording.empty(n, settings.n_steps // settings.record_stride + 1 if record else 0)
     loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
                                settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
                                np.asarray(settings.u_max, dtype=float))
@@ -147,13 +139,8 @@ def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> 
     none = controllers.compiled_form(controllers.ZeroInput())
     _prepare_cache(kernel.advance)
     x = np.array(x0, dtype=float)
-    state = kernel.RunState(
-        x=x, z=np.zeros((n, 8)), effort=np.zeros((n, 2)), u=np.zeros((n, 2)), command=np.zeros((n, 2)),
-        actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)), y=x[:, :4].copy(), rates=np.zeros((n, 4)),
-        in_flight=np.zeros((n, 1, 2)), code=np.full(n, kernel.RUNNING, dtype=np.int64), end_time=np.zeros(n),
-        max_alpha=np.zeros(n), max_beta=np.zeros(n), last_outside=np.zeros(n), sum_u2=np.zeros((n, 2)),
-        n_u=np.zeros(n))
-    recording = kernel.Recording(*(np.full((n, n_steps + 1, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
+    state = kernel.RunState.start(x, np.zeros((n, 8)), x[:, :4].copy(), 0, n_steps * dt, 0.0)
+    recording = kernel.Recording.empty(n, n_steps + 1)
     loop = kernel.LoopSettings(dt, n_steps, 1, 1, np.inf, 0.0, -np.inf, np.inf, np.full(2, np.inf))
     ideal = kernel.RigData(dt, np.zeros(4), kernel.VELOCITY_TRUE, 1.0, 0, np.full(2, np.inf), 0.0)
     no_push = np.full((n, 1, 2), np.nan)

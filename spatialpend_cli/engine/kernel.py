@@ -89,6 +89,19 @@ class RunState(NamedTuple):
     sum_u2: np.ndarray           # (n, 2)
     n_u: np.ndarray              # (n,)
 
+    @classmethod
+    def start(cls, x, z, y, delay: int, duration: float, settle_tolerance: float) -> "RunState":
+        """Every run at rest in its command chain, from state x (n, 8), internal state z and first
+        measurement y (n, 4), d = delay commands in flight, running until duration (s)."""
+        n = x.shape[0]
+        alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
+        return cls(x=x, z=z, effort=np.zeros((n, 2)), u=np.zeros((n, 2)), command=np.zeros((n, 2)),
+                   actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)), y=y, rates=np.zeros((n, 4)),
+                   in_flight=np.zeros((n, delay + 1, 2)), code=np.full(n, RUNNING, dtype=np.int64),
+                   end_time=np.full(n, duration), max_alpha=alpha, max_beta=beta,
+                   last_outside=np.where(np.maximum(alpha, beta) > settle_tolerance, 0.0, -np.inf),
+                   sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
+
 
 class Recording(NamedTuple):
     """Samples (n, n_t, .) in BatchResult's meaning; n_t = 0 when not recording."""
@@ -99,6 +112,11 @@ class Recording(NamedTuple):
     x_hat: np.ndarray
     y: np.ndarray
     effort: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, n_t: int) -> "Recording":
+        """n runs of n_t samples, NaN until recorded (n_t = 0: nothing recorded)."""
+        return cls(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
 
 
 @njit(inline="always", **JIT)
