@@ -19,6 +19,7 @@ import time
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config  # noqa: E402
+from spatialpend_cli.engine import usable_cpus  # noqa: E402
 from spatialpend_cli.report import quick_overrides, run_report  # noqa: E402
 from spatialpend_cli.results import RunFolder  # noqa: E402
 
@@ -42,7 +43,7 @@ def timed_report(quick: bool, root: str, workers: int) -> tuple[float, float, li
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="benchmark the quick report only")
-    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)),
+    parser.add_argument("--workers", type=int, default=usable_cpus(),
                         help="processes the stages run on (default: one per CPU, as `spatialpend report`)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as root:

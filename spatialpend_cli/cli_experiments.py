@@ -6,7 +6,6 @@ app of cli_shell.py; cli.py imports this module so that they exist.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Annotated, Callable
 
@@ -226,7 +225,9 @@ def report(
     from . import report as reporting
 
     if workers is None:
-        workers = len(os.sched_getaffinity(0))
+        from .engine import usable_cpus
+
+        workers = usable_cpus()
     if workers < 1:
         fail(f"--workers must be at least 1 (got {workers})")
     cfg = load(config, set_)

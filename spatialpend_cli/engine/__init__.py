@@ -203,10 +203,17 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
     return fields | {"design": designs[0], "designs": designs, "group": group}
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the system has one, else all of them)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def threads() -> int:
     """Threads a batch is split over: set_threads(n), else the CPUs this process may use
     (NUMBA_NUM_THREADS overrides, as for numba's own thread pool)."""
-    return _threads or int(os.environ.get("NUMBA_NUM_THREADS") or len(os.sched_getaffinity(0)))
+    return _threads or int(os.environ.get("NUMBA_NUM_THREADS") or usable_cpus())
 
 
 def set_threads(n: int | None) -> None:
