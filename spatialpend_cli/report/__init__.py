@@ -32,7 +32,7 @@ from typing import Callable, NamedTuple, Sequence
 from ..config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_SWEEPS_DIR, Config
 from ..provenance import code_version, run_provenance
 from ..results import RunFolder, atomic_write_bytes
-from .engine import Stage, StageRecord, StageResult, read_manifest, run_stage, stage_key
+from .engine import Stage, StageRecord, StageResult, finished_since, read_manifest, run_stage, stage_key
 from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table, paper_headlines
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
@@ -138,6 +138,7 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
         engine.load_kernel()
     _SHARED = (tuple(stages), cfg, folder, quick, force)
     records: list[StageRecord | None] = [None] * len(stages)
+    started = time.time()
     pool = ProcessPoolExecutor(min(workers, len(stages)), mp_context=multiprocessing.get_context("fork"),
                                initializer=_stage_process_init, initargs=(os.getpid(),))
     try:
@@ -149,9 +150,9 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
             index = futures[future]
             try:
                 records[index] = future.result()
-            except Exception as exc:     # a process died (the pool is broken): this stage did not finish
-                records[index] = StageRecord(stages[index].name, "failed", 0.0, 0.0, "",
-                                             f"{type(exc).__name__}: {exc}"[:300])
+            except Exception as exc:     # a process died (the pool is broken)
+                records[index] = finished_since(stages[index], cfg, folder, quick, started) or StageRecord(
+                    stages[index].name, "failed", 0.0, 0.0, "", f"{type(exc).__name__}: {exc}"[:300])
             on_done(index + 1, len(stages), records[index])
     except BaseException:
         # Ctrl-C (which the stages' processes leave to this one): stop the running stages too; this

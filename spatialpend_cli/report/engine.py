@@ -105,6 +105,20 @@ def _reusable(manifest: dict[str, Any] | None, key: str, folder: RunFolder) -> b
 
 
 
+def finished_since(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, since: float) -> StageRecord | None:
+    """The record of a stage that wrote its files and manifest at or after `since` (time.time()), its key
+    current, else None. For a stage whose process died after finishing: its record never arrived."""
+    try:
+        written = folder.file(_manifest_name(stage.name)).stat().st_mtime
+        key = stage_key(stage, cfg, stage.settings(cfg, quick))
+    except Exception:           # no manifest, or the settings cannot be computed: not finished
+        return None
+    manifest = read_manifest(folder, stage.name)
+    if written < since or not _reusable(manifest, key, folder):
+        return None
+    return StageRecord(stage.name, "ran", manifest["seconds"], manifest["seconds"], key)
+
+
 def write_stage_result(folder: RunFolder, result: StageResult) -> list[str]:
     """Write a stage's tables, figures (drawn here) and files; the names written, in order."""
     written = []
