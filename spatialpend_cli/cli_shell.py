@@ -12,10 +12,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Callable, Iterator, NoReturn
 
-os.environ.setdefault("MPLBACKEND", "Agg")
+# The commands only save figures to files: Agg always, whatever MPLBACKEND says (Jupyter sets its
+# inline backend, which does not load outside a kernel; a GUI one needs a display).
+os.environ["MPLBACKEND"] = "Agg"
 
 import typer
 import typer.core
+import typer.rich_utils
 
 from .config import Config, ConfigError, load_config
 from .results import RunFolder, RunFolderError
@@ -23,6 +26,18 @@ from .results import RunFolder, RunFolderError
 # typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
 _shown_type = typer.core.TyperOption.display_type_rich
 typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
+
+
+
+def _one_line_usage_error(error) -> None:
+    """A bad option or argument as one line (typer draws a box of six): what is wrong, where help is."""
+    message = " ".join(error.format_message().split())
+    context = getattr(error, "ctx", None)
+    where = f" (see {context.command_path} --help)" if context is not None else ""
+    typer.echo(f"error: {message}{where}", err=True)
+
+
+typer.rich_utils.rich_format_error = _one_line_usage_error
 
 app = typer.Typer(
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "

@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from .config_base import ConfigError, Section, check_input_grid  # noqa: F401 (Section: re-exported)
 from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
+from .safe_yaml import excerpt, parse_yaml, read_yaml_file
 from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
 from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, KalmanConfig, LQRConfig,
                               MechanismConfig, OutputConfig, PlantConfig, SensorsConfig, SimulationConfig, SOSMCConfig,
@@ -174,7 +175,7 @@ def describe_validation_error(error: ValidationError,
     got = first.get("input")
     if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
         return f"{key}: {message}"
-    return f"{key}: {message} (got {got!r})"
+    return f"{key}: {message} (got {excerpt(got)})"
 
 
 def shown_path(path: Path) -> str:
@@ -187,19 +188,7 @@ def shown_path(path: Path) -> str:
 
 def _read_yaml(path: Path) -> dict[str, Any]:
     shown = shown_path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{shown}: config file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{shown}: is a directory, not a config file") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "cannot be parsed"
-        raise ConfigError(f"{shown}: malformed YAML{where}: {problem}") from None
+    data = read_yaml_file(path, shown)
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -262,18 +251,16 @@ def apply_override(data: dict[str, Any], assignment: str, origin: str = "--set")
 
     ``origin`` names where the assignment came from in error messages."""
     dotted, sep, raw = assignment.partition("=")
+    shown = excerpt(assignment)
     if not sep or not dotted.strip():
-        raise ConfigError(f"{origin} {assignment!r}: expected section.key=value")
+        raise ConfigError(f"{origin} {shown}: expected section.key=value")
     parts = dotted.strip().split(".")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
-        raise ConfigError(f"{origin} {assignment!r}: value is not valid YAML") from None
+    value = parse_yaml(raw, f"{origin} {shown}")
     node = data
     for part in parts[:-1]:
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"{origin} {assignment!r}: {part} is not a section")
+            raise ConfigError(f"{origin} {shown}: {excerpt(part)} is not a section")
         node = child
     node[parts[-1]] = value
 

@@ -5,7 +5,7 @@ Kept apart from config_sections.py (the sections themselves) and config.py (the 
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
@@ -36,11 +36,30 @@ def _within_magnitude(value: Any) -> None:
         raise ValueError(f"must be within +-{MAX_MAGNITUDE:.0e} (larger values mean nothing for this system)")
 
 
+def _is_numeric(annotation: Any) -> bool:
+    """Whether a field's type is or holds a number (int or float, maybe within a tuple, union or Annotated)."""
+    if annotation in (int, float):
+        return True
+    return any(_is_numeric(arg) for arg in get_args(annotation) if not isinstance(arg, (str, bool)))
+
+
+def _holds_boolean(value: Any) -> bool:
+    return isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value))
+
+
 class Section(BaseModel):
     """Base of every config section: unknown keys refused, every float finite (no nan, no inf) and
-    within +-MAX_MAGNITUDE. New sections inherit all three."""
+    within +-MAX_MAGNITUDE, no boolean taken for a number. New sections inherit all four."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_boolean_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        # pydantic reads true as 1 for a number; YAML's true is never meant as one
+        if _holds_boolean(value) and _is_numeric(cls.model_fields[info.field_name].annotation):
+            raise ValueError("expected a number, not a boolean")
+        return value
 
     @field_validator("*", mode="after")
     @classmethod

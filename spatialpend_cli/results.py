@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -74,8 +75,22 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot write {type(value).__name__} to JSON")
 
 
+def _strict(value: Any) -> Any:
+    """``value`` with every NaN and infinity as None (null): strict JSON, which every parser reads."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: _strict(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(item) for item in value]
+    if hasattr(value, "tolist"):
+        return _strict(value.tolist())
+    return value
+
+
 def to_json(obj: Any) -> str:
-    return json.dumps(obj, indent=2, default=_json_default, allow_nan=True) + "\n"
+    """``obj`` as strict JSON text (null for NaN and infinities; numpy values as plain numbers)."""
+    return json.dumps(_strict(obj), indent=2, default=_json_default, allow_nan=False) + "\n"
 
 
 def run_path(root: Path | str, name: str) -> Path:

@@ -83,9 +83,9 @@ def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
 def _calibrated_settings(path: Path) -> Callable[[Config, bool], dict[str, Any]]:
     """The calibrated config's plant keys (``spatialpend calibrate --write-config`` writes them)."""
     def settings(cfg: Config, quick: bool) -> dict[str, Any]:
-        import yaml
+        from ..config import read_config_sections
 
-        return {"file": Path(path).name, "plant": (yaml.safe_load(Path(path).read_text()) or {}).get("plant", {})}
+        return {"file": Path(path).name, "plant": read_config_sections(Path(path)).get("plant", {})}
     return settings
 
 

@@ -31,8 +31,7 @@ def sweep_settings(sweeps_dir: Path, kind: str,
     """The stage's settings: the kind's spec (thinned for ``--quick``) and, with ``calibrated_config``,
     that config's plant keys (the calibrated-plant stage)."""
     def settings(cfg: Config, quick: bool) -> dict[str, Any]:
-        import yaml
-
+        from ..config import read_config_sections
         from ..sweeps import SWEEPS, quick_sweep_update
 
         spec = find_spec(sweeps_dir, kind)
@@ -41,7 +40,7 @@ def sweep_settings(sweeps_dir: Path, kind: str,
             data.update(quick_sweep_update(type(spec).model_validate(data)))
         if calibrated_config is None:
             return {"spec": data}
-        plant = (yaml.safe_load(Path(calibrated_config).read_text()) or {}).get("plant", {})
+        plant = read_config_sections(Path(calibrated_config)).get("plant", {})
         return {"spec": data, "calibrated_file": Path(calibrated_config).name, "plant": plant}
     return settings
 

@@ -21,6 +21,7 @@ from pydantic import ValidationError
 from ..config import (DEFAULT_SWEEPS_DIR, Config, ConfigError, describe_validation_error, load_config, referenced_path,
                       shown_path, with_overrides)
 from ..results import RunFolder
+from ..safe_yaml import excerpt, read_yaml_file
 from . import (benchmark, control_period, delay, impulse, initial_angle, length, long_hold, noise, quantisation,
                rig_hold, validate)
 from ..plots import Plot
@@ -52,21 +53,16 @@ def parse_spec(data: dict[str, Any]) -> SweepSpec:
 
 def load_spec(path: Path | str, expected_kind: str | None = None) -> SweepSpec:
     """Read and validate a sweep spec YAML. Raises ConfigError with a one-line message."""
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: sweep spec not found") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML: {getattr(exc, 'problem', exc)}") from None
+    data = read_yaml_file(path, str(path), "sweep spec") or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping of spec keys, got {type(data).__name__}")
     if expected_kind is not None:
         data.setdefault("kind", expected_kind)
         if data["kind"] != expected_kind:
-            raise ConfigError(f"{path}: kind: is {data['kind']!r}, this command runs {expected_kind!r} sweeps")
+            raise ConfigError(f"{path}: kind: is {excerpt(data['kind'])}, this command runs {expected_kind!r} sweeps")
     if data.get("kind") not in SWEEPS:
-        raise ConfigError(f"{path}: kind: one of {', '.join(SWEEPS)} (got {data.get('kind')!r})")
+        raise ConfigError(f"{path}: kind: one of {', '.join(SWEEPS)} (got {excerpt(data.get('kind'))})")
     try:
         return parse_spec(data)
     except ValidationError as exc:
