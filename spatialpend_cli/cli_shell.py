@@ -7,6 +7,8 @@ Bad input of any kind ends with one line on stderr and exit code 2, never a trac
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -50,11 +52,18 @@ app = typer.Typer(
 )
 
 
+def _interrupt(signum, frame) -> NoReturn:
+    raise KeyboardInterrupt
+
+
 @app.callback()
-def _one_line_warnings() -> None:
-    """The library's warnings (such as the compiled engine's notices) as one line each on stderr."""
+def _process_setup() -> None:
+    """The library's warnings (such as the compiled engine's notices) as one line each on stderr;
+    SIGTERM ends a command as Ctrl-C does (a failed run leaves nothing, an interrupted sweep keeps its chunks)."""
     warnings.showwarning = lambda message, category, *args, **kwargs: typer.echo(
         f"{'note' if category.__name__ == 'EngineNotice' else 'warning'}: {message}", err=True)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
 
 
 config_app = typer.Typer(help="Inspect configurations.", no_args_is_help=True)

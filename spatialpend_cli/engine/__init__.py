@@ -34,7 +34,9 @@ import numpy as np
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 STATUSES = ("stabilised", "unsettled", "fell", "left_workspace", "diverged")   # simulate.STATUSES, kernel codes
 SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
+RUN_STEPS_PER_CALL = 1 << 16       # runs x steps per kernel call: some 0.05 s, then Python runs again
 _warned: set[str] = set()
+_steps_taken = 0                   # RK4 steps the kernel took in this process, summed over runs
 _threads: int | None = None
 _pools: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
@@ -225,12 +227,45 @@ def set_threads(n: int | None) -> None:
 
 
 def _advance(k0, k1, p0, *args) -> None:
-    """kernel.advance of every running run, the runs dealt round-robin to `threads()` threads (the
-    kernel releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even)."""
+    """kernel.advance of every running run over steps [k0, k1), in calls of at most RUN_STEPS_PER_CALL
+    run-steps (whole control periods), so that Python (and Ctrl-C) gets its turn every few tenths of
+    a second; splitting changes no result (a run's state is carried in `state` from call to call)."""
     from spatialpend_cli.engine import kernel
 
-    state = args[-2]
-    running = np.flatnonzero(state.code == kernel.RUNNING)
+    loop, state = args[0], args[-2]
+    k = k0
+    while k < k1:
+        running = np.flatnonzero(state.code == kernel.RUNNING)
+        if not len(running):
+            return
+        periods = max(1, RUN_STEPS_PER_CALL // (len(running) * loop.control_steps))
+        end = min(k1, (k // loop.control_steps + periods) * loop.control_steps)
+        _advance_share(running, k, end, p0, *args)
+        _count_steps(running, k, end, loop.dt, state)
+        k = end
+
+
+def _count_steps(runs, k0: int, k1: int, dt: float, state) -> None:
+    """Add the steps the runs `runs` took in [k0, k1): up to k1, or to the step at which a run ended."""
+    from spatialpend_cli.engine import kernel
+
+    global _steps_taken
+    ended = np.rint(state.end_time[runs] / dt).astype(np.int64)
+    last = np.where(state.code[runs] == kernel.RUNNING, k1, np.clip(ended, k0, k1))
+    _steps_taken += int(np.sum(last - k0))
+
+
+def steps_taken() -> int:
+    """The RK4 steps the compiled kernel has taken in this process so far, summed over runs (cost.py's
+    estimates are checked against it)."""
+    return _steps_taken
+
+
+def _advance_share(running, k0, k1, p0, *args) -> None:
+    """kernel.advance of the runs `running`, dealt round-robin to `threads()` threads (the kernel
+    releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even)."""
+    from spatialpend_cli.engine import kernel
+
     n_threads = min(threads(), len(running))
     if n_threads <= 1:
         kernel.advance(running, k0, k1, p0, *args)
