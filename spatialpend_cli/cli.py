@@ -13,9 +13,10 @@ from typing import Annotated, Callable
 
 import typer
 
-from .cli_shell import (ConfigOption, ForceOption, OutOption, SetOption, app, config_app, fail, load, open_run, progress,
-                        warn)
-from .config import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, Config, dump_config
+from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost,
+                        config_app, fail, load, open_run, progress, warn)
+from .config import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, Config, dump_config, shown_path
+from .cost import MAX_RUN_STEPS
 from .control import CONTROLLERS
 
 @config_app.command("show")
@@ -61,9 +62,15 @@ def _synth_lines(s: dict) -> list[str]:
 def _run_study(command: str, cfg: Config, out: str | None, force: bool, lines: Callable[[dict], list[str]]) -> None:
     """A section 2 study (report.mechanism_stages.<command>_study, as the report's stage runs it) into
     its run folder: its tables and figures as the report writes them, its details and summary.json."""
+    from .cost import CostError, check_synthesis
     from .report import mechanism_stages
     from .report.engine import write_stage_result
 
+    if command == "synth":
+        try:
+            check_synthesis(cfg, "synth")
+        except CostError as exc:
+            fail(str(exc))
     with open_run(cfg, out, force, command) as folder:
         study = getattr(mechanism_stages, f"{command}_study")
         try:
@@ -232,6 +239,7 @@ def simulate(
     noise_tau: Annotated[float | None, typer.Option(help="Actuator noise band on tau2, +- N m.")] = None,
     noise_force: Annotated[float | None, typer.Option(help="Actuator noise band on f5, +- N.")] = None,
     seed: Annotated[int | None, typer.Option(help="Noise seed.")] = None,
+    max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """Section 4: one closed-loop run on the nonlinear plant (timeseries.csv, angles.png, actuators.png, summary.json)."""
     import pandas as pd
@@ -239,11 +247,15 @@ def simulate(
     from . import figures
     from . import simulate as sim
     from .advisories import run_warnings
+    from .cost import simulate_cost
 
     overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
                                     duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force, seed=seed)
     cfg = load(config, (set_ or []) + overrides)
+    estimate = simulate_cost(cfg)
+    check_cost(estimate, shown_path(config), max_run_steps)
     with open_run(cfg, out, force, "simulate") as folder:
+        announce(estimate)
         try:
             warn(run_warnings(cfg))
             result = sim.simulate_configs([cfg])

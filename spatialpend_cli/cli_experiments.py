@@ -12,8 +12,10 @@ from typing import Annotated, Callable
 import typer
 from typer.core import TyperGroup
 
-from .cli_shell import OUT_HELP, ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run, progress, warn
-from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError
+from .cli_shell import (OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app,
+                        check_cost, check_workers, fail, load, open_run, progress, warn)
+from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, shown_path
+from .cost import MAX_RUN_STEPS
 
 class SweepCommands(TyperGroup):
     """``spatialpend sweep <command>``: one command per sweeps.SWEEPS entry, looked up when asked for."""
@@ -47,7 +49,7 @@ QuickOption = Annotated[bool, typer.Option("--quick", help="Fewer values, seeds 
 
 
 def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[str] | None, out: str | None,
-           force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool,
+           force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool, max_run_steps: float,
            adjust: Callable | None = None):
     """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's.
 
@@ -56,9 +58,10 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     """
     from . import sweeps
     from .advisories import run_warnings
+    from .cost import sweep_cost
+    from .engine import usable_cpus
 
-    if workers < 1:
-        fail(f"--workers must be at least 1 (got {workers})")
+    check_workers(workers)
     if force and resume:
         fail("--force and --resume exclude each other")
     spec_path = spec_path or DEFAULT_SWEEPS_DIR / f"{kind}.yaml"
@@ -75,8 +78,11 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
             sweeps.check_scheduler(scheduler)
     except ConfigError as exc:
         fail(str(exc))
+    estimate = sweep_cost(spec, cfg, workers)
+    check_cost(estimate, shown_path(spec_path), max_run_steps)
     try:
         with open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume, resumable=True) as folder:
+            announce(estimate, min(workers, usable_cpus()))
             warn(run_warnings(cfg))
             try:
                 with progress(f"sweep {kind}", sweeps.sweep_size(spec)) as advance:
@@ -99,8 +105,9 @@ def _sweep_command(sweep):
     """The click command of one sweep kind (they differ only in the kind they pass on)."""
     def command(spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None,
                 out: OutOption = None, force: ForceOption = False, resume: ResumeOption = False,
-                workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False) -> None:
-        _sweep(sweep.kind, spec, config, set_, out, force, resume, workers, scheduler, quick)
+                workers: WorkersOption = 1, scheduler: SchedulerOption = None, quick: QuickOption = False,
+                max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS) -> None:
+        _sweep(sweep.kind, spec, config, set_, out, force, resume, workers, scheduler, quick, max_run_steps)
 
     single = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False)
     single.command(sweep.command, help=sweep.help)(command)
@@ -115,14 +122,14 @@ def benchmark(
     spread: Annotated[str | None, typer.Option("--spread", help="Monte Carlo spreads, comma-separated, each in [0, 0.9] (factor uniform in 1 +- spread).")] = None,
     spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None, out: OutOption = None,
     force: ForceOption = False, resume: ResumeOption = False, workers: WorkersOption = 1,
-    scheduler: SchedulerOption = None, quick: QuickOption = False,
+    scheduler: SchedulerOption = None, quick: QuickOption = False, max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """Robustness scorecard: every controller on its nominal model against plant mismatch, noise and
     random pushes (configs/sweeps/benchmark.yaml); with --monte-carlo, jointly drawn plant parameters."""
     from .sweeps.benchmark import with_options
 
     options = {"controllers": controllers, "categories": categories, "monte_carlo_runs": monte_carlo, "spreads": spread}
-    output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick,
+    output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick, max_run_steps,
                     adjust=lambda s: with_options(s, **options))
     for line in output.summary.get("score_lines", []):
         typer.echo(line)
@@ -159,6 +166,8 @@ def validate(
         fail(f"--duration must be a positive number of seconds (got {duration})")
     if cases < 1:
         fail(f"--cases must be at least 1 (got {cases})")
+    if seed < 0:
+        fail(f"--seed must be a non-negative integer (got {seed})")
     if controller not in CONTROLLERS or controller == "none":
         fail(f"--controller {controller}: choose one of {', '.join(c for c in CONTROLLERS if c != 'none')}")
     cfg = load(config, set_)
@@ -216,6 +225,7 @@ def report(
     workers: Annotated[int | None, typer.Option("--workers", "-j", help="Stages run side by side on this many "
                                                 "processes (default: one per CPU).")] = None,
     rerun: Annotated[bool, typer.Option("--rerun", help="Run every stage again instead of reusing unchanged ones.")] = False,
+    max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """Figures 3-10, the paper-versus-ours table, an animation: report.html / report.md.
 
@@ -224,22 +234,29 @@ def report(
     """
     from . import report as reporting
 
-    if workers is None:
-        from .engine import usable_cpus
+    from .cost import report_cost
+    from .engine import usable_cpus
 
-        workers = usable_cpus()
-    if workers < 1:
-        fail(f"--workers must be at least 1 (got {workers})")
+    workers = usable_cpus() if workers is None else workers
+    check_workers(workers)
+    if sweeps is not None and not (sweeps.is_dir() and any(sweeps.glob("*.yaml"))):
+        fail(f"--sweeps {sweeps}: not a folder of sweep specs (*.yaml)")
     cfg = load(config, set_)
     if quick:
         cfg = load(config, [*(set_ or []), *reporting.quick_overrides(cfg)])
     stages = reporting.report_stages(sweeps or DEFAULT_SWEEPS_DIR)
+    try:
+        estimate = report_cost(cfg, stages, quick)
+    except ConfigError as exc:
+        fail(str(exc))
+    check_cost(estimate, "report", max_run_steps)
 
     def finished(index: int, total: int, record) -> None:
         detail = f": {record.error}" if record.error else ""
         typer.echo(f"[{index:>2}/{total}] {record.name:<30} {record.status:<7} {record.seconds:7.1f} s{detail}")
 
     with open_run(cfg, out, force, "report", resume=True, resumable=True) as folder:
+        announce(estimate, min(workers, usable_cpus()))
         outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
                                        on_done=finished)
     counts = {status: sum(r.status == status for r in outcome.records) for status in ("ran", "reused", "failed")}

@@ -6,6 +6,7 @@ Bad input of any kind ends with one line on stderr and exit code 2, never a trac
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import threading
@@ -22,7 +23,10 @@ import typer
 import typer.core
 import typer.rich_utils
 
+from . import cost
 from .config import Config, ConfigError, load_config
+from .cost import Cost
+from .safe_yaml import excerpt
 from .results import RunFolder, RunFolderError
 
 # typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
@@ -80,6 +84,10 @@ OUT_HELP = ("Run folder name under output.results_dir (default results/ in the c
             "absolute path, no '..': set output.results_dir to write elsewhere)")
 OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default name: command + time.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
+MAX_WORKERS = 1024     # processes or Dask tasks at once; more is a typing error, not a cluster
+MaxRunStepsOption = Annotated[float, typer.Option(
+    "--max-run-steps", help="Refuse a command of more run-steps (RK4 steps summed over runs) than this "
+                            "(docs/input-and-run-folders.md).")]
 
 
 def fail(message: str) -> NoReturn:
@@ -94,6 +102,28 @@ def load(config: Path, overrides: list[str] | None) -> Config:
         return load_config(config, overrides or [])
     except ConfigError as exc:
         fail(str(exc))
+
+
+def check_cost(estimate: Cost, source: str, max_run_steps: float) -> None:
+    """Refuse work over the caps in one line (cost.py), before anything is allocated."""
+    if not (math.isfinite(max_run_steps) and max_run_steps > 0):
+        fail(f"--max-run-steps must be a positive number (got {max_run_steps:g})")
+    try:
+        cost.check(estimate, source, max_run_steps)
+    except cost.CostError as exc:
+        fail(str(exc))
+
+
+def announce(estimate: Cost, cpus: int = 1) -> None:
+    """Long work's estimate (run-steps and time) on stderr, as it starts."""
+    if estimate.seconds(cpus) > cost.LONG_WORK_S:
+        typer.echo(cost.estimate_line(estimate, cpus), err=True)
+
+
+def check_workers(workers: int) -> None:
+    """--workers within [1, MAX_WORKERS]."""
+    if not 1 <= workers <= MAX_WORKERS:
+        fail(f"--workers must be between 1 and {MAX_WORKERS} (got {excerpt(workers)})")
 
 
 def warn(messages: list[str]) -> None:

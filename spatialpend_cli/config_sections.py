@@ -100,6 +100,8 @@ class SynthesisConfig(Section):
     def _elite_fits(self) -> "SynthesisConfig":
         if self.elite >= self.population:
             raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
+        if self.tournament_size > self.population:
+            raise ValueError(f"tournament_size ({self.tournament_size}) must be at most population ({self.population})")
         return self
 
 
@@ -150,7 +152,7 @@ def _true_as_name(value: Any) -> Any:
 class SensorsConfig(Section):
     """What a rig measures at each control instant: delay, encoder quantisation, rates (README "On a rig")."""
 
-    delay_samples: Annotated[int, Field(ge=0)]   # whole control periods between a measurement and its command
+    delay_samples: Annotated[int, Field(ge=0, le=1000)]   # whole control periods between a measurement and its command
     counts_per_rev: Annotated[int, Field(ge=2)] | None    # theta2, alpha, beta encoders; null = exact
     s5_resolution_um: PositiveFloat | None                # slider's linear encoder; null = exact
     velocity_source: Literal["true", "finite_difference", "filtered"]  # rates the full-state laws see
@@ -184,9 +186,9 @@ class SOSMCConfig(Section):
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
-# A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it
-# would not end today (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
-MAX_STEPS = 10**8
+# A run longer than this many RK4 steps is refused: at about 1e6 steps per second on one CPU it
+# would take a minute or more (the 45 s long hold at dt = 1e-4 s is 4.5e5 steps).
+MAX_STEPS = 5 * 10**7
 # A recorded run keeps state, estimate, command and disturbance per sample (22 float64): refused
 # when that alone would pass this many bytes, before any memory is taken.
 MAX_RECORDED_BYTES = 2**30

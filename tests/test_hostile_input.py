@@ -68,7 +68,7 @@ def test_non_finite_and_absurd_values_are_refused_naming_the_key(run_cli, result
 
 
 @pytest.mark.parametrize("args, expected", [
-    (["--duration", "1e9"], ["simulation", "duration_s", "1e+13 RK4 steps", "at most 1e+08"]),
+    (["--duration", "1e9"], ["simulation", "duration_s", "1e+13 RK4 steps", "at most 5e+07"]),
     (["--duration", "5000", "--set", "simulation.record_interval_s=1e-4"], ["record_interval_s", "GiB", "at most 1 GiB"]),
 ])
 def test_a_run_too_long_or_too_large_to_record_is_refused_up_front_with_its_size(run_cli, results_dir, args, expected):

@@ -96,6 +96,7 @@ class ChunkResult:
     name: str
     table: pd.DataFrame                  # one row per run: labels + outcome
     series: pd.DataFrame | None = None   # recorded time series, long format (labels + t_s + signals)
+    run_steps: int = 0                   # RK4 steps the compiled kernel took for it (engine.steps_taken)
 
 
 BatchFunction = Callable[..., Any]   # simulate_groups(configs, record) -> BatchResult
@@ -154,13 +155,17 @@ def through_csv(frame: pd.DataFrame) -> pd.DataFrame:
 
 def simulate_chunk(chunk: Chunk, batch_function: BatchFunction | None = None) -> ChunkResult:
     """One batched simulation of a chunk (runs in a worker process or on a Dask worker)."""
+    from .. import engine
+
     batch_function = batch_function or default_batch_function()
+    steps_before = engine.steps_taken()
     result = batch_function(list(chunk.configs), record=chunk.record)
+    run_steps = engine.steps_taken() - steps_before
     table = through_csv(outcome_table(chunk.labels, result))
     series = None
     if chunk.record:
         series = through_csv(series_table(chunk.labels, chunk.configs, result, chunk.series_step_s))
-    return ChunkResult(chunk.name, table, series)
+    return ChunkResult(chunk.name, table, series, run_steps)
 
 
 def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
@@ -222,11 +227,15 @@ class ChunkRunner:
             return
         from joblib import Parallel, delayed
 
+        from .. import engine
+
         backend = dask_backend(self.scheduler) if self.scheduler else nullcontext()
         n_jobs = -1 if self.scheduler else self.workers
         with backend:
             parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-            yield from parallel(delayed(simulate_chunk)(chunk, self.batch_function) for chunk in chunks)
+            for result in parallel(delayed(simulate_chunk)(chunk, self.batch_function) for chunk in chunks):
+                engine.add_steps_taken(result.run_steps)     # taken in a worker process: counted here too
+                yield result
 
     def _chunk_file(self, name: str, series: bool = False) -> str:
         return f"{CHUNK_FOLDER}/{name}{'.series' if series else ''}.csv"

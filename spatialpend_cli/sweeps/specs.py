@@ -18,6 +18,7 @@ Axis = Literal["alpha", "beta"]
 RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
 PositiveFloat = Annotated[float, Field(gt=0)]
 STABILISED = "stabilised"
+MIN_RELATIVE_TOLERANCE = 1e-9   # of a bisection's bracket: some 30 rounds of halving, far below any noise
 
 
 class SpecModel(Section):
@@ -38,6 +39,9 @@ class BisectionSpec(SpecModel):
             raise ValueError(f"low ({self.low:g}) must be below high ({self.high:g})")
         if not self.high - self.low > self.tolerance:
             raise ValueError(f"bracket [{self.low}, {self.high}] must be wider than tolerance {self.tolerance}")
+        if self.tolerance < MIN_RELATIVE_TOLERANCE * (self.high - self.low):
+            raise ValueError(f"tolerance {self.tolerance:g} is below {MIN_RELATIVE_TOLERANCE:g} of the bracket "
+                             f"[{self.low:g}, {self.high:g}]: finer than its floating-point values mean")
         return self
 
 

@@ -1,0 +1,182 @@
+"""What a command will cost, known before it allocates or runs anything: run-steps and bytes.
+
+A *run-step* is one RK4 step of one closed-loop run (engine.steps_taken counts them as the compiled
+kernel takes them). Each estimate comes from the resolved config and spec alone: a sweep simulates
+at most ``Sweep.size(spec)`` runs of ``duration_s / dt_s`` steps each (a run that falls ends early,
+so the estimate is an upper bound); the report adds up its sweep stages; the GA of ``synth``
+evaluates eq 5 on every point of its input grid for every member of every generation.
+
+A command is refused, in one line naming the key that drives the cost, when its run-steps exceed
+:data:`MAX_RUN_STEPS` (``--max-run-steps`` raises the cap), its GA work exceeds
+:data:`MAX_GA_POINT_EVALUATIONS`, or the memory it will hold at once exceeds :data:`MEMORY_SHARE`
+of the memory this process may use. The CLI prints the estimate (run-steps and a time at
+:data:`RUN_STEPS_PER_SECOND` per CPU) before any work of more than a few seconds.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .config import Config, ConfigError
+
+# Default cap on the run-steps of one command: about 2 hours of the compiled kernel on 2 CPUs; the
+# full report is some 1e8.
+MAX_RUN_STEPS = 10**10
+# Eq 5 evaluations of the GA (population x generations x grid points): the default synthesis is
+# 32 x 40 x 2.2e5 = 2.8e8 (about 10 s).
+MAX_GA_POINT_EVALUATIONS = 10**11
+MEMORY_SHARE = 0.5                 # of the memory this process may use (physical, or its address-space limit)
+RUN_STEPS_PER_SECOND = 1.2e6       # the compiled kernel on one CPU of a 2020s laptop (benchmarks/bench_simulate.py)
+LONG_WORK_S = 5.0                  # estimates are printed for work longer than this
+RECORDED_BYTES_PER_SAMPLE = 22 * 8  # state, estimate, command, disturbance of one recorded sample (float64)
+# Counts of a spec that do not set its size (ids, seeds, batch sizes) are never named as its driver.
+_NOT_SIZES = ("seed", "chunk_size", "bits_per_gene")
+
+
+class CostError(ConfigError):
+    """A command that would take more run-steps, GA work or memory than allowed (one line naming the key)."""
+
+
+@dataclass(frozen=True)
+class Cost:
+    """The run-steps and peak bytes of a command, and what drives them (for messages)."""
+
+    run_steps: float
+    peak_bytes: float = 0.0
+    driver: str = ""               # e.g. "seeds_per_value = 100000000"
+
+    def __add__(self, other: "Cost") -> "Cost":
+        return Cost(self.run_steps + other.run_steps, max(self.peak_bytes, other.peak_bytes),
+                    self.driver if self.run_steps >= other.run_steps else other.driver)
+
+    def seconds(self, cpus: int = 1) -> float:
+        """Wall time at the engine's speed on ``cpus`` CPUs."""
+        return self.run_steps / (RUN_STEPS_PER_SECOND * max(1, cpus))
+
+
+def steps_per_run(duration_s: float, dt_s: float) -> float:
+    """RK4 steps of one run (a float: never an allocation-sized int)."""
+    return max(1.0, round(duration_s / dt_s))
+
+
+def recorded_bytes(cfg: Config, duration_s: float) -> float:
+    """Bytes of one recorded run's time series (simulate.SimulationSettings' record stride)."""
+    s = cfg.simulation
+    stride = max(1, round(s.record_interval_s / s.dt_s))
+    return (steps_per_run(duration_s, s.dt_s) / stride + 1) * RECORDED_BYTES_PER_SAMPLE
+
+
+def simulate_cost(cfg: Config) -> Cost:
+    """One recorded run of ``simulate``."""
+    s = cfg.simulation
+    return Cost(steps_per_run(s.duration_s, s.dt_s), recorded_bytes(cfg, s.duration_s),
+                f"simulation.duration_s = {s.duration_s:g} s at simulation.dt_s = {s.dt_s:g} s")
+
+
+def largest_count(data: Mapping[str, Any], prefix: str = "") -> tuple[str, float]:
+    """The dotted key of the largest integer count in a spec's data, and that count."""
+    best = ("", 0.0)
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            found = largest_count(value, f"{name}.")
+        elif isinstance(value, int) and not isinstance(value, bool) and not key.endswith(_NOT_SIZES):
+            found = (name, float(value))
+        elif isinstance(value, list) and len(value) > 1:
+            found = (f"{name} ({len(value)} values)", float(len(value)))
+        else:
+            continue
+        best = max(best, found, key=lambda pair: pair[1])
+    return best
+
+
+def sweep_cost(spec, base: Config, workers: int = 1) -> Cost:
+    """A sweep: at most ``size(spec)`` runs of the spec's duration at the base config's step; at once,
+    ``workers`` chunks of ``chunk_size`` recorded runs."""
+    from .sweeps import SWEEPS
+
+    runs = float(SWEEPS[spec.kind].size(spec))
+    steps = steps_per_run(spec.duration_s, base.simulation.dt_s)
+    key, count = largest_count(spec.model_dump(mode="json"))
+    driver = f"{key} = {count:.6g}" if count > 1 else f"duration_s = {spec.duration_s:g} s"
+    per_chunk = min(runs, spec.chunk_size) * recorded_bytes(base, spec.duration_s)
+    return Cost(runs * steps, max(1, workers) * per_chunk, driver)
+
+
+def synthesis_point_evaluations(cfg: Config) -> float:
+    """Eq 5 evaluations of the GA: population x generations x points of its input grid."""
+    m, s = cfg.mechanism, cfg.synthesis
+    points = (((m.theta2_range_deg[1] - m.theta2_range_deg[0]) / s.grid_theta2_step_deg + 1)
+              * ((m.s5_range_mm[1] - m.s5_range_mm[0]) / s.grid_s5_step_mm + 1))
+    return float(s.population) * s.generations * points
+
+
+def memory_limit() -> float:
+    """The bytes this process may use: physical memory, or its address-space limit if lower."""
+    physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return float(min(physical, soft) if soft != resource.RLIM_INFINITY else physical)
+
+
+def check(cost: Cost, source: str, max_run_steps: float = MAX_RUN_STEPS) -> None:
+    """CostError (one line naming ``source`` and the driving key) if ``cost`` is over a cap."""
+    if cost.run_steps > max_run_steps:
+        raise CostError(f"{source}: {cost.driver} asks for {cost.run_steps:.3g} run-steps (about "
+                        f"{duration_text(cost.seconds())} on one CPU); at most {max_run_steps:.3g} per command "
+                        "(lower it, or raise the cap with --max-run-steps)")
+    budget = MEMORY_SHARE * memory_limit()
+    if cost.peak_bytes > budget:
+        raise CostError(f"{source}: {cost.driver} would hold {cost.peak_bytes / 2**30:.3g} GiB at once; at most "
+                        f"{budget / 2**30:.3g} GiB ({MEMORY_SHARE:.0%} of this machine's memory) is allowed")
+
+
+def check_synthesis(cfg: Config, source: str) -> None:
+    """CostError if the GA's eq 5 evaluations exceed MAX_GA_POINT_EVALUATIONS."""
+    work = synthesis_point_evaluations(cfg)
+    if work > MAX_GA_POINT_EVALUATIONS:
+        s = cfg.synthesis
+        raise CostError(f"{source}: synthesis.population = {s.population} x synthesis.generations = {s.generations} "
+                        f"on the GA's grid is {work:.3g} eq 5 evaluations; at most {MAX_GA_POINT_EVALUATIONS:.0e} "
+                        "(fewer members or generations, or coarser synthesis.grid_* steps)")
+
+
+def total(costs: Iterable[Cost]) -> Cost:
+    result = Cost(0.0)
+    for cost in costs:
+        result = result + cost
+    return result
+
+
+def duration_text(seconds: float) -> str:
+    for unit, size in (("years", 3.156e7), ("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
+
+
+def estimate_line(cost: Cost, cpus: int) -> str:
+    """What the CLI prints before long work: run-steps and a time at the engine's speed."""
+    return (f"estimate: {cost.run_steps:.3g} run-steps, about {duration_text(cost.seconds(cpus))} on {cpus} "
+            f"CPU{'s' if cpus > 1 else ''} at {RUN_STEPS_PER_SECOND:.2g} run-steps/s each")
+
+
+def report_cost(cfg: Config, stages, quick: bool) -> Cost:
+    """The report's sweep stages (where the run-steps are), each on the report's config with its spec's
+    overrides. A stage whose settings cannot be read is left out: it fails on its own when run."""
+    from .config import with_overrides
+    from .sweeps import parse_spec
+
+    costs = []
+    for stage in stages:
+        try:
+            settings = stage.settings(cfg, quick)
+        except (ConfigError, OSError):
+            continue
+        if "spec" in settings:
+            spec = parse_spec(settings["spec"])
+            costs.append(sweep_cost(spec, with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")))
+    return total(costs)
