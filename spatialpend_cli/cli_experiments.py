@@ -81,7 +81,8 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     estimate = sweep_cost(spec, cfg, workers)
     check_cost(estimate, shown_path(spec_path), max_run_steps)
     try:
-        with open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume, resumable=True) as folder:
+        with open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume, resumable=True,
+                      same_config=True) as folder:
             announce(estimate, min(workers, usable_cpus()))
             warn(run_warnings(cfg))
             try:

@@ -24,9 +24,9 @@ import typer.core
 import typer.rich_utils
 
 from . import cost
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, first_difference, load_config
 from .cost import Cost
-from .safe_yaml import excerpt
+from .safe_yaml import excerpt, read_yaml_file
 from .results import RunFolder, RunFolderError
 
 # typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
@@ -134,11 +134,13 @@ def warn(messages: list[str]) -> None:
 
 @contextmanager
 def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bool = False,
-             resumable: bool = False) -> Iterator[RunFolder]:
+             resumable: bool = False, same_config: bool = False) -> Iterator[RunFolder]:
     """Lock the run folder for the command's life and write the resolved config first.
 
     The folder appears (complete) when the block ends without error; a failed command leaves
     nothing (results.py). The lock is taken first, so a second writer fails before any work.
+    With ``same_config``, a folder continued (``--resume``) must hold this very config: its
+    finished chunks would otherwise be mixed with the new config's.
     """
     try:
         folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume,
@@ -146,8 +148,21 @@ def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bo
     except RunFolderError as exc:
         fail(str(exc))
     with folder:
+        if same_config and folder.has("config.yaml"):
+            _refuse_other_config(cfg, folder)
         folder.write_config(cfg)
         yield folder
+
+
+def _refuse_other_config(cfg: Config, folder: RunFolder) -> None:
+    try:
+        kept = read_yaml_file(folder.file("config.yaml"), str(folder.file("config.yaml")))
+    except ConfigError as exc:
+        fail(str(exc))
+    key = first_difference(cfg.model_dump(mode="json"), kept)
+    if key is not None:
+        fail(f"{folder.path}: --resume with another config than the folder's (first difference: {key}); use the "
+             "same config, or --force to start afresh")
 
 
 @contextmanager

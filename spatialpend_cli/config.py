@@ -348,6 +348,19 @@ def calibrated_config_text(base: Path, target: Path, fitted_si: Mapping[str, flo
     )
 
 
+def first_difference(ours: Any, theirs: Any, prefix: str = "") -> str | None:
+    """The first dotted key whose value differs between two config mappings (None if they are equal)."""
+    if isinstance(ours, dict) and isinstance(theirs, dict):
+        for key in [*ours, *(k for k in theirs if k not in ours)]:
+            found = first_difference(ours.get(key), theirs.get(key), f"{prefix}{key}.")
+            if found is not None:
+                return found
+        return None
+    if isinstance(ours, (list, tuple)) and isinstance(theirs, (list, tuple)):
+        ours, theirs = list(ours), list(theirs)
+    return None if ours == theirs else prefix.removesuffix(".") or "(top level)"
+
+
 def dump_config(config: Config, header: str = "") -> str:
     """The resolved config as YAML text (what every run folder keeps as config.yaml)."""
     body = yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False, default_flow_style=None)

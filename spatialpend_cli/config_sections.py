@@ -250,3 +250,12 @@ class DisturbanceConfig(Section):
 
 class OutputConfig(Section):
     results_dir: str
+
+    @field_validator("results_dir")
+    @classmethod
+    def _usable_path(cls, value: str) -> str:
+        if any(ord(c) < 32 or ord(c) == 127 for c in value):
+            raise ValueError("holds a control character (a NUL, a newline, a tab)")
+        if any(len(part.encode()) > 255 for part in value.split("/")):
+            raise ValueError("has a part longer than 255 bytes, more than a file system takes")
+        return value

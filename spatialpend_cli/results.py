@@ -31,6 +31,8 @@ from datetime import datetime
 from pathlib import Path, PurePath
 from typing import Any
 
+from .safe_yaml import excerpt
+
 MARKER = ".spatialpend-run"          # its first line: the command that made the folder
 
 
@@ -93,18 +95,39 @@ def to_json(obj: Any) -> str:
     return json.dumps(_strict(obj), indent=2, default=_json_default, allow_nan=False) + "\n"
 
 
+# The longest run folder name: NAME.partial and NAME.lock with a leading dot must fit a file name.
+MAX_NAME_BYTES = 255 - len(".partial") - 1
+
+
+def _check_part(part: str, shown: str) -> None:
+    if any(ord(c) < 32 or ord(c) == 127 for c in part):
+        raise RunFolderError(f"{shown}: holds a control character (a newline, a tab, a NUL); give a plain name")
+    if len(os.fsencode(part)) > MAX_NAME_BYTES:
+        raise RunFolderError(f"{shown}: a name of {len(os.fsencode(part))} bytes; at most {MAX_NAME_BYTES} per folder")
+
+
 def run_path(root: Path | str, name: str) -> Path:
-    """Where ``--out name`` puts a run: ``root/name``; RunFolderError for a name that would leave root."""
+    """Where ``--out name`` puts a run: ``root/name``; RunFolderError for a name that would leave root, a
+    name no file system takes, a file or link on the way, or a folder inside another run's folder."""
     parts = PurePath(name).parts
     if not parts or PurePath(name).is_absolute() or any(p == ".." or p.startswith(".") for p in parts):
-        raise RunFolderError(f"--out {name!r}: give a folder name under {root} (no absolute path, no '..', "
+        raise RunFolderError(f"--out {excerpt(name)}: give a folder name under {root} (no absolute path, no '..', "
                              "no leading '.'); set output.results_dir to write elsewhere")
-    path = Path(root)
     for part in parts:
+        _check_part(part, f"--out {excerpt(name)}")
+    path = Path(root)
+    if path.exists() and not path.is_dir():
+        raise RunFolderError(f"output.results_dir {excerpt(str(root))}: is a file, not a folder")
+    for index, part in enumerate(parts):
         path = path / part
         if path.is_symlink():
             raise RunFolderError(f"{path}: is a symbolic link; spatialpend does not write through links, "
                                  "choose another --out")
+        if index < len(parts) - 1:
+            if path.exists() and not path.is_dir():
+                raise RunFolderError(f"{path}: is a file, not a folder; choose another --out")
+            if made_by(path) is not None:
+                raise RunFolderError(f"{path}: is a run folder; a run folder cannot hold another, choose another --out")
     return path
 
 
@@ -121,6 +144,35 @@ def _remove(path: Path) -> None:
         path.unlink()
     elif path.exists():
         shutil.rmtree(path)
+
+
+def _remove_run(path: Path) -> None:
+    """Remove a folder spatialpend made (RunFolderError, naming what is in the way, if it cannot)."""
+    try:
+        _remove(path)
+    except OSError as exc:
+        raise RunFolderError(f"{exc.filename or path}: cannot be removed ({exc.strerror}); make it writable "
+                             "or choose another --out") from None
+
+
+def _refuse_links(folder: Path) -> None:
+    """A folder continued in place is never written through a link inside it."""
+    for inside, folders, files in os.walk(folder):
+        for name in folders + files:
+            if os.path.islink(os.path.join(inside, name)):
+                raise RunFolderError(f"{os.path.join(inside, name)}: is a symbolic link; spatialpend does not write "
+                                     "through links (remove it, or start afresh with --force)")
+
+
+def _check_replaceable(path: Path) -> None:
+    """A run folder ``--force`` replaces: no other run inside, and every folder in it writable (so it can
+    be removed once the new run is in place; found now, before any work)."""
+    for inside, folders, _ in os.walk(path):
+        if Path(inside) != path and (Path(inside) / MARKER).exists():
+            raise RunFolderError(f"{path}: holds another run folder ({inside}); move that first or choose another --out")
+        if not os.access(inside, os.W_OK | os.X_OK):
+            raise RunFolderError(f"{inside}: is read-only, so {path} cannot be replaced; make it writable "
+                                 "(chmod u+w) or choose another --out")
 
 
 def _remove_part_files(folder: Path) -> None:
@@ -189,6 +241,8 @@ class RunFolder:
         self.work = Path(work) if work is not None else self.path
         self.resumable = resumable
         self._lock_fd = lock_fd
+        self._created: list[Path] = []
+        self.continued = False         # an existing folder continued in place (--resume): a failure keeps it
 
     @classmethod
     def create(
@@ -211,25 +265,33 @@ class RunFolder:
         if name is None:
             name = f"{command}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
         path = run_path(root, name)
+        created = [p for p in (path.parent, *path.parent.parents) if not p.exists()]   # deepest first
         lock_fd = _lock(path)
         folder = cls(path, path, lock_fd, resumable)
+        folder._created = created
         try:
-            folder.work = cls._prepare(path, command, force, resume, resumable)
+            folder.work, folder.continued = cls._prepare(path, command, force, resume, resumable)
         except BaseException:
             folder.release()
+            folder._remove_created()
             raise
         return folder
 
     @staticmethod
-    def _prepare(path: Path, command: str, force: bool, resume: bool, resumable: bool) -> Path:
-        """Under the lock: check the existing folder, clear leftovers, return the folder to write into."""
+    def _prepare(path: Path, command: str, force: bool, resume: bool, resumable: bool) -> tuple[Path, bool]:
+        """Under the lock: check the existing folder, clear leftovers; the folder to write into, and
+        whether it is an existing one continued in place.
+
+        Only what carries spatialpend's marker is ever removed or renamed: a user's own ``.NAME.old`` or
+        ``.NAME.partial`` (or a link of that name) is refused before anything is touched."""
         partial = path.with_name(f".{path.name}.partial")
         old = path.with_name(f".{path.name}.old")
+        for leftover in (old, partial):
+            if leftover.is_symlink() or (leftover.exists() and made_by(leftover) is None):
+                raise RunFolderError(f"{leftover}: not made by spatialpend; move it away or choose another --out")
         if old.exists() and not path.exists():             # a swap killed half-way: the old run stays
             os.replace(old, path)
-        _remove(old)
-        if partial.is_symlink():
-            partial.unlink()
+        _remove_run(old)
         existing = path.exists()
         if existing and (path.is_file() or (made_by(path) is None and any(path.iterdir()))):
             raise RunFolderError(f"{path}: exists and is not a spatialpend run folder; choose another --out")
@@ -240,10 +302,11 @@ class RunFolder:
             maker = maker or made_by(partial)
             if maker is not None:
                 _refuse_other_command(path, maker, command)
+                _refuse_links(target)
                 if target == path:
-                    _remove(partial)
+                    _remove_run(partial)
                 _remove_part_files(target)
-                return target
+                return target, True
         elif maker is not None and not force:
             _refuse_other_command(path, maker, command)
             hint = " or --resume to continue it" if resumable else ""
@@ -251,10 +314,12 @@ class RunFolder:
         elif resumable and not force and made_by(partial) == command:   # never discard resumable work unasked
             raise RunFolderError(f"{path}: an interrupted run is kept in {partial.name}; pass --resume to continue "
                                  "it or --force to start afresh")
-        _remove(partial)
+        if maker is not None:
+            _check_replaceable(path)
+        _remove_run(partial)
         partial.mkdir()
         (partial / MARKER).write_text(f"{command}\n")
-        return partial
+        return partial, False
 
     # -- the life of a run ------------------------------------------------------------------
 
@@ -262,13 +327,24 @@ class RunFolder:
         return self
 
     def __exit__(self, kind, value, traceback) -> None:
+        kept = kind is None or (self.resumable and issubclass(kind, KeyboardInterrupt))
         try:
             if kind is None:
                 self.commit()
-            elif not (self.resumable and issubclass(kind, KeyboardInterrupt)):
+            elif not kept:
                 self.discard()
         finally:
             self.release()
+            if not kept:
+                self._remove_created()
+
+    def _remove_created(self) -> None:
+        """The parent folders this run made, where they are still empty (a failed run leaves nothing)."""
+        for parent in self._created:
+            try:
+                parent.rmdir()
+            except OSError:
+                return
 
     def commit(self) -> None:
         """Swap the finished run into place (readers see the old run, nothing, or the new one)."""
@@ -278,14 +354,14 @@ class RunFolder:
             old = self.path.with_name(f".{self.path.name}.old")
             os.replace(self.path, old)
             os.replace(self.work, self.path)
-            _remove(old)
+            _remove_run(old)
         else:
             os.replace(self.work, self.path)
         self.work = self.path
 
     def discard(self) -> None:
         """Remove what this run built (a folder it continued in place is left as it was)."""
-        if self.work != self.path:
+        if self.work != self.path and not self.continued:
             _remove(self.work)
 
     def release(self) -> None:

@@ -87,6 +87,10 @@ def parse_yaml(text: str, source: str) -> Any:
     """The value of YAML ``text``; ``source`` names it in the one-line error."""
     try:
         return yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader)
+    except yaml.reader.ReaderError as exc:
+        code = ord(exc.character) if isinstance(exc.character, str) else exc.character
+        raise ConfigError(f"{source}: unacceptable character #x{code:04x} at position {exc.position}: "
+                          "YAML text holds no control characters") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
