@@ -156,6 +156,13 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     typer.echo(f"wrote {folder.path}")
 
 
+def _holds(path: Path, text: str) -> bool:
+    """Whether the regular file ``path`` holds exactly ``text`` (reading no more than that)."""
+    data = text.encode()
+    with path.open("rb") as stream:
+        return stream.read(len(data) + 1) == data
+
+
 @app.command()
 def calibrate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None,
@@ -174,9 +181,18 @@ def calibrate(
     import pandas as pd
 
     from . import linearize as lz
-    from .config import PLANT_FIT_KEYS, calibrated_config_text, plant_values_in_key_units
+    from .config import PLANT_FIT_KEYS, calibrated_config_text, inside_installed_package, plant_values_in_key_units
     from .results import atomic_write_text
+    from .safe_yaml import excerpt
 
+    target = Path(write_config)
+    if target.is_dir():
+        fail(f"--write-config {excerpt(str(write_config))}: is a folder; give the file to write, e.g. {CALIBRATE_TARGET}")
+    if target.exists() and not target.is_file() or any(p.exists() and not p.is_dir() for p in target.parents):
+        fail(f"--write-config {excerpt(str(write_config))}: not a regular file in a folder; give the file to write")
+    if inside_installed_package(target):
+        fail(f"--write-config {target}: inside the installed spatialpend package; write the calibrated config "
+             f"elsewhere (the default is {CALIBRATE_TARGET} under the current folder)")
     cfg = load(config, set_)
     names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
     if unknown := [n for n in names if n not in PLANT_FIT_KEYS]:
@@ -187,8 +203,7 @@ def calibrate(
         except ValueError as exc:
             fail(str(exc))
         text = calibrated_config_text(config, write_config, result.fitted, result.rms_relative)
-        target = Path(write_config)
-        if target.exists() and target.read_text() != text and not force:
+        if target.exists() and not _holds(target, text) and not force:
             # Never replace a config someone edited (or made from another fit) without being asked.
             fail(f"{target}: exists with other contents; pass --force to replace it or --write-config elsewhere")
         starts, fits = plant_values_in_key_units(result.initial), plant_values_in_key_units(result.fitted)

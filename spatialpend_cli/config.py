@@ -18,6 +18,7 @@ import hashlib
 import json
 import math
 import os
+import sysconfig
 from importlib import resources
 from pathlib import Path
 from collections.abc import Mapping, Sequence
@@ -216,6 +217,18 @@ def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED
         return beside
     shipped = (shipped_dir / name).resolve()
     return shipped if shipped.exists() else beside
+
+
+def installed_package_dirs() -> list[Path]:
+    """The folders Python installs packages into (site-packages): never a target of ours."""
+    return [Path(sysconfig.get_paths()[name]).resolve() for name in ("purelib", "platlib")]
+
+
+def inside_installed_package(path: Path | str) -> bool:
+    """Whether ``path`` lies in this package as installed in site-packages (not in a source checkout)."""
+    package = SHIPPED_CONFIGS_DIR.parent.resolve()
+    return (any(package.is_relative_to(site) for site in installed_package_dirs())
+            and Path(path).resolve().is_relative_to(package))
 
 
 def extends_reference(base: Path | str, target: Path | str) -> str:
