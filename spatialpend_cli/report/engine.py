@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 
 import pandas as pd
 
+from .. import engine
 from ..config import Config
 from ..provenance import code_version
 from ..results import RunFolder, atomic_write_bytes, to_json
@@ -159,7 +160,9 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
         manifest = read_manifest(folder, stage.name)
         if not force and _reusable(manifest, key, folder):
             return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
+        steps_before = engine.steps_taken()
         result = stage.run(cfg, settings, workers)
+        run_steps = engine.steps_taken() - steps_before
         files = write_stage_result(folder, result)
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)
@@ -168,6 +171,7 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
     folder.write_json(_manifest_name(stage.name), {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
         "notes": list(result.notes), "captions": captions, "seconds": seconds, "error": None,
+        "run_steps": run_steps,
     })
     return StageRecord(stage.name, "ran", seconds, seconds, key)
 
