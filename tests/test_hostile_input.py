@@ -5,8 +5,10 @@ folders that two writers cannot corrupt.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -16,7 +18,7 @@ from typing import get_args
 import pytest
 import yaml
 
-from spatialpend_cli.config import DEFAULT_CONFIG, Config, ConfigError, Section, validate_config
+from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, Config, ConfigError, Section, validate_config
 from spatialpend_cli.results import RunFolder
 
 REPO = Path(__file__).resolve().parent.parent
@@ -339,3 +341,150 @@ def test_two_racing_writers_leave_one_complete_run(results_dir):
             assert err.strip() == (f"error: {results_dir / 'conc'}: in use by another spatialpend run "
                                    f"(pid {other.pid}); wait for it to end or choose another --out")
     assert_consistent(results_dir / "conc")
+
+
+# ---------------------------------------------------------------------------------------------
+# Probes of sizes, files, paths and folders: each is refused in one line naming what is wrong
+# (exit 2, no traceback) and leaves the disk exactly as it was.
+
+def disk(root: Path) -> dict[str, tuple]:
+    """Every path below ``root``: its kind, mode and contents (what a refused command must leave alone)."""
+    state = {}
+    for path in sorted(root.rglob("*")):
+        info = path.lstat()
+        if path.is_symlink():
+            state[str(path)] = ("link", os.readlink(path))
+        elif path.is_file():
+            state[str(path)] = ("file", info.st_mode, hashlib.sha256(path.read_bytes()).hexdigest())
+        else:
+            state[str(path)] = ("folder", info.st_mode)
+    return state
+
+
+def spec_file(folder: Path, kind: str, name: str | None = None, **changes) -> Path:
+    """The shipped spec of ``kind`` on the shipped default config, with ``changes`` (dotted keys one level deep)."""
+    data = yaml.safe_load((DEFAULT_SWEEPS_DIR / f"{kind}.yaml").read_text())
+    data["base_config"] = str(DEFAULT_CONFIG)
+    for key, value in changes.items():
+        section, _, inner = key.partition("__")
+        if inner:
+            data[section] = {**data[section], inner: value}
+        else:
+            data[section] = value
+    path = folder / f"{name or kind}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+BOMB = "".join(f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + BOMB
+
+
+def _bomb_config(folder: Path) -> Path:
+    (folder / "bomb.yaml").write_text("extends: default.yaml\n" + BOMB + "simulation: {tau2_max_Nm: *i}\n")
+    return folder / "bomb.yaml"
+
+
+def _bomb_extends(folder: Path) -> Path:
+    (folder / "bomb_extends.yaml").write_text(BOMB + "extends: *i\n")
+    return folder / "bomb_extends.yaml"
+
+
+def _big_config(folder: Path) -> Path:
+    with (folder / "big.yaml").open("w") as stream:
+        stream.write("extends: default.yaml\n")
+        for i in range(50 * 2**20 // 32):
+            stream.write(f"# padding line {i:015d}\n")
+    return folder / "big.yaml"
+
+
+def _base_config_dev_zero(folder: Path) -> Path:
+    path = spec_file(folder, "noise", "dev_zero_base")
+    path.write_text(path.read_text().replace(str(DEFAULT_CONFIG), "/dev/zero"))
+    return path
+
+
+# (argv from the probe folder, texts the error line holds); run in one process under a 1 GiB
+# address-space limit, each timed alone (on its second run: the first loads the command's modules).
+BOUNDED_PROBES = {
+    "delay_samples": (lambda d: ["simulate", "--duration", "0.02", "--set", "sensors.delay_samples=100000000"],
+                      ["sensors.delay_samples", "less than or equal to 1000"]),
+    "tournament_size": (lambda d: ["synth", "--set", "synthesis.tournament_size=1000000000"],
+                        ["tournament_size (1000000000) must be at most population"]),
+    "seeds_per_value": (lambda d: ["sweep", "noise", "--spec", str(spec_file(d, "noise", "seeds", seeds_per_value=10**8))],
+                        ["seeds_per_value = 1e+08", "run-steps", "--max-run-steps"]),
+    "points_per_round": (lambda d: ["sweep", "impulse", "--spec",
+                                    str(spec_file(d, "impulse", "points", bisection__points_per_round=10**9))],
+                         ["bisection.points_per_round = 1e+09", "run-steps"]),
+    "levels": (lambda d: ["benchmark", "--spec", str(spec_file(d, "benchmark", "levels", model_parameters__levels=10**9))],
+               ["model_parameters.levels = 1e+09", "run-steps"]),
+    "monte_carlo": (lambda d: ["benchmark", "--monte-carlo", "1000000000"], ["monte_carlo.runs = 1e+09", "run-steps"]),
+    "monte_carlo_1e30": (lambda d: ["benchmark", "--monte-carlo", str(10**30)], ["monte_carlo.runs = 1e+30"]),
+    "workers_1e30": (lambda d: ["sweep", "noise", "--quick", "--workers", str(10**30)], ["--workers must be between 1 and 1024"]),
+    "tiny_step": (lambda d: ["simulate", "--duration", "1e-4", "--dt", "1e-12"],
+                  ["duration_s = 0.0001 s at dt_s = 1e-12 s is 1e+08 RK4 steps"]),
+    "ga_work": (lambda d: ["synth", "--set", "synthesis.population=10000", "--set", "synthesis.generations=100000"],
+                ["synthesis.population = 10000 x synthesis.generations = 100000"]),
+    "tolerance_1e-300": (lambda d: ["sweep", "impulse", "--spec", str(spec_file(d, "impulse", "tolerance", bisection__tolerance=1e-300))],
+                         ["bisection: tolerance 1e-300"]),
+    "config_dev_zero": (lambda d: ["simulate", "--config", "/dev/zero"], ["/dev/zero: not a regular file"]),
+    "spec_dev_zero": (lambda d: ["sweep", "noise", "--spec", "/dev/zero"], ["/dev/zero: not a regular file"]),
+    "base_config_dev_zero": (lambda d: ["sweep", "noise", "--spec", str(_base_config_dev_zero(d))],
+                             ["/dev/zero: not a regular file"]),
+    "alias_bomb_value": (lambda d: ["simulate", "--config", str(_bomb_config(d))], ["bomb.yaml", "aliases"]),
+    "alias_bomb_extends": (lambda d: ["simulate", "--config", str(_bomb_extends(d))], ["bomb_extends.yaml", "aliases"]),
+    "config_50MB": (lambda d: ["simulate", "--config", str(_big_config(d))], ["big.yaml", "at most 1 MiB"]),
+    "set_100000_digits": (lambda d: ["simulate", "--set", "mechanism.L1_mm=" + "9" * 100_000],
+                          ["--set 'mechanism.L1_mm=999", "more than 4300 digits"]),
+    "set_alias_bomb": (lambda d: ["simulate", "--set", "mechanism.L1_mm={" + BOMB.replace("\n", ", ").rstrip(", ") + "}"],
+                       ["--set", "aliases"]),
+}
+
+DRIVER = r"""
+import json, resource, sys, time
+limit = int(sys.argv[1])
+resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+from typer.testing import CliRunner
+from spatialpend_cli.cli import app
+commands = json.loads(sys.stdin.read())
+for argv in commands.values():      # once untimed: the commands' own imports are loaded
+    CliRunner().invoke(app, argv)
+outcomes = {}
+for name, argv in commands.items():
+    started = time.perf_counter()
+    result = CliRunner().invoke(app, argv)
+    error = result.exception if result.exception and not isinstance(result.exception, SystemExit) else None
+    outcomes[name] = {"code": result.exit_code, "stderr": result.stderr, "output": result.output,
+                      "seconds": time.perf_counter() - started, "exception": repr(error) if error else None}
+print(json.dumps(outcomes))
+"""
+
+
+@pytest.fixture(scope="module")
+def bounded_outcomes(tmp_path_factory):
+    """Every BOUNDED_PROBES command in one fresh process limited to 1 GiB of address space; with the probe
+    folder's state before and after."""
+    folder = tmp_path_factory.mktemp("bounded")
+    results = folder / "results"
+    commands = {name: [*make(folder), "--set", f"output.results_dir={results}"]
+                for name, (make, _) in BOUNDED_PROBES.items()}
+    before = disk(folder)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", MPLBACKEND="Agg")
+    process = subprocess.run([sys.executable, "-c", DRIVER, str(2**30)], input=json.dumps(commands), text=True,
+                             capture_output=True, cwd=folder, env=env, timeout=300)
+    assert process.returncode == 0, process.stderr[-2000:]
+    return json.loads(process.stdout), before, disk(folder)
+
+
+@pytest.mark.parametrize("name", BOUNDED_PROBES)
+def test_sizes_and_files_are_refused_in_a_second_without_allocating(bounded_outcomes, name):
+    outcomes, before, after = bounded_outcomes
+    outcome = outcomes[name]
+    assert outcome["exception"] is None and outcome["code"] == 2, outcome
+    lines = outcome["stderr"].strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and len(lines[0]) < 400, outcome["stderr"][:1000]
+    assert "Traceback" not in outcome["output"]
+    for text in BOUNDED_PROBES[name][1]:
+        assert text in lines[0], lines[0]
+    assert outcome["seconds"] < 1.0, outcome
+    assert after == before
