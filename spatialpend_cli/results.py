@@ -170,7 +170,7 @@ def _check_replaceable(path: Path) -> None:
     for inside, folders, _ in os.walk(path):
         if Path(inside) != path and (Path(inside) / MARKER).exists():
             raise RunFolderError(f"{path}: holds another run folder ({inside}); move that first or choose another --out")
-        if not os.access(inside, os.W_OK | os.X_OK):
+        if not os.access(inside, os.W_OK | os.X_OK, effective_ids=os.access in os.supports_effective_ids):
             raise RunFolderError(f"{inside}: is read-only, so {path} cannot be replaced; make it writable "
                                  "(chmod u+w) or choose another --out")
 

@@ -9,6 +9,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -488,3 +489,148 @@ def test_sizes_and_files_are_refused_in_a_second_without_allocating(bounded_outc
         assert text in lines[0], lines[0]
     assert outcome["seconds"] < 1.0, outcome
     assert after == before
+
+
+def _tiny_sweep(tmp_path: Path, run_cli) -> Path:
+    """A finished tiny noise sweep in results/s; its spec."""
+    spec = write_spec(tmp_path)
+    assert run_cli("sweep", "noise", "--spec", str(spec), "--out", "s").exit_code == 0
+    return spec
+
+
+def _resume_with_link(tmp_path: Path, results_dir: Path, run_cli) -> list[str]:
+    spec = _tiny_sweep(tmp_path, run_cli)
+    outside = tmp_path / "outside"
+    (results_dir / "s" / "chunks").rename(outside)
+    (results_dir / "s" / "chunks").symlink_to(outside)
+    return ["sweep", "noise", "--spec", str(spec), "--out", "s", "--resume"]
+
+
+def _nested_by_hand(results_dir: Path, run_cli) -> list[str]:
+    assert run_cli("linearize", "--out", "R").exit_code == 0 and run_cli("linearize", "--out", "other").exit_code == 0
+    (results_dir / "other").rename(results_dir / "R" / "nested")      # as an older version allowed
+    return ["linearize", "--out", "R", "--force"]
+
+
+def _user_folder(results_dir: Path, name: str) -> list[str]:
+    (results_dir / name).mkdir(parents=True)
+    (results_dir / name / "notes.txt").write_text("mine")
+    return ["linearize", "--out", "x"]
+
+
+def _below_a_file(results_dir: Path) -> list[str]:
+    results_dir.mkdir()
+    (results_dir / "afile").write_text("mine")
+    return ["linearize", "--out", "afile/x"]
+
+
+def _inside_a_run(run_cli) -> list[str]:
+    assert run_cli("linearize", "--out", "R").exit_code == 0
+    return ["linearize", "--out", "R/nested"]
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+# name -> (argv from (tmp_path, results_dir, run_cli), texts the error line holds, redirect the results root)
+PROBES = {
+    "config_binary": (lambda t, r, c: ["simulate", "--config", str(_write(t / "g.yaml", b"\xff\xfe\x00\x9c" * 64))],
+                      ["g.yaml: not UTF-8 text"], True),
+    "spec_binary": (lambda t, r, c: ["sweep", "noise", "--spec", str(_write(t / "g.yaml", bytes(range(256))))],
+                    ["g.yaml: not UTF-8 text"], True),
+    "spec_is_a_folder": (lambda t, r, c: ["sweep", "noise", "--spec", str(t)], ["is a directory, not a sweep spec"], True),
+    "duplicate_sections": (lambda t, r, c: ["simulate", "--config", str(_write(
+        t / "dup.yaml", b"extends: default.yaml\nplant: {m2_kg: 1.0}\nplant: {m3_kg: 1.0}\n"))],
+        ["dup.yaml", "key 'plant' appears twice"], True),
+    "nul_in_results_dir": (lambda t, r, c: ["linearize", "--config", str(_write(
+        t / "nul.yaml", b'extends: default.yaml\noutput: {results_dir: "r\\0s"}\n'))],
+        ["output.results_dir: holds a control character"], False),
+    "results_dir_part_of_300": (lambda t, r, c: ["linearize", "--set", f"output.results_dir={t / ('a' * 300)}"],
+                                ["output.results_dir: has a part longer than 255 bytes"], False),
+    "results_dir_is_a_file": (lambda t, r, c: ["linearize", "--set", f"output.results_dir={_write(t / 'f', b'mine')}"],
+                              ["output.results_dir", "is a file, not a folder"], False),
+    "out_of_248": (lambda t, r, c: ["linearize", "--out", "a" * 248], ["--out 'aaa", "at most 246"], True),
+    "out_of_300": (lambda t, r, c: ["linearize", "--out", "a" * 300], ["--out 'aaa", "at most 246"], True),
+    "out_below_a_file": (lambda t, r, c: _below_a_file(r), ["afile: is a file, not a folder"], True),
+    "out_with_a_newline": (lambda t, r, c: ["linearize", "--out", "a\nb"], ["--out 'a\\nb': holds a control character"],
+                           True),
+    "users_partial_folder": (lambda t, r, c: _user_folder(r, ".x.partial"), [".x.partial: not made by spatialpend"], True),
+    "users_old_folder": (lambda t, r, c: _user_folder(r, ".x.old"), [".x.old: not made by spatialpend"], True),
+    "nested_run": (lambda t, r, c: _inside_a_run(c), ["R: is a run folder; a run folder cannot hold another"], True),
+    "force_over_a_nested_run": (lambda t, r, c: _nested_by_hand(r, c), ["holds another run folder"], True),
+    "resume_with_another_seed": (lambda t, r, c: ["sweep", "noise", "--spec", str(_tiny_sweep(t, c)), "--out", "s",
+                                                  "--resume", "--set", "disturbance.seed=7"],
+                                 ["--resume with another config", "first difference: disturbance.seed"], True),
+    "resume_with_a_failing_config": (lambda t, r, c: ["sweep", "noise", "--spec", str(_tiny_sweep(t, c)), "--out", "s",
+                                                      "--resume", "--set", "mechanism.L3_mm=10"],
+                                     ["first difference: mechanism.L3_mm"], True),
+    "resume_through_a_link": (lambda t, r, c: _resume_with_link(t, r, c), ["chunks: is a symbolic link"], True),
+    "write_config_folder": (lambda t, r, c: ["calibrate", "--write-config", str(t)], ["--write-config", "is a folder"],
+                            True),
+    "write_config_empty": (lambda t, r, c: ["calibrate", "--write-config", ""], ["--write-config '.': is a folder"], True),
+    "report_missing_sweeps": (lambda t, r, c: ["report", "--sweeps", str(t / "missing_dir")],
+                              ["--sweeps", "missing_dir: not a folder of sweep specs"], True),
+    "boolean_for_a_number": (lambda t, r, c: ["simulate", "--set", "mechanism.L1_mm=true"],
+                             ["mechanism.L1_mm: expected a number, not a boolean"], True),
+    "validate_negative_seed": (lambda t, r, c: ["validate", "--seed", "-1"], ["--seed must be a non-negative"], True),
+    "option_not_a_number": (lambda t, r, c: ["simulate", "--duration", "abc"],
+                            ["Invalid value for '--duration'", "simulate --help)"], True),
+}
+
+
+@pytest.mark.parametrize("name", PROBES)
+def test_probes_are_refused_in_one_line_and_leave_the_disk_as_it_was(run_cli, results_dir, tmp_path, name):
+    make, expected, redirect = PROBES[name]
+    argv = make(tmp_path, results_dir, run_cli)
+    before = disk(tmp_path)
+    result = run_cli(*argv, redirect=redirect)
+    refused(result, *expected)
+    assert disk(tmp_path) == before
+    assert run_cli(*argv, redirect=redirect).stderr == result.stderr     # and again on a retry
+
+
+def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch):
+    from spatialpend_cli import config
+
+    monkeypatch.setattr(config, "installed_package_dirs", lambda: [config.SHIPPED_CONFIGS_DIR.parent.parent.resolve()])
+    before = config.DEFAULT_CALIBRATED_CONFIG.read_bytes()
+    refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), "--force"),
+            "inside the installed spatialpend package")
+    assert config.DEFAULT_CALIBRATED_CONFIG.read_bytes() == before
+
+
+def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, runner):
+    """A read-only folder inside the old run: refused up front, nothing moved (and as root too:
+    the command runs as an unprivileged user, for whom permissions hold)."""
+    import tempfile
+
+    from spatialpend_cli.cli import app
+
+    root = Path(tempfile.mkdtemp(prefix="spatialpend-"))
+    try:
+        results = root / "results"
+        assert run_cli("linearize", "--out", "keep", "--set", f"output.results_dir={results}", redirect=False).exit_code == 0
+        (results / "keep" / "sub").mkdir()
+        (results / "keep" / "sub" / "mine.txt").write_text("mine")
+        as_root = os.geteuid() == 0
+        if as_root:
+            for path in (root, *root.rglob("*")):
+                os.chown(path, 65534, -1)                    # nobody's
+        (results / "keep" / "sub").chmod(0o555)
+        before = disk(root)
+        argv = ["linearize", "--out", "keep", "--force", "--set", f"output.results_dir={results}"]
+        for _ in range(2):                                   # and the same again on a retry
+            if as_root:
+                os.seteuid(65534)
+            try:
+                result = runner.invoke(app, argv)
+            finally:
+                if as_root:
+                    os.seteuid(0)
+            refused(result, "sub: is read-only", "cannot be replaced")
+            assert disk(root) == before
+    finally:
+        (root / "results" / "keep" / "sub").chmod(0o755)
+        shutil.rmtree(root)
