@@ -1,0 +1,67 @@
+"""The up-front cost model against what the engine takes: its estimates beside the run-steps the
+compiled kernel counts (engine.steps_taken) for a single run, the full benchmark and a Monte Carlo of
+1000 (the report's: tests/test_report.py); the caps and their one-line refusals."""
+
+from __future__ import annotations
+
+import pytest
+
+from spatialpend_cli import cost, engine, sweeps
+from spatialpend_cli.config import DEFAULT_SWEEPS_DIR, with_overrides
+from spatialpend_cli.sweeps.benchmark import with_options
+
+
+def measured_run_steps(run) -> int:
+    before = engine.steps_taken()
+    run()
+    return engine.steps_taken() - before
+
+
+def test_a_run_that_holds_takes_exactly_the_estimated_steps(default_config):
+    from spatialpend_cli import simulate
+
+    cfg = with_overrides(default_config, ["simulation.duration_s=0.3", "disturbance.alpha0_deg=1"], "test")
+    steps = measured_run_steps(lambda: simulate.simulate_configs([cfg], record=False))
+    assert steps == cost.simulate_cost(cfg).run_steps == 3000
+
+
+def benchmark_ratio(**options) -> float:
+    """Estimated over measured run-steps of the shipped benchmark spec with ``options``, on 2 workers."""
+    path = DEFAULT_SWEEPS_DIR / "benchmark.yaml"
+    spec = with_options(sweeps.load_spec(path), **options)
+    base = sweeps.load_base_config(path, spec)
+    estimate = cost.sweep_cost(spec, base, workers=2).run_steps
+    steps = measured_run_steps(lambda: sweeps.SWEEPS["benchmark"].run(spec, base, sweeps.ChunkRunner(None, workers=2)))
+    return estimate / steps
+
+
+def test_the_full_benchmark_estimate_is_within_a_factor_of_2():
+    assert 0.5 <= benchmark_ratio() <= 2.0
+
+
+def test_a_monte_carlo_of_1000_estimate_is_within_a_factor_of_2():
+    assert 0.5 <= benchmark_ratio(monte_carlo_runs=1000, spreads="0.3") <= 2.0
+
+
+def test_over_the_cap_is_refused_naming_the_driving_key():
+    path = DEFAULT_SWEEPS_DIR / "noise.yaml"
+    spec = sweeps.load_spec(path)
+    spec = type(spec).model_validate({**spec.model_dump(), "seeds_per_value": 10**6})
+    estimate = cost.sweep_cost(spec, sweeps.load_base_config(path, spec))
+    assert estimate.driver == "seeds_per_value = 1e+06"
+    with pytest.raises(cost.CostError, match=r"noise.yaml: seeds_per_value = 1e\+06 asks for 3.6e\+10 run-steps"):
+        cost.check(estimate, "noise.yaml")
+    cost.check(estimate, "noise.yaml", max_run_steps=1e11)       # the cap is the user's to raise
+
+
+def test_more_memory_than_the_share_is_refused(monkeypatch):
+    monkeypatch.setattr(cost, "memory_limit", lambda: 2.0**30)
+    cost.check(cost.Cost(1.0, 0.4 * 2**30, "x = 1"), "here")
+    with pytest.raises(cost.CostError, match=r"here: x = 1 would hold 0.6 GiB at once; at most 0.5 GiB \(50%"):
+        cost.check(cost.Cost(1.0, 0.6 * 2**30, "x = 1"), "here")
+
+
+def test_estimates_read_as_times():
+    assert cost.duration_text(30) == "30 s" and cost.duration_text(600) == "10 min"
+    assert cost.duration_text(3 * 86400) == "3 days" and "years" in cost.duration_text(1e12)
+    assert cost.estimate_line(cost.Cost(2.4e7), 2) == "estimate: 2.4e+07 run-steps, about 10 s on 2 CPUs at 1.2e+06 run-steps/s each"
