@@ -417,6 +417,18 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
     assert all(s["compute_seconds"] > 0 for s in provenance["stages"])
 
 
+def test_the_cost_estimate_is_within_a_factor_of_2_of_the_run_steps_the_stages_took(quick_report):
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+    from spatialpend_cli.cost import report_cost
+
+    folder, _, _, argv, _ = quick_report
+    cfg = load_config(DEFAULT_CONFIG, TINY_SETTINGS)
+    cfg = load_config(DEFAULT_CONFIG, [*TINY_SETTINGS, *report.quick_overrides(cfg)])     # as `report --quick`
+    estimate = report_cost(cfg, report.report_stages(Path(argv[argv.index("--sweeps") + 1])), quick=True)
+    measured = sum(json.loads(m.read_text())["run_steps"] for m in (folder / ".cache").glob("*.json"))
+    assert measured > 0 and 0.5 <= estimate.run_steps / measured <= 2.0, (estimate, measured)
+
+
 def test_the_headline_table_has_the_section_4_limits_on_the_calibrated_plant(quick_report):
     folder, _, _, _, _ = quick_report
     table = pd.read_csv(folder / "headline_numbers.csv").set_index("key")
