@@ -12,8 +12,8 @@ from typing import Annotated, Callable
 import typer
 from typer.core import TyperGroup
 
-from .cli_shell import (OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app,
-                        check_cost, check_workers, fail, load, open_run, progress, warn)
+from .cli_shell import (INTERRUPTED, OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
+                        app, check_cost, check_workers, fail, load, open_run, progress, warn)
 from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, shown_path
 from .cost import MAX_RUN_STEPS
 
@@ -92,7 +92,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
                 fail(str(exc))
     except KeyboardInterrupt:   # the run folder keeps the finished chunks aside (results.py)
         typer.echo("interrupted: finished chunks are kept; continue with the same --out and --resume", err=True)
-        raise typer.Exit(code=130) from None
+        raise typer.Exit(code=INTERRUPTED) from None
     for row in output.summary["paper_comparison"]:
         paper = "" if row["paper"] is None else f"   paper {row['paper']}"
         ratio = "" if row["ratio"] is None else f"   ratio {row['ratio']:.3g}"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import sys
 import threading
 import warnings
 from contextlib import contextmanager
@@ -45,7 +46,25 @@ def _one_line_usage_error(error) -> None:
 
 typer.rich_utils.rich_format_error = _one_line_usage_error
 
-app = typer.Typer(
+INTERRUPTED = 130    # the exit code of a command stopped by Ctrl-C or SIGTERM
+
+
+class _App(typer.Typer):
+    """The console command: an interrupted command, once it has cleaned up, leaves at once (the
+    interpreter's teardown of numba, scipy and pandas alone takes a second or more)."""
+
+    def __call__(self, *args, **kwargs):
+        try:
+            return super().__call__(*args, **kwargs)
+        except SystemExit as done:
+            if done.code == INTERRUPTED:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(INTERRUPTED)
+            raise
+
+
+app = _App(
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
     "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report. "
     "Results go under results/ in the current folder (output.results_dir); the default configs ship "

@@ -634,3 +634,42 @@ def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, r
     finally:
         (root / "results" / "keep" / "sub").chmod(0o755)
         shutil.rmtree(root)
+
+
+# ---------------------------------------------------------------------------------------------
+# Signals, JSON, figures
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_a_long_compiled_run_stops_within_a_second_of_the_signal(results_dir, signal_name):
+    import signal
+
+    writer = spatialpend(results_dir, "simulate", "--duration", "3000", "--set", "simulation.record_interval_s=0.1",
+                         "--out", "long")                 # 3e7 RK4 steps: some 25 s in the compiled kernel
+    estimate = writer.stderr.readline()                   # printed as the run starts
+    assert estimate.startswith("estimate: 3e+07 run-steps"), estimate + writer.communicate()[1]
+    time.sleep(1.5)
+    assert writer.poll() is None
+    sent = time.perf_counter()
+    writer.send_signal(getattr(signal, signal_name))
+    writer.wait(timeout=30)
+    assert time.perf_counter() - sent < 1.0
+    assert writer.returncode == 130
+    assert leftovers(results_dir) == []                   # not resumable: no .partial, no lock
+
+
+def test_summary_json_is_strict_json(run_cli, results_dir):
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    assert run_cli("simulate", *TINY_RUN, "--alpha0", "2", "--out", "u").exit_code == 0   # never settles in 10 ms
+    summary = json.loads((results_dir / "u" / "summary.json").read_text(), parse_constant=refuse)
+    assert summary["status"] == "unsettled" and summary["settling_time_s"] is None
+
+
+def test_a_jupyter_backend_falls_back_to_agg(results_dir):
+    command = [str(Path(sys.executable).parent / "spatialpend"), "simulate", *TINY_RUN, "--out", "m",
+               "--set", f"output.results_dir={results_dir}"]
+    env = dict(os.environ, MPLBACKEND="module://matplotlib_inline.backend_inline")
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (results_dir / "m" / "angles.png").read_bytes().startswith(b"\x89PNG")
