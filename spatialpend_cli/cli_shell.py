@@ -35,7 +35,6 @@ _shown_type = typer.core.TyperOption.display_type_rich
 typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
 
 
-
 def _one_line_usage_error(error) -> None:
     """A bad option or argument as one line (typer draws a box of six): what is wrong, where help is."""
     message = " ".join(error.format_message().split())

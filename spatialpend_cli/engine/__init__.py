@@ -228,8 +228,8 @@ def set_threads(n: int | None) -> None:
 
 def _advance(k0, k1, p0, *args) -> None:
     """kernel.advance of every running run over steps [k0, k1), in calls of at most RUN_STEPS_PER_CALL
-    run-steps (whole control periods), so that Python (and Ctrl-C) gets its turn every few tenths of
-    a second; splitting changes no result (a run's state is carried in `state` from call to call)."""
+    run-steps (whole control periods), so that Python (and Ctrl-C) gets its turn every 0.05 s or so;
+    splitting changes no result (a run's state is carried in `state` from call to call)."""
     from spatialpend_cli.engine import kernel
 
     loop, state = args[0], args[-2]
