@@ -657,6 +657,28 @@ def test_a_long_compiled_run_stops_within_a_second_of_the_signal(results_dir, si
     assert leftovers(results_dir) == []                   # not resumable: no .partial, no lock
 
 
+@pytest.mark.parametrize("controller", ["lqg", "sosmc"])
+def test_kernel_calls_cut_short_for_ctrl_c_change_no_result(monkeypatch, controller):
+    """Runs carried from call to call of a few control periods equal runs in one call, bit for bit (on a
+    rig: delay, quantisation, lag; with noise, a tilt and an impulse)."""
+    import numpy as np
+
+    from spatialpend_cli import engine, simulate
+    from spatialpend_cli.config import RIG_CONFIG, load_config, with_overrides
+
+    cfg = with_overrides(load_config(RIG_CONFIG), [f"simulation.controller={controller}", "simulation.duration_s=1",
+                                                   "disturbance.noise_tau2_Nm=0.05", "disturbance.alpha0_deg=3",
+                                                   "disturbance.impulse_mNm=50"], "test")
+    results = []
+    for budget in (2**40, 2**10):
+        monkeypatch.setattr(engine, "RUN_STEPS_PER_CALL", budget)
+        results.append(simulate.simulate_configs([cfg, cfg], record=True))
+    whole, cut = results
+    assert list(whole.status) == list(cut.status)
+    for name in ("x", "u", "end_time", "max_abs_alpha", "settling_time", "rms_tau2"):
+        assert np.array_equal(getattr(whole, name), getattr(cut, name), equal_nan=True), name
+
+
 def test_summary_json_is_strict_json(run_cli, results_dir):
     def refuse(constant):
         raise ValueError(f"not strict JSON: {constant}")

@@ -46,6 +46,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from ..config import MISMATCH_PARAMETERS, Config, ConfigError, ControllerName
 from ..plots import Plot, drawn_by
+from ..safe_yaml import excerpt
 from .base import Sweep, SweepOutput
 from .cases import Case, case_grid, controller_update, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
@@ -166,7 +167,7 @@ def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
         first = exc.errors()[0]
         key = ".".join(str(p) for p in first["loc"])
         raise ConfigError(f"benchmark {key}: {first['msg'].removeprefix('Value error, ')} "
-                          f"(got {first.get('input')!r})") from None
+                          f"(got {excerpt(first.get('input'))})") from None
 
 
 def _items(text: str) -> list[str]:
