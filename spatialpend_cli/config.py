@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from .config_base import ConfigError, Section, check_input_grid  # noqa: F401 (Section: re-exported)
 from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
-from .safe_yaml import excerpt, parse_yaml, read_yaml_file
+from .safe_yaml import excerpt, parse_yaml, read_yaml_file, shortened
 from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
 from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, KalmanConfig, LQRConfig,
                               MechanismConfig, OutputConfig, PlantConfig, SensorsConfig, SimulationConfig, SOSMCConfig,
@@ -207,16 +207,21 @@ def _deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED_CONFIGS_DIR) -> Path:
+def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED_CONFIGS_DIR,
+                    key: str = "extends") -> Path:
     """The file a YAML file names (``extends:``, a sweep spec's ``base_config``): relative to the
     referrer's folder, or, where no such file is there, ``shipped_dir / name`` (the configs shipped
     with the package), so a user's file anywhere can say ``extends: default.yaml``. A file beside
-    the referrer always wins over the shipped one; an absolute name is taken as it is."""
-    beside = (Path(referrer).parent / name).resolve()
-    if beside.exists() or Path(name).is_absolute():
-        return beside
-    shipped = (shipped_dir / name).resolve()
-    return shipped if shipped.exists() else beside
+    the referrer always wins over the shipped one; an absolute name is taken as it is. ConfigError
+    (naming ``key``) for a name no file system takes (a NUL, a part too long)."""
+    try:
+        beside = (Path(referrer).parent / name).resolve()
+        if beside.exists() or Path(name).is_absolute():
+            return beside
+        shipped = (shipped_dir / name).resolve()
+        return shipped if shipped.exists() else beside
+    except (OSError, ValueError):
+        raise ConfigError(f"{shown_path(referrer)}: {key}: {excerpt(str(name))} is not a usable file name") from None
 
 
 def installed_package_dirs() -> list[Path]:
@@ -250,12 +255,12 @@ def read_config_mapping(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, A
         return data
     parent_path = referenced_path(path, str(parent))
     if not parent_path.exists():
-        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such file beside it "
+        raise ConfigError(f"{shown_path(path)}: extends: {shortened(str(parent))}: no such file beside it "
                           f"nor among the shipped configs ({shown_path(SHIPPED_CONFIGS_DIR)})")
     if parent_path in _seen:
-        raise ConfigError(f"{shown_path(path)}: extends: {parent} makes a cycle")
+        raise ConfigError(f"{shown_path(path)}: extends: {shortened(str(parent))} makes a cycle")
     if not parent_path.is_file():
-        raise ConfigError(f"{shown_path(path)}: extends: {parent}: no such config file ({shown_path(parent_path)})")
+        raise ConfigError(f"{shown_path(path)}: extends: {shortened(str(parent))}: no such config file ({shown_path(parent_path)})")
     return _deep_merge(read_config_mapping(parent_path, (*_seen, parent_path)), data)
 
 

@@ -38,6 +38,11 @@ def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
     return f"{shown[:limit]}...{size}"
 
 
+def shortened(text: str, limit: int = EXCERPT_CHARS) -> str:
+    """``text`` as it is, or its first ``limit`` characters and a note of its length."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 class _Loader(yaml.SafeLoader):
     """SafeLoader with a budget on what aliases add and duplicate keys refused."""
 

@@ -71,7 +71,7 @@ def load_spec(path: Path | str, expected_kind: str | None = None) -> SweepSpec:
 
 def base_config_path(spec_path: Path | str, spec: SweepSpec) -> Path:
     """The spec's base config, relative to the spec file or else to the shipped specs (config.referenced_path)."""
-    return referenced_path(spec_path, spec.base_config, DEFAULT_SWEEPS_DIR)
+    return referenced_path(spec_path, spec.base_config, DEFAULT_SWEEPS_DIR, "base_config")
 
 
 def load_base_config(spec_path: Path | str, spec: SweepSpec, config: Path | None = None,
