@@ -547,6 +547,8 @@ PROBES = {
     "nul_in_results_dir": (lambda t, r, c: ["linearize", "--config", str(_write(
         t / "nul.yaml", b'extends: default.yaml\noutput: {results_dir: "r\\0s"}\n'))],
         ["output.results_dir: holds a control character"], False),
+    "extends_with_a_nul": (lambda t, r, c: ["simulate", "--config", str(_write(t / "e.yaml", b'extends: "a\\0b"\n'))],
+                           ["e.yaml: extends: 'a\\x00b' is not a usable file name"], True),
     "results_dir_part_of_300": (lambda t, r, c: ["linearize", "--set", f"output.results_dir={t / ('a' * 300)}"],
                                 ["output.results_dir: has a part longer than 255 bytes"], False),
     "results_dir_is_a_file": (lambda t, r, c: ["linearize", "--set", f"output.results_dir={_write(t / 'f', b'mine')}"],
