@@ -33,6 +33,8 @@ MEMORY_SHARE = 0.5                 # of the memory this process may use (physica
 RUN_STEPS_PER_SECOND = 1.2e6       # the compiled kernel on one CPU of a 2020s laptop (benchmarks/bench_simulate.py)
 LONG_WORK_S = 5.0                  # estimates are printed for work longer than this
 RECORDED_BYTES_PER_SAMPLE = 22 * 8  # state, estimate, command, disturbance of one recorded sample (float64)
+RUN_STATE_BYTES = 4096             # a run's state, design and outcome in the kernel and its tables
+NOISE_SEGMENT_BYTES = 6 * 8 * (1 << 19)  # the held noise one kernel call is handed (engine.SEGMENT_RUN_PERIODS)
 # Counts of a spec that do not set its size (ids, seeds, batch sizes) are never named as its driver.
 _NOT_SIZES = ("seed", "chunk_size", "bits_per_gene")
 
@@ -96,14 +98,15 @@ def largest_count(data: Mapping[str, Any], prefix: str = "") -> tuple[str, float
 
 def sweep_cost(spec, base: Config, workers: int = 1) -> Cost:
     """A sweep: at most ``size(spec)`` runs of the spec's duration at the base config's step; at once,
-    ``workers`` chunks of ``chunk_size`` recorded runs."""
+    ``workers`` chunks of ``chunk_size`` runs (their time series where the kind records any) and noise."""
     from .sweeps import SWEEPS
 
     runs = float(SWEEPS[spec.kind].size(spec))
     steps = steps_per_run(spec.duration_s, base.simulation.dt_s)
     key, count = largest_count(spec.model_dump(mode="json"))
     driver = f"{key} = {count:.6g}" if count > 1 else f"duration_s = {spec.duration_s:g} s"
-    per_chunk = min(runs, spec.chunk_size) * recorded_bytes(base, spec.duration_s)
+    per_run = recorded_bytes(base, spec.duration_s) if SWEEPS[spec.kind].records else RUN_STATE_BYTES
+    per_chunk = NOISE_SEGMENT_BYTES + min(runs, spec.chunk_size) * per_run
     return Cost(runs * steps, max(1, workers) * per_chunk, driver)
 
 

@@ -74,6 +74,8 @@ class Sweep:
       (not computed) from the headline values of every stage, e.g. several sweeps' limits side by side.
     - ``on_calibrated_plant``: the report also runs the kind with the plant of the calibrated config
       (stage ``sweep_<kind>_calibrated``); its values fill the headline table's calibrated column.
+    - ``records``: whether any of its runs keep their time series (cost.py's bound on the memory a
+      chunk holds); a kind whose runs keep only their outcome says False.
     """
 
     kind: str
@@ -88,6 +90,7 @@ class Sweep:
     headlines: tuple[Headline, ...] = ()
     section_table: Callable[[Mapping[str, Any]], pd.DataFrame] | None = None
     on_calibrated_plant: bool = False
+    records: bool = True
 
     @property
     def command(self) -> str:

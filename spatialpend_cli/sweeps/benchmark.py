@@ -492,4 +492,5 @@ SWEEP = Sweep(
     help="Robustness scorecard: controllers on the nominal model against plant mismatch, noise and pushes "
          "(or, with monte_carlo, jointly drawn plant parameters).",
     size=benchmark_size, run=run_benchmark, quick=quick_update, values=benchmark_values, on_calibrated_plant=True,
+    records=False,
 )

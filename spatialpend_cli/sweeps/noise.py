@@ -111,5 +111,5 @@ SWEEP = Sweep(
     kind="noise", spec=NoiseSweepSpec, title="Actuator noise bands",
     help="Actuator noise bands, several seeds each: success rate per band and the largest band tolerated.",
     size=noise_size, run=run_noise, quick=quick_update, values=noise_values, headlines=HEADLINES,
-    on_calibrated_plant=True,
+    on_calibrated_plant=True, records=False,
 )
