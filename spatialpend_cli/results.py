@@ -1,7 +1,8 @@
 """Run folders: one folder per run, built aside and swapped in whole, locked while in use.
 
 - ``--out NAME`` names a folder under ``output.results_dir`` (``a/b`` nests); absolute paths,
-  ``..`` and names starting with ``.`` are refused, and so is a symbolic link on the way.
+  ``..``, names starting with ``.``, control characters and names too long for a file system are
+  refused, and so is a symbolic link or a file on the way, or a run folder (runs never nest).
 - A run holds an exclusive OS lock (``fcntl.flock``) on ``.NAME.lock`` beside its folder for its
   whole life; a second writer of the same folder fails at once, naming the holder's pid. The holder
   removes the lock file before it lets go; a writer that locked a file since removed tries again,
@@ -14,8 +15,11 @@
 - Every file is written to a temporary ``.part`` name and renamed into place; ``.part`` files left
   by a killed run are removed when the folder is next opened.
 - A folder is marked as a spatialpend run and records the command that made it; ``force``
-  replaces only folders carrying that mark (nothing a user made is deleted), and another command
-  may not continue it.
+  replaces only folders carrying that mark, checked up front to be removable (nothing a user made
+  is deleted), and another command may not continue it. A ``.NAME.partial`` or ``.NAME.old``
+  without the mark is refused, never removed or renamed.
+- A folder continued in place is never written through a symbolic link inside it, and a failure
+  leaves it as it was; a failed new run also removes the parent folders it made.
 """
 
 from __future__ import annotations
