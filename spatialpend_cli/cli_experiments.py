@@ -256,10 +256,14 @@ def report(
         detail = f": {record.error}" if record.error else ""
         typer.echo(f"[{index:>2}/{total}] {record.name:<30} {record.status:<7} {record.seconds:7.1f} s{detail}")
 
-    with open_run(cfg, out, force, "report", resume=True, resumable=True) as folder:
-        announce(estimate, min(workers, usable_cpus()))
-        outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
-                                       on_done=finished)
+    try:
+        with open_run(cfg, out, force, "report", resume=True, resumable=True) as folder:
+            announce(estimate, min(workers, usable_cpus()))
+            outcome = reporting.run_report(cfg, folder, quick=quick, stages=stages, force=rerun, workers=workers,
+                                           on_done=finished)
+    except KeyboardInterrupt:   # finished stages stay in the folder and are reused (results.py, report/engine.py)
+        typer.echo("interrupted: finished stages are kept; the same command again continues the report", err=True)
+        raise typer.Exit(code=INTERRUPTED) from None
     counts = {status: sum(r.status == status for r in outcome.records) for status in ("ran", "reused", "failed")}
     typer.echo(f"report in {outcome.wall_time:.1f} s ({counts['ran']} ran, {counts['reused']} reused, "
                f"{counts['failed']} failed): {folder.file('report.html')}")

@@ -681,6 +681,21 @@ def test_kernel_calls_cut_short_for_ctrl_c_change_no_result(monkeypatch, control
         assert np.array_equal(getattr(whole, name), getattr(cut, name), equal_nan=True), name
 
 
+def test_an_interrupted_report_keeps_its_stages_and_says_so(results_dir):
+    import signal
+
+    writer = spatialpend(results_dir, "report", "--quick", "--workers", "1", "--out", "rep")
+    deadline = time.monotonic() + 120
+    while not list((results_dir / ".rep.partial" / ".cache").glob("*.json")):   # a stage has finished
+        assert writer.poll() is None and time.monotonic() < deadline, writer.communicate()
+        time.sleep(0.1)
+    writer.send_signal(signal.SIGTERM)
+    _, err = writer.communicate(timeout=30)
+    assert writer.returncode == 130
+    assert err.strip().splitlines()[-1] == "interrupted: finished stages are kept; the same command again continues the report"
+    assert leftovers(results_dir) == [".rep.partial"] and list((results_dir / ".rep.partial" / ".cache").glob("*.json"))
+
+
 def test_summary_json_is_strict_json(run_cli, results_dir):
     def refuse(constant):
         raise ValueError(f"not strict JSON: {constant}")
