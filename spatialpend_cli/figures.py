@@ -483,6 +483,9 @@ def figure_monte_carlo(rates: pd.DataFrame, correlations: pd.DataFrame):
     right.set_title(f"which parameters go with failure (spread {correlations.spread.max():g})")
     right.grid(axis="x", alpha=0.3)
     right.legend()
+    return fig
+
+
 # Cross-check with MuJoCo (`spatialpend validate`)
 
 _VALIDATE_PANELS = (("theta2", "theta2 (deg)", np.rad2deg(1.0)), ("s5", "s5 (mm)", 1e3),

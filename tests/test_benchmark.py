@@ -210,3 +210,17 @@ def test_a_dask_cluster_gives_the_same_csv(tmp_path, run_cli, results_dir):
     assert result.exit_code == 0, result.output
     local, dask = ((results_dir / out / "benchmark_runs.csv").read_text() for out in ("local", "dask"))
     assert dask == local
+
+
+def test_cli_monte_carlo_writes_its_tables_and_figure(tmp_path, run_cli, results_dir):
+    result = run_cli("benchmark", "--spec", str(tiny_spec_file(tmp_path)), "--monte-carlo", "4", "--spread", "0.1,0.3",
+                     "--out", "mc")
+    assert result.exit_code == 0, result.output
+    folder = results_dir / "mc"
+    rates = pd.read_csv(folder / "monte_carlo.csv")
+    assert sorted(rates.spread) == [0.1, 0.3] and set(rates.controller) == {"lqr"}
+    assert ((rates.ci_low <= rates.success_rate) & (rates.success_rate <= rates.ci_high)).all()
+    runs = pd.read_csv(folder / "monte_carlo_runs.csv")
+    assert len(runs) == 2 * 4 and set(runs.category) == {"monte_carlo"}
+    assert len(pd.read_csv(folder / "monte_carlo_correlations.csv")) > 0
+    assert (folder / "monte_carlo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
