@@ -13,7 +13,6 @@ from dataclasses import fields, replace
 from typing import NamedTuple, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from . import paper
 from .dynamics import EQUILIBRIUM_Q, INPUT_NAMES, N_Q, N_U, N_X, STATE_NAMES, PlantParams, linearize
@@ -208,6 +207,8 @@ def calibrate(
         trial = set_parameters(params, dict(zip(fit, x * scale)))
         A, B = linearize(trial, q_eq)
         return relative_differences(A, B, target_A, target_B)
+
+    from scipy.optimize import least_squares   # here: `spatialpend --help` loads this module, not scipy
 
     result = least_squares(residuals, np.array(list(initial.values())) / scale, bounds=(0.0, np.inf),
                            x_scale=1.0, xtol=1e-12, ftol=1e-12, gtol=1e-12)

@@ -17,13 +17,13 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import pandas as pd
-
 from ..paper import Headline
 from ..plots import Plot
 from .specs import SweepSpec
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:   # pandas too: `spatialpend sweep --help` imports this module, and pandas loads where tables are built
+    import pandas as pd
+
     from ..config import Config
     from .chunks import ChunkRunner
 

@@ -38,10 +38,9 @@ the hypercube: numpy Generators of SeedSequence([seed, stream])).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from ..config import MISMATCH_PARAMETERS, Config, ConfigError, ControllerName
@@ -50,6 +49,9 @@ from .base import Sweep, SweepOutput
 from .cases import Case, case_grid, controller_update, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
 from .specs import STABILISED, SpecModel, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 CATEGORIES = ("model_parameters", "measurement_noise", "actuator_noise", "actuator_lag", "delay", "random_pushes")
 Category = Literal[CATEGORIES]
@@ -218,6 +220,8 @@ def _labels(controller: str, category: str, parameter: str, level: int, value: f
 
 def model_parameter_levels(spec: BenchmarkSpec, base: Config) -> pd.DataFrame:
     """Every (parameter, level, factor) of the category and whether the plant assembles there."""
+    import pandas as pd
+
     m = spec.model_parameters
     factors = np.linspace(*m.factor_range, m.levels)
     rows = [{"parameter": p, "level": i, "level_value": float(f), "assembles": bool(assembles(base, {p: f}))}
@@ -285,6 +289,7 @@ def monte_carlo_draws(spec: BenchmarkSpec, base: Config) -> pd.DataFrame:
     The unit hypercube sample is the same for every spread (common random numbers), so the
     spreads differ only in how far the same draws reach.
     """
+    import pandas as pd
     from scipy.stats import qmc
 
     mc = spec.monte_carlo
@@ -336,6 +341,8 @@ def scorecard_table(levels: pd.DataFrame, controllers: Sequence[str], categories
 
 def sensitivity_table(levels: pd.DataFrame, parameter_levels: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
     """Success per controller, parameter and factor: one row each, NaN where the loop cannot close."""
+    import pandas as pd
+
     model = levels[levels.category == "model_parameters"][["controller", "parameter", "level", "success"]]
     grid = pd.concat([parameter_levels.assign(controller=c) for c in controllers], ignore_index=True)
     table = grid.merge(model, on=["controller", "parameter", "level"], how="left")
@@ -346,6 +353,7 @@ def sensitivity_table(levels: pd.DataFrame, parameter_levels: pd.DataFrame, cont
 
 def monte_carlo_rates(runs: pd.DataFrame, draws: pd.DataFrame, controllers: Sequence[str]) -> pd.DataFrame:
     """Success rate per controller and spread with its exact (Clopper-Pearson) binomial 95 % interval."""
+    import pandas as pd
     from scipy.stats import binomtest
 
     rows = []
@@ -361,6 +369,7 @@ def monte_carlo_rates(runs: pd.DataFrame, draws: pd.DataFrame, controllers: Sequ
 def failure_correlations(runs: pd.DataFrame, parameters: Sequence[str]) -> pd.DataFrame:
     """Spearman rank correlation of each factor with failure (1 = not stabilised), per controller and
     spread, strongest first; NaN where every run failed or every run succeeded."""
+    import pandas as pd
     from scipy.stats import spearmanr
 
     rows = []
@@ -402,6 +411,8 @@ def benchmark_size(spec: BenchmarkSpec) -> int:
 
 def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
     """The scorecard (or, with ``spec.monte_carlo``, the Monte Carlo study) of every controller of the spec."""
+    import pandas as pd
+
     if spec.monte_carlo is not None:
         return run_monte_carlo(spec, base, runner)
     # One stage: a controller's runs of every category share one batched simulation per chunk.

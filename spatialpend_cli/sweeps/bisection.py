@@ -10,15 +10,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..config import Config
 from .cases import Case
 from .chunks import ChunkRunner, run_stage
 from .specs import BisectingSweepSpec, BisectionSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,8 @@ def bisect_stage(runner: ChunkRunner, stage: str, problems: Sequence[Mapping[str
     Each problem names its ``criterion`` (a key of ``spec.criteria``). Returns the thresholds and
     the table of every evaluation (labels, ``round``, outcome).
     """
+    import pandas as pd
+
     bisection = spec.bisection
     evaluations: list[pd.DataFrame] = []
 
@@ -135,6 +139,8 @@ def bisect_impulses(runner: ChunkRunner, problems: Sequence[Mapping[str, Any]],
                     make_case: Callable[[Mapping[str, Any], float], Case], base: Config,
                     spec: BisectingSweepSpec) -> tuple[list[Threshold], pd.DataFrame, pd.DataFrame]:
     """Largest recoverable impulse (mN m) of each problem: thresholds, every evaluation, the limits table."""
+    import pandas as pd
+
     thresholds, evaluations = bisect_stage(runner, "bisection", problems, make_case, base, spec)
     evaluations = with_axis_deviation(evaluations)
     duration = base.disturbance.impulse_duration_s

@@ -23,15 +23,17 @@ import json
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..config import Config, ConfigError
 from ..results import RunFolder
 from .cases import Case, build_config
 from .specs import SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 CHUNK_FOLDER = "chunks"
 
@@ -109,6 +111,8 @@ def default_batch_function() -> BatchFunction:
 
 def outcome_table(labels: Sequence[Mapping[str, Any]], result) -> pd.DataFrame:
     """Labels beside each run's status and figures of merit (degrees and SI)."""
+    import pandas as pd
+
     frame = pd.DataFrame(list(map(dict, labels)))
     frame["status"] = np.asarray(result.status, dtype=str)
     frame["max_abs_alpha_deg"] = np.degrees(np.asarray(result.max_abs_alpha, dtype=float))
@@ -122,6 +126,7 @@ def outcome_table(labels: Sequence[Mapping[str, Any]], result) -> pd.DataFrame:
 def series_table(labels: Sequence[Mapping[str, Any]], configs: Sequence[Config], result,
                  step_s: float) -> pd.DataFrame:
     """Recorded runs sampled every ``step_s``: angles (deg), actuators, pivot position (mm) and LCI."""
+    import pandas as pd
     from ..kinematics import pivot_condition
 
     t = np.asarray(result.t, dtype=float)
@@ -149,6 +154,8 @@ def series_table(labels: Sequence[Mapping[str, Any]], configs: Sequence[Config],
 
 def through_csv(frame: pd.DataFrame) -> pd.DataFrame:
     """The table as it reads back from its CSV, so computed and resumed chunks look identical."""
+    import pandas as pd
+
     return pd.read_csv(io.StringIO(frame.to_csv(index=False)))
 
 
@@ -232,6 +239,8 @@ class ChunkRunner:
         return f"{CHUNK_FOLDER}/{name}{'.series' if series else ''}.csv"
 
     def _stored(self, chunk: Chunk) -> ChunkResult | None:
+        import pandas as pd
+
         if chunk.name in self._done:
             return self._done[chunk.name]
         if self.folder is None or not self.folder.has(self._chunk_file(chunk.name)):
@@ -254,6 +263,8 @@ class ChunkRunner:
 def run_stage(runner: ChunkRunner, stage: str, cases: Sequence[Case], base: Config, spec: SweepSpec,
               record: bool = False) -> tuple[pd.DataFrame, pd.DataFrame | None]:
     """All cases of a stage: outcome table (in case order) and, when ``record``, the time series."""
+    import pandas as pd
+
     chunks = plan_chunks(stage, cases, base, spec.chunk_size, record, spec.series_step_s, spec.mixed_batches)
     results = runner.run(chunks)
     table = pd.concat([r.table for r in results], ignore_index=True).sort_values("case", kind="stable")

@@ -5,10 +5,9 @@ without a sample of delay, by bisection on log10(period)."""
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field
 
 from ..config import Config, ControllerName
@@ -20,6 +19,9 @@ from .chunks import ChunkRunner
 from .rig_common import (DEFAULT_RECOVERY, Disturbance, bisect_checked, design_update, designs_of, drawn_by_rig,
                          limit_columns, linear_spectral_radius, recovery_cases)
 from .specs import RunStatus, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 class ControlPeriodSweepSpec(SweepSpec):
@@ -58,6 +60,8 @@ def control_period_size(spec: ControlPeriodSweepSpec) -> int:
 
 
 def run_control_period(spec: ControlPeriodSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
+    import pandas as pd
+
     dt = base.simulation.dt_s
     problems = problems_of(spec)
 
@@ -94,6 +98,8 @@ def run_control_period(spec: ControlPeriodSweepSpec, base: Config, runner: Chunk
 
 
 def control_period_values(output: SweepOutput, spec: ControlPeriodSweepSpec, cfg: Config):
+    import pandas as pd
+
     limits = pd.DataFrame(output.summary["limits"])
     values = {f"rig.period_ms.{r.controller}.{r.design}.d{r.delay_samples}":
               (None if not r.holds_at_low else float(r.limit_period_ms)) for r in limits.itertuples()}

@@ -3,9 +3,8 @@ tolerates in the recovery test, by bisection on the number of samples."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-import pandas as pd
 from pydantic import Field
 
 from ..config import Config, ControllerName
@@ -17,6 +16,9 @@ from .chunks import ChunkRunner
 from .rig_common import (DEFAULT_RECOVERY, Disturbance, bisect_checked, design_update, designs_of, drawn_by_rig,
                          limit_columns, recovery_cases)
 from .specs import RunStatus, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 class DelaySweepSpec(SweepSpec):
@@ -40,6 +42,8 @@ def delay_size(spec: DelaySweepSpec) -> int:
 
 
 def run_delay(spec: DelaySweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
+    import pandas as pd
+
     problems = [{"controller": c, "design": d} for c, d in designs_of(spec.controllers, spec.designs)]
     period_ms = base.simulation.control_period_s * 1e3
 
@@ -70,6 +74,8 @@ def run_delay(spec: DelaySweepSpec, base: Config, runner: ChunkRunner) -> SweepO
 
 
 def delay_values(output: SweepOutput, spec: DelaySweepSpec, cfg: Config):
+    import pandas as pd
+
     limits = pd.DataFrame(output.summary["limits"])
     values = {f"rig.delay_samples.{r.controller}.{r.design}": (float(r.limit_samples) if r.holds_at_low else None)
               for r in limits.itertuples()}

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field
 
 from .. import paper
@@ -19,6 +18,9 @@ from .cases import Case, case_grid, controller_update, first_replicate_case, imp
 from .chunks import ChunkRunner, run_stage
 from .specs import Axis, BisectingSweepSpec
 from .summaries import bracket_notes, comparison, every_other, limit_of, other_criteria_notes, primary, yes_no
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 # (magnitude, axis) pairs at which the paper quotes a deviation: the impulse sweep always runs them.
 PAPER_IMPULSE_CHECKS = tuple(sorted({(m, a) for (_, a, m) in paper.IMPULSE_DEVIATION_deg}))

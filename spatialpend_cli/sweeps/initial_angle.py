@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field
 
 from .. import paper
@@ -20,6 +19,9 @@ from .cases import (Case, case_grid, controller_update, first_replicate_case, in
 from .chunks import ChunkRunner, run_stage
 from .specs import STABILISED, Axis, BisectingSweepSpec, SpecModel
 from .summaries import bracket_notes, comparison, every_other, other_criteria_notes, primary, yes_no
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 class RoaGridSpec(SpecModel):
@@ -70,6 +72,8 @@ def lowest_lci_by_outcome(table: pd.DataFrame, series: pd.DataFrame) -> dict[str
 
 def run_initial_angle(spec: InitialAngleSweepSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
     """Figure 8, the largest recoverable initial tilt per controller and axis, and the basin map."""
+    import pandas as pd
+
     signed = {a: [spec.directions.get(a, 1) * v for v in spec.angles_deg] for a in spec.axes}
     responses = case_grid(spec, (
         ({"controller": c, "axis": a, "angle0_deg": float(v)}, merge_updates(controller_update(c), tilt(a, v)))

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field, model_validator
 
 from .. import paper
@@ -17,6 +16,9 @@ from .cases import case_grid, controller_update, impulse_update, merge_updates, 
 from .chunks import ChunkRunner, run_stage
 from .specs import Axis, PositiveFloat, SweepSpec
 from .summaries import yes_no
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 class LongHoldSweepSpec(SweepSpec):
@@ -47,6 +49,8 @@ def long_hold_size(spec: LongHoldSweepSpec) -> int:
 
 def dexterity_table(series: pd.DataFrame, base: Config, min_lci: float) -> pd.DataFrame:
     """Per run: pivot drift from its start, smallest LCI and s5 range; inside the dexterous region?"""
+    import pandas as pd
+
     s5_low, s5_high = base.mechanism.s5_range_mm
     rows = []
     for (controller, replicate), run in series.groupby(["controller", "replicate"], sort=False):

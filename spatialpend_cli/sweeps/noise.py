@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-import pandas as pd
 from pydantic import Field
 
 from .. import paper
@@ -16,6 +15,9 @@ from .cases import case_grid, controller_update, merge_updates, noise_update, st
 from .chunks import ChunkRunner, run_stage
 from .specs import STABILISED, SweepSpec
 from .summaries import comparison, every_other, yes_no
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 _NOISE_WHY = "NOTES 9: distribution and sample rate of the noise are not given; " + CONTROL_WHY
 

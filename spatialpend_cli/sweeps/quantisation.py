@@ -3,10 +3,9 @@ revolution (theta2, alpha, beta) at 1 kHz, per controller and velocity source.""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import pandas as pd
 from pydantic import Field
 
 from ..config import Config, ControllerName
@@ -16,6 +15,9 @@ from .cases import case_grid, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
 from .rig_common import Disturbance, design_update, drawn_by_rig
 from .specs import RunStatus, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 ESTIMATED = "estimated"    # LQG's rates come from its filter, not from sensors.velocity_source
 LABELS = {"true": "true_rates"}   # a CSV cell "true" would read back as a boolean

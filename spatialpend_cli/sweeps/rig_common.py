@@ -7,16 +7,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..config import Config
 from .bisection import Threshold, bisect_threshold
 from .cases import Case, first_replicate_case, merge_updates
 from .chunks import ChunkRunner, run_stage
 from .specs import SpecModel, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 # controller -> design name -> config update; sosmc has no design choice (it runs at the period as sampled)
 DESIGNS: dict[str, dict[str, dict[str, dict[str, Any]]]] = {
@@ -74,6 +76,8 @@ def bisect_checked(runner: ChunkRunner, stage: str, problems: Sequence[Mapping[s
     `value` and the disturbance); every round's candidates of every problem are one stage. Returns
     the thresholds and the table of every evaluation (with `round`).
     """
+    import pandas as pd
+
     evaluations: list[pd.DataFrame] = []
 
     def judged(problem_index: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -105,6 +109,8 @@ def limit_columns(threshold: Threshold | None, to_unit: Callable[[float], float]
 
 def drawn_by_rig(name: str, **options: Any) -> Callable[[pd.DataFrame], Any]:
     """``figures_rig.<name>(data, **options)``, matplotlib imported only when a figure is drawn."""
+    import pandas as pd
+
     def draw(data: pd.DataFrame):
         from .. import figures_rig
 

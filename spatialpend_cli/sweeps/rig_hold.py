@@ -4,9 +4,8 @@ pendulum?), and the "On a rig" table: each controller's limits from the rig swee
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import pandas as pd
 
 from ..config import RIG_CONFIG, Config, ControllerName, merged_config, read_config_sections
 from ..plots import Plot
@@ -15,6 +14,9 @@ from .cases import case_grid, controller_update, stabilised_definition
 from .chunks import ChunkRunner, run_stage
 from .rig_common import DESIGNS, drawn_by_rig
 from .specs import RunStatus, SweepSpec
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 class RigHoldSweepSpec(SweepSpec):
@@ -51,6 +53,8 @@ def run_rig_hold(spec: RigHoldSweepSpec, base: Config, runner: ChunkRunner) -> S
 
 
 def rig_hold_values(output: SweepOutput, spec: RigHoldSweepSpec, cfg: Config):
+    import pandas as pd
+
     table = pd.DataFrame(output.summary["status"].items(), columns=["controller", "status"])
     values = {f"rig.holds.{r.controller}": r.status for r in table.itertuples()}
     rig = output.summary["rig"]
@@ -80,6 +84,8 @@ def rig_table(values: Mapping[str, Any]) -> pd.DataFrame:
     """For each controller: the largest control period (without and with a sample of delay), the largest
     delay at 1 kHz, the coarsest encoder tolerated (each with the design or rate source achieving it),
     and how it ends on configs/rig.yaml."""
+    import pandas as pd
+
     rows = []
     for c in DESIGNS:
         rows.append({

@@ -4,10 +4,12 @@ report notes on bisection limits, and the thinning of value lists for ``--quick`
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
+    import pandas as pd
 
 
 def comparison(quantity: str, ours: float, paper: float | None, unit: str) -> dict[str, Any]:
