@@ -5,10 +5,10 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
 
 - LQR, eqs 18-21: K_r = R^-1 B^T L from the Riccati equation (19), u = -K_r (x - x_e), with
   Q = diag(1, 1, 1, 1, 1, 1, rho, rho) and R = gamma I. The paper prints a Q that is not
-  symmetric; this is the symmetric reading of NOTES item 3. K_r is computed here with
-  python-control's `lqr` on *our* A, B; the paper's printed K_r is not used (NOTES item 2).
+  symmetric; this is the symmetric reading of NOTES item 3. K_r is computed here as
+  python-control's `lqr` computes it, on *our* A, B; the paper's printed K_r is not used (NOTES item 2).
 - Kalman filter, eqs 22-27: d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat), with the gain
-  K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4) from python-control's `lqe`.
+  K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4), as python-control's `lqe` computes it.
   Two noise models (NOTES item 11):
     * ``input`` (default): process noise is a generalised force, as the disturbances the paper
       injects are: actuator noise on tau2, f5 (entering through B) and torque on the pendulum
@@ -60,12 +60,23 @@ def lqr_weights(rho: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
     return Q, R
 
 
+def continuous_riccati_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """K = R^-1 B^T X, X the stabilising solution of A^T X + X A - X B R^-1 B^T X + Q = 0.
+
+    The arithmetic of python-control's `lqr` (its scipy method, the one it uses without slycot)
+    step for step, so the gain is the same to the last bit (tests/test_control.py) without the
+    second of importing python-control (and scipy.signal) that a single run would pay.
+    """
+    from scipy.linalg import solve_continuous_are
+
+    X = solve_continuous_are(A, B, Q, R)
+    return np.linalg.solve(R, B.T @ X)
+
+
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:
-    """K_r = R^-1 B^T L (2, 8) of eqs 19-20, from python-control's `lqr`."""
+    """K_r = R^-1 B^T L (2, 8) of eqs 19-20 (python-control's `lqr`)."""
     Q, R = lqr_weights(rho, gamma)
-    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
-    K, _, _ = ct.lqr(A, B, Q, R)
-    return np.asarray(K)
+    return continuous_riccati_gain(A, B, Q, R)
 
 
 def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho: float, gamma: float,
@@ -85,16 +96,17 @@ def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho
 
 
 def kalman_gain(A: np.ndarray, G: np.ndarray, Q_se: np.ndarray, R_se: np.ndarray) -> np.ndarray:
-    """K_f = P C^T R_se^-1 (8, 4), P from the filter Riccati equation (26), via python-control's `lqe`."""
+    """K_f = P C^T R_se^-1 (8, 4), P from the filter Riccati equation (26) (python-control's `lqe`:
+    the regulator's Riccati gain of the dual system (A^T, C^T), transposed)."""
     W = G @ Q_se @ G.T
     W = 0.5 * (W + W.T)            # exactly symmetric: python-control rejects round-off asymmetry
     # Solve in outputs normalised to unit noise (C_n = L^-1 C, R_se = L L^T): the same Riccati
     # equation, but a measurement noise of 1e-3 rad beside process noise on 1e2-scale entries of
     # M^-1 makes the unscaled pencil too ill-conditioned for the Schur reordering (at Lp/2).
     L = np.linalg.cholesky(R_se)
-    import control as ct   # imported here: ~1 s, and every command (--help too) loads this module
-    K_normalised, _, _ = ct.lqe(A, np.eye(A.shape[0]), np.linalg.solve(L, OUTPUT_MATRIX), W, np.eye(len(R_se)))
-    return np.asarray(K_normalised) @ np.linalg.inv(L)
+    C_n = np.linalg.solve(L, OUTPUT_MATRIX)
+    K_normalised = continuous_riccati_gain(A.T, C_n.T, W, np.eye(len(R_se))).T
+    return K_normalised @ np.linalg.inv(L)
 
 
 def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
