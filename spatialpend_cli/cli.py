@@ -219,6 +219,23 @@ def _simulate_overrides(**options) -> list[str]:
     return overrides
 
 
+def _timeseries_csv(columns: dict) -> str:
+    import pandas as pd
+
+    return pd.DataFrame(columns).to_csv(index=False)
+
+
+def _simulation_figures(columns: dict, title: str) -> dict[str, bytes]:
+    import pandas as pd
+
+    from . import figures
+    from .results import figure_png
+
+    series = pd.DataFrame(columns)
+    return {"angles.png": figure_png(figures.figure_simulation_angles(series, title)),
+            "actuators.png": figure_png(figures.figure_simulation_actuators(series, title))}
+
+
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
@@ -234,30 +251,35 @@ def simulate(
     seed: Annotated[int | None, typer.Option(help="Noise seed.")] = None,
 ) -> None:
     """Section 4: one closed-loop run on the nonlinear plant (timeseries.csv, angles.png, actuators.png, summary.json)."""
-    import pandas as pd
-
-    from . import figures
     from . import simulate as sim
     from .advisories import run_warnings
+    from .output_workers import OutputWorker
 
-    overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
-                                    duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force, seed=seed)
-    cfg = load(config, (set_ or []) + overrides)
-    with open_run(cfg, out, force, "simulate") as folder:
-        try:
-            warn(run_warnings(cfg))
-            result = sim.simulate_configs([cfg])
-        except ValueError as exc:
-            fail(str(exc))
-        series = pd.DataFrame(sim.time_series_columns(result, 0, sim.simulated_plant(cfg)))
-        folder.write_csv("timeseries.csv", series)
-        name = cfg.simulation.controller
-        title = f"{name.upper()}: {result.status[0]}"
-        folder.save_figure("angles.png", figures.figure_simulation_angles(series, title))
-        folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
-        (row,) = result.summary_rows()
-        folder.write_json("summary.json", {"controller": name, **row, "stabilised_definition": result.stabilised_definition,
-                                           "K_r": result.design.get("K_r"), "design": result.design})
+    # The CSV and the figures are made on the other cores, by workers that import pandas and
+    # matplotlib while the run computes (they cost a single run more than its simulation).
+    with OutputWorker(["pandas"]) as table_worker, \
+            OutputWorker(["pandas", "matplotlib.pyplot", "spatialpend_cli.figures"]) as figure_worker:
+        overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
+                                        duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force,
+                                        seed=seed)
+        cfg = load(config, (set_ or []) + overrides)
+        with open_run(cfg, out, force, "simulate") as folder:
+            try:
+                warn(run_warnings(cfg))
+                result = sim.simulate_configs([cfg])
+            except ValueError as exc:
+                fail(str(exc))
+            columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg))
+            name = cfg.simulation.controller
+            table_worker.submit(_timeseries_csv, columns)
+            figure_worker.submit(_simulation_figures, columns, f"{name.upper()}: {result.status[0]}")
+            folder.write_text("timeseries.csv", table_worker.result())
+            for file_name, png in figure_worker.result().items():
+                folder.write_bytes(file_name, png)
+            (row,) = result.summary_rows()
+            folder.write_json("summary.json", {"controller": name, **row,
+                                               "stabilised_definition": result.stabilised_definition,
+                                               "K_r": result.design.get("K_r"), "design": result.design})
     typer.echo(f"{name}: {row['status']} (ended at {row['end_time_s']:g} s); max |alpha| {row['max_abs_alpha_deg']:.3f} deg, "
                f"max |beta| {row['max_abs_beta_deg']:.3f} deg, settling time {row['settling_time_s']:.3f} s, "
                f"RMS tau2 {row['rms_tau2_Nm']:.4g} N m, RMS f5 {row['rms_f5_N']:.4g} N")

@@ -61,6 +61,18 @@ def atomic_write_bytes(path: Path, data: bytes) -> Path:
     return path
 
 
+def figure_png(figure, dpi: int = 120) -> bytes:
+    """A matplotlib figure as the PNG bytes every run folder stores (then closed)."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
+    plt.close(figure)
+    return buffer.getvalue()
+
+
 def atomic_write_text(path: Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode())
 
@@ -298,16 +310,12 @@ class RunFolder:
         """Write a pandas DataFrame (no index column)."""
         return self.write_text(name, frame.to_csv(index=False))
 
+    def write_bytes(self, name: str, data: bytes) -> Path:
+        return atomic_write_bytes(self.file(name), data)
+
     def save_figure(self, name: str, figure, dpi: int = 120) -> Path:
         """Save a matplotlib figure as PNG and close it."""
-        import io
-
-        import matplotlib.pyplot as plt
-
-        buffer = io.BytesIO()
-        figure.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
-        plt.close(figure)
-        return atomic_write_bytes(self.file(name), buffer.getvalue())
+        return self.write_bytes(name, figure_png(figure, dpi))
 
     def write_config(self, config, name: str = "config.yaml") -> Path:
         from .config import dump_config
