@@ -17,7 +17,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Reproducing the paper:
-      - How we read the paper: reproducing.md
+      - Our reading and the report: reproducing.md
       - "Section 2: mechanism and GA": mechanism.md
       - "Sections 2.3, 3.2: dynamics and linearisation": model.md
       - "Sections 3.1, 3.2, 4: controllers and simulation": controllers.md

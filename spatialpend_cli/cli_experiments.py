@@ -178,7 +178,7 @@ def validate(
                                     for m in run_warnings(case))))     # about the closed loops' runs
             if duration > OPEN_LOOP_HORIZON_S:
                 warn([f"--duration {duration:g}: the open-loop runs fall and amplify round-off about 8x per 0.5 s "
-                      f"(README); beyond about {OPEN_LOOP_HORIZON_S:g} s their differences measure that, not the models"])
+                      f"(docs/validate.md); beyond about {OPEN_LOOP_HORIZON_S:g} s their differences measure that, not the models"])
             with progress("validate: runs on both plants", validation_size(settings)) as advance:
                 result = run_validation(cfg, settings, advance)
         except ValueError as exc:       # e.g. a controller that cannot be designed for this plant
