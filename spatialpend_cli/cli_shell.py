@@ -78,13 +78,28 @@ def _interrupt(signum, frame) -> NoReturn:
     raise KeyboardInterrupt
 
 
+def _sigterm_handler(handler) -> None:
+    """Set SIGTERM's handler in the process that set ours (from its main thread, as signal requires)."""
+    if os.getpid() == _sigterm_pid and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+
+
+# A process forked while ours is set (the output workers, the report's stages) is born with the
+# default SIGTERM: a Python handler would lose a SIGTERM that arrives before the child's interpreter
+# has settled (CPython clears pending signals after a fork), and the child would never end.
+_sigterm_pid: int | None = None
+os.register_at_fork(before=lambda: _sigterm_handler(signal.SIG_DFL), after_in_parent=lambda: _sigterm_handler(_interrupt))
+
+
 @app.callback()
 def _process_setup() -> None:
     """The library's warnings (such as the compiled engine's notices) as one line each on stderr;
     SIGTERM ends a command as Ctrl-C does (a failed run leaves nothing, an interrupted sweep keeps its chunks)."""
     warnings.showwarning = lambda message, category, *args, **kwargs: typer.echo(
         f"{'note' if category.__name__ == 'EngineNotice' else 'warning'}: {message}", err=True)
+    global _sigterm_pid
     if threading.current_thread() is threading.main_thread():
+        _sigterm_pid = os.getpid()
         signal.signal(signal.SIGTERM, _interrupt)
 
 
