@@ -109,38 +109,64 @@ def body_terms(r, w_ext):
     return Jv_ext * G, u, Jw_ext * G, w, w_ext
 
 
-def planar_terms():
-    """Expanded M and C contributions of links 2-4, slider and pivot mass (step 3)."""
+def planar_bodies():
+    """(mass, inertia, CoM position r(p), angular velocity) of links 2-4, slider and pivot mass."""
     L2, L3, L4 = P["L2"], P["L3"], P["L4"]
     B = L2 * _e(th2)      # A = (L1, 0) is fixed: it drops out of every velocity
     D = sp.Matrix([0, s5, 0])
     z = sp.Matrix([0, 0, 1])
-    bodies = (
+    return (
         (P["m2"], P["I2z"], L2 / 2 * _e(th2), th2d * z),
         (P["m30"], P["I3z"], B + L3 / 2 * _e(th3), th3d * z),
         (P["m4"], P["I4z"], D + L4 / 2 * _e(th4), th4d * z),
         (P["m5"], 0, D, 0 * z),
     )
+
+
+def planar_terms():
+    """Expanded M and C contributions of links 2-4, slider and pivot mass (step 3)."""
     M = sp.zeros(4, 4)
     C = sp.zeros(4, 1)
-    for mass, inertia, r, w_ext in bodies:
+    for mass, inertia, r, w_ext in planar_bodies():
         Jv, u, Jw, w, _ = body_terms(r, w_ext)
         M += mass * Jv.T * Jv + inertia * Jw.T * Jw
         C += mass * Jv.T * u + inertia * Jw.T * w        # planar: omega x I omega = 0, no gravity
     return M.applyfunc(_simplify), C.applyfunc(_simplify)
 
 
-def pendulum_terms():
-    """Named intermediates and the unexpanded M, C sums of the pendulum (step 3)."""
-    L2, L3, d = P["L2"], P["L3"], P["d"]
+def pendulum_frame():
+    """The pendulum's pivot O_j(p), orientation R(p) and body-frame angular velocity (step 1)."""
+    L2, L3 = P["L2"], P["L3"]
+    pivot = L2 * _e(th2) + L3 / 2 * _e(th3)
     R = _rot_z(th3) * _rot_x(al) * _rot_y(be)
-    r = L2 * _e(th2) + L3 / 2 * _e(th3) + R * sp.Matrix([0, 0, d])
     # Body-frame angular velocity: th3' about z, alpha' about Rz ex, beta' about Rz Rx ey.
     w_ext = (
         th3d * (_rot_x(al) * _rot_y(be)).T * sp.Matrix([0, 0, 1])
         + ald * _rot_y(be).T * sp.Matrix([1, 0, 0])
         + bed * sp.Matrix([0, 1, 0])
     )
+    return pivot, R, w_ext
+
+
+def name_entries(prefix, matrix, named):
+    """matrix with its non-trivial entries replaced by symbols; appends (symbol, expr) to named."""
+    out = sp.zeros(*matrix.shape)
+    for i in range(matrix.rows):
+        for j in range(matrix.cols):
+            expr = _simplify(matrix[i, j])
+            if expr.is_Atom or (expr.is_Mul and all(f.is_Atom for f in expr.args)):
+                out[i, j] = expr
+            else:
+                sym = sp.Symbol(f"{prefix}{i}{j}" if matrix.cols > 1 else f"{prefix}{i}", real=True)
+                named.append((sym, expr))
+                out[i, j] = sym
+    return out
+
+
+def pendulum_terms():
+    """Named intermediates and the unexpanded M, C sums of the pendulum (step 3)."""
+    pivot, R, w_ext = pendulum_frame()
+    r = pivot + R * sp.Matrix([0, 0, P["d"]])
     Jv, u, Jw, w, omega = body_terms(r, w_ext)
     to_link3 = _rot_z(th3).T
     Jv, u = to_link3 * Jv, to_link3 * u
@@ -148,18 +174,7 @@ def pendulum_terms():
     named = []
 
     def name(prefix, matrix):
-        """Replace non-trivial entries by symbols (emitted as intermediates)."""
-        out = sp.zeros(*matrix.shape)
-        for i in range(matrix.rows):
-            for j in range(matrix.cols):
-                expr = _simplify(matrix[i, j])
-                if expr.is_Atom or (expr.is_Mul and all(f.is_Atom for f in expr.args)):
-                    out[i, j] = expr
-                else:
-                    sym = sp.Symbol(f"{prefix}{i}{j}" if matrix.cols > 1 else f"{prefix}{i}", real=True)
-                    named.append((sym, expr))
-                    out[i, j] = sym
-        return out
+        return name_entries(prefix, matrix, named)
 
     Jv, u, Jw, w, omega = name("jv", Jv), name("u", u), name("jw", Jw), name("w", w), name("om", omega)
     I = sp.diag(P["Ipx"], P["Ipy"], P["Ipz"])

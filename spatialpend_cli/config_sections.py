@@ -14,6 +14,7 @@ from pydantic import Field, field_validator, model_validator
 from .config_base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
 from .config_runs import PushConfig
 from .control import CONTROLLERS
+from .excitation import ExcitationConfig
 
 ControllerName = Literal[tuple(CONTROLLERS)]   # simulation.controller: a name of control.CONTROLLERS
 
@@ -244,6 +245,7 @@ class DisturbanceConfig(Section):
     measurement_noise_s5_mm: NonNegativeFloat
     seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
     pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
+    excitation: ExcitationConfig     # identification signal added to the command (excitation.py)
 
 
 class OutputConfig(Section):

@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from spatialpend_cli import dynamics
+from spatialpend_cli.excitation import excitation_signal
 
 DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
 NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)
@@ -31,6 +32,7 @@ class Disturbances:
     gaussian: np.ndarray           # (n,) bool: Gaussian actuator noise instead of uniform
     measurement_std: np.ndarray    # (n, 4) std of the noise on y = [theta2, s5, alpha, beta]
     seeds: np.ndarray              # (n,) int
+    excitation: np.ndarray         # (n, periods, 2) identification signal added to the actuator noise
 
     @property
     def n_runs(self) -> int:
@@ -57,6 +59,12 @@ def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbanc
         n_impulses = len(s) - len(e.pushes)
         torque[i, :n_impulses, 0 if e.impulse_axis == "alpha" else 1] = e.impulse_mNm * 1e-3
         torque[i, n_impulses : len(s)] = np.reshape([(p.alpha_mNm, p.beta_mNm) for p in e.pushes], (-1, 2)) * 1e-3
+    periods = [round(c.simulation.duration_s / c.simulation.control_period_s) + 1 for c in configs]
+    signals = [excitation_signal(e.excitation, c.simulation.control_period_s, p)
+               for e, c, p in zip(d, configs, periods)]
+    excitation = np.zeros((n, max(periods) if any(e.excitation.active for e in d) else 0, 2))
+    for i, signal in enumerate(signals):
+        excitation[i, : min(signal.shape[0], excitation.shape[1])] = signal[: excitation.shape[1]]
     angle_std = np.deg2rad([e.measurement_noise_angle_deg for e in d])
     s5_std = np.array([e.measurement_noise_s5_mm * 1e-3 for e in d])
     return Disturbances(
@@ -64,7 +72,7 @@ def disturbances_from_configs(configs: Sequence, q_eq: np.ndarray) -> Disturbanc
         actuator_band=np.array([[e.noise_tau2_Nm, e.noise_f5_N] for e in d]),
         gaussian=np.array([e.noise_distribution == "gaussian" for e in d]),
         measurement_std=np.column_stack([angle_std, s5_std, angle_std, angle_std]),
-        seeds=np.array([e.seed for e in d]))
+        seeds=np.array([e.seed for e in d]), excitation=excitation)
 
 
 def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) -> np.ndarray:
@@ -91,7 +99,7 @@ class NoiseStreams:
     def __init__(self, dist: Disturbances):
         self.dist = dist
         n = dist.n_runs
-        self.actuator_on = bool(np.any(dist.actuator_band > 0))
+        self.actuator_on = bool(np.any(dist.actuator_band > 0)) or dist.excitation.shape[1] > 0
         self.measurement_on = bool(np.any(dist.measurement_std > 0))
         streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
         self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
@@ -107,10 +115,15 @@ class NoiseStreams:
                 rng = self.actuator_rngs[i]
                 draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
                 self.actuator[i] = draw * self.dist.actuator_band[i]
+                self._add_excitation(i, chunk)
             if self.measurement_on:
                 self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
                                        * self.dist.measurement_std[i])
             self.chunk[i] = chunk
+
+    def _add_excitation(self, i: int, chunk: int) -> None:
+        signal = self.dist.excitation[i, chunk * NOISE_CHUNK: (chunk + 1) * NOISE_CHUNK]
+        self.actuator[i, : signal.shape[0]] += signal
 
     def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""

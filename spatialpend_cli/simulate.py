@@ -484,6 +484,8 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
     if result.effort is not None:
         effort = result.effort[run, keep]
         columns["tau2_effort_Nm"], columns["f5_effort_N"] = effort[:, 0], effort[:, 1]
+        # the generalised force on the plant from this sample on: effort plus actuator noise and excitation
+        columns["tau2_applied_Nm"], columns["f5_applied_N"] = effort[:, 0] + d[:, 0], effort[:, 1] + d[:, 1]
     for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
         columns[f"{name}_{unit_name}"] = d[:, i]
     theta2, s5 = x[:, 0], x[:, 1]

@@ -158,6 +158,14 @@ disturbance:
   seed: 0
   pushes: []               # further torque pulses of impulse_duration_s, each its own (signed) torques:
                            # [{start_s: 0.6, alpha_mNm: 300.0, beta_mNm: -200.0}, ...] (benchmark's pushes)
+  excitation:              # identification experiments (docs/identify.md): a signal added to the command,
+    kind: none             # none | prbs | chirp | multisine; held per control period, on the effort
+    tau2_Nm: 0.0           # peak amplitude on tau2
+    f5_N: 0.0              # ... and on f5
+    band_hz: [0.2, 20.0]   # [f_low, f_high]: multisine lines, chirp sweep, PRBS level hold 1 / (2 f_high)
+    start_s: 0.0
+    duration_s: null       # null: to the end of the run
+    seed: 0
 
 plant_mismatch:            # the plant a run integrates: factors on the model above (plant, mechanism) by name,
                            # e.g. {L3: 0.8, pendulum_mass: 1.2}; controllers are always designed on the model.
