@@ -249,7 +249,7 @@ def simulate(
             result = sim.simulate_configs([cfg])
         except ValueError as exc:
             fail(str(exc))
-        series = pd.DataFrame(sim.time_series_columns(result, 0, sim.simulated_plant(cfg)))
+        series = pd.DataFrame(sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s))
         folder.write_csv("timeseries.csv", series)
         name = cfg.simulation.controller
         title = f"{name.upper()}: {result.status[0]}"
@@ -269,5 +269,6 @@ def simulate(
 
 
 from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, validate and report on app)
+from . import cli_identify  # noqa: E402,F401  (registers identify and excitation on app)
 
 __all__ = ["app"]

@@ -25,6 +25,7 @@ from the filtered state at each segment's start) are compared with the measured 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.optimize
@@ -50,8 +51,9 @@ class IdentifyOptions:
     holdout_fraction: float = 0.2    # last part of each log kept for validation
     segment_s: float = 0.2           # output-error segments (multiple shooting)
     refine_s: float = 6.0            # seconds of training log the output-error fit integrates (0: skip it)
-    integration_dt: float = 1e-4     # RK4 step of the output-error simulation (a divisor of the log interval)
-    max_nfev: int = 30
+    integration_dt: float | None = None   # RK4 step of the output-error simulation; None: half the log interval
+    max_nfev: int = 100
+    heldout_window_s: float = 0.05   # start of each held-out segment: its initial state is fitted there
 
 
 @dataclass
@@ -273,12 +275,17 @@ class _OutputError:
         return J.reshape(-1, J.shape[-1])
 
 
-def output_error_fit(params, names, theta0, seg: _Segments, dt, substeps, weights, max_nfev):
-    """(theta, standard errors, rms per coordinate, message) of the output-error least squares of step 2."""
-    problem = _OutputError(params, names, np.asarray(theta0, dtype=float), seg, dt, substeps, weights)
-    z0 = np.concatenate([np.asarray(theta0) / problem.theta_scale, np.zeros(8 * problem.n_seg)])
-    sol = scipy.optimize.least_squares(problem.fun, z0, jac=problem.jac, method="trf", x_scale="jac",
-                                       max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weights, max_nfev):
+    """(theta, standard errors, rms per coordinate, message) of the output-error least squares of step 2,
+    from the better (lower output error) of the candidate starts."""
+    starts = [np.asarray(s, dtype=float) for s in starts]
+    problem = _OutputError(params, names, starts[0], seg, dt, substeps, weights)
+    candidates = [np.concatenate([s / problem.theta_scale, np.zeros(8 * problem.n_seg)]) for s in starts]
+    z0 = min(candidates, key=lambda z: float(np.sum(problem.fun(z) ** 2)))
+    lower = np.concatenate([np.zeros(len(names)), np.full(8 * problem.n_seg, -np.inf)])   # no negative mass, friction
+    sol = scipy.optimize.least_squares(problem.fun, np.maximum(z0, 0 * lower), jac=problem.jac, method="trf",
+                                       bounds=(lower, np.inf), x_scale="jac", max_nfev=max_nfev, xtol=1e-12,
+                                       ftol=1e-12, gtol=1e-12)
     theta, _ = problem.unpack(sol.x)
     J = sol.jac
     dof = max(J.shape[0] - J.shape[1], 1)
@@ -287,6 +294,16 @@ def output_error_fit(params, names, theta0, seg: _Segments, dt, substeps, weight
     se = np.sqrt(np.clip(np.diag(cov), 0, None)) * problem.theta_scale
     residual = sol.fun.reshape(problem.n_seg, -1, N_Q) / weights
     return theta, se, np.sqrt(np.mean(residual**2, axis=(0, 1))).tolist(), sol.message
+
+
+def initial_states(params, seg: _Segments, window: int, dt, substeps, weights) -> np.ndarray:
+    """(n, 8) initial states of the segments fitted to their first `window` samples with the plant params
+    (the held-out prediction starts from these, and is scored after the window only)."""
+    head = _Segments(seg.x0, seg.tau[:, :window], seg.q[:, : window + 1], seg.t[:, : window + 1])
+    problem = _OutputError(params, (), np.zeros(0), head, dt, substeps, weights)
+    sol = scipy.optimize.least_squares(problem.fun, np.zeros(8 * head.x0.shape[0]), jac=problem.jac, method="lm",
+                                       x_scale="jac", max_nfev=20)
+    return problem.unpack(sol.x)[1]
 
 
 def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ...],
@@ -300,7 +317,7 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     if len(dts) > 1:
         raise IdentificationError(f"the logs have different sample intervals ({', '.join(map(str, sorted(dts)))} s)")
     dt = logs[0].dt
-    substeps = max(1, int(round(dt / options.integration_dt)))
+    substeps = 2 if options.integration_dt is None else max(1, int(round(dt / options.integration_dt)))
     prepared = [prepare(log, options) for log in logs]
     edge = int(np.ceil(3.0 / (options.cutoff_hz * dt)))        # filtfilt's transients at the ends
     values = regressor.physical_values(params)
@@ -314,17 +331,19 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
         per_log = -(-budget // len(prepared))
         seg = _join([_segments(p, p.train, length, per_log, edge) for p in prepared])
         if seg.x0.shape[0]:
-            theta, se, rms_oe, message = output_error_fit(params, names, theta_ls, seg, dt, substeps, weights,
-                                                          options.max_nfev)
+            theta, se, rms_oe, message = output_error_fit(params, names, [theta_ls, start], seg, dt, substeps,
+                                                          weights, options.max_nfev)
             refined = True
-    fitted_rows = _plant_rows(params, [_with(values, names, theta)])
-    heldout_parts = [_segments(p, p.test, length, None, 0) for p in prepared]
+    fitted_plant = regressor.with_physical_values(params, _with(values, names, theta))
+    fitted_rows = _plant_rows(fitted_plant, [{}])
+    window = max(2, int(round(options.heldout_window_s / dt)))
     scores, shown = [], None
-    for part in heldout_parts:
+    for part in (_segments(p, p.test, length, None, 0) for p in prepared):
         if not part.x0.shape[0]:
             continue
-        predicted = simulate_segments(np.repeat(fitted_rows, part.x0.shape[0], axis=0), part.x0, part.tau, dt, substeps)
-        scores.append((part.q[:, 1:], predicted[:, 1:]))
+        x0 = initial_states(fitted_plant, part, window, dt, substeps, weights)
+        predicted = simulate_segments(np.repeat(fitted_rows, x0.shape[0], axis=0), x0, part.tau, dt, substeps)
+        scores.append((part.q[:, window + 1:], predicted[:, window + 1:]))
         if shown is None:
             shown = {"t": part.t.ravel(), "measured": part.q.reshape(-1, N_Q),
                      "predicted": predicted.reshape(-1, N_Q)}
@@ -337,3 +356,101 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     heldout = (np.sqrt(np.nanmean((predicted - measured) ** 2, axis=0)) / span).tolist()
     return Identification(tuple(names), start, theta_ls, se_ls, np.asarray(theta), np.asarray(se), condition, rms_ls,
                           rms_oe, heldout, shown, refined, str(message))
+
+
+FRICTION_KEYS = {"theta2_viscous": "theta2_viscous_Nms", "theta2_coulomb": "theta2_coulomb_Nm",
+                 "s5_viscous": "s5_viscous_Ns_m", "s5_coulomb": "s5_coulomb_N", "pendulum_viscous": "pendulum_viscous_Nms"}
+GEOMETRY_KEYS = ("L1_mm", "L2_mm", "L3_mm", "L4_mm", "pendulum_length_mm", "gravity_m_s2")
+
+
+def config_key(name: str) -> tuple[str, float]:
+    """(config key, factor from SI to the key's unit) of a PHYSICAL_NAMES parameter."""
+    from .config import PLANT_FIT_KEYS
+
+    if name in FRICTION_KEYS:
+        return f"plant.friction.{FRICTION_KEYS[name]}", 1.0
+    key, factor = PLANT_FIT_KEYS[name]
+    return f"plant.{key}", factor
+
+
+def parameter_names(text: str) -> tuple[str, ...]:
+    """PHYSICAL_NAMES of the comma-separated config keys in text (with or without 'plant.'); ValueError names a bad one."""
+    by_key = {config_key(n)[0]: n for n in regressor.PHYSICAL_NAMES}
+    names = []
+    for item in (part.strip() for part in text.split(",")):
+        if not item:
+            continue
+        key = item if item.startswith("plant.") else f"plant.{item}"
+        key = key if key in by_key else key.replace("plant.", "plant.friction.", 1)
+        if key not in by_key:
+            bare = item.removeprefix("plant.").removeprefix("mechanism.")
+            if bare in GEOMETRY_KEYS:
+                raise ValueError(f"--params {item}: a length (or gravity) is geometry, known from the drawing: not fitted")
+            raise ValueError(f"--params {item}: not a fittable plant key; choose from "
+                             + ", ".join(k.removeprefix("plant.") for k in by_key))
+        names.append(by_key[key])
+    if not names:
+        raise ValueError("--params: name at least one plant key to fit")
+    return tuple(dict.fromkeys(names))
+
+
+def simulation_truth(logs) -> dict[str, float] | None:
+    """{name: SI value} of the simulated plant when every log sits in a run folder of `simulate` (its config.yaml
+    knows the plant, plant_mismatch included) and they agree; else None."""
+    from .config import ConfigError, load_config
+    from .simulate import simulated_plant
+
+    truths = []
+    for log in logs:
+        path = Path(log).parent / "config.yaml"
+        if not path.is_file():
+            return None
+        try:
+            truths.append(regressor.physical_values(simulated_plant(load_config(path))))
+        except (ConfigError, OSError, ValueError):
+            return None
+    return truths[0] if all(t == truths[0] for t in truths) else None
+
+
+def parameter_rows(result: Identification, truth: dict | None) -> list[dict]:
+    """parameters.csv: name, config key, start, regressor fit, fitted, standard error (key units), true if known."""
+    rows = []
+    for i, name in enumerate(result.names):
+        key, factor = config_key(name)
+        row = {"parameter": name, "config_key": key, "start": result.start[i] * factor,
+               "regressor_fit": result.regressor_fit[i] * factor, "fitted": result.fitted[i] * factor,
+               "standard_error": result.standard_error[i] * factor}
+        if truth is not None:
+            row["true"] = truth[name] * factor
+        rows.append(row)
+    return rows
+
+
+def identified_config_text(base: Path, target: Path, result: Identification) -> str:
+    """identified.yaml: extends the base config and sets only the fitted plant keys."""
+    from .config import extends_reference
+
+    plant, friction = [], []
+    for name, value in result.fitted_values().items():
+        key, factor = config_key(name)
+        (friction if key.startswith("plant.friction.") else plant).append(f"  {key.rsplit('.', 1)[1]}: {value * factor!r}")
+    held = ", ".join(f"{v:.2%}" for v in result.heldout_rms_of_range)
+    lines = ["# Plant parameters fitted to logged runs by `spatialpend identify` (docs/identify.md).",
+             f"# Fitted: {', '.join(result.names)}; held-out RMS error / range (theta2, s5, alpha, beta): {held}.",
+             f"extends: {extends_reference(base, target)}", "plant:", *plant]
+    if friction:
+        lines += ["  friction:", *(f"  {line}" for line in friction)]
+    return "\n".join(lines) + "\n"
+
+
+def summary(result: Identification, params: dynamics.PlantParams, logs: list[str]) -> dict:
+    """summary.json: the fits' residuals, conditioning, held-out scores and the base parameters of the model."""
+    base = regressor.base_parameters(params)
+    return {"logs": logs, "parameters": list(result.names), "refined_by_output_error": result.refined,
+            "output_error_message": result.message, "regressor_condition_number": result.condition_number,
+            "regressor_rms_residual_SI": dict(zip(dynamics.OUTPUT_NAMES, result.regressor_rms)),
+            "output_error_rms_residual_SI": (None if result.output_error_rms is None
+                                             else dict(zip(dynamics.OUTPUT_NAMES, result.output_error_rms))),
+            "heldout_rms_of_range": dict(zip(dynamics.OUTPUT_NAMES, result.heldout_rms_of_range)),
+            "base_parameters": base.combinations(),
+            "only_in_combination": list(base.dependent)}

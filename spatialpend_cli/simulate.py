@@ -455,12 +455,15 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     return simulate_batch(controller, plant, settings, dist, record=record)
 
 
-def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:
+def time_series_columns(result: BatchResult, run: int, params, lag_s: float = 0.0) -> dict[str, np.ndarray]:
     """One recorded run as named columns in plot units (deg, mm, N m, N), up to its end time.
 
     States, the estimate (``*_hat``, where a filter runs), the measured coordinates (``*_measured``,
     quantised by the encoders), the applied command and the effort on the plant, the disturbance
-    and the pivot position O_j in the plane (eqs 3-4).
+    and the pivot position O_j in the plane (eqs 3-4). ``*_applied`` is the mean generalised force on
+    the plant from each sample to the next (the log `spatialpend identify` reads): the effort, whose
+    first-order lag of time constant lag_s (actuators.time_constant_s) approaches the held command over
+    the interval, plus the actuator noise and excitation held there.
     """
     keep = result.t <= result.end_time[run] + 1e-12
     x, u, d = result.x[run, keep], result.u[run, keep], result.disturbance[run, keep]
@@ -484,8 +487,10 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
     if result.effort is not None:
         effort = result.effort[run, keep]
         columns["tau2_effort_Nm"], columns["f5_effort_N"] = effort[:, 0], effort[:, 1]
-        # the generalised force on the plant from this sample on: effort plus actuator noise and excitation
-        columns["tau2_applied_Nm"], columns["f5_applied_N"] = effort[:, 0] + d[:, 0], effort[:, 1] + d[:, 1]
+        interval = np.diff(result.t[keep], append=np.inf)[:, None]
+        approach = 0.0 if lag_s <= 0 else lag_s / interval * -np.expm1(-interval / lag_s)   # mean of e^(-t/lag)
+        applied = u + (effort - u) * approach + d[:, :2]
+        columns["tau2_applied_Nm"], columns["f5_applied_N"] = applied[:, 0], applied[:, 1]
     for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
         columns[f"{name}_{unit_name}"] = d[:, i]
     theta2, s5 = x[:, 0], x[:, 1]
