@@ -53,7 +53,6 @@ class IdentifyOptions:
     refine_s: float = 6.0            # seconds of training log the output-error fit integrates (0: skip it)
     integration_dt: float | None = None   # RK4 step of the output-error simulation; None: half the log interval
     max_nfev: int = 100
-    heldout_window_s: float = 0.05   # start of each held-out segment: its initial state is fitted there
 
 
 @dataclass
@@ -90,7 +89,7 @@ def structural_check(params: dynamics.PlantParams, names: tuple[str, ...]) -> No
     if s[-1] < 1e-8 * s[0]:
         together = [names[i] for i in np.flatnonzero(np.abs(vt[-1]) > 1e-3)]
         raise IdentificationError(f"{', '.join(together)} are only identifiable in combination (the dynamics depend on "
-                                  "them only together): keep all but one at the --config value")
+                                  "them only together): keep one of them at its --config value")
 
 
 def _theta_jacobian(values: dict, names) -> np.ndarray:
@@ -283,7 +282,7 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
     candidates = [np.concatenate([s / problem.theta_scale, np.zeros(8 * problem.n_seg)]) for s in starts]
     z0 = min(candidates, key=lambda z: float(np.sum(problem.fun(z) ** 2)))
     lower = np.concatenate([np.zeros(len(names)), np.full(8 * problem.n_seg, -np.inf)])   # no negative mass, friction
-    sol = scipy.optimize.least_squares(problem.fun, np.maximum(z0, 0 * lower), jac=problem.jac, method="trf",
+    sol = scipy.optimize.least_squares(problem.fun, np.clip(z0, lower, None), jac=problem.jac, method="trf",
                                        bounds=(lower, np.inf), x_scale="jac", max_nfev=max_nfev, xtol=1e-12,
                                        ftol=1e-12, gtol=1e-12)
     theta, _ = problem.unpack(sol.x)
@@ -296,12 +295,11 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
     return theta, se, np.sqrt(np.mean(residual**2, axis=(0, 1))).tolist(), sol.message
 
 
-def initial_states(params, seg: _Segments, window: int, dt, substeps, weights) -> np.ndarray:
-    """(n, 8) initial states of the segments fitted to their first `window` samples with the plant params
-    (the held-out prediction starts from these, and is scored after the window only)."""
-    head = _Segments(seg.x0, seg.tau[:, :window], seg.q[:, : window + 1], seg.t[:, : window + 1])
-    problem = _OutputError(params, (), np.zeros(0), head, dt, substeps, weights)
-    sol = scipy.optimize.least_squares(problem.fun, np.zeros(8 * head.x0.shape[0]), jac=problem.jac, method="lm",
+def initial_states(params, seg: _Segments, dt, substeps, weights) -> np.ndarray:
+    """(n, 8) initial states of the segments fitted to their positions with the plant params fixed (as a
+    validation by simulation estimates them: 8 numbers per segment, the parameters untouched)."""
+    problem = _OutputError(params, (), np.zeros(0), seg, dt, substeps, weights)
+    sol = scipy.optimize.least_squares(problem.fun, np.zeros(8 * seg.x0.shape[0]), jac=problem.jac, method="lm",
                                        x_scale="jac", max_nfev=20)
     return problem.unpack(sol.x)[1]
 
@@ -336,14 +334,13 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
             refined = True
     fitted_plant = regressor.with_physical_values(params, _with(values, names, theta))
     fitted_rows = _plant_rows(fitted_plant, [{}])
-    window = max(2, int(round(options.heldout_window_s / dt)))
     scores, shown = [], None
     for part in (_segments(p, p.test, length, None, 0) for p in prepared):
         if not part.x0.shape[0]:
             continue
-        x0 = initial_states(fitted_plant, part, window, dt, substeps, weights)
+        x0 = initial_states(fitted_plant, part, dt, substeps, weights)
         predicted = simulate_segments(np.repeat(fitted_rows, x0.shape[0], axis=0), x0, part.tau, dt, substeps)
-        scores.append((part.q[:, window + 1:], predicted[:, window + 1:]))
+        scores.append((part.q[:, 1:], predicted[:, 1:]))
         if shown is None:
             shown = {"t": part.t.ravel(), "measured": part.q.reshape(-1, N_Q),
                      "predicted": predicted.reshape(-1, N_Q)}

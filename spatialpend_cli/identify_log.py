@@ -65,6 +65,7 @@ def read_log(path: Path) -> Log:
     for i, row in enumerate(body, start=2):
         if len(row) != len(header):
             raise LogError(f"{name}: line {i} has {len(row)} fields, the header {len(header)} (a length mismatch)")
+    body = [[v if v.strip() else "nan" for v in row] for row in body]      # an empty field is a missing value
     try:
         values = np.array(body, dtype=float).reshape(len(body), len(header))
     except ValueError:
