@@ -12,6 +12,9 @@ import typer
 
 from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run
 from .config import DEFAULT_CONFIG
+from .identify import IdentifyOptions
+
+_DEFAULTS = IdentifyOptions()
 
 DEFAULT_PARAMS = ("m4_kg,m5_kg,pendulum_mass_kg,pendulum_com_distance_mm,friction.s5_viscous_Ns_m,"
                   "friction.s5_coulomb_N,friction.pendulum_viscous_Nms")
@@ -26,11 +29,13 @@ def identify(
     params: Annotated[str, typer.Option("--params", help="Comma-separated plant keys to fit (plant.*, "
                                                          "plant.friction.*); the others keep the --config values.")]
         = DEFAULT_PARAMS,
-    cutoff_hz: Annotated[float, typer.Option(help="Zero-phase low-pass before differentiating, Hz.")] = 12.0,
-    holdout: Annotated[float, typer.Option(help="Fraction at the end of each log kept for validation.")] = 0.2,
-    segment_s: Annotated[float, typer.Option(help="Output-error segment length (multiple shooting), s.")] = 0.5,
+    cutoff_hz: Annotated[float, typer.Option(help="Zero-phase low-pass before differentiating, Hz.")] = _DEFAULTS.cutoff_hz,
+    holdout: Annotated[float, typer.Option(help="Fraction at the end of each log kept for validation.")]
+        = _DEFAULTS.holdout_fraction,
+    segment_s: Annotated[float, typer.Option(help="Output-error segment length (multiple shooting), s.")]
+        = _DEFAULTS.segment_s,
     refine_s: Annotated[float, typer.Option(help="Seconds of log the output-error fit integrates (0: regressor "
-                                                  "fit only).")] = 6.0,
+                                                  "fit only).")] = _DEFAULTS.refine_s,
     step_s: Annotated[float | None, typer.Option(help="RK4 step of the output-error simulation, s (default: half "
                                                       "the log interval).")] = None,
 ) -> None:

@@ -28,8 +28,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
 
 from . import dynamics, regressor
 from .identify_log import Log
@@ -47,12 +45,22 @@ class IdentificationError(ValueError):
 class IdentifyOptions:
     """How identify treats the logs (SI)."""
 
-    cutoff_hz: float = 30.0          # zero-phase low-pass before differentiating
+    cutoff_hz: float = 12.0          # zero-phase low-pass before differentiating
     holdout_fraction: float = 0.2    # last part of each log kept for validation
-    segment_s: float = 0.2           # output-error segments (multiple shooting)
+    segment_s: float = 0.5           # output-error segments (multiple shooting)
     refine_s: float = 6.0            # seconds of training log the output-error fit integrates (0: skip it)
     integration_dt: float | None = None   # RK4 step of the output-error simulation; None: half the log interval
     max_nfev: int = 100
+
+    def __post_init__(self):
+        checks = {"--cutoff-hz": self.cutoff_hz > 0, "--holdout": 0 < self.holdout_fraction < 1,
+                  "--segment-s": self.segment_s > 0, "--refine-s": self.refine_s >= 0,
+                  "--step-s": self.integration_dt is None or self.integration_dt > 0}
+        for option, ok in checks.items():
+            if not ok or not all(np.isfinite(v) for v in (self.cutoff_hz, self.holdout_fraction, self.segment_s,
+                                                          self.refine_s, self.integration_dt or 1.0)):
+                raise ValueError(f"{option}: out of range (cutoff, segment and step > 0, holdout in (0, 1), "
+                                 "refine >= 0, all finite)")
 
 
 @dataclass
@@ -116,6 +124,8 @@ class _Prepared:
 
 def prepare(log: Log, options: IdentifyOptions) -> _Prepared:
     """Filter and differentiate a log (zero-phase; the same filter on positions and inputs)."""
+    import scipy.signal      # here, not at the top: every CLI start imports this module for its defaults
+
     dt = log.dt
     nyquist = 0.5 / dt
     b, a = scipy.signal.butter(4, min(options.cutoff_hz / nyquist, 0.99))
@@ -277,6 +287,8 @@ class _OutputError:
 def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weights, max_nfev):
     """(theta, standard errors, rms per coordinate, message) of the output-error least squares of step 2,
     from the better (lower output error) of the candidate starts."""
+    import scipy.optimize
+
     starts = [np.asarray(s, dtype=float) for s in starts]
     problem = _OutputError(params, names, starts[0], seg, dt, substeps, weights)
     candidates = [np.concatenate([s / problem.theta_scale, np.zeros(8 * problem.n_seg)]) for s in starts]
@@ -298,6 +310,8 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
 def initial_states(params, seg: _Segments, dt, substeps, weights) -> np.ndarray:
     """(n, 8) initial states of the segments fitted to their positions with the plant params fixed (as a
     validation by simulation estimates them: 8 numbers per segment, the parameters untouched)."""
+    import scipy.optimize
+
     problem = _OutputError(params, (), np.zeros(0), seg, dt, substeps, weights)
     sol = scipy.optimize.least_squares(problem.fun, np.zeros(8 * seg.x0.shape[0]), jac=problem.jac, method="lm",
                                        x_scale="jac", max_nfev=20)
