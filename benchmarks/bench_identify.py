@@ -15,7 +15,6 @@ from spatialpend_cli import identify as idf
 from spatialpend_cli import identify_log as il
 from spatialpend_cli import regressor as rg
 from spatialpend_cli import simulate as sim
-from spatialpend_cli.cli_identify import DEFAULT_PARAMS
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
 
 TARGET_S = 30.0
@@ -34,7 +33,7 @@ def main() -> None:
     result = sim.simulate_configs([cfg])
     simulate_s = time.perf_counter() - start
     log = il.check_log("rig", sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s))
-    names = idf.parameter_names(DEFAULT_PARAMS)
+    names = idf.parameter_names(idf.DEFAULT_PARAMETERS)
     start = time.perf_counter()
     fit = idf.identify([log], base, names, idf.IdentifyOptions(cutoff_hz=12.0, segment_s=0.5, refine_s=args.refine))
     identify_s = time.perf_counter() - start

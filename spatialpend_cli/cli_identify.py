@@ -12,12 +12,10 @@ import typer
 
 from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run
 from .config import DEFAULT_CONFIG
-from .identify import IdentifyOptions
+from .identify import DEFAULT_PARAMETERS, IdentifyOptions
 
 _DEFAULTS = IdentifyOptions()
 
-DEFAULT_PARAMS = ("m4_kg,m5_kg,pendulum_mass_kg,pendulum_com_distance_mm,friction.s5_viscous_Ns_m,"
-                  "friction.s5_coulomb_N,friction.pendulum_viscous_Nms")
 
 
 @app.command()
@@ -28,7 +26,7 @@ def identify(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
     params: Annotated[str, typer.Option("--params", help="Comma-separated plant keys to fit (plant.*, "
                                                          "plant.friction.*); the others keep the --config values.")]
-        = DEFAULT_PARAMS,
+        = DEFAULT_PARAMETERS,
     cutoff_hz: Annotated[float, typer.Option(help="Zero-phase low-pass before differentiating, Hz.")] = _DEFAULTS.cutoff_hz,
     holdout: Annotated[float, typer.Option(help="Fraction at the end of each log kept for validation.")]
         = _DEFAULTS.holdout_fraction,

@@ -35,6 +35,9 @@ from .identify_log import Log
 N_Q = dynamics.N_Q
 STATE_SCALE = np.array([1e-3, 1e-4, 1e-3, 1e-3, 1e-2, 1e-3, 1e-2, 1e-2])   # rad, m, rad/s, m/s: segment states
 MAX_CONDITION = 1e7
+DEFAULT_PARAMETERS = ("m4_kg,m5_kg,pendulum_mass_kg,pendulum_com_distance_mm,friction.s5_viscous_Ns_m,"
+                      "friction.s5_coulomb_N,friction.pendulum_viscous_Nms")
+"""What `identify --params` fits unless told: config keys, comma-separated."""
 
 
 class IdentificationError(ValueError):
@@ -50,7 +53,7 @@ class IdentifyOptions:
     segment_s: float = 0.5           # output-error segments (multiple shooting)
     refine_s: float = 6.0            # seconds of training log the output-error fit integrates (0: skip it)
     integration_dt: float | None = None   # RK4 step of the output-error simulation; None: half the log interval
-    max_nfev: int = 100
+    max_nfev: int = 40
 
     def __post_init__(self):
         checks = {"--cutoff-hz": self.cutoff_hz > 0, "--holdout": 0 < self.holdout_fraction < 1,
@@ -293,10 +296,14 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
     problem = _OutputError(params, names, starts[0], seg, dt, substeps, weights)
     candidates = [np.concatenate([s / problem.theta_scale, np.zeros(8 * problem.n_seg)]) for s in starts]
     z0 = min(candidates, key=lambda z: float(np.sum(problem.fun(z) ** 2)))
-    lower = np.concatenate([np.zeros(len(names)), np.full(8 * problem.n_seg, -np.inf)])   # no negative mass, friction
-    sol = scipy.optimize.least_squares(problem.fun, np.clip(z0, lower, None), jac=problem.jac, method="trf",
-                                       bounds=(lower, np.inf), x_scale="jac", max_nfev=max_nfev, xtol=1e-12,
-                                       ftol=1e-12, gtol=1e-12)
+    tolerances = dict(x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    # Levenberg-Marquardt converges in a few iterations here; trust-region reflective with bounds (no negative
+    # mass or friction) only where it left some parameter negative, from there
+    sol = scipy.optimize.least_squares(problem.fun, z0, jac=problem.jac, method="lm", max_nfev=max_nfev, **tolerances)
+    if np.any(sol.x[: len(names)] < 0):
+        lower = np.concatenate([np.zeros(len(names)), np.full(8 * problem.n_seg, -np.inf)])
+        sol = scipy.optimize.least_squares(problem.fun, np.clip(sol.x, lower, None), jac=problem.jac, method="trf",
+                                           bounds=(lower, np.inf), max_nfev=max_nfev, **tolerances)
     theta, _ = problem.unpack(sol.x)
     J = sol.jac
     dof = max(J.shape[0] - J.shape[1], 1)

@@ -150,3 +150,19 @@ def test_excitation_command_writes_the_signal(run_cli, results_dir):
     assert list(table.columns) == list(ex.COLUMNS) and np.abs(table.tau2_Nm).max() == pytest.approx(0.05)
     off = run_cli("excitation")
     assert off.exit_code == 2 and "disturbance.excitation is off" in off.output
+
+
+def test_the_perturbed_rig_is_recovered():
+    """configs/rig_identification.yaml (4096 counts, 1 kHz, one sample of delay, 2 ms lag, PRBS; pendulum mass
+    x1.15, its centre of mass x0.9, m4 and m5 x1.1, viscous friction added), a short experiment: every fitted
+    parameter within 3 % (friction 10 %), the held-out coordinates within 5 % RMS of their range."""
+    cfg = load_config("spatialpend_cli/configs/rig_identification.yaml", ["simulation.duration_s=12"])
+    log, _ = _log(cfg)
+    names = idf.parameter_names(idf.DEFAULT_PARAMETERS)
+    result = idf.identify([log], load_config("spatialpend_cli/configs/rig.yaml").plant_params(), names,
+                          idf.IdentifyOptions(refine_s=6.0))
+    truth = rg.physical_values(sim.simulated_plant(cfg))
+    error = {n: result.fitted[i] / truth[n] - 1 for i, n in enumerate(names)}
+    for name, e in error.items():
+        assert abs(e) < (0.10 if name in rg.FRICTION_STANDARD else 0.03), error
+    assert max(result.heldout_rms_of_range) < 0.05

@@ -1,5 +1,5 @@
 # An identification experiment on the bench rig (docs/identify.md): rig.yaml (4096-count encoders, 1 kHz,
-# one sample of delay, 2 ms actuator lag) with a multisine added to the LQG command, on a plant off
+# one sample of delay, 2 ms actuator lag) with a PRBS added to the LQG command, on a plant off
 # Table 1 by known factors, so that `spatialpend identify` can be checked against the truth.
 extends: rig.yaml
 
@@ -13,7 +13,7 @@ plant:
 
 disturbance:
   excitation:
-    kind: multisine
+    kind: prbs                    # +-peak, levels held 1 / (2 f_high) = 0.1 s: more power per peak than a multisine
     tau2_Nm: 0.03
     f5_N: 1.0
     band_hz: [0.2, 5.0]

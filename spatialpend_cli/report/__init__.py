@@ -36,6 +36,7 @@ from .engine import Stage, StageRecord, StageResult, finished_since, read_manife
 from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table, paper_headlines
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
+from .identify_stage import identify_settings, stage_from_logs
 from .recovery import _recovery_settings, stage_recovery
 from .html_page import render_html
 from .render import README_FIGURES, readme_section, render_markdown, thumbnail
@@ -213,6 +214,9 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               CLOSED_LOOP, ("simulate", "animation", "report.recovery"), _recovery_settings),
+        Stage("from_logs", "From logs: the plant identified from a simulated rig experiment", stage_from_logs, (),
+              ("identify", "identify_log", "regressor", "simulate", "figures_identify", "report.identify_stage"),
+              identify_settings),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table)
