@@ -17,9 +17,9 @@ def figure_heldout(heldout: dict):
     labels = ("theta2 (deg)", "s5 (mm)", "alpha (deg)", "beta (deg)")
     breaks = np.flatnonzero(np.diff(t) <= 0) + 1       # segments start again: do not join them with a line
     for i, ax in enumerate(axes):
-        ax.plot(t, measured[:, i] * scale[i], ".", ms=2, color="0.5", label="measured")
+        ax.plot(t, measured[:, i] * scale[i], ".", ms=3, color="0.6", label="measured (encoder)")
         for part_t, part_y in zip(np.split(t, breaks), np.split(predicted[:, i] * scale[i], breaks)):
-            ax.plot(part_t, part_y, "-", lw=1.2, color="C0", label="predicted" if part_t[0] == t[0] else None)
+            ax.plot(part_t, part_y, "-", lw=1.0, color="C3", zorder=3, label="predicted" if part_t[0] == t[0] else None)
         ax.set_ylabel(labels[i])
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right")

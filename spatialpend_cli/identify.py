@@ -316,13 +316,18 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
 
 def initial_states(params, seg: _Segments, dt, substeps, weights) -> np.ndarray:
     """(n, 8) initial states of the segments fitted to their positions with the plant params fixed (as a
-    validation by simulation estimates them: 8 numbers per segment, the parameters untouched)."""
+    validation by simulation estimates them: 8 numbers per segment, the parameters untouched). The
+    segments are independent, so each is its own small problem."""
     import scipy.optimize
 
-    problem = _OutputError(params, (), np.zeros(0), seg, dt, substeps, weights)
-    sol = scipy.optimize.least_squares(problem.fun, np.zeros(8 * seg.x0.shape[0]), jac=problem.jac, method="lm",
-                                       x_scale="jac", max_nfev=20)
-    return problem.unpack(sol.x)[1]
+    x0 = np.empty_like(seg.x0)
+    for i in range(seg.x0.shape[0]):
+        one = _Segments(*(getattr(seg, f)[i: i + 1] for f in ("x0", "tau", "q", "t")))
+        problem = _OutputError(params, (), np.zeros(0), one, dt, substeps, weights)
+        sol = scipy.optimize.least_squares(problem.fun, np.zeros(8), jac=problem.jac, method="lm", x_scale="jac",
+                                           max_nfev=20)
+        x0[i] = problem.unpack(sol.x)[1][0]
+    return x0
 
 
 def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ...],
@@ -356,7 +361,8 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     fitted_plant = regressor.with_physical_values(params, _with(values, names, theta))
     fitted_rows = _plant_rows(fitted_plant, [{}])
     scores, shown = [], None
-    for part in (_segments(p, p.test, length, None, 0) for p in prepared):
+    budget = max(1, int(max(options.refine_s, options.segment_s) / (length * dt)))
+    for part in (_segments(p, p.test, length, -(-budget // len(prepared)), 0) for p in prepared):
         if not part.x0.shape[0]:
             continue
         x0 = initial_states(fitted_plant, part, dt, substeps, weights)
