@@ -159,6 +159,9 @@ def regressor_fit(prepared: list[_Prepared], params, names, edge: int):
     """(theta, standard errors, condition number, rms per row) of the weighted least squares of step 1."""
     values = regressor.physical_values(params)
     Y, rhs = _regressor_rows(prepared, params, edge)
+    if Y.shape[0] < 10 * len(names):
+        raise IdentificationError(f"the logs' training parts hold {Y.shape[0]} usable samples once the filter's "
+                                  f"{edge} at each end are dropped; log longer (or raise --cutoff-hz)")
     theta = np.array([values[n] for n in names], dtype=float)
     weights = np.ones(N_Q)
     for _ in range(2):                 # pass 1 unweighted, pass 2 weighted by each row's residual spread
@@ -186,9 +189,9 @@ def regressor_fit(prepared: list[_Prepared], params, names, edge: int):
 
 def _excitation_check(A: np.ndarray, scale: np.ndarray, names) -> None:
     """IdentificationError naming the parameters the log does not excite (a rank-deficient regressor)."""
-    dead = [n for n, s in zip(names, scale) if s <= 1e-300]
+    dead = [n for n, s in zip(names, scale) if s <= 1e-9 * scale.max()]
     if dead:
-        raise IdentificationError(f"the log does not excite {', '.join(dead)} (its regressor column is zero): "
+        raise IdentificationError(f"the log does not excite {', '.join(dead)} (its regressor column vanishes): "
                                   "log with an excitation (disturbance.excitation) or drop it from --params")
     _, s, vt = np.linalg.svd(A / scale, full_matrices=False)
     if s[-1] < s[0] / MAX_CONDITION:

@@ -61,7 +61,7 @@ def test_parameters_only_identifiable_together_are_refused(default_config):
 
 def test_a_log_without_excitation_is_refused(default_config):
     """At rest upright only gravity acts: the inertias' regressor columns are zero."""
-    n = 500
+    n = 3000
     columns = {"t_s": np.arange(n) * 1e-3, "theta2_measured_deg": np.full(n, 90.0), "s5_measured_mm": np.zeros(n),
                "alpha_measured_deg": np.zeros(n), "beta_measured_deg": np.zeros(n), "tau2_applied_Nm": np.zeros(n),
                "f5_applied_N": np.zeros(n)}
