@@ -29,6 +29,8 @@ nav:
       - Robustness benchmark: benchmark.md
       - MuJoCo cross-check: validate.md
       - Compiled engine: engine.md
+  - Open platform:
+      - "Your rig's logs: system identification": identify.md
   - Reference:
       - Configuration: configuration.md
       - Command line: cli.md

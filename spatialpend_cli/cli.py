@@ -269,7 +269,7 @@ def simulate(
                 result = sim.simulate_configs([cfg])
             except ValueError as exc:
                 fail(str(exc))
-            columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg))
+            columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
             name = cfg.simulation.controller
             table_worker.submit(_timeseries_csv, columns)
             figure_worker.submit(_simulation_figures, columns, f"{name.upper()}: {result.status[0]}")
@@ -291,5 +291,6 @@ def simulate(
 
 
 from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, validate and report on app)
+from . import cli_identify  # noqa: E402,F401  (registers identify and excitation on app)
 
 __all__ = ["app"]
