@@ -318,8 +318,12 @@ def _control_instant(bank: ControllerBank, settings: SimulationSettings, runs: _
 
 
 def simulate_batch(controller: Controller | ControllerBank, params, settings: SimulationSettings, dist: Disturbances,
-                   record: bool = True, plan: RunPlan | None = None) -> BatchResult:
+                   record: bool = True, plan: RunPlan | None = None,
+                   initial_internal: np.ndarray | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
+
+    initial_internal (n, n_internal): the controllers' internal state at t = 0, in place of what
+    their initial_internal(y0) gives (a state to start from, such as an estimate that is off).
 
     `plan` (default: every run with the one controller, the settings' control period and rig) lets
     the runs of one batch differ in controller, control period and rig: `controller` is then a
@@ -335,7 +339,7 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
     y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, plan.rig.quantum)
-    z = bank.initial_internal(plan.group, y0)
+    z = bank.initial_internal(plan.group, y0) if initial_internal is None else np.asarray(initial_internal, dtype=float)
     recorder = _Recorder(n, settings, bank, bank.estimates_state) if record else _NoRecorder()
     runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
                    rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig, params)

@@ -81,12 +81,14 @@ def _prepare_cache(advance) -> None:
         _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about 20 s ...")
 
 
-def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None) -> dict | None:
+def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None,
+                   initial_internal: np.ndarray | None = None) -> dict | None:
     """simulate.simulate_batch on the compiled kernel: the fields of its BatchResult, or None (and a
     warning) if the controller has no compiled form.
 
     noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
-    kernel.RigData, or None for the settings' own rig.
+    kernel.RigData, or None for the settings' own rig; initial_internal: the controller's internal
+    state at t = 0, (n, n_internal), in place of controller.initial_internal(y0).
     """
     from spatialpend_cli.engine import controllers, kernel, plant
     from spatialpend_cli.rig import quantise
@@ -102,7 +104,8 @@ def simulate_batch(controller, params, settings, dist, noise, record: bool = Tru
     x = np.array(dist.x0, dtype=float)
     y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
     chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
-    state = kernel.RunState.start(x, controllers.internal_layout(data, controller.initial_internal(y0)), y0,
+    z0 = controller.initial_internal(y0) if initial_internal is None else np.asarray(initial_internal, dtype=float)
+    state = kernel.RunState.start(x, controllers.internal_layout(data, z0), y0,
                                   rig.delay, settings.duration, settings.settle_tolerance)
     recording = kernel.Recording.empty(n, settings.n_steps // settings.record_stride + 1 if record else 0)
     loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
