@@ -269,5 +269,6 @@ def simulate(
 
 
 from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, validate and report on app)
+from . import cli_roa  # noqa: E402,F401  (registers roa on app)
 
 __all__ = ["app"]

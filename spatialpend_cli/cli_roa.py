@@ -1,0 +1,107 @@
+"""``spatialpend roa``: the region of attraction each controller provably keeps (roa.py, docs/roa.md).
+
+A thin shell: it reads the spec (configs/roa.yaml) and the config, applies the options, calls
+roa.run_roa and writes roa.csv, roa_P.csv, roa_map.csv, the two figures and summary.json.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run, progress
+from .config import DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, ConfigError
+
+DEFAULT_ROA_SPEC = SHIPPED_CONFIGS_DIR / "roa.yaml"
+
+
+def load_roa_spec(path: Path, updates: dict):
+    """The spec at `path` with `updates` applied, validated (ConfigError in one line)."""
+    import yaml
+    from pydantic import ValidationError
+
+    from .config import describe_validation_error
+    from .roa import RoaSpec
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: region-of-attraction spec not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: malformed YAML: {getattr(exc, 'problem', exc)}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a mapping of settings expected")
+    try:
+        return RoaSpec.model_validate({**data, **updates})
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {describe_validation_error(exc, missing_hint='')}") from None
+
+
+def _counted(option: str, value: int | None, most: int) -> None:
+    if value is not None and not 1 <= value <= most:
+        fail(f"{option} must be a whole number from 1 to {most:,} (got {value})")
+
+
+@app.command()
+def roa(
+    controller: Annotated[list[str] | None, typer.Option(
+        "--controller", help="Controller to certify (repeatable; default: the spec's lqr, lqg, sosmc).")] = None,
+    samples: Annotated[int | None, typer.Option(
+        "--samples", help="N: shell samples per controller (default: the spec's, 20000).")] = None,
+    check_states: Annotated[int | None, typer.Option(
+        "--check-states", help="M: states uniform in the certified set simulated on the engine (default 1000).")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the samples (default: the spec's).")] = None,
+    spec: Annotated[Path, typer.Option("--spec", help="Region-of-attraction spec (default: the shipped roa.yaml).",
+                                       show_default=False)] = DEFAULT_ROA_SPEC,
+    config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+) -> None:
+    """A region of attraction each controller provably keeps: the level set {V <= rho*} of a quadratic
+    Lyapunov function of the sampled closed loop, rho* from N shell samples of the nonlinear loop (with the
+    probabilistic statement they support), checked by simulating M states of it, and beside it the simulated
+    basin map from rest. Writes roa.csv, roa_P.csv, roa_map.csv, roa_overlay.png, roa_share.png."""
+    from . import roa as library
+    from .control import CONTROLLERS
+
+    _counted("--samples", samples, library.MAX_SAMPLES)
+    _counted("--check-states", check_states, library.MAX_CHECK_STATES)
+    if seed is not None and seed < 0:
+        fail(f"--seed must be at least 0 (got {seed})")
+    for name in controller or []:
+        if name not in CONTROLLERS or name == "none":
+            fail(f"--controller {name}: choose one of {', '.join(c for c in CONTROLLERS if c != 'none')}")
+    updates = {key: value for key, value in (("controllers", list(dict.fromkeys(controller or [])) or None),
+                                             ("samples", samples), ("check_states", check_states),
+                                             ("seed", seed)) if value is not None}
+    try:
+        roa_spec = load_roa_spec(spec, updates)
+    except ConfigError as exc:
+        fail(str(exc))
+    cfg = load(config, set_)
+    problem = library.ideal_rig_problem(cfg)
+    if problem:
+        fail(problem)
+    with open_run(cfg, out, force, "roa") as folder:
+        try:
+            with progress("roa: shell samples", library.work_units(roa_spec)) as advance:
+                results = library.run_roa(cfg, roa_spec, advance)
+        except ValueError as exc:       # a controller that cannot be designed for this plant
+            fail(str(exc))
+        write_roa(folder, results, roa_spec)
+    for line in library.summary_lines(results):
+        typer.echo(line)
+    typer.echo(f"wrote {folder.path}")
+
+
+def write_roa(folder, results, spec) -> None:
+    """roa.csv, roa_P.csv, roa_map.csv, the figures and summary.json of `results` into `folder`."""
+    from . import figures_roa
+    from .roa import roa_tables
+
+    tables = roa_tables(results)
+    for name, table in tables.items():
+        folder.write_csv(f"{name}.csv", table)
+    folder.save_figure("roa_overlay.png", figures_roa.figure_roa_overlay(tables["roa_map"], tables["roa"]))
+    folder.save_figure("roa_share.png", figures_roa.figure_roa_share(tables["roa"]))
+    folder.write_json("summary.json", {"spec": spec.model_dump(mode="json"), "controllers": tables["roa"].to_dict("records")})
