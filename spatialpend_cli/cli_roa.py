@@ -62,6 +62,7 @@ def roa(
     probabilistic statement they support), checked by simulating M states of it, and beside it the simulated
     basin map from rest. Writes roa.csv, roa_P.csv, roa_map.csv, roa_overlay.png, roa_share.png."""
     from . import roa as library
+    from . import roa_study
     from .control import CONTROLLERS
 
     _counted("--samples", samples, library.MAX_SAMPLES)
@@ -84,12 +85,12 @@ def roa(
         fail(problem)
     with open_run(cfg, out, force, "roa") as folder:
         try:
-            with progress("roa: shell samples", library.work_units(roa_spec)) as advance:
-                results = library.run_roa(cfg, roa_spec, advance)
+            with progress("roa: shell samples", roa_study.work_units(roa_spec)) as advance:
+                results = roa_study.run_roa(cfg, roa_spec, advance)
         except ValueError as exc:       # a controller that cannot be designed for this plant
             fail(str(exc))
         write_roa(folder, results, roa_spec)
-    for line in library.summary_lines(results):
+    for line in roa_study.summary_lines(results):
         typer.echo(line)
     typer.echo(f"wrote {folder.path}")
 
@@ -97,7 +98,7 @@ def roa(
 def write_roa(folder, results, spec) -> None:
     """roa.csv, roa_P.csv, roa_map.csv, the figures and summary.json of `results` into `folder`."""
     from . import figures_roa
-    from .roa import roa_tables
+    from .roa_study import roa_tables
 
     tables = roa_tables(results)
     for name, table in tables.items():

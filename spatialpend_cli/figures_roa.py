@@ -78,11 +78,14 @@ def figure_roa_share(regions: pd.DataFrame):
     for i, (share, row) in enumerate(zip(shares, regions.itertuples())):
         text = (f"{share:.2g} %\n({row.slice_area_deg2:.2g} of {row.basin_area_deg2:.3g} deg$^2$)" if share > 0
                 else "no region")
-        ax.annotate(text, (i, share if share > 0 else 1.0), ha="center", va="bottom", fontsize=8)
+        floor = shares[positive].min() if positive.any() else 1.0
+        ax.annotate(text, (i, share if share > 0 else floor), ha="center", va="bottom", fontsize=8)
     ax.set_xticks(range(len(labels)), labels)
-    ax.set_yscale("log")
     if positive.any():
+        ax.set_yscale("log")
         ax.set_ylim(shares[positive].min() / 10, max(100.0, shares[positive].max() * 10))
+    else:
+        ax.set_ylim(0.0, 2.0)
     ax.set_ylabel("certified slice / stabilised basin area (%)")
     ax.set_title("How much of the simulated basin the certificate covers")
     ax.grid(alpha=0.3, axis="y")
