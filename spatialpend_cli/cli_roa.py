@@ -12,31 +12,7 @@ from typing import Annotated
 import typer
 
 from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run, progress
-from .config import DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, ConfigError
-
-DEFAULT_ROA_SPEC = SHIPPED_CONFIGS_DIR / "roa.yaml"
-
-
-def load_roa_spec(path: Path, updates: dict):
-    """The spec at `path` with `updates` applied, validated (ConfigError in one line)."""
-    import yaml
-    from pydantic import ValidationError
-
-    from .config import describe_validation_error
-    from .roa import RoaSpec
-
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: region-of-attraction spec not found") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML: {getattr(exc, 'problem', exc)}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: a mapping of settings expected")
-    try:
-        return RoaSpec.model_validate({**data, **updates})
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {describe_validation_error(exc, missing_hint='')}") from None
+from .config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError
 
 
 def _counted(option: str, value: int | None, most: int) -> None:
@@ -63,6 +39,7 @@ def roa(
     basin map from rest. Writes roa.csv, roa_P.csv, roa_map.csv, roa_overlay.png, roa_share.png."""
     from . import roa as library
     from . import roa_study
+    from .roa import load_roa_spec
     from .control import CONTROLLERS
 
     _counted("--samples", samples, library.MAX_SAMPLES)

@@ -38,6 +38,7 @@ from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumCon
 SHIPPED_CONFIGS_DIR = Path(os.fspath(resources.files(__package__) / "configs"))
 DEFAULT_CONFIG = SHIPPED_CONFIGS_DIR / "default.yaml"
 DEFAULT_SWEEPS_DIR = SHIPPED_CONFIGS_DIR / "sweeps"
+DEFAULT_ROA_SPEC = SHIPPED_CONFIGS_DIR / "roa.yaml"   # `spatialpend roa` and the report's region-of-attraction stage
 DEFAULT_CALIBRATED_CONFIG = SHIPPED_CONFIGS_DIR / "paper_calibrated.yaml"
 RIG_CONFIG = SHIPPED_CONFIGS_DIR / "rig.yaml"   # a plausible bench rig (extends the default)
 # Where `spatialpend calibrate` writes by default: relative, so under the current folder (in a

@@ -44,13 +44,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated, Callable
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from spatialpend_cli import dynamics, simulate
-from spatialpend_cli.config_base import Section
+from spatialpend_cli.config_base import ConfigError, Section
 from spatialpend_cli.control import build_controller
 from spatialpend_cli.control.bank import ControllerBank
 
@@ -94,6 +95,27 @@ class RoaSpec(Section):
             raise ValueError(f"controllers: {', '.join(unknown)} not one of "
                              f"{', '.join(c for c in CONTROLLERS if c != 'none')}")
         return self
+
+
+def load_roa_spec(path: Path, updates: dict):
+    """The spec at `path` with `updates` applied, validated (ConfigError in one line)."""
+    import yaml
+    from pydantic import ValidationError
+
+    from spatialpend_cli.config import describe_validation_error
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: region-of-attraction spec not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: malformed YAML: {getattr(exc, 'problem', exc)}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a mapping of settings expected")
+    try:
+        return RoaSpec.model_validate({**data, **updates})
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {describe_validation_error(exc, missing_hint='')}") from None
 
 
 def ideal_rig_problem(cfg) -> str | None:

@@ -138,3 +138,21 @@ def test_a_rig_the_region_does_not_cover_is_refused_in_one_line(run_cli):
 def test_an_unknown_controller_is_refused_in_one_line(run_cli):
     result = run_cli("roa", "--controller", "pid")
     assert result.exit_code == 2 and result.output.strip().startswith("error: --controller pid: choose one of")
+
+
+def test_the_report_stage_shows_both_figures_and_is_reused(tmp_path, default_config):
+    from spatialpend_cli.report import report_stages, run_report
+    from spatialpend_cli.results import RunFolder
+
+    stage = next(s for s in report_stages() if s.name == "roa")
+    cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=0.3"])
+    folder = RunFolder.create(tmp_path, "report", command="report")
+    first = run_report(cfg, folder, quick=True, stages=[stage])
+    assert [r.status for r in first.records] == ["ran"], first.records
+    for name in ("certified_roa.csv", "certified_roa_P.csv", "certified_roa_map.csv", "certified_roa_overlay.png",
+                 "certified_roa_share.png"):
+        assert folder.has(name), name
+    page = folder.file("report.md").read_text()
+    assert "certified_roa_overlay.png" in page and "certified_roa_share.png" in page and "rho* =" in page
+    second = run_report(cfg, folder, quick=True, stages=[stage])
+    assert [r.status for r in second.records] == ["reused"]

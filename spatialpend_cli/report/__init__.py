@@ -37,6 +37,7 @@ from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
 from .recovery import _recovery_settings, stage_recovery
+from .roa_stage import roa_settings, stage_roa
 from .html_page import render_html
 from .render import README_FIGURES, readme_section, render_markdown, thumbnail
 from .sweep_stages import find_spec, sweep_runner, sweep_settings
@@ -194,8 +195,8 @@ CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "sensors", "actua
 
 def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
                   calibrated_config: Path = DEFAULT_CALIBRATED_CONFIG) -> tuple[Stage, ...]:
-    """The report's stages, in order: sections 2 and 3, the recovery, then one stage per registered
-    sweep kind (specs read from ``sweeps_dir``); the calibrated stage reads ``calibrated_config``."""
+    """The report's stages, in order: sections 2 and 3, the recovery, the certified region of attraction,
+    then one stage per registered sweep kind (specs read from ``sweeps_dir``); the calibrated stage reads ``calibrated_config``."""
     from ..sweeps import SWEEPS
 
     return (
@@ -213,6 +214,8 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               CLOSED_LOOP, ("simulate", "animation", "report.recovery"), _recovery_settings),
+        Stage("roa", "Beyond the paper: a region of attraction each controller provably keeps", stage_roa,
+              CLOSED_LOOP, ("roa", "roa_study", "simulate", "figures_roa", "report.roa_stage"), roa_settings),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table)
