@@ -27,13 +27,15 @@ used instead.
 
 Level rho* (Najafi, Babuska, Lopes 2016, the fast sampling method): states are drawn uniformly in
 {V <= rho}, batch by batch (most of an ellipsoid's volume lies near its shell: half of an 8-D one
-has V > 0.92 rho); a state where V does not fall, V(F(xi)) >= V(xi), or that has no F is a
+has V > 0.84 rho); a state where V does not fall, V(F(xi)) >= V(xi), or that has no F is a
 counterexample, and rho shrinks to the smallest V of a batch's counterexamples. It starts where
-the ellipsoid touches the fall angle or the slider's travel. After N samples rho* is the level
-reached.
+the ellipsoid touches the fall angle or the slider's travel. Half of the N samples search so; a
+local search from the lowest counterexamples (refine_counterexamples) then lowers rho to the
+lowest counterexample it finds (uniform samples alone miss the thin sets of them that reach far
+in); the other half confirm, shrinking rho again at any counterexample they meet.
 
-The statement that goes with it: the n states drawn after the last shrink are independent and
-uniform in {V <= rho*} and none is a counterexample. Had the states where V does not fall taken a
+The statement that goes with it: the n states drawn after the last shrink of the confirmation are
+independent and uniform in {V <= rho*} and none is a counterexample. Had the states where V does not fall taken a
 fraction epsilon of the set's volume, all n would miss them with probability (1 - epsilon)^n; so
 with confidence 1 - delta they take less than epsilon = ln(1 / delta) / n of it. A sampled
 certificate, not a proof: a sum-of-squares program would give one.
@@ -308,7 +310,7 @@ class Level:
 
     rho: float
     samples: int
-    shrinks: int                        # counterexamples that lowered rho
+    shrinks: int                        # batches of samples whose counterexamples lowered rho (search and confirmation)
     confirming: int                     # samples drawn after the last shrink (none a counterexample)
     epsilon: float                      # bound on the volume fraction where V does not fall, at `confidence`
     confidence: float
@@ -387,9 +389,9 @@ def refine_counterexamples(loop: SampledLoop, P: np.ndarray, found: np.ndarray, 
 
 def certified_level(loop: SampledLoop, P: np.ndarray, samples: int, rng: np.random.Generator, confidence: float,
                     next_level: float, progress: Callable[[int], None] = lambda n: None) -> Level:
-    """rho* with `samples` shell samples (module docstring): half search, the lowest counterexample refined by
+    """rho* with `samples` shell samples (module docstring): half search, the lowest counterexamples refined by
     a local search, half confirm (the statement's samples: those after the confirmation's last shrink); then
-    counterexamples up to next_level rho*."""
+    the counterexamples among samples // 10 states of {V <= next_level rho*}."""
     search = samples // 2
     rho, found, shrinks, _ = _sample(loop, P, initial_level(loop, P), search, rng, progress)
     if len(found):                              # the lowest ones start the local search
