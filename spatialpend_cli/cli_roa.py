@@ -62,7 +62,7 @@ def roa(
         fail(problem)
     with open_run(cfg, out, force, "roa") as folder:
         try:
-            with progress("roa: shell samples", roa_study.work_units(roa_spec)) as advance:
+            with progress("roa: samples, checked states, map points", roa_study.work_units(roa_spec)) as advance:
                 results = roa_study.run_roa(cfg, roa_spec, advance)
         except ValueError as exc:       # a controller that cannot be designed for this plant
             fail(str(exc))

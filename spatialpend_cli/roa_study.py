@@ -15,6 +15,7 @@ Everything here is arrays in, plain data out (RoaResult); roa_tables and figures
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, replace
 from typing import Callable
 
@@ -226,24 +227,23 @@ def region_of_attraction(name: str, cfg, spec: RoaSpec, rng: np.random.Generator
         level = certified_level(loop, candidate.P, spec.samples, rng, spec.confidence, spec.next_level, progress)
         check = check_by_simulation(loop, candidate.P, level.rho, spec.check_states, rng, spec.duration_s,
                                     spec.record_interval_s)
-    else:
-        progress(spec.samples)
-    return RoaResult(name, loop.state_names(), candidate, loop.period, level, check,
-                     basin_map(loop, candidate.P, spec.basin, spec.duration_s),
+    progress(spec.check_states if level else spec.samples + spec.check_states)
+    basin = basin_map(loop, candidate.P, spec.basin, spec.duration_s)
+    progress(spec.basin.points_per_axis ** 2)
+    return RoaResult(name, loop.state_names(), candidate, loop.period, level, check, basin,
                      np.zeros((2, 2)) if candidate.P is None else slice_matrix(loop, candidate.P))
 
 
 def run_roa(cfg, spec: RoaSpec, progress: Callable[[int], None] = lambda n: None) -> list[RoaResult]:
-    """region_of_attraction of every controller of the spec, each with its own seeded Generator
-    (SeedSequence of the spec's seed and the controller's position), so a run does not depend on the others'."""
-    seeds = np.random.SeedSequence(spec.seed).spawn(len(spec.controllers))
-    return [region_of_attraction(name, cfg, spec, np.random.default_rng(seed), progress)
-            for name, seed in zip(spec.controllers, seeds)]
+    """region_of_attraction of every controller of the spec, each with its own Generator seeded by the spec's
+    seed and the controller's name, so a controller's result does not depend on which others run."""
+    return [region_of_attraction(name, cfg, spec, np.random.default_rng([spec.seed, zlib.crc32(name.encode())]),
+                                 progress) for name in spec.controllers]
 
 
 def work_units(spec: RoaSpec) -> int:
-    """What a progress bar counts: the shell samples of every controller."""
-    return spec.samples * len(spec.controllers)
+    """What a progress bar counts: every controller's shell samples, checked states and map points."""
+    return (spec.samples + spec.check_states + spec.basin.points_per_axis ** 2) * len(spec.controllers)
 
 
 def roa_tables(results: list[RoaResult]) -> dict:
