@@ -26,6 +26,7 @@ from spatialpend_cli.roa import (BasinGrid, Candidate, Level, RoaSpec, SampledLo
                                  quadratic_form, riccati_matrix, sampled_loop, symmetric_part, uniform_in_ellipsoid)
 
 SLICE_TILT = 1e-3                  # rad, the tilt that gives the slice's matrix
+CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the check (about 45 MB)
 DECREASE_RTOL = 1e-9               # round-off allowance on V between recorded samples of a check run
 _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("alpha", "beta"))
 
@@ -84,25 +85,34 @@ class Check:
 
 def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: int, rng: np.random.Generator,
                         duration: float, record_interval: float) -> Check:
-    """M = `states` runs from states uniform in {V <= rho} (module docstring)."""
+    """M = `states` runs from states uniform in {V <= rho} (module docstring), in batches of at most
+    CHECK_RECORDED_SAMPLES recorded samples."""
     xi0 = uniform_in_ellipsoid(P, rho, states, rng)
     settings = run_settings(loop, duration, record_interval)
+    chunk = max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
+    parts = [_checked_runs(loop, P, rho, xi0[i : i + chunk], settings) for i in range(0, states, chunk)]
+    status, ended, left, rise, worst, final = (np.concatenate(column) for column in zip(*parts))
+    ok = ~ended & ~left & ~rise
+    statuses = {s: int(np.sum(status == s)) for s in simulate.STATUSES if np.any(status == s)}
+    return Check(states, int(ok.sum()), int(np.sum(ok & (status == simulate.STABILISED))), statuses, int(left.sum()),
+                 int(rise.sum()), float(np.nanmax(worst)), float(np.max(final)), settings.duration)
+
+
+def _checked_runs(loop: SampledLoop, P: np.ndarray, rho: float, xi0: np.ndarray, settings) -> tuple:
+    """Per run from xi0: (status, ended, left the set, V rose, worst V ratio between samples, V(end) / V(0))."""
     result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
                            xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
     xi = recorded_states(loop, result)
     V = np.einsum("nti,ij,ntj->nt", xi, P, xi)
-    V0 = quadratic_form(xi0, P)
     recorded = np.isfinite(V)
     with np.errstate(invalid="ignore", divide="ignore"):
         left = np.any(recorded & (V > rho * (1 + DECREASE_RTOL)), axis=1)
         ratio = V[:, 1:] / V[:, :-1]
         rise = np.any(ratio > 1 + DECREASE_RTOL, axis=1)
+        worst = np.nanmax(ratio, axis=1)
     ended = np.isin(result.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
-    ok = ~ended & ~left & ~rise
-    last = V[np.arange(states), recorded.sum(axis=1) - 1]
-    statuses = {s: int(np.sum(result.status == s)) for s in simulate.STATUSES if np.any(result.status == s)}
-    return Check(states, int(ok.sum()), int(np.sum(ok & (result.status == simulate.STABILISED))), statuses,
-                 int(left.sum()), int(rise.sum()), float(np.nanmax(ratio)), float(np.max(last / V0)), settings.duration)
+    final = V[np.arange(len(xi0)), recorded.sum(axis=1) - 1] / quadratic_form(xi0, P)
+    return result.status, ended, left, rise, worst, final
 
 
 @dataclass(frozen=True)
