@@ -29,6 +29,7 @@ nav:
       - Robustness benchmark: benchmark.md
       - MuJoCo cross-check: validate.md
       - Compiled engine: engine.md
+      - Regions of attraction: roa.md
   - Reference:
       - Configuration: configuration.md
       - Command line: cli.md
