@@ -24,14 +24,15 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, create_model, model_validator
+from pydantic_core import InitErrorDetails
 
 from .config_base import ConfigError, Section, check_input_grid  # noqa: F401 (Section: re-exported)
 from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
 from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
-from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, KalmanConfig, LQRConfig,
-                              MechanismConfig, OutputConfig, PlantConfig, SensorsConfig, SimulationConfig, SOSMCConfig,
-                              SynthesisConfig, WorkspaceConfig)
+from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, MechanismConfig, OutputConfig,
+                              PlantConfig, SensorsConfig, SimulationConfig, SynthesisConfig, WorkspaceConfig)
+from .control import CONTROLLERS
 
 # The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
 # as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
@@ -45,25 +46,55 @@ RIG_CONFIG = SHIPPED_CONFIGS_DIR / "rig.yaml"   # a plausible bench rig (extends
 CALIBRATE_TARGET = Path("configs") / "paper_calibrated.yaml"
 
 
-class Config(BaseModel):
-    """The whole resolved configuration of one run."""
+def controller_sections() -> dict[str, type[Section]]:
+    """Every registered controller's config sections, by section name (control.CONTROLLERS)."""
+    return {name: model for spec in CONTROLLERS.values() for name, model in spec.sections.items()}
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    mechanism: MechanismConfig
-    plant: PlantConfig
-    synthesis: SynthesisConfig
-    workspace: WorkspaceConfig
-    equilibrium: EquilibriumConfig
-    lqr: LQRConfig
-    kalman: KalmanConfig
-    sosmc: SOSMCConfig
-    simulation: SimulationConfig
-    sensors: SensorsConfig
-    actuators: ActuatorsConfig
-    disturbance: DisturbanceConfig
-    plant_mismatch: PlantMismatchConfig
-    output: OutputConfig
+def _refused(title: str, kind: str, loc: tuple, value: Any) -> ValidationError:
+    return ValidationError.from_exception_data(title, [InitErrorDetails(type=kind, loc=loc, input=value)])
+
+
+def _within_section(title: str, section: str, exc: ValidationError) -> ValidationError:
+    """A section model's errors as the config's: each located under the section's key."""
+    details = []
+    for error in exc.errors():
+        detail = InitErrorDetails(type=error["type"], loc=(section, *error["loc"]), input=error.get("input"))
+        if "ctx" in error:
+            detail["ctx"] = error["ctx"]
+        details.append(detail)
+    return ValidationError.from_exception_data(title, details)
+
+
+class _ConfigBase(BaseModel):
+    """What Config holds besides its sections (Config, below, adds one field per section)."""
+
+    # extra: the sections of controllers from outside the package, each validated by its spec's model
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _outside_sections(cls, data: Any, handler) -> "Config":
+        """A section no field holds must be a registered controller's (its model validates it); the
+        controller in use gets its own section's defaults where the config has none."""
+        if not isinstance(data, Mapping):
+            return handler(data)
+        extra = {key: value for key, value in data.items() if key not in cls.model_fields}
+        config = handler(data)            # validating simulation.controller registers a controller from outside
+        sections = controller_sections()
+        for key, value in extra.items():
+            if key not in sections:
+                raise _refused(cls.__name__, "extra_forbidden", (key,), value)
+        used = CONTROLLERS[config.simulation.controller].sections
+        for key, model in used.items():
+            if key not in cls.model_fields and key not in extra:
+                extra[key] = {}
+        for key, value in extra.items():
+            try:
+                config.__pydantic_extra__[key] = sections[key].model_validate(value)
+            except ValidationError as exc:
+                raise _within_section(cls.__name__, key, exc) from None
+        return config
 
     @model_validator(mode="after")
     def _ga_grid_fits_ranges(self) -> "Config":
@@ -158,6 +189,21 @@ class Config(BaseModel):
         """A stable hash of the resolved values, for reuse of finished stages."""
         text = json.dumps(self.model_dump(mode="json"), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _sections() -> dict[str, Any]:
+    """Config's fields: the plant's and the mechanism's sections, every built-in controller's, then the
+    run's (the YAML order)."""
+    plant = dict(mechanism=MechanismConfig, plant=PlantConfig, synthesis=SynthesisConfig, workspace=WorkspaceConfig,
+                 equilibrium=EquilibriumConfig)
+    run = dict(simulation=SimulationConfig, sensors=SensorsConfig, actuators=ActuatorsConfig,
+               disturbance=DisturbanceConfig, plant_mismatch=PlantMismatchConfig, output=OutputConfig)
+    return {name: (model, ...) for name, model in {**plant, **controller_sections(), **run}.items()}
+
+
+Config = create_model("Config", __base__=_ConfigBase, __module__=__name__, **_sections())
+Config.__doc__ = """The whole resolved configuration of one run: one field per section (_sections), and the
+sections of controllers from outside the package as extras (``cfg.<name>``, validated by their model)."""
 
 
 def describe_validation_error(error: ValidationError,
@@ -294,6 +340,7 @@ def with_sections(config: Config, update: Mapping[str, Mapping[str, Any]], sourc
     run as for a file: the same result as validating the merged mapping, at a fraction of the cost
     (sweeps build one config per run)."""
     data: dict[str, Any] = {name: getattr(config, name) for name in type(config).model_fields}
+    data |= config.__pydantic_extra__ or {}
     for section, values in update.items():
         if section not in data:
             raise ConfigError(f"{source}: unknown section {section!r}")

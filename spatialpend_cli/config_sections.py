@@ -9,13 +9,22 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import AfterValidator, Field, field_validator, model_validator
 
 from .config_base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
 from .config_runs import PushConfig
-from .control import CONTROLLERS
+from .control import resolve_controller
+from .control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers' sections: config.Config holds them)
+from .control.sosmc import SOSMCConfig  # noqa: F401
 
-ControllerName = Literal[tuple(CONTROLLERS)]   # simulation.controller: a name of control.CONTROLLERS
+
+def _controller_name(reference: str) -> str:
+    return resolve_controller(reference).name
+
+
+# simulation.controller, a sweep's controllers: a registered name, or a controller from outside
+# (control.registry), validated to the name it is registered under
+ControllerName = Annotated[str, AfterValidator(_controller_name)]
 
 
 class MechanismConfig(Section):
@@ -120,28 +129,6 @@ class EquilibriumConfig(Section):
     beta_deg: Annotated[float, Field(ge=-180, le=180)]
 
 
-class LQRConfig(Section):
-    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
-
-    rho: PositiveFloat
-    gamma: PositiveFloat
-    design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
-    # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
-
-
-class KalmanConfig(Section):
-    """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
-
-    noise_model: Literal["input", "full"]
-    process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
-    process_noise_f5_N: PositiveFloat
-    process_noise_pendulum_Nm: NonNegativeFloat  # design std of torque noise on alpha, beta (impulses)
-    measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
-    measurement_noise_s5_mm: PositiveFloat
-    initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
-    design: Literal["continuous", "discrete"]  # filter ODE in the RK4 step, or a discrete filter at the control period
-
-
 def _true_as_name(value: Any) -> Any:
     # YAML reads an unquoted `true` as a boolean; the velocity source named "true" means the same
     return "true" if value is True else value
@@ -165,23 +152,6 @@ class ActuatorsConfig(Section):
     time_constant_s: NonNegativeFloat            # first-order lag of the effort behind the command; 0 = none
     tau2_rate_max_Nm_s: PositiveFloat | None     # slew-rate limit of the applied command; null = none
     f5_rate_max_N_s: PositiveFloat | None
-
-
-class SOSMCConfig(Section):
-    """Twisting second-order sliding-mode gains of section 3.1 (diagonals)."""
-
-    Q1: Pair
-    Q2: Pair
-    Q3: Pair
-    Q4: Pair
-    Ka1: Pair
-    Ka2: Pair
-    Ka3: Pair
-    Ka4: Pair
-    combination: Literal["flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching"]  # NOTES 10
-    outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
-    switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
-    singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
 # A run longer than this many RK4 steps is refused: at tens of thousands of steps per second it

@@ -164,7 +164,9 @@ def figure_simulation_actuators(series: pd.DataFrame, title: str):
 
 
 def _controller_label(name: str) -> str:
-    return {"sosmc": "SOSMC", "lqg": "LQG", "lqr": "LQR"}.get(name, name)
+    from .control import controller_label
+
+    return controller_label(name)
 
 
 def _plot_runs(ax, runs: pd.DataFrame, by: str, column: str, label: str) -> None:

@@ -13,13 +13,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-_LABEL = {"lqr": "LQR", "lqg": "LQG", "sosmc": "SOSMC"}
+from .control import controller_label  # noqa: E402
+
 _SOURCE = {"true_rates": "true rates", "finite_difference": "finite difference", "filtered": "filtered difference",
            "estimated": "Kalman estimate"}
 
 
 def _pair(controller: str, design: str) -> str:
-    return f"{_LABEL.get(controller, controller)}\n{design.replace('_', '-')}"
+    return f"{controller_label(controller)}\n{design.replace('_', '-')}"
 
 
 def _bars(ax, labels: list[str], heights: dict[str, np.ndarray], failed: dict[str, np.ndarray], floor: float,
@@ -66,7 +67,7 @@ def figure_recovery_time_vs_period(table: pd.DataFrame):
             runs = runs.sort_values("control_period_ms")
             ax.plot(runs["control_period_ms"], runs["recovery_time_s"], marker="o" if delay == 0 else "s",
                     linestyle="-" if delay == 0 else "--", color=f"C{i}", markersize=4,
-                    label=f"{_LABEL.get(controller, controller)} {design.replace('_', '-')}, delay {delay}")
+                    label=f"{controller_label(controller)} {design.replace('_', '-')}, delay {delay}")
     ax.set_xscale("log")
     ax.set_xlabel("control period (ms)")
     ax.set_ylabel("slowest settling time of the test (s)")
@@ -102,7 +103,7 @@ def figure_quantisation(rates: pd.DataFrame, from_s: float = 0.0):
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, constrained_layout=True)
     for i, ((controller, source), rows) in enumerate(rates.groupby(["controller", "velocity_source"], sort=False)):
         rows = rows.sort_values("counts_per_rev")
-        label = f"{_LABEL.get(controller, controller)}, {_SOURCE.get(source, source)}"
+        label = f"{controller_label(controller)}, {_SOURCE.get(source, source)}"
         top.plot(rows["counts_per_rev"], rows["success_rate"], marker="o", color=f"C{i}", label=label)
         bottom.plot(rows["counts_per_rev"], rows["rms_angle_error_deg"], marker="o", color=f"C{i}", label=label)
     counts = np.sort(rates["counts_per_rev"].unique())
@@ -125,7 +126,7 @@ def figure_rig_hold(series: pd.DataFrame):
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True, constrained_layout=True)
     for i, (controller, rows) in enumerate(series.groupby("controller", sort=False)):
         for ax, angle in zip(axes, ("alpha_deg", "beta_deg")):
-            ax.plot(rows["t_s"], rows[angle], color=f"C{i}", lw=0.8, label=_LABEL.get(controller, controller))
+            ax.plot(rows["t_s"], rows[angle], color=f"C{i}", lw=0.8, label=controller_label(controller))
     for ax, name in zip(axes, ("alpha", "beta")):
         ax.set_ylabel(f"{name} (deg)")
         ax.grid(True, alpha=0.3)

@@ -12,33 +12,38 @@ from typing import Sequence
 import numpy as np
 
 from spatialpend_cli import dynamics, rig
-from spatialpend_cli.control import build_controller
+from spatialpend_cli.control import CONTROLLERS, build_controller, resolve_controller
 from spatialpend_cli.control.bank import ControllerBank
 from spatialpend_cli.simulate import (PER_RUN_SECTIONS, BatchResult, NoiseStreams, RunPlan, batch_key,
                                       disturbances_from_configs, settings_from_config, simulate_batch, simulated_plant)
 
-# Keys in which the runs of one batch may differ beyond the disturbance: each group of runs gets its own
-# controller (designed from its config), control period and rig.
-PER_GROUP_KEYS = {"lqr": True, "kalman": True, "sosmc": True, "sensors": True, "actuators": True,
-                  "simulation": {"controller", "control_period_s"}}
+def per_group_keys() -> dict:
+    """Keys in which the runs of one batch may differ beyond the disturbance: every registered controller's
+    sections, the sensors, the actuators, the controller and the control period (each group of runs gets
+    its own controller, designed from its config, control period and rig)."""
+    sections = {name: True for spec in CONTROLLERS.values() for name in spec.sections}
+    return {**sections, "sensors": True, "actuators": True, "simulation": {"controller", "control_period_s"}}
 
 
 def controller_key(cfg) -> str:
-    """What a controller's design reads: runs that agree on it share one controller of the bank."""
-    data = cfg.model_dump(mode="json", include={"lqr", "kalman", "sosmc", "simulation", "sensors"})
-    data["simulation"] = {k: data["simulation"][k] for k in ("controller", "control_period_s")}
-    data["sensors"] = {"delay_samples": data["sensors"]["delay_samples"]}
+    """What a controller's design reads (its spec's design_keys): runs that agree on it share one controller
+    of the bank."""
+    spec = resolve_controller(cfg.simulation.controller)
+    data = {"controller": spec.name}
+    for section, keys in spec.design_keys.items():
+        values = getattr(cfg, section).model_dump(mode="json")
+        data[section] = values if keys is True else {k: values[k] for k in keys}
     return json.dumps(data, sort_keys=True)
 
 
 def shared_key(cfg) -> str:
     """What the runs of one simulate_groups call must share: batch_key without the PER_GROUP_KEYS."""
-    exclude = {**dict.fromkeys(PER_RUN_SECTIONS, True), "output": True, **PER_GROUP_KEYS}
+    exclude = {**dict.fromkeys(PER_RUN_SECTIONS, True), "output": True, **per_group_keys()}
     return json.dumps(cfg.model_dump(mode="json", exclude=exclude), sort_keys=True)
 
 
 def simulate_groups(configs: Sequence, record: bool = True) -> BatchResult:
-    """One batched run of `configs`, which may differ in simulate.PER_RUN_SECTIONS and in PER_GROUP_KEYS.
+    """One batched run of `configs`, which may differ in simulate.PER_RUN_SECTIONS and in per_group_keys().
 
     Each run gets the control period and rig of its own config; runs that agree on controller_key
     share one controller, designed from the first of them (result.group indexes result.designs);

@@ -318,7 +318,8 @@ def _control_instant(bank: ControllerBank, settings: SimulationSettings, runs: _
 
 
 def simulate_batch(controller: Controller | ControllerBank, params, settings: SimulationSettings, dist: Disturbances,
-                   record: bool = True, plan: RunPlan | None = None) -> BatchResult:
+                   record: bool = True, plan: RunPlan | None = None,
+                   initial_internal: np.ndarray | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
     `plan` (default: every run with the one controller, the settings' control period and rig) lets
@@ -326,7 +327,8 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     ControllerBank and plan.group picks each run's controller. The runs still being integrated are
     `runs` (_Active), whose arrays shrink when runs end.
     `params` is the plant every run integrates, shared or per run (dynamics.per_run_plant); a per-run
-    plant shrinks with `runs`.
+    plant shrinks with `runs`. dist.x0 may be any full state (rates too); initial_internal (n, n_internal),
+    if given, is the controllers' internal state at t = 0 in place of their initial_internal(y0).
     """
     n, dt = dist.n_runs, settings.dt
     bank = controller if isinstance(controller, ControllerBank) else ControllerBank([controller])
@@ -335,7 +337,9 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     x = dist.x0.astype(float).copy()
     _, measurement0 = noise.period(0)
     y0 = rig.quantise(x[:, : dynamics.N_Q] + measurement0, plan.rig.quantum)
-    z = bank.initial_internal(plan.group, y0)
+    z = bank.initial_internal(plan.group, y0) if initial_internal is None else np.array(initial_internal, dtype=float)
+    if z.shape != (n, bank.n_internal):
+        raise ValueError(f"initial_internal of shape {z.shape}: the controllers' internal state is ({n}, {bank.n_internal})")
     recorder = _Recorder(n, settings, bank, bank.estimates_state) if record else _NoRecorder()
     runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
                    rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig, params)

@@ -166,9 +166,11 @@ def test_a_controller_without_compiled_form_runs_on_numpy_with_one_warning():
 
 
 def test_simulate_configs_runs_a_controller_without_compiled_form_on_numpy(monkeypatch):
+    import dataclasses
+
     from spatialpend_cli import control
 
-    monkeypatch.setitem(control.CONTROLLERS, "lqr", TunedLQR)
+    monkeypatch.setitem(control.CONTROLLERS, "lqr", dataclasses.replace(control.CONTROLLERS["lqr"], cls=TunedLQR))
     cfgs = configs("simulation.controller=lqr", "simulation.duration_s=0.1")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", engine.EngineNotice)

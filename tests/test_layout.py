@@ -54,14 +54,14 @@ def test_no_module_is_above_600_lines():
 
 
 def test_the_cli_and_the_config_follow_the_registries(run_cli, default_config):
-    from typing import get_args
-
-    from spatialpend_cli.config import SimulationConfig
+    from spatialpend_cli.config import Config, SimulationConfig
     from spatialpend_cli.control import CONTROLLERS
     from spatialpend_cli.report import report_stages
     from spatialpend_cli.sweeps import SWEEPS
 
-    assert set(get_args(SimulationConfig.model_fields["controller"].annotation)) == set(CONTROLLERS)
+    for name in CONTROLLERS:             # every registered name is a valid simulation.controller
+        assert SimulationConfig.model_validate({**default_config.simulation.model_dump(), "controller": name})
+    assert {s for spec in CONTROLLERS.values() for s in spec.sections} <= set(Config.model_fields)
     help_text = run_cli("sweep", "--help", redirect=False).output
     assert all(sweep.command in help_text for sweep in SWEEPS.values())
     calibrated = [f"{sweep.stage}_calibrated" for sweep in SWEEPS.values() if sweep.on_calibrated_plant]

@@ -21,10 +21,27 @@ internal_derivative, y is the measurement at the stage's state (with the held no
 and u the applied command. A continuous design leaves internal_update the identity, a discrete
 one leaves internal_derivative zero. A NaN row of u means the law cannot be evaluated there (a
 near-singular M_pa or M_pp); the simulator ends that run as ``left_workspace``.
+
+The compiled engine (engine/) runs a controller whose class has a ``compiled_law``: its CompiledLaw,
+a function returning it, or ``"package.module:NAME"`` naming it (imported when first run, so
+the controller's module need not import numba): the same law for one run at a time, as numba-compiled functions (njit,
+``inline="always"``) on its packed data, a tuple of arrays and numbers that `pack(controller)`
+makes once per batch:
+
+    output(data, t, y, x, z, out)              # c_k into out (2,), NaN where undefined
+    update(data, y, command, applied, z)       # z in place at t_k, k >= 1 (None: the identity)
+    derivative(data, y, u, z, out)             # dz/dt into out (n_internal,) (None: zero)
+    estimate(data, z, out)                     # the state estimate into out (8,) (None: keeps none)
+
+with the arguments of the numpy contract for one run (y (4,), x (8,), z (n_internal,)). The
+initial internal state is the numpy `initial_internal` (once per batch). The kernel is compiled
+once per CompiledLaw (about 10 s) and kept in numba's on-disk cache; a class without
+compiled_law runs on the numpy engine.
 """
 from __future__ import annotations
 
-from typing import Protocol
+import importlib
+from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -57,6 +74,37 @@ class Controller(Protocol):
         """The designed quantities (gains, closed-loop eigenvalues) as plain lists and floats."""
 
 
+class CompiledLaw(NamedTuple):
+    """A controller's law for the compiled engine (module docstring); the functions numba dispatchers."""
+
+    pack: Callable                       # controller -> data (a tuple of arrays and numbers)
+    output: Callable
+    update: Callable | None = None
+    derivative: Callable | None = None
+    estimate: Callable | None = None
+
+
+LAW_METHODS = ("initial_internal", "output", "internal_update", "internal_derivative", "state_estimate")
+
+
+def has_compiled_law(cls: type) -> bool:
+    """True if `cls` has a compiled law that is its own: a subclass that changes a method of the numpy
+    law without giving its own compiled_law has none (its compiled law would be its parent's)."""
+    for klass in cls.__mro__:
+        if "compiled_law" in vars(klass):
+            return getattr(cls, "compiled_law") is not None
+        if any(name in vars(klass) for name in LAW_METHODS):
+            return False
+    return False
+
+
+def compiled_law_of(cls: type) -> CompiledLaw:
+    """The class's CompiledLaw (its ``compiled_law``: the law, a function returning it, or "module:NAME")."""
+    law = cls.compiled_law
+    if isinstance(law, str):
+        module, _, name = law.partition(":")
+        return getattr(importlib.import_module(module), name)
+    return law if isinstance(law, CompiledLaw) else law()
 
 
 class StatelessController:

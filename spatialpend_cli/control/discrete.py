@@ -23,11 +23,12 @@ with P the same prior covariance (the DARE solution `dlqe` returns), so L_p = Ad
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 
 def zero_order_hold(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """(Ad, Bd) of x' = A x + B u with u held over each `period` (block-matrix exponential)."""
+    from scipy.linalg import expm   # imported here: every command (--help too) loads this module
+
     n, m = B.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n], block[:n, n:] = A, B

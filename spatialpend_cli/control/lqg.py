@@ -43,12 +43,42 @@ Sampled-data designs (control/discrete.py), chosen by ``lqr.design`` and ``kalma
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from spatialpend_cli import dynamics
+from spatialpend_cli.config_base import NonNegativeFloat, PositiveFloat, Section
 from spatialpend_cli.control.discrete import (dlqr_gain, filter_gain, sampled_closed_loop, spectral_radius,
                                               zero_order_hold)
-from spatialpend_cli.linearize import complex_list
+
+class LQRConfig(Section):
+    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
+
+    rho: PositiveFloat
+    gamma: PositiveFloat
+    design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
+    # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
+
+
+class KalmanConfig(Section):
+    """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
+
+    noise_model: Literal["input", "full"]
+    process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
+    process_noise_f5_N: PositiveFloat
+    process_noise_pendulum_Nm: NonNegativeFloat  # design std of torque noise on alpha, beta (impulses)
+    measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
+    measurement_noise_s5_mm: PositiveFloat
+    initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
+    design: Literal["continuous", "discrete"]  # filter ODE in the RK4 step, or a discrete filter at the control period
+
+
+def complex_list(values):
+    from spatialpend_cli.linearize import complex_list   # imported here: linearize loads scipy.optimize
+
+    return complex_list(values)
+
 
 OUTPUT_MATRIX = np.hstack([np.eye(dynamics.N_Q), np.zeros((dynamics.N_Q, dynamics.N_Q))])  # C of eq 17
 
@@ -134,6 +164,7 @@ class LQR:
 
     name = "lqr"
     integrates_internal = False    # the commands in flight only jump at the instants
+    compiled_law = "spatialpend_cli.control.lqg_compiled:LQR_LAW"   # control/base.py
 
     def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray, *,
                  design: str = "continuous", period: float | None = None, delay: int = 0,
@@ -204,6 +235,7 @@ class LQG:
     instants (continuous filter) or jumps at them (discrete filter, filter form)."""
 
     name = "lqg"
+    compiled_law = "spatialpend_cli.control.lqg_compiled:LQG_LAW"
 
     def __init__(self, regulator: LQR, K_f: np.ndarray, initial_estimate: str = "measured",
                  filter_design: str = "continuous"):

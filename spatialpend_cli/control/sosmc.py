@@ -76,12 +76,32 @@ and returns NaN; the simulator ends such runs as ``left_workspace``.
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from spatialpend_cli import dynamics
+from spatialpend_cli.config_base import Pair, PositiveFloat, Section
 from spatialpend_cli.control.base import StatelessController
 
 COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching")
+
+
+class SOSMCConfig(Section):
+    """Twisting second-order sliding-mode gains of section 3.1 (diagonals)."""
+
+    Q1: Pair
+    Q2: Pair
+    Q3: Pair
+    Q4: Pair
+    Ka1: Pair
+    Ka2: Pair
+    Ka3: Pair
+    Ka4: Pair
+    combination: Literal[COMBINATIONS]  # NOTES 10
+    outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
+    switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
+    singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
 
 
 def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:
@@ -144,6 +164,7 @@ class TwistingSOSMC(StatelessController):
     """Twisting SOSMC with the loop combination chosen in the config (module docstring)."""
 
     name = "sosmc"
+    compiled_law = "spatialpend_cli.control.sosmc_compiled:SOSMC_LAW"   # control/base.py
 
     def __init__(self, params, q_eq, *, Q1, Q2, Q3, Q4, Ka1, Ka2, Ka3, Ka4, combination: str = "flat_angle_rate",
                  outer_time_scale: float = 1.0, switch_angle: float = np.deg2rad(2.0),

@@ -32,9 +32,11 @@ from pathlib import Path
 import numpy as np
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
+CONTROL_DIR = PACKAGE_DIR / "control"
 STATUSES = ("stabilised", "unsettled", "fell", "left_workspace", "diverged")   # simulate.STATUSES, kernel codes
 SEGMENT_RUN_PERIODS = 1 << 19      # noise handed over per call: runs x control periods (24 MB)
 _warned: set[str] = set()
+_digest: str | None = None
 _threads: int | None = None
 _pools: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
@@ -50,80 +52,156 @@ def _notify(key: str, message: str) -> None:
 
 
 def _source_digest() -> str:
-    """Hash of the code compiled into the kernel (numba's cache tracks only the kernel's own file)."""
-    digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")) + [PACKAGE_DIR / "_dynamics_generated.py",
-                                                               PACKAGE_DIR / "dynamics.py"]:
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
+    """Hash of the code compiled into the kernels (numba's cache tracks only each function's own file):
+    the engine, the dynamics and the built-in controllers' compiled laws; once per process."""
+    global _digest
+    if _digest is None:
+        digest = hashlib.sha256()
+        for path in sorted(Path(__file__).parent.glob("*.py")) + sorted(CONTROL_DIR.glob("*_compiled.py")) + [
+                PACKAGE_DIR / "_dynamics_generated.py", PACKAGE_DIR / "dynamics.py"]:
+            digest.update(path.read_bytes())
+        _digest = digest.hexdigest()[:16]
+    return _digest
 
 
-def _prepare_cache(advance) -> None:
-    """Drop the kernel's cached machine code if the code it was built from changed; say when compiling.
+def _drop_stale(cache_path: Path, patterns: tuple[str, ...]) -> None:
+    """Delete the cache indexes matching `patterns` in `cache_path` if the code they were built from changed."""
+    stamp = cache_path / "spatialpend_kernel.digest"
+    digest = _source_digest()
+    if not stamp.is_file() or stamp.read_text() != digest:
+        for pattern in patterns:              # callees are cached by their own file only
+            for index in cache_path.glob(pattern):
+                index.unlink()
+        cache_path.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
 
-    Once per dispatcher and process (after that numba holds the machine code in memory)."""
+
+def _prepare_cache(form, name: str) -> None:
+    """Drop cached machine code built from code that changed since; say when compiling `name`'s kernel.
+
+    Once per kernel and process (after that numba holds the machine code in memory)."""
+    advance = form.advance
     if advance.signatures:
         return
     try:
         cache = advance._cache
-        stamp = Path(cache.cache_path) / "spatialpend_kernel.digest"
-        digest = _source_digest()
-        if not stamp.is_file() or stamp.read_text() != digest:
-            for module in ("kernel", "controllers", "plant"):   # callees are cached by their own file only
-                for index in Path(cache.cache_path).glob(f"{module}.*.nbi"):
-                    index.unlink()
-            Path(cache.cache_path).mkdir(parents=True, exist_ok=True)
-            stamp.write_text(digest)
-        cached = bool(cache._cache_file._load_index())
-    except (AttributeError, OSError, TypeError):     # another numba layout, no cache or a read-only one: compile
+        _drop_stale(Path(cache.cache_path), ("kernel.*.nbi", "controllers.*.nbi", "plant.*.nbi"))
+        law_cache = getattr(getattr(form.law.output, "_cache", None), "cache_path", None)
+        if law_cache and Path(law_cache).resolve().parent == CONTROL_DIR:   # the built-in laws' cache
+            _drop_stale(Path(law_cache), ("*_compiled.*.nbi",))
+        cached = any(key[2][1] == cache.law_key for key in cache._cache_file._load_index())
+    except (AttributeError, OSError, TypeError, IndexError):   # another numba layout, no cache or a read-only one
         cached = False
     if not cached:
-        _notify("compiling", "compiling the simulation kernel (once; numba caches it on disk), about 20 s ...")
+        _notify(f"compiling:{name}", f"compiling the simulation kernel for {name} (once; numba caches it on disk), "
+                                     "about 10 s ...")
 
 
-def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None) -> dict | None:
+def _form(controller):
+    """The controller's compiled form (engine.controllers), its cache made ready; None without a compiled law."""
+    from spatialpend_cli.engine import controllers
+
+    form = controllers.compiled_form(controller, _source_digest())
+    if form is not None:
+        _prepare_cache(form, controller.name)
+    return form
+
+
+class Stepper:
+    """A batch on the compiled kernel, advanced a number of control periods at a time (`advance`), its
+    state kept between calls: stepping in segments gives the runs of one simulate_batch call.
+
+    `state` (kernel.RunState) is the runs' state between segments; a caller may write the controller's
+    internal state `state.z` (n, n_internal) there (control.ExternalCommand: the command to hold over
+    the next segment). `period` is the number of control periods done, `done` says whether every run
+    has ended or reached the duration; `result()` is simulate_batch's (the BatchResult fields).
+    Build one with `start`.
+    """
+
+    def __init__(self, controller, form, params, settings, dist, noise, record: bool, rig, initial_internal):
+        from spatialpend_cli.engine import kernel, plant
+        from spatialpend_cli.rig import quantise
+
+        self.controller, self.form, self.settings, self.noise, self.record = controller, form, settings, noise, record
+        self.rig = kernel.rig_data(settings) if rig is None else rig
+        n, cs = dist.n_runs, settings.control_steps
+        x = np.array(dist.x0, dtype=float)
+        y0 = quantise(x[:, :4] + noise.period(0)[1], self.rig.quantum)
+        z0 = controller.initial_internal(y0) if initial_internal is None else initial_internal
+        z0 = _internal_state(z0, n, controller.n_internal)
+        self.chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
+        self.state = kernel.RunState.start(x, z0, y0, self.rig.delay, settings.duration, settings.settle_tolerance)
+        self.recording = kernel.Recording.empty(n, settings.n_steps // settings.record_stride + 1 if record else 0)
+        self.loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
+                                        settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
+                                        np.asarray(settings.u_max, dtype=float))
+        self.rows = plant.plant_rows(params, n)
+        self.windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
+        torque = np.asarray(dist.impulse_torque, dtype=float)      # (n, 2) one torque for all windows, or (n, k, 2)
+        self.torque = np.ascontiguousarray(torque if torque.ndim == 3 else np.broadcast_to(torque[:, None],
+                                                                                          self.windows.shape))
+        self.n_periods = -(-settings.n_steps // cs)
+        noisy = noise.actuator_on or noise.measurement_on
+        self.periods_per_call = max(1, SEGMENT_RUN_PERIODS // (n * self.chunk)) * self.chunk if noisy else self.n_periods
+        self.period = 0
+
+    @property
+    def done(self) -> bool:
+        from spatialpend_cli.engine import kernel
+
+        return self.period >= self.n_periods or not np.any(self.state.code == kernel.RUNNING)
+
+    def advance(self, periods: int | None = None) -> "Stepper":
+        """Integrate the next `periods` control periods (None: to the end of the runs)."""
+        if periods is not None and periods < 1:
+            raise ValueError(f"periods must be at least 1, got {periods}")
+        cs, n = self.settings.control_steps, self.state.x.shape[0]
+        target = self.n_periods if periods is None else min(self.n_periods, self.period + periods)
+        while self.period < target and not self.done:
+            first = self.period
+            last = min(target, first + self.periods_per_call)
+            actuator, measurement = _noise_segment(self.noise, first, last, n, self.chunk)
+            _advance(self.form.advance, first * cs, min(self.settings.n_steps, last * cs), first, self.loop,
+                     self.form.data, self.form.flags, self.rig, self.rows, self.windows, self.torque, actuator,
+                     measurement, self.state, self.recording)
+            self.period = last
+        return self
+
+    def result(self) -> dict:
+        return _result(self.controller, self.settings, self.state, self.recording, self.form.flags.has_estimate,
+                       self.record)
+
+
+def _internal_state(z0, n: int, n_internal: int) -> np.ndarray:
+    z0 = np.array(z0, dtype=float)
+    if z0.shape != (n, n_internal):
+        raise ValueError(f"initial_internal of shape {z0.shape}: the controller's internal state is ({n}, {n_internal})")
+    return z0
+
+
+def start(controller, params, settings, dist, noise, record: bool = True, rig=None,
+          initial_internal: np.ndarray | None = None) -> Stepper | None:
+    """A Stepper of the batch simulate_batch would run, at t = 0; None (and a notice) if the controller has
+    no compiled form. initial_internal (n, n_internal): the controller's internal state at t = 0 in place
+    of its initial_internal(y0) (an estimate error, a held command)."""
+    form = _form(controller)
+    if form is None:
+        _notify(f"fallback:{type(controller).__name__}",
+                f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
+        return None
+    return Stepper(controller, form, params, settings, dist, noise, record, rig, initial_internal)
+
+
+def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None,
+                   initial_internal: np.ndarray | None = None) -> dict | None:
     """simulate.simulate_batch on the compiled kernel: the fields of its BatchResult, or None (and a
     warning) if the controller has no compiled form.
 
     noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
-    kernel.RigData, or None for the settings' own rig.
+    kernel.RigData, or None for the settings' own rig; initial_internal as for `start`.
     """
-    from spatialpend_cli.engine import controllers, kernel, plant
-    from spatialpend_cli.rig import quantise
-
-    data = controllers.compiled_form(controller)
-    if data is None:
-        _notify(f"fallback:{type(controller).__name__}",
-                f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
-        return None
-    rig = kernel.rig_data(settings) if rig is None else rig
-    _prepare_cache(kernel.advance)
-    n, cs = dist.n_runs, settings.control_steps
-    x = np.array(dist.x0, dtype=float)
-    y0 = quantise(x[:, :4] + noise.period(0)[1], rig.quantum)
-    chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
-    state = kernel.RunState.start(x, controllers.internal_layout(data, controller.initial_internal(y0)), y0,
-                                  rig.delay, settings.duration, settings.settle_tolerance)
-    recording = kernel.Recording.empty(n, settings.n_steps // settings.record_stride + 1 if record else 0)
-    loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
-                               settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
-                               np.asarray(settings.u_max, dtype=float))
-    rows = plant.plant_rows(params, n)
-    windows = np.ascontiguousarray(dist.impulse_windows, dtype=float)
-    torque = np.asarray(dist.impulse_torque, dtype=float)      # (n, 2) one torque for all windows, or (n, k, 2)
-    torque = np.ascontiguousarray(torque if torque.ndim == 3 else np.broadcast_to(torque[:, None], windows.shape))
-
-    n_periods = -(-settings.n_steps // cs)
-    noisy = noise.actuator_on or noise.measurement_on
-    chunks_per_call = max(1, SEGMENT_RUN_PERIODS // (n * chunk)) if noisy else n_periods
-    first = 0
-    while first < n_periods and np.any(state.code == kernel.RUNNING):
-        last = min(n_periods, first + chunks_per_call * chunk)
-        actuator, measurement = _noise_segment(noise, first, last, n, chunk)
-        _advance(first * cs, min(settings.n_steps, last * cs), first, loop, data, rig, rows, windows, torque,
-                 actuator, measurement, state, recording)
-        first = last
-    return _result(controller, settings, state, recording, data.has_estimate, record)
+    stepper = start(controller, params, settings, dist, noise, record, rig, initial_internal)
+    return None if stepper is None else stepper.advance().result()
 
 
 def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
@@ -133,29 +211,45 @@ def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> 
     The kernel with no controller, no fall angle and no slider limit: a run ends (NaN after) where
     its loop cannot close or nears its tangent assembly (dynamics.configuration_valid) or the state
     stops being finite."""
-    from spatialpend_cli.engine import controllers, kernel, plant
+    from spatialpend_cli.control import ZeroInput
+    from spatialpend_cli.engine import kernel, plant
 
     n, n_steps = tau.shape[:2]
-    none = controllers.compiled_form(controllers.ZeroInput())
-    _prepare_cache(kernel.advance)
+    none = _form(ZeroInput())
     x = np.array(x0, dtype=float)
-    state = kernel.RunState.start(x, np.zeros((n, 8)), x[:, :4].copy(), 0, n_steps * dt, 0.0)
+    state = kernel.RunState.start(x, np.zeros((n, 0)), x[:, :4].copy(), 0, n_steps * dt, 0.0)
     recording = kernel.Recording.empty(n, n_steps + 1)
     loop = kernel.LoopSettings(dt, n_steps, 1, 1, np.inf, 0.0, -np.inf, np.inf, np.full(2, np.inf))
     ideal = kernel.RigData(dt, np.zeros(4), kernel.VELOCITY_TRUE, 1.0, 0, np.full(2, np.inf), 0.0)
     no_push = np.full((n, 1, 2), np.nan)
-    _advance(0, n_steps, 0, loop, none, ideal, plant.plant_rows(params, n), no_push, np.zeros((n, 1, 2)),
-            np.ascontiguousarray(tau, dtype=float), np.zeros((n, 0, 4)), state, recording)
+    _advance(none.advance, 0, n_steps, 0, loop, none.data, none.flags, ideal, plant.plant_rows(params, n), no_push,
+             np.zeros((n, 1, 2)), np.ascontiguousarray(tau, dtype=float), np.zeros((n, 0, 4)), state, recording)
     return recording.x
 
 
 def load_kernel() -> None:
-    """Compile the kernel, or load it from the disk cache, now (before forking processes that use it):
-    one step of a placeholder plant, whose NaN ends the run at once."""
+    """Compile the kernels of the built-in controllers, or load them from the disk cache, now (before
+    forking processes that use them): one step of each on a placeholder plant, whose NaN ends the run
+    at once."""
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+    from spatialpend_cli.control import BUILT_IN
+    from spatialpend_cli.engine import kernel
     from spatialpend_cli.engine.plant import PLANT_ROW_NAMES
 
+    cfg = load_config(DEFAULT_CONFIG)
     with np.errstate(all="ignore"):
-        integrate_held_input(np.zeros((1, len(PLANT_ROW_NAMES))), np.zeros((1, 8)), np.zeros((1, 1, 2)), 1e-4)
+        for spec in BUILT_IN:
+            controller = spec.build(cfg)
+            form = _form(controller)
+            if form is None:
+                continue
+            state = kernel.RunState.start(np.zeros((1, 8)), np.zeros((1, controller.n_internal)), np.zeros((1, 4)), 0,
+                                          1e-4, 0.0)
+            loop = kernel.LoopSettings(1e-4, 1, 1, 1, np.inf, 0.0, -np.inf, np.inf, np.full(2, np.inf))
+            ideal = kernel.RigData(1e-4, np.zeros(4), kernel.VELOCITY_TRUE, 1.0, 0, np.full(2, np.inf), 0.0)
+            _advance(form.advance, 0, 1, 0, loop, form.data, form.flags, ideal, np.zeros((1, len(PLANT_ROW_NAMES))),
+                     np.full((1, 1, 2), np.nan), np.zeros((1, 1, 2)), np.zeros((1, 0, 2)), np.zeros((1, 0, 4)), state,
+                     kernel.Recording.empty(1, 0))
 
 
 def simulate_groups(controllers, settings, group: np.ndarray, params, dist, noise_streams, record: bool = True
@@ -168,9 +262,10 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
     independent, so splitting the batch changes no run. noise_streams(dist) makes the noise streams
     of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
     """
-    from spatialpend_cli.engine import controllers as compiled, plant
+    from spatialpend_cli.control.base import has_compiled_law
+    from spatialpend_cli.engine import plant
 
-    missing = [c for c in controllers if compiled.compiled_form(c) is None]
+    missing = [c for c in controllers if not has_compiled_law(type(c))]
     if missing:
         _notify(f"fallback:{type(missing[0]).__name__}",
                 f"controller {missing[0].name!r} has no compiled form: the batch runs on the numpy engine")
@@ -224,20 +319,21 @@ def set_threads(n: int | None) -> None:
     _threads = n
 
 
-def _advance(k0, k1, p0, *args) -> None:
-    """kernel.advance of every running run, the runs dealt round-robin to `threads()` threads (the
-    kernel releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even)."""
+def _advance(advance, k0, k1, p0, *args) -> None:
+    """The kernel `advance` (kernel.kernel_for) of every running run, the runs dealt round-robin to
+    `threads()` threads (the kernel releases the GIL; neighbouring runs of a sweep cost alike, so the
+    shares stay even)."""
     from spatialpend_cli.engine import kernel
 
     state = args[-2]
     running = np.flatnonzero(state.code == kernel.RUNNING)
     n_threads = min(threads(), len(running))
     if n_threads <= 1:
-        kernel.advance(running, k0, k1, p0, *args)
+        advance(running, k0, k1, p0, *args)
         return
     pool = _thread_pool(n_threads - 1)           # the calling thread takes the first share itself
-    shares = [pool.submit(kernel.advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
-    kernel.advance(running[::n_threads].copy(), k0, k1, p0, *args)
+    shares = [pool.submit(advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
+    advance(running[::n_threads].copy(), k0, k1, p0, *args)
     for share in shares:
         share.result()
 

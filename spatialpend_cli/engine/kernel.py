@@ -14,18 +14,24 @@ record_stride steps. At each control instant t_k:
 
 All per-run state lives in RunState arrays the caller keeps between calls, so the noise can be
 handed over in segments (drawn in numpy by simulate.NoiseStreams: the values both engines see).
-The internal state z is laid out [estimate (8), commands in flight c_k-d .. c_k-1 (2 d)] for
-every controller (unused parts stay zero).
+
+The kernel knows a controller only through its control.base.CompiledLaw: `kernel_for(law)` is
+`advance` specialised to that law's functions (closed over, so numba inlines them), one dispatcher
+per law, kept in numba's on-disk cache under a key of the law's and the engine's source
+(_LawCache). The internal state z is the controller's own (n_internal,).
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import sys
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.core.caching import FunctionCache
 
-import spatialpend_cli.engine.controllers as ctl   # the module alone: the package __init__ is not a dependency
 from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
 from spatialpend_cli.rig import VELOCITY_SOURCES
 
@@ -72,7 +78,7 @@ class RunState(NamedTuple):
     """Per-run arrays carried from one `advance` call to the next (first axis: run)."""
 
     x: np.ndarray                # (n, 8) state
-    z: np.ndarray                # (n, 8 + 2 d) controller internal state (module docstring)
+    z: np.ndarray                # (n, n_internal) the controller's internal state
     effort: np.ndarray           # (n, 2) the lagged effort e on the plant (lag only)
     u: np.ndarray                # (n, 2) applied command u_k-1, held over the control period
     command: np.ndarray          # (n, 2) the law's last command c_k-1
@@ -189,24 +195,6 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, s
 
 
 @njit(inline="always", **JIT)
-def _filter_rk4(A, B, K_f, x_eq, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
-    """A continuous filter's estimate over the same RK4 step, seeing y = quantise(q + noise) at each
-    plant stage (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
-    for s in range(4):
-        h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
-        for i in range(8):
-            zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
-        for i in range(4):
-            y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
-        ctl.internal_derivative(A, B, K_f, x_eq, y, u, zs, kz[s])
-    w = dt / 6.0
-    for i in range(8):
-        zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
-    for i in range(8, z.shape[0]):
-        zn[i] = z[i]
-
-
-@njit(inline="always", **JIT)
 def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
     """simulate.classify for one run."""
     if not (_all_finite(xn) and _all_finite(zn)):
@@ -258,10 +246,11 @@ def _clip(value, limit):
     return value
 
 
+
 @njit(inline="always", **JIT)
-def _sample(has_estimate, x_eq, j, lag, x, z, y_last, effort, act, imp0, imp1, x_hat, u0, u1, rx, ry, ru, reffort,
-            rdist, rx_hat):
-    """Record sample j of a run (its rows of the Recording) with the command (u0, u1) held from it."""
+def _sample(j, lag, x, y_last, effort, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist):
+    """Record sample j of a run (its rows of the Recording but the estimate) with the command (u0, u1)
+    held from it."""
     rx[j] = x
     ry[j] = y_last
     ru[j, 0], ru[j, 1] = u0, u1
@@ -270,113 +259,202 @@ def _sample(has_estimate, x_eq, j, lag, x, z, y_last, effort, act, imp0, imp1, x
     else:
         reffort[j, 0], reffort[j, 1] = u0, u1
     rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
-    if has_estimate:
-        ctl.state_estimate(x_eq, z, x_hat)
-        rx_hat[j] = x_hat
 
 
-@njit(**JIT)
-def _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
-    """Steps [k0, k1) of run r (the body of `advance`)."""
-    row, window, push = plant[r], windows[r], torque[r]
-    # the run's state as private copies, written back at the end: rows of neighbouring runs share cache
-    # lines, and threads stepping neighbouring runs would fight over them every step
-    x, z, e, u, act = st.x[r].copy(), st.z[r].copy(), st.effort[r].copy(), st.u[r].copy(), st.actuator[r].copy()
-    meas, y_last, rates, last_command = st.measurement[r].copy(), st.y[r].copy(), st.rates[r].copy(), st.command[r].copy()
-    in_flight = st.in_flight[r].copy()
-    recording = rec.x.shape[1] > 0
-    rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
-    xn, zn, en = np.empty(8), np.empty(z.shape[0]), np.empty(2)
-    seen, scratch, command, x_hat = np.empty(8), np.empty(8), np.empty(2), np.empty(8)
-    stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, 8)), np.zeros((4, 2))
-    xs, zs, y = np.empty(8), np.empty(8), np.empty(4)
-    dt, lo, hi, fall, u_max, stride = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max, s.record_stride
-    settle, control_steps, n_steps = s.settle_tolerance, s.control_steps, s.n_steps
-    time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
-    velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
-    delay, rate_step_max = rig.delay, rig.rate_step_max
-    lag, continuous_filter = time_constant > 0.0, c.kind == ctl.LQG_KIND and not c.discrete_filter
-    # the controller's fields as locals (controllers.py: no tuple of arrays inside the step loop)
-    kind, K, K_held, x_eq, has_estimate = c.kind, c.K_r, c.K_held, c.x_eq, c.has_estimate
-    A, B, K_f, discrete_filter, Ad, Bd = c.A, c.B, c.K_f, c.discrete_filter, c.Ad, c.Bd
-    gains, zeta_pendulum, lean, model = c.gains, c.zeta_pendulum, c.lean, c.model
-    combination, switch_angle, singular_tolerance = c.combination, c.switch_angle, c.singular_tolerance
-    n_held = K_held.shape[1]
-    max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
-        st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
-    code, end_time = RUNNING, st.end_time[r]
-    imp0 = imp1 = 0.0
-    for k in range(k0, k1):
-        t = k * dt
-        imp0, imp1 = impulse_force(window, push, t, dt)
-        if k % control_steps == 0:
-            p = k // control_steps
-            if actuator_noise.shape[1]:
-                act[0], act[1] = actuator_noise[r, p - p0, 0], actuator_noise[r, p - p0, 1]
-            if measurement_noise.shape[1]:
-                for i in range(4):
-                    meas[i] = measurement_noise[r, p - p0, i]
-            _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen)
-            if k > 0 and (discrete_filter or n_held):
-                ctl.internal_update(discrete_filter, Ad, Bd, K_f, x_eq, n_held, y_last, last_command, u, z, scratch)
-            if kind == ctl.LQR_KIND or kind == ctl.LQG_KIND:
-                ctl.linear_output(K, K_held, x_eq, kind == ctl.LQG_KIND, seen, z, command)
-            elif kind == ctl.SOSMC_KIND:
-                ctl.sosmc_output(gains, zeta_pendulum, lean, x_eq, combination, switch_angle, singular_tolerance, model,
-                                 seen, command)
+@njit(inline="always", **JIT)
+def _no_update(data, y, command, applied, z):
+    pass
+
+
+@njit(inline="always", **JIT)
+def _no_derivative(data, y, u, z, out):
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+
+
+@njit(inline="always", **JIT)
+def _no_estimate(data, z, out):
+    pass
+
+
+class LawFlags(NamedTuple):
+    """What a controller instance uses of its law (engine.compiled_form)."""
+
+    updates: bool                # its internal state jumps at the instants (internal_update)
+    integrates: bool             # it integrates its internal state between them (internal_derivative)
+    has_estimate: bool           # it keeps a state estimate (recorded as x_hat)
+
+
+def _module_source(function) -> bytes:
+    """The source of the module that defines a compiled function (its whole file: the helpers it calls)."""
+    module = sys.modules.get(getattr(function, "py_func", function).__module__)
+    path = getattr(module, "__file__", None)
+    return Path(path).read_bytes() if path and Path(path).is_file() else repr(function).encode()
+
+
+def law_key(law, engine_digest: str) -> str:
+    """The cache key of a law's kernel: the engine's code and the source of the law's modules."""
+    digest = hashlib.sha256(engine_digest.encode())
+    for function in law[1:]:
+        if function is not None:
+            digest.update(getattr(function, "py_func", function).__qualname__.encode())
+            digest.update(_module_source(function))
+    return digest.hexdigest()[:16]
+
+
+class _LawCache(FunctionCache):
+    """numba's on-disk cache for a kernel closed over a law: keyed by the law's source (law_key), not by
+    the closure's cells (numba pickles dispatchers with a per-process id, so they never hit)."""
+
+    def __init__(self, py_func, key: str):
+        self.law_key = key
+        super().__init__(py_func)
+
+    def _index_key(self, sig, codegen):
+        return (sig, codegen.magic_tuple(), (hashlib.sha256(self._py_func.__code__.co_code).hexdigest(), self.law_key))
+
+
+def _cached(function, key: str, **options):
+    """njit(function) with the law's on-disk cache (none where this numba lays its cache out otherwise)."""
+    dispatcher = njit(**{**JIT, "cache": False, **options})(function)
+    try:
+        dispatcher._cache = _LawCache(dispatcher.py_func, key)
+    except (AttributeError, TypeError, RuntimeError):    # another numba, or no cache folder: compile per process
+        pass
+    return dispatcher
+
+
+def kernel_for(law, key: str):
+    """`advance` for the compiled law `law` (control.base.CompiledLaw), cached on disk under `key`."""
+    output = law.output
+    update = law.update or _no_update
+    derivative = law.derivative or _no_derivative
+    estimate = law.estimate or _no_estimate
+
+    def internal_rk4(data, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
+        """The internal state over the same RK4 step, seeing y = quantise(q + noise) at each plant stage
+        (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
+        for s in range(4):
+            h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
+            for i in range(z.shape[0]):
+                zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
+            for i in range(4):
+                y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
+            derivative(data, y, u, zs, kz[s])
+        w = dt / 6.0
+        for i in range(z.shape[0]):
+            zn[i] = z[i] + w * (kz[0, i] + 2 * kz[1, i] + 2 * kz[2, i] + kz[3, i])
+
+    internal_rk4 = njit(**{**JIT, "cache": False}, inline="always")(internal_rk4)   # in advance_run's cache
+
+    def advance_run(r, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise, measurement_noise,
+                    st, rec):
+        """Steps [k0, k1) of run r (the body of `advance`)."""
+        row, window, push = plant[r], windows[r], torque[r]
+        # the run's state as private copies, written back at the end: rows of neighbouring runs share cache
+        # lines, and threads stepping neighbouring runs would fight over them every step
+        x, z, e, u, act = st.x[r].copy(), st.z[r].copy(), st.effort[r].copy(), st.u[r].copy(), st.actuator[r].copy()
+        meas, y_last, rates = st.measurement[r].copy(), st.y[r].copy(), st.rates[r].copy()
+        last_command, in_flight = st.command[r].copy(), st.in_flight[r].copy()
+        recording = rec.x.shape[1] > 0
+        rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
+        nz = z.shape[0]
+        xn, zn, en = np.empty(8), np.empty(nz), np.empty(2)
+        seen, command, x_hat = np.empty(8), np.empty(2), np.empty(8)
+        stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, nz)), np.zeros((4, 2))
+        xs, zs, y = np.empty(8), np.empty(nz), np.empty(4)
+        dt, lo, hi, fall, u_max, stride = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max, s.record_stride
+        settle, control_steps, n_steps = s.settle_tolerance, s.control_steps, s.n_steps
+        time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
+        velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
+        delay, rate_step_max = rig.delay, rig.rate_step_max
+        lag, updates, integrates, has_estimate = time_constant > 0.0, flags.updates, flags.integrates, flags.has_estimate
+        max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
+            st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
+        code, end_time = RUNNING, st.end_time[r]
+        imp0 = imp1 = 0.0
+        for k in range(k0, k1):
+            t = k * dt
+            imp0, imp1 = impulse_force(window, push, t, dt)
+            if k % control_steps == 0:
+                p = k // control_steps
+                if actuator_noise.shape[1]:
+                    act[0], act[1] = actuator_noise[r, p - p0, 0], actuator_noise[r, p - p0, 1]
+                if measurement_noise.shape[1]:
+                    for i in range(4):
+                        meas[i] = measurement_noise[r, p - p0, i]
+                _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen)
+                if k > 0 and updates:
+                    update(data, y_last, last_command, u, z)
+                output(data, t, y_last, seen, z, command)
+                last_command[0], last_command[1] = command[0], command[1]
+                if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
+                    if recording and k % stride == 0:
+                        j = k // stride
+                        _sample(j, False, x, y_last, e, act, imp0, imp1, _clip(command[0], u_max[0]),
+                                _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist)
+                        if has_estimate:
+                            estimate(data, z, x_hat)
+                            rx_hat[j] = x_hat
+                    code, end_time = LEFT_WORKSPACE, t
+                    break
+                _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
+            if recording and k % stride == 0:
+                j = k // stride
+                _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                if has_estimate:
+                    estimate(data, z, x_hat)
+                    rx_hat[j] = x_hat
+            sum_u0 += u[0] ** 2
+            sum_u1 += u[1] ** 2
+            n_u += 1
+            undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
+                                   xn, en)
+            if integrates:
+                internal_rk4(data, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
             else:
-                command[0], command[1] = 0.0, 0.0
-            last_command[0], last_command[1] = command[0], command[1]
-            if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
-                if recording and k % stride == 0:
-                    _sample(has_estimate, x_eq, k // stride, False, x, z, y_last, e, act, imp0, imp1, x_hat,
-                            _clip(command[0], u_max[0]), _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist, rx_hat)
-                code, end_time = LEFT_WORKSPACE, t
+                _copy(z, zn)
+            code = _status(lo, hi, fall, row, xn, zn, undefined)
+            if _all_finite(xn):
+                a, b = abs(xn[2]), abs(xn[3])
+                max_alpha, max_beta = max(max_alpha, a), max(max_beta, b)
+                if max(a, b) > settle:
+                    last_outside = (k + 1) * dt
+                _copy(xn, x)                        # an ended run keeps its last finite state
+            e[0], e[1] = en[0], en[1]
+            if _all_finite(zn):
+                _copy(zn, z)
+            if code != RUNNING:                     # the end state, so the series reaches end_time
+                if recording and (k + 1) % stride == 0:
+                    j = (k + 1) // stride
+                    _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                    if has_estimate:
+                        estimate(data, z, x_hat)
+                        rx_hat[j] = x_hat
+                end_time = (k + 1) * dt
                 break
-            _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
-        if recording and k % stride == 0:
-            _sample(has_estimate, x_eq, k // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry, ru,
-                    reffort, rdist, rx_hat)
-        sum_u0 += u[0] ** 2
-        sum_u1 += u[1] ** 2
-        n_u += 1
-        undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
-                               xn, en)
-        if continuous_filter:
-            _filter_rk4(A, B, K_f, x_eq, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
-        else:
-            _copy(z, zn)
-        code = _status(lo, hi, fall, row, xn, zn, undefined)
-        if _all_finite(xn):
-            a, b = abs(xn[2]), abs(xn[3])
-            max_alpha, max_beta = max(max_alpha, a), max(max_beta, b)
-            if max(a, b) > settle:
-                last_outside = (k + 1) * dt
-            _copy(xn, x)                        # an ended run keeps its last finite state
-        e[0], e[1] = en[0], en[1]
-        if _all_finite(zn):
-            _copy(zn, z)
-        if code != RUNNING:                     # the end state, so the series reaches end_time
-            if recording and (k + 1) % stride == 0:
-                _sample(has_estimate, x_eq, (k + 1) // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1],
-                        rx, ry, ru, reffort, rdist, rx_hat)
-            end_time = (k + 1) * dt
-            break
-    if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
-        imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
-        _sample(has_estimate, x_eq, n_steps // stride, lag, x, z, y_last, e, act, imp0, imp1, x_hat, u[0], u[1], rx, ry,
-                ru, reffort, rdist, rx_hat)
-    st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
-    st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
-    st.code[r], st.end_time[r] = code, end_time
-    st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r] = x, z, e, u, act
-    st.measurement[r], st.y[r], st.rates[r], st.command[r], st.in_flight[r] = meas, y_last, rates, last_command, in_flight
+        if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
+            imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
+            j = n_steps // stride
+            _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+            if has_estimate:
+                estimate(data, z, x_hat)
+                rx_hat[j] = x_hat
+        st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
+        st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
+        st.code[r], st.end_time[r] = code, end_time
+        st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r] = x, z, e, u, act
+        st.measurement[r], st.y[r], st.rates[r], st.command[r], st.in_flight[r] = meas, y_last, rates, last_command, in_flight
 
+    advance_run = _cached(advance_run, key)
 
-@njit(nogil=True, **JIT)
-def advance(runs, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec):
-    """Integrate steps [k0, k1) of the runs `runs` (indices) still running; noise arrays hold control
-    periods p0, p0 + 1, ... Without the GIL: threads may advance disjoint sets of runs at once."""
-    for r in runs:
-        if st.code[r] == RUNNING:
-            _advance_run(r, k0, k1, p0, s, c, rig, plant, windows, torque, actuator_noise, measurement_noise, st, rec)
+    def advance(runs, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise, measurement_noise,
+                st, rec):
+        """Integrate steps [k0, k1) of the runs `runs` (indices) still running; noise arrays hold control
+        periods p0, p0 + 1, ... Without the GIL: threads may advance disjoint sets of runs at once."""
+        for r in runs:
+            if st.code[r] == RUNNING:
+                advance_run(r, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise,
+                            measurement_noise, st, rec)
+
+    return _cached(advance, key, nogil=True)

@@ -188,7 +188,12 @@ def quick_overrides(cfg: Config) -> list[str]:
 PLANT = ("mechanism", "plant", "equilibrium")
 
 
-CLOSED_LOOP = (*PLANT, "lqr", "kalman", "sosmc", "simulation", "sensors", "actuators", "disturbance", "plant_mismatch")
+def closed_loop_sections() -> tuple[str, ...]:
+    """What a closed-loop stage reads: the plant, every registered controller's sections and the run's."""
+    from ..control import CONTROLLERS
+
+    controllers = dict.fromkeys(name for spec in CONTROLLERS.values() for name in spec.sections)
+    return (*PLANT, *controllers, "simulation", "sensors", "actuators", "disturbance", "plant_mismatch")
 
 
 
@@ -196,8 +201,10 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
                   calibrated_config: Path = DEFAULT_CALIBRATED_CONFIG) -> tuple[Stage, ...]:
     """The report's stages, in order: sections 2 and 3, the recovery, then one stage per registered
     sweep kind (specs read from ``sweeps_dir``); the calibrated stage reads ``calibrated_config``."""
+    from ..control import CONTROLLERS
     from ..sweeps import SWEEPS
 
+    closed_loop = closed_loop_sections()
     return (
         Stage("synth", "Section 2.2: GA link synthesis (eq 5)", stage_synth, ("mechanism", "synthesis"),
               ("mechanism", "figures", "report.mechanism_stages")),
@@ -209,15 +216,16 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               ("dynamics", "report.model_stages")),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
               PLANT, ("linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
-        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg, (*PLANT, "lqr", "kalman", "simulation", "sensors", "disturbance"),
+        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg,
+              (*PLANT, *CONTROLLERS["lqg"].sections, "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              CLOSED_LOOP, ("simulate", "animation", "report.recovery"), _recovery_settings),
-        *(Stage(sweep.stage, sweep.title, sweep_runner(kind), CLOSED_LOOP,
+              closed_loop, ("simulate", "animation", "report.recovery"), _recovery_settings),
+        *(Stage(sweep.stage, sweep.title, sweep_runner(kind), closed_loop,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table)
           for kind, sweep in SWEEPS.items()),
-        *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), CLOSED_LOOP,
+        *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), closed_loop,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"),
                 sweep_settings(sweeps_dir, kind, calibrated_config))
           for kind, sweep in SWEEPS.items() if sweep.on_calibrated_plant),

@@ -82,7 +82,8 @@ def stage_key(stage: Stage, cfg: Config, settings: Mapping[str, Any]) -> str:
     content = {
         "stage": stage.name,
         "settings": settings,
-        "config": {name: getattr(cfg, name).model_dump(mode="json") for name in stage.sections},
+        "config": {name: getattr(cfg, name).model_dump(mode="json") for name in stage.sections
+                   if hasattr(cfg, name)},    # a section of a controller from outside is where a config uses it
         "code": code_version(stage.modules),
     }
     return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()[:16]

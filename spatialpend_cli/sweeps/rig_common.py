@@ -18,18 +18,6 @@ from .cases import Case, first_replicate_case, merge_updates
 from .chunks import ChunkRunner, run_stage
 from .specs import SpecModel, SweepSpec
 
-# controller -> design name -> config update; sosmc has no design choice (it runs at the period as sampled)
-DESIGNS: dict[str, dict[str, dict[str, dict[str, Any]]]] = {
-    "lqr": {"continuous": {"lqr": {"design": "continuous"}},
-            "discrete": {"lqr": {"design": "discrete"}},
-            "delay_aware": {"lqr": {"design": "delay_aware"}}},
-    "lqg": {"continuous": {"lqr": {"design": "continuous"}, "kalman": {"design": "continuous"}},
-            "discrete": {"lqr": {"design": "discrete"}, "kalman": {"design": "discrete"}},
-            "delay_aware": {"lqr": {"design": "delay_aware"}, "kalman": {"design": "discrete"}}},
-    "sosmc": {"sampled": {}},
-}
-
-
 class Disturbance(SpecModel):
     """One disturbance of the recovery test (the `disturbance` keys it sets)."""
 
@@ -48,13 +36,20 @@ class Disturbance(SpecModel):
 DEFAULT_RECOVERY = [Disturbance(alpha0_deg=3.0), Disturbance(beta0_deg=3.0), Disturbance(impulse_mNm=300.0)]
 
 
+def designs(controller: str) -> Mapping[str, Mapping[str, Any]]:
+    """The controller's designs, name -> config update (its spec's: control.CONTROLLERS)."""
+    from ..control import resolve_controller
+
+    return resolve_controller(controller).designs
+
+
 def design_update(controller: str, design: str) -> dict[str, dict[str, Any]]:
-    return merge_updates({"simulation": {"controller": controller}}, DESIGNS[controller][design])
+    return merge_updates({"simulation": {"controller": controller}}, designs(controller)[design])
 
 
 def designs_of(controllers: Sequence[str], wanted: Sequence[str]) -> list[tuple[str, str]]:
-    """(controller, design) pairs: each controller's designs among `wanted` (sosmc: its one)."""
-    return [(c, d) for c in controllers for d in DESIGNS[c] if d in wanted or c == "sosmc"]
+    """(controller, design) pairs: each controller's designs among `wanted` (one with a single design: that one)."""
+    return [(c, d) for c in controllers for d in designs(c) if d in wanted or len(designs(c)) == 1]
 
 
 def recovery_cases(spec: SweepSpec, labels: Mapping[str, Any], update: Mapping[str, Mapping[str, Any]],
@@ -113,9 +108,10 @@ def drawn_by_rig(name: str, **options: Any) -> Callable[[pd.DataFrame], Any]:
 
 
 def linear_spectral_radius(base: Config, controller: str, design: str, period: float, delay: int) -> float:
-    """Spectral radius of the sampled linear loop of the (LQR or LQG's) state feedback at `period`
-    with `delay` (NaN for SOSMC or a NaN period): below 1, the linearised loop is stable."""
-    if controller not in ("lqr", "lqg") or not math.isfinite(period):
+    """Spectral radius of the sampled linear loop of the controller's design at `period` with `delay`, where
+    its design records one (``sampled_spectral_radius``: the LQR's state feedback, in LQR and LQG), else NaN:
+    below 1, the linearised loop is stable."""
+    if "lqr" not in designs(controller)[design] or not math.isfinite(period):
         return math.nan
     from ..control.lqg import LQR
     from .cases import build_config

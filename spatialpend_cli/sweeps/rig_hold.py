@@ -13,7 +13,7 @@ from ..plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, controller_update, stabilised_definition
 from .chunks import ChunkRunner, run_stage
-from .rig_common import DESIGNS, drawn_by_rig
+from .rig_common import drawn_by_rig
 from .specs import RunStatus, SweepSpec
 
 
@@ -77,13 +77,16 @@ def _best(values: Mapping[str, Any], prefix: str, higher: bool = True) -> str:
 
 
 def rig_table(values: Mapping[str, Any]) -> pd.DataFrame:
-    """For each controller: the largest control period (without and with a sample of delay), the largest
+    """For each controller the rig sweeps measured: the largest control period (without and with a sample of delay), the largest
     delay at 1 kHz, the coarsest encoder tolerated (each with the design or rate source achieving it),
     and how it ends on configs/rig.yaml."""
+    from ..control import CONTROLLERS, controller_label
+
     rows = []
-    for c in DESIGNS:
+    measured = {key.split(".")[2] for key in values if key.startswith("rig.") and key.count(".") >= 2}
+    for c in (name for name in CONTROLLERS if name in measured):   # registry order
         rows.append({
-            "controller": c.upper(),
+            "controller": controller_label(c),
             "largest control period, ms (design)": _period_cell(values, c, 0),
             "with one sample of delay, ms (design)": _period_cell(values, c, 1),
             "largest delay at 1 kHz, samples (design)": _best(values, f"rig.delay_samples.{c}"),

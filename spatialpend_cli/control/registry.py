@@ -1,0 +1,186 @@
+"""Controllers by name: what the registry holds of each (ControllerSpec), and controllers from outside.
+
+A name given where a controller is asked for (``--controller``, ``simulation.controller``, a sweep
+spec's ``controllers``) is, in this order of lookup:
+
+- a registered name (control.CONTROLLERS: the built-ins, and every controller resolved so far);
+- ``package.module:Class``, an importable module and a class in it;
+- ``path/to/file.py:Class``, a Python file (relative to the working folder) and a class in it;
+- a name an installed package registers in the entry-point group ``spatialpend.controllers``
+  (``[project.entry-points."spatialpend.controllers"] name = "package.module:Class"``).
+
+A class from outside follows the contract of control/base.py (from_config, initial_internal,
+output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
+add, as class attributes: ``spec`` (a whole ControllerSpec), or ``config_section`` (a pydantic
+model, config_base.Section, read from the config under the controller's name), ``label`` (for
+figures) and ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it). Once resolved it is
+registered under its ``name``, so configs and tables name it by that. Every failure is a
+ControllerError whose message is one line naming the reference.
+
+Importing this module imports neither numba nor scipy nor python-control: a spec holds the class
+and its section models; designs and compiled laws are loaded when a controller is built or run.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import sys
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Mapping
+
+from spatialpend_cli.control.base import has_compiled_law
+
+ENTRY_POINT_GROUP = "spatialpend.controllers"
+CONTRACT = ("from_config", "initial_internal", "output", "internal_update", "internal_derivative", "state_estimate",
+            "design")
+# What a design reads besides its own sections, unless its spec says otherwise: a sampled or delay-aware
+# design depends on the control period and the delay (mixed_batches.controller_key).
+DEFAULT_DESIGN_KEYS = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}
+
+
+class ControllerError(ValueError):
+    """A controller that cannot be found, imported or used; the message is one line naming it."""
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """What the registry holds of one controller.
+
+    sections: the config sections its design reads, {section name: pydantic model} (a built-in's,
+    or a controller's own under its name); design_keys: the config keys two runs must share to share
+    one design, {section: True (all of it) | (keys, ...)}, its sections included; label: its name in
+    figures; designs: the rig sweeps' variants, {design name: config update}; numpy_only: why it has
+    no compiled law (None: it has one, base.CompiledLaw); source: where it came from.
+    """
+
+    name: str
+    cls: type
+    sections: Mapping[str, type] = field(default_factory=dict)
+    design_keys: Mapping[str, Any] = field(default_factory=dict)
+    label: str = ""
+    designs: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: {"sampled": {}})
+    numpy_only: str | None = None
+    source: str = "built-in"
+
+    def __post_init__(self):
+        if not self.label:
+            object.__setattr__(self, "label", self.name)
+
+    @property
+    def compiled(self) -> bool:
+        """True if it runs on the compiled engine (its class has a compiled law)."""
+        return self.numpy_only is None and has_compiled_law(self.cls)
+
+    def build(self, cfg):
+        """The controller designed from `cfg` (its from_config)."""
+        return self.cls.from_config(cfg)
+
+
+def spec_of_class(cls: type, source: str) -> ControllerSpec:
+    """The spec of a controller class from outside (its own `spec`, or one built from its attributes);
+    ControllerError if it does not follow the contract."""
+    missing = [m for m in CONTRACT if not callable(getattr(cls, m, None))]
+    if not isinstance(getattr(cls, "name", None), str):
+        missing.append("name")
+    if missing:
+        raise ControllerError(f"{source}: does not follow the controller contract (control/base.py): "
+                              f"missing {', '.join(missing)}")
+    spec = getattr(cls, "spec", None)
+    if isinstance(spec, ControllerSpec):
+        return spec if spec.source != "built-in" else _with(spec, source=source)
+    section = getattr(cls, "config_section", None)
+    sections = {cls.name: section} if section is not None else {}
+    keys = {**DEFAULT_DESIGN_KEYS, **dict.fromkeys(sections, True)}
+    numpy_only = None if has_compiled_law(cls) else "no compiled_law"
+    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only,
+                          source=source)
+
+
+def _with(spec: ControllerSpec, **changes) -> ControllerSpec:
+    return ControllerSpec(**{**spec.__dict__, **changes})
+
+
+def _class_from_module(module, class_name: str, reference: str) -> type:
+    try:
+        cls = getattr(module, class_name)
+    except AttributeError:
+        raise ControllerError(f"{reference}: no class {class_name!r} in {module.__name__}") from None
+    if not isinstance(cls, type):
+        raise ControllerError(f"{reference}: {class_name!r} is not a class")
+    return cls
+
+
+def _import_failure(reference: str, exc: BaseException) -> ControllerError:
+    return ControllerError(f"{reference}: cannot be imported ({type(exc).__name__}: {exc})".replace("\n", " "))
+
+
+def _from_file(reference: str, file: str, class_name: str) -> type:
+    path = Path(file).resolve()
+    if not path.is_file():
+        raise ControllerError(f"{reference}: no such file {file}")
+    # a module name of its own per file, so numba caches its compiled law and two files never collide
+    module_name = f"spatialpend_controller_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:12]}"
+    module = sys.modules.get(module_name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[module_name] = module
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:       # noqa: BLE001 (the user's file: any error is one line)
+            del sys.modules[module_name]
+            raise _import_failure(reference, exc) from None
+    return _class_from_module(module, class_name, reference)
+
+
+def _from_module(reference: str, module_name: str, class_name: str) -> type:
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:           # noqa: BLE001 (the user's module: any error is one line)
+        raise _import_failure(reference, exc) from None
+    return _class_from_module(module, class_name, reference)
+
+
+def entry_points() -> dict[str, metadata.EntryPoint]:
+    """The controllers installed packages register, by name (ENTRY_POINT_GROUP)."""
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _from_entry_point(name: str, point: metadata.EntryPoint) -> type:
+    reference = f"entry point {name!r} ({point.value})"
+    try:
+        cls = point.load()
+    except Exception as exc:           # noqa: BLE001 (another package's code: any error is one line)
+        raise _import_failure(reference, exc) from None
+    if not isinstance(cls, type):
+        raise ControllerError(f"{reference}: is not a class")
+    return cls
+
+
+def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSpec:
+    """The spec `reference` names (module docstring), registered in `registry` under its name."""
+    reference = str(reference).strip()
+    if reference in registry:
+        return registry[reference]
+    target, sep, class_name = reference.rpartition(":")
+    if sep and target and class_name:
+        if target.endswith(".py") or "/" in target or "\\" in target:
+            cls, source = _from_file(reference, target, class_name), f"file {target}"
+        else:
+            cls, source = _from_module(reference, target, class_name), f"module {target}"
+    elif (point := entry_points().get(reference)) is not None:
+        cls, source = _from_entry_point(reference, point), f"entry point {point.value}"
+    else:
+        known = ", ".join(registry)
+        raise ControllerError(f"unknown controller {reference!r} (one of {known}; or package.module:Class, "
+                              f"path/to/file.py:Class, or an entry point of {ENTRY_POINT_GROUP})")
+    spec = spec_of_class(cls, reference)
+    spec = _with(spec, source=source)
+    existing = registry.get(spec.name)
+    if existing is not None and existing.cls is not cls:
+        raise ControllerError(f"{reference}: its name {spec.name!r} is taken by the controller from {existing.source}")
+    registry[spec.name] = spec
+    return spec
