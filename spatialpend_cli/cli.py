@@ -16,7 +16,7 @@ import typer
 from .cli_shell import (ConfigOption, ForceOption, OutOption, SetOption, app, config_app, fail, load, open_run, progress,
                         warn)
 from .config import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, Config, dump_config
-from .control import CONTROLLERS
+from .control import CONTROLLERS, ControllerError, controller_label, registry, resolve_controller
 
 @config_app.command("show")
 def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -> None:
@@ -222,7 +222,9 @@ def _simulate_overrides(**options) -> list[str]:
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
-    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)} (simulation.controller).")] = None,
+    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)}, or package.module:Class, "
+                                                        "path/to/file.py:Class, an entry point (spatialpend controllers; "
+                                                        "simulation.controller).")] = None,
     impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
     axis: Annotated[str | None, typer.Option(help="Impulse axis: alpha | beta.")] = None,
     alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
@@ -252,7 +254,7 @@ def simulate(
         series = pd.DataFrame(sim.time_series_columns(result, 0, sim.simulated_plant(cfg)))
         folder.write_csv("timeseries.csv", series)
         name = cfg.simulation.controller
-        title = f"{name.upper()}: {result.status[0]}"
+        title = f"{resolve_controller(name).name.upper()}: {result.status[0]}"
         folder.save_figure("angles.png", figures.figure_simulation_angles(series, title))
         folder.save_figure("actuators.png", figures.figure_simulation_actuators(series, title))
         (row,) = result.summary_rows()
@@ -266,6 +268,25 @@ def simulate(
         for gains in result.design["K_r"]:
             typer.echo("  " + " ".join(f"{g:+10.4g}" for g in gains))
     typer.echo(f"wrote {folder.path}")
+
+
+@app.command("controllers")
+def controllers_list() -> None:
+    """List the controllers --controller accepts: built-in, from an installed package (entry points of
+    spatialpend.controllers) and resolved so far; where each comes from and whether it runs compiled.
+    Any other class is named as package.module:Class or path/to/file.py:Class (docs/controllers.md)."""
+    problems = []
+    for name in registry.entry_points():
+        try:
+            resolve_controller(name)
+        except ControllerError as exc:
+            problems.append(str(exc))
+    typer.echo(f"{'name':<16} {'label':<16} {'engine':<9} from")
+    for spec in CONTROLLERS.values():
+        engine = "compiled" if spec.compiled else "numpy"
+        typer.echo(f"{spec.name:<16} {controller_label(spec.name):<16} {engine:<9} {spec.source}")
+    for problem in problems:
+        typer.echo(f"cannot load {problem}")
 
 
 from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, validate and report on app)

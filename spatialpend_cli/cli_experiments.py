@@ -137,7 +137,8 @@ def validate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
     duration: Annotated[float, typer.Option(help="Simulated time of every case, s.")] = 1.0,
     cases: Annotated[int, typer.Option(help="Random initial states (each run open loop and forced).")] = 20,
-    controller: Annotated[str, typer.Option(help="Closed-loop controller: lqr | lqg | sosmc.")] = "lqr",
+    controller: Annotated[str, typer.Option(help="Closed-loop controller: lqr | lqg | sosmc, or one from outside "
+                                                 "(spatialpend controllers).")] = "lqr",
     seed: Annotated[int, typer.Option(help="Seed of the random states and inputs.")] = 0,
 ) -> None:
     """Our plant against MuJoCo's, built from the config: open loop, forced, closed loop, A and B at x_e
@@ -150,7 +151,7 @@ def validate(
         fail(f"validate needs MuJoCo, an optional extra: {mujoco_model.INSTALL_HINT}")
     from . import figures
     from .advisories import run_warnings
-    from .control import CONTROLLERS
+    from .control import CONTROLLERS, ControllerError, resolve_controller
     from .simulate import whole_steps
     from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, closed_loop_cases, run_validation,
                            check_modelled, validation_size)
@@ -159,8 +160,12 @@ def validate(
         fail(f"--duration must be a positive number of seconds (got {duration})")
     if cases < 1:
         fail(f"--cases must be at least 1 (got {cases})")
-    if controller not in CONTROLLERS or controller == "none":
-        fail(f"--controller {controller}: choose one of {', '.join(c for c in CONTROLLERS if c != 'none')}")
+    try:
+        chosen = resolve_controller(controller)
+    except ControllerError as exc:
+        fail(f"--controller {exc}")
+    if chosen.name == "none":
+        fail(f"--controller {controller}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)

@@ -32,7 +32,9 @@ from .config_runs import MISMATCH_PARAMETERS, PlantMismatchConfig  # noqa: F401 
 from .config_sections import ControllerName  # noqa: F401 (re-exported: the sweep specs name controllers too)
 from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, MechanismConfig, OutputConfig,
                               PlantConfig, SensorsConfig, SimulationConfig, SynthesisConfig, WorkspaceConfig)
-from .control import CONTROLLERS
+from .control import BUILT_IN, CONTROLLERS, resolve_controller
+
+BUILT_IN_NAMES = frozenset(spec.name for spec in BUILT_IN)
 
 # The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
 # as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
@@ -85,7 +87,7 @@ class _ConfigBase(BaseModel):
         for key, value in extra.items():
             if key not in sections:
                 raise _refused(cls.__name__, "extra_forbidden", (key,), value)
-        used = CONTROLLERS[config.simulation.controller].sections
+        used = resolve_controller(config.simulation.controller).sections
         for key, model in used.items():
             if key not in cls.model_fields and key not in extra:
                 extra[key] = {}
@@ -95,6 +97,13 @@ class _ConfigBase(BaseModel):
             except ValidationError as exc:
                 raise _within_section(cls.__name__, key, exc) from None
         return config
+
+    def __reduce_ex__(self, protocol):
+        # a config that uses a controller from outside travels as its values, validated again where it
+        # arrives (a worker process), which resolves the controller there before reading its section
+        if self.__pydantic_extra__ or self.simulation.controller not in BUILT_IN_NAMES:
+            return (_from_values, (self.model_dump(mode="json"),))
+        return super().__reduce_ex__(protocol)
 
     @model_validator(mode="after")
     def _ga_grid_fits_ranges(self) -> "Config":
@@ -204,6 +213,10 @@ def _sections() -> dict[str, Any]:
 Config = create_model("Config", __base__=_ConfigBase, __module__=__name__, **_sections())
 Config.__doc__ = """The whole resolved configuration of one run: one field per section (_sections), and the
 sections of controllers from outside the package as extras (``cfg.<name>``, validated by their model)."""
+
+
+def _from_values(values: dict[str, Any]) -> Config:
+    return Config.model_validate(values)
 
 
 def describe_validation_error(error: ValidationError,

@@ -18,13 +18,14 @@ from .control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers'
 from .control.sosmc import SOSMCConfig  # noqa: F401
 
 
-def _controller_name(reference: str) -> str:
-    return resolve_controller(reference).name
+def _controller_reference(reference: str) -> str:
+    resolve_controller(reference)        # ControllerError (a ValueError: one line naming it) if there is none
+    return reference.strip()
 
 
 # simulation.controller, a sweep's controllers: a registered name, or a controller from outside
-# (control.registry), validated to the name it is registered under
-ControllerName = Annotated[str, AfterValidator(_controller_name)]
+# (control.registry) as given, so that a worker process resolves it again
+ControllerName = Annotated[str, AfterValidator(_controller_reference)]
 
 
 class MechanismConfig(Section):

@@ -43,8 +43,10 @@ def resolve_controller(reference: str) -> ControllerSpec:
 
 def controller_label(name: str) -> str:
     """The controller's name in figures (its spec's label; the name itself for one not registered)."""
-    spec = CONTROLLERS.get(name)
-    return spec.label if spec is not None else name
+    try:
+        return resolve_controller(name).label
+    except ControllerError:
+        return name
 
 
 def build_controller(name: str, cfg) -> Controller:

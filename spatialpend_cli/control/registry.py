@@ -12,10 +12,13 @@ spec's ``controllers``) is, in this order of lookup:
 A class from outside follows the contract of control/base.py (from_config, initial_internal,
 output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
 add, as class attributes: ``spec`` (a whole ControllerSpec), or ``config_section`` (a pydantic
-model, config_base.Section, read from the config under the controller's name), ``label`` (for
+model, config_base.Section, with defaults for every key, read from the config under the
+controller's name), ``label`` (for
 figures) and ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it). Once resolved it is
 registered under its ``name``, so configs and tables name it by that. Every failure is a
-ControllerError whose message is one line naming the reference.
+ControllerError whose message is one line naming the reference. Configs keep the reference as
+given (``simulation.controller: examples/pole_placement.py:PolePlacement``), so a worker process
+that validates them resolves it again.
 
 Importing this module imports neither numba nor scipy nor python-control: a spec holds the class
 and its section models; designs and compiled laws are loaded when a controller is built or run.
@@ -160,11 +163,16 @@ def _from_entry_point(name: str, point: metadata.EntryPoint) -> type:
     return cls
 
 
+_aliases: dict[str, str] = {}      # a reference from outside -> the name its controller is registered under
+
+
 def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSpec:
     """The spec `reference` names (module docstring), registered in `registry` under its name."""
     reference = str(reference).strip()
     if reference in registry:
         return registry[reference]
+    if _aliases.get(reference) in registry:
+        return registry[_aliases[reference]]
     target, sep, class_name = reference.rpartition(":")
     if sep and target and class_name:
         if target.endswith(".py") or "/" in target or "\\" in target:
@@ -183,4 +191,5 @@ def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSp
     if existing is not None and existing.cls is not cls:
         raise ControllerError(f"{reference}: its name {spec.name!r} is taken by the controller from {existing.source}")
     registry[spec.name] = spec
+    _aliases[reference] = spec.name
     return spec

@@ -1,0 +1,78 @@
+"""Pole placement on the linearisation: a controller written from outside spatialpend, in both forms.
+
+u = -K (x - x_e), with K placing the eigenvalues of A - B K (the plant linearised about the upright
+equilibrium x_e, eq 17) at the poles of the ``pole_placement`` config section. It follows the
+contract of spatialpend_cli/control/base.py, with the optional extras: a config section, a label
+for figures and a compiled law (numba), so it runs on the compiled engine too. Use it as
+
+    spatialpend simulate --controller examples/pole_placement.py:PolePlacement
+    spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
+
+(docs/controllers.md walks through it).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numba import njit
+from pydantic import Field
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.config_base import Section
+from spatialpend_cli.control.base import CompiledLaw, StatelessController
+
+JIT = dict(cache=True, error_model="numpy", inline="always")
+
+
+class PolePlacementConfig(Section):
+    """The closed-loop eigenvalues of the linearised loop, rad/s (real; each at most twice: B has rank 2)."""
+
+    poles_rad_s: tuple[float, float, float, float, float, float, float, float] = Field(
+        (-6.0, -7.0, -8.0, -9.0, -30.0, -32.0, -34.0, -36.0))
+
+
+def pack(controller: "PolePlacement") -> tuple:
+    """What the compiled law reads: the gain and the equilibrium, as contiguous float arrays."""
+    return np.ascontiguousarray(controller.K), np.ascontiguousarray(controller.x_eq)
+
+
+@njit(**JIT)
+def output(data, t, y, x, z, out):
+    """u = -K (x - x_e) for one run (the numpy `output` below, one state at a time)."""
+    K, x_eq = data
+    for i in range(2):
+        acc = 0.0
+        for j in range(8):
+            acc += (x[j] - x_eq[j]) * K[i, j]
+        out[i] = -acc
+
+
+class PolePlacement(StatelessController):
+    """u = -K (x - x_e) with eig(A - B K) at the configured poles."""
+
+    name = "pole_placement"
+    label = "pole placement"
+    config_section = PolePlacementConfig          # read from the config under `pole_placement`
+    compiled_law = CompiledLaw(pack, output)      # stateless: no update, derivative or estimate
+
+    def __init__(self, K: np.ndarray, x_eq: np.ndarray, poles: np.ndarray):
+        self.K, self.x_eq, self.poles = np.asarray(K, dtype=float), np.asarray(x_eq, dtype=float), np.asarray(poles)
+
+    @classmethod
+    def from_config(cls, cfg) -> "PolePlacement":
+        from scipy.signal import place_poles
+
+        q_eq = np.asarray(cfg.equilibrium_q())
+        A, B = dynamics.linearize(cfg.plant_params(), q_eq)
+        poles = np.asarray(cfg.pole_placement.poles_rad_s)
+        with warnings.catch_warnings():     # the poles are placed; only the robustness refinement stops early
+            warnings.filterwarnings("ignore", "Convergence was not reached")
+            K = place_poles(np.asarray(A, dtype=float), np.asarray(B, dtype=float), poles).gain_matrix
+        return cls(K, dynamics.equilibrium_state(q_eq), poles)
+
+    def design(self) -> dict:
+        return {"K": self.K.tolist(), "poles_rad_s": self.poles.tolist()}
+
+    def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
+        return -(x - self.x_eq) @ self.K.T

@@ -1,0 +1,322 @@
+"""A controller from outside the package, the registry, the stepping API and the initial internal state.
+
+The outside controller is a module this test writes into a temporary folder on sys.path: an LQR
+with a state of its own (the last command, fed back a little), in numpy and compiled forms. It
+runs through simulate, a sweep kind, the benchmark and the report's closed-loop stages, on both
+engines, equal to 1e-10; its compiled form really runs compiled (an engine notice is an error).
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+
+from spatialpend_cli import control, engine, mixed_batches, simulate
+from spatialpend_cli.config import DEFAULT_CONFIG, ConfigError, load_config
+from spatialpend_cli.control import CONTROLLERS, ExternalCommand, Policy, build_controller
+from spatialpend_cli.report import read_manifest, report_stages, run_report
+from spatialpend_cli.results import RunFolder
+from test_engine import FAST, assert_same_runs, both_engines, configs
+
+PLUGIN = '''
+import numpy as np
+from numba import njit
+from pydantic import Field
+
+from spatialpend_cli import dynamics
+from spatialpend_cli.config_base import Section
+from spatialpend_cli.control.base import CompiledLaw
+from spatialpend_cli.control.lqg import lqr_gain, plant_linearisation
+
+
+class MemoryConfig(Section):
+    memory_gain: float = Field(0.1, ge=0.0, le=1.0)
+
+
+def pack(c):
+    return np.ascontiguousarray(c.K), np.ascontiguousarray(c.x_eq), float(c.gain)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def output(data, t, y, x, z, out):
+    K, x_eq, gain = data
+    for i in range(2):
+        acc = 0.0
+        for j in range(8):
+            acc += (x[j] - x_eq[j]) * K[i, j]
+        out[i] = -acc + gain * z[i]
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def update(data, y, command, applied, z):
+    z[0], z[1] = command[0], command[1]
+
+
+class MemoryLQR:
+    """c_k = -K (x - x_e) + g c_k-1: an LQR that keeps its last command."""
+
+    name = "memory_lqr"
+    label = "memory LQR"
+    n_internal = 2
+    integrates_internal = False
+    config_section = MemoryConfig
+    compiled_law = CompiledLaw(pack, output, update=update)
+
+    def __init__(self, K, x_eq, gain):
+        self.K, self.x_eq, self.gain = K, x_eq, gain
+
+    @classmethod
+    def from_config(cls, cfg):
+        A, B, q_eq = plant_linearisation(cfg)
+        return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), dynamics.equilibrium_state(q_eq),
+                   getattr(cfg, cls.name).memory_gain)     # its section, under its name
+
+    def initial_internal(self, y0):
+        return np.zeros((y0.shape[0], 2))
+
+    def output(self, t, y, x, internal):
+        return -(x - self.x_eq) @ self.K.T + self.gain * internal
+
+    def internal_update(self, y, command, applied, internal):
+        return command.copy()
+
+    def internal_derivative(self, y, u, internal):
+        return np.zeros_like(internal)
+
+    def state_estimate(self, internal):
+        return None
+
+    def design(self):
+        return {"K": self.K.tolist(), "memory_gain": self.gain}
+
+
+class NumpyOnly(MemoryLQR):
+    name = "numpy_only"
+    compiled_law = None
+
+
+class NotAController:
+    name = "broken"
+'''
+REFERENCE = "spatialpend_plugin_test:MemoryLQR"
+
+
+@pytest.fixture()
+def plugin(tmp_path, monkeypatch):
+    """The outside module on sys.path; the registry and the notices as they were afterwards."""
+    (tmp_path / "spatialpend_plugin_test.py").write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    before, aliases = dict(CONTROLLERS), dict(control.registry._aliases)
+    yield REFERENCE
+    CONTROLLERS.clear()
+    CONTROLLERS.update(before)
+    control.registry._aliases.clear()
+    control.registry._aliases.update(aliases)
+    sys.modules.pop("spatialpend_plugin_test", None)
+
+
+@pytest.fixture()
+def notices_are_errors():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", category=engine.EngineNotice, message=".*numpy engine")
+        yield
+
+
+def test_every_registered_controller_runs_compiled_or_says_why_not():
+    numpy_only = [spec.name for spec in CONTROLLERS.values() if not spec.compiled]
+    assert numpy_only == []                   # the built-ins: lqr, lqg, sosmc, none all compiled
+    assert all(spec.numpy_only is None for spec in CONTROLLERS.values())
+
+
+def test_the_registry_names_sections_labels_and_designs():
+    from spatialpend_cli.config import Config
+
+    assert list(CONTROLLERS) == ["lqr", "lqg", "sosmc", "none"]
+    assert [control.controller_label(n) for n in CONTROLLERS] == ["LQR", "LQG", "SOSMC", "none"]
+    assert set(CONTROLLERS["lqg"].sections) == {"lqr", "kalman"}
+    assert {"lqr", "kalman", "sosmc"} <= set(Config.model_fields)
+    assert set(CONTROLLERS["lqr"].designs) == {"continuous", "discrete", "delay_aware"}
+
+
+def test_an_outside_controller_runs_on_both_engines_alike(plugin, notices_are_errors):
+    reference, compiled = both_engines(configs(f"simulation.controller={plugin}", "simulation.duration_s=0.5"))
+    assert_same_runs(reference, compiled)
+    assert reference.status[0] in ("stabilised", "unsettled")   # 3 deg and 300 mN m: held up
+    assert CONTROLLERS["memory_lqr"].compiled and CONTROLLERS["memory_lqr"].source == "module spatialpend_plugin_test"
+    assert control.controller_label(plugin) == "memory LQR"
+
+
+def test_its_section_is_read_under_its_name_and_validated(plugin):
+    cfg = load_config(DEFAULT_CONFIG, [f"simulation.controller={plugin}", "memory_lqr.memory_gain=0.3"])
+    assert cfg.memory_lqr.memory_gain == 0.3 and build_controller(plugin, cfg).gain == 0.3
+    assert load_config(DEFAULT_CONFIG, [f"simulation.controller={plugin}"]).memory_lqr.memory_gain == 0.1
+    with pytest.raises(ConfigError, match=r"memory_lqr\.memory_gain: Input should be less than or equal to 1"):
+        load_config(DEFAULT_CONFIG, [f"simulation.controller={plugin}", "memory_lqr.memory_gain=2"])
+    with pytest.raises(ConfigError, match="memory_lqx: unknown key"):
+        load_config(DEFAULT_CONFIG, [f"simulation.controller={plugin}", "memory_lqx.memory_gain=2"])
+
+
+def test_a_numpy_only_outside_controller_runs_on_numpy_with_a_notice(plugin):
+    cfgs = configs("simulation.controller=spatialpend_plugin_test:NumpyOnly", "simulation.duration_s=0.1")
+    engine._warned.discard("fallback:NumpyOnly")
+    with pytest.warns(engine.EngineNotice, match="numpy_only"):
+        reference, compiled = both_engines(cfgs)
+    np.testing.assert_array_equal(compiled.x, reference.x)
+    assert not CONTROLLERS["numpy_only"].compiled
+
+
+def test_an_outside_controller_in_a_mixed_batch_and_a_sweep(plugin, notices_are_errors, run_cli, results_dir, tmp_path):
+    cfgs = (configs(f"simulation.controller={plugin}", "simulation.duration_s=0.3")
+            + configs("simulation.controller=lqg", "simulation.duration_s=0.3"))
+    reference, compiled = both_engines(cfgs, batch_function=mixed_batches.simulate_groups)
+    assert_same_runs(reference, compiled)
+    spec = tmp_path / "noise.yaml"
+    spec.write_text(yaml.safe_dump({"kind": "noise", "base_config": str(DEFAULT_CONFIG), "controllers": [plugin, "lqr"],
+                                    "config_overrides": FAST, "duration_s": 0.1, "bands": [0.01]}))
+    result = run_cli("sweep", "noise", "--spec", str(spec), "--out", "noise")
+    assert result.exit_code == 0, result.output
+    assert plugin in (results_dir / "noise" / "noise_cases.csv").read_text()
+
+
+def test_an_outside_controller_through_the_benchmark_and_the_report(plugin, notices_are_errors, run_cli, results_dir,
+                                                                     tmp_path):
+    from test_benchmark import SMALL
+
+    spec = tmp_path / "benchmark.yaml"
+    spec.write_text(yaml.safe_dump({"kind": "benchmark", "base_config": str(DEFAULT_CONFIG), **SMALL,
+                                    "controllers": ["lqr"], "duration_s": 0.6}))
+    result = run_cli("benchmark", "--spec", str(spec), "--controllers", f"lqr,{plugin}", "--quick", "--out", "bench")
+    assert result.exit_code == 0, result.output
+    assert f"{plugin}: overall" in result.output
+    (tmp_path / "sweeps").mkdir()
+    spec.rename(tmp_path / "sweeps" / "benchmark.yaml")
+    data = yaml.safe_load((tmp_path / "sweeps" / "benchmark.yaml").read_text())
+    (tmp_path / "sweeps" / "benchmark.yaml").write_text(yaml.safe_dump({**data, "controllers": [plugin]}))
+    stages = [s for s in report_stages(tmp_path / "sweeps") if s.name == "sweep_benchmark"]
+    folder = RunFolder.create(tmp_path / "results", "report", command="report")
+    outcome = run_report(load_config(DEFAULT_CONFIG, FAST), folder, stages=stages, quick=True)
+    assert [r.status for r in outcome.records] == ["ran"], outcome.records
+    assert "scorecard.csv" in read_manifest(folder, "sweep_benchmark")["files"]
+
+
+@pytest.mark.parametrize("reference, message", [
+    ("pid", "unknown controller 'pid'"),
+    ("spatialpend_no_such_module:X", "cannot be imported (ModuleNotFoundError"),
+    ("spatialpend_plugin_test:NotAController", "does not follow the controller contract"),
+    ("spatialpend_plugin_test:Missing", "no class 'Missing'"),
+    ("no/such/file.py:X", "no such file"),
+])
+def test_a_bad_controller_is_one_line_and_exit_2(plugin, run_cli, reference, message):
+    result = run_cli("simulate", "--controller", reference, "--duration", "0.01")
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and reference in lines[0] and "Traceback" not in result.output
+
+
+def test_an_entry_point_that_raises_is_one_line_and_exit_2(plugin, run_cli, monkeypatch):
+    from importlib import metadata
+
+    broken = metadata.EntryPoint("exploding", "spatialpend_no_such_module:X", "spatialpend.controllers")
+    monkeypatch.setattr(control.registry, "entry_points", lambda: {"exploding": broken})
+    result = run_cli("simulate", "--controller", "exploding", "--duration", "0.01")
+    assert result.exit_code == 2 and "entry point 'exploding'" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    working = metadata.EntryPoint("memory", REFERENCE, "spatialpend.controllers")
+    monkeypatch.setattr(control.registry, "entry_points", lambda: {"memory": working})
+    listing = run_cli("controllers", redirect=False).output
+    assert "memory_lqr" in listing and "entry point spatialpend_plugin_test:MemoryLQR" in listing
+
+
+def test_a_file_path_controller_and_the_controllers_listing(run_cli):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "pole_placement.py"
+    cfgs = configs(f"simulation.controller={example}:PolePlacement", "simulation.duration_s=0.3")
+    reference, compiled = both_engines(cfgs)
+    assert_same_runs(reference, compiled)
+    listing = run_cli("controllers", redirect=False).output
+    assert "pole_placement" in listing and "compiled" in listing
+
+
+# ---------------------------------------------------------------------------------------------
+# The stepping API, the initial internal state, the held command and the policy
+
+
+def _batch(*overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0))):
+    cfgs = configs(*overrides, "simulation.duration_s=0.3", runs=runs)
+    base = cfgs[0]
+    settings = simulate.settings_from_config(base)
+    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    return base, settings, dist
+
+
+@pytest.mark.parametrize("controller", ["lqg", "lqr", "sosmc"])
+def test_stepping_in_segments_gives_the_runs_of_one_call(controller, monkeypatch):
+    base, settings, dist = _batch(f"simulation.controller={controller}", "sensors.delay_samples=1",
+                                  "lqr.design=delay_aware")
+    law = build_controller(controller, base)
+    whole = engine.simulate_batch(law, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
+    stepper = engine.start(law, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
+    for periods in (1, 7, 100, 1):
+        stepper.advance(periods)
+    assert stepper.period == 109 and not stepper.done
+    pieces = stepper.advance().result()
+    assert stepper.done
+    for name in ("x", "u", "x_hat", "y", "status", "end_time", "rms_tau2"):
+        if whole[name] is not None:
+            np.testing.assert_array_equal(pieces[name], whole[name], err_msg=name)
+
+
+def test_an_initial_internal_state_is_the_same_on_both_engines():
+    base, settings, dist = _batch("simulation.controller=lqg")
+    lqg = build_controller("lqg", base)
+    x0 = dist.x0.copy()
+    x0[:, 6] += 0.2                                          # a rate on alpha at t = 0
+    dist = dataclasses.replace(dist, x0=x0)
+    error = np.zeros((2, lqg.n_internal))
+    error[:, 2] = np.deg2rad(1.0)                             # the estimate off by 1 deg on alpha
+    reference = simulate.simulate_batch(lqg, base.plant_params(), settings, dist, initial_internal=error)
+    compiled = simulate.BatchResult(**engine.simulate_batch(lqg, base.plant_params(), settings, dist,
+                                                            simulate.NoiseStreams(dist), initial_internal=error))
+    assert_same_runs(reference, compiled)
+    np.testing.assert_allclose(reference.x_hat[:, 0, 2], base.equilibrium_q()[2] + np.deg2rad(1.0))
+    plain = simulate.simulate_batch(lqg, base.plant_params(), settings, dist)
+    assert not np.allclose(plain.x_hat[:, 0], reference.x_hat[:, 0])
+    with pytest.raises(ValueError, match="initial_internal of shape"):
+        simulate.simulate_batch(lqg, base.plant_params(), settings, dist, initial_internal=np.zeros((2, 3)))
+
+
+def test_a_command_held_from_outside_steps_on_the_kernel_as_on_numpy():
+    base, settings, dist = _batch("simulation.controller=none", runs=(("alpha", 1.0, 0.0), ("beta", 1.0, 0.0)))
+    held = ExternalCommand()
+    action = np.array([[0.01, 0.5], [-0.02, -0.3]])
+    reference = simulate.simulate_batch(held, base.plant_params(), settings, dist, initial_internal=action)
+    stepper = engine.start(held, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
+    stepper.state.z[:] = action                               # what an env does before each step
+    stepper.advance(10)
+    stepper.state.z[:] = 0.0
+    stepper.advance()
+    stepped = simulate.BatchResult(**stepper.result())
+    np.testing.assert_allclose(reference.u[:, 0], action)
+    np.testing.assert_array_equal(stepped.u[:, :10], reference.u[:, :10])
+    assert np.all(stepped.u[:, 11:][np.isfinite(stepped.u[:, 11:])] == 0.0)
+    whole = simulate.BatchResult(**engine.simulate_batch(held, base.plant_params(), settings, dist,
+                                                         simulate.NoiseStreams(dist), initial_internal=action))
+    assert_same_runs(reference, whole)
+
+
+def test_a_policy_is_a_stateless_controller_on_numpy():
+    base, settings, dist = _batch("simulation.controller=lqr")
+    lqr = build_controller("lqr", base)
+    policy = Policy(lambda x: -(x - lqr.x_eq) @ lqr.K_r.T, name="lqr_policy")
+    engine._warned.discard("fallback:Policy")
+    with pytest.warns(engine.EngineNotice, match="lqr_policy"):
+        assert engine.simulate_batch(policy, base.plant_params(), settings, dist, simulate.NoiseStreams(dist)) is None
+    ours, theirs = (simulate.simulate_batch(c, base.plant_params(), settings, dist) for c in (policy, lqr))
+    np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="returned an action of shape"):
+        simulate.simulate_batch(Policy(lambda x: x[:, :1]), base.plant_params(), settings, dist)
