@@ -29,7 +29,7 @@ class PolePlacementConfig(Section):
     """The closed-loop eigenvalues of the linearised loop, rad/s (real; each at most twice: B has rank 2)."""
 
     poles_rad_s: tuple[float, float, float, float, float, float, float, float] = Field(
-        (-6.0, -7.0, -8.0, -9.0, -30.0, -32.0, -34.0, -36.0))
+        (-1.0, -1.2, -3.0, -3.5, -5.0, -6.0, -25.0, -30.0))
 
 
 def pack(controller: "PolePlacement") -> tuple:

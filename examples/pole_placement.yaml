@@ -4,4 +4,4 @@ extends: default.yaml
 simulation:
   controller: examples/pole_placement.py:PolePlacement
 pole_placement:
-  poles_rad_s: [-6.0, -7.0, -8.0, -9.0, -30.0, -32.0, -34.0, -36.0]
+  poles_rad_s: [-1.0, -1.2, -3.0, -3.5, -5.0, -6.0, -25.0, -30.0]

@@ -106,11 +106,11 @@ def _with(spec: ControllerSpec, **changes) -> ControllerSpec:
     return ControllerSpec(**{**spec.__dict__, **changes})
 
 
-def _class_from_module(module, class_name: str, reference: str) -> type:
+def _class_from_module(module, class_name: str, reference: str, where: str) -> type:
     try:
         cls = getattr(module, class_name)
     except AttributeError:
-        raise ControllerError(f"{reference}: no class {class_name!r} in {module.__name__}") from None
+        raise ControllerError(f"{reference}: no class {class_name!r} in {where}") from None
     if not isinstance(cls, type):
         raise ControllerError(f"{reference}: {class_name!r} is not a class")
     return cls
@@ -136,7 +136,7 @@ def _from_file(reference: str, file: str, class_name: str) -> type:
         except Exception as exc:       # noqa: BLE001 (the user's file: any error is one line)
             del sys.modules[module_name]
             raise _import_failure(reference, exc) from None
-    return _class_from_module(module, class_name, reference)
+    return _class_from_module(module, class_name, reference, file)
 
 
 def _from_module(reference: str, module_name: str, class_name: str) -> type:
@@ -144,7 +144,7 @@ def _from_module(reference: str, module_name: str, class_name: str) -> type:
         module = importlib.import_module(module_name)
     except Exception as exc:           # noqa: BLE001 (the user's module: any error is one line)
         raise _import_failure(reference, exc) from None
-    return _class_from_module(module, class_name, reference)
+    return _class_from_module(module, class_name, reference, module_name)
 
 
 def entry_points() -> dict[str, metadata.EntryPoint]:
