@@ -8,7 +8,7 @@ import pytest
 
 from spatialpend_cli import dynamics, engine, mixed_batches, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-from spatialpend_cli.control import LQR, build_controller
+from spatialpend_cli.control import CONTROLLERS, LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
 
 FAST = ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4"]
@@ -30,11 +30,25 @@ def compiled_batch(controller, params, settings, dist, record=True, rig=None):
 
 
 def both_engines(cfgs, record=True, batch_function=simulate.simulate_configs):
+    """(numpy, compiled) results of the same configs; a controller that falls back to numpy on the compiled
+    engine is an error here (it would compare numpy with numpy)."""
     results = []
     for name in ("numpy", "compiled"):
         batch = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": name})}) for c in cfgs]
-        results.append(batch_function(batch, record=record))
+        with warnings.catch_warnings():
+            warnings.filterwarnings("error", category=engine.EngineNotice, message=".*numpy engine")
+            results.append(batch_function(batch, record=record))
     return results
+
+
+NUMPY_ONLY = ()     # registered controllers without a compiled form (their spec says why)
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_every_registered_controller_has_a_compiled_form_or_is_listed(name):
+    spec = CONTROLLERS[name]
+    assert spec.compiled == (name not in NUMPY_ONLY)
+    assert (spec.numpy_only is not None) == (name in NUMPY_ONLY)
 
 
 ENDGAME_S, ENDGAME_RTOL = 0.01, 1e-6

@@ -52,7 +52,8 @@ class Controller(Protocol):
     name: str
     n_internal: int
     # optional: integrates_internal = False says internal_derivative is zero (a discrete design), so a
-    # batch of several controllers need not call it
+    # batch of several controllers need not call it; updates_internal = False says internal_update is the
+    # identity (a continuous design), so the compiled engine skips it
 
     def initial_internal(self, y0: np.ndarray) -> np.ndarray:
         """Internal state at t = 0, shape (n, n_internal), from the first measurement y0."""

@@ -249,6 +249,7 @@ class LQG:
         self.filter_design = filter_design
         self.n_internal = dynamics.N_X + regulator.n_internal
         self.integrates_internal = filter_design == "continuous"
+        self.updates_internal = filter_design == "discrete" or regulator.n_internal > 0
         if filter_design == "discrete":
             self.Ad, self.Bd = zero_order_hold(self.A, self.B, regulator.period)
 

@@ -29,7 +29,7 @@ import hashlib
 import importlib
 import importlib.util
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Mapping
@@ -82,28 +82,23 @@ class ControllerSpec:
         return self.cls.from_config(cfg)
 
 
-def spec_of_class(cls: type, source: str) -> ControllerSpec:
+def spec_of_class(cls: type, reference: str) -> ControllerSpec:
     """The spec of a controller class from outside (its own `spec`, or one built from its attributes);
-    ControllerError if it does not follow the contract."""
+    ControllerError naming `reference` if it does not follow the contract."""
     missing = [m for m in CONTRACT if not callable(getattr(cls, m, None))]
     if not isinstance(getattr(cls, "name", None), str):
         missing.append("name")
     if missing:
-        raise ControllerError(f"{source}: does not follow the controller contract (control/base.py): "
+        raise ControllerError(f"{reference}: does not follow the controller contract (control/base.py): "
                               f"missing {', '.join(missing)}")
     spec = getattr(cls, "spec", None)
     if isinstance(spec, ControllerSpec):
-        return spec if spec.source != "built-in" else _with(spec, source=source)
+        return spec
     section = getattr(cls, "config_section", None)
     sections = {cls.name: section} if section is not None else {}
     keys = {**DEFAULT_DESIGN_KEYS, **dict.fromkeys(sections, True)}
     numpy_only = None if has_compiled_law(cls) else "no compiled_law"
-    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only,
-                          source=source)
-
-
-def _with(spec: ControllerSpec, **changes) -> ControllerSpec:
-    return ControllerSpec(**{**spec.__dict__, **changes})
+    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only)
 
 
 def _class_from_module(module, class_name: str, reference: str, where: str) -> type:
@@ -186,7 +181,7 @@ def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSp
         raise ControllerError(f"unknown controller {reference!r} (one of {known}; or package.module:Class, "
                               f"path/to/file.py:Class, or an entry point of {ENTRY_POINT_GROUP})")
     spec = spec_of_class(cls, reference)
-    spec = _with(spec, source=source)
+    spec = replace(spec, source=source)
     existing = registry.get(spec.name)
     if existing is not None and existing.cls is not cls:
         raise ControllerError(f"{reference}: its name {spec.name!r} is taken by the controller from {existing.source}")

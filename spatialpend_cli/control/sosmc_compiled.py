@@ -90,7 +90,7 @@ def _torque(G, Mbar, C, a0, a1, out):
     out[0], out[1] = t0 + (C[0] - gc0), t1 + (C[1] - gc1)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def sosmc_output(g, Z, L, q_eq, combination, switch_angle, tol, model, xm, out):
     """TwistingSOSMC.output for one state (sosmc.py: outer law, lean reference, eq 15 or eq 13); g the gains,
     Z zeta_pendulum, L lean (pack_sosmc)."""

@@ -4,21 +4,24 @@ simulate.simulate_configs dispatches here; this package never imports simulate (
 it is handed the noise streams and returns the BatchResult fields. Same contract, rules and
 results as the numpy reference engine in simulate.py (equal to 1e-10,
 tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
-code, engine/plant.py), RK4, impulse and noise injection, statuses, the controllers' laws and
-their internal states (engine/controllers.py), looping over steps and runs in one compiled
-function (engine/kernel.py) that releases the GIL, so a batch is dealt round-robin to
-`threads()` threads (one dispatcher to compile, nothing to launch for a single run). Why numba:
-it compiles the generated straight-line code as it is and caches the machine code on disk.
+code, engine/plant.py), RK4, impulse and noise injection, statuses, and the controller's law and
+internal state through its compiled law (control/base.py, CompiledLaw; engine/controllers.py),
+looping over steps and runs in one compiled function per law (engine/kernel.py) that releases
+the GIL, so a batch is dealt round-robin to `threads()` threads (one dispatcher to compile,
+nothing to launch for a single run). Why numba: it compiles the generated straight-line code as
+it is and caches the machine code on disk.
 
 Noise is drawn in numpy by simulate.NoiseStreams (per-run seeded Generators, created by the
 caller) and handed to the kernel in segments of whole noise chunks, so both engines see identical
 noise and memory stays bounded for long runs. Plant parameters are per run: `params` is one PlantParams or a sequence
-of one per run.
+of one per run. `start` gives a Stepper, which advances a batch a number of control periods at a
+time and keeps its state between calls (simulate_batch is one Stepper run to the end).
 
-A controller whose class has no compiled form gets None back, and one warning per class
-(EngineNotice): the caller runs it on the numpy engine. The first call after an install or a
-change of the engine's code compiles for about 20 s and says so once (EngineNotice); later
-processes load it from numba's on-disk cache. Importing this package does not import numba.
+A controller whose class has no compiled law gets None back, and one notice per class
+(EngineNotice): the caller runs it on the numpy engine. The first run of a law after an install
+or a change of the engine's or the law's code compiles its kernel for about 10 s and says so once
+(EngineNotice); later processes load it from numba's on-disk cache. Importing this package does
+not import numba.
 """
 from __future__ import annotations
 

@@ -41,7 +41,8 @@ def compiled_form(controller, engine_digest: str) -> CompiledForm | None:
     law = compiled_law_of(type(controller))
     n_internal = int(controller.n_internal)
     has_estimate = law.estimate is not None and controller.state_estimate(np.zeros((1, n_internal))) is not None
-    flags = kernel.LawFlags(updates=law.update is not None and n_internal > 0,
+    flags = kernel.LawFlags(updates=law.update is not None and n_internal > 0
+                            and bool(getattr(controller, "updates_internal", True)),
                             integrates=law.derivative is not None and n_internal > 0
                             and bool(getattr(controller, "integrates_internal", True)),
                             has_estimate=has_estimate)

@@ -14,7 +14,7 @@ from ..plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
-from .rig_common import Disturbance, design_update, drawn_by_rig
+from .rig_common import Disturbance, design_update, designs_of, drawn_by_rig
 from .specs import RunStatus, SweepSpec
 
 ESTIMATED = "estimated"    # LQG's rates come from its filter, not from sensors.velocity_source
@@ -71,7 +71,8 @@ def run_quantisation(spec: QuantisationSweepSpec, base: Config, runner: ChunkRun
         for source in sources_of(spec, c):
             for counts in spec.counts_per_rev:
                 for d in spec.recovery:
-                    update = merge_updates(design_update(c, design if c != "sosmc" else "sampled"),
+                    (_, own_design), = designs_of([c], [design])     # the spec's design, or its one design
+                    update = merge_updates(design_update(c, own_design),
                                            {"simulation": {"control_period_s": base.simulation.control_period_s},
                                             "sensors": {"counts_per_rev": int(counts),
                                                         **({} if source == ESTIMATED else {"velocity_source": source})},
