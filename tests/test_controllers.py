@@ -227,7 +227,7 @@ def test_an_entry_point_that_raises_is_one_line_and_exit_2(plugin, run_cli, monk
     assert "memory_lqr" in listing and "entry point spatialpend_plugin_test:MemoryLQR" in listing
 
 
-def test_a_file_path_controller_and_the_controllers_listing(run_cli):
+def test_a_file_path_controller_and_the_controllers_listing(plugin, run_cli):
     from pathlib import Path
 
     example = Path(__file__).resolve().parent.parent / "examples" / "pole_placement.py"

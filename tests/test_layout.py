@@ -55,13 +55,13 @@ def test_no_module_is_above_600_lines():
 
 def test_the_cli_and_the_config_follow_the_registries(run_cli, default_config):
     from spatialpend_cli.config import Config, SimulationConfig
-    from spatialpend_cli.control import CONTROLLERS
+    from spatialpend_cli.control import BUILT_IN, CONTROLLERS
     from spatialpend_cli.report import report_stages
     from spatialpend_cli.sweeps import SWEEPS
 
     for name in CONTROLLERS:             # every registered name is a valid simulation.controller
         assert SimulationConfig.model_validate({**default_config.simulation.model_dump(), "controller": name})
-    assert {s for spec in CONTROLLERS.values() for s in spec.sections} <= set(Config.model_fields)
+    assert {s for spec in BUILT_IN for s in spec.sections} <= set(Config.model_fields)
     help_text = run_cli("sweep", "--help", redirect=False).output
     assert all(sweep.command in help_text for sweep in SWEEPS.values())
     calibrated = [f"{sweep.stage}_calibrated" for sweep in SWEEPS.values() if sweep.on_calibrated_plant]

@@ -77,14 +77,15 @@ def _best(values: Mapping[str, Any], prefix: str, higher: bool = True) -> str:
 
 
 def rig_table(values: Mapping[str, Any]) -> pd.DataFrame:
-    """For each controller the rig sweeps measured: the largest control period (without and with a sample of delay), the largest
-    delay at 1 kHz, the coarsest encoder tolerated (each with the design or rate source achieving it),
-    and how it ends on configs/rig.yaml."""
+    """For each designed controller (one with a config section) and each the rig sweeps measured: the
+    largest control period (without and with a sample of delay), the largest delay at 1 kHz, the
+    coarsest encoder tolerated (each with the design or rate source achieving it), and how it ends
+    on configs/rig.yaml."""
     from ..control import CONTROLLERS, controller_label
 
     rows = []
     measured = {key.split(".")[2] for key in values if key.startswith("rig.") and key.count(".") >= 2}
-    for c in (name for name in CONTROLLERS if name in measured):   # registry order
+    for c in (name for name, spec in CONTROLLERS.items() if spec.sections or name in measured):   # the designed ones
         rows.append({
             "controller": controller_label(c),
             "largest control period, ms (design)": _period_cell(values, c, 0),
