@@ -31,6 +31,7 @@ nav:
       - Compiled engine: engine.md
       - Regions of attraction: roa.md
   - Open platform:
+      - Your own controller or policy: own-controller.md
       - "Your rig's logs: system identification": identify.md
   - Reference:
       - Configuration: configuration.md

@@ -40,15 +40,19 @@ def roa(
     from . import roa as library
     from . import roa_study
     from .roa import load_roa_spec
-    from .control import CONTROLLERS
+    from .control import CONTROLLERS, ControllerError, resolve_controller
 
     _counted("--samples", samples, library.MAX_SAMPLES)
     _counted("--check-states", check_states, library.MAX_CHECK_STATES)
     if seed is not None and seed < 0:
         fail(f"--seed must be at least 0 (got {seed})")
     for name in controller or []:
-        if name not in CONTROLLERS or name == "none":
-            fail(f"--controller {name}: choose one of {', '.join(c for c in CONTROLLERS if c != 'none')}")
+        try:
+            chosen = resolve_controller(name)
+        except ControllerError as exc:
+            fail(f"--controller {exc}")
+        if chosen.name == "none":
+            fail(f"--controller {name}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
     updates = {key: value for key, value in (("controllers", list(dict.fromkeys(controller or [])) or None),
                                              ("samples", samples), ("check_states", check_states),
                                              ("seed", seed)) if value is not None}

@@ -90,12 +90,12 @@ class RoaSpec(Section):
 
     @model_validator(mode="after")
     def _known_controllers(self) -> "RoaSpec":
-        from spatialpend_cli.control import CONTROLLERS
+        from spatialpend_cli.control import CONTROLLERS, resolve_controller
 
-        unknown = [c for c in self.controllers if c not in CONTROLLERS or c == "none"]
-        if unknown:
-            raise ValueError(f"controllers: {', '.join(unknown)} not one of "
-                             f"{', '.join(c for c in CONTROLLERS if c != 'none')}")
+        for reference in self.controllers:      # a registered name or a controller from outside (control.registry)
+            if resolve_controller(reference).name == "none":
+                raise ValueError(f"controllers: {reference} is no feedback law; choose one of "
+                                 f"{', '.join(c for c in CONTROLLERS if c != 'none')}, or your own")
         return self
 
 
