@@ -29,6 +29,10 @@ nav:
       - Robustness benchmark: benchmark.md
       - MuJoCo cross-check: validate.md
       - Compiled engine: engine.md
+      - Regions of attraction: roa.md
+  - Open platform:
+      - Your own controller or policy: own-controller.md
+      - "Your rig's logs: system identification": identify.md
   - Reference:
       - Configuration: configuration.md
       - Input, cost and run folders: input-and-run-folders.md

@@ -16,8 +16,8 @@ import typer
 from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost,
                         config_app, fail, load, open_run, progress, warn)
 from .config import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, Config, dump_config, shown_path
+from .control import CONTROLLERS, ControllerError, controller_label, registry, resolve_controller
 from .cost import MAX_RUN_STEPS
-from .control import CONTROLLERS
 
 @config_app.command("show")
 def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -> None:
@@ -261,7 +261,9 @@ def _simulation_figures(columns: dict, title: str) -> dict[str, bytes]:
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
-    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)} (simulation.controller).")] = None,
+    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)}, or package.module:Class, "
+                                                        "path/to/file.py:Class, an entry point (spatialpend controllers; "
+                                                        "simulation.controller).")] = None,
     impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
     axis: Annotated[str | None, typer.Option(help="Impulse axis: alpha | beta.")] = None,
     alpha0: Annotated[float | None, typer.Option(help="Initial alpha, deg.")] = None,
@@ -296,10 +298,10 @@ def simulate(
                 result = sim.simulate_configs([cfg])
             except ValueError as exc:
                 fail(str(exc))
-            columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg))
+            columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
             name = cfg.simulation.controller
             table_worker.submit(_timeseries_csv, columns)
-            figure_worker.submit(_simulation_figures, columns, f"{name.upper()}: {result.status[0]}")
+            figure_worker.submit(_simulation_figures, columns, f"{resolve_controller(name).name.upper()}: {result.status[0]}")
             folder.write_text("timeseries.csv", table_worker.result())
             for file_name, png in figure_worker.result().items():
                 folder.write_bytes(file_name, png)
@@ -317,6 +319,27 @@ def simulate(
     typer.echo(f"wrote {folder.path}")
 
 
+@app.command("controllers")
+def controllers_list() -> None:
+    """List the controllers --controller accepts: built-in, from an installed package (entry points of
+    spatialpend.controllers) and resolved so far; where each comes from and whether it runs compiled.
+    Any other class is named as package.module:Class or path/to/file.py:Class (docs/own-controller.md)."""
+    problems = []
+    for name in registry.entry_points():
+        try:
+            resolve_controller(name)
+        except ControllerError as exc:
+            problems.append(str(exc))
+    typer.echo(f"{'name':<16} {'label':<16} {'engine':<9} from")
+    for spec in CONTROLLERS.values():
+        engine = "compiled" if spec.compiled else "numpy"
+        typer.echo(f"{spec.name:<16} {controller_label(spec.name):<16} {engine:<9} {spec.source}")
+    for problem in problems:
+        typer.echo(f"cannot load {problem}")
+
+
 from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, validate and report on app)
+from . import cli_identify  # noqa: E402,F401  (registers identify and excitation on app)
+from . import cli_roa  # noqa: E402,F401  (registers roa on app)
 
 __all__ = ["app"]
