@@ -168,10 +168,10 @@ def estimate_line(cost: Cost, cpus: int) -> str:
 
 
 def report_cost(cfg: Config, stages, quick: bool) -> Cost:
-    """The report's sweep stages (where the run-steps are), each on the report's config with its spec's
-    overrides. A stage whose settings cannot be read is left out: it fails on its own when run."""
+    """The report's sweep stages (where nearly all the run-steps are), each on the report's config with
+    its spec's overrides. A stage whose settings cannot be read is left out: it fails on its own when run."""
     from .config import with_overrides
-    from .sweeps import parse_spec
+    from .sweeps import SWEEPS, parse_spec
 
     costs = []
     for stage in stages:
@@ -179,7 +179,8 @@ def report_cost(cfg: Config, stages, quick: bool) -> Cost:
             settings = stage.settings(cfg, quick)
         except (ConfigError, OSError):
             continue
-        if "spec" in settings:
-            spec = parse_spec(settings["spec"])
+        spec_data = settings.get("spec")
+        if isinstance(spec_data, dict) and spec_data.get("kind") in SWEEPS:    # a sweep stage
+            spec = parse_spec(spec_data)
             costs.append(sweep_cost(spec, with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")))
     return total(costs)
