@@ -39,7 +39,7 @@ def timed_report(quick: bool, root: str, workers: int) -> tuple[float, float, li
     started = time.perf_counter()
     cold = run_report(cfg, folder, quick=quick, workers=workers)
     cold_s = time.perf_counter() - started
-    measured = sum(json.loads(m.read_text())["run_steps"] for m in folder.work.glob(".cache/*.json"))
+    measured = sum(json.loads(m.read_text())["run_steps"] for m in folder.work.glob(".cache/sweep_*.json"))
     started = time.perf_counter()
     run_report(cfg, folder, quick=quick, workers=workers)
     return cold_s, time.perf_counter() - started, cold.records, estimate, measured
@@ -61,7 +61,7 @@ def main() -> None:
             verdict = "meets" if cold <= TARGET_S[quick] else "MISSES"
             print(f"{label}: cold {cold:.1f} s ({verdict} the {TARGET_S[quick]:.0f} s target), warm {warm:.2f} s, "
                   f"cold / warm = {cold / warm:.0f}")
-            print(f"{label}: cost estimate {estimate:.3g} run-steps, the kernel took {measured:.3g} "
+            print(f"{label}: cost estimate {estimate:.3g} run-steps, the kernel took {measured:.3g} in the sweep stages "
                   f"(estimate / measured = {estimate / measured:.2f})")
 
 

@@ -417,7 +417,7 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
     assert all(s["compute_seconds"] > 0 for s in provenance["stages"])
 
 
-def test_the_cost_estimate_is_within_a_factor_of_2_of_the_run_steps_the_stages_took(quick_report):
+def test_the_cost_estimate_is_within_a_factor_of_2_of_the_run_steps_the_sweep_stages_took(quick_report):
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
     from spatialpend_cli.cost import report_cost
 
@@ -425,7 +425,7 @@ def test_the_cost_estimate_is_within_a_factor_of_2_of_the_run_steps_the_stages_t
     cfg = load_config(DEFAULT_CONFIG, TINY_SETTINGS)
     cfg = load_config(DEFAULT_CONFIG, [*TINY_SETTINGS, *report.quick_overrides(cfg)])     # as `report --quick`
     estimate = report_cost(cfg, report.report_stages(Path(argv[argv.index("--sweeps") + 1])), quick=True)
-    measured = sum(json.loads(m.read_text())["run_steps"] for m in (folder / ".cache").glob("*.json"))
+    measured = sum(json.loads(m.read_text())["run_steps"] for m in (folder / ".cache").glob("sweep_*.json"))
     assert measured > 0 and 0.5 <= estimate.run_steps / measured <= 2.0, (estimate, measured)
 
 
