@@ -50,7 +50,7 @@ def roa(
         try:
             chosen = resolve_controller(name)
         except ControllerError as exc:
-            fail(f"--controller {exc}")
+            fail(f"--controller {name}: {exc}")
         if chosen.name == "none":
             fail(f"--controller {name}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
     updates = {key: value for key, value in (("controllers", list(dict.fromkeys(controller or [])) or None),

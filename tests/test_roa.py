@@ -137,7 +137,10 @@ def test_a_rig_the_region_does_not_cover_is_refused_in_one_line(run_cli):
 
 def test_an_unknown_controller_is_refused_in_one_line(run_cli):
     result = run_cli("roa", "--controller", "pid")
-    assert result.exit_code == 2 and result.output.strip().startswith("error: --controller pid: choose one of")
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
+    assert result.output.startswith("error: --controller pid: unknown controller 'pid' (one of lqr, lqg, sosmc, none;")
+    none = run_cli("roa", "--controller", "none")
+    assert none.exit_code == 2 and none.output.startswith("error: --controller none: choose a feedback law (lqr, lqg, sosmc)")
 
 
 def test_the_report_stage_shows_both_figures_and_is_reused(tmp_path, default_config):
