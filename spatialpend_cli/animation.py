@@ -54,6 +54,25 @@ def _write_mp4(images: list[np.ndarray], path: Path, fps: int) -> None:
     subprocess.run(command, input=b"".join(image.tobytes() for image in images), check=True, capture_output=True)
 
 
+def mechanism_frames(x: np.ndarray, params, tilt_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Linkage polylines A-B-C-D (n, 4, 3) and pendulum pivot-tip segments (n, 2, 3), in m, from states (n, 8).
+
+    ``tilt_scale`` multiplies alpha and beta of the drawn pendulum (a recovery's tilt is a fraction
+    of a degree, invisible at true scale); the linkage is always drawn as it is.
+    """
+    from . import dynamics
+
+    q = x[:, : dynamics.N_Q] * np.array([1.0, 1.0, tilt_scale, tilt_scale])
+    poses = dynamics.body_poses(q, params)
+    a = np.broadcast_to([params.links.L1, 0.0, 0.0], poses["link2"].position.shape)
+    b = 2 * poses["link2"].position - a  # link centres are at mid-length
+    c = 2 * poses["link3"].position - b
+    d = poses["slider"].position
+    pivot = poses["link3"].position
+    tip = pivot + params.pendulum_length * poses["pendulum"].rotation[..., :, 2]
+    return np.stack([a, b, c, d], axis=1), np.stack([pivot, tip], axis=1)
+
+
 def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
                         rail: np.ndarray, paths, frames: np.ndarray, fps: int = 15, title: str = "",
                         tilt_scale: float = 1.0, dpi: int = 80) -> None:
@@ -65,6 +84,20 @@ def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray
     (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. ``tilt_scale``: how
     much the drawn pendulum's tilt is exaggerated (named in the legend). Axes in mm and deg.
     """
+    images = _drawn_frames(t, linkage, pendulum, angles_deg, rail, frames, title, tilt_scale, dpi)
+    for path in paths:
+        (_write_mp4 if str(path).endswith(".mp4") else _write_gif)(images, Path(path), fps)
+
+
+def mechanism_frame(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
+                    rail: np.ndarray, title: str = "", tilt_scale: float = 1.0, dpi: int = 80) -> np.ndarray:
+    """The animation's frame of the last sample, RGB (h, w, 3) uint8 (the arguments as for
+    mechanism_animation): what a Gymnasium env's render shows."""
+    return _drawn_frames(t, linkage, pendulum, angles_deg, rail, [len(t) - 1], title, tilt_scale, dpi)[0]
+
+
+def _drawn_frames(t, linkage, pendulum, angles_deg, rail, frames, title, tilt_scale, dpi) -> list[np.ndarray]:
+    """The images of `frames` (sample indices) of the animation's figure."""
     fig = plt.figure(figsize=(10, 4.6), dpi=dpi)
     ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
     every = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3), rail]) * MM
@@ -104,8 +137,6 @@ def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray
         caption.set_text(f"t = {t[i]:4.2f} s: alpha = {angles_deg[i, 0]:+.2f} deg, beta = {angles_deg[i, 1]:+.2f} deg")
 
     try:
-        images = _frame_images(fig, (links_line, pend_line, cursor, dots, caption), draw, list(frames))
+        return _frame_images(fig, (links_line, pend_line, cursor, dots, caption), draw, list(frames))
     finally:
         plt.close(fig)
-    for path in paths:
-        (_write_mp4 if str(path).endswith(".mp4") else _write_gif)(images, Path(path), fps)

@@ -93,12 +93,20 @@ class NoiseStreams:
         n = dist.n_runs
         self.actuator_on = bool(np.any(dist.actuator_band > 0))
         self.measurement_on = bool(np.any(dist.measurement_std > 0))
-        streams = [np.random.SeedSequence(int(s)).spawn(2) for s in dist.seeds]
-        self.actuator_rngs = [np.random.default_rng(a) for a, _ in streams]
-        self.measurement_rngs = [np.random.default_rng(m) for _, m in streams]
+        self.actuator_rngs: list[np.random.Generator] = [None] * n
+        self.measurement_rngs: list[np.random.Generator] = [None] * n
         self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
         self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
         self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
+        for i, seed in enumerate(dist.seeds):
+            self.restart(i, seed)
+
+    def restart(self, row: int, seed: int) -> None:
+        """Run `row` from its first period again with streams from SeedSequence(seed) (a new episode)."""
+        actuator, measurement = np.random.SeedSequence(int(seed)).spawn(2)
+        self.actuator_rngs[row] = np.random.default_rng(actuator)
+        self.measurement_rngs[row] = np.random.default_rng(measurement)
+        self.chunk[row] = -1
 
     def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
         for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time

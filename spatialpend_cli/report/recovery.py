@@ -12,25 +12,6 @@ from ..config import Config, with_sections
 from .engine import StageResult
 
 
-def mechanism_frames(x: np.ndarray, params, tilt_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Linkage polylines A-B-C-D (n, 4, 3) and pendulum pivot-tip segments (n, 2, 3), in m, from states (n, 8).
-
-    ``tilt_scale`` multiplies alpha and beta of the drawn pendulum (a recovery's tilt is a fraction
-    of a degree, invisible at true scale); the linkage is always drawn as it is.
-    """
-    from .. import dynamics
-
-    q = x[:, : dynamics.N_Q] * np.array([1.0, 1.0, tilt_scale, tilt_scale])
-    poses = dynamics.body_poses(q, params)
-    a = np.broadcast_to([params.links.L1, 0.0, 0.0], poses["link2"].position.shape)
-    b = 2 * poses["link2"].position - a  # link centres are at mid-length
-    c = 2 * poses["link3"].position - b
-    d = poses["slider"].position
-    pivot = poses["link3"].position
-    tip = pivot + params.pendulum_length * poses["pendulum"].rotation[..., :, 2]
-    return np.stack([a, b, c, d], axis=1), np.stack([pivot, tip], axis=1)
-
-
 def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
     """The configured plant under LQG, hit by the stage's impulse, without noise."""
     return with_sections(cfg, {
@@ -60,7 +41,7 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     params = run_cfg.plant_params()
     x, u = result.x[0], result.u[0]
     keep = np.isfinite(x).all(axis=1)  # samples after a run ended are NaN
-    linkage, pendulum = mechanism_frames(x[keep], params, settings["tilt_scale"])
+    linkage, pendulum = animation.mechanism_frames(x[keep], params, settings["tilt_scale"])
     drawable = np.isfinite(linkage).all(axis=(1, 2)) & np.isfinite(pendulum).all(axis=(1, 2))
     keep[keep] = drawable  # the loop may fail to close on the last samples of a run that left the workspace
     linkage, pendulum = linkage[drawable], pendulum[drawable]

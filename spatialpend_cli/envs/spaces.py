@@ -1,0 +1,38 @@
+"""The spaces of the rig's environments and the check of the actions a policy hands them."""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import error, spaces
+
+from spatialpend_cli import dynamics
+
+from .task import RigTask
+
+
+def observation_space(task: RigTask) -> spaces.Box:
+    """[y, rates] in dynamics.STATE_NAMES order, SI; unbounded (theta2 is an angle of any turn, the
+    rates have no limit of their own)."""
+    return spaces.Box(-np.inf, np.inf, (dynamics.N_X,), dtype=np.float64)
+
+
+def action_space(task: RigTask) -> spaces.Box:
+    """[tau2, f5] within the actuator limits (N m, N)."""
+    return spaces.Box(-task.action_bound, task.action_bound, dtype=np.float64)
+
+
+def checked_commands(actions, n: int | None) -> np.ndarray:
+    """`actions` as float64 commands, (2,) for n None, else (n, 2); gymnasium.error.InvalidAction if
+    the shape is wrong or a value is not finite. Values beyond the bounds are the rig's to
+    saturate, as a controller's command is."""
+    try:
+        commands = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise error.InvalidAction(f"action {actions!r} is not an array of numbers ({exc})") from None
+    shape = (dynamics.N_U,) if n is None else (n, dynamics.N_U)
+    if commands.shape != shape:
+        raise error.InvalidAction(f"action of shape {commands.shape}, expected {shape} ([tau2, f5] in N m, N)")
+    if not np.isfinite(commands).all():
+        bad = np.argwhere(~np.isfinite(commands.reshape(-1, dynamics.N_U)).all(axis=1)).ravel()
+        where = "" if n is None else f" of sub-environment(s) {bad.tolist()}"
+        raise error.InvalidAction(f"action{where} is not finite: {commands.reshape(-1, dynamics.N_U)[bad].tolist()}")
+    return commands

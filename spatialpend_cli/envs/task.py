@@ -1,0 +1,161 @@
+"""The task every environment of the rig shares: the config resolved for a policy, the spaces, the
+reward and the draws of an episode (docs/gymnasium.md).
+
+- Control period: one environment step is one control period. A config whose
+  `simulation.control_period_s` is the shipped default's 0.1 ms (a rate for the paper's continuous
+  laws, no policy rate) steps at DEFAULT_CONTROL_PERIOD_S, the rig's 1 kHz; any other period is kept,
+  and the `control_period_s` argument overrides both. The plant still steps at `simulation.dt_s`.
+- Action [tau2, f5] (N m, N): a Box bounded by the config's actuator saturation
+  (`simulation.tau2_max_Nm`, `simulation.f5_max_N`), or DEFAULT_ACTION_BOUNDS where the config has
+  none; the env applies those bounds as the rig's saturation, so the config it runs (`task.config`)
+  carries them.
+- Observation: what the rig measures, y = [theta2, s5, alpha, beta] after noise and quantisation,
+  then the rates the config's `sensors.velocity_source` gives (dynamics.STATE_NAMES order, SI).
+- Reward per step: -T [(x' - x_e)^T Q (x' - x_e) + u^T R u], x' the true state at the end of the
+  step, u the command applied over it (after delay, slew limit and saturation), Q and R the LQR's
+  own weights (lqr.rho, lqr.gamma: control/lqg.lqr_weights) unless given, T the control period;
+  a step that ends the episode with `fell`, `left_workspace` or `diverged` also pays
+  `termination_penalty` (the cost alone is smallest for an episode that ends at once).
+- Episode draws (`draw_episode`): the initial tilt, alpha_0 and beta_0 each uniform in
+  +- initial_tilt_deg; with plant_spread > 0 the plant-mismatch factors of `randomised_parameters`
+  (the benchmark's parameters by default) each uniform in 1 +- spread, as the benchmark's Monte
+  Carlo draws them, drawn again where the loop cannot close at x_e; and the seed of the episode's
+  actuator and measurement noise. `reset(options=...)` may fix any of them.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from spatialpend_cli import config as config_module
+from spatialpend_cli import dynamics, simulate
+from spatialpend_cli.config_runs import MISMATCH_PARAMETERS
+from spatialpend_cli.control.lqg import lqr_weights
+
+DEFAULT_CONTROL_PERIOD_S = 1e-3
+DEFAULT_ACTION_BOUNDS = (10.0, 50.0)      # N m, N: where the config sets no saturation
+DEFAULT_TERMINATION_PENALTY = 1.0
+DEFAULT_TILT_DEG = 3.0
+OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
+_MAX_PLANT_DRAWS = 100
+
+
+@dataclass(frozen=True)
+class Episode:
+    """What one episode starts from: the state x0 (8,), the plant-mismatch factors and the noise seed."""
+
+    x0: np.ndarray
+    plant_factors: dict
+    noise_seed: int
+
+
+@dataclass(frozen=True)
+class RigTask:
+    """A config made ready for a policy (module docstring): the config it runs, its settings, the
+    action bounds and the reward's weights."""
+
+    config: config_module.Config
+    settings: simulate.SimulationSettings
+    action_bound: np.ndarray          # (2,) [tau2_max, f5_max]
+    Q: np.ndarray                     # (8, 8)
+    R: np.ndarray                     # (2, 2)
+    termination_penalty: float
+    initial_tilt_deg: float
+    plant_spread: float
+    randomised_parameters: tuple[str, ...]
+
+    @property
+    def period(self) -> float:
+        return self.settings.control_steps * self.settings.dt
+
+    @property
+    def max_episode_steps(self) -> int:
+        return -(-self.settings.n_steps // self.settings.control_steps)
+
+    @property
+    def x_e(self) -> np.ndarray:
+        return dynamics.equilibrium_state(self.config.equilibrium_q())
+
+    def reward(self, x_next: np.ndarray, u: np.ndarray, terminated: np.ndarray) -> np.ndarray:
+        """(n,) rewards of one step of n runs (module docstring)."""
+        dx = x_next - self.x_e
+        cost = np.einsum("ni,ij,nj->n", dx, self.Q, dx) + np.einsum("ni,ij,nj->n", u, self.R, u)
+        return -self.period * cost - self.termination_penalty * terminated
+
+    def draw_episode(self, rng: np.random.Generator, options: Mapping | None = None) -> Episode:
+        """The start of an episode from `rng` (module docstring); `options` fixes any of OPTION_KEYS.
+
+        The draws are made in one order whatever the options fix, so a seed gives the same
+        episode in a single env and in a sub-environment of the vector env."""
+        options = dict(options or {})
+        unknown = set(options) - set(OPTION_KEYS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)} (one of {', '.join(OPTION_KEYS)})")
+        tilt = rng.uniform(-self.initial_tilt_deg, self.initial_tilt_deg, 2)
+        factors = self._draw_factors(rng)
+        seed = int(rng.integers(0, 2**31))
+        alpha0, beta0 = (float(options.get(key, value)) for key, value in zip(("alpha0_deg", "beta0_deg"), tilt))
+        factors = dict(options.get("plant_factors", factors))
+        unknown = set(factors) - set(MISMATCH_PARAMETERS)
+        if unknown:
+            raise ValueError(f"unknown plant factor(s) {sorted(unknown)} (one of {', '.join(MISMATCH_PARAMETERS)})")
+        x0 = self.x_e.copy()
+        x0[2] += np.deg2rad(alpha0)
+        x0[3] += np.deg2rad(beta0)
+        return Episode(x0, factors, int(options.get("noise_seed", seed)))
+
+    def _draw_factors(self, rng: np.random.Generator) -> dict:
+        if self.plant_spread == 0:
+            return {}
+        model, q_e = self.config.plant_params(), np.asarray(self.config.equilibrium_q())
+        for _ in range(_MAX_PLANT_DRAWS):
+            values = 1.0 + self.plant_spread * rng.uniform(-1.0, 1.0, len(self.randomised_parameters))
+            factors = dict(zip(self.randomised_parameters, values.tolist()))
+            if dynamics.configuration_valid(q_e, dynamics.scaled_plant(model, factors)):
+                return factors
+        raise ValueError(f"plant_spread {self.plant_spread:g}: no plant of {_MAX_PLANT_DRAWS} draws closes its loop at x_e")
+
+    def plant(self, factors: Mapping) -> dynamics.PlantParams:
+        """The plant an episode integrates: the config's simulated plant times the episode's factors."""
+        return dynamics.scaled_plant(simulate.simulated_plant(self.config), factors)
+
+
+def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
+    if config is None or isinstance(config, (str, Path)):
+        return config_module.load_config(config or config_module.DEFAULT_CONFIG, list(overrides))
+    return config_module.with_overrides(config, list(overrides), "env config") if overrides else config
+
+
+def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: float | None = None,
+             initial_tilt_deg: float = DEFAULT_TILT_DEG, plant_spread: float = 0.0,
+             randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS, reward_weights=None,
+             termination_penalty: float = DEFAULT_TERMINATION_PENALTY) -> RigTask:
+    """The RigTask of `config` (a path, a Config or None for the default) with `overrides` (--set
+    style) applied; ValueError (config.ConfigError for the config) naming what is out of range."""
+    cfg = _resolved_config(config, overrides)
+    shipped = config_module.load_config().simulation.control_period_s
+    if control_period_s is None:
+        own = cfg.simulation.control_period_s
+        control_period_s = DEFAULT_CONTROL_PERIOD_S if own == shipped else own
+    s = cfg.simulation
+    bounds = [DEFAULT_ACTION_BOUNDS[0] if s.tau2_max_Nm is None else s.tau2_max_Nm,
+              DEFAULT_ACTION_BOUNDS[1] if s.f5_max_N is None else s.f5_max_N]
+    cfg = config_module.with_sections(cfg, {"simulation": {"control_period_s": control_period_s, "tau2_max_Nm": bounds[0],
+                                                           "f5_max_N": bounds[1]}}, "env config")
+    for name, value in (("initial_tilt_deg", initial_tilt_deg), ("termination_penalty", termination_penalty)):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    if not 0 <= plant_spread <= 0.9:
+        raise ValueError(f"plant_spread must be within [0, 0.9], got {plant_spread!r}")
+    unknown = set(randomised_parameters) - set(MISMATCH_PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown randomised parameter(s) {sorted(unknown)} (one of {', '.join(MISMATCH_PARAMETERS)})")
+    Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma) if reward_weights is None else map(np.asarray, reward_weights)
+    if Q.shape != (dynamics.N_X, dynamics.N_X) or R.shape != (dynamics.N_U, dynamics.N_U):
+        raise ValueError(f"reward_weights: Q must be 8 x 8 and R 2 x 2, got {Q.shape} and {R.shape}")
+    return RigTask(cfg, simulate.settings_from_config(cfg), np.array(bounds, dtype=float), np.array(Q, dtype=float),
+                   np.array(R, dtype=float), float(termination_penalty), float(initial_tilt_deg), float(plant_spread),
+                   tuple(randomised_parameters))
