@@ -20,10 +20,10 @@ def action_space(task: RigTask) -> spaces.Box:
     return spaces.Box(-task.action_bound, task.action_bound, dtype=np.float64)
 
 
-def checked_commands(actions, n: int | None) -> np.ndarray:
+def checked_commands(actions, n: int | None, used: np.ndarray | None = None) -> np.ndarray:
     """`actions` as float64 commands, (2,) for n None, else (n, 2); gymnasium.error.InvalidAction if
-    the shape is wrong or a value is not finite. Values beyond the bounds are the rig's to
-    saturate, as a controller's command is."""
+    the shape is wrong or a value that will be used (the rows of the mask `used`; all by default) is
+    not finite. Values beyond the bounds are the rig's to saturate, as a controller's command is."""
     try:
         commands = np.asarray(actions, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -31,8 +31,9 @@ def checked_commands(actions, n: int | None) -> np.ndarray:
     shape = (dynamics.N_U,) if n is None else (n, dynamics.N_U)
     if commands.shape != shape:
         raise error.InvalidAction(f"action of shape {commands.shape}, expected {shape} ([tau2, f5] in N m, N)")
-    if not np.isfinite(commands).all():
-        bad = np.argwhere(~np.isfinite(commands.reshape(-1, dynamics.N_U)).all(axis=1)).ravel()
-        where = "" if n is None else f" of sub-environment(s) {bad.tolist()}"
-        raise error.InvalidAction(f"action{where} is not finite: {commands.reshape(-1, dynamics.N_U)[bad].tolist()}")
+    rows = commands.reshape(-1, dynamics.N_U)
+    bad = ~np.isfinite(rows).all(axis=1) & (True if used is None else used)
+    if bad.any():
+        where = "" if n is None else f" of sub-environment(s) {np.flatnonzero(bad).tolist()}"
+        raise error.InvalidAction(f"action{where} is not finite: {rows[bad].tolist()}")
     return commands

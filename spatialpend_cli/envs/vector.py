@@ -1,0 +1,104 @@
+"""The rig's native vector environment: every sub-environment of a step in one batched call.
+
+`gymnasium.make_vec("spatialpend/SpatialPendulum-v0", num_envs=N, vectorization_mode="vector_entry_point")`
+(the default for this id). Sub-environment i is SpatialPendulumEnv stepped with the same actions
+and seeds: reset(seed=s) seeds it with s + i (a list gives each its own), its episodes are drawn
+from its own Generator (tilt, plant factors, noise seed: envs/task.py), and Gymnasium's next-step
+autoreset restarts it on the step after it ended (that step ignores its action and returns the
+new episode's first observation, reward 0). `options` of reset apply to every sub-environment
+reset; `options["reset_mask"]` resets only those marked. The info holds per-run arrays, each
+with Gymnasium's `_key` mask.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from spatialpend_cli.config_runs import MISMATCH_PARAMETERS
+
+from . import spaces
+from .single import step_info, step_outcome
+from .stepping import EpisodeBatch
+from .task import DEFAULT_TERMINATION_PENALTY, DEFAULT_TILT_DEG, rig_task
+
+
+class SpatialPendulumVectorEnv(VectorEnv):
+    """num_envs sub-environments of the rig of `config` (the arguments as for SpatialPendulumEnv)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, config=None, overrides: Sequence[str] = (), *,
+                 control_period_s: float | None = None, initial_tilt_deg: float = DEFAULT_TILT_DEG,
+                 plant_spread: float = 0.0, randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS,
+                 reward_weights=None, termination_penalty: float = DEFAULT_TERMINATION_PENALTY, render_mode=None):
+        if render_mode is not None:
+            raise ValueError("the vector env does not render: render a SpatialPendulumEnv")
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        self.num_envs = int(num_envs)
+        self.task = rig_task(config, overrides, control_period_s=control_period_s, initial_tilt_deg=initial_tilt_deg,
+                             plant_spread=plant_spread, randomised_parameters=randomised_parameters,
+                             reward_weights=reward_weights, termination_penalty=termination_penalty)
+        self.single_observation_space = spaces.observation_space(self.task)
+        self.single_action_space = spaces.action_space(self.task)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._batch = EpisodeBatch(self.task, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
+        seeds = [None if seed is None else seed + i for i in range(self.num_envs)] if seed is None or isinstance(
+            seed, (int, np.integer)) else list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} sub-environments")
+        options = dict(options or {})
+        mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, dtype=bool)))
+        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with a True")
+        if not self._started and not mask.all():
+            raise ValueError("the first reset must reset every sub-environment")
+        rows = np.flatnonzero(mask)
+        for i in rows:
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+        self._start(rows, options)
+        self._autoreset[rows] = False
+        self._started = True
+        return self._batch.observation.copy(), self._info(rows, None)
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        # the actions of sub-environments that reset now are ignored; the others are checked before any step
+        commands = spaces.checked_commands(actions, self.num_envs, used=~self._autoreset)
+        stepping = np.flatnonzero(~self._autoreset)
+        restarting = np.flatnonzero(self._autoreset)
+        applied = np.zeros((self.num_envs, 2))
+        if len(stepping):
+            applied[stepping] = self._batch.advance(stepping, commands[stepping])
+        if len(restarting):
+            self._start(restarting, {})
+        terminated, truncated = step_outcome(self.task, self._batch.code, self._batch.k)
+        terminated[restarting] = truncated[restarting] = False
+        rewards = self.task.reward(self._batch.x, applied, terminated)
+        rewards[restarting] = 0.0
+        self._autoreset = terminated | truncated
+        return (self._batch.observation.copy(), rewards, terminated, truncated,
+                self._info(np.arange(self.num_envs), applied))
+
+    def _start(self, rows: np.ndarray, options: dict) -> None:
+        self._batch.start(rows, [self.task.draw_episode(self._rngs[i], options) for i in rows])
+
+    def _info(self, rows: np.ndarray, applied: np.ndarray | None) -> dict:
+        """Per-run arrays of every sub-environment (rows: those the info is about), with `_key` masks."""
+        every = np.arange(self.num_envs)
+        info = step_info(self.task, self._batch, every, applied)
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[rows] = True
+        return info | {f"_{key}": mask for key in list(info)}
