@@ -88,7 +88,7 @@ class SpatialPendulumEnv(gymnasium.Env):
         terminated, truncated = (bool(v[0]) for v in step_outcome(self.task, self._batch.code, self._batch.k))
         self._done = terminated or truncated
         x = self._batch.x[0].copy()
-        reward = float(self.task.reward(x[None], applied[None], np.array([terminated]))[0])
+        reward = float(self.task.reward(x[None], applied[None], np.array([terminated]), self._batch.time_left[:1])[0])
         if self.render_mode is not None:
             self._states.append(x)
         info = _first(step_info(self.task, self._batch, np.array([0]), applied[None]))

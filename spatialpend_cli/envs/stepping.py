@@ -49,6 +49,11 @@ class EpisodeBatch:
         self.measurement = np.zeros((n, dynamics.N_Q))
         self.observation = np.zeros((n, dynamics.N_X))
 
+    @property
+    def time_left(self) -> np.ndarray:
+        """(n,) s of each run's episode after its last step (its end time where it ended)."""
+        return np.maximum(self.settings.n_steps - self.k, 0) * self.settings.dt
+
     def start(self, rows: Sequence[int], episodes: Sequence[Episode]) -> None:
         """Begin a new episode in each of `rows` and sense its first instant (self.observation)."""
         rows = np.asarray(rows, dtype=int)
@@ -81,6 +86,7 @@ class EpisodeBatch:
         applied, state = rig.actuate(rig_rows, self.rig_state.take(rows), np.asarray(commands, dtype=float), s.u_max)
         x, effort, plant = self.x[rows], state.effort, self.plant.select(rows)
         code = np.full(len(rows), RUNNING)
+        steps = np.full(len(rows), s.control_steps)
         z = np.zeros((len(rows), 0))
         windows, torque = self.dist.impulse_windows[rows], self.dist.impulse_torque[rows]
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -96,8 +102,9 @@ class EpisodeBatch:
                 x = np.where((running & finite)[:, None], x_next, x)   # an ended run keeps its last finite state
                 effort = np.where(running[:, None], effort_next, effort)
                 code = np.where(running, step_code, code)
+                steps[running & (code != RUNNING)] = j + 1
         self.x[rows], self.code[rows] = x, code
-        self.k[rows] += s.control_steps
+        self.k[rows] += steps                           # a run that ended: its end step
         for name in ("held", "command", "applied"):
             getattr(self.rig_state, name)[rows] = getattr(state, name)
         self.rig_state.effort[rows] = effort

@@ -15,7 +15,8 @@ reward and the draws of an episode (docs/gymnasium.md).
   step, u the command applied over it (after delay, slew limit and saturation), Q and R the LQR's
   own weights (lqr.rho, lqr.gamma: control/lqg.lqr_weights) unless given, T the control period;
   a step that ends the episode with `fell`, `left_workspace` or `diverged` also pays
-  `termination_penalty` (the cost alone is smallest for an episode that ends at once).
+  `termination_penalty` (per s) times the time the episode had left, so surviving longer always
+  pays (the cost alone would be smallest for an episode that ends at once).
 - Episode draws (`draw_episode`): the initial tilt, alpha_0 and beta_0 each uniform in
   +- initial_tilt_deg; with plant_spread > 0 the plant-mismatch factors of `randomised_parameters`
   (the benchmark's parameters by default) each uniform in 1 +- spread, as the benchmark's Monte
@@ -37,7 +38,7 @@ from spatialpend_cli.control.lqg import lqr_weights
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
 DEFAULT_ACTION_BOUNDS = (10.0, 50.0)      # N m, N: where the config sets no saturation
-DEFAULT_TERMINATION_PENALTY = 1.0
+DEFAULT_TERMINATION_PENALTY = 1.0        # per second of the episode left
 DEFAULT_TILT_DEG = 3.0
 OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
 _MAX_PLANT_DRAWS = 100
@@ -79,11 +80,11 @@ class RigTask:
     def x_e(self) -> np.ndarray:
         return dynamics.equilibrium_state(self.config.equilibrium_q())
 
-    def reward(self, x_next: np.ndarray, u: np.ndarray, terminated: np.ndarray) -> np.ndarray:
-        """(n,) rewards of one step of n runs (module docstring)."""
+    def reward(self, x_next: np.ndarray, u: np.ndarray, terminated: np.ndarray, time_left: np.ndarray) -> np.ndarray:
+        """(n,) rewards of one step of n runs (module docstring); time_left (s) after the step."""
         dx = x_next - self.x_e
         cost = np.einsum("ni,ij,nj->n", dx, self.Q, dx) + np.einsum("ni,ij,nj->n", u, self.R, u)
-        return -self.period * cost - self.termination_penalty * terminated
+        return -self.period * cost - self.termination_penalty * np.where(terminated, time_left, 0.0)
 
     def draw_episode(self, rng: np.random.Generator, options: Mapping | None = None) -> Episode:
         """The start of an episode from `rng` (module docstring); `options` fixes any of OPTION_KEYS.

@@ -86,7 +86,7 @@ class SpatialPendulumVectorEnv(VectorEnv):
             self._start(restarting, {})
         terminated, truncated = step_outcome(self.task, self._batch.code, self._batch.k)
         terminated[restarting] = truncated[restarting] = False
-        rewards = self.task.reward(self._batch.x, applied, terminated)
+        rewards = self.task.reward(self._batch.x, applied, terminated, self._batch.time_left)
         rewards[restarting] = 0.0
         self._autoreset = terminated | truncated
         return (self._batch.observation.copy(), rewards, terminated, truncated,
