@@ -1,0 +1,101 @@
+"""Train a linear policy u = -K (obs - x_e) for the rig from scratch with CMA-ES, on the vector env.
+
+Every generation evaluates the whole CMA-ES population in one vector env: sub-environment
+c * episodes + e runs candidate c on episode e (the same tilts for every candidate of a
+generation, new ones each generation). A candidate's fitness is its mean return (envs/task.py:
+the LQR's quadratic cost, and a penalty per second an episode falls short). The gains are searched
+in units that make every entry of order one: K_ij = theta_ij * bound_i / scale_j, with bound the
+action bound and scale a typical magnitude of observation j (OBSERVATION_SCALE); theta starts at 0.
+
+Writes the best gains as a policy module (a batched `act(obs) -> action`) to --out, to be scored
+on the robustness scorecard beside the built-in controllers (docs/gymnasium.md).
+
+    pip install 'spatialpend[gymnasium,train]'
+    python examples/train_linear_policy.py [--generations 60] [--popsize 16] [--episodes 4] [--out trained_policy.py]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cma
+import gymnasium
+import numpy as np
+
+from spatialpend_cli.envs import ENV_ID
+
+# typical magnitudes of [theta2, s5, alpha, beta] (rad, m) and their rates (rad/s, m/s) in a recovery
+OBSERVATION_SCALE = np.array([0.05, 0.01, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
+
+POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary})."""
+import numpy as np
+
+K = np.array({K})
+X_E = np.array({x_e})
+
+
+def act(obs):
+    """Batched: observations (n, 8) -> actions (n, 2) [tau2 N m, f5 N]."""
+    return -(np.asarray(obs) - X_E) @ K.T
+'''
+
+
+def mean_returns(envs, gains: np.ndarray, episodes: int, seed: int, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean return, fraction of episodes survived) per candidate, gains (candidates, 2, 8)."""
+    n = envs.num_envs
+    per_env = np.repeat(gains, episodes, axis=0)                   # (n, 2, 8)
+    obs, _ = envs.reset(seed=[seed + e for _ in range(len(gains)) for e in range(episodes)])
+    returns, running, survived = np.zeros(n), np.ones(n, dtype=bool), np.ones(n, dtype=bool)
+    while running.any():
+        actions = -np.einsum("nij,nj->ni", per_env, obs - x_e)
+        actions = np.where(running[:, None], actions, 0.0)       # the ended ones are being reset: ignored
+        obs, reward, terminated, truncated, _ = envs.step(actions)
+        returns += np.where(running, reward, 0.0)
+        survived &= ~(running & terminated)
+        running &= ~(terminated | truncated)
+    return returns.reshape(-1, episodes).mean(axis=1), survived.reshape(-1, episodes).mean(axis=1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default=None, help="config file (default: the package's default.yaml)")
+    parser.add_argument("--generations", type=int, default=60)
+    parser.add_argument("--popsize", type=int, default=16)
+    parser.add_argument("--episodes", type=int, default=4, help="episodes per candidate and generation")
+    parser.add_argument("--sigma", type=float, default=0.5, help="CMA-ES initial step in the scaled gains")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("trained_policy.py"))
+    args = parser.parse_args()
+
+    envs = gymnasium.make_vec(ENV_ID, num_envs=args.popsize * args.episodes, vectorization_mode="vector_entry_point",
+                              config=args.config)
+    task = envs.unwrapped.task
+    scale = task.action_bound[:, None] / OBSERVATION_SCALE[None, :]     # (2, 8)
+    es = cma.CMAEvolutionStrategy(np.zeros(scale.size), args.sigma,
+                                  {"popsize": args.popsize, "seed": args.seed, "verbose": -9})
+    start = time.perf_counter()
+    best = (-np.inf, None, 0.0)
+    for generation in range(args.generations):
+        thetas = np.array(es.ask())
+        fitness, survived = mean_returns(envs, thetas.reshape(-1, 2, 8) * scale, args.episodes,
+                                         args.seed * 100_000 + generation * args.episodes, task.x_e)
+        es.tell(list(thetas), list(-fitness))
+        i = int(np.argmax(fitness))
+        if fitness[i] > best[0]:
+            best = (fitness[i], thetas[i].reshape(2, 8) * scale, survived[i])
+        print(f"generation {generation + 1:3d}: best return {fitness[i]:+.4f} (episodes survived {survived[i]:.0%}), "
+              f"mean {fitness.mean():+.4f}, {time.perf_counter() - start:6.1f} s")
+    elapsed = time.perf_counter() - start
+    steps = args.generations * envs.num_envs * task.max_episode_steps
+    summary = (f"{args.generations} generations of {args.popsize} x {args.episodes} episodes, {elapsed:.0f} s, "
+               f"best mean return {best[0]:+.4f}, episodes survived {best[2]:.0%}")
+    args.out.write_text(POLICY_MODULE.format(summary=summary, K=np.array2string(best[1], separator=", ", precision=17,
+                                                                                 max_line_width=120),
+                                             x_e=np.array2string(task.x_e, separator=", ", precision=17)))
+    print(f"{summary}; at most {steps:.3g} environment steps")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
