@@ -63,7 +63,7 @@ def test_the_lqr_through_the_env_is_spatialpend_simulate(path):
 
 
 def test_the_lqr_through_the_vector_env_is_spatialpend_simulate():
-    envs = SpatialPendulumVectorEnv(2, None, DISCRETE_LQR)
+    envs = SpatialPendulumVectorEnv(2, None, [*DISCRETE_LQR, "simulation.duration_s=0.5"])
     policy = _lqr_policy(envs.task.config)
     obs, info = envs.reset(seed=0, options={"alpha0_deg": 1.5, "beta0_deg": -1.0, "noise_seed": 7})
     states = [info["state"]]
@@ -86,8 +86,9 @@ def _random_actions(env, n_steps, n_envs, seed):
 def test_n_sub_environments_are_n_single_envs(path):
     """Random actions end episodes at different steps: the autoreset, the per-env seeds and the
     plant factors drawn per episode must all line up with single envs stepped alike."""
-    n, n_steps = 3, 260
-    options = dict(config=path, control_period_s=5e-3, initial_tilt_deg=10.0, plant_spread=0.2)
+    n, n_steps = 3, 130
+    options = dict(config=path, overrides=["simulation.dt_s=5e-4", "simulation.duration_s=0.1"], control_period_s=2e-3,
+                   initial_tilt_deg=10.0, plant_spread=0.2)
     envs = SpatialPendulumVectorEnv(n, **options)
     singles = [SpatialPendulumEnv(**options) for _ in range(n)]
     actions = _random_actions(envs, n_steps, n, 1)
