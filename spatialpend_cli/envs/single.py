@@ -23,8 +23,11 @@ from .task import DEFAULT_TERMINATION_PENALTY, DEFAULT_TILT_DEG, RigTask, rig_ta
 RENDER_TILT_SCALE = 5.0           # the drawn pendulum's tilt is exaggerated this much (named in the frame)
 
 
+STATUS_NAMES = np.array(["running", *simulate.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
+
+
 def status_name(code: int) -> str:
-    return "running" if code == RUNNING else simulate.STATUSES[code]
+    return str(STATUS_NAMES[code - RUNNING])
 
 
 def step_outcome(task: RigTask, code: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,7 +40,7 @@ def step_info(task: RigTask, batch: EpisodeBatch, rows: np.ndarray, applied: np.
     """The info of runs `rows` (arrays, first axis the run): the true state, the time, the status and
     the command applied over the step."""
     info = {"state": batch.x[rows].copy(), "time_s": batch.k[rows] * task.settings.dt,
-            "status": np.array([status_name(c) for c in batch.code[rows]])}
+            "status": STATUS_NAMES[batch.code[rows] - RUNNING]}
     if applied is not None:
         info["applied_command"] = applied
     return info
