@@ -14,15 +14,12 @@ import numpy as np
 from gymnasium import error
 
 from spatialpend_cli import simulate
-from spatialpend_cli.config_runs import MISMATCH_PARAMETERS
 
 from . import spaces
 from .stepping import ENDING_STATUSES, RUNNING, EpisodeBatch
-from .task import DEFAULT_TERMINATION_PENALTY, DEFAULT_TILT_DEG, RigTask, rig_task
+from .task import RigTask, rig_task
 
 RENDER_TILT_SCALE = 5.0           # the drawn pendulum's tilt is exaggerated this much (named in the frame)
-
-
 STATUS_NAMES = np.array(["running", *simulate.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
 
 
@@ -53,20 +50,17 @@ def _first(info: dict) -> dict:
 
 class SpatialPendulumEnv(gymnasium.Env):
     """The rig of `config` (a path, a Config, or None: configs/default.yaml) with `overrides`
-    (--set style, e.g. ["sensors.delay_samples=1"]) applied. The keywords are envs/task.rig_task's."""
+    (--set style, e.g. ["sensors.delay_samples=1"]) applied; `task_options` are envs/task.rig_task's
+    keywords (control_period_s, initial_tilt_deg, plant_spread, randomised_parameters,
+    reward_weights, termination_penalty)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, config=None, overrides: Sequence[str] = (), render_mode: str | None = None, *,
-                 control_period_s: float | None = None, initial_tilt_deg: float = DEFAULT_TILT_DEG,
-                 plant_spread: float = 0.0, randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS,
-                 reward_weights=None, termination_penalty: float = DEFAULT_TERMINATION_PENALTY):
+    def __init__(self, config=None, overrides: Sequence[str] = (), render_mode: str | None = None, **task_options):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise error.UnsupportedMode(f"render_mode {render_mode!r} (one of {self.metadata['render_modes']})")
         self.render_mode = render_mode
-        self.task = rig_task(config, overrides, control_period_s=control_period_s, initial_tilt_deg=initial_tilt_deg,
-                             plant_spread=plant_spread, randomised_parameters=randomised_parameters,
-                             reward_weights=reward_weights, termination_penalty=termination_penalty)
+        self.task = rig_task(config, overrides, **task_options)
         self.observation_space = spaces.observation_space(self.task)
         self.action_space = spaces.action_space(self.task)
         self._batch = EpisodeBatch(self.task, 1)

@@ -18,12 +18,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from spatialpend_cli.config_runs import MISMATCH_PARAMETERS
-
 from . import spaces
 from .single import step_info, step_outcome
 from .stepping import EpisodeBatch
-from .task import DEFAULT_TERMINATION_PENALTY, DEFAULT_TILT_DEG, rig_task
+from .task import rig_task
 
 
 class SpatialPendulumVectorEnv(VectorEnv):
@@ -31,18 +29,14 @@ class SpatialPendulumVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, config=None, overrides: Sequence[str] = (), *,
-                 control_period_s: float | None = None, initial_tilt_deg: float = DEFAULT_TILT_DEG,
-                 plant_spread: float = 0.0, randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS,
-                 reward_weights=None, termination_penalty: float = DEFAULT_TERMINATION_PENALTY, render_mode=None):
+    def __init__(self, num_envs: int, config=None, overrides: Sequence[str] = (), render_mode: str | None = None,
+                 **task_options):
         if render_mode is not None:
             raise ValueError("the vector env does not render: render a SpatialPendulumEnv")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         self.num_envs = int(num_envs)
-        self.task = rig_task(config, overrides, control_period_s=control_period_s, initial_tilt_deg=initial_tilt_deg,
-                             plant_spread=plant_spread, randomised_parameters=randomised_parameters,
-                             reward_weights=reward_weights, termination_penalty=termination_penalty)
+        self.task = rig_task(config, overrides, **task_options)
         self.single_observation_space = spaces.observation_space(self.task)
         self.single_action_space = spaces.action_space(self.task)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
