@@ -28,16 +28,33 @@ from spatialpend_cli.envs import ENV_ID
 # typical magnitudes of [theta2, s5, alpha, beta] (rad, m) and their rates (rad/s, m/s) in a recovery
 OBSERVATION_SCALE = np.array([0.05, 0.01, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
 
-POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary})."""
+POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary}).
+
+Score it beside the built-in controllers (the period it was trained at, LQR designed for that period):
+    spatialpend benchmark --quick --controllers lqr,{path}:TrainedLinearPolicy \\
+        --set simulation.control_period_s={period!r} --set lqr.design=discrete
+"""
 import numpy as np
+
+from spatialpend_cli.control import Policy
 
 K = np.array({K})
 X_E = np.array({x_e})
 
 
 def act(obs):
-    """Batched: observations (n, 8) -> actions (n, 2) [tau2 N m, f5 N]."""
+    """Batched: observations (n, 8) [y, rates] -> actions (n, 2) [tau2 N m, f5 N]."""
     return -(np.asarray(obs) - X_E) @ K.T
+
+
+class TrainedLinearPolicy(Policy):
+    """The trained gains as a controller for the sweeps and the scorecard (control.Policy)."""
+
+    name = "trained_linear"
+
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(act)
 '''
 
 
@@ -90,9 +107,10 @@ def main() -> None:
     steps = args.generations * envs.num_envs * task.max_episode_steps
     summary = (f"{args.generations} generations of {args.popsize} x {args.episodes} episodes, {elapsed:.0f} s, "
                f"best mean return {best[0]:+.4f}, episodes survived {best[2]:.0%}")
-    args.out.write_text(POLICY_MODULE.format(summary=summary, K=np.array2string(best[1], separator=", ", precision=17,
-                                                                                 max_line_width=120),
-                                             x_e=np.array2string(task.x_e, separator=", ", precision=17)))
+    args.out.write_text(POLICY_MODULE.format(
+        summary=summary, path=args.out.as_posix(), period=task.period,
+        K=np.array2string(best[1], separator=", ", precision=17, max_line_width=110),
+        x_e=np.array2string(task.x_e, separator=", ", precision=17, max_line_width=110)))
     print(f"{summary}; at most {steps:.3g} environment steps")
     print(f"wrote {args.out}")
 

@@ -15,8 +15,10 @@ reward and the draws of an episode (docs/gymnasium.md).
   step, u the command applied over it (after delay, slew limit and saturation), Q and R the LQR's
   own weights (lqr.rho, lqr.gamma: control/lqg.lqr_weights) unless given, T the control period;
   a step that ends the episode with `fell`, `left_workspace` or `diverged` also pays
-  `termination_penalty` (per s) times the time the episode had left, so surviving longer always
-  pays (the cost alone would be smallest for an episode that ends at once).
+  `termination_penalty` (per s) times the time the episode had left. Its default is the largest
+  cost rate of a running episode (both angles at the fall angle, both actuators at their bounds),
+  so surviving longer always pays, whatever the effort (the cost alone would be least for an
+  episode that ends at once).
 - Episode draws (`draw_episode`): the initial tilt, alpha_0 and beta_0 each uniform in
   +- initial_tilt_deg; with plant_spread > 0 the plant-mismatch factors of `randomised_parameters`
   (the benchmark's parameters by default) each uniform in 1 +- spread, as the benchmark's Monte
@@ -38,7 +40,6 @@ from spatialpend_cli.control.lqg import lqr_weights
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
 DEFAULT_ACTION_BOUNDS = (10.0, 50.0)      # N m, N: where the config sets no saturation
-DEFAULT_TERMINATION_PENALTY = 1.0        # per second of the episode left
 DEFAULT_TILT_DEG = 3.0
 OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
 _MAX_PLANT_DRAWS = 100
@@ -133,7 +134,7 @@ def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
 def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: float | None = None,
              initial_tilt_deg: float = DEFAULT_TILT_DEG, plant_spread: float = 0.0,
              randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS, reward_weights=None,
-             termination_penalty: float = DEFAULT_TERMINATION_PENALTY) -> RigTask:
+             termination_penalty: float | None = None) -> RigTask:
     """The RigTask of `config` (a path, a Config or None for the default) with `overrides` (--set
     style) applied; ValueError (config.ConfigError for the config) naming what is out of range."""
     cfg = _resolved_config(config, overrides)
@@ -146,7 +147,7 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: fl
               DEFAULT_ACTION_BOUNDS[1] if s.f5_max_N is None else s.f5_max_N]
     cfg = config_module.with_sections(cfg, {"simulation": {"control_period_s": control_period_s, "tau2_max_Nm": bounds[0],
                                                            "f5_max_N": bounds[1]}}, "env config")
-    for name, value in (("initial_tilt_deg", initial_tilt_deg), ("termination_penalty", termination_penalty)):
+    for name, value in (("initial_tilt_deg", initial_tilt_deg), ("termination_penalty", termination_penalty or 0.0)):
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
     if not 0 <= plant_spread <= 0.9:
@@ -157,6 +158,13 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: fl
     Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma) if reward_weights is None else map(np.asarray, reward_weights)
     if Q.shape != (dynamics.N_X, dynamics.N_X) or R.shape != (dynamics.N_U, dynamics.N_U):
         raise ValueError(f"reward_weights: Q must be 8 x 8 and R 2 x 2, got {Q.shape} and {R.shape}")
-    return RigTask(cfg, simulate.settings_from_config(cfg), np.array(bounds, dtype=float), np.array(Q, dtype=float),
-                   np.array(R, dtype=float), float(termination_penalty), float(initial_tilt_deg), float(plant_spread),
-                   tuple(randomised_parameters))
+    settings, bound = simulate.settings_from_config(cfg), np.array(bounds, dtype=float)
+    if settings.n_steps % settings.control_steps:
+        raise ValueError(f"simulation.duration_s = {cfg.simulation.duration_s:g} s is not a whole number of control "
+                         f"periods of {control_period_s:g} s (an episode is whole environment steps)")
+    if termination_penalty is None:               # the largest running cost rate (module docstring)
+        fallen = np.zeros(dynamics.N_X)
+        fallen[2:4] = settings.fall_angle
+        termination_penalty = fallen @ Q @ fallen + bound @ R @ bound
+    return RigTask(cfg, settings, bound, np.array(Q, dtype=float), np.array(R, dtype=float), float(termination_penalty),
+                   float(initial_tilt_deg), float(plant_spread), tuple(randomised_parameters))
