@@ -1,32 +1,45 @@
-"""A batch of episodes of one task, advanced one control period per call with commands from outside.
+"""A batch of episodes of one task on the compiled engine, advanced one control period per call with
+commands from outside (control.ExternalCommand: the command held in the controller's internal state).
 
-Each run is its own episode (its own step count, plant, noise streams and rig memory), so the
-vector environment resets runs one at a time. The rules are simulate.py's (docs/RIG.md): at each
-control instant sense (the observation), take the command, pass it through the delay, slew limit
-and saturation, then integrate the control period's RK4 steps with the impulses and the held
-noise; a run ends frozen on `fell`, `left_workspace` or `diverged`.
+Each run is its own episode: its own plant row, noise streams, rig memory and start, so the vector
+environment restarts runs one at a time. The batch keeps one clock (the engine's Stepper, whose
+runs never reach its duration: the env truncates); a run started at period P sees its impulse
+windows shifted by P periods and its noise from its own period 0, so it runs as an episode started
+alone at t = 0 (the delay line and the control instants depend on the period only modulo the
+delay and the control steps). The observation at each instant is what the kernel senses there
+(rig.sense on the kernel's state, with the noise it is then handed), computed before the command
+is known: that is what the policy sees.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, rig, simulate
-from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs, impulse_force
+from spatialpend_cli import dynamics, engine, rig, simulate
+from spatialpend_cli.control import ExternalCommand
+from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
+from spatialpend_cli.engine import kernel, plant as engine_plant
 
 from .task import Episode, RigTask
 
 RUNNING = simulate.RUNNING_CODE
 ENDING_STATUSES = (simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED)
+_ENDLESS_STEPS = 1 << 60           # the engine's duration: the env, not the engine, ends an episode in time
 
 
-class _NoInternalState:
-    """The command comes from outside: no controller state for the RK4 step to integrate."""
+class _PeriodNoise:
+    """The noise of the coming control period, per run, as the engine's Stepper reads noise streams
+    (one period per draw): each run's own, at its own period, set by the batch before each advance."""
 
-    @staticmethod
-    def internal_derivative(group, y, u, z):
-        return np.zeros((y.shape[0], 0))
+    def __init__(self, n: int, noise: NoiseStreams):
+        self.actuator_on, self.measurement_on = noise.actuator_on, noise.measurement_on
+        self.actuator = np.zeros((n, 1, dynamics.N_U))
+        self.measurement = np.zeros((n, 1, dynamics.N_Q))
+
+    def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.actuator[:, 0], self.measurement[:, 0]
 
 
 class EpisodeBatch:
@@ -36,77 +49,72 @@ class EpisodeBatch:
         self.task, self.n = task, n
         self.settings = task.settings
         self.rig = self.settings.rig.take(np.zeros(n, dtype=int))
-        q_e = np.asarray(task.config.equilibrium_q())
-        self.dist = disturbances_from_configs([task.config] * n, q_e)
+        self.dist = disturbances_from_configs([task.config] * n, np.asarray(task.config.equilibrium_q()))
         self.noise = NoiseStreams(self.dist)
-        self.x = np.tile(task.x_e, (n, 1))
-        self.k = np.zeros(n, dtype=int)                 # each run's plant step
-        self.code = np.full(n, RUNNING)
+        self._period_noise = _PeriodNoise(n, self.noise)
         self.plants = [task.plant({})] * n
-        self.plant = dynamics.per_run_plant(self.plants)
-        self.rig_state = rig.initial_rig_state(np.zeros((n, dynamics.N_Q)), self.rig.max_delay)
-        self.actuator = np.zeros((n, dynamics.N_U))
-        self.measurement = np.zeros((n, dynamics.N_Q))
+        endless = dataclasses.replace(self.settings, n_steps=_ENDLESS_STEPS)
+        self._stepper = engine.start(ExternalCommand(), self.plants[0], endless, self.dist, self._period_noise,
+                                     record=False)
+        self._started = np.zeros(n, dtype=int)          # the period each run's episode started at
         self.observation = np.zeros((n, dynamics.N_X))
 
     @property
+    def x(self) -> np.ndarray:
+        return self._stepper.state.x
+
+    @property
+    def code(self) -> np.ndarray:
+        return self._stepper.state.code
+
+    @property
+    def k(self) -> np.ndarray:
+        """(n,) each run's plant steps since its episode started (its end step where it ended)."""
+        cs, state = self.settings.control_steps, self._stepper.state
+        now = (self._stepper.period - self._started) * cs
+        ended = np.rint(state.end_time / self.settings.dt).astype(int) - self._started * cs
+        return np.where(state.code == RUNNING, now, ended)
+
+    @property
     def time_left(self) -> np.ndarray:
-        """(n,) s of each run's episode after its last step (its end time where it ended)."""
+        """(n,) s of each run's episode after its last step."""
         return np.maximum(self.settings.n_steps - self.k, 0) * self.settings.dt
 
     def start(self, rows: Sequence[int], episodes: Sequence[Episode]) -> None:
         """Begin a new episode in each of `rows` and sense its first instant (self.observation)."""
         rows = np.asarray(rows, dtype=int)
+        stepper, period = self._stepper, self._stepper.period
+        x0 = np.array([e.x0 for e in episodes], dtype=float).reshape(len(rows), dynamics.N_X)
         for row, episode in zip(rows, episodes):
-            self.x[row] = episode.x0
             self.plants[row] = self.task.plant(episode.plant_factors)
+            stepper.rows[row] = engine_plant.plant_rows(self.plants[row], 1)[0]
             self.noise.restart(row, episode.noise_seed)
-        self.plant = dynamics.per_run_plant(self.plants)
-        self.k[rows], self.code[rows] = 0, RUNNING
+        stepper.windows[rows] = self.dist.impulse_windows[rows] + period * self.task.period
+        self._started[rows] = period
         _, measurement = self.noise.at(rows, np.zeros(len(rows), dtype=int))
-        y0 = rig.quantise(self.x[rows, : dynamics.N_Q] + measurement, self.rig.quantum[rows])
-        fresh = rig.initial_rig_state(y0, self.rig.max_delay)
-        for name in ("y_previous", "rate", "held", "command", "applied", "effort"):
-            getattr(self.rig_state, name)[rows] = getattr(fresh, name)
+        y0 = rig.quantise(x0[:, : dynamics.N_Q] + measurement, self.rig.quantum[rows])
+        fresh = kernel.RunState.start(x0, np.zeros((len(rows), dynamics.N_U)), y0, self.rig.max_delay,
+                                      stepper.settings.duration, self.settings.settle_tolerance)
+        for name, value in fresh._asdict().items():
+            getattr(stepper.state, name)[rows] = value
         self._sense(rows)
 
     def _sense(self, rows: np.ndarray) -> None:
-        periods = self.k[rows] // self.settings.control_steps
-        self.actuator[rows], self.measurement[rows] = self.noise.at(rows, periods)
-        _, seen, state = rig.sense(self.rig.take(rows), self.rig_state.take(rows), self.x[rows], self.measurement[rows])
+        """The observation of `rows` at the instant they are at, with the noise the kernel gets there."""
+        state = self._stepper.state
+        periods = self._stepper.period - self._started[rows]
+        actuator, measurement = self.noise.at(rows, periods)
+        self._period_noise.actuator[rows, 0], self._period_noise.measurement[rows, 0] = actuator, measurement
+        before = rig.RigState(state.y[rows], state.rates[rows], None, None, None, None)
+        _, seen, _ = rig.sense(self.rig.take(rows), before, state.x[rows], measurement)
         self.observation[rows] = seen
-        self.rig_state.y_previous[rows], self.rig_state.rate[rows] = state.y_previous, state.rate
 
     def advance(self, rows: Sequence[int], commands: np.ndarray) -> np.ndarray:
-        """One control period of the running runs `rows` under `commands` (len(rows), 2); returns the
-        commands applied over it (after delay, slew limit and saturation), (len(rows), 2)."""
+        """One control period of the running runs `rows` under `commands` (len(rows), 2) (the other runs
+        must have ended); returns the commands applied over it (after delay, slew limit and saturation)."""
         rows = np.asarray(rows, dtype=int)
-        s, dt = self.settings, self.settings.dt
-        rig_rows = self.rig.take(rows)
-        applied, state = rig.actuate(rig_rows, self.rig_state.take(rows), np.asarray(commands, dtype=float), s.u_max)
-        x, effort, plant = self.x[rows], state.effort, self.plant.select(rows)
-        code = np.full(len(rows), RUNNING)
-        steps = np.full(len(rows), s.control_steps)
-        z = np.zeros((len(rows), 0))
-        windows, torque = self.dist.impulse_windows[rows], self.dist.impulse_torque[rows]
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            for j in range(s.control_steps):
-                t = ((self.k[rows] + j) * dt)[:, None]
-                impulse = impulse_force(windows, torque, t, dt)
-                x_next, _, effort_next, undefined = simulate.rk4_step(
-                    _NoInternalState, None, plant, x, z, effort, applied, self.actuator[rows], impulse,
-                    self.measurement[rows], rig_rows, dt)
-                step_code = simulate.classify(x_next, z, undefined, s, plant)
-                running = code == RUNNING
-                finite = np.isfinite(x_next).all(axis=1)
-                x = np.where((running & finite)[:, None], x_next, x)   # an ended run keeps its last finite state
-                effort = np.where(running[:, None], effort_next, effort)
-                code = np.where(running, step_code, code)
-                steps[running & (code != RUNNING)] = j + 1
-        self.x[rows], self.code[rows] = x, code
-        self.k[rows] += steps                           # a run that ended: its end step
-        for name in ("held", "command", "applied"):
-            getattr(self.rig_state, name)[rows] = getattr(state, name)
-        self.rig_state.effort[rows] = effort
+        state = self._stepper.state
+        state.z[rows] = commands
+        self._stepper.advance(1)
         self._sense(rows)
-        return applied
+        return state.u[rows].copy()
