@@ -1,8 +1,9 @@
 """Train a linear policy u = -K (obs - x_e) for the rig from scratch with CMA-ES, on the vector env.
 
 Every generation evaluates the whole CMA-ES population in one vector env: sub-environment
-c * episodes + e runs candidate c on episode e (the same tilts for every candidate of a
-generation, new ones each generation). A candidate's fitness is its mean return (envs/task.py:
+c * episodes + e runs candidate c on episode e, the same episodes (tilts) for every candidate and
+generation, so the fitness is deterministic (common random numbers); the scorecard then judges
+the policy on runs it never saw. A candidate's fitness is its mean return (envs/task.py:
 the LQR's quadratic cost, and a penalty per second an episode falls short). The gains are searched
 in units that make every entry of order one: K_ij = theta_ij * bound_i / scale_j, with bound the
 action bound and scale a typical magnitude of observation j (OBSERVATION_SCALE); theta starts at 0.
@@ -96,7 +97,7 @@ def main() -> None:
     for generation in range(args.generations):
         thetas = np.array(es.ask())
         fitness, survived = mean_returns(envs, thetas.reshape(-1, 2, 8) * scale, args.episodes,
-                                         args.seed * 100_000 + generation * args.episodes, task.x_e)
+                                         args.seed, task.x_e)
         es.tell(list(thetas), list(-fitness))
         i = int(np.argmax(fitness))
         if fitness[i] > best[0]:

@@ -162,3 +162,20 @@ def test_the_package_and_its_help_never_import_gymnasium():
             "assert CliRunner().invoke(spatialpend_cli.cli.app, ['--help']).exit_code == 0\n"
             "assert 'gymnasium' not in sys.modules, 'gymnasium was imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp_path, monkeypatch):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("cma")
+    out = tmp_path / "policy.py"
+    example = Path(__file__).resolve().parent.parent / "examples" / "train_linear_policy.py"
+    monkeypatch.setattr(sys, "argv", [str(example), "--generations", "2", "--popsize", "3", "--episodes", "1",
+                                      "--out", str(out)])
+    runpy.run_path(str(example), run_name="__main__")
+    cfg = config.load_config()
+    policy = build_controller(f"{out}:TrainedLinearPolicy", cfg)
+    x = np.tile(simulate.dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
+    np.testing.assert_array_equal(policy.output(0.0, x[:, :4], x, np.zeros((3, 0))), np.zeros((3, 2)))
