@@ -21,6 +21,7 @@ from .task import RigTask, rig_task
 
 RENDER_TILT_SCALE = 5.0           # the drawn pendulum's tilt is exaggerated this much (named in the frame)
 STATUS_NAMES = np.array(["running", *simulate.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
+ENDING = np.isin(np.arange(len(STATUS_NAMES)) + RUNNING, [simulate.STATUS_CODES[s] for s in ENDING_STATUSES])
 
 
 def status_name(code: int) -> str:
@@ -29,7 +30,7 @@ def status_name(code: int) -> str:
 
 def step_outcome(task: RigTask, code: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(terminated, truncated) per run after a step: ended by a status, or out of time."""
-    terminated = np.isin(code, [simulate.STATUS_CODES[s] for s in ENDING_STATUSES])
+    terminated = ENDING[code - RUNNING]
     return terminated, ~terminated & (k >= task.settings.n_steps)
 
 

@@ -58,6 +58,8 @@ class EpisodeBatch:
                                      record=False)
         self._started = np.zeros(n, dtype=int)          # the period each run's episode started at
         self.observation = np.zeros((n, dynamics.N_X))
+        self.k = np.zeros(n, dtype=int)
+        self._runs = np.arange(n)
 
     @property
     def x(self) -> np.ndarray:
@@ -67,13 +69,12 @@ class EpisodeBatch:
     def code(self) -> np.ndarray:
         return self._stepper.state.code
 
-    @property
-    def k(self) -> np.ndarray:
-        """(n,) each run's plant steps since its episode started (its end step where it ended)."""
+    def _count_steps(self) -> None:
+        """self.k: each run's plant steps since its episode started (its end step where it ended)."""
         cs, state = self.settings.control_steps, self._stepper.state
         now = (self._stepper.period - self._started) * cs
         ended = np.rint(state.end_time / self.settings.dt).astype(int) - self._started * cs
-        return np.where(state.code == RUNNING, now, ended)
+        self.k = np.where(state.code == RUNNING, now, ended)
 
     @property
     def time_left(self) -> np.ndarray:
@@ -97,17 +98,17 @@ class EpisodeBatch:
                                       stepper.settings.duration, self.settings.settle_tolerance)
         for name, value in fresh._asdict().items():
             getattr(stepper.state, name)[rows] = value
-        self._sense(rows)
+        self._sense()
+        self._count_steps()
 
-    def _sense(self, rows: np.ndarray) -> None:
-        """The observation of `rows` at the instant they are at, with the noise the kernel gets there."""
+    def _sense(self) -> None:
+        """The observation of every run at the instant it is at, with the noise the kernel gets there
+        (a run that has ended is sensed at its last state)."""
         state = self._stepper.state
-        periods = self._stepper.period - self._started[rows]
-        actuator, measurement = self.noise.at(rows, periods)
-        self._period_noise.actuator[rows, 0], self._period_noise.measurement[rows, 0] = actuator, measurement
-        before = rig.RigState(state.y[rows], state.rates[rows], None, None, None, None)
-        _, seen, _ = rig.sense(self.rig.take(rows), before, state.x[rows], measurement)
-        self.observation[rows] = seen
+        actuator, measurement = self.noise.at(self._runs, self._stepper.period - self._started)
+        self._period_noise.actuator[:, 0], self._period_noise.measurement[:, 0] = actuator, measurement
+        before = rig.RigState(state.y, state.rates, None, None, None, None)
+        _, self.observation, _ = rig.sense(self.rig, before, state.x, measurement)
 
     def advance(self, rows: Sequence[int], commands: np.ndarray) -> np.ndarray:
         """One control period of the running runs `rows` under `commands` (len(rows), 2) (the other runs
@@ -116,5 +117,6 @@ class EpisodeBatch:
         state = self._stepper.state
         state.z[rows] = commands
         self._stepper.advance(1)
-        self._sense(rows)
+        self._sense()
+        self._count_steps()
         return state.u[rows].copy()
