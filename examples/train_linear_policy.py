@@ -12,7 +12,8 @@ Writes the best gains as a policy module (a batched `act(obs) -> action`) to --o
 on the robustness scorecard beside the built-in controllers (docs/gymnasium.md).
 
     pip install 'spatialpend[gymnasium,train]'
-    python examples/train_linear_policy.py [--generations 60] [--popsize 16] [--episodes 4] [--out trained_policy.py]
+    python examples/train_linear_policy.py [--duration 3] [--generations 120] [--popsize 16] [--episodes 4]
+                                           [--sigma 0.1] [--out trained_policy.py]
 """
 from __future__ import annotations
 
@@ -31,9 +32,11 @@ OBSERVATION_SCALE = np.array([0.05, 0.01, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
 
 POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary}).
 
-Score it beside the built-in controllers (the period it was trained at, LQR designed for that period):
+Score it beside the built-in controllers, at the period and actuator bounds it was trained with (LQR
+designed for that period):
     spatialpend benchmark --quick --controllers lqr,{path}:TrainedLinearPolicy \\
-        --set simulation.control_period_s={period!r} --set lqr.design=discrete
+        --set simulation.control_period_s={period!r} --set lqr.design=discrete \\
+        --set simulation.tau2_max_Nm={bound[0]!r} --set simulation.f5_max_N={bound[1]!r}
 """
 import numpy as np
 
@@ -78,16 +81,19 @@ def mean_returns(envs, gains: np.ndarray, episodes: int, seed: int, x_e: np.ndar
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=None, help="config file (default: the package's default.yaml)")
-    parser.add_argument("--generations", type=int, default=60)
+    parser.add_argument("--duration", type=float, default=3.0,
+                        help="episode length, s (default: the scorecard's 3 s hold; a policy trained on shorter "
+                             "episodes may drift away after them)")
+    parser.add_argument("--generations", type=int, default=120)
     parser.add_argument("--popsize", type=int, default=16)
     parser.add_argument("--episodes", type=int, default=4, help="episodes per candidate and generation")
-    parser.add_argument("--sigma", type=float, default=0.5, help="CMA-ES initial step in the scaled gains")
+    parser.add_argument("--sigma", type=float, default=0.1, help="CMA-ES initial step in the scaled gains")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("trained_policy.py"))
     args = parser.parse_args()
 
     envs = gymnasium.make_vec(ENV_ID, num_envs=args.popsize * args.episodes, vectorization_mode="vector_entry_point",
-                              config=args.config)
+                              config=args.config, overrides=[f"simulation.duration_s={args.duration}"])
     task = envs.unwrapped.task
     scale = task.action_bound[:, None] / OBSERVATION_SCALE[None, :]     # (2, 8)
     es = cma.CMAEvolutionStrategy(np.zeros(scale.size), args.sigma,
@@ -109,7 +115,7 @@ def main() -> None:
     summary = (f"{args.generations} generations of {args.popsize} x {args.episodes} episodes, {elapsed:.0f} s, "
                f"best mean return {best[0]:+.4f}, episodes survived {best[2]:.0%}")
     args.out.write_text(POLICY_MODULE.format(
-        summary=summary, path=args.out.as_posix(), period=task.period,
+        summary=summary, path=args.out.as_posix(), period=task.period, bound=task.action_bound.tolist(),
         K=np.array2string(best[1], separator=", ", precision=17, max_line_width=110),
         x_e=np.array2string(task.x_e, separator=", ", precision=17, max_line_width=110)))
     print(f"{summary}; at most {steps:.3g} environment steps")
