@@ -1,23 +1,24 @@
 """Train a linear policy u = -K (obs - x_e) for the rig from scratch with CMA-ES, on the vector env.
 
 Every generation evaluates the whole CMA-ES population in one vector env: sub-environment
-c * episodes + e runs candidate c on episode e, the same episodes (tilts) for every candidate and
-generation, so the fitness is deterministic (common random numbers); the scorecard then judges
-the policy on runs it never saw. A candidate's fitness is its mean return (envs/task.py:
+4 c + e runs candidate c on episode e, the scorecard's task from the four corners of the tilt
+(alpha_0, beta_0 = +-3 deg), the same episodes for every candidate and generation, so the fitness
+is deterministic; the scorecard then judges the policy on plants, sensors and pushes it never saw. A candidate's fitness is its mean return (envs/task.py:
 the LQR's quadratic cost, and a penalty per second an episode falls short). The gains are searched
 in units that make every entry of order one: K_ij = theta_ij * bound_i / scale_j, with bound the
-action bound and scale a typical magnitude of observation j (OBSERVATION_SCALE); theta starts at 0.
+action bound and scale a typical magnitude of observation j (OBSERVATION_SCALE); theta starts at 0, or at the gains of --start.
 
 Writes the best gains as a policy module (a batched `act(obs) -> action`) to --out, to be scored
 on the robustness scorecard beside the built-in controllers (docs/gymnasium.md).
 
     pip install 'spatialpend[gymnasium,train]'
-    python examples/train_linear_policy.py [--duration 3] [--generations 120] [--popsize 16] [--episodes 4]
-                                           [--sigma 0.1] [--out trained_policy.py]
+    python examples/train_linear_policy.py [--duration 3] [--generations 120] [--popsize 16] [--tilt 3]
+                                           [--sigma 0.1] [--start policy.py] [--out trained_policy.py]
 """
 from __future__ import annotations
 
 import argparse
+import runpy
 import time
 from pathlib import Path
 
@@ -62,11 +63,15 @@ class TrainedLinearPolicy(Policy):
 '''
 
 
-def mean_returns(envs, gains: np.ndarray, episodes: int, seed: int, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(mean return, fraction of episodes survived) per candidate, gains (candidates, 2, 8)."""
-    n = envs.num_envs
+def mean_returns(envs, gains: np.ndarray, tilts: np.ndarray, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean return, fraction of episodes survived) per candidate, gains (candidates, 2, 8), each on
+    the episodes starting at `tilts` (episodes, 2) [alpha_0, beta_0] in deg."""
+    n, episodes = envs.num_envs, len(tilts)
     per_env = np.repeat(gains, episodes, axis=0)                   # (n, 2, 8)
-    obs, _ = envs.reset(seed=[seed + e for _ in range(len(gains)) for e in range(episodes)])
+    obs, _ = envs.reset(seed=0)
+    for e, (alpha0, beta0) in enumerate(tilts):                    # episode e of every candidate
+        mask = np.arange(n) % episodes == e
+        obs, _ = envs.reset(options={"alpha0_deg": alpha0, "beta0_deg": beta0, "reset_mask": mask})
     returns, running, survived = np.zeros(n), np.ones(n, dtype=bool), np.ones(n, dtype=bool)
     while running.any():
         actions = -np.einsum("nij,nj->ni", per_env, obs - x_e)
@@ -86,33 +91,38 @@ def main() -> None:
                              "episodes may drift away after them)")
     parser.add_argument("--generations", type=int, default=120)
     parser.add_argument("--popsize", type=int, default=16)
-    parser.add_argument("--episodes", type=int, default=4, help="episodes per candidate and generation")
+    parser.add_argument("--tilt", type=float, default=3.0,
+                        help="the episodes start at alpha_0, beta_0 = +-tilt deg, the four corners (default: the "
+                             "scorecard's 3 deg on both)")
     parser.add_argument("--sigma", type=float, default=0.1, help="CMA-ES initial step in the scaled gains")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--start", type=Path, default=None,
+                        help="a policy module this script wrote: continue from its gains instead of zero")
     parser.add_argument("--out", type=Path, default=Path("trained_policy.py"))
     args = parser.parse_args()
 
-    envs = gymnasium.make_vec(ENV_ID, num_envs=args.popsize * args.episodes, vectorization_mode="vector_entry_point",
+    tilts = args.tilt * np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+    envs = gymnasium.make_vec(ENV_ID, num_envs=args.popsize * len(tilts), vectorization_mode="vector_entry_point",
                               config=args.config, overrides=[f"simulation.duration_s={args.duration}"])
     task = envs.unwrapped.task
     scale = task.action_bound[:, None] / OBSERVATION_SCALE[None, :]     # (2, 8)
-    es = cma.CMAEvolutionStrategy(np.zeros(scale.size), args.sigma,
+    start_gains = np.zeros(scale.shape) if args.start is None else runpy.run_path(str(args.start))["K"]
+    es = cma.CMAEvolutionStrategy((start_gains / scale).ravel(), args.sigma,
                                   {"popsize": args.popsize, "seed": args.seed, "verbose": -9})
-    start = time.perf_counter()
+    began = time.perf_counter()
     best = (-np.inf, None, 0.0)
     for generation in range(args.generations):
         thetas = np.array(es.ask())
-        fitness, survived = mean_returns(envs, thetas.reshape(-1, 2, 8) * scale, args.episodes,
-                                         args.seed, task.x_e)
+        fitness, survived = mean_returns(envs, thetas.reshape(-1, 2, 8) * scale, tilts, task.x_e)
         es.tell(list(thetas), list(-fitness))
         i = int(np.argmax(fitness))
         if fitness[i] > best[0]:
             best = (fitness[i], thetas[i].reshape(2, 8) * scale, survived[i])
         print(f"generation {generation + 1:3d}: best return {fitness[i]:+.4f} (episodes survived {survived[i]:.0%}), "
-              f"mean {fitness.mean():+.4f}, {time.perf_counter() - start:6.1f} s")
-    elapsed = time.perf_counter() - start
+              f"mean {fitness.mean():+.4f}, {time.perf_counter() - began:6.1f} s")
+    elapsed = time.perf_counter() - began
     steps = args.generations * envs.num_envs * task.max_episode_steps
-    summary = (f"{args.generations} generations of {args.popsize} x {args.episodes} episodes, {elapsed:.0f} s, "
+    summary = (f"{args.generations} generations of {args.popsize} x {len(tilts)} episodes, {elapsed:.0f} s, "
                f"best mean return {best[0]:+.4f}, episodes survived {best[2]:.0%}")
     args.out.write_text(POLICY_MODULE.format(
         summary=summary, path=args.out.as_posix(), period=task.period, bound=task.action_bound.tolist(),

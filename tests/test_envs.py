@@ -172,7 +172,7 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
     pytest.importorskip("cma")
     out = tmp_path / "policy.py"
     example = Path(__file__).resolve().parent.parent / "examples" / "train_linear_policy.py"
-    monkeypatch.setattr(sys, "argv", [str(example), "--generations", "2", "--popsize", "3", "--episodes", "1",
+    monkeypatch.setattr(sys, "argv", [str(example), "--generations", "2", "--popsize", "3",
                                       "--out", str(out)])
     runpy.run_path(str(example), run_name="__main__")
     cfg = config.load_config()
