@@ -28,8 +28,9 @@ import numpy as np
 
 from spatialpend_cli.envs import ENV_ID
 
-# typical magnitudes of [theta2, s5, alpha, beta] (rad, m) and their rates (rad/s, m/s) in a recovery
-OBSERVATION_SCALE = np.array([0.05, 0.01, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
+# typical magnitudes of [theta2, s5, alpha, beta] (rad, m) and their rates (rad/s, m/s) in a recovery (the crank
+# and slider wander far more than the pendulum tilts)
+OBSERVATION_SCALE = np.array([0.5, 0.1, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
 
 POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary}).
 
