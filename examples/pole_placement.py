@@ -8,7 +8,7 @@ for figures and a compiled law (numba), so it runs on the compiled engine too. U
     spatialpend simulate --controller examples/pole_placement.py:PolePlacement
     spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
 
-(docs/controllers.md walks through it).
+(docs/own-controller.md walks through it).
 """
 from __future__ import annotations
 

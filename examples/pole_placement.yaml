@@ -1,4 +1,4 @@
-# The example controller of docs/controllers.md: pole placement on the linearisation
+# The example controller of docs/own-controller.md: pole placement on the linearisation
 # (examples/pole_placement.py), run from a checkout's root folder.
 extends: default.yaml
 simulation:

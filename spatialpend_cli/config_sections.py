@@ -16,6 +16,7 @@ from .config_runs import PushConfig
 from .control import resolve_controller
 from .control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers' sections: config.Config holds them)
 from .control.sosmc import SOSMCConfig  # noqa: F401
+from .excitation import ExcitationConfig
 
 
 def _controller_reference(reference: str) -> str:
@@ -215,6 +216,7 @@ class DisturbanceConfig(Section):
     measurement_noise_s5_mm: NonNegativeFloat
     seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
     pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
+    excitation: ExcitationConfig     # identification signal added to the command (excitation.py)
 
 
 class OutputConfig(Section):

@@ -322,6 +322,9 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
                    initial_internal: np.ndarray | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
+    initial_internal (n, n_internal): the controllers' internal state at t = 0, in place of what
+    their initial_internal(y0) gives (a state to start from, such as an estimate that is off).
+
     `plan` (default: every run with the one controller, the settings' control period and rig) lets
     the runs of one batch differ in controller, control period and rig: `controller` is then a
     ControllerBank and plan.group picks each run's controller. The runs still being integrated are
@@ -459,12 +462,15 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     return simulate_batch(controller, plant, settings, dist, record=record)
 
 
-def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.ndarray]:
+def time_series_columns(result: BatchResult, run: int, params, lag_s: float = 0.0) -> dict[str, np.ndarray]:
     """One recorded run as named columns in plot units (deg, mm, N m, N), up to its end time.
 
     States, the estimate (``*_hat``, where a filter runs), the measured coordinates (``*_measured``,
     quantised by the encoders), the applied command and the effort on the plant, the disturbance
-    and the pivot position O_j in the plane (eqs 3-4).
+    and the pivot position O_j in the plane (eqs 3-4). ``*_applied`` is the mean generalised force on
+    the plant from each sample to the next (the log `spatialpend identify` reads): the effort, whose
+    first-order lag of time constant lag_s (actuators.time_constant_s) approaches the held command over
+    the interval, plus the actuator noise and excitation held there.
     """
     keep = result.t <= result.end_time[run] + 1e-12
     x, u, d = result.x[run, keep], result.u[run, keep], result.disturbance[run, keep]
@@ -488,6 +494,10 @@ def time_series_columns(result: BatchResult, run: int, params) -> dict[str, np.n
     if result.effort is not None:
         effort = result.effort[run, keep]
         columns["tau2_effort_Nm"], columns["f5_effort_N"] = effort[:, 0], effort[:, 1]
+        interval = np.diff(result.t[keep], append=np.inf)[:, None]
+        approach = 0.0 if lag_s <= 0 else lag_s / interval * -np.expm1(-interval / lag_s)   # mean of e^(-t/lag)
+        applied = u + (effort - u) * approach + d[:, :2]
+        columns["tau2_applied_Nm"], columns["f5_applied_N"] = applied[:, 0], applied[:, 1]
     for i, (name, unit_name) in enumerate(zip(DISTURBANCE_NAMES, ("Nm", "N", "Nm", "Nm"))):
         columns[f"{name}_{unit_name}"] = d[:, i]
     theta2, s5 = x[:, 0], x[:, 1]
