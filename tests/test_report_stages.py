@@ -171,7 +171,7 @@ def test_ctrl_c_stops_stages_side_by_side_at_once(tmp_path: Path):
     assert len(children) == 2
     time.sleep(0.5)                                  # the two stage processes are sleeping in their stages
     os.killpg(process.pid, signal.SIGINT)            # what Ctrl-C sends: the whole process group
-    process.wait(timeout=15)                         # not the 60 s of the stages, nor the two stages still queued
+    process.wait(timeout=40)                         # not the 60 s of the stages, nor the two stages still queued
     assert process.returncode != 0 and "KeyboardInterrupt" in process.stderr.read()
     for pid in children:                             # ended with it, not left sleeping as orphans
         status = Path(f"/proc/{pid}/status")

@@ -231,18 +231,17 @@ def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> 
 
 
 def load_kernel() -> None:
-    """Compile the kernels of the built-in controllers, or load them from the disk cache, now (before
-    forking processes that use them): one step of each on a placeholder plant, whose NaN ends the run
-    at once."""
+    """Compile the kernels of the built-in controllers and of control.ExternalCommand (the Gymnasium
+    env's), or load them from the disk cache, now (before forking processes that use them): one step of
+    each on a placeholder plant, whose NaN ends the run at once."""
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-    from spatialpend_cli.control import BUILT_IN
+    from spatialpend_cli.control import BUILT_IN, ExternalCommand
     from spatialpend_cli.engine import kernel
     from spatialpend_cli.engine.plant import PLANT_ROW_NAMES
 
     cfg = load_config(DEFAULT_CONFIG)
     with np.errstate(all="ignore"):
-        for spec in BUILT_IN:
-            controller = spec.build(cfg)
+        for controller in [spec.build(cfg) for spec in BUILT_IN] + [ExternalCommand()]:
             form = _form(controller)
             if form is None:
                 continue
