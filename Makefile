@@ -10,7 +10,7 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# The install also compiles the simulation kernel (numba, cached on disk: about 20 s, once), so no
+# The install also compiles the simulation kernel (numba, one kernel per controller law, cached on disk: about 45 s, once), so no
 # later command pays for it.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
