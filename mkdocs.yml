@@ -32,6 +32,7 @@ nav:
       - Regions of attraction: roa.md
   - Open platform:
       - Your own controller or policy: own-controller.md
+      - "Gymnasium environment: train a policy": gymnasium.md
       - "Your rig's logs: system identification": identify.md
   - Reference:
       - Configuration: configuration.md
