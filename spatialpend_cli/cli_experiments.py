@@ -226,7 +226,7 @@ def report(
                                                          "there is continued.")] = "report",
     force: Annotated[bool, typer.Option("--force", help="Replace the folder --out names (even one made by "
                                                         "another command) instead of continuing it.")] = False,
-    quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 20 s on 2 cores).")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="Coarse grids, few seeds, short sweeps (about 25 s on 2 cores).")] = False,
     sweeps: Annotated[Path | None, typer.Option("--sweeps", help="Folder of sweep specs (default: the shipped configs/sweeps).")] = None,
     workers: Annotated[int | None, typer.Option("--workers", "-j", help="Stages run side by side on this many "
                                                 "processes (default: one per CPU).")] = None,

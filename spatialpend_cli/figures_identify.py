@@ -15,7 +15,9 @@ def figure_heldout(heldout: dict):
     t, measured, predicted = heldout["t"], heldout["measured"], heldout["predicted"]
     scale = np.array([np.rad2deg(1), 1e3, np.rad2deg(1), np.rad2deg(1)])
     labels = ("theta2 (deg)", "s5 (mm)", "alpha (deg)", "beta (deg)")
-    breaks = np.flatnonzero(np.diff(t) <= 0) + 1       # segments start again: do not join them with a line
+    gaps = np.diff(t)
+    # segments start again (back in time) or leave samples out (a gap): do not join them with a line
+    breaks = np.flatnonzero((gaps <= 0) | (gaps > 1.5 * np.median(gaps[gaps > 0]))) + 1
     for i, ax in enumerate(axes):
         ax.plot(t, measured[:, i] * scale[i], ".", ms=3, color="0.6", label="measured (encoder)")
         for part_t, part_y in zip(np.split(t, breaks), np.split(predicted[:, i] * scale[i], breaks)):
