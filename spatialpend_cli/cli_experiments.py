@@ -13,7 +13,7 @@ import typer
 from typer.core import TyperGroup
 
 from .cli_shell import (INTERRUPTED, OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
-                        app, check_cost, check_workers, fail, load, open_run, progress, warn)
+                        app, check_cost, check_workers, fail, feedback_law, load, open_run, progress, warn)
 from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, shown_path
 from .cost import MAX_RUN_STEPS
 
@@ -159,7 +159,6 @@ def validate(
         fail(f"validate needs MuJoCo, an optional extra: {mujoco_model.INSTALL_HINT}")
     from . import figures
     from .advisories import run_warnings
-    from .control import CONTROLLERS, ControllerError, resolve_controller
     from .simulate import whole_steps
     from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, closed_loop_cases, run_validation,
                            check_modelled, validation_size)
@@ -170,12 +169,7 @@ def validate(
         fail(f"--cases must be at least 1 (got {cases})")
     if seed < 0:
         fail(f"--seed must be a non-negative integer (got {seed})")
-    try:
-        chosen = resolve_controller(controller)
-    except ControllerError as exc:
-        fail(f"--controller {exc}")
-    if chosen.name == "none":
-        fail(f"--controller {controller}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
+    feedback_law(controller)
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run, progress
+from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, feedback_law, load, open_run, progress
 from .config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError
 
 
@@ -40,19 +40,13 @@ def roa(
     from . import roa as library
     from . import roa_study
     from .roa import load_roa_spec
-    from .control import CONTROLLERS, ControllerError, resolve_controller
 
     _counted("--samples", samples, library.MAX_SAMPLES)
     _counted("--check-states", check_states, library.MAX_CHECK_STATES)
     if seed is not None and seed < 0:
         fail(f"--seed must be at least 0 (got {seed})")
     for name in controller or []:
-        try:
-            chosen = resolve_controller(name)
-        except ControllerError as exc:
-            fail(f"--controller {name}: {exc}")
-        if chosen.name == "none":
-            fail(f"--controller {name}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
+        feedback_law(name)
     updates = {key: value for key, value in (("controllers", list(dict.fromkeys(controller or [])) or None),
                                              ("samples", samples), ("check_states", check_states),
                                              ("seed", seed)) if value is not None}

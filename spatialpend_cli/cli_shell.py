@@ -129,6 +129,20 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(code=2)
 
 
+def feedback_law(reference: str):
+    """The registry spec of `--controller reference` (control.resolve_controller), refused in one line if
+    it cannot be resolved or is `none` (a command that needs a feedback law)."""
+    from .control import CONTROLLERS, ControllerError, resolve_controller
+
+    try:
+        spec = resolve_controller(reference)
+    except ControllerError as exc:
+        fail(f"--controller {reference}: {exc}")
+    if spec.name == "none":
+        fail(f"--controller {reference}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
+    return spec
+
+
 def load(config: Path, overrides: list[str] | None) -> Config:
     """The validated config, or a one-line error."""
     try:
