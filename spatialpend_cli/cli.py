@@ -9,19 +9,23 @@ validate and the report; cli_shell.py what they share (the app among it).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Callable
+from typing import TYPE_CHECKING, Annotated, Callable
 
 import typer
 
-from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost,
-                        config_app, fail, load, open_run, progress, warn)
-from .config import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, Config, dump_config, shown_path
-from .control import CONTROLLERS, ControllerError, controller_label, registry, resolve_controller
+from .cli_shell import (BUILT_IN_CONTROLLERS, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
+                        app, check_cost, config_app, fail, load, open_run, progress, warn)
 from .cost import MAX_RUN_STEPS
+from .shipped_configs import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR
+
+if TYPE_CHECKING:
+    from .config import Config
 
 @config_app.command("show")
 def config_show(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None) -> None:
     """Print the resolved config (file + --set overrides) as YAML."""
+    from .config import dump_config
+
     typer.echo(dump_config(load(config, set_)), nl=False)
 
 
@@ -261,7 +265,7 @@ def _simulation_figures(columns: dict, title: str) -> dict[str, bytes]:
 @app.command()
 def simulate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
-    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(CONTROLLERS)}, or package.module:Class, "
+    controller: Annotated[str | None, typer.Option(help=f"{' | '.join(BUILT_IN_CONTROLLERS)}, or package.module:Class, "
                                                         "path/to/file.py:Class, an entry point (spatialpend controllers; "
                                                         "simulation.controller).")] = None,
     impulse: Annotated[float | None, typer.Option(help="Impulsive torque on a pendulum joint, mN m.")] = None,
@@ -278,6 +282,8 @@ def simulate(
     """Section 4: one closed-loop run on the nonlinear plant (timeseries.csv, angles.png, actuators.png, summary.json)."""
     from . import simulate as sim
     from .advisories import run_warnings
+    from .config import shown_path
+    from .control import resolve_controller
     from .cost import simulate_cost
     from .output_workers import OutputWorker
 
@@ -324,6 +330,8 @@ def controllers_list() -> None:
     """List the controllers --controller accepts: built-in, from an installed package (entry points of
     spatialpend.controllers) and resolved so far; where each comes from and whether it runs compiled.
     Any other class is named as package.module:Class or path/to/file.py:Class (docs/own-controller.md)."""
+    from .control import CONTROLLERS, ControllerError, controller_label, registry, resolve_controller
+
     problems = []
     for name in registry.entry_points():
         try:

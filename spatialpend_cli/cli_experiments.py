@@ -14,8 +14,9 @@ from typer.core import TyperGroup
 
 from .cli_shell import (INTERRUPTED, OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
                         app, check_cost, check_workers, fail, feedback_law, load, open_run, progress, warn)
-from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, shown_path
 from .cost import MAX_RUN_STEPS
+from .errors import ConfigError
+from .shipped_configs import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR
 
 class SweepCommands(TyperGroup):
     """``spatialpend sweep <command>``: one command per sweeps.SWEEPS entry, looked up when asked for."""
@@ -58,6 +59,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     """
     from . import sweeps
     from .advisories import run_warnings
+    from .config import shown_path
     from .cost import sweep_cost
     from .engine import usable_cpus
 

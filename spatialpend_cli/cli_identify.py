@@ -11,8 +11,8 @@ from typing import Annotated
 import typer
 
 from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run
-from .config import DEFAULT_CONFIG
-from .identify import DEFAULT_PARAMETERS, IdentifyOptions
+from .identify_options import DEFAULT_PARAMETERS, IdentifyOptions
+from .shipped_configs import DEFAULT_CONFIG
 
 _DEFAULTS = IdentifyOptions()
 

@@ -12,7 +12,8 @@ from typing import Annotated
 import typer
 
 from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, feedback_law, load, open_run, progress
-from .config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError
+from .errors import ConfigError
+from .shipped_configs import DEFAULT_CONFIG, DEFAULT_ROA_SPEC
 
 
 def _counted(option: str, value: int | None, most: int) -> None:

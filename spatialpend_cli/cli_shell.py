@@ -14,7 +14,7 @@ import threading
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Callable, Iterator, NoReturn
+from typing import TYPE_CHECKING, Annotated, Callable, Iterator, NoReturn
 
 # The commands only save figures to files: Agg always, whatever MPLBACKEND says (Jupyter sets its
 # inline backend, which does not load outside a kernel; a GUI one needs a display).
@@ -22,28 +22,44 @@ os.environ["MPLBACKEND"] = "Agg"
 
 import typer
 import typer.core
-import typer.rich_utils
+from typer import _click   # the click typer vendors: its commands and exceptions
 
-from . import cost
-from .config import Config, ConfigError, first_difference, load_config
-from .cost import Cost
-from .safe_yaml import excerpt, read_yaml_file
-from .results import RunFolder, RunFolderError
+if TYPE_CHECKING:
+    from .config import Config
+    from .cost import Cost
+    from .results import RunFolder
 
 # typer's rich help labels flags "<bool>" although they take no value (--force true is refused).
 _shown_type = typer.core.TyperOption.display_type_rich
 typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
 
 
-def _one_line_usage_error(error) -> None:
-    """A bad option or argument as one line (typer draws a box of six): what is wrong, where help is."""
-    message = " ".join(error.format_message().split())
-    context = getattr(error, "ctx", None)
-    where = f" (see {context.command_path} --help)" if context is not None else ""
-    typer.echo(f"error: {message}{where}", err=True)
+@contextmanager
+def _one_line_usage_errors() -> Iterator[None]:
+    """A bad option, argument or command as one line (typer draws a box of six): what is wrong, where help is."""
+    try:
+        yield
+    except _click.ClickException as error:
+        if not isinstance(error, _click.exceptions.NoArgsIsHelpError):   # that one has printed the help
+            message = " ".join(error.format_message().split())
+            context = getattr(error, "ctx", None)
+            where = f" (see {context.command_path} --help)" if context is not None else ""
+            typer.echo(f"error: {message}{where}", err=True)
+        raise typer.Exit(code=error.exit_code) from None
 
 
-typer.rich_utils.rich_format_error = _one_line_usage_error
+class _Commands(typer.core.TyperGroup):
+    """The root command. Every command's parsing happens within its make_context or invoke, so usage
+    errors are caught here: typer's own handler would load its rich formatting (rich.markdown) first."""
+
+    def make_context(self, *args, **kwargs):
+        with _one_line_usage_errors():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx):
+        with _one_line_usage_errors():
+            return super().invoke(ctx)
+
 
 INTERRUPTED = 130    # the exit code of a command stopped by Ctrl-C or SIGTERM
 
@@ -64,6 +80,7 @@ class _App(typer.Typer):
 
 
 app = _App(
+    cls=_Commands,
     help="Reproduce, check and extend 'Design and control of spatial inverted pendulum with two "
     "degrees of freedom': kinematics, GA synthesis, dynamics, SOSMC and LQG control, sweeps, report. "
     "Results go under results/ in the current folder (output.results_dir); the default configs ship "
@@ -117,6 +134,8 @@ OUT_HELP = ("Run folder name under output.results_dir (default results/ in the c
             "absolute path, no '..': set output.results_dir to write elsewhere)")
 OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default name: command + time.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
+# control.BUILT_IN's names (tests/test_startup.py checks), for help texts that load no controller
+BUILT_IN_CONTROLLERS = ("lqr", "lqg", "sosmc", "none")
 MAX_WORKERS = 1024     # processes or Dask tasks at once; more is a typing error, not a cluster
 MaxRunStepsOption = Annotated[float, typer.Option(
     "--max-run-steps", help="Refuse a command of more run-steps (RK4 steps summed over runs) than this "
@@ -145,6 +164,8 @@ def feedback_law(reference: str):
 
 def load(config: Path, overrides: list[str] | None) -> Config:
     """The validated config, or a one-line error."""
+    from .config import ConfigError, load_config
+
     try:
         return load_config(config, overrides or [])
     except ConfigError as exc:
@@ -153,6 +174,8 @@ def load(config: Path, overrides: list[str] | None) -> Config:
 
 def check_cost(estimate: Cost, source: str, max_run_steps: float) -> None:
     """Refuse work over the caps in one line (cost.py), before anything is allocated."""
+    from . import cost
+
     if not (math.isfinite(max_run_steps) and max_run_steps > 0):
         fail(f"--max-run-steps must be a positive number (got {max_run_steps:g})")
     try:
@@ -163,12 +186,16 @@ def check_cost(estimate: Cost, source: str, max_run_steps: float) -> None:
 
 def announce(estimate: Cost, cpus: int = 1) -> None:
     """Long work's estimate (run-steps and time) on stderr, as it starts."""
+    from . import cost
+
     if estimate.seconds(cpus) > cost.LONG_WORK_S:
         typer.echo(cost.estimate_line(estimate, cpus), err=True)
 
 
 def check_workers(workers: int) -> None:
     """--workers within [1, MAX_WORKERS]."""
+    from .safe_yaml import excerpt
+
     if not 1 <= workers <= MAX_WORKERS:
         fail(f"--workers must be between 1 and {MAX_WORKERS} (got {excerpt(workers)})")
 
@@ -189,6 +216,8 @@ def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bo
     With ``same_config``, a folder continued (``--resume``) must hold this very config: its
     finished chunks would otherwise be mixed with the new config's.
     """
+    from .results import RunFolder, RunFolderError
+
     try:
         folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume,
                                   resumable=resumable)
@@ -202,6 +231,9 @@ def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bo
 
 
 def _refuse_other_config(cfg: Config, folder: RunFolder) -> None:
+    from .config import ConfigError, first_difference
+    from .safe_yaml import read_yaml_file
+
     try:
         kept = read_yaml_file(folder.file("config.yaml"), str(folder.file("config.yaml")))
     except ConfigError as exc:

@@ -19,7 +19,6 @@ import json
 import math
 import os
 import sysconfig
-from importlib import resources
 from pathlib import Path
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -35,20 +34,10 @@ from .config_sections import ControllerName  # noqa: F401 (re-exported: the swee
 from .config_sections import (ActuatorsConfig, DisturbanceConfig, EquilibriumConfig, MechanismConfig, OutputConfig,
                               PlantConfig, SensorsConfig, SimulationConfig, SynthesisConfig, WorkspaceConfig)
 from .control import BUILT_IN, CONTROLLERS, resolve_controller
+from .shipped_configs import (CALIBRATE_TARGET, DEFAULT_CALIBRATED_CONFIG, DEFAULT_CONFIG, DEFAULT_ROA_SPEC,  # noqa: F401
+                              DEFAULT_SWEEPS_DIR, RIG_CONFIG, SHIPPED_CONFIGS_DIR)  # (re-exported)
 
 BUILT_IN_NAMES = frozenset(spec.name for spec in BUILT_IN)
-
-# The configs shipped inside the package (package data, so a wheel has them too). A wheel installs
-# as files on disk; a zipped package has no file-system path and fails loudly here (no __fspath__).
-SHIPPED_CONFIGS_DIR = Path(os.fspath(resources.files(__package__) / "configs"))
-DEFAULT_CONFIG = SHIPPED_CONFIGS_DIR / "default.yaml"
-DEFAULT_SWEEPS_DIR = SHIPPED_CONFIGS_DIR / "sweeps"
-DEFAULT_ROA_SPEC = SHIPPED_CONFIGS_DIR / "roa.yaml"   # `spatialpend roa` and the report's region-of-attraction stage
-DEFAULT_CALIBRATED_CONFIG = SHIPPED_CONFIGS_DIR / "paper_calibrated.yaml"
-RIG_CONFIG = SHIPPED_CONFIGS_DIR / "rig.yaml"   # a plausible bench rig (extends the default)
-# Where `spatialpend calibrate` writes by default: relative, so under the current folder (in a
-# checkout's root that is the shipped file, through the top-level configs link; never site-packages).
-CALIBRATE_TARGET = Path("configs") / "paper_calibrated.yaml"
 
 
 def controller_sections() -> dict[str, type[Section]]:

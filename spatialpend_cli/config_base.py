@@ -9,13 +9,11 @@ from typing import Annotated, Any, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
+from .errors import ConfigError  # noqa: F401 (re-exported)
+
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 Pair = tuple[float, float]
-
-
-class ConfigError(ValueError):
-    """Bad user input in a config file or override; the message is one line naming file and key."""
 
 
 def _ordered_range(value: Pair) -> Pair:

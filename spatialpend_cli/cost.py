@@ -19,9 +19,12 @@ import os
 import resource
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .config import Config, ConfigError
+from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .config import Config
 
 # Default cap on the run-steps of one command: about 2 hours of the compiled kernel on 2 CPUs; the
 # full report is some 1e8.

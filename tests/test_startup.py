@@ -9,15 +9,18 @@ import subprocess
 import sys
 
 HEAVY = ("scipy", "pandas", "matplotlib", "numba", "control", "mujoco")
+# Beyond the heavy ones: what the command line's own modules no longer load for help (pydantic is
+# typer's too: it coerces every option but a given flag with pydantic, so only the app's --help is free of it).
+WATCHED = (*HEAVY, "numpy", "pydantic", "yaml", "spatialpend_cli.config", "spatialpend_cli.control")
 
-# In one fresh process: print --help of the app and of every command and subcommand, and after each
-# the heavy top-level packages loaded so far.
+# In one fresh process: print --help of the app and of every command and subcommand, in the app's
+# order, and after each the watched modules loaded so far (a module one help loads shows in every later one).
 PROBE = """
 import json, sys
 import typer
 from spatialpend_cli.cli import app
 
-HEAVY = {heavy!r}
+WATCHED = {watched!r}
 root = typer.main.get_command(app)
 
 def paths(group, prefix):
@@ -27,23 +30,44 @@ def paths(group, prefix):
         if hasattr(command, "list_commands"):   # a group: its commands too
             yield from paths(command, prefix + [name])
 
-def heavy_after(argv):
+def watched_after(argv):
     try:
         root.main(argv + ["--help"], prog_name="spatialpend", standalone_mode=False)
     except SystemExit:
         pass
-    return sorted({{m.split(".")[0] for m in sys.modules}} & set(HEAVY))
+    return sorted(w for w in WATCHED if w in sys.modules)
 
-loaded = {{"(app)": heavy_after([])}}
-loaded.update({{" ".join(argv): heavy_after(argv) for argv in paths(root, [])}})
+loaded = {{"(app)": watched_after([])}}
+for argv in paths(root, []):
+    loaded[" ".join(argv)] = watched_after(argv)
 print("LOADED " + json.dumps(loaded))
 """
 
 
-def test_help_of_the_app_and_of_every_command_loads_no_heavy_library():
-    probe = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY)], capture_output=True, text=True,
+def _loaded_by_help() -> dict[str, list[str]]:
+    probe = subprocess.run([sys.executable, "-c", PROBE.format(watched=WATCHED)], capture_output=True, text=True,
                            timeout=120)
     assert probe.returncode == 0, probe.stderr
-    loaded = json.loads(probe.stdout.rsplit("LOADED ", 1)[1])
-    assert {"simulate", "sweep impulse", "benchmark", "report", "config show"} <= set(loaded)
-    assert {command: heavy for command, heavy in loaded.items() if heavy} == {}
+    return json.loads(probe.stdout.rsplit("LOADED ", 1)[1])
+
+
+def test_help_of_the_app_and_of_every_command_loads_no_heavy_library():
+    loaded = _loaded_by_help()
+    assert {"simulate", "sweep impulse", "benchmark", "report", "config show", "identify", "roa"} <= set(loaded)
+    assert {command: [m for m in modules if m in HEAVY] for command, modules in loaded.items()
+            if set(modules) & set(HEAVY)} == {}
+    # the app's --help: typer and the command table alone
+    assert loaded["(app)"] == []
+    # every command's --help but the sweeps': no numpy, no YAML, no config models, no controllers
+    commands = list(loaded)
+    first_sweep = commands.index("sweep")
+    assert all(command.startswith("sweep") for command in commands[first_sweep:])    # the sweeps come last
+    last_before_sweeps = commands[first_sweep - 1]
+    assert set(loaded[last_before_sweeps]) <= {"pydantic"}, last_before_sweeps
+
+
+def test_the_help_names_every_built_in_controller():
+    from spatialpend_cli.cli_shell import BUILT_IN_CONTROLLERS
+    from spatialpend_cli.control import BUILT_IN
+
+    assert BUILT_IN_CONTROLLERS == tuple(spec.name for spec in BUILT_IN)
