@@ -245,21 +245,12 @@ def _simulate_overrides(**options) -> list[str]:
     return overrides
 
 
-def _timeseries_csv(columns: dict) -> str:
-    import pandas as pd
-
-    return pd.DataFrame(columns).to_csv(index=False)
-
-
 def _simulation_figures(columns: dict, title: str) -> dict[str, bytes]:
-    import pandas as pd
-
-    from . import figures
+    from . import figures_simulation as figures
     from .results import figure_png
 
-    series = pd.DataFrame(columns)
-    return {"angles.png": figure_png(figures.figure_simulation_angles(series, title)),
-            "actuators.png": figure_png(figures.figure_simulation_actuators(series, title))}
+    return {"angles.png": figure_png(figures.figure_simulation_angles(columns, title)),
+            "actuators.png": figure_png(figures.figure_simulation_actuators(columns, title))}
 
 
 @app.command()
@@ -286,11 +277,11 @@ def simulate(
     from .control import resolve_controller
     from .cost import simulate_cost
     from .output_workers import OutputWorker
+    from .results import columns_csv
 
-    # The CSV and the figures are made on the other cores, by workers that import pandas and
-    # matplotlib while the run computes (they cost a single run more than its simulation).
-    with OutputWorker(["pandas"]) as table_worker, \
-            OutputWorker(["pandas", "matplotlib.pyplot", "spatialpend_cli.figures"]) as figure_worker:
+    # The figures are drawn on the other core, by a worker that imports matplotlib while the run
+    # computes (importing it and drawing cost a single run more than its simulation).
+    with OutputWorker(["matplotlib.pyplot", "spatialpend_cli.figures_simulation"]) as figure_worker:
         overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
                                         duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force,
                                         seed=seed)
@@ -306,9 +297,8 @@ def simulate(
                 fail(str(exc))
             columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
             name = cfg.simulation.controller
-            table_worker.submit(_timeseries_csv, columns)
             figure_worker.submit(_simulation_figures, columns, f"{resolve_controller(name).name.upper()}: {result.status[0]}")
-            folder.write_text("timeseries.csv", table_worker.result())
+            folder.write_text("timeseries.csv", columns_csv(columns))
             for file_name, png in figure_worker.result().items():
                 folder.write_bytes(file_name, png)
             (row,) = result.summary_rows()

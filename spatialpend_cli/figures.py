@@ -115,49 +115,7 @@ def figure_ga_convergence(history: pd.DataFrame, paper_fitness: float | None = N
 
 
 # ---------------------------------------------------------------------------------------------
-# Section 4 (sweeps, simulations)
-
-
-def figure_simulation_angles(series: pd.DataFrame, title: str):
-    """One simulated run: alpha and beta (deg) versus time (simulate.time_series_columns table)."""
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    ax.plot(series.t_s, series.alpha_deg, label="alpha")
-    ax.plot(series.t_s, series.beta_deg, label="beta")
-    if "alpha_hat_deg" in series:
-        ax.plot(series.t_s, series.alpha_hat_deg, "--", lw=0.8, label="alpha (estimate)")
-        ax.plot(series.t_s, series.beta_hat_deg, "--", lw=0.8, label="beta (estimate)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("pendulum angle (deg)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    ax.set_title(title)
-    fig.tight_layout()
-    return fig
-
-
-def figure_simulation_actuators(series: pd.DataFrame, title: str):
-    """One simulated run: tau2 (N m) and f5 (N) versus time, and the pivot O_j's path in the plane (mm)."""
-    fig, (ax_tau, ax_f, ax_path) = plt.subplots(1, 3, figsize=(14, 4))
-    for ax, column, noise, label in ((ax_tau, "tau2_Nm", "noise_tau2_Nm", "tau2 (N m)"),
-                                     (ax_f, "f5_N", "noise_f5_N", "f5 (N)")):
-        ax.plot(series.t_s, series[column], label="command")
-        if series[noise].any():
-            ax.plot(series.t_s, series[column] + series[noise], lw=0.6, alpha=0.7, label="command + noise")
-            ax.legend(fontsize="small")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    ax_path.plot(series.pivot_x_mm, series.pivot_y_mm, lw=1.0)
-    ax_path.plot(series.pivot_x_mm.iloc[0], series.pivot_y_mm.iloc[0], "o", label="start")
-    ax_path.plot(series.pivot_x_mm.iloc[-1], series.pivot_y_mm.iloc[-1], "s", label="end")
-    ax_path.set_xlabel("pivot x (mm)")
-    ax_path.set_ylabel("pivot y (mm)")
-    ax_path.set_aspect("equal", adjustable="datalim")
-    ax_path.grid(alpha=0.3)
-    ax_path.legend(fontsize="small")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
+# Section 4 (the sweeps; a single run's figures are figures_simulation.py's)
 
 
 # Sweeps: Figures 6-10, the region-of-attraction map, the noise success rate.

@@ -31,6 +31,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path, PurePath
 from typing import Any
@@ -109,6 +110,19 @@ def _strict(value: Any) -> Any:
 def to_json(obj: Any) -> str:
     """``obj`` as strict JSON text (null for NaN and infinities; numpy values as plain numbers)."""
     return json.dumps(_strict(obj), indent=2, default=_json_default, allow_nan=False) + "\n"
+
+
+def columns_csv(columns: Mapping[str, Any]) -> str:
+    """Equal-length columns (name -> 1-D float64, int or bool array) as CSV text, byte for byte what pandas'
+    ``DataFrame(columns).to_csv(index=False)`` writes for them (each value as Python's shortest round-trip
+    repr, NaN as an empty field), without loading pandas: a single run's 10 001-row table is written
+    by the process that ran it. The names are plain identifiers (no comma or quote to escape)."""
+    rows = zip(*(column.tolist() for column in columns.values()))
+    lines = [",".join(map(repr, row)) for row in rows]
+    if any("nan" in line for line in lines):
+        lines = [",".join("" if value != value else repr(value) for value in row) or '""'   # a blank row is quoted
+                 for row in zip(*(column.tolist() for column in columns.values()))]
+    return "".join(f"{line}\n" for line in [",".join(columns), *lines])
 
 
 # The longest run folder name: NAME.partial and NAME.lock with a leading dot must fit a file name.

@@ -167,3 +167,22 @@ def test_written_files_follow_the_umask(tmp_path: Path):
     finally:
         os.umask(mask)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_columns_csv_is_byte_for_byte_what_pandas_writes():
+    """simulate's timeseries.csv is written without pandas; a real run's columns (noise, an impulse, the
+    estimate) and the values that format differently anywhere (NaN, infinities, -0.0, exponents, ints,
+    booleans) come out exactly as DataFrame.to_csv writes them."""
+    import numpy as np
+
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+    from spatialpend_cli.results import columns_csv
+    from spatialpend_cli.simulate import simulate_configs, simulated_plant, time_series_columns
+
+    cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=0.3", "disturbance.impulse_mNm=20",
+                                       "disturbance.noise_tau2_Nm=0.01", "disturbance.seed=3"])
+    run = time_series_columns(simulate_configs([cfg]), 0, simulated_plant(cfg), cfg.actuators.time_constant_s)
+    edge = {"x": np.array([np.nan, np.inf, -np.inf, -0.0, 1e-5, 1.5e16, 1e16, 9.999999999999999e15, 0.1, 1 / 3]),
+            "count": np.arange(10), "flag": np.arange(10) % 3 == 0}
+    for columns in (run, edge, {"only": np.array([np.nan, np.nan])}, {"empty": np.array([])}):
+        assert columns_csv(columns) == pd.DataFrame(columns).to_csv(index=False)
