@@ -7,7 +7,8 @@ processes each of:
 - `spatialpend simulate --duration 10`: the default LQG run of 10 s (1e5 RK4 steps, a 10 001-row
   timeseries.csv, two figures); target under 1.5 s;
 and, inside one process, where that run's time goes (imports, the designs, the simulation, the CSV,
-the figures), each phase timed once after the previous one.
+the figures), each phase timed once after the previous one (the command imports matplotlib and draws
+the figures in a forked worker, beside the main process's work).
 
     python benchmarks/bench_startup.py [--repeats 5]
 """
@@ -29,26 +30,21 @@ marks = []
 def mark(name):
     marks.append((name, time.perf_counter()))
 import numpy; mark("import numpy")
-from spatialpend_cli import cli; mark("import the CLI (typer, pydantic, the config models)")
+from spatialpend_cli import cli; mark("import the CLI (typer and the command modules)")
 from spatialpend_cli import simulate as sim
-from spatialpend_cli.advisories import run_warnings
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=10"]); mark("import the simulator, load the config")
+cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=10"]); mark("import the simulator (pydantic, the config models), load the config")
+from spatialpend_cli.advisories import run_warnings
 run_warnings(cfg); mark("the design checks (scipy.linalg, the LQR and Kalman designs)")
-from spatialpend_cli import engine
-engine.load_kernel(); mark("import numba, load the compiled kernel from its cache")
-result = sim.simulate_configs([cfg]); mark("simulate 10 s (designs again, 1e5 RK4 steps)")
-import pandas as pd
-series = pd.DataFrame(sim.time_series_columns(result, 0, sim.simulated_plant(cfg)))
-text = series.to_csv(index=False); mark(f"import pandas, the {len(series)}-row timeseries.csv")
-import io
-import matplotlib.pyplot as plt
-from spatialpend_cli import figures; mark("import matplotlib and the figures")
+import numba; mark("import numba")
+result = sim.simulate_configs([cfg]); mark("simulate 10 s (load the one compiled kernel from its cache, the designs, 1e5 RK4 steps)")
+from spatialpend_cli.results import columns_csv, figure_png
+columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
+text = columns_csv(columns); mark(f"the {len(columns['t_s'])}-row timeseries.csv")
+from spatialpend_cli import figures_simulation as figures; mark("import matplotlib and the figures (in a worker, during the run)")
 for draw in (figures.figure_simulation_angles, figures.figure_simulation_actuators):
-    fig = draw(series, "LQG")
-    fig.savefig(io.BytesIO(), format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-mark("draw and save angles.png, actuators.png")
+    figure_png(draw(columns, "LQG"))
+mark("draw angles.png and actuators.png (in the worker, after the run)")
 previous = started
 for name, at in marks:
     print(f"    {at - previous:6.3f} s  {name}")
