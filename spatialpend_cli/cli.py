@@ -245,12 +245,15 @@ def _simulate_overrides(**options) -> list[str]:
     return overrides
 
 
-def _simulation_figures(columns: dict, title: str) -> dict[str, bytes]:
-    from . import figures_simulation as figures
+SIMULATION_FIGURES = {"angles.png": "figure_simulation_angles", "actuators.png": "figure_simulation_actuators"}
+
+
+def _simulation_figure(draw: str, columns: dict, title: str) -> bytes:
+    """The PNG of figures_simulation.<draw> (named, so the parent that sends the job loads no matplotlib)."""
+    from . import figures_simulation
     from .results import figure_png
 
-    return {"angles.png": figure_png(figures.figure_simulation_angles(columns, title)),
-            "actuators.png": figure_png(figures.figure_simulation_actuators(columns, title))}
+    return figure_png(getattr(figures_simulation, draw)(columns, title))
 
 
 @app.command()
@@ -279,9 +282,10 @@ def simulate(
     from .output_workers import OutputWorker
     from .results import columns_csv
 
-    # The figures are drawn on the other core, by a worker that imports matplotlib while the run
-    # computes (importing it and drawing cost a single run more than its simulation).
-    with OutputWorker(["matplotlib.pyplot", "spatialpend_cli.figures_simulation"]) as figure_worker:
+    # The figures are drawn on the other cores, side by side, by a worker that imports matplotlib
+    # while the run computes (importing it and drawing cost a single run more than its simulation).
+    with OutputWorker(["matplotlib.pyplot", "spatialpend_cli.figures_simulation"],
+                      copies=len(SIMULATION_FIGURES)) as figure_worker:
         overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
                                         duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force,
                                         seed=seed)
@@ -297,10 +301,12 @@ def simulate(
                 fail(str(exc))
             columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
             name = cfg.simulation.controller
-            figure_worker.submit(_simulation_figures, columns, f"{resolve_controller(name).name.upper()}: {result.status[0]}")
+            title = f"{resolve_controller(name).name.upper()}: {result.status[0]}"
+            for draw in SIMULATION_FIGURES.values():
+                figure_worker.submit(_simulation_figure, draw, columns, title)
             folder.write_text("timeseries.csv", columns_csv(columns))
-            for file_name, png in figure_worker.result().items():
-                folder.write_bytes(file_name, png)
+            for file_name in SIMULATION_FIGURES:
+                folder.write_bytes(file_name, figure_worker.result())
             (row,) = result.summary_rows()
             folder.write_json("summary.json", {"controller": name, **row,
                                                "stabilised_definition": result.stabilised_definition,

@@ -56,3 +56,20 @@ def test_without_fork_the_job_runs_in_the_caller(monkeypatch):
     with OutputWorker(["json"]) as worker:
         worker.submit(pid_and_total, [1, 2, 3])
         assert worker.result() == (os.getpid(), 6)
+
+
+def test_copies_share_the_import_and_run_their_jobs_side_by_side():
+    with OutputWorker(["json"], copies=3) as worker:
+        for values in ([1], [2, 3], [4, 5, 6]):
+            worker.submit(pid_and_total, values)
+        results = [worker.result() for _ in range(3)]
+    assert [total for _, total in results] == [1, 5, 15]      # in the order submitted
+    assert len({pid for pid, _ in results} | {os.getpid()}) == 4
+
+
+def test_copies_without_jobs_or_with_unread_results_are_ended():
+    with OutputWorker(copies=2) as worker:
+        worker.submit(echo, list(range(1_000_000)))
+        process = worker._process
+    assert not process.is_alive()
+    assert not multiprocessing.active_children()
