@@ -41,7 +41,7 @@ sweep_app = typer.Typer(cls=SweepCommands, help="Experiment sweeps of section 4 
                         "configs/sweeps/KIND.yaml.", no_args_is_help=True)
 app.add_typer(sweep_app, name="sweep")
 
-SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default: the shipped configs/sweeps/KIND.yaml, KIND the command with _ for -).")]
+SpecOption = Annotated[Path | None, typer.Option("--spec", help="Sweep spec YAML (default: the shipped configs/sweeps/KIND.yaml, KIND the sweep's name with _ for -).")]
 BaseConfigOption = Annotated[Path | None, typer.Option("--config", "-c", help="Base config (default: the spec's base_config).")]
 ResumeOption = Annotated[bool, typer.Option("--resume", help="Continue the run folder of the same --out, skipping finished chunks.")]
 WorkersOption = Annotated[int, typer.Option("--workers", "-j", help="Parallel processes, one batched chunk each.")]
