@@ -139,7 +139,7 @@ def _true_as_name(value: Any) -> Any:
 
 
 class SensorsConfig(Section):
-    """What a rig measures at each control instant: delay, encoder quantisation, rates (README "On a rig")."""
+    """What a rig measures at each control instant: delay, encoder quantisation, rates (docs/rig.md)."""
 
     delay_samples: Annotated[int, Field(ge=0, le=1000)]   # whole control periods between a measurement and its command
     counts_per_rev: Annotated[int, Field(ge=2)] | None    # theta2, alpha, beta encoders; null = exact

@@ -30,8 +30,8 @@ one body). Actuators: motors tau2 on theta2 and f5 on s5 (gear 1, no limits).
 
 Integrator: MuJoCo's RK4 with the configured dt. Contacts are disabled (the geoms are for the
 viewer only and carry no mass). The connect constraint is soft in MuJoCo; connect_solref and
-CONNECT_SOLIMP make it as stiff as the engine and the step allow (README "Cross-check with
-MuJoCo" for the measured floor this leaves).
+CONNECT_SOLIMP make it as stiff as the engine and the step allow (docs/validate.md for the measured floor
+this leaves).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The paper's data is used only for comparison (the report's headline table, the sweeps' printed
 comparisons) and for calibration (linearize.calibrate); nothing is tuned to it. Where a number
-cannot be reproduced as printed, /work/shared/paper/NOTES.md (our docs/FINDINGS.md) says why.
+cannot be reproduced as printed, docs/FINDINGS.md says why.
 :class:`Headline` is one row of the report's paper-versus-ours table.
 """
 

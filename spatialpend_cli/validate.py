@@ -15,7 +15,7 @@ difference is a difference between the two sets of equations or the engine's flo
 4. A, B at x_e by central finite differences of MuJoCo's accelerations beside ours (exact,
    dynamics.linearize).
 
-Floors (README "Cross-check with MuJoCo"): MuJoCo's `connect` is a soft constraint whose
+Floors (docs/validate.md): MuJoCo's `connect` is a soft constraint whose
 impedance d <= 0.9999 lets 1 - d = 1e-4 of the constraint force through at a single evaluation,
 so instantaneous accelerations differ by up to about 4e-5 relative (also what a finite-difference
 A, B sees; extrapolating two impedances to d = 1 removes it). Along a trajectory the

@@ -239,7 +239,7 @@ EXPECTED_FILES = [
                                    "scorecard", "sensitivity")
       for ext in ("png", "csv")),
     "report.html", "report.md", "animation.gif", "provenance.json", "headline_numbers.csv",
-    "readme_section.md", "thumbnails/fig03_workspace.png", "thumbnails/fig06_impulse_alpha.png",
+    "reproducing_section.md", "thumbnails/fig03_workspace.png", "thumbnails/fig06_impulse_alpha.png",
 ]
 
 
@@ -391,6 +391,15 @@ def test_markdown_links_exist(quick_report):
     folder, _, _, _, _ = quick_report
     links = re.findall(r"\]\(([^)]+)\)", (folder / "report.md").read_text())
     assert links and all((folder / link).is_file() for link in links)
+
+
+def test_the_docs_section_replaces_its_heading_in_the_reproducing_page(quick_report):
+    folder, _, _, _, _ = quick_report
+    section = (folder / "reproducing_section.md").read_text()
+    page = (Path(__file__).parents[1] / "docs" / "reproducing.md").read_text()
+    assert section.splitlines()[0] in page.splitlines()
+    images = re.findall(r"!\[[^]]*\]\(([^)]+)\)", section)
+    assert images and all((Path(__file__).parents[1] / "docs" / image).is_file() for image in images)
 
 
 def test_table_has_our_value_for_every_headline(quick_report):

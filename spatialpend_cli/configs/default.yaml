@@ -1,6 +1,6 @@
 # spatialpend default configuration: the paper's system as Table 1 prints it.
 # Units are in the key names (_mm, _deg, _kg, _kgm2, _s, _Nm, _N, _mNm); inside the code all is SI.
-# Readings of the paper's ambiguous parts: ../shared/paper/NOTES.md and the README.
+# Readings of the paper's ambiguous parts: docs/FINDINGS.md and docs/reproducing.md.
 
 mechanism:                 # PRRRR linkage, section 2.1 (GA result of section 2.2)
   L1_mm: 300.0             # fixed crank pivot A = (L1, 0)
@@ -60,7 +60,7 @@ synthesis:                 # binary GA of section 2.2; the paper gives none of t
   region_y_range_mm: [-300.0, 300.0] # band the slider sweeps (|y| <= 300 mm) on the crank's side of the
                                      # slider axis; T then rewards a complete joint space (Figure 4)
   isotropy_unit_mm: 1.0    # eq 5's |L3/2 - L2| in mm, the paper's unit (in m the term is inert: 1.075
-                           # for the paper's design); it drives the GA to L3 = 2 L2 (README)
+                           # for the paper's design); it drives the GA to L3 = 2 L2 (docs/mechanism.md)
   grid_theta2_step_deg: 1.0   # the GA evaluates eq 5 on the paper's full grid (1 deg x 1 mm);
   grid_s5_step_mm: 1.0        # coarser steps make it faster
   seed: 2
@@ -91,7 +91,7 @@ kalman:
   process_noise_tau2_Nm: 0.05        # input model: Q_se = diag(std^2) of the actuator noise ...
   process_noise_f5_N: 0.05
   process_noise_pendulum_Nm: 0.01    # ... and of torque noise on the pendulum joints, where impulses enter
-                                     # (0: noise through B alone; its filter is slow, README)
+                                     # (0: noise through B alone; its filter is slow, docs/controllers.md)
   measurement_noise_angle_deg: 0.05  # ... and R_se = diag(std^2) of the measurement noise (NOTES 4)
   measurement_noise_s5_mm: 0.05
   initial_estimate: measured   # x_hat(0): measured positions, zero rates; or equilibrium (x_e)
@@ -108,7 +108,7 @@ sosmc:                     # twisting gains of section 3.1 (diagonals), all as p
   Ka3: [15.0, 15.0]
   Ka4: [0.9, 0.9]
   combination: flat_angle_rate  # K_a law on the flat output z (pendulum-angle units, z'' = qp) sets the lean and
-                           # its rate for eq 15 (README); flat_output: K_a law on zeta = qa + M_pa^-1 M_pp qp sets
+                           # its rate for eq 15 (docs/controllers.md); flat_output: K_a law on zeta = qa + M_pa^-1 M_pp qp sets
                            # the lean (configs/sosmc_flat_output.yaml); actuated_outer: outer loop on (theta2, s5);
                            # pendulum_only: eq 15 alone; switching: eq 13 near upright, eq 15 otherwise (the last two fail, NOTES 10)
   outer_time_scale: 1.0    # lambda: the K_a loop's poles times this (1: the gains as printed)

@@ -65,7 +65,7 @@ with lambda = 0.2 (outer poles -0.3 and -2.9 rad/s).
 - ``flat_angle_rate`` (default): the K_a law on z sets the lean and its rate, as above.
 - ``flat_output``: o = zeta, the lean without its rate.
 - ``actuated_outer``: o = qa, the outer loop on (theta2, s5) itself; without zeta's pendulum
-  term the outer loop fights the base's initial reaction to a tilt (slower, see README).
+  term the outer loop fights the base's initial reaction to a tilt (slower, see docs/controllers.md).
 - ``pendulum_only``: eq 15 with qp_r = 0, the literal reading (it drifts, NOTES 10).
 - ``switching``: eq 13 with qa''_d = w (o = qa) while both |alpha|, |beta| < ``switch_angle``,
   eq 15 with qp_r = 0 otherwise: the "alternately" reading (it is unstable, NOTES 10).

@@ -10,7 +10,7 @@ into one folder (``results/report`` by default):
 - ``report.md`` and ``report.html`` (every figure, the notes of each stage and the headline table:
   each number of :func:`headlines.paper_headlines` beside ours, the ratio and a comment where they differ);
 - ``provenance.json`` (package version, git commit, config hash, seeds, wall time per stage);
-- ``thumbnails/`` and ``readme_section.md``: the README's "Reproducing the paper" as of this run.
+- ``thumbnails/`` and ``reproducing_section.md``: docs/reproducing.md's "The report" as of this run.
 
 The modules: ``engine`` (stage, key, manifest, run), ``headlines`` (the comparison), ``render``
 (Markdown, HTML, README section), ``mechanism_stages`` (section 2), ``model_stages`` (section
@@ -40,7 +40,7 @@ from .identify_stage import identify_settings, stage_from_logs
 from .recovery import _recovery_settings, stage_recovery
 from .roa_stage import roa_settings, stage_roa
 from .html_page import render_html
-from .render import README_FIGURES, readme_section, render_markdown, thumbnail
+from .render import DOCS_FIGURES, reproducing_section, render_markdown, thumbnail
 from .sweep_stages import find_spec, sweep_runner, sweep_settings
 
 
@@ -86,10 +86,10 @@ def run_report(
     seeds = {"synthesis": cfg.synthesis.seed, "disturbance": cfg.disturbance.seed}
     folder.write_json("provenance.json", run_provenance(cfg.content_hash(), seeds, quick, wall_time,
                                                         [r._asdict() for r in records]))
-    for name in README_FIGURES:
+    for name in DOCS_FIGURES:
         if folder.has(name):
             atomic_write_bytes(folder.file(f"thumbnails/{name}"), thumbnail(folder.file(name)))
-    folder.write_text("readme_section.md", readme_section(records, table, quick, wall_time, workers))
+    folder.write_text("reproducing_section.md", reproducing_section(records, table, quick, wall_time, workers))
     return ReportOutcome(folder, records, wall_time)
 
 

@@ -1,4 +1,4 @@
-"""Rendering: report.md, the README section and its thumbnails, and what report.md and report.html
+"""Rendering: report.md, the docs section (docs/reproducing.md) and its thumbnails, and what report.md and report.html
 (``html_page``) share: the opening sentences, the figures of each stage and the gallery.
 
 Everything here reads the stages' manifests and the headline table; nothing is computed, and no
@@ -23,14 +23,14 @@ from .findings import (AGREES, DIFFERS, NO_VALUE, Cause, Findings, MatrixView, f
 from .headlines import collect_values
 
 
-README_FIGURES = ("fig03_workspace.png", "fig06_impulse_alpha.png")
+DOCS_FIGURES = ("fig03_workspace.png", "fig06_impulse_alpha.png")
 
 
 THUMBNAIL_WIDTH = 480
 
 
 def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
-    """A PNG (or a GIF's first frame) scaled to ``width`` pixels, as PNG (the README's, the gallery's)."""
+    """A PNG (or a GIF's first frame) scaled to ``width`` pixels, as PNG (the docs', the gallery's)."""
     import io
 
     from PIL import Image
@@ -42,16 +42,16 @@ def thumbnail(png: Path, width: int = THUMBNAIL_WIDTH) -> bytes:
     return buffer.getvalue()
 
 
-def readme_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: bool, wall_time: float,
+def reproducing_section(records: Sequence[StageRecord], table: pd.DataFrame, quick: bool, wall_time: float,
                    workers: int = 1) -> str:
-    """The README's "Reproducing the paper" section as of this report (thumbnails under docs/img/)."""
+    """docs/reproducing.md's "The report" section as of this report (its figures under docs/img/)."""
     command = "spatialpend report" + (" --quick" if quick else "")
     cold = sum(r.compute_seconds for r in records)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d")
     stage_times = ", ".join(f"{r.name} {r.compute_seconds:.0f} s" for r in records)
-    images = " ".join(f"![{name}](docs/img/{name})" for name in README_FIGURES)
+    images = " ".join(f"![{name}](img/{name})" for name in DOCS_FIGURES)
     return (
-        "## Reproducing the paper\n\n"
+        "## The report: every figure and the table\n\n"
         "```sh\n"
         "make report                      # spatialpend report: every figure, the table, the animation\n"
         "make report REPORT_ARGS=--quick  # coarse grids, few seeds, short sweeps\n"
@@ -90,7 +90,7 @@ TABLE_HEADER = ["quantity", "paper §", "unit", "paper", "ours", "ours / paper",
 
 
 def markdown_headline_table(table: pd.DataFrame) -> str:
-    """The headline table as GitHub markdown (also pasted into the README)."""
+    """The headline table as GitHub markdown (also pasted into docs/reproducing.md)."""
     lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
     for row in table.to_dict("records"):
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in table_cells(row)) + " |")

@@ -1,5 +1,5 @@
-# Cross-check of our plant against MuJoCo's, built from the same config (README "Cross-check with
-# MuJoCo"; also `spatialpend validate`). The report's "Cross-check" section; skipped with a note
+# Cross-check of our plant against MuJoCo's, built from the same config (docs/validate.md;
+# also `spatialpend validate`). The report's "Cross-check" section; skipped with a note
 # where MuJoCo is not installed (pip install 'spatialpend[mujoco]').
 kind: validate
 base_config: ../default.yaml
