@@ -40,7 +40,10 @@ def _one_line_usage_errors() -> Iterator[None]:
     try:
         yield
     except _click.ClickException as error:
-        if not isinstance(error, _click.exceptions.NoArgsIsHelpError):   # that one has printed the help
+        if isinstance(error, _click.exceptions.NoArgsIsHelpError):   # no arguments: the help (rich has printed it)
+            if error.format_message():
+                typer.echo(error.format_message(), err=True)
+        else:
             message = " ".join(error.format_message().split())
             context = getattr(error, "ctx", None)
             where = f" (see {context.command_path} --help)" if context is not None else ""
