@@ -33,6 +33,20 @@ if TYPE_CHECKING:
 _shown_type = typer.core.TyperOption.display_type_rich
 typer.core.TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else _shown_type(self, ctx)
 
+# An absent --help is None, which typer coerces to a bool through pydantic (loading it costs
+# `spatialpend COMMAND --help` a third of its time); as False it is taken as it is.
+_help_option = _click.core.Command.get_help_option
+
+
+def _help_option_false_when_absent(self, ctx):
+    option = _help_option(self, ctx)
+    if option is not None and option.default is None:
+        option.default = False
+    return option
+
+
+_click.core.Command.get_help_option = _help_option_false_when_absent
+
 
 @contextmanager
 def _one_line_usage_errors() -> Iterator[None]:

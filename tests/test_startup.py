@@ -9,8 +9,8 @@ import subprocess
 import sys
 
 HEAVY = ("scipy", "pandas", "matplotlib", "numba", "control", "mujoco")
-# Beyond the heavy ones: what the command line's own modules no longer load for help (pydantic is
-# typer's too: it coerces every option but a given flag with pydantic, so only the app's --help is free of it).
+# Beyond the heavy ones: what the help of the app and of every command but the sweeps' loads none of
+# (the sweep commands are listed from the sweep registry, sweeps.SWEEPS, which holds the specs' models).
 WATCHED = (*HEAVY, "numpy", "pydantic", "yaml", "spatialpend_cli.config", "spatialpend_cli.control")
 
 # In one fresh process: print --help of the app and of every command and subcommand, in the app's
@@ -56,14 +56,13 @@ def test_help_of_the_app_and_of_every_command_loads_no_heavy_library():
     assert {"simulate", "sweep impulse", "benchmark", "report", "config show", "identify", "roa"} <= set(loaded)
     assert {command: [m for m in modules if m in HEAVY] for command, modules in loaded.items()
             if set(modules) & set(HEAVY)} == {}
-    # the app's --help: typer and the command table alone
     assert loaded["(app)"] == []
-    # every command's --help but the sweeps': no numpy, no YAML, no config models, no controllers
+    # every command's --help but the sweeps': no numpy, no pydantic, no YAML, no config models, no controllers
     commands = list(loaded)
     first_sweep = commands.index("sweep")
     assert all(command.startswith("sweep") for command in commands[first_sweep:])    # the sweeps come last
     last_before_sweeps = commands[first_sweep - 1]
-    assert set(loaded[last_before_sweeps]) <= {"pydantic"}, last_before_sweeps
+    assert loaded[last_before_sweeps] == [], last_before_sweeps
 
 
 def test_the_help_names_every_built_in_controller():
