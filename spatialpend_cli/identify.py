@@ -103,7 +103,7 @@ class _Prepared:
 
 def prepare(log: Log, options: IdentifyOptions) -> _Prepared:
     """Filter and differentiate a log (zero-phase; the same filter on positions and inputs)."""
-    import scipy.signal      # here, not at the top: every CLI start imports this module for its defaults
+    import scipy.signal      # here, not at the top: what imports this module without fitting pays no scipy
 
     dt = log.dt
     nyquist = 0.5 / dt

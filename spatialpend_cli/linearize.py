@@ -208,7 +208,7 @@ def calibrate(
         A, B = linearize(trial, q_eq)
         return relative_differences(A, B, target_A, target_B)
 
-    from scipy.optimize import least_squares   # here: `spatialpend --help` loads this module, not scipy
+    from scipy.optimize import least_squares   # here: what imports this module without fitting pays no scipy
 
     result = least_squares(residuals, np.array(list(initial.values())) / scale, bounds=(0.0, np.inf),
                            x_scale=1.0, xtol=1e-12, ftol=1e-12, gtol=1e-12)

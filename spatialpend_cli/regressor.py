@@ -135,7 +135,7 @@ def sample_states(params: PlantParams, n: int, seed: int = 0) -> tuple[np.ndarra
 def base_parameters(params: PlantParams, n_samples: int = 200, seed: int = 0, tol: float = 1e-9) -> BaseParameters:
     """The base parameters of the standard set at params' geometry (QR with column pivoting of Y
     stacked over random states, columns scaled to unit norm so the rank test is unit-free)."""
-    import scipy.linalg      # here, not at the top: every CLI start imports this module through identify
+    import scipy.linalg      # here, not at the top: what imports this module without fitting pays no scipy
 
     Y = regressor(*sample_states(params, n_samples, seed), params).reshape(-1, N_STANDARD)
     scale = np.linalg.norm(Y, axis=0)

@@ -27,7 +27,7 @@ import numpy as np
 
 def zero_order_hold(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
     """(Ad, Bd) of x' = A x + B u with u held over each `period` (block-matrix exponential)."""
-    from scipy.linalg import expm   # here: `spatialpend --help` loads this module, not scipy
+    from scipy.linalg import expm   # here: what imports this module without designing pays no scipy
 
     n, m = B.shape
     block = np.zeros((n + m, n + m))
