@@ -82,18 +82,33 @@ INTERRUPTED = 130    # the exit code of a command stopped by Ctrl-C or SIGTERM
 
 
 class _App(typer.Typer):
-    """The console command: an interrupted command, once it has cleaned up, leaves at once (the
-    interpreter's teardown of numba, scipy and pandas alone takes a second or more)."""
+    """The console command: a command that has ended leaves at once, skipping the interpreter's teardown
+    (of numba, scipy and pandas: 0.2-0.5 s after a single simulate, a second or more after a sweep), if it
+    was interrupted (it has cleaned up) or nothing is left to wait for (finished_alone)."""
 
     def __call__(self, *args, **kwargs):
         try:
             return super().__call__(*args, **kwargs)
         except SystemExit as done:
-            if done.code == INTERRUPTED:
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os._exit(INTERRUPTED)
+            if done.code == INTERRUPTED or (isinstance(done.code, int) and finished_alone()):
+                try:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                finally:
+                    os._exit(done.code)
             raise
+
+
+def finished_alone() -> bool:
+    """No child process (running or not yet reaped: a sweep's pool of workers, say) and no thread but
+    daemons: the files are written and closed, so leaving without the teardown loses nothing."""
+    if any(thread is not threading.main_thread() and not thread.daemon for thread in threading.enumerate()):
+        return False
+    try:
+        os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
 
 
 app = _App(

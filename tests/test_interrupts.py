@@ -88,3 +88,34 @@ def test_a_jupyter_backend_falls_back_to_agg(results_dir):
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     assert (results_dir / "m" / "angles.png").read_bytes().startswith(b"\x89PNG")
+
+
+FINISHED_ALONE = """
+import multiprocessing, threading, time
+from spatialpend_cli.cli_shell import finished_alone
+
+seen = [finished_alone()]
+child = multiprocessing.get_context("fork").Process(target=time.sleep, args=(30,))
+child.start()
+seen.append(finished_alone())
+child.terminate(); child.join()
+seen.append(finished_alone())
+release = threading.Event()
+waiter = threading.Thread(target=release.wait)
+waiter.start()
+seen.append(finished_alone())
+release.set(); waiter.join()
+print(seen)
+"""
+
+
+def test_a_finished_command_skips_the_teardown_only_with_nothing_left_to_wait_for(results_dir):
+    """The console command leaves without the interpreter's teardown when no child process and no
+    non-daemon thread is left (finished_alone); what it printed and wrote is all there."""
+    probe = subprocess.run([sys.executable, "-c", FINISHED_ALONE], capture_output=True, text=True, timeout=60)
+    assert probe.stdout.split() == ["[True,", "False,", "True,", "False]"], probe.stderr
+    writer = spatialpend(results_dir, "simulate", *TINY_RUN, "--out", "quick")
+    out, err = writer.communicate(timeout=120)
+    assert writer.returncode == 0, err
+    assert out.rstrip().endswith(f"wrote {results_dir / 'quick'}")
+    assert (results_dir / "quick" / "summary.json").is_file() and leftovers(results_dir) == ["quick"]
