@@ -19,6 +19,11 @@ from typing import TYPE_CHECKING, Annotated, Callable, Iterator, NoReturn
 # The commands only save figures to files: Agg always, whatever MPLBACKEND says (Jupyter sets its
 # inline backend, which does not load outside a kernel; a GUI one needs a display).
 os.environ["MPLBACKEND"] = "Agg"
+# One OpenBLAS thread unless told otherwise: the library's linear algebra is on small matrices (8 x 8
+# designs, regressors of a few dozen columns), its parallel work is the compiled kernel's threads and
+# the sweeps' processes, and an OpenBLAS pool only spins beside them (0.2 s of CPU in a single
+# simulate, taken from its figure workers; identify runs faster without it too).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import typer
 import typer.core
