@@ -29,8 +29,8 @@ started = time.perf_counter()
 marks = []
 def mark(name):
     marks.append((name, time.perf_counter()))
+from spatialpend_cli import cli; mark("import the CLI (typer and the command modules; one OpenBLAS thread)")
 import numpy; mark("import numpy")
-from spatialpend_cli import cli; mark("import the CLI (typer and the command modules)")
 from spatialpend_cli import simulate as sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=10"]); mark("import the simulator (pydantic, the config models), load the config")
