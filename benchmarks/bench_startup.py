@@ -4,6 +4,8 @@ Times, in the same run and the same folder (a temporary one), the least wall tim
 processes each of:
 - `python -c "import numpy"`: the floor every command pays (the baseline of the ratios);
 - `spatialpend --help` and `spatialpend simulate --help`: target at most 3x the baseline;
+- `spatialpend sweep impulse --help`: the sweep commands, listed from the sweep registry (which
+  loads numpy, pydantic and the config and spec models);
 - `spatialpend simulate --duration 10`: the default LQG run of 10 s (1e5 RK4 steps, a 10 001-row
   timeseries.csv, two figures); target under 1.5 s;
 and, inside one process, where that run's time goes (imports, the designs, the simulation, the CSV,
@@ -75,6 +77,7 @@ def main() -> None:
             'python -c "import numpy"': [sys.executable, "-c", "import numpy"],
             "spatialpend --help": command + ["--help"],
             "spatialpend simulate --help": command + ["simulate", "--help"],
+            "spatialpend sweep impulse --help": command + ["sweep", "impulse", "--help"],
             "spatialpend simulate --duration 10": command + ["simulate", "--duration", "10", "--force", "--out", "bench"],
         }
         times = {name: least_wall_time(argv, args.repeats, cwd, env) for name, argv in cases.items()}
