@@ -158,6 +158,11 @@ def initial_rig_state(y0: np.ndarray, delay: int) -> RigState:
                     command=zeros, applied=zeros.copy(), effort=zeros.copy())
 
 
+def copied_state(state: RigState) -> RigState:
+    """A RigState of float copies of `state`'s arrays (a simulator writes into its own)."""
+    return RigState(*(np.array(getattr(state, f.name), dtype=float) for f in fields(RigState)))
+
+
 def sense(rig: RigSettings, state: RigState, x: np.ndarray, measurement_noise: np.ndarray):
     """Steps 1-2: (y_k, x_seen, state') from the true state x (n, 8) and the held measurement noise.
 

@@ -319,7 +319,7 @@ def _control_instant(bank: ControllerBank, settings: SimulationSettings, runs: _
 
 def simulate_batch(controller: Controller | ControllerBank, params, settings: SimulationSettings, dist: Disturbances,
                    record: bool = True, plan: RunPlan | None = None,
-                   initial_internal: np.ndarray | None = None) -> BatchResult:
+                   initial_internal: np.ndarray | None = None, initial_rig: rig.RigState | None = None) -> BatchResult:
     """Integrate all runs of `dist` in closed loop with `controller` (module docstring for the rules).
 
     initial_internal (n, n_internal): the controllers' internal state at t = 0, in place of what
@@ -331,7 +331,11 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     `runs` (_Active), whose arrays shrink when runs end.
     `params` is the plant every run integrates, shared or per run (dynamics.per_run_plant); a per-run
     plant shrinks with `runs`. dist.x0 may be any full state (rates too); initial_internal (n, n_internal),
-    if given, is the controllers' internal state at t = 0 in place of their initial_internal(y0).
+    if given, is the controllers' internal state at t = 0 in place of their initial_internal(y0);
+    initial_rig, if given, is the rig's memory before the first instant (held (n, D, 2), D the batch's
+    largest delay) in place of rig.initial_rig_state(y0, D): a run started inside a rig's loop (the
+    last measurement and filtered rate, the commands in flight, the last applied command, the lag's
+    output; engine.start takes the same).
     """
     n, dt = dist.n_runs, settings.dt
     bank = controller if isinstance(controller, ControllerBank) else ControllerBank([controller])
@@ -344,8 +348,12 @@ def simulate_batch(controller: Controller | ControllerBank, params, settings: Si
     if z.shape != (n, bank.n_internal):
         raise ValueError(f"initial_internal of shape {z.shape}: the controllers' internal state is ({n}, {bank.n_internal})")
     recorder = _Recorder(n, settings, bank, bank.estimates_state) if record else _NoRecorder()
-    runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0,
-                   rig.initial_rig_state(y0, plan.rig.max_delay), plan.group, plan.control_steps, plan.rig, params)
+    memory = rig.initial_rig_state(y0, plan.rig.max_delay) if initial_rig is None else rig.copied_state(initial_rig)
+    if memory.held.shape != (n, plan.rig.max_delay, dynamics.N_U):
+        raise ValueError(f"initial_rig.held of shape {memory.held.shape}: the rig's commands in flight are "
+                         f"({n}, {plan.rig.max_delay}, {dynamics.N_U})")
+    runs = _Active(np.arange(n), x, z, y0, np.zeros((n, dynamics.N_U)), measurement0, memory, plan.group,
+                   plan.control_steps, plan.rig, params)
 
     code = np.full(n, RUNNING_CODE)
     end_time = np.full(n, settings.duration)

@@ -118,12 +118,13 @@ class Stepper:
 
     `state` (kernel.RunState) is the runs' state between segments; a caller may write the controller's
     internal state `state.z` (n, n_internal) there (control.ExternalCommand: the command to hold over
-    the next segment). `period` is the number of control periods done, `done` says whether every run
-    has ended or reached the duration; `result()` is simulate_batch's (the BatchResult fields).
-    Build one with `start`.
+    the next segment). `rig_state()` is the rig's memory there in the numpy engine's form. `period` is
+    the number of control periods done, `done` says whether every run has ended or reached the duration;
+    `result()` is simulate_batch's (the BatchResult fields). Build one with `start`.
     """
 
-    def __init__(self, controller, form, params, settings, dist, noise, record: bool, rig, initial_internal):
+    def __init__(self, controller, form, params, settings, dist, noise, record: bool, rig, initial_internal,
+                 initial_rig):
         from spatialpend_cli.engine import kernel, plant
         from spatialpend_cli.rig import quantise
 
@@ -136,6 +137,8 @@ class Stepper:
         z0 = _internal_state(z0, n, controller.n_internal)
         self.chunk = noise.actuator.shape[1]       # periods per Generator draw (simulate.NOISE_CHUNK)
         self.state = kernel.RunState.start(x, z0, y0, self.rig.delay, settings.duration, settings.settle_tolerance)
+        if initial_rig is not None:
+            _seed_rig(self.state, initial_rig, self.rig.delay)
         self.recording = kernel.Recording.empty(n, settings.n_steps // settings.record_stride + 1 if record else 0)
         self.loop = kernel.LoopSettings(settings.dt, settings.n_steps, cs, settings.record_stride, settings.fall_angle,
                                         settings.settle_tolerance, settings.s5_range[0], settings.s5_range[1],
@@ -172,9 +175,33 @@ class Stepper:
             self.period = last
         return self
 
+    def rig_state(self):
+        """The rig's memory before the next control instant P = `period`, as rig.RigState (the numpy
+        engine's form, what `start` takes as initial_rig): y_P-1, v_P-1, the commands in flight c_P-d ..
+        c_P-1 oldest first (read from the ring buffer, c_j in slot j mod (d + 1)), c_P-1, u_P-1, e(t_P)."""
+        from spatialpend_cli.rig import RigState
+
+        st, d = self.state, self.rig.delay
+        slots = [(self.period - j) % (d + 1) for j in range(d, 0, -1)]
+        return RigState(st.y.copy(), st.rates.copy(), st.in_flight[:, slots].copy(), st.command.copy(), st.u.copy(),
+                        st.effort.copy())
+
     def result(self) -> dict:
         return _result(self.controller, self.settings, self.state, self.recording, self.form.flags.has_estimate,
                        self.record)
+
+
+def _seed_rig(state, memory, delay: int) -> None:
+    """Write the rig's memory before the first instant (rig.RigState, held (n, delay, 2)) into a fresh RunState:
+    c_-d .. c_-1 into ring slots 1 .. d (c_j in slot j mod (d + 1))."""
+    n = state.x.shape[0]
+    held = np.asarray(memory.held, dtype=float)
+    if held.shape != (n, delay, 2):
+        raise ValueError(f"initial_rig.held of shape {held.shape}: the rig's commands in flight are ({n}, {delay}, 2)")
+    for target, value in ((state.y, memory.y_previous), (state.rates, memory.rate), (state.command, memory.command),
+                          (state.u, memory.applied), (state.effort, memory.effort)):
+        target[:] = value
+    state.in_flight[:, 1:] = held
 
 
 def _internal_state(z0, n: int, n_internal: int) -> np.ndarray:
@@ -185,27 +212,30 @@ def _internal_state(z0, n: int, n_internal: int) -> np.ndarray:
 
 
 def start(controller, params, settings, dist, noise, record: bool = True, rig=None,
-          initial_internal: np.ndarray | None = None) -> Stepper | None:
+          initial_internal: np.ndarray | None = None, initial_rig=None) -> Stepper | None:
     """A Stepper of the batch simulate_batch would run, at t = 0; None (and a notice) if the controller has
     no compiled form. initial_internal (n, n_internal): the controller's internal state at t = 0 in place
-    of its initial_internal(y0) (an estimate error, a held command)."""
+    of its initial_internal(y0) (an estimate error, a held command). initial_rig (rig.RigState, held
+    (n, d, 2)): the rig's memory before the first instant in place of rig.initial_rig_state(y0, d) (the
+    last measurement and filtered rate, the commands in flight, the last applied command, the lag's
+    output), as simulate.simulate_batch takes it."""
     form = _form(controller)
     if form is None:
         _notify(f"fallback:{type(controller).__name__}",
                 f"controller {controller.name!r} has no compiled form: it runs on the numpy engine")
         return None
-    return Stepper(controller, form, params, settings, dist, noise, record, rig, initial_internal)
+    return Stepper(controller, form, params, settings, dist, noise, record, rig, initial_internal, initial_rig)
 
 
 def simulate_batch(controller, params, settings, dist, noise, record: bool = True, rig=None,
-                   initial_internal: np.ndarray | None = None) -> dict | None:
+                   initial_internal: np.ndarray | None = None, initial_rig=None) -> dict | None:
     """simulate.simulate_batch on the compiled kernel: the fields of its BatchResult, or None (and a
     warning) if the controller has no compiled form.
 
     noise: simulate.NoiseStreams(dist), fresh; params: one PlantParams or one per run; rig: a
-    kernel.RigData, or None for the settings' own rig; initial_internal as for `start`.
+    kernel.RigData, or None for the settings' own rig; initial_internal and initial_rig as for `start`.
     """
-    stepper = start(controller, params, settings, dist, noise, record, rig, initial_internal)
+    stepper = start(controller, params, settings, dist, noise, record, rig, initial_internal, initial_rig)
     return None if stepper is None else stepper.advance().result()
 
 

@@ -226,10 +226,12 @@ def _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, s
 
 @njit(inline="always", **JIT)
 def _actuate(delay, rate_step_max, u_max, in_flight, u, p, command):
-    """Delay, rate limit and saturation: u_k from c_k-d (c_j = 0 for j < 0) into u (rig.actuate)."""
+    """Delay, rate limit and saturation: u_k from c_k-d into u (rig.actuate). c_j sits in slot j mod (d + 1)
+    (Python's modulo, also for j < 0: the commands in flight at the start, zero unless a run is started
+    with some)."""
     in_flight[p % (delay + 1), 0], in_flight[p % (delay + 1), 1] = command[0], command[1]
     for i in range(2):
-        target = in_flight[(p - delay) % (delay + 1), i] if p >= delay else 0.0
+        target = in_flight[(p - delay) % (delay + 1), i]
         if math.isfinite(rate_step_max[i]):
             step = rate_step_max[i]
             target = u[i] + min(max(target - u[i], -step), step)
