@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from spatialpend_cli import engine, roa, roa_study
+from spatialpend_cli import engine, roa, roa_loop, roa_study
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, load_config
 
 
@@ -37,7 +37,7 @@ def main() -> None:
     print(f"{'controller':>10} {'candidate':>10} {'rho*':>10} {'check':>10} {'map':>10} {'total':>10} {'M from rest':>12}")
     for name in spec.controllers:
         rng = np.random.default_rng(0)
-        loop = roa.sampled_loop(name, cfg)
+        loop = roa_loop.sampled_loop(name, cfg)
         candidate, t_candidate = _timed(roa.lyapunov_candidate, loop, roa.riccati_matrix(name, cfg))
         level, t_level = _timed(roa.certified_level, loop, candidate.P, spec.samples, rng, spec.confidence, spec.next_level)
         _, t_check = _timed(roa_study.check_by_simulation, loop, candidate.P, level.rho, spec.check_states, rng,

@@ -40,6 +40,7 @@ def roa(
     from . import roa as library
     from . import roa_study
     from .roa import load_roa_spec
+    from .roa_loop import rig_problem
 
     _counted("--samples", samples, library.MAX_SAMPLES)
     _counted("--check-states", check_states, library.MAX_CHECK_STATES)
@@ -55,7 +56,7 @@ def roa(
     except ConfigError as exc:
         fail(str(exc))
     cfg = load(config, set_)
-    problem = library.ideal_rig_problem(cfg)
+    problem = rig_problem(cfg)
     if problem:
         fail(problem)
     with open_run(cfg, out, force, "roa") as folder:

@@ -1,22 +1,21 @@
 """Regions of attraction a controller provably keeps: a Lyapunov level set of the sampled closed
 loop, its level found by sampling, then checked by simulation (beyond the paper; docs/roa.md).
 
-The loop is the controller's law as the simulator runs it: evaluated at the control instants
-t_k = k T and held over each period, on the ideal rig (exact encoders, true rates, no delay, rate
-limit or lag) without noise or impulses. Its state at t_k is
+The loop (roa_loop.py) is the controller's law as the simulator runs it, on the configured plant
+and rig without noise or impulses. Its state at the control instant t_k is
 
-    xi_k = [x_k - x_e, z_k]
+    xi_k = [x_k - x_e, z_k, m_k]
 
-(x in dynamics.STATE_NAMES order, z the controller's internal state after its update at t_k: the
-LQG's estimate x_hat - x_e), and one period is the map xi_k+1 = F(xi_k): the command
-c_k = output(y_k, x_k, z_k), saturated, held over the period's RK4 steps of the nonlinear plant and
-of z's derivative (simulate.rk4_step, the numpy reference engine's step), then z's jump
-internal_update at t_k+1. A state where the simulator would end the run (simulate.classify: the
-fall angle, the slider's travel, a loop that cannot close, an undefined law) has no F.
+(x in dynamics.STATE_NAMES order, z the controller's internal state after its update at t_k, m the
+rig's memory that reaches the future: the last measurement and filtered rate of an estimated rate,
+the commands in flight of a delay, the last applied command of a rate limit, the actuator lag's
+output), and one period is the map xi_k+1 = F(xi_k), on the compiled engine (a state where the
+simulator would end the run has no F). Quantised encoders have no Lyapunov function of x_e
+(roa_loop.rig_problem).
 
 Candidate V(xi) = xi^T P xi:
-- an LQR: the Riccati solution of its design (eq 19; a discrete design's DARE on the
-  zero-order-hold model), V of the linear loop it was designed on;
+- an LQR whose loop state is the plant's alone: the Riccati solution of its design (eq 19; a
+  discrete design's DARE on the zero-order-hold model), V of the linear loop it was designed on;
 - any other controller: the discrete Lyapunov equation J^T P J - P = -T I of the Jacobian
   J = dF/dxi at 0 (central differences through the controller contract); T I is the continuous
   equation's Q = I held over one period.
@@ -52,16 +51,14 @@ from typing import Annotated, Callable
 import numpy as np
 from pydantic import Field, model_validator
 
-from spatialpend_cli import dynamics, simulate
+from spatialpend_cli import dynamics
 from spatialpend_cli.config_base import ConfigError, Section
-from spatialpend_cli.control import build_controller
-from spatialpend_cli.control.bank import ControllerBank
+from spatialpend_cli.roa_loop import SampledLoop
 
 MAX_SAMPLES = 10_000_000           # shell samples per controller (about a minute each on one core)
 MAX_CHECK_STATES = 100_000         # states simulated in the check
 MAX_MAP_POINTS_PER_AXIS = 201
 BATCH = 500                       # shell samples drawn at one level (the method's sequential step, batched)
-FD_STEP = 1e-6                     # central-difference step of the Jacobian, SI units of xi
 REFINE_STARTS, REFINE_ROUNDS, REFINE_CANDIDATES, REFINE_BISECTIONS = 16, 80, 64, 30   # the local search
 REFINE_SIGMA, REFINE_SIGMA_MIN, REFINE_FACTOR = 0.3, 1e-3, 0.98
 _I_S5, _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("s5", "alpha", "beta"))
@@ -120,108 +117,6 @@ def load_roa_spec(path: Path, updates: dict):
         raise ConfigError(f"{path}: {describe_validation_error(exc, missing_hint='')}") from None
 
 
-def ideal_rig_problem(cfg) -> str | None:
-    """Why `cfg`'s rig is not the ideal one the region is computed for (None if it is)."""
-    s, a = cfg.sensors, cfg.actuators
-    settings = {"sensors.delay_samples": (s.delay_samples, 0), "sensors.counts_per_rev": (s.counts_per_rev, None),
-                "sensors.s5_resolution_um": (s.s5_resolution_um, None),
-                "sensors.velocity_source": (s.velocity_source, "true"), "actuators.time_constant_s": (a.time_constant_s, 0.0),
-                "actuators.tau2_rate_max_Nm_s": (a.tau2_rate_max_Nm_s, None),
-                "actuators.f5_rate_max_N_s": (a.f5_rate_max_N_s, None)}
-    for key, (value, ideal) in settings.items():
-        if value != ideal:
-            return (f"{key} = {value}: the region of attraction is computed for the ideal rig "
-                    f"({key} = {ideal}), whose loop state is the plant's and the controller's alone")
-    return None
-
-
-@dataclass
-class SampledLoop:
-    """One controller's sampled closed loop on the configured plant (module docstring): F and its state."""
-
-    name: str
-    controller: object
-    params: dynamics.PlantParams
-    settings: simulate.SimulationSettings
-    x_eq: np.ndarray
-
-    @property
-    def dimension(self) -> int:
-        return dynamics.N_X + self.controller.n_internal
-
-    @property
-    def period(self) -> float:
-        return self.settings.control_steps * self.settings.dt
-
-    def state_names(self) -> list[str]:
-        """Names of xi's entries: the plant's deviations, then the internal state (an estimate's as *_hat)."""
-        n = self.controller.n_internal
-        if n == dynamics.N_X and self.controller.state_estimate(np.zeros((1, n))) is not None:
-            internal = [f"{name}_hat" for name in dynamics.STATE_NAMES]
-        else:
-            internal = [f"internal_{i}" for i in range(n)]
-        return [*dynamics.STATE_NAMES, *internal]
-
-    def ended(self, xi: np.ndarray, undefined: np.ndarray | None = None) -> np.ndarray:
-        """Rows where the simulator would end the run at state xi (simulate.classify), NaN rows too."""
-        x, z = self.x_eq + xi[:, : dynamics.N_X], xi[:, dynamics.N_X :]
-        undefined = np.zeros(xi.shape[0], dtype=bool) if undefined is None else undefined
-        with np.errstate(invalid="ignore"):
-            return simulate.classify(x, z, undefined, self.settings, self.params) != simulate.RUNNING_CODE
-
-    def step(self, xi: np.ndarray) -> np.ndarray:
-        """F(xi): the loop's state one control period on (n, dimension); NaN rows where a run would end."""
-        n = xi.shape[0]
-        x, z = self.x_eq + xi[:, : dynamics.N_X], xi[:, dynamics.N_X :].copy()
-        bank, group = ControllerBank([self.controller]), np.zeros(n, dtype=int)
-        no_force, no_noise = np.zeros((n, dynamics.N_U)), np.zeros((n, dynamics.N_Q))
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            command = self.controller.output(0.0, x[:, : dynamics.N_Q], x, z)
-            applied = np.clip(command, -self.settings.u_max, self.settings.u_max)
-            undefined = ~np.isfinite(applied).all(axis=1)
-            ended = self.ended(xi)
-            for _ in range(self.settings.control_steps):
-                x, z, _, singular = simulate.rk4_step(bank, group, self.params, x, z, applied, applied, no_force,
-                                                      no_force, no_noise, self.settings.rig, self.settings.dt)
-                undefined |= singular
-                ended |= self.ended(np.hstack([x - self.x_eq, z]), undefined)
-            z = self.controller.internal_update(x[:, : dynamics.N_Q], command, applied, z)
-        out = np.hstack([x - self.x_eq, z])
-        out[ended] = np.nan
-        return out
-
-    def jacobian(self) -> np.ndarray:
-        """dF/dxi at xi = 0 by central differences (one batched call)."""
-        d = self.dimension
-        probes = np.vstack([np.eye(d), -np.eye(d)]) * FD_STEP
-        images = self.step(probes)
-        return ((images[:d] - images[d:]) / (2 * FD_STEP)).T
-
-
-def sampled_loop(name: str, cfg) -> SampledLoop:
-    """The sampled loop of controller `name` designed from `cfg` (ValueError for a rig it does not cover)."""
-    problem = ideal_rig_problem(cfg)
-    if problem:
-        raise ValueError(problem)
-    controller = build_controller(name, cfg)
-    n = controller.n_internal
-    if n and not _internal_state_is_estimate(controller):
-        raise ValueError(f"controller {name!r} keeps an internal state that is not its state estimate: the check by "
-                         f"simulation could not follow V along a run")
-    settings = simulate.settings_from_config(cfg)
-    return SampledLoop(name, controller, simulate.simulated_plant(cfg), settings,
-                       dynamics.equilibrium_state(np.asarray(cfg.equilibrium_q())))
-
-
-def _internal_state_is_estimate(controller) -> bool:
-    """Is z the deviation of the controller's state estimate from x_e (so a recorded estimate gives z back)?"""
-    z = np.random.default_rng(0).standard_normal((2, controller.n_internal))
-    estimate = controller.state_estimate(z)
-    if estimate is None or controller.n_internal != dynamics.N_X:
-        return False
-    return bool(np.allclose(estimate - estimate[:1], z - z[:1], rtol=0, atol=1e-12))
-
-
 # ---------------------------------------------------------------------------------------------
 # The candidate
 
@@ -252,14 +147,15 @@ def riccati_matrix(name: str, cfg) -> np.ndarray | None:
 
 
 def lyapunov_candidate(loop: SampledLoop, riccati: np.ndarray | None = None) -> Candidate:
-    """The candidate of the module docstring from the loop's Jacobian (and an LQR's Riccati P)."""
+    """The candidate of the module docstring from the loop's Jacobian (and an LQR's Riccati P, used where it is
+    a matrix on the loop's state)."""
     from scipy.linalg import solve_discrete_lyapunov
 
     J = loop.jacobian()
     radius = float(np.max(np.abs(np.linalg.eigvals(J))))
     if not np.isfinite(J).all() or radius >= 1.0:
         return Candidate(None, "none", radius)
-    if riccati is not None and np.linalg.eigvalsh(symmetric_part(J.T @ riccati @ J - riccati)).max() < 0:
+    if riccati is not None and riccati.shape == J.shape and np.linalg.eigvalsh(symmetric_part(J.T @ riccati @ J - riccati)).max() < 0:
         return Candidate(symmetric_part(riccati), "riccati", radius)
     P = solve_discrete_lyapunov(J.T, loop.period * np.eye(loop.dimension))
     return Candidate(symmetric_part(P), "lyapunov", radius)

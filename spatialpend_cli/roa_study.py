@@ -1,14 +1,17 @@
 """The region of attraction's study (roa.py gives the certificate): the check by simulation, the
 simulated basin map beside it, one controller's result and the command's tables.
 
-Check by simulation: M states drawn uniformly in {V <= rho*} (rates and internal state included)
-are run on the compiled engine (the numpy one for a controller without a compiled form); each
-must end neither fell, left_workspace nor diverged, stay inside the set and have V fall from one
-recorded sample (every whole number of periods) to the next.
+Check by simulation: M states drawn uniformly in {V <= rho*} (rates, internal state and the rig's
+memory included) are run on the compiled engine, started inside the loop (engine.start's
+initial_internal and initial_rig) and read back every whole number of periods (roa_loop.state_of);
+a controller without a compiled form runs on the numpy engine (the ideal rig: xi from the recorded
+state and estimate). Each run must end neither fell, left_workspace nor diverged, stay inside the
+set and have V fall from one sample to the next.
 
 Basin map: the same loop from rest at a grid of initial tilts (alpha0, beta0), the internal state
-as the controller starts it (initial_internal): the states of the certified slice are those of
-the grid with V <= rho*, so no grid point that falls or leaves the workspace may lie inside.
+as the controller starts it (initial_internal) and the rig's as the simulator does
+(rig.initial_rig_state): the states of the certified slice are those of the grid with V <= rho*, so
+no grid point that falls or leaves the workspace may lie inside.
 
 Everything here is arrays in, plain data out (RoaResult); roa_tables and figures_roa format them.
 """
@@ -21,23 +24,15 @@ from typing import Callable
 
 import numpy as np
 
-from spatialpend_cli import dynamics, simulate
-from spatialpend_cli.roa import (BasinGrid, Candidate, Level, RoaSpec, SampledLoop, certified_level, lyapunov_candidate,
-                                 quadratic_form, riccati_matrix, sampled_loop, symmetric_part, uniform_in_ellipsoid)
+from spatialpend_cli import dynamics, rig, simulate
+from spatialpend_cli.roa import (BasinGrid, Candidate, Level, RoaSpec, certified_level, lyapunov_candidate,
+                                 quadratic_form, riccati_matrix, symmetric_part, uniform_in_ellipsoid)
+from spatialpend_cli.roa_loop import SampledLoop, quiet_disturbances, sampled_loop
 
 SLICE_TILT = 1e-3                  # rad, the tilt that gives the slice's matrix
-CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the check (about 45 MB)
+CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the numpy engine's check (about 45 MB)
 DECREASE_RTOL = 1e-9               # round-off allowance on V between recorded samples of a check run
 _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("alpha", "beta"))
-
-
-def quiet_disturbances(x0: np.ndarray) -> simulate.Disturbances:
-    """Runs from x0 (n, 8) with no impulse and no noise."""
-    n = x0.shape[0]
-    return simulate.Disturbances(x0=x0, impulse_torque=np.zeros((n, 1, 2)), impulse_windows=np.full((n, 1, 2), np.nan),
-                                 actuator_band=np.zeros((n, 2)), gaussian=np.zeros(n, dtype=bool),
-                                 measurement_std=np.zeros((n, dynamics.N_Q)), seeds=np.zeros(n, dtype=int),
-                                 excitation=np.zeros((n, 0, 2)))
 
 
 def run_settings(loop: SampledLoop, duration: float, record_interval: float) -> simulate.SimulationSettings:
@@ -62,7 +57,8 @@ def simulate_from(loop: SampledLoop, x0: np.ndarray, settings: simulate.Simulati
 
 
 def recorded_states(loop: SampledLoop, result: simulate.BatchResult) -> np.ndarray:
-    """xi at every recorded sample (runs, samples, dimension): the plant's deviation and the recorded estimate's."""
+    """xi at every recorded sample (runs, samples, dimension) of a numpy-engine run on the ideal rig: the plant's
+    deviation and the recorded estimate's."""
     xi = [result.x - loop.x_eq]
     if loop.controller.n_internal:
         xi.append(result.x_hat - loop.x_eq)
@@ -90,7 +86,7 @@ def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: in
     CHECK_RECORDED_SAMPLES recorded samples."""
     xi0 = uniform_in_ellipsoid(P, rho, states, rng)
     settings = run_settings(loop, duration, record_interval)
-    chunk = max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
+    chunk = states if loop.compiled else max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
     parts = [_checked_runs(loop, P, rho, xi0[i : i + chunk], settings) for i in range(0, states, chunk)]
     status, ended, left, rise, worst, final = (np.concatenate(column) for column in zip(*parts))
     ok = ~ended & ~left & ~rise
@@ -101,19 +97,36 @@ def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: in
 
 def _checked_runs(loop: SampledLoop, P: np.ndarray, rho: float, xi0: np.ndarray, settings) -> tuple:
     """Per run from xi0: (status, ended, left the set, V rose, worst V ratio between samples, V(end) / V(0))."""
-    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
-                           xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
-    xi = recorded_states(loop, result)
-    V = np.einsum("nti,ij,ntj->nt", xi, P, xi)
+    status, V = (_v_compiled if loop.compiled else _v_recorded)(loop, P, xi0, settings)
     recorded = np.isfinite(V)
     with np.errstate(invalid="ignore", divide="ignore"):
         left = np.any(recorded & (V > rho * (1 + DECREASE_RTOL)), axis=1)
         ratio = V[:, 1:] / V[:, :-1]
         rise = np.any(ratio > 1 + DECREASE_RTOL, axis=1)
         worst = np.nanmax(ratio, axis=1)
-    ended = np.isin(result.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
+    ended = np.isin(status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
     final = V[np.arange(len(xi0)), recorded.sum(axis=1) - 1] / quadratic_form(xi0, P)
-    return result.status, ended, left, rise, worst, final
+    return status, ended, left, rise, worst, final
+
+
+def _v_compiled(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
+    """(statuses, V (runs, samples)) of runs from loop states xi0 on the compiled engine, xi read every record_stride."""
+    stepper = loop.start(xi0, settings)
+    periods = settings.record_stride // settings.control_steps
+    V = [quadratic_form(xi0, P)]
+    for _ in range(settings.n_steps // settings.record_stride):
+        with np.errstate(invalid="ignore", over="ignore"):
+            stepper.advance(periods)
+        V.append(quadratic_form(loop.state_of(stepper), P))
+    return stepper.result()["status"], np.stack(V, axis=1)
+
+
+def _v_recorded(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
+    """(statuses, V (runs, samples)) of runs from xi0 on the numpy engine (ideal rig), from the recorded states."""
+    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
+                           xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
+    xi = recorded_states(loop, result)
+    return result.status, np.einsum("nti,ij,ntj->nt", xi, P, xi)
 
 
 @dataclass(frozen=True)
@@ -127,12 +140,13 @@ class BasinMap:
 
 
 def initial_loop_states(loop: SampledLoop, alpha0: np.ndarray, beta0: np.ndarray) -> np.ndarray:
-    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, the internal state as the controller starts it."""
+    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, the internal state as the controller starts it
+    and the rig's memory as the simulator does."""
     x0 = np.tile(loop.x_eq, (alpha0.size, 1))
     x0[:, _I_ALPHA] += alpha0
     x0[:, _I_BETA] += beta0
-    z0 = loop.controller.initial_internal(x0[:, : dynamics.N_Q])
-    return np.hstack([x0 - loop.x_eq, z0])
+    y0 = x0[:, : dynamics.N_Q]
+    return loop.join(x0, loop.controller.initial_internal(y0), rig.initial_rig_state(y0, loop.delay))
 
 
 def slice_matrix(loop: SampledLoop, P: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ import csv
 import numpy as np
 import pytest
 
-from spatialpend_cli import roa, roa_study, simulate
+from spatialpend_cli import roa, roa_loop, roa_study, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control.discrete import zero_order_hold
 
@@ -14,7 +14,7 @@ CHECK_S = 0.5                      # s, each simulated run
 @pytest.fixture(scope="module")
 def lqr():
     cfg = load_config(DEFAULT_CONFIG)
-    loop = roa.sampled_loop("lqr", cfg)
+    loop = roa_loop.sampled_loop("lqr", cfg)
     return cfg, loop, roa.lyapunov_candidate(loop, roa.riccati_matrix("lqr", cfg))
 
 
@@ -78,7 +78,7 @@ def test_no_grid_point_of_the_basin_map_in_the_certified_slice_falls(name):
     assert result.certified
     assert result.failures_inside() == 0 and result.inside_slice().sum() >= 1
     assert np.isin(result.basin.status, [simulate.FELL, simulate.LEFT_WORKSPACE]).any()
-    loop = roa.sampled_loop(name, cfg)
+    loop = roa_loop.sampled_loop(name, cfg)
     a, b = 1.2 * result.slice_extent_deg("alpha"), 1.2 * result.slice_extent_deg("beta")
     close = roa_study.basin_map(loop, result.candidate.P, roa.BasinGrid(alpha0_range_deg=(-a, a), beta0_range_deg=(-b, b),
                                                                   points_per_axis=9), CHECK_S)
@@ -127,12 +127,13 @@ def test_samples_out_of_range_are_refused_in_one_line(run_cli, value):
     assert len(lines) == 1 and lines[0].startswith("error: --samples must be a whole number from 1 to")
 
 
-def test_a_rig_the_region_does_not_cover_is_refused_in_one_line(run_cli):
-    result = run_cli("roa", "--set", "sensors.delay_samples=1")
+def test_quantised_encoders_are_refused_in_one_line_with_the_reason(run_cli):
+    result = run_cli("roa", "--set", "sensors.counts_per_rev=4096")
     assert result.exit_code == 2
     assert result.output.strip().splitlines() == [
-        "error: sensors.delay_samples = 1: the region of attraction is computed for the ideal rig "
-        "(sensors.delay_samples = 0), whose loop state is the plant's and the controller's alone"]
+        "error: sensors.counts_per_rev = 4096: with quantised encoders the loop settles into a limit cycle or a "
+        "neighbourhood of x_e, not at x_e, so no Lyapunov function of x_e exists; the region is computed with exact "
+        "encoders (sensors.counts_per_rev = null)"]
 
 
 def test_an_unknown_controller_is_refused_in_one_line(run_cli):

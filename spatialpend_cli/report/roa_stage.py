@@ -39,11 +39,12 @@ def _drawn_by(name: str, **tables):
 
 def stage_roa(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Candidate, rho*, check and basin map of every controller of the spec, on the report's config."""
-    from ..roa import RoaSpec, ideal_rig_problem
+    from ..roa import RoaSpec
+    from ..roa_loop import rig_problem
     from ..roa_study import roa_tables, run_roa, summary_lines
 
     spec = RoaSpec.model_validate(settings["spec"])
-    problem = ideal_rig_problem(cfg)
+    problem = rig_problem(cfg)
     if problem:
         return StageResult(notes=[f"not computed: {problem}"])
     results = run_roa(cfg, spec)
