@@ -42,7 +42,7 @@ def figure_roa_overlay(basin: pd.DataFrame, regions: pd.DataFrame):
             index="beta0_deg", columns="alpha0_deg", values="code", aggfunc="first")
         ax.pcolormesh(grid.columns, grid.index, grid.to_numpy(dtype=float), cmap=cmap, vmin=-0.5,
                       vmax=len(statuses) - 0.5, shading="nearest")
-        ax.set_title(f"{_controller_label(row.controller)}")
+        ax.set_title(f"{_controller_label(row.controller)}\nrig: {row.rig}", fontsize=10)
         ax.set_xlabel("initial alpha (deg)")
         ax.set_ylabel("initial beta (deg)")
         ax.set_aspect("equal")

@@ -59,6 +59,22 @@ def rig_problem(cfg) -> str | None:
     return None
 
 
+def rig_description(cfg) -> str:
+    """The rig a region is for, in a few words (config units): `ideal`, or its delay, rates, rate limits and lag."""
+    s, a = cfg.sensors, cfg.actuators
+    parts = [f"delay {s.delay_samples} period{'s' if s.delay_samples > 1 else ''}"] if s.delay_samples else []
+    if s.velocity_source != "true":
+        parts.append("finite-difference rates" if s.velocity_source == "finite_difference"
+                     else f"rates filtered at {s.velocity_cutoff_hz:g} Hz")
+    limits = [f"{name} {value:g} {unit}" for name, value, unit in (("tau2", a.tau2_rate_max_Nm_s, "N m/s"),
+                                                                     ("f5", a.f5_rate_max_N_s, "N/s")) if value is not None]
+    if limits:
+        parts.append("rate limits " + ", ".join(limits))
+    if a.time_constant_s:
+        parts.append(f"lag {a.time_constant_s * 1e3:g} ms")
+    return ", ".join(parts) or "ideal"
+
+
 def memory_parts(rig_settings: rig.RigSettings) -> list[tuple[str, list[str]]]:
     """The parts of the rig's memory in xi (module docstring) for a rig of one row: (rig.RigState field,
     the names of its entries in xi)."""
@@ -110,6 +126,7 @@ class SampledLoop:
     x_eq: np.ndarray
     memory: list                       # memory_parts of the rig
     compiled: bool                     # F and the check on the compiled engine (else numpy, the ideal rig only)
+    rig: str                           # rig_description
 
     @property
     def dimension(self) -> int:
@@ -246,7 +263,8 @@ def sampled_loop(name: str, cfg) -> SampledLoop:
         raise ValueError(f"controller {name!r} has no compiled form and keeps an internal state that is not its state "
                          f"estimate: the check by simulation on the numpy engine could not follow V along a run")
     return SampledLoop(name, controller, simulate.simulated_plant(cfg), settings,
-                       dynamics.equilibrium_state(np.asarray(cfg.equilibrium_q())), memory, compiled)
+                       dynamics.equilibrium_state(np.asarray(cfg.equilibrium_q())), memory, compiled,
+                       rig_description(cfg))
 
 
 def _internal_state_is_estimate(controller) -> bool:

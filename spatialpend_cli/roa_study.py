@@ -180,6 +180,7 @@ class RoaResult:
     state_names: list
     candidate: Candidate
     period: float
+    rig: str                          # the rig the loop runs on (roa_loop.rig_description)
     level: Level | None
     check: Check | None
     basin: BasinMap
@@ -255,7 +256,7 @@ def region_of_attraction(name: str, cfg, spec: RoaSpec, rng: np.random.Generator
     progress(spec.check_states if level else spec.samples + spec.check_states)
     basin = basin_map(loop, candidate.P, spec.basin, spec.duration_s)
     progress(spec.basin.points_per_axis ** 2)
-    return RoaResult(name, loop.state_names(), candidate, loop.period, level, check, basin,
+    return RoaResult(name, loop.state_names(), candidate, loop.period, loop.rig, level, check, basin,
                      np.zeros((2, 2)) if candidate.P is None else slice_matrix(loop, candidate.P))
 
 
@@ -284,12 +285,14 @@ def summary_lines(results: list[RoaResult]) -> list[str]:
     lines = []
     for r in results:
         if not r.certified:
-            lines.append(f"{r.controller}: no region: x_e is unstable on the loop sampled at {r.period * 1e3:g} ms "
-                         f"(spectral radius {r.candidate.spectral_radius:.4g} >= 1), so no Lyapunov function exists")
+            lines.append(f"{r.controller}: no region: x_e is unstable on the loop sampled at {r.period * 1e3:g} ms, "
+                         f"rig {r.rig} (spectral radius {r.candidate.spectral_radius:.4g} >= 1), so no Lyapunov "
+                         f"function exists")
             continue
         level, check = r.level, r.check
         lines.append(
-            f"{r.controller}: rho* = {r.rho:.4g} ({r.candidate.source} P, {len(r.state_names)} states), the slice from rest "
+            f"{r.controller}: rho* = {r.rho:.4g} ({r.candidate.source} P, {len(r.state_names)} states, rig {r.rig}), "
+            f"the slice from rest "
             f"reaches {r.slice_extent_deg('alpha'):.3g} deg on alpha, {r.slice_extent_deg('beta'):.3g} deg on beta; "
             f"no counterexample in the {level.confirming} samples after the last of {level.shrinks} shrinks: with "
             f"{100 * level.confidence:g} % confidence V falls on all but {100 * level.epsilon:.2g} % of the set")
@@ -310,7 +313,7 @@ def roa_rows(results: list[RoaResult]) -> list[dict]:
                   f"no Lyapunov function exists" if r.candidate.P is None else "none: rho* = 0")
         level, check, axes = r.level, r.check, r.semi_axes()
         rows.append({
-            "controller": r.controller, "region": region, "candidate": r.candidate.source,
+            "controller": r.controller, "rig": r.rig, "region": region, "candidate": r.candidate.source,
             "spectral_radius": r.candidate.spectral_radius, "control_period_s": r.period,
             "state_dimension": len(r.state_names), "rho_star": r.rho,
             "semi_axis_min": float(axes.min()) if axes.size else 0.0,

@@ -160,3 +160,64 @@ def test_the_report_stage_shows_both_figures_and_is_reused(tmp_path, default_con
     assert "certified_roa_overlay.png" in page and "certified_roa_share.png" in page and "rho* =" in page
     second = run_report(cfg, folder, quick=True, stages=[stage])
     assert [r.status for r in second.records] == ["reused"]
+
+
+RIG = ["--config", str(DEFAULT_CONFIG.parent / "rig.yaml"), "--set", "sensors.counts_per_rev=null", "--set", "sensors.s5_resolution_um=null"]
+
+
+def test_the_delayed_lagged_rig_with_filtered_rates_gets_a_region_checked_by_simulation(run_cli, results_dir):
+    """configs/rig.yaml with exact encoders and without its Coulomb friction: the delay-aware LQR and the discrete
+    LQG on the loop with the commands in flight, the filter's memory and the lag's output in the state."""
+    result = run_cli("roa", "--controller", "lqr", "--controller", "lqg", "--samples", "2000", "--check-states", "100",
+                     "--spec", str(_small_spec(results_dir.parent)), *RIG, "--set", "plant.friction.s5_coulomb_N=0",
+                     "--set", "plant.friction.theta2_coulomb_Nm=0", "--out", "rig")
+    assert result.exit_code == 0, result.output
+    rows = {r["controller"]: r for r in csv.DictReader((results_dir / "rig" / "roa.csv").open())}
+    for name, dimension in (("lqr", 22), ("lqg", 30)):
+        row = rows[name]
+        assert row["rig"] == "delay 1 period, rates filtered at 100 Hz, lag 2 ms"
+        assert row["region"] == "certified" and float(row["rho_star"]) > 0 and int(row["state_dimension"]) == dimension
+        assert int(row["check_successes"]) == 100 and int(row["map_failures_in_slice"]) == 0
+    P = list(csv.DictReader((results_dir / "rig" / "roa_P.csv").open()))
+    assert {r["row"] for r in P} >= {"tau2_command_k-1", "alpha_dot_filtered_k-1", "f5_effort", "alpha_hat"}
+
+
+def test_the_rigs_steep_coulomb_friction_leaves_x_e_unstable_and_no_region(run_cli, results_dir):
+    """rig.yaml's Coulomb friction, smoothed over 1 mm/s, is a steep damping of the slider at rest (0.2 N / 1 mm/s):
+    the loops' linearisation at x_e is unstable, so there is no Lyapunov function (the runs settle near x_e)."""
+    result = run_cli("roa", "--controller", "sosmc", "--samples", "100", "--spec", str(_small_spec(results_dir.parent)),
+                     *RIG, "--out", "coulomb")
+    assert result.exit_code == 0, result.output
+    assert "sosmc: no region: x_e is unstable on the loop sampled at 1 ms, rig delay 1 period" in result.output
+    row = next(csv.DictReader((results_dir / "coulomb" / "roa.csv").open()))
+    assert float(row["rho_star"]) == 0.0 and float(row["spectral_radius"]) > 1
+
+
+NUMPY_ONLY = '''from spatialpend_cli.control.lqg import LQR
+
+
+class NumpyLQR(LQR):
+    """The LQR with its numpy law alone (no compiled form)."""
+
+    name = "numpy_lqr"
+
+    def output(self, t, y, x, internal):
+        return super().output(t, y, x, internal)
+'''
+
+
+def test_a_controller_without_a_compiled_form_runs_on_numpy_on_the_ideal_rig_only(tmp_path, monkeypatch):
+    from spatialpend_cli import control
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "numpy_lqr.py").write_text(NUMPY_ONLY)
+    monkeypatch.setattr(control.registry, "_aliases", dict(control.registry._aliases))   # the registry as it was after:
+    monkeypatch.setitem(control.CONTROLLERS, "numpy_lqr", None)                          # the name registered below
+    del control.CONTROLLERS["numpy_lqr"]                                                 # is taken off again
+    cfg = load_config(DEFAULT_CONFIG)
+    numpy_loop, loop = roa_loop.sampled_loop("numpy_lqr.py:NumpyLQR", cfg), roa_loop.sampled_loop("lqr", cfg)
+    assert not numpy_loop.compiled and loop.compiled
+    xi = np.random.default_rng(4).standard_normal((30, 8)) * 1e-3
+    np.testing.assert_allclose(numpy_loop.step(xi), loop.step(xi), rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="has no compiled form: .* its region is computed on the ideal rig only"):
+        roa_loop.sampled_loop("numpy_lqr.py:NumpyLQR", load_config(DEFAULT_CONFIG, ["sensors.delay_samples=1"]))
