@@ -49,7 +49,8 @@ def test_the_rig_memory_in_the_state_is_what_reaches_the_future():
     np.testing.assert_allclose(loop.join(*loop.split(xi)), xi, rtol=0, atol=1e-15)   # x_e added and taken off
 
 
-@pytest.mark.parametrize("name, settings", [("lqr", FULL), ("lqg", FULL), ("sosmc", FULL), ("lqg", [])])
+@pytest.mark.parametrize("name, settings", [("lqr", FULL), ("lqg", FULL), ("sosmc", FULL), ("lqg", []),
+                                            ("sosmc", [*PERIOD, "sensors.velocity_source=finite_difference"])])
 def test_x_e_is_a_fixed_point_and_both_engines_give_the_same_period(name, settings):
     loop = loop_of(name, settings)
     zero = np.zeros((1, loop.dimension))
