@@ -118,6 +118,8 @@ def _v_compiled(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> 
         with np.errstate(invalid="ignore", over="ignore"):
             stepper.advance(periods)
         V.append(quadratic_form(loop.state_of(stepper), P))
+    with np.errstate(invalid="ignore", over="ignore"):
+        stepper.advance()                         # a last part of a sampling interval, where the duration has one
     return stepper.result()["status"], np.stack(V, axis=1)
 
 
