@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Callable
 import typer
 
 from .cli_shell import (BUILT_IN_CONTROLLERS, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
-                        app, check_cost, config_app, fail, load, open_run, progress, warn)
+                        app, check_cost, config_app, fail, load, main, open_run, progress, warn)
 from .cost import MAX_RUN_STEPS
 from .shipped_configs import CALIBRATE_TARGET, DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR
 
@@ -346,4 +346,4 @@ from . import cli_experiments  # noqa: E402,F401  (registers sweep, benchmark, v
 from . import cli_identify  # noqa: E402,F401  (registers identify and excitation on app)
 from . import cli_roa  # noqa: E402,F401  (registers roa on app)
 
-__all__ = ["app"]
+__all__ = ["app", "main"]

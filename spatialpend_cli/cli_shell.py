@@ -87,21 +87,36 @@ INTERRUPTED = 130    # the exit code of a command stopped by Ctrl-C or SIGTERM
 
 
 class _App(typer.Typer):
-    """The console command: a command that has ended leaves at once, skipping the interpreter's teardown
-    (of numba, scipy and pandas: 0.2-0.5 s after a single simulate, a second or more after a sweep), if it
-    was interrupted (it has cleaned up) or nothing is left to wait for (finished_alone)."""
+    """The command line: an interrupted command, once it has cleaned up, leaves at once (the
+    interpreter's teardown of numba, scipy and pandas alone takes a second or more)."""
 
     def __call__(self, *args, **kwargs):
         try:
             return super().__call__(*args, **kwargs)
         except SystemExit as done:
-            if done.code == INTERRUPTED or (isinstance(done.code, int) and finished_alone()):
-                try:
-                    sys.stdout.flush()
-                    sys.stderr.flush()
-                finally:
-                    os._exit(done.code)
+            if done.code == INTERRUPTED:
+                _leave_now(INTERRUPTED)
             raise
+
+
+def _leave_now(code: int) -> NoReturn:
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)
+
+
+def main() -> None:
+    """The console command `spatialpend` (the package's entry point): the app, and then, once nothing is
+    left to wait for (finished_alone), out without the interpreter's teardown (0.2-0.5 s after a single
+    simulate). Called from Python, app() itself ends in SystemExit as any click command does."""
+    try:
+        app()
+    except SystemExit as done:
+        if isinstance(done.code, int) and finished_alone():
+            _leave_now(done.code)
+        raise
 
 
 def finished_alone() -> bool:
