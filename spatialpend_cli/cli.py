@@ -62,7 +62,7 @@ def _synth_lines(s: dict) -> list[str]:
 def _run_study(command: str, cfg: Config, out: str | None, force: bool, lines: Callable[[dict], list[str]]) -> None:
     """A section 2 study (report.mechanism_stages.<command>_study, as the report's stage runs it) into
     its run folder: its tables and figures as the report writes them, its details and summary.json."""
-    from .cost import CostError, check_synthesis
+    from .cost import CostError, check_synthesis, synthesis_estimate_line
     from .report import mechanism_stages
     from .report.engine import write_stage_result
 
@@ -72,6 +72,8 @@ def _run_study(command: str, cfg: Config, out: str | None, force: bool, lines: C
         except CostError as exc:
             fail(str(exc))
     with open_run(cfg, out, force, command) as folder:
+        if command == "synth" and (line := synthesis_estimate_line(cfg)):
+            typer.echo(line, err=True)
         study = getattr(mechanism_stages, f"{command}_study")
         try:
             if command == "synth":   # the GA is the one slow study: a bar over its generations
@@ -229,16 +231,18 @@ def calibrate(
 # ---------------------------------------------------------------------------------------------
 # Section 4: experiment sweeps (Figures 6-10), `spatialpend sweep ...`
 
-def _simulate_overrides(**options) -> list[str]:
-    """`simulate`'s convenience options as --set overrides (only those given)."""
+def _simulate_options(**options) -> dict[str, list[str]]:
+    """`simulate`'s convenience options given, as typed (``--dt 1e-12``, named in refusals) -> their config
+    assignments."""
     keys = {"controller": "simulation.controller", "impulse": "disturbance.impulse_mNm",
             "axis": "disturbance.impulse_axis", "alpha0": "disturbance.alpha0_deg", "beta0": "disturbance.beta0_deg",
             "duration": "simulation.duration_s", "dt": "simulation.dt_s", "noise_tau": "disturbance.noise_tau2_Nm",
             "noise_force": "disturbance.noise_f5_N", "seed": "disturbance.seed"}
-    overrides = [f"{keys[name]}={value}" for name, value in options.items() if value is not None]
-    if options.get("dt") is not None:         # --dt: the law is evaluated every step of the new size
-        overrides.append(f"simulation.control_period_s={options['dt']}")
-    return overrides
+    given = {name: (f"--{name.replace('_', '-')} {value}", [f"{keys[name]}={value}"])
+             for name, value in options.items() if value is not None}
+    if "dt" in given:         # --dt: the law is evaluated every step of the new size
+        given["dt"][1].append(f"simulation.control_period_s={options['dt']}")
+    return dict(given.values())
 
 
 def _timeseries_csv(columns: dict) -> str:
@@ -285,10 +289,13 @@ def simulate(
     # matplotlib while the run computes (they cost a single run more than its simulation).
     with OutputWorker(["pandas"]) as table_worker, \
             OutputWorker(["pandas", "matplotlib.pyplot", "spatialpend_cli.figures"]) as figure_worker:
-        overrides = _simulate_overrides(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
-                                        duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force,
-                                        seed=seed)
-        cfg = load(config, (set_ or []) + overrides)
+        options = _simulate_options(controller=controller, impulse=impulse, axis=axis, alpha0=alpha0, beta0=beta0,
+                                    duration=duration, dt=dt, noise_tau=noise_tau, noise_force=noise_force, seed=seed)
+        cfg = load(config, set_, options)
+        try:
+            sim.settings_from_config(cfg)
+        except ValueError as exc:            # a duration or control period off the grid of dt
+            fail(f"{', '.join(options) or shown_path(config)}: {exc}")
         estimate = simulate_cost(cfg)
         check_cost(estimate, shown_path(config), max_run_steps)
         with open_run(cfg, out, force, "simulate") as folder:

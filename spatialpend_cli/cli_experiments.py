@@ -15,7 +15,7 @@ from typer.core import TyperGroup
 from .cli_shell import (INTERRUPTED, OUT_HELP, ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce,
                         app, check_cost, check_workers, fail, feedback_law, load, open_run, progress, warn)
 from .config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, shown_path
-from .cost import MAX_RUN_STEPS
+from .cost import MAX_RUN_STEPS, validation_cost
 
 class SweepCommands(TyperGroup):
     """``spatialpend sweep <command>``: one command per sweeps.SWEEPS entry, looked up when asked for."""
@@ -50,11 +50,12 @@ QuickOption = Annotated[bool, typer.Option("--quick", help="Fewer values, seeds 
 
 def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[str] | None, out: str | None,
            force: bool, resume: bool, workers: int, scheduler: str | None, quick: bool, max_run_steps: float,
-           adjust: Callable | None = None):
+           adjust: Callable | None = None, options: dict[str, str] | None = None):
     """Load spec and config, run the sweep into its folder with a progress bar, print ours beside the paper's.
 
-    ``adjust(spec) -> spec`` applies command options to the spec (ConfigError for bad ones).
-    Returns the sweep's output.
+    ``adjust(spec) -> spec`` applies command options to the spec (ConfigError for bad ones); ``options``
+    maps the spec keys they set to the options as typed (a refusal of the cost names them). Returns the
+    sweep's output.
     """
     from . import sweeps
     from .advisories import run_warnings
@@ -78,7 +79,7 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
             sweeps.check_scheduler(scheduler)
     except ConfigError as exc:
         fail(str(exc))
-    estimate = sweep_cost(spec, cfg, workers)
+    estimate = sweep_cost(spec, cfg, workers, options)
     check_cost(estimate, shown_path(spec_path), max_run_steps)
     try:
         with open_run(cfg, out, force, f"sweep-{kind.replace('_', '-')}", resume=resume, resumable=True,
@@ -127,11 +128,11 @@ def benchmark(
 ) -> None:
     """Robustness scorecard: every controller on its nominal model against plant mismatch, noise and
     random pushes (configs/sweeps/benchmark.yaml); with --monte-carlo, jointly drawn plant parameters."""
-    from .sweeps.benchmark import with_options
+    from .sweeps.benchmark import options_typed, with_options
 
     options = {"controllers": controllers, "categories": categories, "monte_carlo_runs": monte_carlo, "spreads": spread}
     output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick, max_run_steps,
-                    adjust=lambda s: with_options(s, **options))
+                    adjust=lambda s: with_options(s, **options), options=options_typed(**options))
     for line in output.summary.get("score_lines", []):
         typer.echo(line)
 
@@ -160,8 +161,8 @@ def validate(
     from . import figures
     from .advisories import run_warnings
     from .simulate import whole_steps
-    from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, closed_loop_cases, run_validation,
-                           check_modelled, validation_size)
+    from .validate import (MAX_RUN_STEPS, OPEN_LOOP_HORIZON_S, ValidationSettings, check_modelled, closed_loop_cases,
+                           run_validation, validation_size)
 
     if not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds (got {duration})")
@@ -182,6 +183,7 @@ def validate(
              f"at most {MAX_RUN_STEPS:.0e}: fewer cases or a shorter duration")
     settings = ValidationSettings(duration_s=duration, cases=cases, controllers=(controller,), seed=seed)
     with open_run(cfg, out, force, "validate") as folder:
+        announce(validation_cost(cfg, settings), 2)     # ours in this process, MuJoCo's in a thread
         try:
             warn(list(dict.fromkeys(m for case in closed_loop_cases(cfg, settings, controller).values()
                                     for m in run_warnings(case))))     # about the closed loops' runs

@@ -10,8 +10,10 @@ from typing import Annotated
 
 import typer
 
-from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, load, open_run
+from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost, fail,
+                        load, open_run)
 from .config import DEFAULT_CONFIG
+from .cost import MAX_RUN_STEPS, identify_cost
 from .identify import DEFAULT_PARAMETERS, IdentifyOptions
 
 _DEFAULTS = IdentifyOptions()
@@ -36,6 +38,7 @@ def identify(
                                                   "fit only).")] = _DEFAULTS.refine_s,
     step_s: Annotated[float | None, typer.Option(help="RK4 step of the output-error simulation, s (default: half "
                                                       "the log interval).")] = None,
+    max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """Fit the plant's parameters to logged runs; write identified.yaml, parameters.csv, summary.json, heldout.png."""
     import pandas as pd
@@ -52,8 +55,13 @@ def identify(
         records = [read_log(path) for path in logs]
     except (LogError, ValueError) as exc:
         fail(str(exc))
+    typed = f"--refine-s {refine_s:g}, --segment-s {segment_s:g}" + (f", --step-s {step_s:g}" if step_s else "")
+    estimate = identify_cost([r.t.size for r in records], records[0].dt, len(names), options,
+                             f"{typed} on {sum(r.t.size for r in records)} log samples")
+    check_cost(estimate, "identify", max_run_steps)
     truth = idf.simulation_truth(logs)
     with open_run(cfg, out, force, "identify") as folder:
+        announce(estimate)
         try:
             result = idf.identify(records, cfg.plant_params(), names, options)
         except ValueError as exc:

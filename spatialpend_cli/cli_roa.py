@@ -11,8 +11,10 @@ from typing import Annotated
 
 import typer
 
-from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, feedback_law, load, open_run, progress
-from .config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError
+from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost, fail,
+                        feedback_law, load, open_run, progress)
+from .config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError, shown_path
+from .cost import MAX_RUN_STEPS, roa_cost
 
 
 def _counted(option: str, value: int | None, most: int) -> None:
@@ -32,6 +34,7 @@ def roa(
     spec: Annotated[Path, typer.Option("--spec", help="Region-of-attraction spec (default: the shipped roa.yaml).",
                                        show_default=False)] = DEFAULT_ROA_SPEC,
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """A region of attraction each controller provably keeps: the level set {V <= rho*} of a quadratic
     Lyapunov function of the sampled closed loop, rho* from N shell samples of the nonlinear loop (with the
@@ -58,7 +61,13 @@ def roa(
     problem = library.ideal_rig_problem(cfg)
     if problem:
         fail(problem)
+    typed = {key: f"{option} {value}" for key, option, value in (("samples", "--samples", samples),
+                                                                 ("check_states", "--check-states", check_states))
+             if value is not None}
+    estimate = roa_cost(cfg, roa_spec, typed)
+    check_cost(estimate, shown_path(spec), max_run_steps)
     with open_run(cfg, out, force, "roa") as folder:
+        announce(estimate)
         try:
             with progress("roa: samples, checked states, map points", roa_study.work_units(roa_spec)) as advance:
                 results = roa_study.run_roa(cfg, roa_spec, advance)

@@ -143,10 +143,10 @@ def feedback_law(reference: str):
     return spec
 
 
-def load(config: Path, overrides: list[str] | None) -> Config:
-    """The validated config, or a one-line error."""
+def load(config: Path, overrides: list[str] | None, options: dict[str, list[str]] | None = None) -> Config:
+    """The validated config, or a one-line error (config.load_config: ``options`` as typed -> assignments)."""
     try:
-        return load_config(config, overrides or [])
+        return load_config(config, overrides or [], options)
     except ConfigError as exc:
         fail(str(exc))
 

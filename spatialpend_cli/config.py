@@ -389,13 +389,19 @@ def with_overrides(config: Config, assignments: Sequence[str], source: str, orig
     return validate_config(data, source)
 
 
-def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Read a YAML config, apply ``--set`` overrides in order, validate. Raises ConfigError."""
+def load_config(path: Path | str = DEFAULT_CONFIG, overrides: list[str] | tuple[str, ...] = (),
+                options: Mapping[str, Sequence[str]] | None = None) -> Config:
+    """Read a YAML config, apply ``--set`` overrides in order, then the assignments of a command's ``options``
+    (the option as typed, e.g. ``--dt 1e-12`` -> its assignments), validate. Raises ConfigError naming them."""
     path = Path(path)
     data = read_config_mapping(path)
     for assignment in overrides:
         apply_override(data, assignment)
-    source = f"{shown_path(path)} (with --set overrides)" if overrides else shown_path(path)
+    for option, assignments in (options or {}).items():
+        for assignment in assignments:
+            apply_override(data, assignment, option)
+    given = ["--set overrides"] * bool(overrides) + list(options or {})
+    source = f"{shown_path(path)} (with {', '.join(given)})" if given else shown_path(path)
     return validate_config(data, source)
 
 

@@ -1,16 +1,19 @@
 """What a command will cost, known before it allocates or runs anything: run-steps and bytes.
 
-A *run-step* is one RK4 step of one closed-loop run (engine.steps_taken counts them as the compiled
-kernel takes them). Each estimate comes from the resolved config and spec alone: a sweep simulates
-at most ``Sweep.size(spec)`` runs of ``duration_s / dt_s`` steps each (a run that falls ends early,
-so the estimate is an upper bound); the report adds up its sweep stages; the GA of ``synth``
-evaluates eq 5 on every point of its input grid for every member of every generation.
+A *run-step* is one RK4 step of one run (engine.steps_taken counts them as the compiled kernel and
+the numpy engine take them). Each estimate comes from the resolved config and spec alone: a sweep
+simulates at most ``Sweep.size(spec)`` runs of ``duration_s / dt_s`` steps each (a run that falls
+ends early, so the estimate is an upper bound); ``roa`` its shell samples' one-period steps and the
+check's and map's runs (roa_study.roa_cost); ``identify`` its segments' runs at a typical iteration
+count (identify.identify_cost); the report adds up its stages' (each Stage's ``cost``); the GA of
+``synth`` evaluates eq 5 on every point of its input grid for every member of every generation.
 
 A command is refused, in one line naming the key that drives the cost, when its run-steps exceed
 :data:`MAX_RUN_STEPS` (``--max-run-steps`` raises the cap), its GA work exceeds
 :data:`MAX_GA_POINT_EVALUATIONS`, or the memory it will hold at once exceeds :data:`MEMORY_SHARE`
-of the memory this process may use. The CLI prints the estimate (run-steps and a time at
-:data:`RUN_STEPS_PER_SECOND` per CPU) before any work of more than a few seconds.
+of the memory this process may use. The CLI prints the estimate (run-steps and a time at the
+engine's speed: :data:`RUN_STEPS_PER_SECOND` per CPU for the compiled kernel, each estimate's own
+``rate`` where other work dominates) before any work of more than a few seconds.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ MAX_RUN_STEPS = 10**10
 # Eq 5 evaluations of the GA (population x generations x grid points): the default synthesis is
 # 32 x 40 x 2.2e5 = 2.8e8 (about 10 s).
 MAX_GA_POINT_EVALUATIONS = 10**11
+GA_POINT_EVALUATIONS_PER_SECOND = 1.8e7   # the default synthesis, 2.8e8 in 15.7 s on a busy 2-core machine
 MEMORY_SHARE = 0.5                 # of the memory this process may use (physical, or its address-space limit)
 RUN_STEPS_PER_SECOND = 1.2e6       # the compiled kernel on one CPU of a 2020s laptop (benchmarks/bench_simulate.py)
 LONG_WORK_S = 5.0                  # estimates are printed for work longer than this
@@ -45,19 +49,24 @@ class CostError(ConfigError):
 
 @dataclass(frozen=True)
 class Cost:
-    """The run-steps and peak bytes of a command, and what drives them (for messages)."""
+    """The run-steps and peak bytes of a command, what drives them (for messages) and the speed of the
+    engine that takes them (run-steps per second on one CPU)."""
 
     run_steps: float
     peak_bytes: float = 0.0
     driver: str = ""               # e.g. "seeds_per_value = 100000000"
+    rate: float = RUN_STEPS_PER_SECOND
 
     def __add__(self, other: "Cost") -> "Cost":
-        return Cost(self.run_steps + other.run_steps, max(self.peak_bytes, other.peak_bytes),
-                    self.driver if self.run_steps >= other.run_steps else other.driver)
+        run_steps = self.run_steps + other.run_steps
+        seconds = self.seconds() + other.seconds()
+        return Cost(run_steps, max(self.peak_bytes, other.peak_bytes),
+                    self.driver if self.run_steps >= other.run_steps else other.driver,
+                    run_steps / seconds if seconds > 0 else RUN_STEPS_PER_SECOND)
 
     def seconds(self, cpus: int = 1) -> float:
         """Wall time at the engine's speed on ``cpus`` CPUs."""
-        return self.run_steps / (RUN_STEPS_PER_SECOND * max(1, cpus))
+        return self.run_steps / (self.rate * max(1, cpus))
 
 
 def steps_per_run(duration_s: float, dt_s: float) -> float:
@@ -79,32 +88,35 @@ def simulate_cost(cfg: Config) -> Cost:
                 f"simulation.duration_s = {s.duration_s:g} s at simulation.dt_s = {s.dt_s:g} s")
 
 
-def largest_count(data: Mapping[str, Any], prefix: str = "") -> tuple[str, float]:
-    """The dotted key of the largest integer count in a spec's data, and that count."""
-    best = ("", 0.0)
+def largest_count(data: Mapping[str, Any], prefix: str = "") -> tuple[str, float, str]:
+    """The dotted key of the largest count in a spec's data (an integer, or a list's length), that count,
+    and how a message says it."""
+    best = ("", 0.0, "")
     for key, value in data.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping):
             found = largest_count(value, f"{name}.")
         elif isinstance(value, int) and not isinstance(value, bool) and not key.endswith(_NOT_SIZES):
-            found = (name, float(value))
+            found = (name, float(value), f"{name} = {value:.6g}")
         elif isinstance(value, list) and len(value) > 1:
-            found = (f"{name} ({len(value)} values)", float(len(value)))
+            found = (name, float(len(value)), f"{name} ({len(value)} values)")
         else:
             continue
-        best = max(best, found, key=lambda pair: pair[1])
+        best = max(best, found, key=lambda found: found[1])
     return best
 
 
-def sweep_cost(spec, base: Config, workers: int = 1) -> Cost:
+def sweep_cost(spec, base: Config, workers: int = 1, options: Mapping[str, str] | None = None) -> Cost:
     """A sweep: at most ``size(spec)`` runs of the spec's duration at the base config's step; at once,
-    ``workers`` chunks of ``chunk_size`` runs (their time series where the kind records any) and noise."""
+    ``workers`` chunks of ``chunk_size`` runs (their time series where the kind records any) and noise.
+    ``options`` maps the spec keys a command's options set to those options as typed (``monte_carlo.runs``
+    -> ``--monte-carlo 1000``): a refusal names what the user gave."""
     from .sweeps import SWEEPS
 
     runs = float(SWEEPS[spec.kind].size(spec))
     steps = steps_per_run(spec.duration_s, base.simulation.dt_s)
-    key, count = largest_count(spec.model_dump(mode="json"))
-    driver = f"{key} = {count:.6g}" if count > 1 else f"duration_s = {spec.duration_s:g} s"
+    key, count, said = largest_count(spec.model_dump(mode="json"))
+    driver = (options or {}).get(key, said) if count > 1 else f"duration_s = {spec.duration_s:g} s"
     per_run = recorded_bytes(base, spec.duration_s) if SWEEPS[spec.kind].records else RUN_STATE_BYTES
     per_chunk = NOISE_SEGMENT_BYTES + min(runs, spec.chunk_size) * per_run
     return Cost(runs * steps, max(1, workers) * per_chunk, driver)
@@ -147,6 +159,47 @@ def check_synthesis(cfg: Config, source: str) -> None:
                         "(fewer members or generations, or coarser synthesis.grid_* steps)")
 
 
+def synthesis_estimate_line(cfg: Config) -> str | None:
+    """What ``synth`` prints before a GA of more than LONG_WORK_S: its eq 5 evaluations and their time."""
+    seconds = synthesis_point_evaluations(cfg) / GA_POINT_EVALUATIONS_PER_SECOND
+    if seconds <= LONG_WORK_S:
+        return None
+    return (f"estimate: {synthesis_point_evaluations(cfg):.3g} eq 5 evaluations, about {duration_text(seconds)} on "
+            f"1 CPU at {GA_POINT_EVALUATIONS_PER_SECOND:.2g} evaluations/s")
+
+
+def roa_cost(cfg: Config, spec, options: Mapping[str, str] | None = None) -> Cost:
+    """``roa`` (roa_study.run_steps: an upper bound), at roa_study's speed, holding its check's recorded
+    samples at once. ``options`` maps the spec keys a command's options set to those options as typed
+    (``samples`` -> ``--samples 20000``): the driver names what the user gave."""
+    from . import roa_study
+
+    steps = roa_study.run_steps(cfg, spec)
+    key = max(steps, key=steps.get)
+    value = spec.basin.points_per_axis if key.startswith("basin") else getattr(spec, key)
+    return Cost(sum(steps.values()), roa_study.CHECK_RECORDED_SAMPLES * RECORDED_BYTES_PER_SAMPLE,
+                f"{len(spec.controllers)} controller(s) x {(options or {}).get(key, f'{key} = {value}')}",
+                roa_study.RUN_STEPS_PER_SECOND)
+
+
+def identify_cost(samples: list[int], dt: float, n_params: int, options, driver: str = "") -> Cost:
+    """``identify`` on logs of ``samples`` samples at interval ``dt`` (identify.run_steps: at a typical
+    iteration count), at identify's speed; ``driver`` names the options as typed (else the settings)."""
+    from . import identify
+
+    steps, at_once, substeps = identify.run_steps(samples, dt, n_params, options)
+    return Cost(steps, at_once, driver or f"refine_s = {options.refine_s:g} s in segments of {options.segment_s:g} s "
+                                          f"at {substeps} RK4 steps per log sample", identify.RUN_STEPS_PER_SECOND)
+
+
+def validation_cost(cfg: Config, settings) -> Cost:
+    """``validate`` on both plants (validate.validation_run_steps), at their speed per CPU."""
+    from . import validate
+
+    return Cost(validate.validation_run_steps(cfg, settings), 0.0,
+                f"--cases {settings.cases} and --duration {settings.duration_s:g}", validate.RUN_STEPS_PER_SECOND)
+
+
 def total(costs: Iterable[Cost]) -> Cost:
     result = Cost(0.0)
     for cost in costs:
@@ -164,23 +217,26 @@ def duration_text(seconds: float) -> str:
 def estimate_line(cost: Cost, cpus: int) -> str:
     """What the CLI prints before long work: run-steps and a time at the engine's speed."""
     return (f"estimate: {cost.run_steps:.3g} run-steps, about {duration_text(cost.seconds(cpus))} on {cpus} "
-            f"CPU{'s' if cpus > 1 else ''} at {RUN_STEPS_PER_SECOND:.2g} run-steps/s each")
+            f"CPU{'s' if cpus > 1 else ''} at {cost.rate:.2g} run-steps/s each")
 
 
-def report_cost(cfg: Config, stages, quick: bool) -> Cost:
-    """The report's sweep stages (where nearly all the run-steps are), each on the report's config with
-    its spec's overrides. A stage whose settings cannot be read is left out: it fails on its own when run."""
-    from .config import with_overrides
-    from .sweeps import SWEEPS, parse_spec
-
-    costs = []
+def stage_costs(cfg: Config, stages, quick: bool) -> dict[str, Cost]:
+    """Each report stage's estimate (its ``cost``, beside the code that knows its sizes: a sweep's spec, the
+    region of attraction's, identify's segments) on the report's config and the stage's own settings. A
+    stage with no ``cost`` runs no closed loop; one whose settings cannot be read is left out (it fails on
+    its own when run)."""
+    costs = {}
     for stage in stages:
+        if stage.cost is None:
+            continue
         try:
             settings = stage.settings(cfg, quick)
         except (ConfigError, OSError):
             continue
-        spec_data = settings.get("spec")
-        if isinstance(spec_data, dict) and spec_data.get("kind") in SWEEPS:    # a sweep stage
-            spec = parse_spec(spec_data)
-            costs.append(sweep_cost(spec, with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")))
-    return total(costs)
+        costs[stage.name] = stage.cost(cfg, settings)
+    return costs
+
+
+def report_cost(cfg: Config, stages, quick: bool) -> Cost:
+    """The report: the sum of its stages' estimates (stage_costs)."""
+    return total(stage_costs(cfg, stages, quick).values())

@@ -138,9 +138,13 @@ def prepare(log: Log, options: IdentifyOptions) -> _Prepared:
     tau = scipy.signal.filtfilt(b, a, centred, axis=0)
     qd = np.gradient(q, dt, axis=0)
     qdd = np.gradient(qd, dt, axis=0)
-    n = log.t.size
-    split = int(round(n * (1 - options.holdout_fraction)))
-    return _Prepared(log, slice(0, split), slice(split, n), q, qd, qdd, tau)
+    return _Prepared(log, *_split(log.t.size, options.holdout_fraction), q, qd, qdd, tau)
+
+
+def _split(n: int, holdout_fraction: float) -> tuple[slice, slice]:
+    """The training and held-out index ranges of a log of n samples."""
+    split = int(round(n * (1 - holdout_fraction)))
+    return slice(0, split), slice(split, n)
 
 
 def _regressor_rows(prepared: list[_Prepared], params, edge: int):
@@ -211,12 +215,18 @@ class _Segments:
     t: np.ndarray          # (n, L + 1) times in the log
 
 
-def _segments(p: _Prepared, part: slice, length: int, budget: int | None, edge: int) -> _Segments:
-    """Segments of `length` samples in `part` of a log (at most `budget` of them, spread evenly)."""
+def _segment_starts(part: slice, length: int, budget: int | None, edge: int) -> np.ndarray:
+    """First samples of the segments of `length` samples in `part` of a log (at most `budget`, spread evenly)."""
     first, last = part.start + edge, part.stop - edge - length - 1
     starts = np.arange(first, max(last, first) + 1, length) if last >= first else np.array([], dtype=int)
     if budget is not None and starts.size > budget:
         starts = starts[np.linspace(0, starts.size - 1, budget).round().astype(int)]
+    return starts
+
+
+def _segments(p: _Prepared, part: slice, length: int, budget: int | None, edge: int) -> _Segments:
+    """Segments of `length` samples in `part` of a log (at most `budget` of them, spread evenly)."""
+    starts = _segment_starts(part, length, budget, edge)
     qd = p.log.qd if p.log.qd is not None else p.qd
     q0 = p.log.q if p.log.qd is not None else p.q     # true rates: the log is exact, else the filtered state
     idx = starts[:, None] + np.arange(length + 1)
@@ -333,6 +343,54 @@ def initial_states(params, seg: _Segments, dt, substeps, weights) -> np.ndarray:
     return x0
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """How identify cuts logs at interval dt: RK4 substeps per sample, the filter's edge (samples dropped at
+    each end), the segment length (samples) and the segments per log fitted (output error) and held out."""
+
+    substeps: int
+    edge: int
+    length: int
+    fitted_per_log: int
+    heldout_per_log: int
+
+    @staticmethod
+    def of(dt: float, n_logs: int, options: IdentifyOptions) -> "_Plan":
+        length = max(2, int(round(options.segment_s / dt)))
+        fitted = max(1, int(options.refine_s / (length * dt)))
+        heldout = max(1, int(max(options.refine_s, options.segment_s) / (length * dt)))
+        return _Plan(2 if options.integration_dt is None else max(1, int(round(dt / options.integration_dt))),
+                     int(np.ceil(3.0 / (options.cutoff_hz * dt))),        # filtfilt's transients at the ends
+                     length, -(-fitted // n_logs), -(-heldout // n_logs))
+
+
+# Jacobians an output-error fit typically evaluates (scipy's Levenberg-Marquardt; max_nfev bounds it): 16 and
+# 18 on the report's quick and full experiments, 3 to 7 for each held-out segment's initial state
+FIT_ITERATIONS, HELDOUT_ITERATIONS = 18, 4
+RUN_STEPS_PER_SECOND = 2.4e5   # identify's segment runs on one CPU: the full report's from_logs, 4.9e6 in 20.5 s
+
+
+def run_steps(samples: list[int], dt: float, n_params: int, options: IdentifyOptions = IdentifyOptions()
+              ) -> tuple[float, float, int]:
+    """(run-steps, bytes held at once, RK4 steps per log sample) of identify on logs of `samples` samples each
+    at interval dt, fitting n_params parameters (cost.identify_cost's estimate): every segment run (length x
+    substeps steps) of the output-error fit (two starts tried, then per iteration the residual and a
+    forward-difference Jacobian of 1 + n_params + 8 runs per segment) and of each held-out segment's
+    initial-state fit (1 + 8 runs per iteration, then the prediction), at the typical iteration counts
+    FIT_ITERATIONS and HELDOUT_ITERATIONS (max_nfev allows about twice as many); at once, one Jacobian's
+    runs with their held inputs and recorded states."""
+    plan = _Plan.of(dt, len(samples), options)
+    parts = [_split(n, options.holdout_fraction) for n in samples]
+    fitted = sum(_segment_starts(train, plan.length, plan.fitted_per_log, plan.edge).size for train, _ in parts)
+    heldout = sum(_segment_starts(test, plan.length, plan.heldout_per_log, 0).size for _, test in parts)
+    runs = heldout * (HELDOUT_ITERATIONS * (1 + 1 + 8) + 1)
+    if options.refine_s > 0:
+        runs += fitted * (2 + FIT_ITERATIONS * (1 + 1 + n_params + 8))
+    steps = plan.length * plan.substeps
+    at_once = max(fitted * (1 + n_params + 8), 1 + 8) * (steps + 1) * (2 + 2 * dynamics.N_X) * 8.0
+    return float(runs * steps), at_once, plan.substeps
+
+
 def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ...],
              options: IdentifyOptions = IdentifyOptions()) -> Identification:
     """Fit the parameters `names` (regressor.PHYSICAL_NAMES) of the plant params to the logs (module docstring).
@@ -344,19 +402,16 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     if len(dts) > 1:
         raise IdentificationError(f"the logs have different sample intervals ({', '.join(map(str, sorted(dts)))} s)")
     dt = logs[0].dt
-    substeps = 2 if options.integration_dt is None else max(1, int(round(dt / options.integration_dt)))
+    plan = _Plan.of(dt, len(logs), options)
+    substeps, edge, length = plan.substeps, plan.edge, plan.length
     prepared = [prepare(log, options) for log in logs]
-    edge = int(np.ceil(3.0 / (options.cutoff_hz * dt)))        # filtfilt's transients at the ends
     values = regressor.physical_values(params)
     start = np.array([values[n] for n in names], dtype=float)
     theta_ls, se_ls, condition, rms_ls = regressor_fit(prepared, params, names, edge)
-    length = max(2, int(round(options.segment_s / dt)))
     weights = 1.0 / np.maximum(np.concatenate([p.log.q[p.train] for p in prepared]).std(axis=0), 1e-9)
     theta, se, rms_oe, message, refined = theta_ls, se_ls, None, "regressor fit only (refine_s = 0)", False
     if options.refine_s > 0:
-        budget = max(1, int(options.refine_s / (length * dt)))
-        per_log = -(-budget // len(prepared))
-        seg = _join([_segments(p, p.train, length, per_log, edge) for p in prepared])
+        seg = _join([_segments(p, p.train, length, plan.fitted_per_log, edge) for p in prepared])
         if seg.x0.shape[0]:
             theta, se, rms_oe, message = output_error_fit(params, names, [theta_ls, start], seg, dt, substeps,
                                                           weights, options.max_nfev)
@@ -364,8 +419,7 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     fitted_plant = regressor.with_physical_values(params, _with(values, names, theta))
     fitted_rows = _plant_rows(fitted_plant, [{}])
     scores, shown = [], None
-    budget = max(1, int(max(options.refine_s, options.segment_s) / (length * dt)))
-    for part in (_segments(p, p.test, length, -(-budget // len(prepared)), 0) for p in prepared):
+    for part in (_segments(p, p.test, length, plan.heldout_per_log, 0) for p in prepared):
         if not part.x0.shape[0]:
             continue
         x0 = initial_states(fitted_plant, part, dt, substeps, weights)

@@ -252,6 +252,30 @@ def run_roa(cfg, spec: RoaSpec, progress: Callable[[int], None] = lambda n: None
                                  progress) for name in spec.controllers]
 
 
+RUN_STEPS_PER_SECOND = 3.8e5
+"""run_roa's speed on one CPU, the shell samples on numpy and the check's many recorded samples included: the
+full report's roa stage took 4.4e7 run-steps in 114 s."""
+
+
+def run_steps(cfg, spec: RoaSpec) -> dict[str, float]:
+    """The run-steps of run_roa by the spec key that sizes them (cost.roa_cost's estimate), from the spec and
+    cfg's time step alone: per controller, one period of the loop (its control_steps RK4 steps, whichever
+    engine takes them) for every shell sample, next-level sample and Jacobian probe (2 per dimension of xi,
+    at most 2 N_X) and, at most, every trial of the local search (roa.py's REFINE_*: its rounds end early
+    once no trial fails); and the check's and the map's runs of duration_s each (a run that falls ends
+    early). An upper bound: the check and the map are nearly all of it at the shipped sizes."""
+    from spatialpend_cli.roa import REFINE_BISECTIONS, REFINE_CANDIDATES, REFINE_ROUNDS, REFINE_STARTS
+
+    s = cfg.simulation
+    control_steps = max(1, round(s.control_period_s / s.dt_s))
+    run = max(1, round(spec.duration_s / (control_steps * s.dt_s))) * control_steps   # run_settings' whole periods
+    refine = REFINE_STARTS * (REFINE_BISECTIONS + REFINE_ROUNDS * (REFINE_CANDIDATES + REFINE_BISECTIONS))
+    periods = spec.samples + max(1, spec.samples // 10) + 2 * (2 * dynamics.N_X) + refine
+    n = len(spec.controllers)
+    return {"samples": float(n * periods * control_steps), "check_states": float(n * spec.check_states * run),
+            "basin.points_per_axis": float(n * spec.basin.points_per_axis ** 2 * run)}
+
+
 def work_units(spec: RoaSpec) -> int:
     """What a progress bar counts: every controller's shell samples, checked states and map points."""
     return (spec.samples + spec.check_states + spec.basin.points_per_axis ** 2) * len(spec.controllers)

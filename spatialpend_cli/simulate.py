@@ -49,7 +49,7 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, kinematics, rig
+from spatialpend_cli import dynamics, engine, kinematics, rig
 from spatialpend_cli.control import Controller, build_controller
 from spatialpend_cli.control.bank import ControllerBank
 # the disturbances of a batch have a module of their own; simulate.<name> stays their address too
@@ -156,6 +156,7 @@ def rk4_step(controller: ControllerBank, group, params, x, z, effort, u, actuato
     x_next = x + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
     z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
     e_next = e + dt / 6.0 * (k1e + 2 * k2e + 2 * k3e + k4e) if lag else u
+    engine.add_steps_taken(x.shape[0])      # one run-step per row, counted beside the compiled kernel's
     return x_next, z_next, e_next, undefined
 
 
@@ -455,7 +456,6 @@ def simulate_configs(configs: Sequence, record: bool = True) -> BatchResult:
     dist = disturbances_from_configs(configs, np.asarray(base.equilibrium_q()))
     plant = dynamics.per_run_plant(simulated_plant(cfg) for cfg in configs)
     if base.simulation.engine == "compiled":        # the same loop compiled (engine/); numpy stays the reference
-        from spatialpend_cli import engine
         fields = engine.simulate_batch(controller, plant, settings, dist, NoiseStreams(dist), record)
         if fields is not None:                      # None: no compiled form (the engine warned), run on numpy
             return BatchResult(**fields)

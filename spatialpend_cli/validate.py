@@ -328,6 +328,17 @@ def validation_size(settings: ValidationSettings) -> int:
     return 1 + 2 * settings.cases + 2 * len(settings.controllers)
 
 
+RUN_STEPS_PER_SECOND = 4.5e4
+"""Per CPU, of both plants together (MuJoCo's the slower): the default validation took 8.6e5 run-steps in
+9.7 s on 2 CPUs."""
+
+
+def validation_run_steps(cfg, settings: ValidationSettings) -> float:
+    """The run-steps of run_validation (cost.validation_cost's estimate): validation_size runs of duration_s
+    on each plant."""
+    return 2.0 * validation_size(settings) * max(1, round(settings.duration_s / cfg.simulation.dt_s))
+
+
 def _check(name: str, measured: float, tolerance: float, line: str) -> dict:
     passed = bool(measured <= tolerance)
     return {"name": name, "passed": passed, "measured": float(measured), "tolerance": float(tolerance),

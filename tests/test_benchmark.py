@@ -140,8 +140,8 @@ def test_monte_carlo_rates_intervals_and_correlations():
 
 
 @pytest.mark.parametrize("options, key", [
-    ({"spreads": [-0.1]}, "spreads"), ({"spreads": [0.95]}, "spreads"), ({"monte_carlo_runs": 0}, "runs"),
-    ({"categories": ["delay_ms"]}, "categories"), ({"controllers": ["pid"]}, "controllers"),
+    ({"spreads": [-0.1]}, "--spread"), ({"spreads": [0.95]}, "--spread"), ({"monte_carlo_runs": 0}, "--monte-carlo"),
+    ({"categories": ["delay_ms"]}, "--categories"), ({"controllers": ["pid"]}, "--controllers"),
 ])
 def test_bad_options_are_refused_in_one_line_naming_the_option(options, key):
     with pytest.raises(ConfigError) as error:
@@ -167,9 +167,10 @@ def tiny_spec_file(folder, **changes):
 
 
 @pytest.mark.parametrize("args, key", [
-    (["--spread", "-0.1"], "spreads"), (["--spread", "0.95"], "spreads"), (["--monte-carlo", "0"], "runs"),
-    (["--spread", "0.1,x"], "spreads"), (["--categories", "model_parameters,latency"], "categories"),
-    (["--controllers", "lqr,pid"], "controllers"),
+    (["--spread", "-0.1"], "--spread"), (["--spread", "0.95"], "--spread"), (["--monte-carlo", "0"], "--monte-carlo"),
+    (["--spread", "0.1,x"], "--spread"), (["--categories", "model_parameters,latency"], "--categories"),
+    (["--controllers", "lqr,pid"], "--controllers"),
+    (["--monte-carlo", "1000000000000000000000000000000"], "--monte-carlo 1000000000000000000000000000000 asks for"),
 ])
 def test_cli_bad_options_get_one_line_and_exit_2(tmp_path, run_cli, args, key):
     result = run_cli("benchmark", "--spec", str(tiny_spec_file(tmp_path)), *args)

@@ -417,16 +417,29 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
     assert all(s["compute_seconds"] > 0 for s in provenance["stages"])
 
 
-def test_the_cost_estimate_is_within_a_factor_of_2_of_the_run_steps_the_sweep_stages_took(quick_report):
+def test_the_cost_estimate_bounds_every_stage_s_run_steps_and_is_within_a_factor_of_2_of_the_report_s(quick_report):
+    # engine.steps_taken counts the compiled kernel's and the numpy engine's steps (roa's shell samples). A
+    # sweep's or roa's estimate is an upper bound (a bisection that stops early, a run that falls take less);
+    # identify's is at a typical iteration count. The full report's ratios: benchmarks/bench_report.py.
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-    from spatialpend_cli.cost import report_cost
+    from spatialpend_cli.cost import report_cost, stage_costs
 
     folder, _, _, argv, _ = quick_report
     cfg = load_config(DEFAULT_CONFIG, TINY_SETTINGS)
     cfg = load_config(DEFAULT_CONFIG, [*TINY_SETTINGS, *report.quick_overrides(cfg)])     # as `report --quick`
-    estimate = report_cost(cfg, report.report_stages(Path(argv[argv.index("--sweeps") + 1])), quick=True)
-    measured = sum(json.loads(m.read_text())["run_steps"] for m in (folder / ".cache").glob("sweep_*.json"))
-    assert measured > 0 and 0.5 <= estimate.run_steps / measured <= 2.0, (estimate, measured)
+    stages = report.report_stages(Path(argv[argv.index("--sweeps") + 1]))
+    estimates = {name: c.run_steps for name, c in stage_costs(cfg, stages, quick=True).items()}
+    measured = {s.name: json.loads((folder / ".cache" / f"{s.name}.json").read_text())["run_steps"] for s in stages}
+    assert {"recovery", "from_logs", "roa", "sweep_impulse", "sweep_benchmark"} <= set(estimates)
+    for name, steps in measured.items():
+        if name == "from_logs":
+            assert 0.5 <= estimates[name] / steps <= 2.0, (estimates[name], steps)
+        elif name in estimates:
+            assert 0 < steps <= estimates[name], (name, estimates[name], steps)
+        else:
+            assert steps == 0, name               # a stage without an estimate runs no closed loop
+    total = report_cost(cfg, stages, quick=True).run_steps
+    assert total == sum(estimates.values()) and 0.5 <= total / sum(measured.values()) <= 2.0
 
 
 def test_the_headline_table_has_the_section_4_limits_on_the_calibrated_plant(quick_report):

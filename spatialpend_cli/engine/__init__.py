@@ -354,14 +354,15 @@ def _count_steps(runs, k0: int, k1: int, dt: float, state) -> None:
 
 
 def steps_taken() -> int:
-    """The RK4 steps the compiled kernel has taken so far, summed over runs: in this process and in the
-    worker processes whose counts were handed back with add_steps_taken (cost.py's estimates are
-    checked against it)."""
+    """The RK4 steps taken so far, summed over runs: by the compiled kernel and by the numpy reference
+    engine (simulate.rk4_step adds its rows), in this process and in the worker processes whose counts
+    were handed back with add_steps_taken (cost.py's estimates are checked against it)."""
     return _steps_taken
 
 
 def add_steps_taken(n: int) -> None:
-    """Count ``n`` steps the kernel took for this process in another one (a sweep's chunk worker)."""
+    """Count ``n`` run-steps taken for this process: by the numpy engine here, or by the kernel in another
+    process (a sweep's chunk worker)."""
     global _steps_taken
     _steps_taken += int(n)
 

@@ -36,12 +36,12 @@ from .engine import Stage, StageRecord, StageResult, finished_since, read_manife
 from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table, paper_headlines
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
-from .identify_stage import identify_settings, stage_from_logs
-from .recovery import _recovery_settings, stage_recovery
-from .roa_stage import roa_settings, stage_roa
+from .identify_stage import from_logs_cost, identify_settings, stage_from_logs
+from .recovery import _recovery_settings, recovery_cost, stage_recovery
+from .roa_stage import roa_settings, roa_stage_cost, stage_roa
 from .html_page import render_html
 from .render import README_FIGURES, readme_section, render_markdown, thumbnail
-from .sweep_stages import find_spec, sweep_runner, sweep_settings
+from .sweep_stages import find_spec, sweep_runner, sweep_settings, sweep_stage_cost
 
 
 class ReportOutcome(NamedTuple):
@@ -222,19 +222,20 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               (*PLANT, *CONTROLLERS["lqg"].sections, "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              closed_loop, ("simulate", "animation", "report.recovery"), _recovery_settings),
+              closed_loop, ("simulate", "animation", "report.recovery"), _recovery_settings, cost=recovery_cost),
         Stage("from_logs", "From logs: the plant identified from a simulated rig experiment", stage_from_logs, (),
               ("identify", "identify_log", "regressor", "simulate", "figures_identify", "report.identify_stage"),
-              identify_settings),
+              identify_settings, cost=from_logs_cost),
         Stage("roa", "Beyond the paper: a region of attraction each controller provably keeps", stage_roa,
-              closed_loop, ("roa", "roa_study", "simulate", "figures_roa", "report.roa_stage"), roa_settings),
+              closed_loop, ("roa", "roa_study", "simulate", "figures_roa", "report.roa_stage"), roa_settings,
+              cost=roa_stage_cost),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), closed_loop,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
-                table=sweep.section_table)
+                table=sweep.section_table, cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items()),
         *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), closed_loop,
                 ("sweeps", "simulate", "figures", "report.sweep_stages"),
-                sweep_settings(sweeps_dir, kind, calibrated_config))
+                sweep_settings(sweeps_dir, kind, calibrated_config), cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items() if sweep.on_calibrated_plant),
     )
 

@@ -54,7 +54,9 @@ class Stage:
     ``run(cfg, settings, workers)`` does the work (``workers``: processes it may use; results do
     not depend on it). ``settings(cfg, quick)`` gives the stage's own settings (sweep specs ...);
     ``sections`` names the config sections ``run`` reads; ``modules`` names the package modules
-    whose code the result depends on. All three go into the stage's key.
+    whose code the result depends on. All three go into the stage's key. ``cost(cfg, settings)``
+    estimates the run-steps ``run`` will take from its sizes alone (a cost.Cost; None: it runs no
+    closed loop): the report's up-front estimate is their sum.
     """
 
     name: str
@@ -65,6 +67,7 @@ class Stage:
     settings: Callable[[Config, bool], dict[str, Any]] = lambda cfg, quick: {}
     caption: str = ""
     table: Callable[[Mapping[str, Any]], pd.DataFrame] | None = None   # shown in the section, from all stages' values
+    cost: Callable[[Config, Mapping[str, Any]], Any] | None = None
 
 
 class StageRecord(NamedTuple):

@@ -20,6 +20,25 @@ def identify_settings(cfg: Config, quick: bool) -> dict[str, Any]:
             "duration_s": 12.0 if quick else 60.0, "refine_s": 1.5 if quick else 6.0}
 
 
+def _experiment(settings: Mapping[str, Any]) -> Config:
+    from ..config import load_config
+
+    return load_config(EXPERIMENT, [f"simulation.duration_s={settings['duration_s']}"])
+
+
+def from_logs_cost(cfg: Config, settings: Mapping[str, Any]):
+    """The stage's run-steps (cost.Cost): the experiment's run, then identify's on its recorded log."""
+    from .. import identify as idf
+    from .. import simulate as sim
+    from ..cost import identify_cost, simulate_cost
+
+    experiment = _experiment(settings)
+    s = sim.settings_from_config(experiment)
+    fit = identify_cost([s.n_steps // s.record_stride + 1], s.record_stride * s.dt,
+                        len(idf.parameter_names(idf.DEFAULT_PARAMETERS)), idf.IdentifyOptions(refine_s=settings["refine_s"]))
+    return simulate_cost(experiment) + fit
+
+
 def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Simulate the experiment, identify the plant from its log, compare the fit with the truth."""
     from .. import identify as idf
@@ -27,7 +46,7 @@ def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
     from ..config import load_config
     from ..identify_log import check_log
 
-    experiment = load_config(EXPERIMENT, [f"simulation.duration_s={settings['duration_s']}"])
+    experiment = _experiment(settings)
     result = sim.simulate_configs([experiment])
     truth_plant = sim.simulated_plant(experiment)
     log = check_log("experiment", sim.time_series_columns(result, 0, truth_plant, experiment.actuators.time_constant_s))

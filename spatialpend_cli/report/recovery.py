@@ -30,6 +30,13 @@ def _recovery_settings(cfg: Config, quick: bool) -> dict[str, Any]:
             "tilt_scale": 20.0}
 
 
+def recovery_cost(cfg: Config, settings: Mapping[str, Any]):
+    """The stage's run-steps (cost.Cost): its one run."""
+    from ..cost import simulate_cost
+
+    return simulate_cost(recovery_config(cfg, settings))
+
+
 def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """One LQG recovery from an alpha impulse on the nonlinear plant: time series and animation.gif."""
     import tempfile

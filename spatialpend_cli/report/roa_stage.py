@@ -28,6 +28,14 @@ def roa_settings(cfg: Config, quick: bool) -> dict[str, Any]:
     return {"spec": data}
 
 
+def roa_stage_cost(cfg: Config, settings: Mapping[str, Any]):
+    """The stage's run-steps (cost.Cost): cost.roa_cost of its spec, none where the rig is not the ideal one."""
+    from ..cost import Cost, roa_cost
+    from ..roa import RoaSpec, ideal_rig_problem
+
+    return Cost(0.0) if ideal_rig_problem(cfg) else roa_cost(cfg, RoaSpec.model_validate(settings["spec"]))
+
+
 def _drawn_by(name: str, **tables):
     """figures_roa.<name>(data, **tables), importing matplotlib only when drawn."""
     def draw(data):

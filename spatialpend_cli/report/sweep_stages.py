@@ -45,6 +45,20 @@ def sweep_settings(sweeps_dir: Path, kind: str,
     return settings
 
 
+def sweep_stage_cost(cfg: Config, settings: Mapping[str, Any]):
+    """The stage's run-steps (cost.Cost): cost.sweep_cost of its spec on the report's config with the spec's
+    overrides, as the stage runs it (the calibrated plant's keys change no size)."""
+    from ..cost import sweep_cost
+    from ..sweeps import parse_spec
+
+    spec = parse_spec(settings["spec"])
+    return sweep_cost(spec, _base(cfg, spec))
+
+
+def _base(cfg: Config, spec) -> Config:
+    return with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")
+
+
 CALIBRATED_PREFIX = "calibrated."   # headline values of the calibrated-plant stages: calibrated.<key>
 
 
@@ -59,7 +73,7 @@ def sweep_runner(kind: str) -> Callable[[Config, Mapping[str, Any], int], StageR
         calibrated = "plant" in settings
         if calibrated:
             cfg = with_sections(cfg, {"plant": settings["plant"]}, f"{settings['calibrated_file']} plant keys")
-        base = with_overrides(cfg, spec.config_overrides, "sweep spec config_overrides")
+        base = _base(cfg, spec)
         output = sweep.run(spec, base, ChunkRunner(workers=workers))
         values, notes = sweep.values(output, spec, base)
         tables = {**output.tables, **{stem: plot.data for stem, plot in output.figures.items()}}

@@ -147,12 +147,23 @@ class BenchmarkSpec(SweepSpec):
         return self
 
 
+# with_options' options: the spec key each sets and the command's option for it
+OPTIONS = {"controllers": ("controllers", "--controllers"), "categories": ("categories", "--categories"),
+           "monte_carlo_runs": ("monte_carlo.runs", "--monte-carlo"), "spreads": ("monte_carlo.spreads", "--spread")}
+
+
+def options_typed(**options: Any) -> dict[str, str]:
+    """Spec key -> the option as typed (``monte_carlo.runs`` -> ``--monte-carlo 1000``), for the options given."""
+    return {OPTIONS[name][0]: f"{OPTIONS[name][1]} {value}" for name, value in options.items() if value is not None}
+
+
 def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
     """The spec with command-line options applied and validated (ConfigError, one line naming the option).
 
     Options: controllers, categories (lists or comma-separated text), monte_carlo_runs (N) and spreads
     (numbers or comma-separated text); None leaves a field as it is.
     """
+    given = {OPTIONS[name][0]: OPTIONS[name][1] for name, value in options.items() if value is not None}
     options = {key: _items(value) if isinstance(value, str) else value for key, value in options.items()}
     data = spec.model_dump(mode="json")
     for key in ("controllers", "categories"):
@@ -168,6 +179,7 @@ def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
     except ValidationError as exc:
         first = exc.errors()[0]
         key = ".".join(str(p) for p in first["loc"])
+        key = next((option for k, option in given.items() if key == k or key.startswith(f"{k}.")), key)
         raise ConfigError(f"benchmark {key}: {first['msg'].removeprefix('Value error, ')} "
                           f"(got {excerpt(first.get('input'))})") from None
 
