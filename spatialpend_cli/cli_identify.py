@@ -56,8 +56,11 @@ def identify(
     except (LogError, ValueError) as exc:
         fail(str(exc))
     typed = f"--refine-s {refine_s:g}, --segment-s {segment_s:g}" + (f", --step-s {step_s:g}" if step_s else "")
-    estimate = identify_cost([r.t.size for r in records], records[0].dt, len(names), options,
-                             f"{typed} on {sum(r.t.size for r in records)} log samples")
+    try:
+        estimate = identify_cost([r.t.size for r in records], records[0].dt, len(names), options,
+                                 f"{typed} on {sum(r.t.size for r in records)} log samples")
+    except ValueError as exc:           # segments too short for the logs' interval
+        fail(str(exc))
     check_cost(estimate, "identify", max_run_steps)
     truth = idf.simulation_truth(logs)
     with open_run(cfg, out, force, "identify") as folder:

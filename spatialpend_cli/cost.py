@@ -184,12 +184,14 @@ def roa_cost(cfg: Config, spec, options: Mapping[str, str] | None = None) -> Cos
 
 def identify_cost(samples: list[int], dt: float, n_params: int, options, driver: str = "") -> Cost:
     """``identify`` on logs of ``samples`` samples at interval ``dt`` (identify.run_steps: at a typical
-    iteration count), at identify's speed; ``driver`` names the options as typed (else the settings)."""
+    iteration count), its time the kernel's and the fit's solver's; ``driver`` names the options as typed
+    (else the settings)."""
     from . import identify
 
-    steps, at_once, substeps = identify.run_steps(samples, dt, n_params, options)
+    steps, solver_s, at_once, substeps = identify.run_steps(samples, dt, n_params, options)
     return Cost(steps, at_once, driver or f"refine_s = {options.refine_s:g} s in segments of {options.segment_s:g} s "
-                                          f"at {substeps} RK4 steps per log sample", identify.RUN_STEPS_PER_SECOND)
+                                          f"at {substeps} RK4 steps per log sample",
+                steps / (steps / RUN_STEPS_PER_SECOND + solver_s) if steps else RUN_STEPS_PER_SECOND)
 
 
 def validation_cost(cfg: Config, settings) -> Cost:

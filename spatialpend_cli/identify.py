@@ -356,7 +356,11 @@ class _Plan:
 
     @staticmethod
     def of(dt: float, n_logs: int, options: IdentifyOptions) -> "_Plan":
-        length = max(2, int(round(options.segment_s / dt)))
+        """IdentificationError for segments of fewer than MIN_SEGMENT_SAMPLES samples (each adds 8 states to fit)."""
+        length = int(round(options.segment_s / dt))
+        if length < MIN_SEGMENT_SAMPLES:
+            raise IdentificationError(f"--segment-s {options.segment_s:g}: {length} log samples of {dt:g} s; a segment "
+                                      f"needs at least {MIN_SEGMENT_SAMPLES} ({MIN_SEGMENT_SAMPLES * dt:g} s)")
         fitted = max(1, int(options.refine_s / (length * dt)))
         heldout = max(1, int(max(options.refine_s, options.segment_s) / (length * dt)))
         return _Plan(2 if options.integration_dt is None else max(1, int(round(dt / options.integration_dt))),
@@ -367,28 +371,43 @@ class _Plan:
 # Jacobians an output-error fit typically evaluates (scipy's Levenberg-Marquardt; max_nfev bounds it): 16 and
 # 18 on the report's quick and full experiments, 3 to 7 for each held-out segment's initial state
 FIT_ITERATIONS, HELDOUT_ITERATIONS = 18, 4
-RUN_STEPS_PER_SECOND = 2.4e5   # identify's segment runs on one CPU: the full report's from_logs, 4.9e6 in 20.5 s
+MIN_SEGMENT_SAMPLES = 10
+MAX_FITTED_SEGMENTS = 50        # 8 initial states each beside the parameters: the solver's work grows as their square
+SOLVER_FLOPS_PER_SECOND = 1e9   # MINPACK's QR of the fit's Jacobian: 80 segments of 200 samples, 9.6e11 in 16 min
+
+
+def _check_fitted(segments: int, options: IdentifyOptions) -> None:
+    if segments > MAX_FITTED_SEGMENTS:
+        raise IdentificationError(f"--refine-s {options.refine_s:g} in segments of --segment-s {options.segment_s:g}: "
+                                  f"{segments} segments to fit (8 states each); at most {MAX_FITTED_SEGMENTS} (a shorter "
+                                  "--refine-s or longer --segment-s)")
 
 
 def run_steps(samples: list[int], dt: float, n_params: int, options: IdentifyOptions = IdentifyOptions()
-              ) -> tuple[float, float, int]:
-    """(run-steps, bytes held at once, RK4 steps per log sample) of identify on logs of `samples` samples each
-    at interval dt, fitting n_params parameters (cost.identify_cost's estimate): every segment run (length x
+              ) -> tuple[float, float, float, int]:
+    """(run-steps, solver seconds, bytes held at once, RK4 steps per log sample) of identify on logs of `samples`
+    samples each at interval dt, fitting n_params parameters (cost.identify_cost's estimate): every segment run (length x
     substeps steps) of the output-error fit (two starts tried, then per iteration the residual and a
     forward-difference Jacobian of 1 + n_params + 8 runs per segment) and of each held-out segment's
     initial-state fit (1 + 8 runs per iteration, then the prediction), at the typical iteration counts
     FIT_ITERATIONS and HELDOUT_ITERATIONS (max_nfev allows about twice as many); at once, one Jacobian's
-    runs with their held inputs and recorded states."""
+    runs with their held inputs and recorded states, or the fit's dense Jacobian and the solver's copy; the
+    solver's time, a QR of that Jacobian (2 m n^2 flops) per iteration."""
     plan = _Plan.of(dt, len(samples), options)
     parts = [_split(n, options.holdout_fraction) for n in samples]
     fitted = sum(_segment_starts(train, plan.length, plan.fitted_per_log, plan.edge).size for train, _ in parts)
+    if options.refine_s > 0:
+        _check_fitted(fitted, options)
     heldout = sum(_segment_starts(test, plan.length, plan.heldout_per_log, 0).size for _, test in parts)
     runs = heldout * (HELDOUT_ITERATIONS * (1 + 1 + 8) + 1)
     if options.refine_s > 0:
         runs += fitted * (2 + FIT_ITERATIONS * (1 + 1 + n_params + 8))
     steps = plan.length * plan.substeps
-    at_once = max(fitted * (1 + n_params + 8), 1 + 8) * (steps + 1) * (2 + 2 * dynamics.N_X) * 8.0
-    return float(runs * steps), at_once, plan.substeps
+    runs_at_once = max(fitted * (1 + n_params + 8), 1 + 8) * (steps + 1) * (2 + 2 * dynamics.N_X) * 8.0
+    rows, columns = fitted * plan.length * N_Q, n_params + 8 * fitted
+    at_once = max(runs_at_once, 2 * rows * columns * 8.0)
+    solver_s = FIT_ITERATIONS * 2.0 * rows * columns**2 / SOLVER_FLOPS_PER_SECOND if options.refine_s > 0 else 0.0
+    return float(runs * steps), solver_s, at_once, plan.substeps
 
 
 def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ...],
@@ -412,6 +431,7 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     theta, se, rms_oe, message, refined = theta_ls, se_ls, None, "regressor fit only (refine_s = 0)", False
     if options.refine_s > 0:
         seg = _join([_segments(p, p.train, length, plan.fitted_per_log, edge) for p in prepared])
+        _check_fitted(seg.x0.shape[0], options)
         if seg.x0.shape[0]:
             theta, se, rms_oe, message = output_error_fit(params, names, [theta_ls, start], seg, dt, substeps,
                                                           weights, options.max_nfev)

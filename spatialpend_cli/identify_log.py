@@ -15,6 +15,7 @@ refusal is a LogError with one line that names the file and the problem.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,7 @@ INPUT_COLUMNS = {"tau2_applied_Nm": 1.0, "f5_applied_N": 1.0}
 RATE_COLUMNS = {"theta2_dot_deg_s": DEG, "s5_dot_mm_s": 1e-3, "alpha_dot_deg_s": DEG, "beta_dot_deg_s": DEG}
 REQUIRED_COLUMNS = ("t_s", *POSITION_COLUMNS, *INPUT_COLUMNS)
 MIN_SAMPLES = 200
+MAX_LOG_BYTES = 256 << 20      # about 7 minutes of a 1 kHz `simulate` timeseries.csv (38 columns), far more of a rig's 7
 SAMPLING_TOLERANCE = 1e-3      # relative spread of the sample interval accepted as uniform
 
 
@@ -52,12 +54,16 @@ class Log:
 
 def read_log(path: Path) -> Log:
     """The log at path (module docstring), or LogError."""
+    from .config_base import ConfigError
+    from .safe_yaml import read_text_file
+
     name = str(path)
     try:
-        with open(path, newline="") as handle:
-            rows = list(csv.reader(handle))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LogError(f"{name}: cannot read the log ({exc.__class__.__name__}: {exc})") from None
+        rows = list(csv.reader(io.StringIO(read_text_file(path, name, "log", MAX_LOG_BYTES, "CSV text"), newline="")))
+    except ConfigError as exc:                     # not a regular file, too large, not UTF-8
+        raise LogError(str(exc)) from None
+    except csv.Error as exc:
+        raise LogError(f"{name}: not a CSV log ({exc})") from None
     if not rows:
         raise LogError(f"{name}: the log is empty")
     header = [h.strip() for h in rows[0]]

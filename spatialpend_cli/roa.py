@@ -100,18 +100,14 @@ class RoaSpec(Section):
 
 
 def load_roa_spec(path: Path, updates: dict):
-    """The spec at `path` with `updates` applied, validated (ConfigError in one line)."""
-    import yaml
+    """The spec at `path` with `updates` applied, validated (ConfigError in one line); read as every YAML
+    file is (safe_yaml: a regular file of at most 1 MiB of UTF-8, no alias bomb, no key twice)."""
     from pydantic import ValidationError
 
     from spatialpend_cli.config import describe_validation_error
+    from spatialpend_cli.safe_yaml import read_yaml_file
 
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: region-of-attraction spec not found") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML: {getattr(exc, 'problem', exc)}") from None
+    data = read_yaml_file(path, str(path), "region-of-attraction spec") or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a mapping of settings expected")
     try:

@@ -108,10 +108,24 @@ def parse_yaml(text: str, source: str) -> Any:
 
 
 def read_yaml_file(path: Path | str, shown: str, what: str = "config file") -> Any:
-    """The value of the YAML file ``path`` (``shown`` names it in messages, ``what`` says what it should be).
+    """The value of the YAML file ``path`` (``shown`` names it in messages, ``what`` says what it should be):
+    :func:`read_regular_file` within MAX_YAML_BYTES, decoded as UTF-8 and parsed by :func:`parse_yaml`."""
+    return parse_yaml(read_text_file(path, shown, what, MAX_YAML_BYTES, "YAML text"), shown)
 
-    Opened without blocking (a FIFO does not hang) and read only if it is a regular file within
-    MAX_YAML_BYTES; then decoded as UTF-8 and parsed by :func:`parse_yaml`."""
+
+def read_text_file(path: Path | str, shown: str, what: str, max_bytes: int, kind: str) -> str:
+    """:func:`read_regular_file` decoded as UTF-8 (ConfigError naming ``kind``, the text expected, if it is not)."""
+    data = read_regular_file(path, shown, what, max_bytes)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{shown}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                          f"a {what} is {kind}") from None
+
+
+def read_regular_file(path: Path | str, shown: str, what: str, max_bytes: int) -> bytes:
+    """The bytes of ``path`` (``shown`` names it in messages, ``what`` says what it should be), opened
+    without blocking (a FIFO does not hang) and read only if it is a regular file of at most ``max_bytes``."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except FileNotFoundError:
@@ -124,18 +138,13 @@ def read_yaml_file(path: Path | str, shown: str, what: str = "config file") -> A
             raise ConfigError(f"{shown}: is a directory, not a {what}")
         if not stat.S_ISREG(info.st_mode):
             raise ConfigError(f"{shown}: not a regular file; a {what} must be one")
-        if info.st_size > MAX_YAML_BYTES:
+        if info.st_size > max_bytes:
             raise ConfigError(f"{shown}: {info.st_size / 2**20:.3g} MiB; a {what} may hold at most "
-                              f"{MAX_YAML_BYTES // 2**20} MiB")
+                              f"{max_bytes // 2**20} MiB")
         with os.fdopen(os.dup(fd), "rb") as stream:
-            data = stream.read(MAX_YAML_BYTES + 1)
+            data = stream.read(max_bytes + 1)
     finally:
         os.close(fd)
-    if len(data) > MAX_YAML_BYTES:       # grew while we read it
-        raise ConfigError(f"{shown}: a {what} may hold at most {MAX_YAML_BYTES // 2**20} MiB")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{shown}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
-                          f"a {what} is YAML text") from None
-    return parse_yaml(text, shown)
+    if len(data) > max_bytes:       # grew while we read it
+        raise ConfigError(f"{shown}: a {what} may hold at most {max_bytes // 2**20} MiB")
+    return data

@@ -72,6 +72,28 @@ def _big_config(folder: Path) -> Path:
     return folder / "big.yaml"
 
 
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+def _big_file(path: Path, size: int) -> Path:
+    """A file of ``size`` bytes of one repeated character (one huge CSV field, a huge Python comment)."""
+    path.write_bytes(b"#" * size)
+    return path
+
+
+def _quiet_log(folder: Path) -> Path:
+    """A valid identify log of 2000 samples at 1 ms, all at rest."""
+    from spatialpend_cli.identify_log import REQUIRED_COLUMNS
+
+    rows = [",".join(REQUIRED_COLUMNS)] + [",".join([f"{i * 1e-3:.3f}"] + ["0"] * (len(REQUIRED_COLUMNS) - 1))
+                                           for i in range(2000)]
+    path = folder / "quiet.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
 def _base_config_dev_zero(folder: Path) -> Path:
     path = spec_file(folder, "noise", "dev_zero_base")
     path.write_text(path.read_text().replace(str(DEFAULT_CONFIG), "/dev/zero"))
@@ -92,11 +114,11 @@ BOUNDED_PROBES = {
                          ["bisection.points_per_round = 1e+09", "run-steps"]),
     "levels": (lambda d: ["benchmark", "--spec", str(spec_file(d, "benchmark", "levels", model_parameters__levels=10**9))],
                ["model_parameters.levels = 1e+09", "run-steps"]),
-    "monte_carlo": (lambda d: ["benchmark", "--monte-carlo", "1000000000"], ["monte_carlo.runs = 1e+09", "run-steps"]),
-    "monte_carlo_1e30": (lambda d: ["benchmark", "--monte-carlo", str(10**30)], ["monte_carlo.runs = 1e+30"]),
+    "monte_carlo": (lambda d: ["benchmark", "--monte-carlo", "1000000000"], ["--monte-carlo 1000000000 asks for", "run-steps"]),
+    "monte_carlo_1e30": (lambda d: ["benchmark", "--monte-carlo", str(10**30)], [f"--monte-carlo {10**30} asks for"]),
     "workers_1e30": (lambda d: ["sweep", "noise", "--quick", "--workers", str(10**30)], ["--workers must be between 1 and 1024"]),
     "tiny_step": (lambda d: ["simulate", "--duration", "1e-4", "--dt", "1e-12"],
-                  ["duration_s = 0.0001 s at dt_s = 1e-12 s is 1e+08 RK4 steps"]),
+                  ["--duration 0.0001, --dt 1e-12): simulation", "duration_s = 0.0001 s at dt_s = 1e-12 s is 1e+08 RK4 steps"]),
     "ga_work": (lambda d: ["synth", "--set", "synthesis.population=10000", "--set", "synthesis.generations=100000"],
                 ["synthesis.population = 10000 x synthesis.generations = 100000"]),
     "tolerance_1e-300": (lambda d: ["sweep", "impulse", "--spec", str(spec_file(d, "impulse", "tolerance", bisection__tolerance=1e-300))],
@@ -112,6 +134,25 @@ BOUNDED_PROBES = {
                           ["--set 'mechanism.L1_mm=999", "more than 4300 digits"]),
     "set_alias_bomb": (lambda d: ["simulate", "--set", "mechanism.L1_mm={" + BOMB.replace("\n", ", ").rstrip(", ") + "}"],
                        ["--set", "aliases"]),
+    "roa_check_states": (lambda d: ["roa", "--check-states", "100000", "--set", "simulation.dt_s=1e-5",
+                                    "--set", "simulation.control_period_s=1e-5"],
+                         ["roa.yaml: 3 controller(s) x --check-states 100000 asks for 3.03e+10 run-steps"]),
+    "roa_spec_dev_zero": (lambda d: ["roa", "--spec", "/dev/zero"], ["/dev/zero: not a regular file"]),
+    "roa_spec_alias_bomb": (lambda d: ["roa", "--spec", str(_write(d / "roa_bomb.yaml", BOMB.encode()))],
+                            ["roa_bomb.yaml", "aliases"]),
+    "controller_file_of_11MB": (lambda d: ["simulate", "--controller", f"{_big_file(d / 'huge.py', 11 << 20)}:X"],
+                                ["huge.py holds 11 MiB; a controller's file may hold at most 10 MiB"]),
+    "log_dev_zero": (lambda d: ["identify", "/dev/zero"], ["/dev/zero: not a regular file; a log must be one"]),
+    "log_of_300MB": (lambda d: ["identify", str(_big_file(d / "huge.csv", 300 << 20))],
+                     ["huge.csv: 300 MiB; a log may hold at most 256 MiB"]),
+    "log_one_huge_field": (lambda d: ["identify", str(_big_file(d / "field.csv", 1 << 20))],
+                           ["field.csv: not a CSV log (field larger than field limit"]),
+    "identify_tiny_step": (lambda d: ["identify", str(_quiet_log(d)), "--step-s", "1e-12"],
+                           ["--step-s 1e-12 on 2000 log samples asks for", "run-steps", "--max-run-steps"]),
+    "identify_tiny_segments": (lambda d: ["identify", str(_quiet_log(d)), "--segment-s", "1e-300"],
+                               ["--segment-s 1e-300: 0 log samples of 0.001 s; a segment needs at least 10"]),
+    "identify_many_segments": (lambda d: ["identify", str(_quiet_log(d)), "--segment-s", "0.01", "--refine-s", "1e300"],
+                               ["segments to fit (8 states each); at most 50"]),
 }
 
 DRIVER = r"""
@@ -202,11 +243,6 @@ def _inside_a_run(run_cli) -> list[str]:
     return ["linearize", "--out", "R/nested"]
 
 
-def _write(path: Path, data: bytes) -> Path:
-    path.write_bytes(data)
-    return path
-
-
 # name -> (argv from (tmp_path, results_dir, run_cli), texts the error line holds, redirect the results root)
 PROBES = {
     "config_binary": (lambda t, r, c: ["simulate", "--config", str(_write(t / "g.yaml", b"\xff\xfe\x00\x9c" * 64))],
@@ -252,7 +288,32 @@ PROBES = {
     "validate_negative_seed": (lambda t, r, c: ["validate", "--seed", "-1"], ["--seed must be a non-negative"], True),
     "option_not_a_number": (lambda t, r, c: ["simulate", "--duration", "abc"],
                             ["Invalid value for '--duration'", "simulate --help)"], True),
+    "duration_off_the_step_grid": (lambda t, r, c: ["simulate", "--dt", "3e-4", "--duration", "0.001"],
+                                   ["--duration 0.001, --dt 0.0003: simulation.duration_s = 0.001 s is not a whole number"],
+                                   True),
+    "roa_spec_binary": (lambda t, r, c: ["roa", "--spec", str(_write(t / "g.yaml", bytes(range(256))))],
+                        ["g.yaml: not UTF-8 text"], True),
+    "roa_spec_is_a_folder": (lambda t, r, c: ["roa", "--spec", str(t)], ["is a directory, not a region-of-attraction spec"],
+                             True),
+    "roa_samples_1e30": (lambda t, r, c: ["roa", "--samples", str(10**30)], ["--samples must be a whole number"], True),
+    "controller_file_is_a_folder": (lambda t, r, c: ["simulate", "--controller", f"{_folder(t / 'adir.py')}:X"],
+                                    ["--controller", "adir.py is not a Python file"], True),
+    "controller_file_binary": (lambda t, r, c: ["simulate", "--controller", f"{_write(t / 'g.bin', bytes(range(256)))}:X"],
+                               ["g.bin is not a Python file"], True),
+    "controller_file_of_nul_bytes": (lambda t, r, c: ["roa", "--controller", f"{_write(t / 'nul.py', bytes(4096))}:X"],
+                                     ["--controller", "nul.py:X: cannot be imported"], True),
+    "log_binary": (lambda t, r, c: ["identify", str(_write(t / "g.csv", bytes(range(256))))],
+                   ["g.csv: not UTF-8 text", "a log is CSV text"], True),
+    "log_is_a_folder": (lambda t, r, c: ["identify", str(t)], ["is a directory, not a log"], True),
+    "log_missing": (lambda t, r, c: ["identify", str(t / "missing.csv")], ["missing.csv: log not found"], True),
+    "benchmark_spread_out_of_range": (lambda t, r, c: ["benchmark", "--monte-carlo", "10", "--spread", "0.95"],
+                                      ["benchmark --spread: Input should be less than or equal to 0.9"], True),
 }
+
+
+def _folder(path: Path) -> Path:
+    path.mkdir()
+    return path
 
 
 @pytest.mark.parametrize("name", PROBES)

@@ -37,6 +37,7 @@ from typing import Any, Mapping
 from spatialpend_cli.control.base import has_compiled_law
 
 ENTRY_POINT_GROUP = "spatialpend.controllers"
+MAX_FILE_BYTES = 10 << 20       # a controller's own file (10 MiB: room for the weights of a trained policy)
 CONTRACT = ("from_config", "initial_internal", "output", "internal_update", "internal_derivative", "state_estimate",
             "design")
 # What a design reads besides its own sections, unless its spec says otherwise: a sampled or delay-aware
@@ -117,8 +118,13 @@ def _import_failure(reference: str, exc: BaseException) -> ControllerError:
 
 def _from_file(reference: str, file: str, class_name: str) -> type:
     path = Path(file).resolve()
-    if not path.is_file():
+    if not path.exists():
         raise ControllerError(f"{reference}: no such file {file}")
+    if not path.is_file() or path.suffix != ".py":
+        raise ControllerError(f"{reference}: {file} is not a Python file (a regular file named *.py)")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise ControllerError(f"{reference}: {file} holds {path.stat().st_size / 2**20:.3g} MiB; a controller's file "
+                              f"may hold at most {MAX_FILE_BYTES >> 20} MiB")
     # a module name of its own per file, so numba caches its compiled law and two files never collide
     module_name = f"spatialpend_controller_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:12]}"
     module = sys.modules.get(module_name)
