@@ -1,14 +1,17 @@
 """The region of attraction's study (roa.py gives the certificate): the check by simulation, the
 simulated basin map beside it, one controller's result and the command's tables.
 
-Check by simulation: M states drawn uniformly in {V <= rho*} (rates and internal state included)
-are run on the compiled engine (the numpy one for a controller without a compiled form); each
-must end neither fell, left_workspace nor diverged, stay inside the set and have V fall from one
-recorded sample (every whole number of periods) to the next.
+Check by simulation: M states drawn uniformly in {V <= rho*} (rates, internal state and the rig's
+memory included) are run on the compiled engine, started inside the loop (engine.start's
+initial_internal and initial_rig) and read back every whole number of periods (roa_loop.state_of);
+a controller without a compiled form runs on the numpy engine (the ideal rig: xi from the recorded
+state and estimate). Each run must end neither fell, left_workspace nor diverged, stay inside the
+set and have V fall from one sample to the next.
 
 Basin map: the same loop from rest at a grid of initial tilts (alpha0, beta0), the internal state
-as the controller starts it (initial_internal): the states of the certified slice are those of
-the grid with V <= rho*, so no grid point that falls or leaves the workspace may lie inside.
+as the controller starts it (initial_internal) and the rig's as the simulator does
+(rig.initial_rig_state): the states of the certified slice are those of the grid with V <= rho*, so
+no grid point that falls or leaves the workspace may lie inside.
 
 Everything here is arrays in, plain data out (RoaResult); roa_tables and figures_roa format them.
 """
@@ -21,23 +24,15 @@ from typing import Callable
 
 import numpy as np
 
-from spatialpend_cli import dynamics, simulate
-from spatialpend_cli.roa import (BasinGrid, Candidate, Level, RoaSpec, SampledLoop, certified_level, lyapunov_candidate,
-                                 quadratic_form, riccati_matrix, sampled_loop, symmetric_part, uniform_in_ellipsoid)
+from spatialpend_cli import dynamics, rig, simulate
+from spatialpend_cli.roa import (BasinGrid, Candidate, Level, RoaSpec, certified_level, lyapunov_candidate,
+                                 quadratic_form, riccati_matrix, symmetric_part, uniform_in_ellipsoid)
+from spatialpend_cli.roa_loop import SampledLoop, quiet_disturbances, sampled_loop
 
 SLICE_TILT = 1e-3                  # rad, the tilt that gives the slice's matrix
-CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the check (about 45 MB)
+CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the numpy engine's check (about 45 MB)
 DECREASE_RTOL = 1e-9               # round-off allowance on V between recorded samples of a check run
 _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("alpha", "beta"))
-
-
-def quiet_disturbances(x0: np.ndarray) -> simulate.Disturbances:
-    """Runs from x0 (n, 8) with no impulse and no noise."""
-    n = x0.shape[0]
-    return simulate.Disturbances(x0=x0, impulse_torque=np.zeros((n, 1, 2)), impulse_windows=np.full((n, 1, 2), np.nan),
-                                 actuator_band=np.zeros((n, 2)), gaussian=np.zeros(n, dtype=bool),
-                                 measurement_std=np.zeros((n, dynamics.N_Q)), seeds=np.zeros(n, dtype=int),
-                                 excitation=np.zeros((n, 0, 2)))
 
 
 def run_settings(loop: SampledLoop, duration: float, record_interval: float) -> simulate.SimulationSettings:
@@ -62,7 +57,8 @@ def simulate_from(loop: SampledLoop, x0: np.ndarray, settings: simulate.Simulati
 
 
 def recorded_states(loop: SampledLoop, result: simulate.BatchResult) -> np.ndarray:
-    """xi at every recorded sample (runs, samples, dimension): the plant's deviation and the recorded estimate's."""
+    """xi at every recorded sample (runs, samples, dimension) of a numpy-engine run on the ideal rig: the plant's
+    deviation and the recorded estimate's."""
     xi = [result.x - loop.x_eq]
     if loop.controller.n_internal:
         xi.append(result.x_hat - loop.x_eq)
@@ -90,7 +86,7 @@ def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: in
     CHECK_RECORDED_SAMPLES recorded samples."""
     xi0 = uniform_in_ellipsoid(P, rho, states, rng)
     settings = run_settings(loop, duration, record_interval)
-    chunk = max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
+    chunk = states if loop.compiled else max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
     parts = [_checked_runs(loop, P, rho, xi0[i : i + chunk], settings) for i in range(0, states, chunk)]
     status, ended, left, rise, worst, final = (np.concatenate(column) for column in zip(*parts))
     ok = ~ended & ~left & ~rise
@@ -101,19 +97,38 @@ def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: in
 
 def _checked_runs(loop: SampledLoop, P: np.ndarray, rho: float, xi0: np.ndarray, settings) -> tuple:
     """Per run from xi0: (status, ended, left the set, V rose, worst V ratio between samples, V(end) / V(0))."""
-    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
-                           xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
-    xi = recorded_states(loop, result)
-    V = np.einsum("nti,ij,ntj->nt", xi, P, xi)
+    status, V = (_v_compiled if loop.compiled else _v_recorded)(loop, P, xi0, settings)
     recorded = np.isfinite(V)
     with np.errstate(invalid="ignore", divide="ignore"):
         left = np.any(recorded & (V > rho * (1 + DECREASE_RTOL)), axis=1)
         ratio = V[:, 1:] / V[:, :-1]
         rise = np.any(ratio > 1 + DECREASE_RTOL, axis=1)
         worst = np.nanmax(ratio, axis=1)
-    ended = np.isin(result.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
+    ended = np.isin(status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
     final = V[np.arange(len(xi0)), recorded.sum(axis=1) - 1] / quadratic_form(xi0, P)
-    return result.status, ended, left, rise, worst, final
+    return status, ended, left, rise, worst, final
+
+
+def _v_compiled(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
+    """(statuses, V (runs, samples)) of runs from loop states xi0 on the compiled engine, xi read every record_stride."""
+    stepper = loop.start(xi0, settings)
+    periods = settings.record_stride // settings.control_steps
+    V = [quadratic_form(xi0, P)]
+    for _ in range(settings.n_steps // settings.record_stride):
+        with np.errstate(invalid="ignore", over="ignore"):
+            stepper.advance(periods)
+        V.append(quadratic_form(loop.state_of(stepper), P))
+    with np.errstate(invalid="ignore", over="ignore"):
+        stepper.advance()                         # a last part of a sampling interval, where the duration has one
+    return stepper.result()["status"], np.stack(V, axis=1)
+
+
+def _v_recorded(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
+    """(statuses, V (runs, samples)) of runs from xi0 on the numpy engine (ideal rig), from the recorded states."""
+    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
+                           xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
+    xi = recorded_states(loop, result)
+    return result.status, np.einsum("nti,ij,ntj->nt", xi, P, xi)
 
 
 @dataclass(frozen=True)
@@ -127,12 +142,13 @@ class BasinMap:
 
 
 def initial_loop_states(loop: SampledLoop, alpha0: np.ndarray, beta0: np.ndarray) -> np.ndarray:
-    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, the internal state as the controller starts it."""
+    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, the internal state as the controller starts it
+    and the rig's memory as the simulator does."""
     x0 = np.tile(loop.x_eq, (alpha0.size, 1))
     x0[:, _I_ALPHA] += alpha0
     x0[:, _I_BETA] += beta0
-    z0 = loop.controller.initial_internal(x0[:, : dynamics.N_Q])
-    return np.hstack([x0 - loop.x_eq, z0])
+    y0 = x0[:, : dynamics.N_Q]
+    return loop.join(x0, loop.controller.initial_internal(y0), rig.initial_rig_state(y0, loop.delay))
 
 
 def slice_matrix(loop: SampledLoop, P: np.ndarray) -> np.ndarray:
@@ -166,6 +182,7 @@ class RoaResult:
     state_names: list
     candidate: Candidate
     period: float
+    rig: str                          # the rig the loop runs on (roa_loop.rig_description)
     level: Level | None
     check: Check | None
     basin: BasinMap
@@ -241,7 +258,7 @@ def region_of_attraction(name: str, cfg, spec: RoaSpec, rng: np.random.Generator
     progress(spec.check_states if level else spec.samples + spec.check_states)
     basin = basin_map(loop, candidate.P, spec.basin, spec.duration_s)
     progress(spec.basin.points_per_axis ** 2)
-    return RoaResult(name, loop.state_names(), candidate, loop.period, level, check, basin,
+    return RoaResult(name, loop.state_names(), candidate, loop.period, loop.rig, level, check, basin,
                      np.zeros((2, 2)) if candidate.P is None else slice_matrix(loop, candidate.P))
 
 
@@ -260,17 +277,23 @@ full report's roa stage took 4.4e7 run-steps in 114 s."""
 def run_steps(cfg, spec: RoaSpec) -> dict[str, float]:
     """The run-steps of run_roa by the spec key that sizes them (cost.roa_cost's estimate), from the spec and
     cfg's time step alone: per controller, one period of the loop (its control_steps RK4 steps, whichever
-    engine takes them) for every shell sample, next-level sample and Jacobian probe (2 per dimension of xi,
-    at most 2 N_X) and, at most, every trial of the local search (roa.py's REFINE_*: its rounds end early
-    once no trial fails); and the check's and the map's runs of duration_s each (a run that falls ends
-    early). An upper bound: the check and the map are nearly all of it at the shipped sizes."""
+    engine takes them) for every shell sample, next-level sample and Jacobian probe (2 per dimension of xi:
+    at most the plant's, an estimate's with the commands a delay-aware law keeps, and the rig's memory of
+    roa_loop.memory_parts) and, at most, every trial of the local search (roa.py's REFINE_*: its rounds end
+    early once no trial fails); and the check's and the map's runs of duration_s each (a run that falls
+    ends early). An upper bound: the check and the map are nearly all of it at the shipped sizes."""
     from spatialpend_cli.roa import REFINE_BISECTIONS, REFINE_CANDIDATES, REFINE_ROUNDS, REFINE_STARTS
 
-    s = cfg.simulation
+    s, sensors, actuators = cfg.simulation, cfg.sensors, cfg.actuators
     control_steps = max(1, round(s.control_period_s / s.dt_s))
     run = max(1, round(spec.duration_s / (control_steps * s.dt_s))) * control_steps   # run_settings' whole periods
     refine = REFINE_STARTS * (REFINE_BISECTIONS + REFINE_ROUNDS * (REFINE_CANDIDATES + REFINE_BISECTIONS))
-    periods = spec.samples + max(1, spec.samples // 10) + 2 * (2 * dynamics.N_X) + refine
+    in_flight = dynamics.N_U * sensors.delay_samples
+    rate_limited = actuators.tau2_rate_max_Nm_s is not None or actuators.f5_rate_max_N_s is not None
+    memory = (dynamics.N_Q * ((sensors.velocity_source != "true") + (sensors.velocity_source == "filtered"))
+              + in_flight + dynamics.N_U * (rate_limited + (actuators.time_constant_s > 0)))
+    dimension = 2 * dynamics.N_X + in_flight + memory
+    periods = spec.samples + max(1, spec.samples // 10) + 2 * dimension + refine
     n = len(spec.controllers)
     return {"samples": float(n * periods * control_steps), "check_states": float(n * spec.check_states * run),
             "basin.points_per_axis": float(n * spec.basin.points_per_axis ** 2 * run)}
@@ -294,12 +317,14 @@ def summary_lines(results: list[RoaResult]) -> list[str]:
     lines = []
     for r in results:
         if not r.certified:
-            lines.append(f"{r.controller}: no region: x_e is unstable on the loop sampled at {r.period * 1e3:g} ms "
-                         f"(spectral radius {r.candidate.spectral_radius:.4g} >= 1), so no Lyapunov function exists")
+            lines.append(f"{r.controller}: no region: x_e is unstable on the loop sampled at {r.period * 1e3:g} ms, "
+                         f"rig {r.rig} (spectral radius {r.candidate.spectral_radius:.4g} >= 1), so no Lyapunov "
+                         f"function exists")
             continue
         level, check = r.level, r.check
         lines.append(
-            f"{r.controller}: rho* = {r.rho:.4g} ({r.candidate.source} P, {len(r.state_names)} states), the slice from rest "
+            f"{r.controller}: rho* = {r.rho:.4g} ({r.candidate.source} P, {len(r.state_names)} states, rig {r.rig}), "
+            f"the slice from rest "
             f"reaches {r.slice_extent_deg('alpha'):.3g} deg on alpha, {r.slice_extent_deg('beta'):.3g} deg on beta; "
             f"no counterexample in the {level.confirming} samples after the last of {level.shrinks} shrinks: with "
             f"{100 * level.confidence:g} % confidence V falls on all but {100 * level.epsilon:.2g} % of the set")
@@ -320,7 +345,7 @@ def roa_rows(results: list[RoaResult]) -> list[dict]:
                   f"no Lyapunov function exists" if r.candidate.P is None else "none: rho* = 0")
         level, check, axes = r.level, r.check, r.semi_axes()
         rows.append({
-            "controller": r.controller, "region": region, "candidate": r.candidate.source,
+            "controller": r.controller, "rig": r.rig, "region": region, "candidate": r.candidate.source,
             "spectral_radius": r.candidate.spectral_radius, "control_period_s": r.period,
             "state_dimension": len(r.state_names), "rho_star": r.rho,
             "semi_axis_min": float(axes.min()) if axes.size else 0.0,

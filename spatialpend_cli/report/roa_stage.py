@@ -29,11 +29,12 @@ def roa_settings(cfg: Config, quick: bool) -> dict[str, Any]:
 
 
 def roa_stage_cost(cfg: Config, settings: Mapping[str, Any]):
-    """The stage's run-steps (cost.Cost): cost.roa_cost of its spec, none where the rig is not the ideal one."""
+    """The stage's run-steps (cost.Cost): cost.roa_cost of its spec, none where roa_loop cannot follow the rig."""
     from ..cost import Cost, roa_cost
-    from ..roa import RoaSpec, ideal_rig_problem
+    from ..roa import RoaSpec
+    from ..roa_loop import rig_problem
 
-    return Cost(0.0) if ideal_rig_problem(cfg) else roa_cost(cfg, RoaSpec.model_validate(settings["spec"]))
+    return Cost(0.0) if rig_problem(cfg) else roa_cost(cfg, RoaSpec.model_validate(settings["spec"]))
 
 
 def _drawn_by(name: str, **tables):
@@ -47,11 +48,12 @@ def _drawn_by(name: str, **tables):
 
 def stage_roa(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Candidate, rho*, check and basin map of every controller of the spec, on the report's config."""
-    from ..roa import RoaSpec, ideal_rig_problem
+    from ..roa import RoaSpec
+    from ..roa_loop import rig_problem
     from ..roa_study import roa_tables, run_roa, summary_lines
 
     spec = RoaSpec.model_validate(settings["spec"])
-    problem = ideal_rig_problem(cfg)
+    problem = rig_problem(cfg)
     if problem:
         return StageResult(notes=[f"not computed: {problem}"])
     results = run_roa(cfg, spec)
