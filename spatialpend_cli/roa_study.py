@@ -269,9 +269,9 @@ def run_roa(cfg, spec: RoaSpec, progress: Callable[[int], None] = lambda n: None
                                  progress) for name in spec.controllers]
 
 
-RUN_STEPS_PER_SECOND = 3.8e5
-"""run_roa's speed on one CPU, the shell samples on numpy and the check's many recorded samples included: the
-full report's roa stage took 4.4e7 run-steps in 114 s."""
+RUN_STEPS_PER_SECOND = 7e5
+"""run_roa's speed on one CPU, the shell samples and the check's many recorded samples included: the shipped
+spec took 4.4e7 run-steps in 63 s on a busy 2-core machine."""
 
 
 def run_steps(cfg, spec: RoaSpec) -> dict[str, float]:
