@@ -65,3 +65,29 @@ def test_estimates_read_as_times():
     assert cost.duration_text(30) == "30 s" and cost.duration_text(600) == "10 min"
     assert cost.duration_text(3 * 86400) == "3 days" and "years" in cost.duration_text(1e12)
     assert cost.estimate_line(cost.Cost(2.4e7), 2) == "estimate: 2.4e+07 run-steps, about 10 s on 2 CPUs at 1.2e+06 run-steps/s each"
+
+
+def test_a_sum_of_estimates_takes_the_time_of_its_parts_at_their_engines_speeds():
+    kernel, solver = cost.Cost(2.4e6, driver="a"), cost.Cost(1e5, driver="b", rate=5e4)
+    both = kernel + solver
+    assert both.run_steps == 2.5e6 and both.driver == "a" and both.seconds() == pytest.approx(4.0)
+    assert "about 2 s on 2 CPUs at 6.2e+05 run-steps/s each" in cost.estimate_line(both, 2)
+
+
+def test_synth_prints_its_eq_5_evaluations_only_for_long_work(default_config):
+    line = cost.synthesis_estimate_line(default_config)
+    assert line.startswith("estimate: 2.78e+08 eq 5 evaluations, about 15 s on 1 CPU")
+    short = with_overrides(default_config, ["synthesis.generations=2"], "test")
+    assert cost.synthesis_estimate_line(short) is None
+
+
+def test_the_roa_estimate_names_the_option_that_sized_it(default_config):
+    from spatialpend_cli.config import DEFAULT_ROA_SPEC
+    from spatialpend_cli.roa import load_roa_spec
+
+    spec = load_roa_spec(DEFAULT_ROA_SPEC, {})
+    estimate = cost.roa_cost(default_config, spec, {"check_states": "--check-states 1000"})
+    # 3 controllers x (1000 checked states + 31 x 31 map points) x 1 s at 1e-4 s, and the shell samples' periods
+    assert 3 * 1961 * 10_000 < estimate.run_steps < 1.01 * 3 * 1961 * 10_000
+    assert estimate.driver == "3 controller(s) x --check-states 1000"
+    assert cost.roa_cost(default_config, spec).driver == "3 controller(s) x check_states = 1000"
