@@ -11,7 +11,9 @@ from typing import Annotated
 
 import typer
 
-from .cli_shell import ConfigOption, ForceOption, OutOption, SetOption, app, fail, feedback_law, load, open_run, progress
+from .cli_shell import (ConfigOption, ForceOption, MaxRunStepsOption, OutOption, SetOption, announce, app, check_cost, fail,
+                        feedback_law, load, open_run, progress)
+from .cost import MAX_RUN_STEPS, roa_cost
 from .errors import ConfigError
 from .shipped_configs import DEFAULT_CONFIG, DEFAULT_ROA_SPEC
 
@@ -33,6 +35,7 @@ def roa(
     spec: Annotated[Path, typer.Option("--spec", help="Region-of-attraction spec (default: the shipped roa.yaml).",
                                        show_default=False)] = DEFAULT_ROA_SPEC,
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
+    max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """A region of attraction each controller provably keeps: the level set {V <= rho*} of a quadratic
     Lyapunov function of the sampled closed loop, rho* from N shell samples of the nonlinear loop (with the
@@ -40,6 +43,7 @@ def roa(
     basin map from rest. Writes roa.csv, roa_P.csv, roa_map.csv, roa_overlay.png, roa_share.png."""
     from . import roa as library
     from . import roa_study
+    from .config import shown_path
     from .roa import load_roa_spec
     from .roa_loop import rig_problem
 
@@ -60,7 +64,13 @@ def roa(
     problem = rig_problem(cfg)
     if problem:
         fail(problem)
+    typed = {key: f"{option} {value}" for key, option, value in (("samples", "--samples", samples),
+                                                                 ("check_states", "--check-states", check_states))
+             if value is not None}
+    estimate = roa_cost(cfg, roa_spec, typed)
+    check_cost(estimate, shown_path(spec), max_run_steps)
     with open_run(cfg, out, force, "roa") as folder:
+        announce(estimate)
         try:
             with progress("roa: samples, checked states, map points", roa_study.work_units(roa_spec)) as advance:
                 results = roa_study.run_roa(cfg, roa_spec, advance)
