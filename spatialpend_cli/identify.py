@@ -372,7 +372,9 @@ class _Plan:
 # 18 on the report's quick and full experiments, 3 to 7 for each held-out segment's initial state
 FIT_ITERATIONS, HELDOUT_ITERATIONS = 18, 4
 MIN_SEGMENT_SAMPLES = 10
-MAX_FITTED_SEGMENTS = 50        # 8 initial states each beside the parameters: the solver's work grows as their square
+# 8 initial states each beside the parameters: MINPACK's QR grows as the cube of the segments and cannot be
+# interrupted; at 24 one iteration returns to Python within half a second (Ctrl-C), at 50 it took 2 s
+MAX_FITTED_SEGMENTS = 24
 SOLVER_FLOPS_PER_SECOND = 1e9   # MINPACK's QR of the fit's Jacobian: 80 segments of 200 samples, 9.6e11 in 16 min
 
 

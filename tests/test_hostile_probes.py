@@ -152,7 +152,7 @@ BOUNDED_PROBES = {
     "identify_tiny_segments": (lambda d: ["identify", str(_quiet_log(d)), "--segment-s", "1e-300"],
                                ["--segment-s 1e-300: 0 log samples of 0.001 s; a segment needs at least 10"]),
     "identify_many_segments": (lambda d: ["identify", str(_quiet_log(d)), "--segment-s", "0.01", "--refine-s", "1e300"],
-                               ["segments to fit (8 states each); at most 50"]),
+                               ["segments to fit (8 states each); at most 24"]),
 }
 
 DRIVER = r"""
