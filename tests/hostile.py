@@ -3,6 +3,7 @@ a spec file to spoil, and the CLI as a process of its own."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +39,14 @@ def write_spec(folder: Path, **changes) -> Path:
     return path
 
 
+def ctrl_c_reaches_it() -> None:
+    """Popen's preexec_fn: SIGINT as a terminal's process has it. A shell without job control starts its
+    background commands with SIGINT ignored, an inherited disposition Python keeps; the tests that send
+    Ctrl-C must not depend on how the suite itself was started."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def spatialpend(results_dir: Path, *args: str) -> subprocess.Popen:
     command = [str(Path(sys.executable).parent / "spatialpend"), *args, "--set", f"output.results_dir={results_dir}"]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=results_dir.parent)
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=results_dir.parent,
+                            preexec_fn=ctrl_c_reaches_it)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from hostile import ctrl_c_reaches_it
 from spatialpend_cli import report
 from spatialpend_cli.report import Stage, StageResult, run_report
 from spatialpend_cli.results import RunFolder
@@ -163,7 +164,7 @@ def _children(pid: int) -> list[int]:
 
 def test_ctrl_c_stops_stages_side_by_side_at_once(tmp_path: Path):
     process = subprocess.Popen([sys.executable, "-c", _SLOW_REPORT, str(tmp_path)], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+                               stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=ctrl_c_reaches_it)
     assert process.stdout.readline().strip() == "started"
     deadline = time.monotonic() + 30                 # the report loads its imports and the kernel, then forks
     while len(children := _children(process.pid)) < 2 and time.monotonic() < deadline:
