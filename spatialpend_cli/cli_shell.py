@@ -121,11 +121,15 @@ def main() -> None:
 
 def finished_alone() -> bool:
     """No child process (running or not yet reaped: a sweep's pool of workers, say) and no thread but
-    daemons: the files are written and closed, so leaving without the teardown loses nothing."""
+    daemons: the files are written and closed, so leaving without the teardown loses nothing. The
+    check reaps nothing (WNOWAIT: a child's status stays for whoever waits for it); where waitid is
+    missing (macOS) the teardown runs."""
     if any(thread is not threading.main_thread() and not thread.daemon for thread in threading.enumerate()):
         return False
+    if not hasattr(os, "waitid"):
+        return False
     try:
-        os.waitpid(-1, os.WNOHANG)
+        os.waitid(os.P_ALL, 0, os.WEXITED | os.WNOHANG | os.WNOWAIT)
     except ChildProcessError:
         return True
     return False

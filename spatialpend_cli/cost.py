@@ -164,10 +164,11 @@ def check_synthesis(cfg: Config, source: str) -> None:
 
 def synthesis_estimate_line(cfg: Config) -> str | None:
     """What ``synth`` prints before a GA of more than LONG_WORK_S: its eq 5 evaluations and their time."""
-    seconds = synthesis_point_evaluations(cfg) / GA_POINT_EVALUATIONS_PER_SECOND
+    evaluations = synthesis_point_evaluations(cfg)
+    seconds = evaluations / GA_POINT_EVALUATIONS_PER_SECOND
     if seconds <= LONG_WORK_S:
         return None
-    return (f"estimate: {synthesis_point_evaluations(cfg):.3g} eq 5 evaluations, about {duration_text(seconds)} on "
+    return (f"estimate: {evaluations:.3g} eq 5 evaluations, about {duration_text(seconds)} on "
             f"1 CPU at {GA_POINT_EVALUATIONS_PER_SECOND:.2g} evaluations/s")
 
 

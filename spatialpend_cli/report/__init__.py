@@ -13,7 +13,7 @@ into one folder (``results/report`` by default):
 - ``thumbnails/`` and ``reproducing_section.md``: docs/reproducing.md's "The report" as of this run.
 
 The modules: ``engine`` (stage, key, manifest, run), ``headlines`` (the comparison), ``render``
-(Markdown, HTML, README section), ``mechanism_stages`` (section 2), ``model_stages`` (section
+(Markdown, HTML, the docs section), ``mechanism_stages`` (section 2), ``model_stages`` (section
 3.2), ``recovery`` (the animation), ``sweep_stages`` (one generic stage per sweeps.SWEEPS entry).
 Reuse: see ``engine``; a second report with nothing changed takes seconds, and changing one
 sweep's spec reruns that sweep alone. Nothing here prints: progress goes to the ``on_start`` /
