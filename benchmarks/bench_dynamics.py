@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-from spatialpend_cli.dynamics import forward_dynamics
+from spatialpend_cli.model.dynamics import forward_dynamics
 
 
 def random_states(n: int, seed: int = 0):

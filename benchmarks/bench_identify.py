@@ -11,11 +11,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from spatialpend_cli import identify as idf
-from spatialpend_cli import identify_log as il
-from spatialpend_cli import regressor as rg
 from spatialpend_cli import simulate as sim
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
+from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, log as il
+from spatialpend_cli.model import regressor as rg
 
 TARGET_S = 30.0
 
@@ -33,7 +32,7 @@ def main() -> None:
     result = sim.simulate_configs([cfg])
     simulate_s = time.perf_counter() - start
     log = il.check_log("rig", sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s))
-    names = idf.parameter_names(idf.DEFAULT_PARAMETERS)
+    names = idf.parameter_names(DEFAULT_PARAMETERS)
     start = time.perf_counter()
     fit = idf.identify([log], base, names, idf.IdentifyOptions(cutoff_hz=12.0, segment_s=0.5, refine_s=args.refine))
     identify_s = time.perf_counter() - start

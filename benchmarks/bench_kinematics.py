@@ -14,9 +14,9 @@ import time
 import numpy as np
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-from spatialpend_cli.kinematics import workspace_map
-from spatialpend_cli.mechanism import synth_tables
-from spatialpend_cli.synthesis import fitness_terms
+from spatialpend_cli.model.kinematics import workspace_map
+from spatialpend_cli.model.mechanism import synth_tables
+from spatialpend_cli.model.synthesis import fitness_terms
 
 SUBSAMPLE = 3000
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
-from spatialpend_cli.results import RunFolder
 from spatialpend_cli.mixed_batches import simulate_groups
+from spatialpend_cli.output import RunFolder
 
 KINDS = ("control_period", "delay", "quantisation")
 TARGET_S = 120.0

@@ -2,7 +2,7 @@
 
 For each built-in controller: the candidate (the loop's Jacobian and P), rho* from the spec's N
 shell samples (with the local search), the check by simulation of its M states and the basin map,
-then the whole of it (roa_study.run_roa on the three, as the command runs it; target: under 60 s
+then the whole of it (roa.study.run_roa on the three, as the command runs it; target: under 60 s
 on 2 cores). The baseline ratio: the phases against one plain batch of the same M runs on the
 compiled engine from rest (what a sweep would spend on them), measured in the same run. And the
 one-period map F of a batch of shell samples on the compiled engine (what rho* runs on) against the
@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from spatialpend_cli import engine, roa, roa_loop, roa_study
+from spatialpend_cli import engine
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, load_config
-
+from spatialpend_cli.roa import certify as roa, loop as roa_loop, study as roa_study
 
 REPEATS = 20                       # F timed this many times, the fastest kept
 

@@ -3,7 +3,7 @@
 For each controller: microseconds per run-step (one RK4 step of one run, four plant
 evaluations, the law and the filter) of the numpy reference engine and the compiled engine at
 batch 1 and 1000 on one core, dt = 1e-4 s, each run from a 3 deg alpha tilt; the ratio to one
-MuJoCo RK4 step of the same mechanism (spatialpend_cli.mujoco_model.build_model, measured in the
+MuJoCo RK4 step of the same mechanism (spatialpend_cli.validate.mjcf.build_model, measured in the
 same run; skipped with the reason when MuJoCo or the model builder is missing); the compiled
 engine's speed-up from 1 to 2 threads at batch 1000, beside what two threads of plain arithmetic
 give the machine (two vCPUs of a shared host need not give 2x); and one run through solve_ivp (RK45,
@@ -27,9 +27,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import dynamics, engine
+from spatialpend_cli import engine
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller
+from spatialpend_cli.model import dynamics
 from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs, settings_from_config, simulate_batch
 
 CONTROLLERS = ("lqr", "lqg", "sosmc")
@@ -65,9 +66,9 @@ def mujoco_step_us() -> tuple[float | None, str]:
     except ImportError:
         return None, "mujoco is not installed (pip install mujoco)"
     try:
-        from spatialpend_cli.mujoco_model import build_model
+        from spatialpend_cli.validate.mjcf import build_model
     except ImportError:
-        return None, "spatialpend_cli.mujoco_model (the MJCF builder of `spatialpend validate`) is not in this tree"
+        return None, "spatialpend_cli.validate.mjcf (the MJCF builder of `spatialpend validate`) is not in this tree"
     model = build_model(load_config(DEFAULT_CONFIG))
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     model.opt.timestep = 1e-4

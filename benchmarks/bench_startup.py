@@ -40,7 +40,7 @@ from spatialpend_cli.advisories import run_warnings
 run_warnings(cfg); mark("the design checks (scipy.linalg, the LQR and Kalman designs)")
 import numba; mark("import numba")
 result = sim.simulate_configs([cfg]); mark("simulate 10 s (load the one compiled kernel from its cache, the designs, 1e5 RK4 steps)")
-from spatialpend_cli.results import columns_csv, figure_png
+from spatialpend_cli.output import columns_csv, figure_png
 columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
 text = columns_csv(columns); mark(f"the {len(columns['t_s'])}-row timeseries.csv")
 from spatialpend_cli import figures_simulation as figures; mark("import matplotlib and the figures (in a worker, during the run)")

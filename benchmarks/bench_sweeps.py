@@ -14,7 +14,7 @@ from pathlib import Path
 
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
-from spatialpend_cli.results import RunFolder
+from spatialpend_cli.output import RunFolder
 
 SPECS = DEFAULT_SWEEPS_DIR
 TARGET_S = 300.0

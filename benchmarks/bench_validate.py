@@ -21,11 +21,9 @@ import time
 import mujoco
 import numpy as np
 
-from spatialpend_cli import mujoco_model as mm
-from spatialpend_cli import mujoco_sim as msim
 from spatialpend_cli import simulate as sim
-from spatialpend_cli import validate as val
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.validate import check as val, mjcf as mm, mujoco_plant as msim
 
 
 def _states(cfg, n: int, seed: int = 0) -> np.ndarray:

@@ -18,9 +18,9 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from spatialpend_cli import dynamics
-from spatialpend_cli.config_base import Section
+from spatialpend_cli.config.base import Section
 from spatialpend_cli.control.base import CompiledLaw, StatelessController
+from spatialpend_cli.model import dynamics
 
 JIT = dict(cache=True, error_model="numpy", inline="always")
 

@@ -13,7 +13,7 @@ from scipy.linalg import expm
 from .config import Config
 from .control import build_controller
 from .control.lqg import OUTPUT_MATRIX
-from .kinematics import pivot_condition
+from .model.kinematics import pivot_condition
 
 
 def equilibrium_warnings(cfg: Config) -> list[str]:

@@ -4,7 +4,7 @@ A *run-step* is one RK4 step of one run (engine.steps_taken counts them as the c
 the numpy engine take them). Each estimate comes from the resolved config and spec alone: a sweep
 simulates at most ``Sweep.size(spec)`` runs of ``duration_s / dt_s`` steps each (a run that falls
 ends early, so the estimate is an upper bound); ``roa`` its shell samples' one-period steps and the
-check's and map's runs (roa_study.roa_cost); ``identify`` its segments' runs at a typical iteration
+check's and map's runs (roa.study.roa_cost); ``identify`` its segments' runs at a typical iteration
 count (identify.identify_cost); the report adds up its stages' (each Stage's ``cost``); the GA of
 ``synth`` evaluates eq 5 on every point of its input grid for every member of every generation.
 
@@ -24,7 +24,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .errors import ConfigError
+from .config import ConfigError
 
 if TYPE_CHECKING:
     from .config import Config
@@ -173,10 +173,10 @@ def synthesis_estimate_line(cfg: Config) -> str | None:
 
 
 def roa_cost(cfg: Config, spec, options: Mapping[str, str] | None = None) -> Cost:
-    """``roa`` (roa_study.run_steps: an upper bound), at roa_study's speed, holding its check's recorded
+    """``roa`` (roa.study.run_steps: an upper bound), at roa_study's speed, holding its check's recorded
     samples at once. ``options`` maps the spec keys a command's options set to those options as typed
     (``samples`` -> ``--samples 20000``): the driver names what the user gave."""
-    from . import roa_study
+    from .roa import study as roa_study
 
     steps = roa_study.run_steps(cfg, spec)
     key = max(steps, key=steps.get)
@@ -190,7 +190,7 @@ def identify_cost(samples: list[int], dt: float, n_params: int, options, driver:
     """``identify`` on logs of ``samples`` samples at interval ``dt`` (identify.run_steps: at a typical
     iteration count), its time the kernel's and the fit's solver's; ``driver`` names the options as typed
     (else the settings)."""
-    from . import identify
+    from .identify import fit as identify
 
     steps, solver_s, at_once, substeps = identify.run_steps(samples, dt, n_params, options)
     return Cost(steps, at_once, driver or f"refine_s = {options.refine_s:g} s in segments of {options.segment_s:g} s "
@@ -200,7 +200,7 @@ def identify_cost(samples: list[int], dt: float, n_params: int, options, driver:
 
 def validation_cost(cfg: Config, settings) -> Cost:
     """``validate`` on both plants (validate.validation_run_steps), at their speed per CPU."""
-    from . import validate
+    from .validate import check as validate
 
     return Cost(validate.validation_run_steps(cfg, settings), 0.0,
                 f"--cases {settings.cases} and --duration {settings.duration_s:g}", validate.RUN_STEPS_PER_SECOND)

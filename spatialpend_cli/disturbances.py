@@ -12,8 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.excitation import excitation_signal
+from spatialpend_cli.model import dynamics
 
 DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
 NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)

@@ -11,11 +11,22 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, rig
+from spatialpend_cli import rig
 from spatialpend_cli.control import CONTROLLERS, build_controller, resolve_controller
 from spatialpend_cli.control.bank import ControllerBank
-from spatialpend_cli.simulate import (PER_RUN_SECTIONS, BatchResult, NoiseStreams, RunPlan, batch_key,
-                                      disturbances_from_configs, settings_from_config, simulate_batch, simulated_plant)
+from spatialpend_cli.model import dynamics
+from spatialpend_cli.simulate import (
+    PER_RUN_SECTIONS,
+    BatchResult,
+    NoiseStreams,
+    RunPlan,
+    batch_key,
+    disturbances_from_configs,
+    settings_from_config,
+    simulate_batch,
+    simulated_plant,
+)
+
 
 def per_group_keys() -> dict:
     """Keys in which the runs of one batch may differ beyond the disturbance: every registered controller's

@@ -25,7 +25,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from spatialpend_cli import dynamics
+from spatialpend_cli.model import dynamics
 
 VELOCITY_SOURCES = ("true", "finite_difference", "filtered")
 TRUE_RATES, FINITE_DIFFERENCE, FILTERED = range(3)

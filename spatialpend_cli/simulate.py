@@ -49,12 +49,20 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, engine, kinematics, rig
+from spatialpend_cli import engine, rig
 from spatialpend_cli.control import Controller, build_controller
 from spatialpend_cli.control.bank import ControllerBank
+
 # the disturbances of a batch have a module of their own; simulate.<name> stays their address too
-from spatialpend_cli.disturbances import (DISTURBANCE_NAMES, NOISE_CHUNK, Disturbances, NoiseStreams,  # noqa: F401
-                                          disturbances_from_configs, impulse_force)
+from spatialpend_cli.disturbances import (
+    DISTURBANCE_NAMES,
+    NOISE_CHUNK,
+    Disturbances,
+    NoiseStreams,
+    disturbances_from_configs,
+    impulse_force,
+)
+from spatialpend_cli.model import dynamics, kinematics
 
 STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = (
     "stabilised", "unsettled", "fell", "left_workspace", "diverged")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from spatialpend_cli.animation import mechanism_animation
+from spatialpend_cli.figures.animation import mechanism_animation
 
 
 def _motion(n: int = 30):

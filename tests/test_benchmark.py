@@ -6,8 +6,15 @@ import yaml
 
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError, load_config
 from spatialpend_cli.sweeps import ChunkRunner
-from spatialpend_cli.sweeps.benchmark import (CATEGORIES, BenchmarkSpec, category_cases, level_table, quick_spec,
-                                              run_benchmark, with_options)
+from spatialpend_cli.sweeps.benchmark import (
+    CATEGORIES,
+    BenchmarkSpec,
+    category_cases,
+    level_table,
+    quick_spec,
+    run_benchmark,
+    with_options,
+)
 
 SHIPPED_SPEC = DEFAULT_SWEEPS_DIR / "benchmark.yaml"
 

@@ -7,9 +7,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-from spatialpend_cli.config import (DEFAULT_CONFIG, Config, ConfigError, dump_config, load_config, validate_config,
-                                    with_sections)
-
+from spatialpend_cli.config import (
+    DEFAULT_CONFIG,
+    Config,
+    ConfigError,
+    dump_config,
+    load_config,
+    validate_config,
+    with_sections,
+)
 
 
 def write(tmp_path: Path, text: str, name: str = "cfg.yaml") -> Path:

@@ -2,13 +2,24 @@
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, build_controller
-from spatialpend_cli.control.lqg import (OUTPUT_MATRIX, kalman_design_from_config, kalman_gain, kalman_noise_model,
-                                         lqr_gain, plant_linearisation)
-from spatialpend_cli.control.sosmc import (collocated_torque, guarded_inverse_2x2, noncollocated_torque, twisting,
-                                           twisting_rate)
+from spatialpend_cli.control.lqg import (
+    OUTPUT_MATRIX,
+    kalman_design_from_config,
+    kalman_gain,
+    kalman_noise_model,
+    lqr_gain,
+    plant_linearisation,
+)
+from spatialpend_cli.control.sosmc import (
+    collocated_torque,
+    guarded_inverse_2x2,
+    noncollocated_torque,
+    twisting,
+    twisting_rate,
+)
+from spatialpend_cli.model import dynamics
 
 TOL = 1e-3                                   # singular tolerance used in the PFL identity tests
 

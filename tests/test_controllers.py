@@ -14,13 +14,13 @@ import warnings
 import numpy as np
 import pytest
 import yaml
+from test_engine import FAST, assert_same_runs, both_engines, configs
 
 from spatialpend_cli import control, engine, mixed_batches, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, ConfigError, load_config
 from spatialpend_cli.control import CONTROLLERS, ExternalCommand, Policy, build_controller
+from spatialpend_cli.output import RunFolder
 from spatialpend_cli.report import read_manifest, report_stages, run_report
-from spatialpend_cli.results import RunFolder
-from test_engine import FAST, assert_same_runs, both_engines, configs
 
 PLUGIN = '''
 import numpy as np
@@ -28,7 +28,7 @@ from numba import njit
 from pydantic import Field
 
 from spatialpend_cli import dynamics
-from spatialpend_cli.config_base import Section
+from spatialpend_cli.config.base import Section
 from spatialpend_cli.control.base import CompiledLaw
 from spatialpend_cli.control.lqg import lqr_gain, plant_linearisation
 

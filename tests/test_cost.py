@@ -83,7 +83,7 @@ def test_synth_prints_its_eq_5_evaluations_only_for_long_work(default_config):
 
 def test_the_roa_estimate_names_the_option_that_sized_it(default_config):
     from spatialpend_cli.config import DEFAULT_ROA_SPEC
-    from spatialpend_cli.roa import load_roa_spec
+    from spatialpend_cli.roa.certify import load_roa_spec
 
     spec = load_roa_spec(DEFAULT_ROA_SPEC, {})
     estimate = cost.roa_cost(default_config, spec, {"check_states": "--check-states 1000"})

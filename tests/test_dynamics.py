@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import dynamics as dy
-from spatialpend_cli.kinematics import LinkLengths, acceleration_terms, loop_closure, velocity_coefficients
+from spatialpend_cli.model import dynamics as dy
+from spatialpend_cli.model.kinematics import LinkLengths, acceleration_terms, loop_closure, velocity_coefficients
 
 TABLE_1 = dy.PlantParams(
     links=LinkLengths(0.3, 0.1, 0.35, 0.2), branch=1,
@@ -184,7 +184,7 @@ def test_linearize_rejects_an_equilibrium_the_loop_cannot_reach():
 
 def test_linearization_sign_pattern_matches_paper():
     """NOTES item 1: every sign and zero of the published A, B at x_e is reproduced."""
-    from spatialpend_cli.linearize import PAPER_A, PAPER_B
+    from spatialpend_cli.model.linearize import PAPER_A, PAPER_B
 
     A, B = dy.linearize(TABLE_1)
     np.testing.assert_array_equal(np.sign(A), np.sign(PAPER_A))
@@ -295,7 +295,7 @@ def test_with_pendulum_length(scaling):
 def test_generated_module_is_current():
     """The committed generated code is what the derivation produces (needs sympy, a generation-time tool)."""
     pytest.importorskip("sympy")
-    from spatialpend_cli import _derive_dynamics
+    from spatialpend_cli.model import _derive_dynamics
 
     assert _derive_dynamics.render() == _derive_dynamics.OUTPUT.read_text()
 

@@ -6,10 +6,11 @@ import warnings
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics, engine, mixed_batches, simulate
+from spatialpend_cli import engine, mixed_batches, simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
+from spatialpend_cli.model import dynamics
 
 FAST = ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4"]
 DISTURBED = ["disturbance.noise_tau2_Nm=0.05", "disturbance.noise_f5_N=0.05",
@@ -250,7 +251,7 @@ def test_a_plant_whose_fields_are_per_run_arrays_gives_the_same_rows_as_one_plan
     """The per-run plant of a batch may come as one PlantParams with (n,) arrays where the runs differ."""
     import dataclasses
 
-    from spatialpend_cli.engine.plant import plant_rows
+    from spatialpend_cli.model.dynamics_compiled import plant_rows
 
     plants = [load_config(DEFAULT_CONFIG, overrides).plant_params()
               for overrides in ([], ["plant.pendulum_length_mm=600"], ["plant.m5_kg=0.5", "plant.pivot_mass_kg=0.01"])]
@@ -286,7 +287,7 @@ def test_threads_must_be_at_least_one():
 
 
 def test_the_open_loop_on_the_kernel_is_the_numpy_loop():
-    from spatialpend_cli import validate
+    from spatialpend_cli.validate import check as validate
 
     cfg = load_config(DEFAULT_CONFIG)
     rng = np.random.default_rng(4)

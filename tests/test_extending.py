@@ -15,9 +15,9 @@ import yaml
 
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-from spatialpend_cli.plots import Plot
+from spatialpend_cli.figures.plots import Plot
+from spatialpend_cli.output import RunFolder
 from spatialpend_cli.report import read_manifest, report_stages, run_report
-from spatialpend_cli.results import RunFolder
 from spatialpend_cli.sweeps.base import Sweep, SweepOutput
 from spatialpend_cli.sweeps.cases import case_grid, controller_update, initial_angle_update, merge_updates
 from spatialpend_cli.sweeps.chunks import run_stage

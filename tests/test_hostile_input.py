@@ -13,11 +13,10 @@ from typing import get_args
 
 import pytest
 import yaml
+from hostile import TINY_RUN, leftovers, refused, spatialpend, write_spec
 
 from spatialpend_cli.config import Config, ConfigError, Section, validate_config
-from spatialpend_cli.results import RunFolder
-
-from hostile import TINY_RUN, leftovers, refused, spatialpend, write_spec
+from spatialpend_cli.output import RunFolder
 
 REPO = Path(__file__).resolve().parent.parent
 COARSE_GRID = ["--set", "mechanism.theta2_step_deg=10", "--set", "mechanism.s5_step_mm=30"]

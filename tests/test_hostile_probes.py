@@ -15,10 +15,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hostile import refused, write_spec
 
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR
-
-from hostile import refused, write_spec
 
 
 def disk(root: Path) -> dict[str, tuple]:
@@ -85,7 +84,7 @@ def _big_file(path: Path, size: int) -> Path:
 
 def _quiet_log(folder: Path) -> Path:
     """A valid identify log of 2000 samples at 1 ms, all at rest."""
-    from spatialpend_cli.identify_log import REQUIRED_COLUMNS
+    from spatialpend_cli.identify.log import REQUIRED_COLUMNS
 
     rows = [",".join(REQUIRED_COLUMNS)] + [",".join([f"{i * 1e-3:.3f}"] + ["0"] * (len(REQUIRED_COLUMNS) - 1))
                                            for i in range(2000)]
@@ -329,8 +328,9 @@ def test_probes_are_refused_in_one_line_and_leave_the_disk_as_it_was(run_cli, re
 
 def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch):
     from spatialpend_cli import config
+    from spatialpend_cli.config import loading
 
-    monkeypatch.setattr(config, "installed_package_dirs", lambda: [config.SHIPPED_CONFIGS_DIR.parent.parent.resolve()])
+    monkeypatch.setattr(loading, "installed_package_dirs", lambda: [config.SHIPPED_CONFIGS_DIR.parent.parent.resolve()])
     before = config.DEFAULT_CALIBRATED_CONFIG.read_bytes()
     refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), "--force"),
             "inside the installed spatialpend package")

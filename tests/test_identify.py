@@ -8,12 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spatialpend_cli import excitation as ex
-from spatialpend_cli import identify as idf
-from spatialpend_cli import identify_log as il
-from spatialpend_cli import regressor as rg
-from spatialpend_cli import simulate as sim
+from spatialpend_cli import excitation as ex, simulate as sim
 from spatialpend_cli.config import load_config
+from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, log as il
+from spatialpend_cli.model import regressor as rg
 
 MULTISINE = ["disturbance.excitation.kind=multisine", "disturbance.excitation.tau2_Nm=0.1",
              "disturbance.excitation.f5_N=1.0", "disturbance.excitation.band_hz=[0.2,10]"]
@@ -158,7 +156,7 @@ def test_the_perturbed_rig_is_recovered():
     parameter within 3 % (friction 10 %), the held-out coordinates within 5 % RMS of their range."""
     cfg = load_config("spatialpend_cli/configs/rig_identification.yaml", ["simulation.duration_s=12"])
     log, _ = _log(cfg)
-    names = idf.parameter_names(idf.DEFAULT_PARAMETERS)
+    names = idf.parameter_names(DEFAULT_PARAMETERS)
     result = idf.identify([log], load_config("spatialpend_cli/configs/rig.yaml").plant_params(), names,
                           idf.IdentifyOptions(refine_s=6.0))
     truth = rg.physical_values(sim.simulated_plant(cfg))

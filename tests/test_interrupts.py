@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from hostile import TINY_RUN, leftovers, spatialpend
 
 
@@ -92,7 +91,7 @@ def test_a_jupyter_backend_falls_back_to_agg(results_dir):
 
 FINISHED_ALONE = """
 import multiprocessing, threading, time
-from spatialpend_cli.cli_shell import finished_alone
+from spatialpend_cli.cli.shell import finished_alone
 
 seen = [finished_alone()]
 child = multiprocessing.get_context("fork").Process(target=time.sleep, args=(30,))

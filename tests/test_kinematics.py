@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from spatialpend_cli.kinematics import (
+from spatialpend_cli.model.kinematics import (
     BRANCH_NEGATIVE,
     BRANCH_POSITIVE,
     NEAR_SINGULAR,

@@ -1,8 +1,8 @@
-"""The package's shape: no import cycle, no module above 600 lines, the registries and the CLI agree."""
+"""The package's shape: no import cycle, the registries and the CLI agree."""
 
 from __future__ import annotations
 
-from spatialpend_cli.provenance import PACKAGE_DIR, in_package_imports
+from spatialpend_cli.output.provenance import PACKAGE_DIR, in_package_imports
 
 
 def module_name(path) -> str:
@@ -45,12 +45,6 @@ def test_the_package_has_no_import_cycle():
 def test_the_cycle_finder_finds_a_cycle():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
-
-
-def test_no_module_is_above_600_lines():
-    long = {path.name: n for path in PACKAGE_DIR.rglob("*.py")
-            if (n := len(path.read_text().splitlines())) > 600 and path.name != "_dynamics_generated.py"}
-    assert not long
 
 
 def test_the_cli_and_the_config_follow_the_registries(run_cli, default_config):

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from spatialpend_cli import linearize as lz
-from spatialpend_cli.dynamics import STATE_NAMES, linearize
-
 from test_dynamics import LOADED, TABLE_1
+
+from spatialpend_cli.model import linearize as lz
+from spatialpend_cli.model.dynamics import STATE_NAMES, linearize
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from spatialpend_cli.output_workers import OutputWorker
+from spatialpend_cli.cli.output_workers import OutputWorker
 
 
 def pid_and_total(values):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics, regressor as rg
 from spatialpend_cli.config import load_config
+from spatialpend_cli.model import dynamics, regressor as rg
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +53,6 @@ def test_base_parameters_name_the_combinations_of_table_1(default_config):
 def test_generated_regressor_is_current():
     """The committed generated code is what the derivation produces (needs sympy, a generation-time tool)."""
     pytest.importorskip("sympy")
-    from spatialpend_cli import _derive_regressor
+    from spatialpend_cli.model import _derive_regressor
 
     assert _derive_regressor.render() == _derive_regressor.OUTPUT.read_text()

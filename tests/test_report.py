@@ -17,9 +17,9 @@ from typer.testing import CliRunner
 
 from spatialpend_cli import report
 from spatialpend_cli.cli import app
+from spatialpend_cli.figures.plots import Plot
+from spatialpend_cli.output import RunFolder
 from spatialpend_cli.report import PAPER_HEADLINES, Stage, StageResult, run_report
-from spatialpend_cli.plots import Plot
-from spatialpend_cli.results import RunFolder
 from spatialpend_cli.sweeps import SWEEPS
 
 # ---------------------------------------------------------------------------------------------
@@ -85,13 +85,13 @@ def _toy_stage(name: str, values: dict, figures: dict) -> Stage:
                  for stem, caption in figures.items()}
         return StageResult(tables={stem: plot.data for stem, plot in plots.items()}, figures=plots, values=values)
 
-    return Stage(name, f"Toy {name}", run, ("lqr",), ("kinematics",))
+    return Stage(name, f"Toy {name}", run, ("lqr",), ("model.kinematics",))
 
 
 @pytest.fixture(scope="module")
 def toy_report(tmp_path_factory, default_config):
     """A report whose A entries all match the paper's but one (x2), with K_r[0,0] of the opposite sign."""
-    from spatialpend_cli import paper
+    from spatialpend_cli.model import paper
 
     matrices = {f"A[{i},{j}]": float(v) for (i, j), v in np.ndenumerate(paper.A)}
     matrices["A[6,2]"] *= 2

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-
 from hostile import ctrl_c_reaches_it
+
 from spatialpend_cli import report
+from spatialpend_cli.output import RunFolder
 from spatialpend_cli.report import Stage, StageResult, run_report
-from spatialpend_cli.results import RunFolder
 
 # ---------------------------------------------------------------------------------------------
 # The stage framework, on toy stages
@@ -32,7 +32,7 @@ def counting_stage(name: str, calls: list[str], value: float = 1.0, fail: bool =
         return StageResult(tables={f"{name}_table": pd.DataFrame({"v": [settings["value"]]})},
                            values={f"{name}.value": settings["value"]}, notes=[f"{name} ran"])
 
-    return Stage(name, f"toy stage {name}", run, ("lqr",), ("kinematics",), lambda cfg, quick: {"value": value})
+    return Stage(name, f"toy stage {name}", run, ("lqr",), ("model.kinematics",), lambda cfg, quick: {"value": value})
 
 
 def test_second_report_reuses_every_unchanged_stage(tmp_path: Path, default_config):
@@ -87,7 +87,7 @@ def _dying_stage(name: str) -> Stage:
     def run(cfg, settings, workers):
         os._exit(3)     # the stage's process dies (as if killed): no exception reaches run_stage
 
-    return Stage(name, f"toy stage {name}", run, ("lqr",), ("kinematics",))
+    return Stage(name, f"toy stage {name}", run, ("lqr",), ("model.kinematics",))
 
 
 def test_stages_side_by_side_give_the_records_and_files_of_one_process(tmp_path: Path, default_config):
@@ -118,10 +118,10 @@ def test_a_stage_whose_process_dies_is_failed_and_the_next_report_runs_what_did_
 
 
 def test_code_version_follows_in_package_imports():
-    from spatialpend_cli.provenance import PACKAGE_DIR, source_closure
+    from spatialpend_cli.output.provenance import PACKAGE_DIR, source_closure
 
-    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["mechanism"])}
-    assert {"mechanism.py", "kinematics.py", "synthesis.py", "config.py"} <= closure
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["model.mechanism"])}
+    assert {"model/mechanism.py", "model/kinematics.py", "model/synthesis.py", "config/loading.py"} <= closure
     assert not [name for name in closure if name.startswith(("sweeps/", "report/"))]
     # a stage's key never covers the report's rendering
     stages = {p.relative_to(PACKAGE_DIR).as_posix() for s in report.report_stages() for p in source_closure(s.modules)}
@@ -136,13 +136,13 @@ _SLOW_REPORT = """
 import sys, time
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.report import Stage, StageResult, run_report
-from spatialpend_cli.results import RunFolder
+from spatialpend_cli.output import RunFolder
 
 def slow(cfg, settings, workers):
     time.sleep(60)
     return StageResult()
 
-stages = [Stage(name, name, slow, ("lqr",), ("kinematics",)) for name in ("a", "b", "c", "d")]
+stages = [Stage(name, name, slow, ("lqr",), ("model.kinematics",)) for name in ("a", "b", "c", "d")]
 folder = RunFolder.create(sys.argv[1], "report", command="report")
 print("started", flush=True)
 run_report(load_config(DEFAULT_CONFIG), folder, stages=stages, workers=2)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from spatialpend_cli.results import MARKER, RunFolder, RunFolderError, atomic_write_text, made_by
+from spatialpend_cli.output import MARKER, RunFolder, RunFolderError, atomic_write_text, made_by
 
 
 def test_writes_are_complete_and_leave_no_temporaries(tmp_path: Path):
@@ -176,7 +176,7 @@ def test_columns_csv_is_byte_for_byte_what_pandas_writes():
     import numpy as np
 
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-    from spatialpend_cli.results import columns_csv
+    from spatialpend_cli.output import columns_csv
     from spatialpend_cli.simulate import simulate_configs, simulated_plant, time_series_columns
 
     cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=0.3", "disturbance.impulse_mNm=20",

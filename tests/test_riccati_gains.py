@@ -8,10 +8,17 @@ import control as ct
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, load_config
-from spatialpend_cli.control.lqg import (OUTPUT_MATRIX, LQG, kalman_gain, kalman_noise_model, lqr_gain, lqr_weights,
-                                         plant_linearisation)
+from spatialpend_cli.control.lqg import (
+    LQG,
+    OUTPUT_MATRIX,
+    kalman_gain,
+    kalman_noise_model,
+    lqr_gain,
+    lqr_weights,
+    plant_linearisation,
+)
+from spatialpend_cli.model import dynamics
 
 CASES = [("default.yaml", []), ("rig.yaml", []), ("paper_calibrated.yaml", []),
          ("sosmc_printed.yaml", []), ("default.yaml", ["kalman.noise_model=full"]),

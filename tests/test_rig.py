@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import dynamics, rig
+from spatialpend_cli import rig
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.model import dynamics
 
 
 def test_quantise_rounds_to_the_encoder_quantum_half_to_even_and_leaves_exact_columns_alone():

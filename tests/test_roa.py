@@ -1,12 +1,13 @@
-"""The region of attraction a controller provably keeps (roa.py, spatialpend roa), with modest N."""
+"""The region of attraction a controller provably keeps (roa/certify.py, spatialpend roa), with modest N."""
 import csv
 
 import numpy as np
 import pytest
 
-from spatialpend_cli import roa, roa_loop, roa_study, simulate
+from spatialpend_cli import simulate
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control.discrete import zero_order_hold
+from spatialpend_cli.roa import certify as roa, loop as roa_loop, study as roa_study
 
 CHECK_S = 0.5                      # s, each simulated run
 
@@ -145,8 +146,8 @@ def test_an_unknown_controller_is_refused_in_one_line(run_cli):
 
 
 def test_the_report_stage_shows_both_figures_and_is_reused(tmp_path, default_config):
+    from spatialpend_cli.output import RunFolder
     from spatialpend_cli.report import report_stages, run_report
-    from spatialpend_cli.results import RunFolder
 
     stage = next(s for s in report_stages() if s.name == "roa")
     cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=0.3"])

@@ -1,13 +1,14 @@
-"""The sampled loop on the rig (roa_loop.py): its state, the one-period map on both engines, its linearisation."""
+"""The sampled loop on the rig (roa/loop.py): its state, the one-period map on both engines, its linearisation."""
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from spatialpend_cli import dynamics, roa_loop
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control.discrete import zero_order_hold
+from spatialpend_cli.model import dynamics
+from spatialpend_cli.roa import loop as roa_loop
 
 PERIOD = ["simulation.control_period_s=1e-3"]             # 10 RK4 steps of 0.1 ms per period
 DELAYED = [*PERIOD, "sensors.delay_samples=1", "lqr.design=delay_aware"]

@@ -5,8 +5,16 @@ import pytest
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS
 from spatialpend_cli.simulate import (
-    DIVERGED, FELL, LEFT_WORKSPACE, STABILISED, STATUSES, classify, impulse_force, settings_from_config,
-    simulate_configs)
+    DIVERGED,
+    FELL,
+    LEFT_WORKSPACE,
+    STABILISED,
+    STATUSES,
+    classify,
+    impulse_force,
+    settings_from_config,
+    simulate_configs,
+)
 
 # Tests not about accuracy run at dt = 0.5 ms (the LQR's fast crank-rate pole, -2.6e3 rad/s,
 # needs dt <= ~0.5 ms under a zero-order hold).
@@ -268,7 +276,8 @@ def test_numerical_core_imports_neither_pandas_nor_matplotlib():
     import spatialpend_cli
 
     package = Path(spatialpend_cli.__file__).parent
-    core = ["kinematics.py", "synthesis.py", "dynamics.py", "_dynamics_generated.py", "linearize.py",
+    core = ["model/kinematics.py", "model/synthesis.py", "model/dynamics.py", "model/_dynamics_generated.py",
+            "model/linearize.py",
             "simulate.py", *(f"control/{p.name}" for p in (package / "control").glob("*.py"))]
     for name in core:
         tree = ast.parse((package / name).read_text())

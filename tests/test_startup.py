@@ -11,7 +11,8 @@ import sys
 HEAVY = ("scipy", "pandas", "matplotlib", "numba", "control", "mujoco")
 # Beyond the heavy ones: what the help of the app and of every command but the sweeps' loads none of
 # (the sweep commands are listed from the sweep registry, sweeps.SWEEPS, which holds the specs' models).
-WATCHED = (*HEAVY, "numpy", "pydantic", "yaml", "spatialpend_cli.config", "spatialpend_cli.control")
+WATCHED = (*HEAVY, "numpy", "pydantic", "yaml", "spatialpend_cli.config.loading", "spatialpend_cli.config.sections",
+           "spatialpend_cli.control")
 
 # In one fresh process: print --help of the app and of every command and subcommand, in the app's
 # order, and after each the watched modules loaded so far (a module one help loads shows in every later one).
@@ -66,7 +67,7 @@ def test_help_of_the_app_and_of_every_command_loads_no_heavy_library():
 
 
 def test_the_help_names_every_built_in_controller():
-    from spatialpend_cli.cli_shell import BUILT_IN_CONTROLLERS
+    from spatialpend_cli.cli.shell import BUILT_IN_CONTROLLERS
     from spatialpend_cli.control import BUILT_IN
 
     assert BUILT_IN_CONTROLLERS == tuple(spec.name for spec in BUILT_IN)

@@ -16,10 +16,17 @@ import yaml
 
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError
-from spatialpend_cli.sweeps import bisection, impulse, initial_angle, length, noise, specs
-from spatialpend_cli.sweeps import cases as sweep_cases
-from spatialpend_cli.sweeps import chunks as sweep_chunks
-from spatialpend_cli.results import RunFolder
+from spatialpend_cli.output import RunFolder
+from spatialpend_cli.sweeps import (
+    bisection,
+    cases as sweep_cases,
+    chunks as sweep_chunks,
+    impulse,
+    initial_angle,
+    length,
+    noise,
+    specs,
+)
 
 # The default specs' step (0.5 ms; LQG's estimator needs it) on short runs.
 FAST = ["simulation.dt_s=5.0e-4", "simulation.control_period_s=5.0e-4", "simulation.record_interval_s=1.0e-3",
@@ -297,11 +304,11 @@ def test_chunk_names_change_with_the_simulators_code(default_config, monkeypatch
 
 
 def test_a_chunks_code_version_covers_the_simulator_and_never_the_report():
-    from spatialpend_cli.provenance import PACKAGE_DIR, source_closure
+    from spatialpend_cli.output.provenance import PACKAGE_DIR, source_closure
 
     closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(("simulate", "sweeps.chunks"))}
-    assert {"simulate.py", "dynamics.py", "control/lqg.py", "control/sosmc.py", "sweeps/chunks.py"} <= closure
-    assert not [n for n in closure if n.startswith("report/") or n == "figures.py"]
+    assert {"simulate.py", "model/dynamics.py", "control/lqg.py", "control/sosmc.py", "sweeps/chunks.py"} <= closure
+    assert not [n for n in closure if n.startswith("report/") or n == "figures/paper.py"]
 
 
 def test_length_update_scales_the_pendulum_as_a_uniform_rod_or_keeps_it(default_config):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from spatialpend_cli.kinematics import (
+from spatialpend_cli.model.kinematics import (
     LinkLengths,
     input_grid,
     local_condition_index,
@@ -11,7 +11,7 @@ from spatialpend_cli.kinematics import (
     pivot_jacobian,
     pivot_position,
 )
-from spatialpend_cli.synthesis import FitnessSpec, GASettings, decode, fitness, fitness_terms, run_ga
+from spatialpend_cli.model.synthesis import FitnessSpec, GASettings, decode, fitness, fitness_terms, run_ga
 
 PAPER = np.array([0.300, 0.100, 0.350, 0.200])
 BOUNDS = ((0.2, 0.4), (0.05, 0.2), (0.2, 0.45), (0.1, 0.3))

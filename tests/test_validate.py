@@ -11,15 +11,17 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_CONFIG, load_config, with_sections
-from spatialpend_cli.mujoco_model import INSTALL_HINT, LoopCannotClose, mjcf_xml
+from spatialpend_cli.model import dynamics
+from spatialpend_cli.validate.mjcf import INSTALL_HINT, LoopCannotClose, mjcf_xml
 
 mujoco = pytest.importorskip("mujoco")   # in the test extra; `validate` itself says how to install it
 
-from spatialpend_cli import mujoco_model as mm  # noqa: E402
-from spatialpend_cli import mujoco_sim as msim  # noqa: E402
-from spatialpend_cli import validate as val  # noqa: E402
+from spatialpend_cli.validate import (
+    check as val,  # noqa: E402
+    mjcf as mm,  # noqa: E402
+    mujoco_plant as msim,  # noqa: E402
+)
 
 TOL = val.Tolerances()
 CALIBRATED = DEFAULT_CALIBRATED_CONFIG
@@ -251,7 +253,7 @@ def test_validate_without_mujoco_says_how_to_install(run_cli, monkeypatch):
 
 def test_the_report_stage_is_skipped_with_a_note_without_mujoco(monkeypatch, tmp_path):
     from spatialpend_cli import report
-    from spatialpend_cli.results import RunFolder
+    from spatialpend_cli.output import RunFolder
     from spatialpend_cli.sweeps import validate as validate_kind
 
     monkeypatch.setitem(sys.modules, "mujoco", None)

@@ -12,8 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import Controller
+from spatialpend_cli.model import dynamics
 
 
 class ControllerBank:

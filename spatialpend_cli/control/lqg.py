@@ -47,10 +47,16 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli import dynamics
-from spatialpend_cli.config_base import NonNegativeFloat, PositiveFloat, Section
-from spatialpend_cli.control.discrete import (dlqr_gain, filter_gain, sampled_closed_loop, spectral_radius,
-                                              zero_order_hold)
+from spatialpend_cli.config.base import NonNegativeFloat, PositiveFloat, Section
+from spatialpend_cli.control.discrete import (
+    dlqr_gain,
+    filter_gain,
+    sampled_closed_loop,
+    spectral_radius,
+    zero_order_hold,
+)
+from spatialpend_cli.model import dynamics
+
 
 class LQRConfig(Section):
     """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
@@ -75,7 +81,7 @@ class KalmanConfig(Section):
 
 
 def complex_list(values):
-    from spatialpend_cli.linearize import complex_list   # imported here: linearize loads scipy.optimize
+    from spatialpend_cli.model.linearize import complex_list  # imported here: linearize loads scipy.optimize
 
     return complex_list(values)
 

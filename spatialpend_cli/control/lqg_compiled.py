@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from spatialpend_cli.control.base import CompiledLaw
-from spatialpend_cli.engine.plant import JIT
+from spatialpend_cli.model.dynamics_compiled import JIT
 
 
 def _held_gain(regulator) -> np.ndarray:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import StatelessController
+from spatialpend_cli.model import dynamics
 
 
 class ZeroInput(StatelessController):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit
 
 from spatialpend_cli.control.base import CompiledLaw
-from spatialpend_cli.engine.plant import JIT
+from spatialpend_cli.model.dynamics_compiled import JIT
 
 
 def pack_nothing(c) -> tuple:

@@ -15,8 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import StatelessController
+from spatialpend_cli.model import dynamics
 
 OBSERVATIONS = ("state", "output")
 

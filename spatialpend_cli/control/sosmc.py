@@ -80,9 +80,9 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli import dynamics
-from spatialpend_cli.config_base import Pair, PositiveFloat, Section
+from spatialpend_cli.config.base import Pair, PositiveFloat, Section
 from spatialpend_cli.control.base import StatelessController
+from spatialpend_cli.model import dynamics
 
 COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching")
 

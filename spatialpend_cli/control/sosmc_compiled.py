@@ -2,7 +2,7 @@
 the contract: control/base.py, CompiledLaw). Imported by the compiled engine only (numba).
 
 2 x 2 blocks are row-major tuples (a, b, c, d); the controller's plant model is a plant row
-(engine/plant.py), its mass matrix and bias the generated code's.
+(model/dynamics_compiled.py), its mass matrix and bias the generated code's.
 """
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import math
 import numpy as np
 from numba import njit
 
-from spatialpend_cli import dynamics
 from spatialpend_cli.control.base import CompiledLaw
 from spatialpend_cli.control.sosmc import COMBINATIONS
-from spatialpend_cli.engine.plant import JIT, mass_and_bias, plant_row
+from spatialpend_cli.model import dynamics
+from spatialpend_cli.model.dynamics_compiled import JIT, mass_and_bias, plant_row
 
 FLAT_OUTPUT, FLAT_ANGLE_RATE, ACTUATED_OUTER, PENDULUM_ONLY, SWITCHING = (
     COMBINATIONS.index(name) for name in ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only",

@@ -4,7 +4,7 @@ simulate.simulate_configs dispatches here; this package never imports simulate (
 it is handed the noise streams and returns the BatchResult fields. Same contract, rules and
 results as the numpy reference engine in simulate.py (equal to 1e-10,
 tests/test_engine.py): plant (the generated M, C and the LDL^T solve, compiled from the same
-code, engine/plant.py), RK4, impulse and noise injection, statuses, and the controller's law and
+code, model/dynamics_compiled.py), RK4, impulse and noise injection, statuses, and the controller's law and
 internal state through its compiled law (control/base.py, CompiledLaw; engine/controllers.py),
 looping over steps and runs in one compiled function per law (engine/kernel.py) that releases
 the GIL, so a batch is dealt round-robin to `threads()` threads (one dispatcher to compile,
@@ -63,7 +63,8 @@ def _source_digest() -> str:
     if _digest is None:
         digest = hashlib.sha256()
         for path in sorted(Path(__file__).parent.glob("*.py")) + sorted(CONTROL_DIR.glob("*_compiled.py")) + [
-                PACKAGE_DIR / "_dynamics_generated.py", PACKAGE_DIR / "dynamics.py"]:
+                PACKAGE_DIR / "model" / "_dynamics_generated.py", PACKAGE_DIR / "model" / "dynamics.py",
+                PACKAGE_DIR / "model" / "dynamics_compiled.py"]:
             digest.update(path.read_bytes())
         _digest = digest.hexdigest()[:16]
     return _digest
@@ -125,7 +126,8 @@ class Stepper:
 
     def __init__(self, controller, form, params, settings, dist, noise, record: bool, rig, initial_internal,
                  initial_rig):
-        from spatialpend_cli.engine import kernel, plant
+        from spatialpend_cli.engine import kernel
+        from spatialpend_cli.model import dynamics_compiled as plant
         from spatialpend_cli.rig import quantise
 
         self.controller, self.form, self.settings, self.noise, self.record = controller, form, settings, noise, record
@@ -247,7 +249,8 @@ def integrate_held_input(params, x0: np.ndarray, tau: np.ndarray, dt: float) -> 
     its loop cannot close or nears its tangent assembly (dynamics.configuration_valid) or the state
     stops being finite."""
     from spatialpend_cli.control import ZeroInput
-    from spatialpend_cli.engine import kernel, plant
+    from spatialpend_cli.engine import kernel
+    from spatialpend_cli.model import dynamics_compiled as plant
 
     n, n_steps = tau.shape[:2]
     none = _form(ZeroInput())
@@ -269,7 +272,7 @@ def load_kernel() -> None:
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
     from spatialpend_cli.control import BUILT_IN, ExternalCommand
     from spatialpend_cli.engine import kernel
-    from spatialpend_cli.engine.plant import PLANT_ROW_NAMES
+    from spatialpend_cli.model.dynamics_compiled import PLANT_ROW_NAMES
 
     cfg = load_config(DEFAULT_CONFIG)
     with np.errstate(all="ignore"):
@@ -297,7 +300,7 @@ def simulate_groups(controllers, settings, group: np.ndarray, params, dist, nois
     of a part of the batch (simulate.NoiseStreams); params as for simulate_batch.
     """
     from spatialpend_cli.control.base import has_compiled_law
-    from spatialpend_cli.engine import plant
+    from spatialpend_cli.model import dynamics_compiled as plant
 
     missing = [c for c in controllers if not has_compiled_law(type(c))]
     if missing:

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 from numba.core.caching import FunctionCache
 
-from spatialpend_cli.engine.plant import JIT, accelerations, configuration_valid, has_friction
+from spatialpend_cli.model.dynamics_compiled import JIT, accelerations, configuration_valid, has_friction
 from spatialpend_cli.rig import VELOCITY_SOURCES
 
 RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order

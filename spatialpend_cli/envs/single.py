@@ -97,7 +97,7 @@ class SpatialPendulumEnv(gymnasium.Env):
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: make the env with render_mode='rgb_array'")
             return None
-        from spatialpend_cli import animation
+        from spatialpend_cli.figures import animation
 
         states = np.array(self._states)
         plant = self._batch.plants[0]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import error, spaces
 
-from spatialpend_cli import dynamics
+from spatialpend_cli.model import dynamics
 
 from .task import RigTask
 

@@ -17,10 +17,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from spatialpend_cli import dynamics, engine, rig, simulate
+from spatialpend_cli import engine, rig, simulate
 from spatialpend_cli.control import ExternalCommand
 from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
-from spatialpend_cli.engine import kernel, plant as engine_plant
+from spatialpend_cli.engine import kernel
+from spatialpend_cli.model import dynamics, dynamics_compiled as engine_plant
 
 from .task import Episode, RigTask
 

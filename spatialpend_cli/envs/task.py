@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from spatialpend_cli import config as config_module
-from spatialpend_cli import dynamics, simulate
-from spatialpend_cli.config_runs import MISMATCH_PARAMETERS
+from spatialpend_cli import config as config_module, simulate
+from spatialpend_cli.config.sections import MISMATCH_PARAMETERS
 from spatialpend_cli.control.lqg import lqr_weights
+from spatialpend_cli.model import dynamics
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
 DEFAULT_ACTION_BOUNDS = (10.0, 50.0)      # N m, N: where the config sets no saturation

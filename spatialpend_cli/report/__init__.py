@@ -30,17 +30,17 @@ from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
 from ..config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_SWEEPS_DIR, Config
-from ..provenance import code_version, run_provenance
-from ..results import RunFolder, atomic_write_bytes
+from ..output import RunFolder, atomic_write_bytes
+from ..output.provenance import code_version, run_provenance
 from .engine import Stage, StageRecord, StageResult, finished_since, read_manifest, run_stage, stage_key
 from .headlines import PAPER_HEADLINES, Headline, collect_values, headline_table, paper_headlines
+from .html_page import render_html
+from .identify_stage import from_logs_cost, identify_settings, stage_from_logs
 from .mechanism_stages import stage_jointspace, stage_synth, stage_workspace
 from .model_stages import _calibrated_settings, stage_calibrated, stage_linearize, stage_lqg
-from .identify_stage import from_logs_cost, identify_settings, stage_from_logs
 from .recovery import _recovery_settings, recovery_cost, stage_recovery
+from .render import DOCS_FIGURES, render_markdown, reproducing_section, thumbnail
 from .roa_stage import roa_settings, roa_stage_cost, stage_roa
-from .html_page import render_html
-from .render import DOCS_FIGURES, reproducing_section, render_markdown, thumbnail
 from .sweep_stages import find_spec, sweep_runner, sweep_settings, sweep_stage_cost
 
 
@@ -130,8 +130,8 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
 
     import control  # noqa: F401  (what every process would import again: imported once, before forking)
 
-    from .. import animation, figures  # noqa: F401
-    from ..provenance import preload_imports
+    from ..figures import animation, paper as figures  # noqa: F401
+    from ..output.provenance import preload_imports
 
     preload_imports()
     if cfg.simulation.engine == "compiled":
@@ -209,32 +209,32 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
     closed_loop = closed_loop_sections()
     return (
         Stage("synth", "Section 2.2: GA link synthesis (eq 5)", stage_synth, ("mechanism", "synthesis"),
-              ("mechanism", "figures", "report.mechanism_stages")),
+              ("model.mechanism", "figures.paper", "report.mechanism_stages")),
         Stage("workspace", "Figure 3: dexterous workspace", stage_workspace, ("mechanism", "workspace", "equilibrium"),
-              ("mechanism", "figures", "report.mechanism_stages")),
+              ("model.mechanism", "figures.paper", "report.mechanism_stages")),
         Stage("jointspace", "Figure 4: joint space", stage_jointspace, ("mechanism", "workspace"),
-              ("mechanism", "figures", "report.mechanism_stages")),
+              ("model.mechanism", "figures.paper", "report.mechanism_stages")),
         Stage("linearize", "Section 3.2: linearisation about the upright equilibrium", stage_linearize, PLANT,
-              ("dynamics", "report.model_stages")),
+              ("model.dynamics", "report.model_stages")),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
-              PLANT, ("linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
+              PLANT, ("model.linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
         Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg,
               (*PLANT, *CONTROLLERS["lqg"].sections, "simulation", "sensors", "disturbance"),
-              ("control.lqg", "figures", "report.model_stages")),
+              ("control.lqg", "figures.paper", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              closed_loop, ("simulate", "animation", "report.recovery"), _recovery_settings, cost=recovery_cost),
+              closed_loop, ("simulate", "figures.animation", "report.recovery"), _recovery_settings, cost=recovery_cost),
         Stage("from_logs", "From logs: the plant identified from a simulated rig experiment", stage_from_logs, (),
-              ("identify", "identify_log", "regressor", "simulate", "figures_identify", "report.identify_stage"),
+              ("identify.fit", "identify.log", "model.regressor", "simulate", "figures.identify", "report.identify_stage"),
               identify_settings, cost=from_logs_cost),
         Stage("roa", "Beyond the paper: a region of attraction each controller provably keeps", stage_roa,
-              closed_loop, ("roa", "roa_study", "simulate", "figures_roa", "report.roa_stage"), roa_settings,
+              closed_loop, ("roa.certify", "roa.study", "simulate", "figures.roa", "report.roa_stage"), roa_settings,
               cost=roa_stage_cost),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), closed_loop,
-                ("sweeps", "simulate", "figures", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
+                ("sweeps", "simulate", "figures.paper", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table, cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items()),
         *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), closed_loop,
-                ("sweeps", "simulate", "figures", "report.sweep_stages"),
+                ("sweeps", "simulate", "figures.paper", "report.sweep_stages"),
                 sweep_settings(sweeps_dir, kind, calibrated_config), cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items() if sweep.on_calibrated_plant),
     )

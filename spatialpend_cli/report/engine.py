@@ -21,8 +21,8 @@ import pandas as pd
 
 from .. import engine
 from ..config import Config
-from ..provenance import code_version
-from ..results import RunFolder, atomic_write_bytes, to_json
+from ..output import RunFolder, atomic_write_bytes, to_json
+from ..output.provenance import code_version
 
 CACHE_DIR = ".cache"
 

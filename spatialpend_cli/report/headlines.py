@@ -14,9 +14,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .. import paper
-from ..dynamics import INPUT_NAMES, STATE_NAMES
-from ..paper import Headline
+from ..model import paper
+from ..model.dynamics import INPUT_NAMES, STATE_NAMES
+from ..model.paper import Headline
 from ..sweeps import SWEEPS
 from .engine import StageRecord
 from .sweep_stages import CALIBRATED_PREFIX

@@ -17,12 +17,34 @@ from typing import Any, Mapping, Sequence
 
 import pandas as pd
 
-from ..provenance import package_version
-from ..results import RunFolder
-from .findings import AGREES, DIFFERS, NO_VALUE, MatrixView, findings, format_value, matrix_keys, matrix_views, row_status
+from ..output import RunFolder
+from ..output.provenance import package_version
+from .findings import (
+    AGREES,
+    DIFFERS,
+    NO_VALUE,
+    MatrixView,
+    findings,
+    format_value,
+    matrix_keys,
+    matrix_views,
+    row_status,
+)
 from .headlines import collect_values
-from .render import (TABLE_HEADER, Figure, table_cells, cause_parts, gallery, headline_summary, matrix_heading,
-                     other_data, section_tables, stage_figures, stage_status_line, thumbnail)
+from .render import (
+    TABLE_HEADER,
+    Figure,
+    cause_parts,
+    gallery,
+    headline_summary,
+    matrix_heading,
+    other_data,
+    section_tables,
+    stage_figures,
+    stage_status_line,
+    table_cells,
+    thumbnail,
+)
 
 GALLERY_WIDTH = 240  # px of a gallery thumbnail (shown at half that, sharp on high-density screens)
 

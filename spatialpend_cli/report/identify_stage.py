@@ -7,7 +7,7 @@ from typing import Any, Mapping
 import pandas as pd
 
 from ..config import SHIPPED_CONFIGS_DIR, Config, read_config_mapping
-from ..plots import Plot
+from ..figures.plots import Plot
 from .engine import StageResult
 
 EXPERIMENT = SHIPPED_CONFIGS_DIR / "rig_identification.yaml"
@@ -28,29 +28,29 @@ def _experiment(settings: Mapping[str, Any]) -> Config:
 
 def from_logs_cost(cfg: Config, settings: Mapping[str, Any]):
     """The stage's run-steps (cost.Cost): the experiment's run, then identify's on its recorded log."""
-    from .. import identify as idf
     from .. import simulate as sim
     from ..cost import identify_cost, simulate_cost
+    from ..identify import DEFAULT_PARAMETERS, fit as idf
 
     experiment = _experiment(settings)
     s = sim.settings_from_config(experiment)
     fit = identify_cost([s.n_steps // s.record_stride + 1], s.record_stride * s.dt,
-                        len(idf.parameter_names(idf.DEFAULT_PARAMETERS)), idf.IdentifyOptions(refine_s=settings["refine_s"]))
+                        len(idf.parameter_names(DEFAULT_PARAMETERS)), idf.IdentifyOptions(refine_s=settings["refine_s"]))
     return simulate_cost(experiment) + fit
 
 
 def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Simulate the experiment, identify the plant from its log, compare the fit with the truth."""
-    from .. import identify as idf
     from .. import simulate as sim
     from ..config import load_config
-    from ..identify_log import check_log
+    from ..identify import DEFAULT_PARAMETERS, fit as idf
+    from ..identify.log import check_log
 
     experiment = _experiment(settings)
     result = sim.simulate_configs([experiment])
     truth_plant = sim.simulated_plant(experiment)
     log = check_log("experiment", sim.time_series_columns(result, 0, truth_plant, experiment.actuators.time_constant_s))
-    names = idf.parameter_names(idf.DEFAULT_PARAMETERS)
+    names = idf.parameter_names(DEFAULT_PARAMETERS)
     fit = idf.identify([log], load_config(BASE).plant_params(), names, idf.IdentifyOptions(refine_s=settings["refine_s"]))
     table = pd.DataFrame(idf.parameter_rows(fit, idf.regressor.physical_values(truth_plant)))
     table["error"] = table["fitted"] / table["true"] - 1
@@ -72,6 +72,6 @@ def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
 
 
 def _heldout(heldout):
-    from ..figures_identify import figure_heldout
+    from ..figures.identify import figure_heldout
 
     return figure_heldout(heldout)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping, Sequence
 
 from ..config import Config
-from ..plots import Plot, drawn_by
+from ..figures.plots import Plot, drawn_by
 from .engine import StageResult
 
 
@@ -20,7 +20,7 @@ def _mm_text(values: Sequence[float]) -> str:
 
 def synth_study(cfg: Config, progress: Callable[[int], None] | None = None) -> StageResult:
     """Section 2.2: GA link synthesis with eq 5, beside the paper's lengths under the same fitness."""
-    from ..mechanism import synth_tables
+    from ..model.mechanism import synth_tables
 
     tables = synth_tables(cfg, progress)
     s = tables.summary
@@ -41,7 +41,7 @@ def synth_study(cfg: Config, progress: Callable[[int], None] | None = None) -> S
 
 def workspace_study(cfg: Config) -> StageResult:
     """Figure 3: density and LCI of the pivot points over the input grid."""
-    from ..mechanism import workspace_tables
+    from ..model.mechanism import workspace_tables
 
     tables = workspace_tables(cfg)
     s = tables.summary
@@ -65,7 +65,7 @@ def workspace_study(cfg: Config) -> StageResult:
 
 def jointspace_study(cfg: Config) -> StageResult:
     """Figure 4: reachable / unreachable / near-singular inputs; is the joint space complete?"""
-    from ..mechanism import jointspace_tables
+    from ..model.mechanism import jointspace_tables
 
     tables = jointspace_tables(cfg)
     s = tables.summary

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 
 from ..config import Config, with_sections
-from ..linearize import matrix_records
-from ..plots import Plot
+from ..figures.plots import Plot
+from ..model.linearize import matrix_records
 from .engine import StageResult
 
 
@@ -64,7 +64,7 @@ def _entries(name: str, matrix: np.ndarray) -> dict[str, float]:
 
 def stage_linearize(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Section 3.2: A, B of the nonlinear plant about x_e, derived from Table 1."""
-    from .. import dynamics
+    from ..model import dynamics
 
     q_eq = np.asarray(cfg.equilibrium_q())
     A, B = (np.asarray(m, dtype=float) for m in dynamics.linearize(cfg.plant_params(), q_eq))
@@ -91,7 +91,7 @@ def _calibrated_settings(path: Path) -> Callable[[Config, bool], dict[str, Any]]
 
 def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Section 3.2, NOTES item 1: A, B from Table 1 and from the calibrated parameters, beside the paper's."""
-    from .. import linearize as lin
+    from ..model import linearize as lin
 
     calibrated = with_sections(cfg, {"plant": settings["plant"]}, "report stage settings")
     q_eq = np.asarray(cfg.equilibrium_q())
@@ -117,8 +117,8 @@ def stage_calibrated(cfg: Config, settings: Mapping[str, Any], workers: int) -> 
 
 def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Section 3.2, Figure 5: K_r (eqs 18-21), the Kalman gain (eqs 22-27) and the loop's block diagram."""
-    from .. import dynamics
     from ..control import lqg
+    from ..model import dynamics
 
     design = lqg.LQG.from_config(cfg)  # the controller the simulations run
     A, B, K_r, K_f, C = design.A, design.B, design.K_r, design.K_f, lqg.OUTPUT_MATRIX
@@ -142,6 +142,6 @@ def stage_lqg(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageRe
 
 
 def _block_diagram(blocks: pd.DataFrame, signals: pd.DataFrame):
-    from .. import figures
+    from ..figures import paper as figures
 
     return figures.lqg_block_diagram(blocks, signals)

@@ -41,7 +41,8 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     """One LQG recovery from an alpha impulse on the nonlinear plant: time series and animation.gif."""
     import tempfile
 
-    from .. import animation, simulate
+    from .. import simulate
+    from ..figures import animation
 
     run_cfg = recovery_config(cfg, settings)
     result = simulate.simulate_configs([run_cfg], record=True)

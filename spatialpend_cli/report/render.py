@@ -16,12 +16,21 @@ from typing import Any, Mapping, NamedTuple, Sequence
 
 import pandas as pd
 
-from ..provenance import package_version
+from ..output.provenance import package_version
 from .engine import StageRecord
-from .findings import (AGREES, DIFFERS, NO_VALUE, Cause, Findings, MatrixView, findings, format_value, matrix_keys,
-                       matrix_views)
+from .findings import (
+    AGREES,
+    DIFFERS,
+    NO_VALUE,
+    Cause,
+    Findings,
+    MatrixView,
+    findings,
+    format_value,
+    matrix_keys,
+    matrix_views,
+)
 from .headlines import collect_values
-
 
 DOCS_FIGURES = ("fig03_workspace.png", "fig06_impulse_alpha.png")
 

@@ -1,5 +1,5 @@
-"""Beyond the paper in the report: the region of attraction each controller provably keeps (roa.py,
-roa_study.py), its certified slice on the simulated basin map and the slice's share of the basin.
+"""Beyond the paper in the report: the region of attraction each controller provably keeps (roa/certify.py,
+roa/study.py), its certified slice on the simulated basin map and the slice's share of the basin.
 
 The stage runs the shipped configs/roa.yaml (thinned for ``--quick``) on the report's config; its
 files are prefixed ``certified_`` (the initial-angle sweep writes a ``roa`` table of its own).
@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from ..config import Config
-from ..plots import Plot
+from ..figures.plots import Plot
 from .engine import StageResult
 
 QUICK = {"samples": 2000, "check_states": 100, "duration_s": 0.5, "basin": {"points_per_axis": 7}}
@@ -19,7 +19,7 @@ QUICK = {"samples": 2000, "check_states": 100, "duration_s": 0.5, "basin": {"poi
 def roa_settings(cfg: Config, quick: bool) -> dict[str, Any]:
     """The stage's settings: the shipped spec, with QUICK's smaller N, M and map for ``--quick``."""
     from ..config import DEFAULT_ROA_SPEC
-    from ..roa import load_roa_spec
+    from ..roa.certify import load_roa_spec
 
     spec = load_roa_spec(DEFAULT_ROA_SPEC, {})
     data = spec.model_dump(mode="json")
@@ -31,8 +31,8 @@ def roa_settings(cfg: Config, quick: bool) -> dict[str, Any]:
 def roa_stage_cost(cfg: Config, settings: Mapping[str, Any]):
     """The stage's run-steps (cost.Cost): cost.roa_cost of its spec, none where roa_loop cannot follow the rig."""
     from ..cost import Cost, roa_cost
-    from ..roa import RoaSpec
-    from ..roa_loop import rig_problem
+    from ..roa.certify import RoaSpec
+    from ..roa.loop import rig_problem
 
     return Cost(0.0) if rig_problem(cfg) else roa_cost(cfg, RoaSpec.model_validate(settings["spec"]))
 
@@ -40,7 +40,7 @@ def roa_stage_cost(cfg: Config, settings: Mapping[str, Any]):
 def _drawn_by(name: str, **tables):
     """figures_roa.<name>(data, **tables), importing matplotlib only when drawn."""
     def draw(data):
-        from .. import figures_roa
+        from ..figures import roa as figures_roa
 
         return getattr(figures_roa, name)(data, **tables)
     return draw
@@ -48,9 +48,9 @@ def _drawn_by(name: str, **tables):
 
 def stage_roa(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Candidate, rho*, check and basin map of every controller of the spec, on the report's config."""
-    from ..roa import RoaSpec
-    from ..roa_loop import rig_problem
-    from ..roa_study import roa_tables, run_roa, summary_lines
+    from ..roa.certify import RoaSpec
+    from ..roa.loop import rig_problem
+    from ..roa.study import roa_tables, run_roa, summary_lines
 
     spec = RoaSpec.model_validate(settings["spec"])
     problem = rig_problem(cfg)

@@ -18,13 +18,32 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..config import (DEFAULT_SWEEPS_DIR, Config, ConfigError, describe_validation_error, load_config, referenced_path,
-                      shown_path, with_overrides)
-from ..results import RunFolder
-from ..safe_yaml import excerpt, read_yaml_file
-from . import (benchmark, control_period, delay, impulse, initial_angle, length, long_hold, noise, quantisation,
-               rig_hold, validate)
-from ..plots import Plot
+from ..config import (
+    DEFAULT_SWEEPS_DIR,
+    Config,
+    ConfigError,
+    describe_validation_error,
+    load_config,
+    referenced_path,
+    shown_path,
+    with_overrides,
+)
+from ..config.safe_yaml import excerpt, read_yaml_file
+from ..figures.plots import Plot
+from ..output import RunFolder
+from . import (
+    benchmark,
+    control_period,
+    delay,
+    impulse,
+    initial_angle,
+    length,
+    long_hold,
+    noise,
+    quantisation,
+    rig_hold,
+    validate,
+)
 from .base import Sweep, SweepOutput
 from .chunks import BatchFunction, ChunkRunner, check_scheduler
 from .specs import SweepSpec

@@ -17,8 +17,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from ..paper import Headline
-from ..plots import Plot
+from ..figures.plots import Plot
+from ..model.paper import Headline
 from .specs import SweepSpec
 
 if TYPE_CHECKING:   # pandas too: `spatialpend sweep --help` imports this module, and pandas loads where tables are built

@@ -44,8 +44,8 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from ..config import MISMATCH_PARAMETERS, Config, ConfigError, ControllerName
-from ..plots import Plot, drawn_by
-from ..safe_yaml import excerpt
+from ..config.safe_yaml import excerpt
+from ..figures.plots import Plot, drawn_by
 from .base import Sweep, SweepOutput
 from .cases import Case, case_grid, controller_update, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
@@ -220,7 +220,7 @@ def mismatch_update(factors: dict[str, float]) -> dict:
 
 def assembles(base: Config, factors: dict[str, Any]) -> np.ndarray:
     """Whether the plant with these factors (floats or (n,) arrays) closes its loop at x_e."""
-    from ..dynamics import configuration_valid, scaled_plant
+    from ..model.dynamics import configuration_valid, scaled_plant
 
     plant = scaled_plant(base.plant_params(), factors)
     return np.asarray(configuration_valid(np.asarray(base.equilibrium_q()), plant))

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..config import Config, ConfigError
-from ..results import RunFolder
+from ..output import RunFolder
 from .cases import Case, build_config
 from .specs import SweepSpec
 
@@ -80,7 +80,7 @@ def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int
 @functools.lru_cache(maxsize=1)
 def simulation_code_version() -> str:
     """The package version and a hash of the simulator's and this module's source (read once per process)."""
-    from ..provenance import code_version
+    from ..output.provenance import code_version
 
     return code_version(("simulate", "mixed_batches", "sweeps.chunks"))
 
@@ -128,7 +128,8 @@ def series_table(labels: Sequence[Mapping[str, Any]], configs: Sequence[Config],
                  step_s: float) -> pd.DataFrame:
     """Recorded runs sampled every ``step_s``: angles (deg), actuators, pivot position (mm) and LCI."""
     import pandas as pd
-    from ..kinematics import pivot_condition
+
+    from ..model.kinematics import pivot_condition
 
     t = np.asarray(result.t, dtype=float)
     stride = max(1, int(round(step_s / (t[1] - t[0])))) if t.size > 1 else 1

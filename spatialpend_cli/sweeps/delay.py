@@ -8,13 +8,21 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import Field
 
 from ..config import Config, ControllerName
-from ..plots import Plot
+from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .bisection import bisection_rounds
 from .cases import merge_updates, stabilised_definition
 from .chunks import ChunkRunner
-from .rig_common import (DEFAULT_RECOVERY, Disturbance, bisect_checked, design_update, designs_of, drawn_by_rig,
-                         limit_columns, recovery_cases)
+from .rig_common import (
+    DEFAULT_RECOVERY,
+    Disturbance,
+    bisect_checked,
+    design_update,
+    designs_of,
+    drawn_by_rig,
+    limit_columns,
+    recovery_cases,
+)
 from .specs import RunStatus, SweepSpec
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`

@@ -8,14 +8,21 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 
-from .. import paper
 from ..config import Config
-from ..paper import CONTROL_WHY, Headline
-from ..plots import Plot, drawn_by
+from ..figures.plots import Plot, drawn_by
+from ..model import paper
+from ..model.paper import CONTROL_WHY, Headline
 from .base import Sweep, SweepOutput
 from .bisection import bisect_stage, bisection_size
-from .cases import (Case, case_grid, controller_update, first_replicate_case, initial_angle_update, merge_updates,
-                    stabilised_definition)
+from .cases import (
+    Case,
+    case_grid,
+    controller_update,
+    first_replicate_case,
+    initial_angle_update,
+    merge_updates,
+    stabilised_definition,
+)
 from .chunks import ChunkRunner, run_stage
 from .specs import STABILISED, Axis, BisectingSweepSpec, SpecModel
 from .summaries import bracket_notes, comparison, every_other, other_criteria_notes, primary, yes_no

@@ -7,13 +7,21 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .. import paper
 from ..config import Config
-from ..paper import CONTROL_WHY, IMPULSE_WHY, LENGTH_LABELS, Headline
-from ..plots import Plot, drawn_by
+from ..figures.plots import Plot, drawn_by
+from ..model import paper
+from ..model.paper import CONTROL_WHY, IMPULSE_WHY, LENGTH_LABELS, Headline
 from .base import Sweep, SweepOutput
 from .bisection import bisect_impulses, bisection_size
-from .cases import Case, case_grid, controller_update, first_replicate_case, impulse_update, merge_updates, stabilised_definition
+from .cases import (
+    Case,
+    case_grid,
+    controller_update,
+    first_replicate_case,
+    impulse_update,
+    merge_updates,
+    stabilised_definition,
+)
 from .chunks import ChunkRunner, run_stage
 from .specs import Axis, BisectingSweepSpec, ControllerName, PositiveFloat
 from .summaries import bracket_notes, comparison, other_criteria_notes, primary, yes_no
@@ -31,7 +39,7 @@ class LengthSweepSpec(BisectingSweepSpec):
 
 def length_update(base: Config, factor: float, scaling: str) -> dict:
     """Plant keys for a pendulum ``factor`` times the base length (dynamics.with_pendulum_length)."""
-    from ..dynamics import with_pendulum_length
+    from ..model.dynamics import with_pendulum_length
 
     params = base.plant_params()
     scaled = with_pendulum_length(params, params.pendulum_length * factor, scaling=scaling)

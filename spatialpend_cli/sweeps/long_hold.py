@@ -7,10 +7,10 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from .. import paper
 from ..config import Config
-from ..paper import CONTROL_WHY, Headline
-from ..plots import Plot, drawn_by
+from ..figures.plots import Plot, drawn_by
+from ..model import paper
+from ..model.paper import CONTROL_WHY, Headline
 from .base import Sweep, SweepOutput
 from .cases import case_grid, controller_update, impulse_update, merge_updates, noise_update, stabilised_definition
 from .chunks import ChunkRunner, run_stage

@@ -9,7 +9,7 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config, ControllerName
-from ..plots import Plot
+from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage

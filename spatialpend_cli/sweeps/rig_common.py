@@ -108,7 +108,7 @@ def drawn_by_rig(name: str, **options: Any) -> Callable[[pd.DataFrame], Any]:
     import pandas as pd
 
     def draw(data: pd.DataFrame):
-        from .. import figures_rig
+        from ..figures import rig as figures_rig
 
         return getattr(figures_rig, name)(data, **options)
     return draw

@@ -6,9 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Literal
 
-
 from ..config import RIG_CONFIG, Config, ControllerName, merged_config, read_config_sections
-from ..plots import Plot
+from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, controller_update, stabilised_definition
 from .chunks import ChunkRunner, run_stage
@@ -85,8 +84,9 @@ def rig_table(values: Mapping[str, Any]) -> pd.DataFrame:
     largest control period (without and with a sample of delay), the largest delay at 1 kHz, the
     coarsest encoder tolerated (each with the design or rate source achieving it), and how it ends
     on configs/rig.yaml."""
-    from ..control import CONTROLLERS, controller_label
     import pandas as pd
+
+    from ..control import CONTROLLERS, controller_label
 
     rows = []
     measured = {key.split(".")[2] for key in values if key.startswith("rig.") and key.count(".") >= 2}

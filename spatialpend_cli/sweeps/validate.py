@@ -15,9 +15,9 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config, ControllerName
-from ..mujoco_model import INSTALL_HINT, mujoco_available
-from ..paper import Headline
-from ..plots import Plot, drawn_by
+from ..figures.plots import Plot, drawn_by
+from ..model.paper import Headline
+from ..validate.mjcf import INSTALL_HINT, mujoco_available
 from .base import Sweep, SweepOutput
 from .chunks import ChunkRunner
 from .specs import SweepSpec
@@ -36,14 +36,14 @@ class ValidateSweepSpec(SweepSpec):
 
 
 def _settings(spec: ValidateSweepSpec):
-    from ..validate import ValidationSettings
+    from ..validate.check import ValidationSettings
 
     return ValidationSettings(duration_s=spec.duration_s, cases=spec.cases, controllers=tuple(spec.controllers),
                               seed=spec.seed)
 
 
 def validate_size(spec: ValidateSweepSpec) -> int:
-    from ..validate import validation_size
+    from ..validate.check import validation_size
 
     return validation_size(_settings(spec))
 
@@ -52,7 +52,7 @@ def run_validate(spec: ValidateSweepSpec, base: Config, runner: ChunkRunner) -> 
     """validate.run_validation on the base config; an empty output with the reason where MuJoCo is absent."""
     if not mujoco_available():
         return SweepOutput({}, {"sweep": "validate", "skipped": SKIPPED, "paper_comparison": []})
-    from ..validate import run_validation
+    from ..validate.check import run_validation
 
     result = run_validation(base, _settings(spec), runner.advance)
     s = result.summary
