@@ -43,7 +43,7 @@ result = sim.simulate_configs([cfg]); mark("simulate 10 s (load the one compiled
 from spatialpend_cli.output import columns_csv, figure_png
 columns = sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s)
 text = columns_csv(columns); mark(f"the {len(columns['t_s'])}-row timeseries.csv")
-from spatialpend_cli import figures_simulation as figures; mark("import matplotlib and the figures (in a worker, during the run)")
+from spatialpend_cli.figures import simulation as figures; mark("import matplotlib and the figures (in a worker, during the run)")
 for draw in (figures.figure_simulation_angles, figures.figure_simulation_actuators):
     figure_png(draw(columns, "LQG"))
 mark("draw angles.png and actuators.png (in the worker, after the run)")
