@@ -1,6 +1,6 @@
 """What a command will cost, known before it allocates or runs anything: run-steps and bytes.
 
-A *run-step* is one RK4 step of one run (engine.steps_taken counts them as the compiled kernel and
+A *run-step* is one RK4 step of one run (sim.steps_taken counts them as the compiled kernel and
 the numpy engine take them). Each estimate comes from the resolved config and spec alone: a sweep
 simulates at most ``Sweep.size(spec)`` runs of ``duration_s / dt_s`` steps each (a run that falls
 ends early, so the estimate is an upper bound); ``roa`` its shell samples' one-period steps and the
@@ -41,7 +41,7 @@ RUN_STEPS_PER_SECOND = 1.2e6       # the compiled kernel on one CPU of a 2020s l
 LONG_WORK_S = 5.0                  # estimates are printed for work longer than this
 RECORDED_BYTES_PER_SAMPLE = 22 * 8  # state, estimate, command, disturbance of one recorded sample (float64)
 RUN_STATE_BYTES = 4096             # a run's state, design and outcome in the kernel and its tables
-NOISE_SEGMENT_BYTES = 6 * 8 * (1 << 19)  # the held noise one kernel call is handed (engine.SEGMENT_RUN_PERIODS)
+NOISE_SEGMENT_BYTES = 6 * 8 * (1 << 19)  # the held noise one kernel call is handed (sim.compiled_engine.SEGMENT_RUN_PERIODS)
 # Counts of a spec that do not set its size (ids, seeds, batch sizes) are never named as its driver.
 _NOT_SIZES = ("seed", "chunk_size", "bits_per_gene")
 
@@ -78,7 +78,7 @@ def steps_per_run(duration_s: float, dt_s: float) -> float:
 
 
 def recorded_bytes(cfg: Config, duration_s: float) -> float:
-    """Bytes of one recorded run's time series (simulate.SimulationSettings' record stride)."""
+    """Bytes of one recorded run's time series (sim.SimulationSettings' record stride)."""
     s = cfg.simulation
     stride = max(1, round(s.record_interval_s / s.dt_s))
     return (steps_per_run(duration_s, s.dt_s) / stride + 1) * RECORDED_BYTES_PER_SAMPLE
@@ -173,15 +173,15 @@ def synthesis_estimate_line(cfg: Config) -> str | None:
 
 
 def roa_cost(cfg: Config, spec, options: Mapping[str, str] | None = None) -> Cost:
-    """``roa`` (roa.study.run_steps: an upper bound), at roa_study's speed, holding its check's recorded
-    samples at once. ``options`` maps the spec keys a command's options set to those options as typed
+    """``roa`` (roa.study.run_steps: an upper bound), at roa_study's speed, holding its check's runs and
+    their V at once. ``options`` maps the spec keys a command's options set to those options as typed
     (``samples`` -> ``--samples 20000``): the driver names what the user gave."""
     from .roa import study as roa_study
 
     steps = roa_study.run_steps(cfg, spec)
     key = max(steps, key=steps.get)
     value = spec.basin.points_per_axis if key.startswith("basin") else getattr(spec, key)
-    return Cost(sum(steps.values()), roa_study.CHECK_RECORDED_SAMPLES * RECORDED_BYTES_PER_SAMPLE,
+    return Cost(sum(steps.values()), roa_study.held_bytes(spec),
                 f"{len(spec.controllers)} controller(s) x {(options or {}).get(key, f'{key} = {value}')}",
                 roa_study.RUN_STEPS_PER_SECOND)
 

@@ -16,11 +16,12 @@ import pytest
 import yaml
 from test_engine import FAST, assert_same_runs, both_engines, configs
 
-from spatialpend_cli import control, engine, mixed_batches, simulate
+from spatialpend_cli import control, sim
 from spatialpend_cli.config import DEFAULT_CONFIG, ConfigError, load_config
-from spatialpend_cli.control import CONTROLLERS, ExternalCommand, Policy, build_controller
+from spatialpend_cli.control import CONTROLLERS, Policy, build_controller
 from spatialpend_cli.output import RunFolder
 from spatialpend_cli.report import read_manifest, report_stages, run_report
+from spatialpend_cli.sim import compiled_engine
 
 PLUGIN = '''
 import numpy as np
@@ -122,7 +123,7 @@ def plugin(tmp_path, monkeypatch):
 @pytest.fixture()
 def notices_are_errors():
     with warnings.catch_warnings():
-        warnings.filterwarnings("error", category=engine.EngineNotice, message=".*numpy engine")
+        warnings.filterwarnings("error", category=compiled_engine.EngineNotice, message=".*numpy engine")
         yield
 
 
@@ -156,10 +157,10 @@ def test_its_section_is_read_under_its_name_and_validated(plugin):
 
 def test_a_numpy_only_outside_controller_runs_on_numpy_with_a_notice(plugin):
     cfgs = configs("simulation.controller=spatialpend_plugin_test:NumpyOnly", "simulation.duration_s=0.1")
-    engine._warned.discard("fallback:NumpyOnly")
-    with pytest.warns(engine.EngineNotice, match="numpy_only"):
-        compiled = simulate.simulate_configs(cfgs)                 # the compiled engine, by default
-    reference = simulate.simulate_configs([c.model_copy(update={"simulation": c.simulation.model_copy(
+    compiled_engine._warned.discard("fallback:NumpyOnly")
+    with pytest.warns(compiled_engine.EngineNotice, match="numpy_only"):
+        compiled = sim.simulate_configs(cfgs)                 # the compiled engine, by default
+    reference = sim.simulate_configs([c.model_copy(update={"simulation": c.simulation.model_copy(
         update={"engine": "numpy"})}) for c in cfgs])
     np.testing.assert_array_equal(compiled.x, reference.x)
     assert not CONTROLLERS["numpy_only"].compiled
@@ -168,7 +169,7 @@ def test_a_numpy_only_outside_controller_runs_on_numpy_with_a_notice(plugin):
 def test_an_outside_controller_in_a_mixed_batch_and_a_sweep(plugin, notices_are_errors, run_cli, results_dir, tmp_path):
     cfgs = (configs(f"simulation.controller={plugin}", "simulation.duration_s=0.3")
             + configs("simulation.controller=lqg", "simulation.duration_s=0.3"))
-    reference, compiled = both_engines(cfgs, batch_function=mixed_batches.simulate_groups)
+    reference, compiled = both_engines(cfgs, batch_function=sim.simulate_groups)
     assert_same_runs(reference, compiled)
     spec = tmp_path / "noise.yaml"
     spec.write_text(yaml.safe_dump({"kind": "noise", "base_config": str(DEFAULT_CONFIG), "controllers": [plugin, "lqr"],
@@ -239,80 +240,82 @@ def test_a_file_path_controller_and_the_controllers_listing(plugin, run_cli):
 
 
 # ---------------------------------------------------------------------------------------------
-# The stepping API, the initial internal state, the held command and the policy
+# The stepping API, the loop's input commands and the policy
 
 
-def _batch(*overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0))):
+def _plan(controller, *overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0))):
+    """(base config, the plan of two runs of `controller`: a name, or a controller object)."""
     cfgs = configs(*overrides, "simulation.duration_s=0.3", runs=runs)
     base = cfgs[0]
-    settings = simulate.settings_from_config(base)
-    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
-    return base, settings, dist
+    dist = sim.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    law = build_controller(controller, base) if isinstance(controller, str) else controller
+    return base, sim.Plan.single(law, base.plant_params(), sim.settings_from_config(base), dist)
 
 
+@pytest.mark.parametrize("engine", sim.ENGINES)
 @pytest.mark.parametrize("controller", ["lqg", "lqr", "sosmc"])
-def test_stepping_in_segments_gives_the_runs_of_one_call(controller, monkeypatch):
-    base, settings, dist = _batch(f"simulation.controller={controller}", "sensors.delay_samples=1",
-                                  "lqr.design=delay_aware")
-    law = build_controller(controller, base)
-    whole = engine.simulate_batch(law, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
-    stepper = engine.start(law, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
+def test_stepping_in_segments_gives_the_runs_of_one_call(controller, engine):
+    _, plan = _plan(controller, "sensors.delay_samples=1", "lqr.design=delay_aware")
+    whole = sim.simulate(plan, engine)
+    stepper = sim.start(plan, engine)
     for periods in (1, 7, 100, 1):
         stepper.advance(periods)
     assert stepper.period == 109 and not stepper.done
     pieces = stepper.advance().result()
     assert stepper.done
     for name in ("x", "u", "x_hat", "y", "status", "end_time", "rms_tau2"):
-        if whole[name] is not None:
-            np.testing.assert_array_equal(pieces[name], whole[name], err_msg=name)
+        if getattr(whole, name) is not None:
+            np.testing.assert_array_equal(getattr(pieces, name), getattr(whole, name), err_msg=name)
 
 
-def test_an_initial_internal_state_is_the_same_on_both_engines():
-    base, settings, dist = _batch("simulation.controller=lqg")
-    lqg = build_controller("lqg", base)
-    x0 = dist.x0.copy()
+def test_a_state_with_rates_and_an_estimate_off_is_the_same_on_both_engines():
+    base, plan = _plan("lqg")
+    lqg = plan.controllers[0]
+    x0 = plan.disturbances.x0.copy()
     x0[:, 6] += 0.2                                          # a rate on alpha at t = 0
-    dist = dataclasses.replace(dist, x0=x0)
-    error = np.zeros((2, lqg.n_internal))
-    error[:, 2] = np.deg2rad(1.0)                             # the estimate off by 1 deg on alpha
-    reference = simulate.simulate_batch(lqg, base.plant_params(), settings, dist, initial_internal=error)
-    compiled = simulate.BatchResult(**engine.simulate_batch(lqg, base.plant_params(), settings, dist,
-                                                            simulate.NoiseStreams(dist), initial_internal=error))
+    z0 = np.zeros((2, lqg.n_internal))
+    z0[:, 2] = np.deg2rad(1.0)                               # the estimate off by 1 deg on alpha
+    state = sim.LoopLayout(lqg.n_internal, 0).start(x0, z0, x0[:, :4])
+    reference, compiled = (sim.simulate(plan, engine, initial_state=state) for engine in ("numpy", "compiled"))
     assert_same_runs(reference, compiled)
     np.testing.assert_allclose(reference.x_hat[:, 0, 2], base.equilibrium_q()[2] + np.deg2rad(1.0))
-    plain = simulate.simulate_batch(lqg, base.plant_params(), settings, dist)
+    plain = sim.simulate(plan, "numpy")
     assert not np.allclose(plain.x_hat[:, 0], reference.x_hat[:, 0])
-    with pytest.raises(ValueError, match="initial_internal of shape"):
-        simulate.simulate_batch(lqg, base.plant_params(), settings, dist, initial_internal=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="loop states of shape"):
+        sim.simulate(plan, "numpy", initial_state=np.zeros((2, 3)))
 
 
-def test_a_command_held_from_outside_steps_on_the_kernel_as_on_numpy():
-    base, settings, dist = _batch("simulation.controller=none", runs=(("alpha", 1.0, 0.0), ("beta", 1.0, 0.0)))
-    held = ExternalCommand()
-    action = np.array([[0.01, 0.5], [-0.02, -0.3]])
-    reference = simulate.simulate_batch(held, base.plant_params(), settings, dist, initial_internal=action)
-    stepper = engine.start(held, base.plant_params(), settings, dist, simulate.NoiseStreams(dist))
-    stepper.state.z[:] = action                               # what an env does before each step
-    stepper.advance(10)
-    stepper.state.z[:] = 0.0
-    stepper.advance()
-    stepped = simulate.BatchResult(**stepper.result())
-    np.testing.assert_allclose(reference.u[:, 0], action)
-    np.testing.assert_array_equal(stepped.u[:, :10], reference.u[:, :10])
-    assert np.all(stepped.u[:, 11:][np.isfinite(stepped.u[:, 11:])] == 0.0)
-    whole = simulate.BatchResult(**engine.simulate_batch(held, base.plant_params(), settings, dist,
-                                                         simulate.NoiseStreams(dist), initial_internal=action))
-    assert_same_runs(reference, whole)
+@pytest.mark.parametrize("engine", sim.ENGINES)
+def test_commands_from_outside_are_the_loops_input_through_the_rig(engine):
+    """The loop's input commands in place of the law's, through the delay and saturation, on both engines;
+    handed a period at a time (a Gymnasium env's step) or for the whole run, the same runs."""
+    _, plan = _plan("none", "sensors.delay_samples=1", "simulation.tau2_max_Nm=0.015",
+                    runs=(("alpha", 1.0, 0.0), ("beta", 1.0, 0.0)))
+    periods = plan.shared.n_steps // plan.shared.control_steps
+    commands = np.zeros((2, periods, 2))
+    commands[:, :10] = [[0.01, 0.5]], [[-0.02, -0.3]]
+    whole = sim.simulate(plan, engine, commands=commands)
+    np.testing.assert_array_equal(whole.u[:, 0], 0.0)                          # c_-1 = 0 in flight at t_0
+    np.testing.assert_allclose(whole.u[:, 10], [[0.01, 0.5], [-0.015, -0.3]])  # c_0 from t_1: tau2 saturated
+    stepper = sim.start(plan, engine)
+    for p in range(periods):
+        stepper.advance(1, commands[:, p: p + 1])
+    assert_same_runs(whole, stepper.result())
+    if engine == "numpy":
+        assert_same_runs(whole, sim.simulate(plan, "compiled", commands=commands))
+    with pytest.raises(ValueError, match="commands of shape"):
+        sim.start(plan, "compiled").advance(2, commands[:, :1])
 
 
 def test_a_policy_is_a_stateless_controller_on_numpy():
-    base, settings, dist = _batch("simulation.controller=lqr")
-    lqr = build_controller("lqr", base)
+    base, plan = _plan("lqr")
+    lqr = plan.controllers[0]
     policy = Policy(lambda x: -(x - lqr.x_eq) @ lqr.K_r.T, name="lqr_policy")
-    engine._warned.discard("fallback:Policy")
-    with pytest.warns(engine.EngineNotice, match="lqr_policy"):
-        assert engine.simulate_batch(policy, base.plant_params(), settings, dist, simulate.NoiseStreams(dist)) is None
-    ours, theirs = (simulate.simulate_batch(c, base.plant_params(), settings, dist) for c in (policy, lqr))
+    on_policy = dataclasses.replace(plan, controllers=(policy,))
+    compiled_engine._warned.discard("fallback:Policy")
+    with pytest.warns(compiled_engine.EngineNotice, match="lqr_policy"):
+        assert compiled_engine.simulate(on_policy) is None
+    ours, theirs = sim.simulate(on_policy, "numpy"), sim.simulate(plan, "numpy")
     np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="returned an action of shape"):
-        simulate.simulate_batch(Policy(lambda x: x[:, :1]), base.plant_params(), settings, dist)
+        sim.simulate(dataclasses.replace(plan, controllers=(Policy(lambda x: x[:, :1]),)), "numpy")

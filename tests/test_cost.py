@@ -1,27 +1,25 @@
 """The up-front cost model against what the engine takes: its estimates beside the run-steps the
-compiled kernel counts (engine.steps_taken) for a single run, the full benchmark and a Monte Carlo of
+compiled kernel counts (sim.steps_taken) for a single run, the full benchmark and a Monte Carlo of
 1000 (the report's: tests/test_report.py); the caps and their one-line refusals."""
 
 from __future__ import annotations
 
 import pytest
 
-from spatialpend_cli import cost, engine, sweeps
+from spatialpend_cli import cost, sim, sweeps
 from spatialpend_cli.config import DEFAULT_SWEEPS_DIR, with_overrides
 from spatialpend_cli.sweeps.benchmark import with_options
 
 
 def measured_run_steps(run) -> int:
-    before = engine.steps_taken()
+    before = sim.steps_taken()
     run()
-    return engine.steps_taken() - before
+    return sim.steps_taken() - before
 
 
 def test_a_run_that_holds_takes_exactly_the_estimated_steps(default_config):
-    from spatialpend_cli import simulate
-
     cfg = with_overrides(default_config, ["simulation.duration_s=0.3", "disturbance.alpha0_deg=1"], "test")
-    steps = measured_run_steps(lambda: simulate.simulate_configs([cfg], record=False))
+    steps = measured_run_steps(lambda: sim.simulate_configs([cfg], record=False))
     assert steps == cost.simulate_cost(cfg).run_steps == 3000
 
 

@@ -6,11 +6,12 @@ import warnings
 import numpy as np
 import pytest
 
-from spatialpend_cli import engine, mixed_batches, simulate
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
 from spatialpend_cli.model import dynamics
+from spatialpend_cli.sim import compiled_engine
 
 FAST = ["simulation.dt_s=5e-4", "simulation.control_period_s=5e-4", "simulation.record_interval_s=5e-4"]
 DISTURBED = ["disturbance.noise_tau2_Nm=0.05", "disturbance.noise_f5_N=0.05",
@@ -24,20 +25,14 @@ def configs(*overrides, runs=(("alpha", 3.0, 300.0), ("beta", -2.0, 600.0), ("al
         f"disturbance.seed={seed}"]) for seed, (axis, tilt, impulse) in enumerate(runs)]
 
 
-def compiled_batch(controller, params, settings, dist, record=True, rig=None):
-    """engine.simulate_batch as a BatchResult (what simulate.simulate_configs returns for it)."""
-    fields = engine.simulate_batch(controller, params, settings, dist, simulate.NoiseStreams(dist), record, rig)
-    return simulate.BatchResult(**fields)
-
-
-def both_engines(cfgs, record=True, batch_function=simulate.simulate_configs):
+def both_engines(cfgs, record=True, batch_function=sim.simulate_configs):
     """(numpy, compiled) results of the same configs; a controller that falls back to numpy on the compiled
     engine is an error here (it would compare numpy with numpy)."""
     results = []
     for name in ("numpy", "compiled"):
         batch = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": name})}) for c in cfgs]
         with warnings.catch_warnings():
-            warnings.filterwarnings("error", category=engine.EngineNotice, message=".*numpy engine")
+            warnings.filterwarnings("error", category=compiled_engine.EngineNotice, message=".*numpy engine")
             results.append(batch_function(batch, record=record))
     return results
 
@@ -66,7 +61,7 @@ def assert_same_runs(reference, compiled, rtol=1e-10):
     """
     assert list(compiled.status) == list(reference.status)
     np.testing.assert_allclose(compiled.end_time, reference.end_time, rtol=0, atol=1e-12)
-    ended = np.isin(reference.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
+    ended = np.isin(reference.status, [sim.FELL, sim.LEFT_WORKSPACE, sim.DIVERGED])
     endgame = ended[:, None] & (reference.t[None, :] > reference.end_time[:, None] - ENDGAME_S) \
         if reference.t is not None else None
     for name in ("x", "u", "disturbance", "x_hat", "y", "effort"):
@@ -107,9 +102,9 @@ def test_engines_agree_under_hold_saturation_and_repeated_impulses():
 
 
 @pytest.mark.parametrize("overrides, status", [
-    (["simulation.controller=none"], simulate.FELL),
-    (["simulation.controller=lqr", "mechanism.s5_range_mm=[-2.0, 2.0]"], simulate.LEFT_WORKSPACE),
-    (["simulation.controller=sosmc", "sosmc.singular_tolerance=0.9"], simulate.LEFT_WORKSPACE),
+    (["simulation.controller=none"], sim.FELL),
+    (["simulation.controller=lqr", "mechanism.s5_range_mm=[-2.0, 2.0]"], sim.LEFT_WORKSPACE),
+    (["simulation.controller=sosmc", "sosmc.singular_tolerance=0.9"], sim.LEFT_WORKSPACE),
     (["simulation.controller=lqr", "simulation.dt_s=1e-3", "simulation.control_period_s=1e-3",
       "simulation.record_interval_s=1e-3"], None),
 ])
@@ -119,7 +114,7 @@ def test_engines_end_runs_the_same_way(overrides, status):
     if status is not None:
         assert status in reference.status
     else:                                                       # 1 ms hold: the LQR loop blows up
-        assert set(reference.status) & {simulate.FELL, simulate.DIVERGED, simulate.LEFT_WORKSPACE}
+        assert set(reference.status) & {sim.FELL, sim.DIVERGED, sim.LEFT_WORKSPACE}
 
 
 def test_unrecorded_batches_agree_and_record_nothing():
@@ -130,9 +125,9 @@ def test_unrecorded_batches_agree_and_record_nothing():
 
 def test_noise_is_handed_over_in_segments_without_changing_a_run(monkeypatch):
     cfgs = configs("simulation.controller=lqg", "simulation.duration_s=0.6")
-    whole = simulate.simulate_configs(cfgs)
-    monkeypatch.setattr(engine, "SEGMENT_RUN_PERIODS", 1)      # one 256-period noise chunk per kernel call
-    pieces = simulate.simulate_configs(cfgs)
+    whole = sim.simulate_configs(cfgs)
+    monkeypatch.setattr(compiled_engine, "SEGMENT_RUN_PERIODS", 1)      # one 256-period noise chunk per kernel call
+    pieces = sim.simulate_configs(cfgs)
     np.testing.assert_array_equal(pieces.x, whole.x)
     np.testing.assert_array_equal(pieces.disturbance, whole.disturbance)
 
@@ -143,12 +138,12 @@ def test_a_plant_per_run_equals_separate_runs_on_the_reference():
               load_config(DEFAULT_CONFIG, ["plant.m5_kg=0.5"]).plant_params()]
     base = cfgs[0]
     controller = build_controller("lqr", base)
-    settings = simulate.settings_from_config(base)
-    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
-    batch = compiled_batch(controller, plants, settings, dist)
+    settings = sim.settings_from_config(base)
+    dist = sim.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    batch = sim.simulate(sim.Plan.single(controller, dynamics.per_run_plant(plants), settings, dist), "compiled")
     for i, params in enumerate(plants):
-        one = simulate.disturbances_from_configs([cfgs[i]], np.asarray(base.equilibrium_q()))
-        reference = simulate.simulate_batch(controller, params, settings, one)
+        one = sim.disturbances_from_configs([cfgs[i]], np.asarray(base.equilibrium_q()))
+        reference = sim.simulate(sim.Plan.single(controller, params, settings, one), "numpy")
         np.testing.assert_allclose(batch.x[i], reference.x[0], rtol=0, atol=1e-10 * np.nanmax(np.abs(reference.x[0])))
         assert batch.status[i] == reference.status[0]
     assert not np.allclose(batch.x[0], batch.x[1], equal_nan=True)
@@ -168,15 +163,16 @@ def test_a_controller_without_compiled_form_runs_on_numpy_with_one_warning():
     base = cfgs[0]
     plain = LQR.from_config(base)
     controller = TunedLQR(plain.K_r, plain.A, plain.B, base.equilibrium_q())
-    settings = simulate.settings_from_config(base)
-    dist = simulate.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
-    engine._warned.discard("fallback:TunedLQR")
+    settings = sim.settings_from_config(base)
+    dist = sim.disturbances_from_configs(cfgs, np.asarray(base.equilibrium_q()))
+    plan = sim.Plan.single(controller, base.plant_params(), settings, dist)
+    compiled_engine._warned.discard("fallback:TunedLQR")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(2):
-            assert engine.simulate_batch(controller, base.plant_params(), settings, dist,
-                                         simulate.NoiseStreams(dist)) is None
-    notices = [w for w in caught if issubclass(w.category, engine.EngineNotice)]
+            assert compiled_engine.simulate(plan) is None
+            assert isinstance(sim.start(plan, "compiled"), sim.NumpyStepper)     # what sim runs it on instead
+    notices = [w for w in caught if issubclass(w.category, compiled_engine.EngineNotice)]
     assert len(notices) == 1 and "tuned_lqr" in str(notices[0].message)
 
 
@@ -188,22 +184,18 @@ def test_simulate_configs_runs_a_controller_without_compiled_form_on_numpy(monke
     monkeypatch.setitem(control.CONTROLLERS, "lqr", dataclasses.replace(control.CONTROLLERS["lqr"], cls=TunedLQR))
     cfgs = configs("simulation.controller=lqr", "simulation.duration_s=0.1")
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", engine.EngineNotice)
-        compiled, reference = (simulate.simulate_configs(
+        warnings.simplefilter("ignore", compiled_engine.EngineNotice)
+        compiled, reference = (sim.simulate_configs(
             [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": e})}) for c in cfgs])
             for e in ("compiled", "numpy"))
     np.testing.assert_array_equal(compiled.x, reference.x)
     assert compiled.design == reference.design
 
 
-def test_the_engine_names_the_statuses_as_simulate_does():
-    assert engine.STATUSES == simulate.STATUSES
-
-
 def test_help_does_not_import_the_kernel():
     code = ("import sys\nfrom spatialpend_cli.cli import app\n"
             "try:\n    app(['--help'])\nexcept SystemExit:\n    pass\n"
-            "print('numba' in sys.modules, 'spatialpend_cli.engine.kernel' in sys.modules)")
+            "print('numba' in sys.modules, 'spatialpend_cli.sim.kernel' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "False False"
 
@@ -241,7 +233,7 @@ def test_engines_agree_on_a_mixed_batch():
             + configs("simulation.controller=lqr", "simulation.control_period_s=1e-3", "sensors.delay_samples=1",
                       "lqr.design=delay_aware", "simulation.duration_s=0.4")
             + configs("simulation.controller=sosmc", "sensors.counts_per_rev=4096", "simulation.duration_s=0.4"))
-    reference, compiled = both_engines(cfgs, batch_function=mixed_batches.simulate_groups)
+    reference, compiled = both_engines(cfgs, batch_function=sim.simulate_groups)
     assert_same_runs(reference, compiled)
     np.testing.assert_array_equal(compiled.group, reference.group)
     assert compiled.designs == reference.designs
@@ -270,12 +262,12 @@ def test_a_batch_split_over_threads_gives_the_runs_of_one_thread():
                                                        ("alpha", 0.0, 3000.0), ("beta", 1.0, 0.0), ("alpha", 2.0, 900.0)])
     cfgs = [c.model_copy(update={"simulation": c.simulation.model_copy(update={"engine": "compiled"})}) for c in cfgs]
     try:
-        engine.set_threads(1)
-        one = simulate.simulate_configs(cfgs)
-        engine.set_threads(3)      # more threads than cores: the shares interleave
-        three = simulate.simulate_configs(cfgs)
+        compiled_engine.set_threads(1)
+        one = sim.simulate_configs(cfgs)
+        compiled_engine.set_threads(3)      # more threads than cores: the shares interleave
+        three = sim.simulate_configs(cfgs)
     finally:
-        engine.set_threads(None)
+        compiled_engine.set_threads(None)
     assert list(three.status) == list(one.status)
     for name in ("x", "u", "x_hat", "y", "effort", "end_time", "max_abs_alpha", "settling_time"):
         np.testing.assert_array_equal(getattr(three, name), getattr(one, name), err_msg=name)
@@ -283,7 +275,7 @@ def test_a_batch_split_over_threads_gives_the_runs_of_one_thread():
 
 def test_threads_must_be_at_least_one():
     with pytest.raises(ValueError, match="at least 1"):
-        engine.set_threads(0)
+        compiled_engine.set_threads(0)
 
 
 def test_the_open_loop_on_the_kernel_is_the_numpy_loop():

@@ -12,7 +12,8 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium import error  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from spatialpend_cli import config, simulate  # noqa: E402
+from spatialpend_cli import config, sim  # noqa: E402
+from spatialpend_cli.model import dynamics  # noqa: E402
 from spatialpend_cli.control import build_controller  # noqa: E402
 from spatialpend_cli.envs import ENV_ID  # noqa: E402
 from spatialpend_cli.envs.single import SpatialPendulumEnv  # noqa: E402
@@ -33,14 +34,14 @@ def test_gymnasium_env_checker_passes(path):
 
 def _lqr_policy(env_config):
     lqr = build_controller("lqr", env_config)
-    x_e = simulate.dynamics.equilibrium_state(env_config.equilibrium_q())
+    x_e = dynamics.equilibrium_state(env_config.equilibrium_q())
     return lambda obs: -(obs - x_e) @ lqr.K_r.T
 
 
 def _simulated_states(cfg, alpha0, beta0, seed):
     run = config.with_sections(cfg, {"simulation": {"controller": "lqr", "record_interval_s": cfg.simulation.control_period_s},
                                      "disturbance": {"alpha0_deg": alpha0, "beta0_deg": beta0, "seed": seed}}, "test")
-    result = simulate.simulate_configs([run])
+    result = sim.simulate_configs([run])
     return result.x[0], result.status[0]
 
 

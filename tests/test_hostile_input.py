@@ -118,7 +118,7 @@ def test_meaningless_settings_warn_in_one_line_and_the_run_goes_on(run_cli, resu
     ([], None),
 ])
 def test_each_warning_is_one_line_naming_its_key(default_config, overrides, expected):
-    from spatialpend_cli.advisories import run_warnings
+    from spatialpend_cli.sim.advisories import run_warnings
     from spatialpend_cli.config import with_overrides
 
     messages = run_warnings(with_overrides(default_config, overrides, "test"))
@@ -127,8 +127,8 @@ def test_each_warning_is_one_line_naming_its_key(default_config, overrides, expe
 
 
 def test_the_sampled_loop_limit_it_states_holds_in_simulation(default_config):
-    from spatialpend_cli import simulate
-    from spatialpend_cli.advisories import control_period_warnings
+    from spatialpend_cli import sim
+    from spatialpend_cli.sim.advisories import control_period_warnings
     from spatialpend_cli.config import with_overrides
 
     def cfg(period):   # LQR, the law held for `period` (= the RK4 step), 600 periods from a 1 deg tilt
@@ -141,8 +141,8 @@ def test_the_sampled_loop_limit_it_states_holds_in_simulation(default_config):
     limit = float(message.rsplit("below about ", 1)[1].removesuffix(" s"))
     below, above = round(0.92 * limit, 5), round(1.05 * limit, 5)
     assert control_period_warnings(cfg(below)) == [] and control_period_warnings(cfg(above))
-    assert simulate.simulate_configs([cfg(below)], record=False).status[0] == "stabilised"
-    assert simulate.simulate_configs([cfg(above)], record=False).status[0] == "fell"
+    assert sim.simulate_configs([cfg(below)], record=False).status[0] == "stabilised"
+    assert sim.simulate_configs([cfg(above)], record=False).status[0] == "fell"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spatialpend_cli import excitation as ex, simulate as sim
+from spatialpend_cli import sim
+from spatialpend_cli.sim import excitation as ex
 from spatialpend_cli.config import load_config
 from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, log as il
 from spatialpend_cli.model import regressor as rg

@@ -40,7 +40,8 @@ def test_kernel_calls_cut_short_for_ctrl_c_change_no_result(monkeypatch, control
     rig: delay, quantisation, lag; with noise, a tilt and an impulse)."""
     import numpy as np
 
-    from spatialpend_cli import engine, simulate
+    from spatialpend_cli import sim
+    from spatialpend_cli.sim import compiled_engine
     from spatialpend_cli.config import RIG_CONFIG, load_config, with_overrides
 
     cfg = with_overrides(load_config(RIG_CONFIG), [f"simulation.controller={controller}", "simulation.duration_s=1",
@@ -48,8 +49,8 @@ def test_kernel_calls_cut_short_for_ctrl_c_change_no_result(monkeypatch, control
                                                    "disturbance.impulse_mNm=50"], "test")
     results = []
     for budget in (2**40, 2**10):
-        monkeypatch.setattr(engine, "RUN_STEPS_PER_CALL", budget)
-        results.append(simulate.simulate_configs([cfg, cfg], record=True))
+        monkeypatch.setattr(compiled_engine, "RUN_STEPS_PER_CALL", budget)
+        results.append(sim.simulate_configs([cfg, cfg], record=True))
     whole, cut = results
     assert list(whole.status) == list(cut.status)
     for name in ("x", "u", "end_time", "max_abs_alpha", "settling_time", "rms_tau2"):

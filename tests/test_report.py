@@ -427,7 +427,7 @@ def test_provenance_names_version_config_seed_and_times(quick_report):
 
 
 def test_the_cost_estimate_bounds_every_stage_s_run_steps_and_is_within_a_factor_of_2_of_the_report_s(quick_report):
-    # engine.steps_taken counts the compiled kernel's and the numpy engine's steps (roa's shell samples). A
+    # sim.steps_taken counts the compiled kernel's and the numpy engine's steps (roa's shell samples). A
     # sweep's or roa's estimate is an upper bound (a bisection that stops early, a run that falls take less);
     # identify's is at a typical iteration count. The full report's ratios: benchmarks/bench_report.py.
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config

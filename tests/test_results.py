@@ -177,7 +177,7 @@ def test_columns_csv_is_byte_for_byte_what_pandas_writes():
 
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
     from spatialpend_cli.output import columns_csv
-    from spatialpend_cli.simulate import simulate_configs, simulated_plant, time_series_columns
+    from spatialpend_cli.sim import simulate_configs, simulated_plant, time_series_columns
 
     cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=0.3", "disturbance.impulse_mNm=20",
                                        "disturbance.noise_tau2_Nm=0.01", "disturbance.seed=3"])

@@ -1,11 +1,11 @@
-"""The rig between plant and law (rig.py), friction in the plant, and the rig's config keys."""
+"""The rig between plant and law (sim/rig.py), friction in the plant, and the rig's config keys."""
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import rig
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.model import dynamics
+from spatialpend_cli.sim import rig
 
 
 def test_quantise_rounds_to_the_encoder_quantum_half_to_even_and_leaves_exact_columns_alone():
@@ -38,7 +38,7 @@ def _rig(**changes) -> rig.RigSettings:
 def test_finite_difference_rate_is_zero_at_the_first_instant_then_the_backward_difference():
     settings = _rig(velocity_source="finite_difference")
     positions = np.array([[0.0, 0.0, 0.01, 0.0], [0.0, 0.0, 0.03, 0.0], [0.0, 0.0, 0.06, 0.0]])
-    state = rig.initial_rig_state(positions[:1], 0)
+    state = rig.initial_memory(positions[:1], 0)
     rates = []
     for q in positions:
         x = np.concatenate([q, np.full(4, 99.0)])[None]        # the true rates must not be seen
@@ -51,7 +51,7 @@ def test_filtered_rate_is_the_sampled_first_order_low_pass_of_the_difference():
     a = rig.low_pass_coefficient(50.0, 1e-3)
     assert a == pytest.approx(1 - np.exp(-2 * np.pi * 50 * 1e-3))
     settings = _rig(velocity_source="filtered", low_pass_coefficient=a)
-    state = rig.initial_rig_state(np.zeros((1, 4)), 0)
+    state = rig.initial_memory(np.zeros((1, 4)), 0)
     seen = []
     for k in range(6):                                          # a ramp of 1 rad/s on theta2
         x = np.r_[k * 1e-3, 0, 0, 0, 1.0, 0, 0, 0][None]
@@ -65,7 +65,7 @@ def test_true_rates_and_noisy_quantised_positions_are_what_a_full_state_law_sees
     settings = _rig(quantum=rig.encoder_quantum(4096, 1e-6))
     x = np.array([[1.0, 0.01, 0.02, -0.03, 0.1, 0.2, 0.3, 0.4]])
     noise = np.array([[1e-3, 0.0, 0.0, 0.0]])
-    y, x_seen, _ = rig.sense(settings, rig.initial_rig_state(np.zeros((1, 4)), 0), x, noise)
+    y, x_seen, _ = rig.sense(settings, rig.initial_memory(np.zeros((1, 4)), 0), x, noise)
     np.testing.assert_array_equal(x_seen[:, :4], y)
     np.testing.assert_array_equal(x_seen[:, 4:], x[:, 4:])
     np.testing.assert_array_equal(y, rig.quantise(x[:, :4] + noise, settings.quantum))
@@ -73,13 +73,13 @@ def test_true_rates_and_noisy_quantised_positions_are_what_a_full_state_law_sees
 
 def test_delay_line_applies_each_command_d_instants_late_and_zero_before():
     settings = _rig(delay=2)
-    state = rig.initial_rig_state(np.zeros((1, 4)), 2)
+    state = rig.initial_memory(np.zeros((1, 4)), 2)
     applied = []
     for k in range(5):
         u, state = rig.actuate(settings, state, np.array([[k + 1.0, -(k + 1.0)]]), np.full(2, np.inf))
         applied.append(u[0].tolist())
     assert applied == [[0, 0], [0, 0], [1, -1], [2, -2], [3, -3]]
-    assert state.command.tolist() == [[5.0, -5.0]]
+    assert state[:, rig.memory_columns(2)["held"]].tolist() == [[4.0, -4.0, 5.0, -5.0]]   # c_k-2, c_k-1 in flight
 
 
 def test_rate_limit_then_saturation_and_exact_clip_without_a_limit():
@@ -97,7 +97,7 @@ def test_actuator_lag_follows_a_step_like_a_first_order_system_in_simulation():
                                        "simulation.control_period_s=1e-3", "simulation.record_interval_s=1e-4",
                                        f"actuators.time_constant_s={tau}", "disturbance.alpha0_deg=1.0",
                                        "simulation.duration_s=0.01"])
-    from spatialpend_cli.simulate import simulate_configs
+    from spatialpend_cli.sim import simulate_configs
 
     result = simulate_configs([cfg])
     u, effort, t = result.u[0], result.effort[0], result.t
@@ -204,8 +204,7 @@ def test_simulate_on_the_rig_config_writes_the_quantised_measurement_beside_the_
 
 def test_one_batch_of_different_designs_periods_and_rigs_equals_separate_batches():
     """simulate_groups groups runs by controller and rig settings, so a bisection round is one call."""
-    from spatialpend_cli.mixed_batches import simulate_groups
-    from spatialpend_cli.simulate import simulate_configs
+    from spatialpend_cli.sim import simulate_configs, simulate_groups
 
     base = ["simulation.dt_s=5e-4", "simulation.record_interval_s=5e-4", "simulation.duration_s=0.3",
             "disturbance.measurement_noise_angle_deg=0.02", "disturbance.noise_tau2_Nm=0.01"]

@@ -23,7 +23,7 @@ def test_coarsest_tolerated_encoder_needs_every_finer_one_to_succeed():
 
 
 def test_every_round_of_a_bisection_is_one_batched_call(monkeypatch):
-    from spatialpend_cli.mixed_batches import simulate_groups
+    from spatialpend_cli.sim import simulate_groups
 
     calls = []
 

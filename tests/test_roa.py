@@ -4,7 +4,7 @@ import csv
 import numpy as np
 import pytest
 
-from spatialpend_cli import simulate
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control.discrete import zero_order_hold
 from spatialpend_cli.roa import certify as roa, loop as roa_loop, study as roa_study
@@ -55,7 +55,7 @@ def test_every_state_of_the_lqr_set_simulated_stays_in_it_with_v_falling(lqr):
     check = roa_study.check_by_simulation(loop, candidate.P, level.rho, 1000, rng, CHECK_S, 1e-2)
     assert check.states == 1000
     assert check.successes == 1000 and check.left_set == 0 and check.v_rose == 0
-    assert set(check.statuses) <= {simulate.STABILISED, simulate.UNSETTLED}
+    assert set(check.statuses) <= {sim.STABILISED, sim.UNSETTLED}
     assert check.worst_v_ratio < 1 and check.worst_final_ratio < 1
 
 
@@ -78,14 +78,14 @@ def test_no_grid_point_of_the_basin_map_in_the_certified_slice_falls(name):
     result = roa_study.run_roa(cfg, spec)[0]
     assert result.certified
     assert result.failures_inside() == 0 and result.inside_slice().sum() >= 1
-    assert np.isin(result.basin.status, [simulate.FELL, simulate.LEFT_WORKSPACE]).any()
+    assert np.isin(result.basin.status, [sim.FELL, sim.LEFT_WORKSPACE]).any()
     loop = roa_loop.sampled_loop(name, cfg)
     a, b = 1.2 * result.slice_extent_deg("alpha"), 1.2 * result.slice_extent_deg("beta")
     close = roa_study.basin_map(loop, result.candidate.P, roa.BasinGrid(alpha0_range_deg=(-a, a), beta0_range_deg=(-b, b),
                                                                   points_per_axis=9), CHECK_S)
     inside = close.V0 <= result.rho
     assert inside.sum() >= 9
-    assert set(close.status[inside]) <= {simulate.STABILISED, simulate.UNSETTLED}
+    assert set(close.status[inside]) <= {sim.STABILISED, sim.UNSETTLED}
 
 
 def test_the_lqr_held_at_1_ms_has_no_region_and_says_so(run_cli, results_dir):
@@ -207,7 +207,9 @@ class NumpyLQR(LQR):
 '''
 
 
-def test_a_controller_without_a_compiled_form_runs_on_numpy_on_the_ideal_rig_only(tmp_path, monkeypatch):
+def test_a_controller_without_a_compiled_form_runs_on_numpy_on_any_rig(tmp_path, monkeypatch):
+    """The numpy engine starts from and gives back the whole loop state too: its loop on the ideal rig and on a
+    delayed, filtered one is its compiled twin's."""
     from spatialpend_cli import control
 
     monkeypatch.chdir(tmp_path)
@@ -215,10 +217,9 @@ def test_a_controller_without_a_compiled_form_runs_on_numpy_on_the_ideal_rig_onl
     monkeypatch.setattr(control.registry, "_aliases", dict(control.registry._aliases))   # the registry as it was after:
     monkeypatch.setitem(control.CONTROLLERS, "numpy_lqr", None)                          # the name registered below
     del control.CONTROLLERS["numpy_lqr"]                                                 # is taken off again
-    cfg = load_config(DEFAULT_CONFIG)
-    numpy_loop, loop = roa_loop.sampled_loop("numpy_lqr.py:NumpyLQR", cfg), roa_loop.sampled_loop("lqr", cfg)
-    assert not numpy_loop.compiled and loop.compiled
-    xi = np.random.default_rng(4).standard_normal((30, 8)) * 1e-3
-    np.testing.assert_allclose(numpy_loop.step(xi), loop.step(xi), rtol=0, atol=1e-10)
-    with pytest.raises(ValueError, match="has no compiled form: .* its region is computed on the ideal rig only"):
-        roa_loop.sampled_loop("numpy_lqr.py:NumpyLQR", load_config(DEFAULT_CONFIG, ["sensors.delay_samples=1"]))
+    for overrides in ([], ["sensors.delay_samples=1", "lqr.design=delay_aware", "sensors.velocity_source=filtered"]):
+        cfg = load_config(DEFAULT_CONFIG, overrides)
+        numpy_loop, loop = roa_loop.sampled_loop("numpy_lqr.py:NumpyLQR", cfg), roa_loop.sampled_loop("lqr", cfg)
+        assert not numpy_loop.compiled and loop.compiled and numpy_loop.dimension == loop.dimension
+        xi = np.random.default_rng(4).standard_normal((30, loop.dimension)) * 1e-3
+        np.testing.assert_allclose(numpy_loop.step(xi), loop.step(xi), rtol=0, atol=1e-10)

@@ -33,21 +33,21 @@ def linear_parts(loop):
 def test_on_the_ideal_rig_the_loop_state_is_the_plant_and_the_controller_alone():
     for name, internal in (("lqr", 0), ("lqg", 8), ("sosmc", 0)):
         loop = loop_of(name, [])
-        assert loop.memory == [] and loop.dimension == 8 + internal
+        assert loop.settings.rig.parts_in_use() == () and loop.dimension == 8 + internal
         assert loop.state_names()[:8] == list(dynamics.STATE_NAMES)
     assert loop_of("lqg", []).state_names()[8:] == [f"{n}_hat" for n in dynamics.STATE_NAMES]
 
 
 def test_the_rig_memory_in_the_state_is_what_reaches_the_future():
     loop = loop_of("lqr", FULL)
-    assert [field for field, _ in loop.memory] == ["y_previous", "rate", "held", "applied", "effort"]
+    assert loop.settings.rig.parts_in_use() == ("y_previous", "rate", "held", "applied", "effort")
     assert loop.dimension == 8 + 2 + 4 + 4 + 2 + 2 + 2
     assert loop.state_names()[10:] == [
         "theta2_measured_k-1", "s5_measured_k-1", "alpha_measured_k-1", "beta_measured_k-1", "theta2_dot_filtered_k-1",
         "s5_dot_filtered_k-1", "alpha_dot_filtered_k-1", "beta_dot_filtered_k-1", "tau2_command_k-1", "f5_command_k-1",
         "tau2_applied_k-1", "f5_applied_k-1", "tau2_effort", "f5_effort"]
     xi = np.random.default_rng(0).standard_normal((3, loop.dimension))
-    np.testing.assert_allclose(loop.join(*loop.split(xi)), xi, rtol=0, atol=1e-15)   # x_e added and taken off
+    np.testing.assert_allclose(loop.xi_of(loop.state_of_xi(xi)), xi, rtol=0, atol=1e-15)   # x_e added and taken off
 
 
 @pytest.mark.parametrize("name, settings", [("lqr", FULL), ("lqg", FULL), ("sosmc", FULL), ("lqg", []),
@@ -55,9 +55,10 @@ def test_the_rig_memory_in_the_state_is_what_reaches_the_future():
 def test_x_e_is_a_fixed_point_and_both_engines_give_the_same_period(name, settings):
     loop = loop_of(name, settings)
     zero = np.zeros((1, loop.dimension))
-    assert np.abs(loop.compiled_step(zero)).max() == 0.0 and np.abs(loop.reference_step(zero)).max() == 0.0
+    on_numpy = replace(loop, compiled=False)
+    assert loop.compiled and np.abs(loop.step(zero)).max() == 0.0 and np.abs(on_numpy.step(zero)).max() == 0.0
     xi = np.random.default_rng(1).standard_normal((40, loop.dimension)) * 1e-3
-    compiled, reference = loop.compiled_step(xi), loop.reference_step(xi)
+    compiled, reference = loop.step(xi), on_numpy.step(xi)
     assert np.isfinite(compiled).all() and np.abs(compiled - xi).max() > 1e-4      # the period moved the states
     np.testing.assert_allclose(compiled, reference, rtol=0, atol=1e-10)
 
@@ -68,7 +69,7 @@ def test_the_state_is_the_whole_loop_state_restarting_every_period_is_one_run():
     xi = np.random.default_rng(2).standard_normal((20, loop.dimension)) * 1e-3
     restarted = xi
     for _ in range(5):
-        restarted = loop.compiled_step(restarted)
+        restarted = loop.step(restarted)
     settings = replace(loop.settings, n_steps=5 * loop.settings.control_steps)
     one_run = loop.state_of(loop.start(xi, settings).advance())
     np.testing.assert_allclose(restarted, one_run, rtol=0, atol=1e-12)

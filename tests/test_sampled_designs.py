@@ -6,7 +6,7 @@ import pytest
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller, discrete
 from spatialpend_cli.control.lqg import OUTPUT_MATRIX, lqr_weights, plant_linearisation
-from spatialpend_cli.simulate import FELL, STABILISED, UNSETTLED, DIVERGED, simulate_configs
+from spatialpend_cli.sim import DIVERGED, FELL, STABILISED, UNSETTLED, simulate_configs
 
 # the plant's RK4 step; every control period below is a whole number of it
 STEP = ["simulation.dt_s=5e-4", "simulation.record_interval_s=5e-4", "simulation.duration_s=1.5"]

@@ -4,7 +4,7 @@ import pytest
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS
-from spatialpend_cli.simulate import (
+from spatialpend_cli.sim import (
     DIVERGED,
     FELL,
     LEFT_WORKSPACE,
@@ -240,7 +240,7 @@ def test_lqr_needs_a_control_period_below_its_crank_rate_pole():
 
 
 def test_noise_streams_uniform_band_and_gaussian_sigma():
-    from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs
+    from spatialpend_cli.sim import NoiseStreams, disturbances_from_configs
 
     cfgs = [config("disturbance.noise_tau2_Nm=0.5", "disturbance.noise_f5_N=2.0", f"disturbance.noise_distribution={d}",
                    "disturbance.measurement_noise_angle_deg=0.1", "disturbance.seed=7") for d in ("uniform", "gaussian")]
@@ -257,7 +257,7 @@ def test_noise_streams_uniform_band_and_gaussian_sigma():
 
 
 def test_repeated_impulses_pad_and_fire():
-    from spatialpend_cli.simulate import disturbances_from_configs
+    from spatialpend_cli.sim import disturbances_from_configs
 
     cfgs = [config("disturbance.impulse_mNm=5", "disturbance.impulse_repeat_starts_s=[0.5, 0.8]"),
             config("disturbance.impulse_mNm=5", "disturbance.impulse_axis=beta")]
@@ -268,7 +268,7 @@ def test_repeated_impulses_pad_and_fire():
 
 
 def test_numerical_core_imports_neither_pandas_nor_matplotlib():
-    """The project's layering: kinematics .. simulate are plain array code. Checked on the modules'
+    """The project's layering: kinematics .. the simulator are plain array code. Checked on the modules'
     own import statements (python-control, which LQR/LQG use, loads matplotlib itself)."""
     import ast
     from pathlib import Path
@@ -277,8 +277,8 @@ def test_numerical_core_imports_neither_pandas_nor_matplotlib():
 
     package = Path(spatialpend_cli.__file__).parent
     core = ["model/kinematics.py", "model/synthesis.py", "model/dynamics.py", "model/_dynamics_generated.py",
-            "model/linearize.py",
-            "simulate.py", *(f"control/{p.name}" for p in (package / "control").glob("*.py"))]
+            "model/linearize.py", *(f"sim/{p.name}" for p in (package / "sim").glob("*.py") if p.name != "advisories.py"),
+            *(f"control/{p.name}" for p in (package / "control").glob("*.py"))]
     for name in core:
         tree = ast.parse((package / name).read_text())
         imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
@@ -287,7 +287,7 @@ def test_numerical_core_imports_neither_pandas_nor_matplotlib():
 
 
 def test_pushes_are_windows_with_their_own_torques():
-    from spatialpend_cli.simulate import disturbances_from_configs
+    from spatialpend_cli.sim import disturbances_from_configs
 
     cfg = config("disturbance.pushes=[{start_s: 0.3, alpha_mNm: 4.0, beta_mNm: 0.0}, "
                  "{start_s: 0.6, alpha_mNm: -2.0, beta_mNm: 3.0}]")

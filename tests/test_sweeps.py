@@ -261,7 +261,7 @@ def test_a_dask_cluster_gives_the_same_csv(noise_spec, reference_noise_csv, run_
 
 def test_an_interrupted_sweep_resumes_to_the_same_csv(noise_spec, reference_noise_csv, run_cli, results_dir,
                                                       monkeypatch):
-    from spatialpend_cli.simulate import simulate_configs
+    from spatialpend_cli.sim import simulate_configs
 
     calls = []
 

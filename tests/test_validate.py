@@ -174,7 +174,7 @@ def table1_model():
 
 def test_simulate_mujoco_ends_a_fall_like_simulate(table1_model):
     """Without control a 3 deg tilt falls: both plants say `fell`, within a step of each other."""
-    from spatialpend_cli import simulate as sim
+    from spatialpend_cli import sim
 
     cfg, model = table1_model
     case = with_sections(cfg, {"simulation": {"controller": "none"}, "disturbance": {"alpha0_deg": 3.0}}, "test")

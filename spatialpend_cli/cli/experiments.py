@@ -76,10 +76,10 @@ def _sweep(kind: str, spec_path: Path | None, config: Path | None, set_: list[st
     sweep's output.
     """
     from .. import sweeps
-    from ..advisories import run_warnings
+    from ..sim.advisories import run_warnings
     from ..config import shown_path
     from ..cost import sweep_cost
-    from ..engine import usable_cpus
+    from ..sim.compiled_engine import usable_cpus
 
     check_workers(workers)
     if force and resume:
@@ -177,9 +177,9 @@ def validate(
 
     if not mujoco_model.mujoco_available():
         fail(f"validate needs MuJoCo, an optional extra: {mujoco_model.INSTALL_HINT}")
-    from ..advisories import run_warnings
+    from ..sim.advisories import run_warnings
     from ..figures import paper as figures
-    from ..simulate import whole_steps
+    from ..sim.outcome import whole_steps
     from ..validate.check import (
         MAX_RUN_STEPS,
         OPEN_LOOP_HORIZON_S,
@@ -262,7 +262,7 @@ def report(
     """
     from .. import report as reporting
     from ..cost import report_cost
-    from ..engine import usable_cpus
+    from ..sim.compiled_engine import usable_cpus
 
     workers = usable_cpus() if workers is None else workers
     check_workers(workers)

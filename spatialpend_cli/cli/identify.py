@@ -103,7 +103,7 @@ def excitation(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, ou
     import numpy as np
     import pandas as pd
 
-    from ..excitation import COLUMNS, excitation_signal
+    from ..sim.excitation import COLUMNS, excitation_signal
 
     cfg = load(config, set_)
     section = cfg.disturbance.excitation

@@ -145,7 +145,7 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     """Section 3.2: A, B, C, D at x_e from the derived dynamics, beside the paper's A, B (CSV, summary.json)."""
     import pandas as pd
 
-    from ..advisories import equilibrium_warnings
+    from ..sim.advisories import equilibrium_warnings
     from ..model import linearize as lz
     from ..model.dynamics import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 
@@ -290,8 +290,9 @@ def simulate(
     max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
     """Section 4: one closed-loop run on the nonlinear plant (timeseries.csv, angles.png, actuators.png, summary.json)."""
-    from .. import simulate as sim
-    from ..advisories import run_warnings
+    from .. import sim
+    from ..model.dynamics import STATE_NAMES
+    from ..sim.advisories import run_warnings
     from ..config import shown_path
     from ..control import resolve_controller
     from ..cost import simulate_cost
@@ -334,7 +335,7 @@ def simulate(
                f"max |beta| {row['max_abs_beta_deg']:.3f} deg, settling time {row['settling_time_s']:.3f} s, "
                f"RMS tau2 {row['rms_tau2_Nm']:.4g} N m, RMS f5 {row['rms_f5_N']:.4g} N")
     if "K_r" in result.design:
-        typer.echo("K_r (ours, u = -K_r (x - x_e), x = " + ", ".join(sim.dynamics.STATE_NAMES) + "):")
+        typer.echo("K_r (ours, u = -K_r (x - x_e), x = " + ", ".join(STATE_NAMES) + "):")
         for gains in result.design["K_r"]:
             typer.echo("  " + " ".join(f"{g:+10.4g}" for g in gains))
     typer.echo(f"wrote {folder.path}")

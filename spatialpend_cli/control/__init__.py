@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from spatialpend_cli.control.base import CompiledLaw, Controller
 from spatialpend_cli.control.lqg import LQG, LQR, KalmanConfig, LQRConfig
-from spatialpend_cli.control.open_loop import ExternalCommand, ZeroInput
+from spatialpend_cli.control.open_loop import ZeroInput
 from spatialpend_cli.control.policy import Policy
 from spatialpend_cli.control.registry import ControllerError, ControllerSpec, entry_points, resolve
 from spatialpend_cli.control.sosmc import SOSMCConfig, TwistingSOSMC
@@ -55,5 +55,5 @@ def build_controller(name: str, cfg) -> Controller:
 
 
 __all__ = ["BUILT_IN", "CONTROLLERS", "CompiledLaw", "Controller", "ControllerError", "ControllerSpec",
-           "ExternalCommand", "KalmanConfig", "LQG", "LQR", "LQRConfig", "Policy", "SOSMCConfig", "TwistingSOSMC",
+           "KalmanConfig", "LQG", "LQR", "LQRConfig", "Policy", "SOSMCConfig", "TwistingSOSMC",
            "ZeroInput", "build_controller", "controller_label", "entry_points", "resolve_controller"]

@@ -1,5 +1,5 @@
-"""The open-loop controllers: `none` (zero actuator command, so the open-loop plant can be checked) and
-ExternalCommand (the command a caller sets between segments of a run: a Gymnasium env's action)."""
+"""The open-loop controller `none`: zero actuator command, so the open-loop plant can be checked (and the law
+under the loop's input commands, sim.Stepper.advance(periods, commands): a Gymnasium env's actions)."""
 from __future__ import annotations
 
 import numpy as np
@@ -23,39 +23,3 @@ class ZeroInput(StatelessController):
 
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
         return np.zeros((y.shape[0], dynamics.N_U))
-
-
-class ExternalCommand:
-    """c_k = z[:2]: the command held in the internal state, which only the caller changes.
-
-    Its internal state is the command [tau2, f5] (N m, N), zero unless the simulation is started with
-    ``initial_internal`` or the caller writes it between segments (engine.Stepper: ``stepper.state.z``);
-    the law, the rig (delay, rate limit, saturation) and the statuses apply to it as to any command.
-    """
-
-    name = "external"
-    n_internal = dynamics.N_U
-    integrates_internal = False
-    compiled_law = "spatialpend_cli.control.open_loop_compiled:HELD_LAW"
-
-    @classmethod
-    def from_config(cls, cfg) -> "ExternalCommand":
-        return cls()
-
-    def design(self) -> dict:
-        return {}
-
-    def initial_internal(self, y0: np.ndarray) -> np.ndarray:
-        return np.zeros((y0.shape[0], dynamics.N_U))
-
-    def internal_update(self, y, command, applied, internal: np.ndarray) -> np.ndarray:
-        return internal
-
-    def internal_derivative(self, y: np.ndarray, u: np.ndarray, internal: np.ndarray) -> np.ndarray:
-        return np.zeros_like(internal)
-
-    def state_estimate(self, internal: np.ndarray) -> None:
-        return None
-
-    def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
-        return internal[:, : dynamics.N_U].copy()

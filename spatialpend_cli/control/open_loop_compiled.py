@@ -17,11 +17,4 @@ def zero_output(data, t, y, x, z, out):
     out[0], out[1] = 0.0, 0.0
 
 
-@njit(inline="always", **JIT)
-def held_output(data, t, y, x, z, out):
-    """The command the caller left in z[:2]."""
-    out[0], out[1] = z[0], z[1]
-
-
 ZERO_LAW = CompiledLaw(pack_nothing, zero_output)
-HELD_LAW = CompiledLaw(pack_nothing, held_output)

@@ -13,15 +13,15 @@ import gymnasium
 import numpy as np
 from gymnasium import error
 
-from spatialpend_cli import simulate
+from spatialpend_cli import sim
 
 from . import spaces
 from .stepping import ENDING_STATUSES, RUNNING, EpisodeBatch
 from .task import RigTask, rig_task
 
 RENDER_TILT_SCALE = 5.0           # the drawn pendulum's tilt is exaggerated this much (named in the frame)
-STATUS_NAMES = np.array(["running", *simulate.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
-ENDING = np.isin(np.arange(len(STATUS_NAMES)) + RUNNING, [simulate.STATUS_CODES[s] for s in ENDING_STATUSES])
+STATUS_NAMES = np.array(["running", *sim.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
+ENDING = np.isin(np.arange(len(STATUS_NAMES)) + RUNNING, [sim.STATUS_CODES[s] for s in ENDING_STATUSES])
 
 
 def status_name(code: int) -> str:

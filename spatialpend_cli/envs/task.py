@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spatialpend_cli import config as config_module, simulate
+from spatialpend_cli import config as config_module, sim
 from spatialpend_cli.config.sections import MISMATCH_PARAMETERS
 from spatialpend_cli.control.lqg import lqr_weights
 from spatialpend_cli.model import dynamics
@@ -60,7 +60,7 @@ class RigTask:
     action bounds and the reward's weights."""
 
     config: config_module.Config
-    settings: simulate.SimulationSettings
+    settings: sim.SimulationSettings
     action_bound: np.ndarray          # (2,) [tau2_max, f5_max]
     Q: np.ndarray                     # (8, 8)
     R: np.ndarray                     # (2, 2)
@@ -122,7 +122,7 @@ class RigTask:
 
     def plant(self, factors: Mapping) -> dynamics.PlantParams:
         """The plant an episode integrates: the config's simulated plant times the episode's factors."""
-        return dynamics.scaled_plant(simulate.simulated_plant(self.config), factors)
+        return dynamics.scaled_plant(sim.simulated_plant(self.config), factors)
 
 
 def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
@@ -158,7 +158,7 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: fl
     Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma) if reward_weights is None else map(np.asarray, reward_weights)
     if Q.shape != (dynamics.N_X, dynamics.N_X) or R.shape != (dynamics.N_U, dynamics.N_U):
         raise ValueError(f"reward_weights: Q must be 8 x 8 and R 2 x 2, got {Q.shape} and {R.shape}")
-    settings, bound = simulate.settings_from_config(cfg), np.array(bounds, dtype=float)
+    settings, bound = sim.settings_from_config(cfg), np.array(bounds, dtype=float)
     if settings.n_steps % settings.control_steps:
         raise ValueError(f"simulation.duration_s = {cfg.simulation.duration_s:g} s is not a whole number of control "
                          f"periods of {control_period_s:g} s (an episode is whole environment steps)")

@@ -13,7 +13,7 @@ all lengths, stay at the base plant's values):
    Jacobian, s^2 (J^T J)^-1; its condition number (columns scaled to unit norm) says how well
    the log excites the parameters.
 2. Output error. Differentiating quantised positions biases the regressor fit, so it is refined
-   by simulating the plant (the compiled engine, engine.integrate_held_input, at the base
+   by simulating the plant (the compiled engine through the loop's input commands, sim.integrate_held_input, at the base
    config's RK4 step) under the logged inputs and fitting the logged positions with
    scipy.optimize.least_squares. The pendulum is unstable open loop, so the log is cut into
    short segments (multiple shooting), each starting from its own initial state, fitted beside
@@ -215,11 +215,11 @@ def _join(parts: list[_Segments]) -> _Segments:
 
 def simulate_segments(rows: np.ndarray, x0: np.ndarray, tau: np.ndarray, dt: float, substeps: int) -> np.ndarray:
     """Positions (n, L + 1, 4) of the plant rows from x0 under held tau (n, L, 2), RK4 at dt / substeps."""
-    from .. import engine
+    from .. import sim
 
     held = np.repeat(tau, substeps, axis=1)
     with np.errstate(all="ignore"):
-        x = engine.integrate_held_input(rows, x0, held, dt / substeps)
+        x = sim.integrate_held_input(rows, x0, held, dt / substeps)
     return x[:, ::substeps, :N_Q]
 
 
@@ -477,7 +477,7 @@ def simulation_truth(logs) -> dict[str, float] | None:
     """{name: SI value} of the simulated plant when every log sits in a run folder of `simulate` (its config.yaml
     knows the plant, plant_mismatch included) and they agree; else None."""
     from ..config import ConfigError, load_config
-    from ..simulate import simulated_plant
+    from ..sim import simulated_plant
 
     truths = []
     for log in logs:

@@ -135,9 +135,9 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
 
     preload_imports()
     if cfg.simulation.engine == "compiled":
-        from .. import engine
+        from ..sim import compiled_engine
 
-        engine.load_kernel()
+        compiled_engine.load_kernel()
     _SHARED = (tuple(stages), cfg, folder, quick, force)
     records: list[StageRecord | None] = [None] * len(stages)
     started = time.time()
@@ -222,19 +222,19 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               (*PLANT, *CONTROLLERS["lqg"].sections, "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures.paper", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
-              closed_loop, ("simulate", "figures.animation", "report.recovery"), _recovery_settings, cost=recovery_cost),
+              closed_loop, ("sim", "figures.animation", "report.recovery"), _recovery_settings, cost=recovery_cost),
         Stage("from_logs", "From logs: the plant identified from a simulated rig experiment", stage_from_logs, (),
-              ("identify.fit", "identify.log", "model.regressor", "simulate", "figures.identify", "report.identify_stage"),
+              ("identify.fit", "identify.log", "model.regressor", "sim", "figures.identify", "report.identify_stage"),
               identify_settings, cost=from_logs_cost),
         Stage("roa", "Beyond the paper: a region of attraction each controller provably keeps", stage_roa,
-              closed_loop, ("roa.certify", "roa.study", "simulate", "figures.roa", "report.roa_stage"), roa_settings,
+              closed_loop, ("roa.certify", "roa.study", "sim", "figures.roa", "report.roa_stage"), roa_settings,
               cost=roa_stage_cost),
         *(Stage(sweep.stage, sweep.title, sweep_runner(kind), closed_loop,
-                ("sweeps", "simulate", "figures.paper", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
+                ("sweeps", "sim", "figures.paper", "report.sweep_stages"), sweep_settings(sweeps_dir, kind),
                 table=sweep.section_table, cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items()),
         *(Stage(f"{sweep.stage}_calibrated", f"{sweep.title}, on the calibrated plant", sweep_runner(kind), closed_loop,
-                ("sweeps", "simulate", "figures.paper", "report.sweep_stages"),
+                ("sweeps", "sim", "figures.paper", "report.sweep_stages"),
                 sweep_settings(sweeps_dir, kind, calibrated_config), cost=sweep_stage_cost)
           for kind, sweep in SWEEPS.items() if sweep.on_calibrated_plant),
     )

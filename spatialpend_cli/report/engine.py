@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 
 import pandas as pd
 
-from .. import engine
+from .. import sim
 from ..config import Config
 from ..output import RunFolder, atomic_write_bytes, to_json
 from ..output.provenance import code_version
@@ -164,9 +164,9 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
         manifest = read_manifest(folder, stage.name)
         if not force and _reusable(manifest, key, folder):
             return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
-        steps_before = engine.steps_taken()
+        steps_before = sim.steps_taken()
         result = stage.run(cfg, settings, workers)
-        run_steps = engine.steps_taken() - steps_before
+        run_steps = sim.steps_taken() - steps_before
         files = write_stage_result(folder, result)
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)

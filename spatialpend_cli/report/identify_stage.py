@@ -28,7 +28,7 @@ def _experiment(settings: Mapping[str, Any]) -> Config:
 
 def from_logs_cost(cfg: Config, settings: Mapping[str, Any]):
     """The stage's run-steps (cost.Cost): the experiment's run, then identify's on its recorded log."""
-    from .. import simulate as sim
+    from .. import sim
     from ..cost import identify_cost, simulate_cost
     from ..identify import DEFAULT_PARAMETERS, fit as idf
 
@@ -41,7 +41,7 @@ def from_logs_cost(cfg: Config, settings: Mapping[str, Any]):
 
 def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> StageResult:
     """Simulate the experiment, identify the plant from its log, compare the fit with the truth."""
-    from .. import simulate as sim
+    from .. import sim
     from ..config import load_config
     from ..identify import DEFAULT_PARAMETERS, fit as idf
     from ..identify.log import check_log

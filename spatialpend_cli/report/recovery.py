@@ -41,11 +41,11 @@ def stage_recovery(cfg: Config, settings: Mapping[str, Any], workers: int) -> St
     """One LQG recovery from an alpha impulse on the nonlinear plant: time series and animation.gif."""
     import tempfile
 
-    from .. import simulate
+    from .. import sim
     from ..figures import animation
 
     run_cfg = recovery_config(cfg, settings)
-    result = simulate.simulate_configs([run_cfg], record=True)
+    result = sim.simulate_configs([run_cfg], record=True)
     params = run_cfg.plant_params()
     x, u = result.x[0], result.u[0]
     keep = np.isfinite(x).all(axis=1)  # samples after a run ended are NaN

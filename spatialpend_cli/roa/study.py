@@ -2,18 +2,16 @@
 simulated basin map beside it, one controller's result and the command's tables.
 
 Check by simulation: M states drawn uniformly in {V <= rho*} (rates, internal state and the rig's
-memory included) are run on the compiled engine, started inside the loop (engine.start's
-initial_internal and initial_rig) and read back every whole number of periods (roa.loop.state_of);
-a controller without a compiled form runs on the numpy engine (the ideal rig: xi from the recorded
-state and estimate). Each run must end neither fell, left_workspace nor diverged, stay inside the
-set and have V fall from one sample to the next.
+memory included) are run on the loop's engine, started inside the loop (sim.start's initial_state)
+and read back every whole number of periods (loop.SampledLoop.state_of). Each run must end neither
+fell, left_workspace nor diverged, stay inside the set and have V fall from one sample to the next.
 
-Basin map: the same loop from rest at a grid of initial tilts (alpha0, beta0), the internal state
-as the controller starts it (initial_internal) and the rig's as the simulator does
-(rig.initial_rig_state): the states of the certified slice are those of the grid with V <= rho*, so
-no grid point that falls or leaves the workspace may lie inside.
+Basin map: the same loop from rest at a grid of initial tilts (alpha0, beta0), started as the
+simulator starts a run (the controller's initial_internal, the rig's initial memory): the states of
+the certified slice are those of the grid with V <= rho*, so no grid point that falls or leaves the
+workspace may lie inside.
 
-Everything here is arrays in, plain data out (RoaResult); roa_tables and figures_roa format them.
+Everything here is arrays in, plain data out (RoaResult); roa_tables and figures/roa.py format them.
 """
 from __future__ import annotations
 
@@ -24,56 +22,23 @@ from typing import Callable
 
 import numpy as np
 
-from spatialpend_cli import rig, simulate
+from spatialpend_cli import sim
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.roa.certify import (
-    BasinGrid,
-    Candidate,
-    Level,
-    RoaSpec,
-    certified_level,
-    lyapunov_candidate,
-    quadratic_form,
-    riccati_matrix,
-    symmetric_part,
-    uniform_in_ellipsoid,
-)
-from spatialpend_cli.roa.loop import SampledLoop, quiet_disturbances, sampled_loop
+
+from .certify import (BasinGrid, Candidate, Level, RoaSpec, certified_level, lyapunov_candidate, quadratic_form,
+                      riccati_matrix, symmetric_part, uniform_in_ellipsoid)
+from .loop import SampledLoop, sampled_loop
 
 SLICE_TILT = 1e-3                  # rad, the tilt that gives the slice's matrix
-CHECK_RECORDED_SAMPLES = 200_000   # run-samples recorded at once in the numpy engine's check (about 45 MB)
 DECREASE_RTOL = 1e-9               # round-off allowance on V between recorded samples of a check run
 _I_ALPHA, _I_BETA = (dynamics.STATE_NAMES.index(n) for n in ("alpha", "beta"))
 
 
-def run_settings(loop: SampledLoop, duration: float, record_interval: float) -> simulate.SimulationSettings:
+def run_settings(loop: SampledLoop, duration: float, record_interval: float) -> sim.SimulationSettings:
     """The loop's settings for runs of `duration`, recorded every whole number of periods near record_interval."""
-    periods = max(1, int(round(duration / loop.period)))
+    periods = sim.whole_periods(duration, loop.period)
     stride = loop.settings.control_steps * max(1, min(periods, int(round(record_interval / loop.period))))
     return replace(loop.settings, n_steps=periods * loop.settings.control_steps, record_stride=stride)
-
-
-def simulate_from(loop: SampledLoop, x0: np.ndarray, settings: simulate.SimulationSettings,
-                  internal: np.ndarray | None = None) -> simulate.BatchResult:
-    """Runs of the loop from x0 (and the internal state `internal`, else the controller's own start) on the
-    compiled engine, or on numpy for a controller without a compiled form."""
-    from spatialpend_cli import engine
-
-    dist = quiet_disturbances(x0)
-    fields = engine.simulate_batch(loop.controller, loop.params, settings, dist, simulate.NoiseStreams(dist),
-                                   record=True, initial_internal=internal)
-    if fields is not None:
-        return simulate.BatchResult(**fields)
-    return simulate.simulate_batch(loop.controller, loop.params, settings, dist, record=True, initial_internal=internal)
-
-
-def recorded_states(loop: SampledLoop, result: simulate.BatchResult) -> np.ndarray:
-    """xi at every recorded sample (runs, samples, dimension) of a numpy-engine run on the ideal rig: the plant's
-    deviation and the recorded estimate's."""
-    xi = [result.x - loop.x_eq]
-    if loop.controller.n_internal:
-        xi.append(result.x_hat - loop.x_eq)
-    return np.concatenate(xi, axis=2)
 
 
 @dataclass(frozen=True)
@@ -93,35 +58,26 @@ class Check:
 
 def check_by_simulation(loop: SampledLoop, P: np.ndarray, rho: float, states: int, rng: np.random.Generator,
                         duration: float, record_interval: float) -> Check:
-    """M = `states` runs from states uniform in {V <= rho} (module docstring), in batches of at most
-    CHECK_RECORDED_SAMPLES recorded samples."""
+    """M = `states` runs from states uniform in {V <= rho} (module docstring)."""
     xi0 = uniform_in_ellipsoid(P, rho, states, rng)
     settings = run_settings(loop, duration, record_interval)
-    chunk = states if loop.compiled else max(1, CHECK_RECORDED_SAMPLES // (settings.n_steps // settings.record_stride + 1))
-    parts = [_checked_runs(loop, P, rho, xi0[i : i + chunk], settings) for i in range(0, states, chunk)]
-    status, ended, left, rise, worst, final = (np.concatenate(column) for column in zip(*parts))
-    ok = ~ended & ~left & ~rise
-    statuses = {s: int(np.sum(status == s)) for s in simulate.STATUSES if np.any(status == s)}
-    return Check(states, int(ok.sum()), int(np.sum(ok & (status == simulate.STABILISED))), statuses, int(left.sum()),
-                 int(rise.sum()), float(np.nanmax(worst)), float(np.max(final)), settings.duration)
-
-
-def _checked_runs(loop: SampledLoop, P: np.ndarray, rho: float, xi0: np.ndarray, settings) -> tuple:
-    """Per run from xi0: (status, ended, left the set, V rose, worst V ratio between samples, V(end) / V(0))."""
-    status, V = (_v_compiled if loop.compiled else _v_recorded)(loop, P, xi0, settings)
+    status, V = _v_stepped(loop, P, xi0, settings)
     recorded = np.isfinite(V)
     with np.errstate(invalid="ignore", divide="ignore"):
         left = np.any(recorded & (V > rho * (1 + DECREASE_RTOL)), axis=1)
         ratio = V[:, 1:] / V[:, :-1]
         rise = np.any(ratio > 1 + DECREASE_RTOL, axis=1)
         worst = np.nanmax(ratio, axis=1)
-    ended = np.isin(status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
-    final = V[np.arange(len(xi0)), recorded.sum(axis=1) - 1] / quadratic_form(xi0, P)
-    return status, ended, left, rise, worst, final
+    ended = np.isin(status, sim.ENDING_STATUSES)
+    final = V[np.arange(states), recorded.sum(axis=1) - 1] / quadratic_form(xi0, P)
+    ok = ~ended & ~left & ~rise
+    statuses = {s: int(np.sum(status == s)) for s in sim.STATUSES if np.any(status == s)}
+    return Check(states, int(ok.sum()), int(np.sum(ok & (status == sim.STABILISED))), statuses, int(left.sum()),
+                 int(rise.sum()), float(np.nanmax(worst)), float(np.max(final)), settings.duration)
 
 
-def _v_compiled(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
-    """(statuses, V (runs, samples)) of runs from loop states xi0 on the compiled engine, xi read every record_stride."""
+def _v_stepped(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
+    """(statuses, V (runs, samples)) of runs from loop states xi0, xi read every record_stride."""
     stepper = loop.start(xi0, settings)
     periods = settings.record_stride // settings.control_steps
     V = [quadratic_form(xi0, P)]
@@ -131,15 +87,7 @@ def _v_compiled(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> 
         V.append(quadratic_form(loop.state_of(stepper), P))
     with np.errstate(invalid="ignore", over="ignore"):
         stepper.advance()                         # a last part of a sampling interval, where the duration has one
-    return stepper.result()["status"], np.stack(V, axis=1)
-
-
-def _v_recorded(loop: SampledLoop, P: np.ndarray, xi0: np.ndarray, settings) -> tuple[np.ndarray, np.ndarray]:
-    """(statuses, V (runs, samples)) of runs from xi0 on the numpy engine (ideal rig), from the recorded states."""
-    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], settings,
-                           xi0[:, dynamics.N_X :] if loop.controller.n_internal else None)
-    xi = recorded_states(loop, result)
-    return result.status, np.einsum("nti,ij,ntj->nt", xi, P, xi)
+    return stepper.result().status, np.stack(V, axis=1)
 
 
 @dataclass(frozen=True)
@@ -148,18 +96,17 @@ class BasinMap:
 
     alpha0_deg: np.ndarray             # (points,)
     beta0_deg: np.ndarray
-    status: np.ndarray                 # (points,) simulate.STATUSES
+    status: np.ndarray                 # (points,) sim.STATUSES
     V0: np.ndarray                     # (points,) V at the run's initial xi (NaN without a candidate)
 
 
 def initial_loop_states(loop: SampledLoop, alpha0: np.ndarray, beta0: np.ndarray) -> np.ndarray:
-    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, the internal state as the controller starts it
-    and the rig's memory as the simulator does."""
+    """xi at t = 0 of runs from rest at tilts (alpha0, beta0) in rad, started as the simulator starts a run."""
     x0 = np.tile(loop.x_eq, (alpha0.size, 1))
     x0[:, _I_ALPHA] += alpha0
     x0[:, _I_BETA] += beta0
     y0 = x0[:, : dynamics.N_Q]
-    return loop.join(x0, loop.controller.initial_internal(y0), rig.initial_rig_state(y0, loop.delay))
+    return loop.xi_of(loop.layout.start(x0, loop.controller.initial_internal(y0), y0))
 
 
 def slice_matrix(loop: SampledLoop, P: np.ndarray) -> np.ndarray:
@@ -176,7 +123,8 @@ def basin_map(loop: SampledLoop, P: np.ndarray | None, grid: BasinGrid, duration
                        np.linspace(*grid.beta0_range_deg, grid.points_per_axis), indexing="ij")
     a, b = a.ravel(), b.ravel()
     xi0 = initial_loop_states(loop, np.deg2rad(a), np.deg2rad(b))
-    result = simulate_from(loop, loop.x_eq + xi0[:, : dynamics.N_X], run_settings(loop, duration, duration))
+    settings = run_settings(loop, duration, duration)
+    result = sim.simulate(loop.plan(loop.x_eq + xi0[:, : dynamics.N_X], settings), loop.engine, record=False)
     V0 = np.full(a.size, np.nan) if P is None else quadratic_form(xi0, P)
     return BasinMap(a, b, result.status, V0)
 
@@ -237,7 +185,7 @@ class RoaResult:
         """Area of the map's stabilised grid points, each its cell of the grid, deg^2."""
         a, b = np.unique(self.basin.alpha0_deg), np.unique(self.basin.beta0_deg)
         cell = (a[-1] - a[0]) / (a.size - 1) * (b[-1] - b[0]) / (b.size - 1)
-        return float(np.sum(self.basin.status == simulate.STABILISED) * cell)
+        return float(np.sum(self.basin.status == sim.STABILISED) * cell)
 
     def inside_slice(self) -> np.ndarray:
         """Grid points of the basin map inside the certified slice."""
@@ -245,7 +193,7 @@ class RoaResult:
 
     def failures_inside(self) -> int:
         """Grid points inside the certified slice whose run fell, left the workspace or diverged (must be 0)."""
-        failed = np.isin(self.basin.status, [simulate.FELL, simulate.LEFT_WORKSPACE, simulate.DIVERGED])
+        failed = np.isin(self.basin.status, sim.ENDING_STATUSES)
         return int(np.sum(failed & self.inside_slice()))
 
     def basin_share(self) -> float:
@@ -296,8 +244,8 @@ def run_steps(cfg, spec: RoaSpec) -> dict[str, float]:
     from spatialpend_cli.roa.certify import REFINE_BISECTIONS, REFINE_CANDIDATES, REFINE_ROUNDS, REFINE_STARTS
 
     s, sensors, actuators = cfg.simulation, cfg.sensors, cfg.actuators
-    control_steps = max(1, round(s.control_period_s / s.dt_s))
-    run = max(1, round(spec.duration_s / (control_steps * s.dt_s))) * control_steps   # run_settings' whole periods
+    control_steps = sim.whole_steps(s.control_period_s, s.dt_s, "simulation.control_period_s")
+    run = sim.whole_periods(spec.duration_s, control_steps * s.dt_s) * control_steps   # run_settings' whole periods
     refine = REFINE_STARTS * (REFINE_BISECTIONS + REFINE_ROUNDS * (REFINE_CANDIDATES + REFINE_BISECTIONS))
     in_flight = dynamics.N_U * sensors.delay_samples
     rate_limited = actuators.tau2_rate_max_Nm_s is not None or actuators.f5_rate_max_N_s is not None
@@ -308,6 +256,15 @@ def run_steps(cfg, spec: RoaSpec) -> dict[str, float]:
     n = len(spec.controllers)
     return {"samples": float(n * periods * control_steps), "check_states": float(n * spec.check_states * run),
             "basin.points_per_axis": float(n * spec.basin.points_per_axis ** 2 * run)}
+
+
+def held_bytes(spec: RoaSpec) -> float:
+    """The bytes run_roa holds at once, at most: the check's runs (a loop state and the kernel's per-run state
+    of some 80 numbers each) with V at every sample, or a batch of shell samples and their images."""
+    from .certify import BATCH
+
+    samples = spec.duration_s / spec.record_interval_s + 2
+    return 8.0 * max(spec.check_states * (samples + 80), BATCH * 2 * 80)
 
 
 def work_units(spec: RoaSpec) -> int:
@@ -379,7 +336,7 @@ def roa_rows(results: list[RoaResult]) -> list[dict]:
             "check_worst_v_ratio": check.worst_v_ratio if check else float("nan"),
             "check_worst_final_v_ratio": check.worst_final_ratio if check else float("nan"),
             "check_duration_s": check.duration if check else 0.0,
-            "map_points": int(r.basin.status.size), "map_stabilised": int(np.sum(r.basin.status == simulate.STABILISED)),
+            "map_points": int(r.basin.status.size), "map_stabilised": int(np.sum(r.basin.status == sim.STABILISED)),
             "map_points_in_slice": int(r.inside_slice().sum()), "map_failures_in_slice": r.failures_inside(),
             "slice_share_of_basin": r.basin_share(),
         })

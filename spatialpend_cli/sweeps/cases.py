@@ -84,7 +84,7 @@ def noise_update(band: float) -> dict:
 
 def stabilised_definition(base: Config, spec: SweepSpec) -> str:
     """What ``stabilised`` means for the sweep's runs (the simulator's own definition, at the sweep's duration)."""
-    from ..simulate import settings_from_config
+    from ..sim import settings_from_config
 
     return settings_from_config(build_config(base, run_settings(spec))).stabilised_definition()
 

@@ -52,13 +52,12 @@ class Chunk:
 
 def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int,
                 record: bool = False, series_step_s: float = 2e-3, mixed: bool = False) -> list[Chunk]:
-    """Validated configs of ``cases``, grouped by simulate.batch_key (first-appearance order), cut in chunks.
+    """Validated configs of ``cases``, grouped by sim.batch_key (first-appearance order), cut in chunks.
 
     ``mixed``: grouped by mixed_batches.shared_key instead, so runs of different controllers, control
     periods and rigs share a chunk (one simulate_groups call evaluates them all).
     """
-    from ..mixed_batches import shared_key
-    from ..simulate import batch_key
+    from ..sim import batch_key, shared_key
 
     configs = [build_config(base, case.update) for case in cases]
     key = shared_key if mixed else batch_key
@@ -82,7 +81,7 @@ def simulation_code_version() -> str:
     """The package version and a hash of the simulator's and this module's source (read once per process)."""
     from ..output.provenance import code_version
 
-    return code_version(("simulate", "mixed_batches", "sweeps.chunks"))
+    return code_version(("sim", "sweeps.chunks"))
 
 
 def chunk_digest(labels, configs, record: bool, series_step_s: float) -> str:
@@ -98,14 +97,14 @@ class ChunkResult:
     name: str
     table: pd.DataFrame                  # one row per run: labels + outcome
     series: pd.DataFrame | None = None   # recorded time series, long format (labels + t_s + signals)
-    run_steps: int = 0                   # RK4 steps the compiled kernel took for it (engine.steps_taken)
+    run_steps: int = 0                   # RK4 steps the compiled kernel took for it (sim.steps_taken)
 
 
 BatchFunction = Callable[..., Any]   # simulate_groups(configs, record) -> BatchResult
 
 
 def default_batch_function() -> BatchFunction:
-    from ..mixed_batches import simulate_groups
+    from ..sim import simulate_groups
 
     return simulate_groups
 
@@ -163,12 +162,12 @@ def through_csv(frame: pd.DataFrame) -> pd.DataFrame:
 
 def simulate_chunk(chunk: Chunk, batch_function: BatchFunction | None = None) -> ChunkResult:
     """One batched simulation of a chunk (runs in a worker process or on a Dask worker)."""
-    from .. import engine
+    from .. import sim
 
     batch_function = batch_function or default_batch_function()
-    steps_before = engine.steps_taken()
+    steps_before = sim.steps_taken()
     result = batch_function(list(chunk.configs), record=chunk.record)
-    run_steps = engine.steps_taken() - steps_before
+    run_steps = sim.steps_taken() - steps_before
     table = through_csv(outcome_table(chunk.labels, result))
     series = None
     if chunk.record:
@@ -235,14 +234,14 @@ class ChunkRunner:
             return
         from joblib import Parallel, delayed
 
-        from .. import engine
+        from .. import sim
 
         backend = dask_backend(self.scheduler) if self.scheduler else nullcontext()
         n_jobs = -1 if self.scheduler else self.workers
         with backend:
             parallel = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
             for result in parallel(delayed(simulate_chunk)(chunk, self.batch_function) for chunk in chunks):
-                engine.add_steps_taken(result.run_steps)     # taken in a worker process: counted here too
+                sim.add_steps_taken(result.run_steps)     # taken in a worker process: counted here too
                 yield result
 
     def _chunk_file(self, name: str, series: bool = False) -> str:

@@ -65,7 +65,7 @@ def lowest_lci_by_outcome(table: pd.DataFrame, series: pd.DataFrame) -> dict[str
     """The smallest pivot LCI each recorded run passed through, summarised for runs that ended
     (fell / left the workspace) and runs that survived: does a failure go through one of the
     joint space's singular curves (NOTES item 7)?"""
-    from ..simulate import DIVERGED, FELL, LEFT_WORKSPACE
+    from ..sim import DIVERGED, FELL, LEFT_WORKSPACE
 
     lowest = series.groupby("case")["lci"].min()
     ended = table.set_index("case")["status"].isin([FELL, LEFT_WORKSPACE, DIVERGED]).reindex(lowest.index)

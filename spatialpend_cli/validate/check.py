@@ -5,12 +5,13 @@ difference is a difference between the two sets of equations or the engine's flo
 
 1. open loop: from seeded random states (tilts up to max_tilt_deg, crank and slider rates of a
    few rad/s and tens of mm/s, small offsets of theta2 and s5 from x_e) and from a 2 deg tilt of
-   alpha, integrate our model (classical RK4, simulate.rk4_step, the configured dt) and MuJoCo's
+   alpha, integrate our model (classical RK4, sim.integrate_held_input, the configured dt) and MuJoCo's
    (its RK4, the same dt) with zero input and compare theta2, s5, alpha, beta at every step;
 2. forced: the same states under a seeded random actuator signal, uniform in +-forced_band_Nm_N and
    held for one control period (the zero-order hold of the closed loop);
-3. closed loop: our controllers (by name) driving MuJoCo's plant (validate.mujoco_plant.simulate_mujoco) and our plant
-   (simulate.simulate_configs) from a tilt of alpha and after an impulsive torque on alpha; the
+3. closed loop: our controllers (by name) in the simulator's own loop on MuJoCo's plant
+   (mujoco_plant.simulate_mujoco: the same sensing, rig, law and internal update) and on ours
+   (sim.simulate_configs), from a tilt of alpha and after an impulsive torque on alpha; the
    statuses must agree and the max |alpha| be within closed_loop_alpha_relative;
 4. A, B at x_e by central finite differences of MuJoCo's accelerations beside ours (exact,
    dynamics.linearize).
@@ -37,12 +38,9 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from .. import simulate as sim
+from .. import sim
 from ..config import with_sections
-from ..control import build_controller
-from ..control.bank import ControllerBank
 from ..model import dynamics
-from ..rig import RigSettings
 from .mjcf import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_plant import mujoco_run, rollout_states, simulate_mujoco
 
@@ -115,25 +113,10 @@ def held_inputs(n_runs: int, n_steps: int, control_steps: int, band, rng: np.ran
 
 
 def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float, engine: str = "numpy") -> np.ndarray:
-    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4 (simulate.rk4_step),
-    on the named simulation.engine (the compiled one: engine.integrate_held_input)."""
-    if engine == "compiled":
-        from .. import engine as compiled
-
-        return compiled.integrate_held_input(params, x0, tau, dt)
-    n, n_steps = tau.shape[:2]
-    none = ControllerBank([build_controller("none", None)])
-    x, z = np.array(x0, dtype=float), np.zeros((n, 0))
-    zeros, no_noise, ideal = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q)), RigSettings.ideal(n, dt)
-    group = np.zeros(n, dtype=int)
-    out = np.empty((n, n_steps + 1, dynamics.N_X))
-    out[:, 0] = x
+    """(n, n_steps + 1, 8) our plant under the held input tau (n, n_steps, 2), RK4, on the named
+    simulation.engine (sim.integrate_held_input: the input is the effort itself, no noise, lag or rig)."""
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for k in range(n_steps):   # the input is the effort itself: no actuator noise, lag or rig
-            x, z, _, _ = sim.rk4_step(none, group, params, x, z, tau[:, k], tau[:, k], zeros, zeros, no_noise,
-                                      ideal, dt)
-            out[:, k + 1] = x
-    return out
+        return sim.integrate_held_input(params, x0, tau, dt, engine)
 
 
 def difference_rows(check: str, cases: list[str], t: np.ndarray, ours: np.ndarray, theirs: np.ndarray) -> list[dict]:
@@ -381,21 +364,14 @@ def _shown_closed_loops(closed: dict[str, dict]) -> dict[str, dict]:
 
 def unmodelled_settings(cfg) -> list[str]:
     """The keys of cfg whose setting the cross-check does not model: the MJCF is the ideal plant (no
-    friction, no plant mismatch) and MuJoCo's closed loop (mujoco_sim) the paper's, without the rig
-    (exact encoders, true rates, no delay, lag or rate limit) and with continuous designs."""
+    friction, no plant mismatch) whose actuators act at once (no lag). The rest of the rig (encoders,
+    rates, delay, rate limit, saturation) and every design are the loop's, which runs MuJoCo's plant as
+    it runs ours."""
     friction = cfg.plant.friction
     ideal = {
         "plant.friction": not any(v for k, v in friction.model_dump().items() if k != "coulomb_velocity_scale"),
         "plant_mismatch.factors": not cfg.plant_mismatch.factors,
-        "sensors.delay_samples": cfg.sensors.delay_samples == 0,
-        "sensors.counts_per_rev": cfg.sensors.counts_per_rev is None,
-        "sensors.s5_resolution_um": cfg.sensors.s5_resolution_um is None,
-        "sensors.velocity_source": cfg.sensors.velocity_source == "true",
         "actuators.time_constant_s": cfg.actuators.time_constant_s == 0,
-        "actuators.tau2_rate_max_Nm_s": cfg.actuators.tau2_rate_max_Nm_s is None,
-        "actuators.f5_rate_max_N_s": cfg.actuators.f5_rate_max_N_s is None,
-        "lqr.design": cfg.lqr.design == "continuous",
-        "kalman.design": cfg.kalman.design == "continuous",
     }
     return [key for key, holds in ideal.items() if not holds]
 
@@ -403,8 +379,8 @@ def unmodelled_settings(cfg) -> list[str]:
 def check_modelled(cfg) -> None:
     """ValueError naming the keys of cfg the cross-check does not model (unmodelled_settings)."""
     if unmodelled := unmodelled_settings(cfg):
-        raise ValueError(f"{', '.join(unmodelled)}: validate checks the ideal plant and loop (no friction, mismatch "
-                         "or rig, continuous designs); set these to their defaults")
+        raise ValueError(f"{', '.join(unmodelled)}: validate's MuJoCo model is the ideal plant (no friction or "
+                         "mismatch, actuators without lag); set these to their defaults")
 
 
 def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
@@ -422,7 +398,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
     n_steps = sim.whole_steps(settings.duration_s, dt, "--duration")
-    control_steps = sim.whole_steps(cfg.simulation.control_period_s, dt, "simulation.control_period_s")
+    control_steps = sim.settings_from_config(cfg).control_steps
     stride = max(1, int(round(cfg.simulation.record_interval_s / dt)))
     rng = np.random.default_rng(settings.seed)
     states = random_states(cfg, settings, rng)

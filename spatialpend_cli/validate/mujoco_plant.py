@@ -1,12 +1,13 @@
-"""MuJoCo's plant driven the way simulate.py drives ours (for `spatialpend validate`).
+"""MuJoCo's plant, driven as simulate drives ours (for `spatialpend validate`).
 
 - rollout_states / mujoco_run / integrate_mujoco: open-loop runs under a given held input, all
   steps in C through mujoco.rollout (MuJoCo's RK4, timestep = our dt), with MuJoCo's own loop
   residual and energy evaluated afterwards;
-- simulate_mujoco: one closed-loop run of our controller on MuJoCo's plant, with the rules of
-  simulate.simulate_batch (zero-order hold, the impulse's overlap with each step, the statuses).
+- MujocoPlant: MuJoCo's plant as a plant backend of the numpy reference engine (sim/numpy_engine.py),
+  so a closed loop on it runs the very loop ours runs: the same sensing, rig, control law, internal
+  update and statuses (simulate_mujoco).
 
-States go in and come out in our layout (dynamics.STATE_NAMES); mujoco_model maps them.
+States go in and come out in our layout (dynamics.STATE_NAMES); mjcf.py maps them.
 """
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import simulate as sim
-from ..control import build_controller
-from ..model import dynamics
+from spatialpend_cli.model import dynamics
+from spatialpend_cli.sim import rig as rig_model
+
 from .mjcf import actuator_ids, coordinate_addresses, from_mujoco, pendulum_dofs, to_mujoco
 
 
@@ -85,89 +86,63 @@ def integrate_mujoco(model, params, x0: np.ndarray, tau: np.ndarray, sample_stri
     return mujoco_run(model, rollout_states(model, params, x0, tau), sample_stride)
 
 
-def simulate_mujoco(model, cfg) -> sim.BatchResult:
-    """One closed-loop run of cfg's controller on MuJoCo's plant, under cfg's disturbance section.
+class MujocoPlant:
+    """MuJoCo's plant of `model` as a plant backend of the numpy engine (numpy_engine.RK4Plant's contract),
+    one MjData per run, started at our states x0 (n, 8).
 
-    The same rules as simulate.simulate_batch: the law is evaluated at the start of each control
-    period and held, the impulse enters as its overlap with each step (simulate.impulse_force),
-    and the statuses come from simulate.classify, applied to the whole recorded run at once (the
-    stepping loop only stops early on a fall or s5 out of range). No noise (validate sets none).
-    A controller's internal state (the Kalman estimate) is integrated by RK4 beside MuJoCo's step,
-    with the measured output interpolated linearly over the step (MuJoCo's own RK4 stages are not
-    visible from outside).
-    """
-    import mujoco
+    A step is one mj_step (MuJoCo's RK4 at our dt) with the effort and the actuator noise as the actuators'
+    controls and the pendulum torque applied, held over the step; MuJoCo's state is the truth, so the
+    state handed in is the one this plant handed out. The controller's continuous internal state is
+    integrated by RK4 beside it, the measured output taken at the step's ends and interpolated linearly
+    between (MuJoCo's own stages are not visible from outside). `params` (ours) answer the statuses'
+    questions (classify: the loop closes). MuJoCo's actuators act at once: a rig with an actuator lag is
+    not modelled here (refused by validate)."""
 
-    settings = sim.settings_from_config(cfg)
-    params = cfg.plant_params()
-    controller = build_controller(cfg.simulation.controller, cfg)
-    dist = sim.disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
-    if np.any(dist.actuator_band > 0) or np.any(dist.measurement_std > 0):
-        raise ValueError("simulate_mujoco runs without noise; set the disturbance noise to zero")
-    data = mujoco.MjData(model)
-    qpos, qvel = to_mujoco(model, dist.x0, params)
-    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
-    act, dofs = actuator_ids(model), pendulum_dofs(model)
-    qpos_adr, dof_adr = coordinate_addresses(model)
-    dt, n_steps = settings.dt, settings.n_steps
-    (s5_low, s5_high), fall = settings.s5_range, settings.fall_angle
-    xs, us = np.full((n_steps + 1, dynamics.N_X), np.nan), np.full((n_steps + 1, dynamics.N_U), np.nan)
-    xs[0] = x = dist.x0[0]
-    z = controller.initial_internal(dist.x0[:, : dynamics.N_Q])
-    u, k, law_undefined = np.zeros((1, dynamics.N_U)), 0, False
-    while k < n_steps:
-        t = k * dt
-        if k % settings.control_steps == 0:
-            u = np.clip(controller.output(t, x[None, : dynamics.N_Q], x[None], z), -settings.u_max, settings.u_max)
-            if not np.isfinite(u).all():      # near-singular M_pa / M_pp: the run ends (left_workspace)
-                law_undefined = True
-                break
-        us[k] = u[0]
-        data.ctrl[act] = u[0]
-        data.qfrc_applied[dofs] = sim.impulse_force(dist.impulse_windows, dist.impulse_torque, t, dt)[0]
-        mujoco.mj_step(model, data)
-        x_next = np.concatenate([data.qpos[qpos_adr], data.qvel[dof_adr]])
-        if controller.n_internal:
-            z = _internal_rk4(controller, x[None, : dynamics.N_Q], x_next[None, : dynamics.N_Q], u, z, dt)
-        k += 1
-        xs[k] = x = x_next
-        if not (abs(x[2]) <= fall and abs(x[3]) <= fall and s5_low <= x[1] <= s5_high):
-            break                             # ends here (classified below); also stops on NaN
-    codes = sim.classify(xs[1: k + 1], np.zeros((k, 0)), np.zeros(k, dtype=bool), settings, params)
-    ended = np.flatnonzero(codes != sim.RUNNING_CODE)
-    last = int(ended[0]) + 1 if ended.size else k           # the last step of the run
-    if ended.size:
-        code = int(codes[ended[0]])
-    elif law_undefined:
-        code = sim.STATUS_CODES[sim.LEFT_WORKSPACE]
-    else:
-        code = sim.RUNNING_CODE
-    xs[last + 1:], us[last:] = np.nan, np.nan
-    us[last] = u[0]                           # the command held from the last sample, as simulate records it
-    angles = np.max(np.abs(xs[: last + 1, 2:4]), axis=1)
-    outside = np.flatnonzero(angles > settings.settle_tolerance)
-    last_outside = outside[-1] * dt if outside.size else -np.inf
-    if code == sim.RUNNING_CODE:
-        settled = last_outside <= settings.duration - settings.settle_window + 1e-12
-        code = sim.STATUS_CODES[sim.STABILISED if settled else sim.UNSETTLED]
-    status = sim.STATUSES[code]
-    rms = np.sqrt(np.mean(us[:last] ** 2, axis=0)) if last else np.zeros(dynamics.N_U)
-    stride = settings.record_stride
-    return sim.BatchResult(
-        status=np.array([status]), end_time=np.array([last * dt]),
-        max_abs_alpha=np.array([np.max(np.abs(xs[: last + 1, 2]))]),
-        max_abs_beta=np.array([np.max(np.abs(xs[: last + 1, 3]))]),
-        settling_time=np.array([max(last_outside, 0.0) if status == sim.STABILISED else np.nan]),
-        rms_tau2=rms[:1], rms_f5=rms[1:], stabilised_definition=settings.stabilised_definition(),
-        design=controller.design(), t=np.arange(0, n_steps + 1, stride) * dt,
-        x=xs[None, ::stride], u=us[None, ::stride])
+    def __init__(self, model, params, x0: np.ndarray, data: list | None = None):
+        import mujoco
+
+        self.model, self.params = model, params
+        self.act, self.dofs = actuator_ids(model), pendulum_dofs(model)
+        self.qpos_adr, self.dof_adr = coordinate_addresses(model)
+        if data is None:
+            qpos, qvel = to_mujoco(model, x0, params)
+            data = []
+            for i in range(len(x0)):
+                run = mujoco.MjData(model)
+                run.qpos[:], run.qvel[:] = qpos[i], qvel[i]
+                data.append(run)
+        self.data = data
+
+    def take(self, rows) -> "MujocoPlant":
+        rows = np.arange(len(self.data))[rows]
+        return MujocoPlant(self.model, self.params, None, [self.data[i] for i in rows])
+
+    def step(self, bank, group, x, z, effort, u, actuator_noise, pendulum_torque, measurement_noise, rig, dt):
+        """(x_next, z_next, effort_next, undefined) as RK4Plant.step gives them, on MuJoCo's plant."""
+        import mujoco
+
+        x_next = np.empty_like(x)
+        for i, data in enumerate(self.data):
+            data.ctrl[self.act] = u[i] + actuator_noise[i]
+            data.qfrc_applied[self.dofs] = pendulum_torque[i]
+            mujoco.mj_step(self.model, data)
+            x_next[i] = np.concatenate([data.qpos[self.qpos_adr], data.qvel[self.dof_adr]])
+        if bank.n_internal:
+            y0 = rig_model.measure(rig, x[:, : dynamics.N_Q], measurement_noise)
+            y1 = rig_model.measure(rig, x_next[:, : dynamics.N_Q], measurement_noise)
+            y_mid = 0.5 * (y0 + y1)
+            k1 = bank.internal_derivative(group, y0, u, z)
+            k2 = bank.internal_derivative(group, y_mid, u, z + 0.5 * dt * k1)
+            k3 = bank.internal_derivative(group, y_mid, u, z + 0.5 * dt * k2)
+            k4 = bank.internal_derivative(group, y1, u, z + dt * k3)
+            z = z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x_next, z, u, np.zeros(x.shape[0], dtype=bool)
 
 
-def _internal_rk4(controller, y0: np.ndarray, y1: np.ndarray, u: np.ndarray, z: np.ndarray, dt: float) -> np.ndarray:
-    """RK4 of the controller's internal state over one step, the output interpolated from y0 to y1."""
-    y_mid = 0.5 * (y0 + y1)
-    k1 = controller.internal_derivative(y0, u, z)
-    k2 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k1)
-    k3 = controller.internal_derivative(y_mid, u, z + 0.5 * dt * k2)
-    k4 = controller.internal_derivative(y1, u, z + dt * k3)
-    return z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+def simulate_mujoco(model, cfg):
+    """The closed loop of cfg's controller, rig and disturbances on MuJoCo's plant (sim.simulate with the
+    MujocoPlant backend of the numpy engine): a BatchResult, as simulate gives ours."""
+    from spatialpend_cli import sim
+
+    plan = sim.plan_from_configs([cfg])
+    return sim.simulate(plan, "numpy", plant=MujocoPlant(model, cfg.plant_params(), plan.disturbances.x0))

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from .config import Config
-from .control import build_controller
-from .control.lqg import OUTPUT_MATRIX
-from .model.kinematics import pivot_condition
+from ..config import Config
+from ..control import build_controller
+from ..control.lqg import OUTPUT_MATRIX
+from ..model.kinematics import pivot_condition
 
 
 def equilibrium_warnings(cfg: Config) -> list[str]:

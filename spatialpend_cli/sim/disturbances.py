@@ -12,8 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
-from spatialpend_cli.excitation import excitation_signal
 from spatialpend_cli.model import dynamics
+from spatialpend_cli.sim.excitation import excitation_signal
 
 DISTURBANCE_NAMES = ("noise_tau2", "noise_f5", "impulse_alpha", "impulse_beta")  # N m, N, N m, N m
 NOISE_CHUNK = 256                  # control periods drawn per Generator call (keeps draws off the hot loop)
@@ -91,9 +91,9 @@ def impulse_force(windows: np.ndarray, torque: np.ndarray, t: float, dt: float) 
 class NoiseStreams:
     """Held actuator and measurement noise per control period, from per-run seeded Generators.
 
-    Each run owns two Generators spawned from SeedSequence(seed) (actuator, measurement) and
-    draws NOISE_CHUNK periods at a time, so its noise sequence depends only on its own seed.
-    Actuator noise: uniform in +-band (NOTES item 9) or Gaussian with sigma = band.
+    Each run owns two Generators spawned from SeedSequence(seed) (actuator, measurement), made at its
+    first draw, and draws NOISE_CHUNK periods at a time, so its noise sequence depends only on its own
+    seed. Actuator noise: uniform in +-band (NOTES item 9) or Gaussian with sigma = band.
     """
 
     def __init__(self, dist: Disturbances):
@@ -101,31 +101,29 @@ class NoiseStreams:
         n = dist.n_runs
         self.actuator_on = bool(np.any(dist.actuator_band > 0)) or dist.excitation.shape[1] > 0
         self.measurement_on = bool(np.any(dist.measurement_std > 0))
-        self.actuator_rngs: list[np.random.Generator] = [None] * n
-        self.measurement_rngs: list[np.random.Generator] = [None] * n
+        self.seeds = np.array(dist.seeds, dtype=object)
+        self._rngs: list[tuple[np.random.Generator, np.random.Generator] | None] = [None] * n   # made on first draw
         self.chunk = np.full(n, -1)                 # the chunk of periods each run holds
-        self.actuator = np.zeros((n, NOISE_CHUNK, dynamics.N_U))
-        self.measurement = np.zeros((n, NOISE_CHUNK, dynamics.N_Q))
-        for i, seed in enumerate(dist.seeds):
-            self.restart(i, seed)
+        # a stream that is off holds no chunk: its noise is zero (a quiet batch of many runs allocates nothing)
+        self.actuator = np.zeros((n, NOISE_CHUNK if self.actuator_on else 1, dynamics.N_U))
+        self.measurement = np.zeros((n, NOISE_CHUNK if self.measurement_on else 1, dynamics.N_Q))
 
     def restart(self, row: int, seed: int) -> None:
         """Run `row` from its first period again with streams from SeedSequence(seed) (a new episode)."""
-        actuator, measurement = np.random.SeedSequence(int(seed)).spawn(2)
-        self.actuator_rngs[row] = np.random.default_rng(actuator)
-        self.measurement_rngs[row] = np.random.default_rng(measurement)
-        self.chunk[row] = -1
+        self.seeds[row], self._rngs[row], self.chunk[row] = int(seed), None, -1
 
     def _refill(self, rows: np.ndarray, chunks: np.ndarray) -> None:
         for i, chunk in zip(rows, chunks):          # a run's chunks are drawn in order, one at a time
+            if self._rngs[i] is None:
+                self._rngs[i] = tuple(np.random.default_rng(s) for s in np.random.SeedSequence(int(self.seeds[i])).spawn(2))
+            actuator_rng, measurement_rng = self._rngs[i]
             if self.actuator_on:
                 shape = (NOISE_CHUNK, dynamics.N_U)
-                rng = self.actuator_rngs[i]
-                draw = rng.standard_normal(shape) if self.dist.gaussian[i] else rng.uniform(-1.0, 1.0, shape)
+                draw = actuator_rng.standard_normal(shape) if self.dist.gaussian[i] else actuator_rng.uniform(-1.0, 1.0, shape)
                 self.actuator[i] = draw * self.dist.actuator_band[i]
                 self._add_excitation(i, chunk)
             if self.measurement_on:
-                self.measurement[i] = (self.measurement_rngs[i].standard_normal((NOISE_CHUNK, dynamics.N_Q))
+                self.measurement[i] = (measurement_rng.standard_normal((NOISE_CHUNK, dynamics.N_Q))
                                        * self.dist.measurement_std[i])
             self.chunk[i] = chunk
 
@@ -135,13 +133,26 @@ class NoiseStreams:
 
     def at(self, rows: np.ndarray, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(actuator (m, 2), measurement (m, 4)) noise of runs `rows`, each held over its control period `periods`."""
+        if not (self.actuator_on or self.measurement_on):
+            return np.zeros((len(rows), dynamics.N_U)), np.zeros((len(rows), dynamics.N_Q))
         chunks = periods // NOISE_CHUNK
         stale = chunks != self.chunk[rows]
         if stale.any():
             self._refill(rows[stale], chunks[stale])
-        return self.actuator[rows, periods % NOISE_CHUNK], self.measurement[rows, periods % NOISE_CHUNK]
+        slot = periods % NOISE_CHUNK
+        return (self.actuator[rows, slot] if self.actuator_on else np.zeros((len(rows), dynamics.N_U)),
+                self.measurement[rows, slot] if self.measurement_on else np.zeros((len(rows), dynamics.N_Q)))
 
     def period(self, p: int) -> tuple[np.ndarray, np.ndarray]:
         """(actuator (n, 2), measurement (n, 4)) noise held over control period p, for all runs."""
         n = self.dist.n_runs
         return self.at(np.arange(n), np.full(n, p))
+
+
+def quiet_disturbances(x0: np.ndarray) -> Disturbances:
+    """Runs from the states x0 (n, 8) with no impulse and no noise."""
+    n = x0.shape[0]
+    return Disturbances(x0=np.asarray(x0, dtype=float), impulse_torque=np.zeros((n, 1, 2)),
+                        impulse_windows=np.full((n, 1, 2), np.nan), actuator_band=np.zeros((n, dynamics.N_U)),
+                        gaussian=np.zeros(n, dtype=bool), measurement_std=np.zeros((n, dynamics.N_Q)),
+                        seeds=np.zeros(n, dtype=int), excitation=np.zeros((n, 0, dynamics.N_U)))

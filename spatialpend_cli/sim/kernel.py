@@ -1,19 +1,20 @@
 """The compiled closed loop: RK4 of plant, controller state and actuator lag, per run, many steps per call.
 
 `advance` integrates the given running runs from step k0 to k1 (without the GIL: the caller
-splits a batch over threads, runs being independent) with the rules of simulate.py's module
-docstring and the rig model of docs/RIG.md
-(rig.py in the numpy engine): held noise and command per control period, the impulse as its
-overlap with the step, statuses after every step, the state frozen once a run ends, samples every
-record_stride steps. At each control instant t_k:
+splits a batch over threads, runs being independent) with the rules of the numpy reference engine
+(numpy_engine.py) and the rig of docs/RIG.md, whose steps it takes from rig.py's numba forms: held
+noise and command per control period, the impulse as its overlap with the step, statuses after
+every step (outcome.py's codes), the state frozen once a run ends, samples every record_stride steps.
+At each control instant t_k:
 
-    sense      y_k = quantise(q + noise), the rates the full-state laws see (true, difference, filtered)
-    update     the controller's internal state jumps (k >= 1): discrete filter, commands in flight
-    law        c_k = output(...)
-    actuate    u_k = saturate(rate_limit(c_k-d)), d the delay in control periods
+    sense      rig.sense_run: y_k = quantise(q + noise), the rates the full-state laws see
+    update     the controller's internal state jumps (from a run's second instant on)
+    law        c_k = output(...), or the loop's input command where the caller gives one
+    actuate    rig.actuate_run: u_k = saturate(rate_limit(c_k-d)), d the delay in control periods
 
-All per-run state lives in RunState arrays the caller keeps between calls, so the noise can be
-handed over in segments (drawn in numpy by simulate.NoiseStreams: the values both engines see).
+All per-run state lives in RunState arrays the caller keeps between calls (the rig's memory in
+rig.py's packed layout), so the noise and the input commands are handed over in segments (the noise
+drawn in numpy by disturbances.NoiseStreams: the values both engines see).
 
 The kernel knows a controller only through its control.base.CompiledLaw: `kernel_for(law)` is
 `advance` specialised to that law's functions (closed over, so numba inlines them), one dispatcher
@@ -25,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import math
 import sys
+import types
 from pathlib import Path
 from typing import NamedTuple
 
@@ -33,15 +35,29 @@ from numba import njit
 from numba.core.caching import FunctionCache
 
 from spatialpend_cli.model.dynamics_compiled import JIT, accelerations, configuration_valid, has_friction
-from spatialpend_cli.rig import VELOCITY_SOURCES
+from spatialpend_cli.sim import rig
+from spatialpend_cli.sim.outcome import CODE_DIVERGED, CODE_FELL, CODE_LEFT_WORKSPACE, RUNNING
+from spatialpend_cli.sim.rig import HELD_AT, MEASUREMENT_AT
 
-RUNNING, STABILISED, UNSETTLED, FELL, LEFT_WORKSPACE, DIVERGED = -1, 0, 1, 2, 3, 4   # simulate.STATUSES order
-VELOCITY_TRUE, VELOCITY_FINITE_DIFFERENCE, VELOCITY_FILTERED = (
-    VELOCITY_SOURCES.index(name) for name in ("true", "finite_difference", "filtered"))
+
+def _compiled_forms(module) -> dict:
+    """The module's numba forms (its NUMBA_FORMS) compiled, in a namespace of their own where each calls the
+    others compiled (they are inlined into the kernel, so they need no cache of their own)."""
+    namespace = dict(vars(module))
+    for name in module.NUMBA_FORMS:
+        function = getattr(module, name)
+        copy = types.FunctionType(function.__code__, namespace, name, function.__defaults__, function.__closure__)
+        namespace[name] = njit(inline="always", **{**JIT, "cache": False})(copy)
+    return {name: namespace[name] for name in module.NUMBA_FORMS}
+
+
+_RIG = _compiled_forms(rig)
+measure_run, sense_run, actuate_run, clip_run = (_RIG[name] for name in ("measure_run", "sense_run", "actuate_run",
+                                                                         "clip_run"))
 
 
 class LoopSettings(NamedTuple):
-    """simulate.SimulationSettings as plain numbers (SI)."""
+    """plan.SimulationSettings as plain numbers (SI)."""
 
     dt: float
     n_steps: int
@@ -54,39 +70,16 @@ class LoopSettings(NamedTuple):
     u_max: np.ndarray            # (2,), inf = no saturation
 
 
-class RigData(NamedTuple):
-    """rig.RigSettings of one group of runs as plain numbers (SI)."""
-
-    period: float                # control period T
-    quantum: np.ndarray          # (4,) on y = [theta2, s5, alpha, beta], 0 = exact
-    velocity_source: int         # VELOCITY_TRUE | VELOCITY_FINITE_DIFFERENCE | VELOCITY_FILTERED
-    low_pass_coefficient: float  # a of the filtered rate
-    delay: int                   # d, whole control periods
-    rate_step_max: np.ndarray    # (2,) r T per control period, inf = no rate limit
-    time_constant: float         # actuator lag tau, s; 0 = none
-
-
-def rig_data(settings) -> RigData:
-    """RigData from settings.rig (rig.RigSettings with one row: the settings of one group of runs)."""
-    rig = settings.rig
-    return RigData(float(rig.period[0]), np.ascontiguousarray(rig.quantum[0], dtype=float), int(rig.velocity_source[0]),
-                   float(rig.low_pass_coefficient[0]), int(rig.delay[0]),
-                   np.ascontiguousarray(rig.rate_step_max[0], dtype=float), float(rig.time_constant[0]))
-
-
 class RunState(NamedTuple):
     """Per-run arrays carried from one `advance` call to the next (first axis: run)."""
 
     x: np.ndarray                # (n, 8) state
-    z: np.ndarray                # (n, n_internal) the controller's internal state
-    effort: np.ndarray           # (n, 2) the lagged effort e on the plant (lag only)
-    u: np.ndarray                # (n, 2) applied command u_k-1, held over the control period
-    command: np.ndarray          # (n, 2) the law's last command c_k-1
+    z: np.ndarray                # (n, n_internal) the controller's internal state (before the next instant's jump)
+    memory: np.ndarray           # (n, rig.memory_size(d)) the rig's memory
+    command: np.ndarray          # (n, 2) the last command c_k-1 (the next jump's input)
+    instants: np.ndarray         # (n,) int64 control instants taken since the run started
     actuator: np.ndarray         # (n, 2) held actuator noise
     measurement: np.ndarray      # (n, 4) held measurement noise
-    y: np.ndarray                # (n, 4) the last measurement y_k-1 (quantised)
-    rates: np.ndarray            # (n, 4) the filtered rate v_k-1
-    in_flight: np.ndarray        # (n, d + 1, 2) ring buffer of computed commands (the delay line)
     code: np.ndarray             # (n,) int64 status code, RUNNING while integrated
     end_time: np.ndarray         # (n,)
     max_alpha: np.ndarray
@@ -96,16 +89,16 @@ class RunState(NamedTuple):
     n_u: np.ndarray              # (n,)
 
     @classmethod
-    def start(cls, x, z, y, delay: int, duration: float, settle_tolerance: float) -> "RunState":
-        """Every run at rest in its command chain, from state x (n, 8), internal state z and first
-        measurement y (n, 4), d = delay commands in flight, running until duration (s)."""
+    def start(cls, x, z, memory, duration: float, settle_tolerance: float) -> "RunState":
+        """Runs at a control instant: state x (n, 8), internal state z (after its jump there) and the rig's
+        memory, running until duration (s)."""
         n = x.shape[0]
         alpha, beta = np.abs(x[:, 2]), np.abs(x[:, 3])
-        return cls(x=x, z=z, effort=np.zeros((n, 2)), u=np.zeros((n, 2)), command=np.zeros((n, 2)),
-                   actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)), y=y, rates=np.zeros((n, 4)),
-                   in_flight=np.zeros((n, delay + 1, 2)), code=np.full(n, RUNNING, dtype=np.int64),
-                   end_time=np.full(n, duration), max_alpha=alpha, max_beta=beta,
-                   last_outside=np.where(np.maximum(alpha, beta) > settle_tolerance, 0.0, -np.inf),
+        return cls(x=np.ascontiguousarray(x, dtype=float), z=np.ascontiguousarray(z, dtype=float),
+                   memory=np.ascontiguousarray(memory, dtype=float), command=np.zeros((n, 2)),
+                   instants=np.zeros(n, dtype=np.int64), actuator=np.zeros((n, 2)), measurement=np.zeros((n, 4)),
+                   code=np.full(n, RUNNING, dtype=np.int64), end_time=np.full(n, duration), max_alpha=alpha,
+                   max_beta=beta, last_outside=np.where(np.maximum(alpha, beta) > settle_tolerance, 0.0, -np.inf),
                    sum_u2=np.zeros((n, 2)), n_u=np.zeros(n))
 
 
@@ -127,7 +120,7 @@ class Recording(NamedTuple):
 
 @njit(inline="always", **JIT)
 def impulse_force(windows, torques, t, dt):
-    """simulate.impulse_force for one run: each window's torque (k, 2) times its open fraction of
+    """disturbances.impulse_force for one run: each window's torque (k, 2) times its open fraction of
     [t, t + dt) (snapped to 0 or 1 within 1e-9), summed over the windows (NaN rows: padding)."""
     f0 = f1 = 0.0
     for w in range(windows.shape[0]):
@@ -140,12 +133,6 @@ def impulse_force(windows, torques, t, dt):
         f0 += fraction * torques[w, 0]
         f1 += fraction * torques[w, 1]
     return f0, f1
-
-
-@njit(inline="always", **JIT)
-def _quantised(value, quantum):
-    """rig.quantise for one value: round(y / D) D (half to even); D = 0 passes it unchanged."""
-    return np.round(value / quantum) * quantum if quantum > 0.0 else value
 
 
 @njit(inline="always", **JIT)
@@ -196,70 +183,25 @@ def _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, s
 
 @njit(inline="always", **JIT)
 def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
-    """simulate.classify for one run."""
+    """outcome.classify for one run."""
     if not (_all_finite(xn) and _all_finite(zn)):
-        return LEFT_WORKSPACE if undefined else DIVERGED
+        return CODE_LEFT_WORKSPACE if undefined else CODE_DIVERGED
     if undefined or xn[1] < s5_lo or xn[1] > s5_hi or not configuration_valid(xn, row):
-        return LEFT_WORKSPACE
+        return CODE_LEFT_WORKSPACE
     if max(abs(xn[2]), abs(xn[3])) > fall_angle:
-        return FELL
+        return CODE_FELL
     return RUNNING
 
 
 @njit(inline="always", **JIT)
-def _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen):
-    """y_k = quantise(q + noise) into y_last and, with the rates of the velocity source, into seen (what
-    a full-state law sees)."""
-    for i in range(4):
-        y = _quantised(x[i] + meas[i], quantum[i])
-        if velocity_source == VELOCITY_TRUE:
-            seen[4 + i] = x[4 + i]
-        else:
-            rate = (y - y_last[i]) / period
-            if velocity_source == VELOCITY_FILTERED:
-                rate = rates[i] + low_pass * (rate - rates[i])
-                rates[i] = rate
-            seen[4 + i] = rate
-        seen[i] = y
-        y_last[i] = y
-
-
-@njit(inline="always", **JIT)
-def _actuate(delay, rate_step_max, u_max, in_flight, u, p, command):
-    """Delay, rate limit and saturation: u_k from c_k-d into u (rig.actuate). c_j sits in slot j mod (d + 1)
-    (Python's modulo, also for j < 0: the commands in flight at the start, zero unless a run is started
-    with some)."""
-    in_flight[p % (delay + 1), 0], in_flight[p % (delay + 1), 1] = command[0], command[1]
-    for i in range(2):
-        target = in_flight[(p - delay) % (delay + 1), i]
-        if math.isfinite(rate_step_max[i]):
-            step = rate_step_max[i]
-            target = u[i] + min(max(target - u[i], -step), step)
-        u[i] = _clip(target, u_max[i])
-
-
-@njit(inline="always", **JIT)
-def _clip(value, limit):
-    """np.clip(value, -limit, limit); NaN stays NaN."""
-    if value > limit:
-        return limit
-    if value < -limit:
-        return -limit
-    return value
-
-
-
-@njit(inline="always", **JIT)
-def _sample(j, lag, x, y_last, effort, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist):
+def _sample(j, x, memory, at, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist):
     """Record sample j of a run (its rows of the Recording but the estimate) with the command (u0, u1)
-    held from it."""
+    held from it; the effort from the memory's columns at `at` (the lag's output, or the command)."""
     rx[j] = x
-    ry[j] = y_last
+    for i in range(4):
+        ry[j, i] = memory[MEASUREMENT_AT + i]
     ru[j, 0], ru[j, 1] = u0, u1
-    if lag:
-        reffort[j] = effort
-    else:
-        reffort[j, 0], reffort[j, 1] = u0, u1
+    reffort[j, 0], reffort[j, 1] = memory[at], memory[at + 1]
     rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
 
 
@@ -280,7 +222,7 @@ def _no_estimate(data, z, out):
 
 
 class LawFlags(NamedTuple):
-    """What a controller instance uses of its law (engine.compiled_form)."""
+    """What a controller instance uses of its law (compiled_engine.compiled_form)."""
 
     updates: bool                # its internal state jumps at the instants (internal_update)
     integrates: bool             # it integrates its internal state between them (internal_derivative)
@@ -333,15 +275,14 @@ def kernel_for(law, key: str):
     derivative = law.derivative or _no_derivative
     estimate = law.estimate or _no_estimate
 
-    def internal_rk4(data, quantum, stages, z, u, meas, dt, kz, zs, y, zn):
-        """The internal state over the same RK4 step, seeing y = quantise(q + noise) at each plant stage
-        (the plant does not read it within a step: this is simulate.rk4_step's combined step)."""
+    def internal_rk4(data, rig_row, stages, z, u, meas, dt, kz, zs, y, zn):
+        """The internal state over the same RK4 step, seeing y = measure(q, noise) at each plant stage
+        (the plant does not read it within a step: numpy_engine.RK4Plant's combined step)."""
         for s in range(4):
             h = 0.0 if s == 0 else (0.5 * dt if s < 3 else dt)
             for i in range(z.shape[0]):
                 zs[i] = z[i] + h * kz[s - 1, i] if s else z[i]
-            for i in range(4):
-                y[i] = _quantised(stages[s, i] + meas[i], quantum[i])
+            measure_run(rig_row, stages[s], meas, y)
             derivative(data, y, u, zs, kz[s])
         w = dt / 6.0
         for i in range(z.shape[0]):
@@ -349,32 +290,34 @@ def kernel_for(law, key: str):
 
     internal_rk4 = njit(**{**JIT, "cache": False}, inline="always")(internal_rk4)   # in advance_run's cache
 
-    def advance_run(r, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise, measurement_noise,
-                    st, rec):
+    def advance_run(r, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise,
+                    measurement_noise, commands, st, rec):
         """Steps [k0, k1) of run r (the body of `advance`)."""
         row, window, push = plant[r], windows[r], torque[r]
         # the run's state as private copies, written back at the end: rows of neighbouring runs share cache
         # lines, and threads stepping neighbouring runs would fight over them every step
-        x, z, e, u, act = st.x[r].copy(), st.z[r].copy(), st.effort[r].copy(), st.u[r].copy(), st.actuator[r].copy()
-        meas, y_last, rates = st.measurement[r].copy(), st.y[r].copy(), st.rates[r].copy()
-        last_command, in_flight = st.command[r].copy(), st.in_flight[r].copy()
+        x, z, memory, act = st.x[r].copy(), st.z[r].copy(), st.memory[r].copy(), st.actuator[r].copy()
+        meas, last_command, instants = st.measurement[r].copy(), st.command[r].copy(), st.instants[r]
         recording = rec.x.shape[1] > 0
         rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
         nz = z.shape[0]
-        xn, zn, en = np.empty(8), np.empty(nz), np.empty(2)
-        seen, command, x_hat = np.empty(8), np.empty(2), np.empty(8)
+        xn, zn, en, e = np.empty(8), np.empty(nz), np.empty(2), np.empty(2)
+        seen, command, x_hat, u = np.empty(8), np.empty(2), np.empty(8), np.empty(2)
         stages, kx, kz, ke = np.empty((4, 8)), np.zeros((4, 8)), np.zeros((4, nz)), np.zeros((4, 2))
         xs, zs, y = np.empty(8), np.empty(nz), np.empty(4)
         dt, lo, hi, fall, u_max, stride = s.dt, s.s5_lo, s.s5_hi, s.fall_angle, s.u_max, s.record_stride
         settle, control_steps, n_steps = s.settle_tolerance, s.control_steps, s.n_steps
-        time_constant, quantum, friction = rig.time_constant, rig.quantum, has_friction(row)
-        velocity_source, low_pass, period = rig.velocity_source, rig.low_pass_coefficient, rig.period
-        delay, rate_step_max = rig.delay, rig.rate_step_max
+        time_constant, friction = rig_row.time_constant, has_friction(row)
+        applied_at = HELD_AT + 2 * rig_row.delay
+        effort_at = applied_at + 2
         lag, updates, integrates, has_estimate = time_constant > 0.0, flags.updates, flags.integrates, flags.has_estimate
+        external = commands.shape[1] > 0
         max_alpha, max_beta, last_outside, sum_u0, sum_u1, n_u = (
             st.max_alpha[r], st.max_beta[r], st.last_outside[r], st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r])
         code, end_time = RUNNING, st.end_time[r]
         imp0 = imp1 = 0.0
+        for i in range(2):
+            u[i], e[i] = memory[applied_at + i], memory[effort_at + i]
         for k in range(k0, k1):
             t = k * dt
             imp0, imp1 = impulse_force(window, push, t, dt)
@@ -385,25 +328,36 @@ def kernel_for(law, key: str):
                 if measurement_noise.shape[1]:
                     for i in range(4):
                         meas[i] = measurement_noise[r, p - p0, i]
-                _sense(velocity_source, low_pass, period, quantum, x, meas, y_last, rates, seen)
-                if k > 0 and updates:
-                    update(data, y_last, last_command, u, z)
-                output(data, t, y_last, seen, z, command)
+                sense_run(rig_row, x, meas, memory, seen)
+                if instants > 0 and updates:
+                    update(data, seen[:4], last_command, u, z)
+                if external:
+                    command[0], command[1] = commands[r, p - p0, 0], commands[r, p - p0, 1]
+                else:
+                    output(data, t, seen[:4], seen, z, command)
                 last_command[0], last_command[1] = command[0], command[1]
+                instants += 1
                 if not _all_finite(command):        # the law is undefined here (near-singular M_pa / M_pp)
                     if recording and k % stride == 0:
                         j = k // stride
-                        _sample(j, False, x, y_last, e, act, imp0, imp1, _clip(command[0], u_max[0]),
-                                _clip(command[1], u_max[1]), rx, ry, ru, reffort, rdist)
+                        u0, u1 = clip_run(command[0], u_max[0]), clip_run(command[1], u_max[1])
+                        _sample(j, x, memory, effort_at, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist)
+                        reffort[j, 0], reffort[j, 1] = u0, u1
                         if has_estimate:
                             estimate(data, z, x_hat)
                             rx_hat[j] = x_hat
-                    code, end_time = LEFT_WORKSPACE, t
+                    code, end_time = CODE_LEFT_WORKSPACE, t
                     break
-                _actuate(delay, rate_step_max, u_max, in_flight, u, p, command)
+                actuate_run(rig_row, u_max, memory, command)
+                for i in range(2):
+                    u[i] = memory[applied_at + i]
+                    if not lag:
+                        e[i] = u[i]
             if recording and k % stride == 0:
                 j = k // stride
-                _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                if lag:
+                    reffort[j, 0], reffort[j, 1] = e[0], e[1]
                 if has_estimate:
                     estimate(data, z, x_hat)
                     rx_hat[j] = x_hat
@@ -413,7 +367,7 @@ def kernel_for(law, key: str):
             undefined = _plant_rk4(row, x, e, u, act, imp0, imp1, dt, time_constant, friction, xs, stages, kx, ke,
                                    xn, en)
             if integrates:
-                internal_rk4(data, quantum, stages, z, u, meas, dt, kz, zs, y, zn)
+                internal_rk4(data, rig_row, stages, z, u, meas, dt, kz, zs, y, zn)
             else:
                 _copy(z, zn)
             code = _status(lo, hi, fall, row, xn, zn, undefined)
@@ -429,7 +383,9 @@ def kernel_for(law, key: str):
             if code != RUNNING:                     # the end state, so the series reaches end_time
                 if recording and (k + 1) % stride == 0:
                     j = (k + 1) // stride
-                    _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                    _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+                    if lag:
+                        reffort[j, 0], reffort[j, 1] = e[0], e[1]
                     if has_estimate:
                         estimate(data, z, x_hat)
                         rx_hat[j] = x_hat
@@ -438,25 +394,30 @@ def kernel_for(law, key: str):
         if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
             imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
             j = n_steps // stride
-            _sample(j, lag, x, y_last, e, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+            _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
+            if lag:
+                reffort[j, 0], reffort[j, 1] = e[0], e[1]
             if has_estimate:
                 estimate(data, z, x_hat)
                 rx_hat[j] = x_hat
+        for i in range(2):
+            memory[effort_at + i] = e[i]
         st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
         st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
         st.code[r], st.end_time[r] = code, end_time
-        st.x[r], st.z[r], st.effort[r], st.u[r], st.actuator[r] = x, z, e, u, act
-        st.measurement[r], st.y[r], st.rates[r], st.command[r], st.in_flight[r] = meas, y_last, rates, last_command, in_flight
+        st.x[r], st.z[r], st.memory[r], st.actuator[r] = x, z, memory, act
+        st.measurement[r], st.command[r], st.instants[r] = meas, last_command, instants
 
     advance_run = _cached(advance_run, key)
 
-    def advance(runs, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise, measurement_noise,
-                st, rec):
-        """Integrate steps [k0, k1) of the runs `runs` (indices) still running; noise arrays hold control
-        periods p0, p0 + 1, ... Without the GIL: threads may advance disjoint sets of runs at once."""
+    def advance(runs, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise, measurement_noise,
+                commands, st, rec):
+        """Integrate steps [k0, k1) of the runs `runs` (indices) still running; the noise and command arrays
+        hold control periods p0, p0 + 1, ... (the commands none: the law's). Without the GIL: threads may
+        advance disjoint sets of runs at once."""
         for r in runs:
             if st.code[r] == RUNNING:
-                advance_run(r, k0, k1, p0, s, data, flags, rig, plant, windows, torque, actuator_noise,
-                            measurement_noise, st, rec)
+                advance_run(r, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise,
+                            measurement_noise, commands, st, rec)
 
     return _cached(advance, key, nogil=True)

@@ -22,7 +22,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from .config.base import NonNegativeFloat, Pair, PositiveFloat, Section
+from ..config.base import NonNegativeFloat, Pair, PositiveFloat, Section
 
 KINDS = ("none", "prbs", "chirp", "multisine")
 MULTISINE_LINES = 24
