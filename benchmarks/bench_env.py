@@ -24,7 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
 
-from spatialpend_cli import engine  # noqa: E402
+from spatialpend_cli.sim import compiled_engine  # noqa: E402
 from spatialpend_cli.envs import ENV_ID  # noqa: E402
 from spatialpend_cli.envs.single import SpatialPendulumEnv  # noqa: E402
 
@@ -60,8 +60,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--envs", default="1,64,1024")
     args = parser.parse_args()
-    engine.load_kernel()
-    print(f"environment steps per second (best of {args.repeats} x >= {args.seconds:g} s; {engine.threads()} engine "
+    compiled_engine.load_kernel()
+    print(f"environment steps per second (best of {args.repeats} x >= {args.seconds:g} s; {compiled_engine.threads()} engine "
           "threads); ours at 1 kHz control, 10 RK4 steps of 0.1 ms per environment step")
     print(f"{'envs':>6} {'ours (vector)':>14} {'Sync(ours)':>12} {'Sync(MuJoCo IDP)':>17} {'ours/Sync':>10} {'ours/MuJoCo':>12}")
     for n in (int(v) for v in args.envs.split(",")):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from spatialpend_cli import simulate as sim
+from spatialpend_cli import sim
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
 from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, log as il
 from spatialpend_cli.model import regressor as rg

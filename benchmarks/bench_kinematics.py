@@ -15,7 +15,7 @@ import numpy as np
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.model.kinematics import workspace_map
-from spatialpend_cli.model.mechanism import synth_tables
+from spatialpend_cli.report.mechanism_stages import synth_tables
 from spatialpend_cli.model.synthesis import fitness_terms
 
 SUBSAMPLE = 3000

@@ -22,7 +22,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from spatialpend_cli.cost import stage_costs  # noqa: E402
-from spatialpend_cli.engine import usable_cpus  # noqa: E402
+from spatialpend_cli.sim.compiled_engine import usable_cpus  # noqa: E402
 from spatialpend_cli.output import RunFolder  # noqa: E402
 from spatialpend_cli.report import quick_overrides, report_stages, run_report  # noqa: E402
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from spatialpend_cli import sweeps
 from spatialpend_cli.config import DEFAULT_SWEEPS_DIR
-from spatialpend_cli.mixed_batches import simulate_groups
+from spatialpend_cli.sim import simulate_groups
 from spatialpend_cli.output import RunFolder
 
 KINDS = ("control_period", "delay", "quantisation")

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
-from spatialpend_cli import engine
+from spatialpend_cli import sim
+from spatialpend_cli.sim import compiled_engine
 from spatialpend_cli.config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, load_config
 from spatialpend_cli.roa import certify as roa, loop as roa_loop, study as roa_study
 
@@ -38,9 +40,9 @@ def main() -> None:
     args = parser.parse_args()
     spec = roa.load_roa_spec(DEFAULT_ROA_SPEC, {} if args.samples is None else {"samples": args.samples})
     cfg = load_config(args.config, args.set)
-    engine.load_kernel()
+    compiled_engine.load_kernel()
     print(f"spatialpend roa, shipped spec: N = {spec.samples} samples, M = {spec.check_states} states, "
-          f"{spec.basin.points_per_axis}^2 map points, {spec.duration_s:g} s runs, {engine.threads()} engine threads")
+          f"{spec.basin.points_per_axis}^2 map points, {spec.duration_s:g} s runs, {compiled_engine.threads()} engine threads")
     print(f"{'controller':>10} {'candidate':>10} {'rho*':>10} {'check':>10} {'map':>10} {'total':>10} {'M from rest':>12}"
           f" {'F numpy / compiled':>19}")
     for name in spec.controllers:
@@ -52,11 +54,13 @@ def main() -> None:
                             spec.duration_s, spec.record_interval_s)
         _, t_map = _timed(roa_study.basin_map, loop, candidate.P, spec.basin, spec.duration_s)
         x0 = np.tile(loop.x_eq, (spec.check_states, 1))
-        _, t_plain = _timed(roa_study.simulate_from, loop, x0, roa_study.run_settings(loop, spec.duration_s, spec.duration_s))
+        plain = loop.plan(x0, roa_study.run_settings(loop, spec.duration_s, spec.duration_s))
+        _, t_plain = _timed(sim.simulate, plain, loop.engine, False)
         total = t_candidate + t_level + t_check + t_map
         states = roa.uniform_in_ellipsoid(candidate.P, level.rho, roa.BATCH, rng)
-        t_numpy = min(_timed(loop.reference_step, states)[1] for _ in range(REPEATS))
-        t_compiled = min(_timed(loop.compiled_step, states)[1] for _ in range(REPEATS))
+        on_numpy = replace(loop, compiled=False)
+        t_numpy = min(_timed(on_numpy.step, states)[1] for _ in range(REPEATS))
+        t_compiled = min(_timed(loop.step, states)[1] for _ in range(REPEATS))
         print(f"{name:>10} {t_candidate:>9.2f}s {t_level:>9.2f}s {t_check:>9.2f}s {t_map:>9.2f}s {total:>9.2f}s "
               f"{t_plain:>11.2f}s {t_numpy / t_compiled:>18.1f}x   (total / M from rest: {total / t_plain:.1f}; F of "
               f"{roa.BATCH} states: {1e3 * t_numpy:.1f} ms numpy, {1e3 * t_compiled:.1f} ms compiled)")

@@ -27,16 +27,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from spatialpend_cli import engine
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.control import build_controller
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs, settings_from_config, simulate_batch
+from spatialpend_cli.sim import Plan, compiled_engine, disturbances_from_configs, settings_from_config
 
 CONTROLLERS = ("lqr", "lqg", "sosmc")
 BATCHES = (1, 1000)
-ENGINES = {"numpy": lambda c, p, s, d, record: simulate_batch(c, p, s, d, record=record),
-           "compiled": lambda c, p, s, d, record: engine.simulate_batch(c, p, s, d, NoiseStreams(d), record)}
+ENGINES = ("numpy", "compiled")
 
 
 def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duration: float,
@@ -54,7 +53,7 @@ def batched_seconds(engine_name: str, controller_name: str, n_runs: int, duratio
     wall = cpu = np.inf
     for _ in range(repeats):
         start, cpu_start = time.perf_counter(), time.process_time()
-        ENGINES[engine_name](controller, cfg.plant_params(), settings, dist, record=False)
+        sim.simulate(Plan.single(controller, cfg.plant_params(), settings, dist), engine_name, record=False)
         wall, cpu = min(wall, time.perf_counter() - start), min(cpu, time.process_time() - cpu_start)
     return wall, cpu, settings.n_steps
 
@@ -151,7 +150,7 @@ def main() -> None:
         per_run_step, wall = {}, {}
         for n in BATCHES:
             for engine_name in ENGINES:
-                engine.set_threads(1)
+                compiled_engine.set_threads(1)
                 repeats = 3 if engine_name == "compiled" or n == 1 else 1
                 seconds, cpu, steps = batched_seconds(engine_name, name, n, args.duration, repeats)
                 us = cpu / (steps * n) * 1e6
@@ -159,17 +158,17 @@ def main() -> None:
                 versus_mujoco = f"{us / mujoco_us:9.3f}" if mujoco_us else f"{'-':>9}"
                 versus_numpy = f"{per_run_step['numpy', n] / us:7.1f}x" if engine_name == "compiled" else f"{'':>8}"
                 print(f"{name:<10} {engine_name:<9} {n:>6} {1:>7} {seconds:>9.3f} {us:>16.3f} {versus_mujoco} {versus_numpy}")
-        engine.set_threads(2)
+        compiled_engine.set_threads(2)
         seconds, _, steps = batched_seconds("compiled", name, 1000, args.duration, repeats=3)
-        print(f"{name:<10} {'compiled':<9} {1000:>6} {engine.threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
-              f"1 -> {engine.threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
+        print(f"{name:<10} {'compiled':<9} {1000:>6} {compiled_engine.threads():>7} {seconds:>9.3f} {'':>16} {'':>9}   "
+              f"1 -> {compiled_engine.threads()} threads (wall): {wall['compiled', 1000] / seconds:.2f}x")
         ivp_seconds, nfev = solve_ivp_seconds(name)
         per_run_second = per_run_step["compiled", 1000] * 1e-6 * 1e4
         print(f"{name:<10} solve_ivp RK45 one 1 s run: {ivp_seconds:.2f} s ({nfev} evaluations); the compiled "
               f"engine at batch 1000 is {ivp_seconds / per_run_second:.0f}x faster per run")
         if args.full:
             for engine_name in ENGINES:
-                engine.set_threads(1)
+                compiled_engine.set_threads(1)
                 seconds, cpu, _ = batched_seconds(engine_name, name, 1000, 1.0)
                 print(f"{name:<10} {engine_name:<9} batch of 1000 one-second runs, one core: {seconds:.1f} s wall, "
                       f"{cpu:.1f} s CPU")

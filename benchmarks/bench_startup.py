@@ -33,10 +33,10 @@ def mark(name):
     marks.append((name, time.perf_counter()))
 from spatialpend_cli import cli; mark("import the CLI (typer and the command modules; one OpenBLAS thread)")
 import numpy; mark("import numpy")
-from spatialpend_cli import simulate as sim
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=10"]); mark("import the simulator (pydantic, the config models), load the config")
-from spatialpend_cli.advisories import run_warnings
+from spatialpend_cli.sim.advisories import run_warnings
 run_warnings(cfg); mark("the design checks (scipy.linalg, the LQR and Kalman designs)")
 import numba; mark("import numba")
 result = sim.simulate_configs([cfg]); mark("simulate 10 s (load the one compiled kernel from its cache, the designs, 1e5 RK4 steps)")

@@ -21,7 +21,7 @@ import time
 import mujoco
 import numpy as np
 
-from spatialpend_cli import simulate as sim
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, load_config
 from spatialpend_cli.validate import check as val, mjcf as mm, mujoco_plant as msim
 

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from spatialpend_cli.config.base import Section
+from spatialpend_cli.schema import Section
 from spatialpend_cli.control.base import CompiledLaw, StatelessController
 from spatialpend_cli.model import dynamics
 

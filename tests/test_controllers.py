@@ -29,7 +29,7 @@ from numba import njit
 from pydantic import Field
 
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.config.base import Section
+from spatialpend_cli.schema import Section
 from spatialpend_cli.control.base import CompiledLaw
 from spatialpend_cli.control.lqg import lqr_gain, plant_linearisation
 

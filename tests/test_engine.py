@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli import sim
-from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+from spatialpend_cli.config import DEFAULT_CONFIG, RIG_CONFIG, load_config
 from spatialpend_cli.control import CONTROLLERS, LQR, build_controller
 from spatialpend_cli.control.sosmc import COMBINATIONS
 from spatialpend_cli.model import dynamics
@@ -225,6 +225,20 @@ def test_engines_agree_on_the_rig(overrides):
                                                runs=(("alpha", 2.0, 100.0), ("beta", -1.0, 300.0), ("alpha", 0.0, 50.0))))
     assert_same_runs(reference, compiled)
     assert np.any(reference.y[:, 1:] != reference.x[:, 1:, :4])           # the encoders quantise what is measured
+
+
+@pytest.mark.parametrize("effects", [[], ["sensors.velocity_source=finite_difference", "sensors.delay_samples=2",
+                                          "actuators.tau2_rate_max_Nm_s=20", "actuators.f5_rate_max_N_s=400"]],
+                         ids=["rig.yaml", "rig.yaml-difference-delay2-rate"])
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_every_registered_controller_agrees_on_the_shipped_rig(name, effects):
+    """configs/rig.yaml (delay, encoders, filtered rates, lag, friction, noise, its discrete designs), and with
+    differenced rates, a longer delay and rate limits: both engines, every registered controller."""
+    cfgs = [load_config(RIG_CONFIG, [*effects, f"simulation.controller={name}", "simulation.duration_s=0.3",
+                                     f"disturbance.alpha0_deg={tilt}", f"disturbance.seed={seed}"])
+            for seed, tilt in enumerate((1.5, -1.0))]
+    reference, compiled = both_engines(cfgs)
+    assert_same_runs(reference, compiled)
 
 
 def test_engines_agree_on_a_mixed_batch():

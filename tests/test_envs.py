@@ -185,5 +185,5 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
     finally:                                   # the registry as it was for the other tests
         CONTROLLERS.clear()
         CONTROLLERS.update(registered)
-    x = np.tile(simulate.dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
+    x = np.tile(dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
     np.testing.assert_array_equal(policy.output(0.0, x[:, :4], x, np.zeros((3, 0))), np.zeros((3, 2)))

@@ -120,9 +120,9 @@ def test_a_stage_whose_process_dies_is_failed_and_the_next_report_runs_what_did_
 def test_code_version_follows_in_package_imports():
     from spatialpend_cli.output.provenance import PACKAGE_DIR, source_closure
 
-    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["model.mechanism"])}
-    assert {"model/mechanism.py", "model/kinematics.py", "model/synthesis.py", "config/loading.py"} <= closure
-    assert not [name for name in closure if name.startswith(("sweeps/", "report/"))]
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(["report.mechanism_stages"])}
+    assert {"report/mechanism_stages.py", "model/kinematics.py", "model/synthesis.py", "config/loading.py"} <= closure
+    assert not [name for name in closure if name.startswith(("sweeps/", "report/render", "report/html_page"))]
     # a stage's key never covers the report's rendering
     stages = {p.relative_to(PACKAGE_DIR).as_posix() for s in report.report_stages() for p in source_closure(s.modules)}
     assert "report/render.py" not in stages and "report/engine.py" in stages

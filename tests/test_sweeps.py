@@ -306,8 +306,9 @@ def test_chunk_names_change_with_the_simulators_code(default_config, monkeypatch
 def test_a_chunks_code_version_covers_the_simulator_and_never_the_report():
     from spatialpend_cli.output.provenance import PACKAGE_DIR, source_closure
 
-    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(("simulate", "sweeps.chunks"))}
-    assert {"simulate.py", "model/dynamics.py", "control/lqg.py", "control/sosmc.py", "sweeps/chunks.py"} <= closure
+    closure = {p.relative_to(PACKAGE_DIR).as_posix() for p in source_closure(("sim", "sweeps.chunks"))}
+    assert {"sim/numpy_engine.py", "sim/kernel.py", "sim/rig.py", "model/dynamics.py", "control/lqg.py",
+            "control/sosmc.py", "sweeps/chunks.py"} <= closure
     assert not [n for n in closure if n.startswith("report/") or n == "figures/paper.py"]
 
 

@@ -166,6 +166,74 @@ def test_closed_loop_statuses_and_peaks_agree(closed_loops, controller):
     assert np.rad2deg(impulse["mujoco"].max_abs_alpha[0]) > 0.05   # the impulse reached MuJoCo's pendulum
 
 
+DELAYED_LQR = '''
+import numpy as np
+
+from spatialpend_cli.control.lqg import LQR
+
+
+class DelayedLQR:
+    """The LQR acting on the previous sample's positions: its internal state [y_k-1, y_k] jumps at every
+    control instant (internal_update keeps the last measurement), and nothing else moves it."""
+
+    name = "delayed_lqr"
+    n_internal = 8
+    integrates_internal = False
+
+    def __init__(self, lqr):
+        self.lqr = lqr
+
+    @classmethod
+    def from_config(cls, cfg):
+        return cls(LQR.from_config(cfg))
+
+    def design(self):
+        return self.lqr.design()
+
+    def initial_internal(self, y0):
+        return np.hstack([y0, y0])
+
+    def internal_update(self, y, command, applied, internal):
+        return np.hstack([internal[:, 4:], y])
+
+    def internal_derivative(self, y, u, internal):
+        return np.zeros_like(internal)
+
+    def state_estimate(self, internal):
+        return None
+
+    def output(self, t, y, x, internal):
+        seen = np.hstack([internal[:, :4], x[:, 4:]])
+        return self.lqr.output(t, internal[:, :4], seen, np.zeros((len(y), 0)))
+'''
+
+
+def test_a_controller_whose_state_jumps_at_the_instants_passes_like_the_lqr(tmp_path, monkeypatch):
+    """MuJoCo's closed loop is the simulator's own loop: a controller from outside whose internal state jumps at
+    the control instants runs there as in ours (every internal_update called), and the cross-check passes."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "delayed_lqr.py").write_text(DELAYED_LQR)
+    cfg = _config("table1")
+    settings = val.ValidationSettings(duration_s=0.5)
+    model = mm.build_model(cfg)
+    for reference in ("delayed_lqr.py:DelayedLQR", "lqr"):
+        for case, result in val.closed_loop_check(cfg, model, settings, reference).items():
+            ours, theirs = result["ours"], result["mujoco"]
+            assert result["passed"] and ours.status[0] == theirs.status[0] == "stabilised", case
+            assert np.nanmax(np.abs(ours.x - theirs.x)[..., :4]) < 1e-6, case
+
+
+def test_a_rig_with_delay_encoders_and_estimated_rates_is_cross_checked(table1_model):
+    """The rig's sensing and actuation are the loop's: MuJoCo's plant runs under them as ours does."""
+    cfg, model = table1_model
+    rig = with_sections(cfg, {"sensors": {"delay_samples": 1, "counts_per_rev": 4096, "velocity_source": "filtered"},
+                              "simulation": {"control_period_s": 1e-3}, "lqr": {"design": "delay_aware"}}, "test")
+    val.check_modelled(rig)
+    (case, result), _ = val.closed_loop_check(rig, model, val.ValidationSettings(duration_s=0.5), "lqr").items()
+    assert result["passed"] and result["ours"].status[0] == "stabilised", case
+    assert np.any(result["mujoco"].y[0, 1:] != result["mujoco"].x[0, 1:, :4])     # its encoders quantised what it saw
+
+
 @pytest.fixture(scope="module")
 def table1_model():
     cfg = _config("table1")
@@ -224,9 +292,9 @@ def test_validate_where_the_loop_cannot_close_is_one_line(run_cli, results_dir):
     assert not (results_dir / "v").exists()
 
 
-@pytest.mark.parametrize("setting, key", [("sensors.delay_samples=1", "sensors.delay_samples"),
-                                          ("plant.friction.theta2_viscous_Nms=0.01", "plant.friction"),
-                                          ("lqr.design=discrete", "lqr.design")])
+@pytest.mark.parametrize("setting, key", [("plant.friction.theta2_viscous_Nms=0.01", "plant.friction"),
+                                          ("plant_mismatch.factors={m5: 1.1}", "plant_mismatch.factors"),
+                                          ("actuators.time_constant_s=2e-3", "actuators.time_constant_s")])
 def test_validate_refuses_what_the_mujoco_model_does_not_model(run_cli, results_dir, setting, key):
     result = run_cli("validate", "--set", setting, "--out", "v")
     assert result.exit_code == 2

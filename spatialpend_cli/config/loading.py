@@ -37,7 +37,8 @@ from . import (  # (re-exported)
     RIG_CONFIG,
     SHIPPED_CONFIGS_DIR,
 )
-from .base import ConfigError, Section, check_input_grid  # noqa: F401 (Section: re-exported)
+from ..schema import Section, check_input_grid  # noqa: F401 (Section: re-exported)
+from . import ConfigError
 from .safe_yaml import excerpt, parse_yaml, read_yaml_file, shortened
 from .sections import (  # noqa: F401 (MISMATCH_PARAMETERS: re-exported)
     MISMATCH_PARAMETERS,

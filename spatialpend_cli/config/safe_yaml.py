@@ -5,7 +5,7 @@ A file is read only if it is a regular file of at most :data:`MAX_YAML_BYTES` in
 may grow by at most :data:`MAX_ALIAS_EXPANSION` values through its aliases (an alias bomb is refused
 before anything expands it), a
 mapping may not name a key twice (YAML keeps the last silently), and an integer may not have more
-digits than Python converts. Every failure is a one-line :class:`~config.base.ConfigError` that
+digits than Python converts. Every failure is a one-line :class:`~config.ConfigError` that
 quotes at most :data:`EXCERPT_CHARS` characters of the input.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from .base import ConfigError
+from . import ConfigError
 
 MAX_YAML_BYTES = 1 << 20    # 1 MiB: the shipped configs are a few kB
 MAX_ALIAS_EXPANSION = 10_000  # values aliases may add to a document (a "billion laughs" adds 1e9)

@@ -1,6 +1,6 @@
 """The config's sections: one pydantic model per YAML section, every key with its unit in its name.
 
-config/loading.py assembles them into Config and handles the files; config/base.py is what they
+config/loading.py assembles them into Config and handles the files; spatialpend_cli/schema.py is what they
 share (unknown keys refused, finite values within range). The sections a batch's runs may differ in
 beyond the disturbance are here too: the pushes and the plant mismatch.
 """
@@ -14,8 +14,7 @@ from pydantic import AfterValidator, Field, field_validator, model_validator
 from ..control import resolve_controller
 from ..control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers' sections: config.Config holds them)
 from ..control.sosmc import SOSMCConfig  # noqa: F401
-from ..sim.excitation import ExcitationConfig
-from .base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
+from ..schema import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
 
 
 def _controller_reference(reference: str) -> str:
@@ -219,6 +218,32 @@ class SimulationConfig(Section):
         return self
 
 
+EXCITATION_KINDS = ("none", "prbs", "chirp", "multisine")   # sim/excitation.py draws each
+
+
+class ExcitationConfig(Section):
+    """`disturbance.excitation`: a signal added to the command (kind none: off)."""
+
+    kind: Literal[EXCITATION_KINDS]
+    tau2_Nm: NonNegativeFloat            # peak amplitude on tau2
+    f5_N: NonNegativeFloat               # peak amplitude on f5
+    band_hz: Pair                        # [f_low, f_high]
+    start_s: NonNegativeFloat
+    duration_s: PositiveFloat | None     # null: to the end of the run
+    seed: Annotated[int, Field(ge=0)]
+
+    @model_validator(mode="after")
+    def _band(self) -> "ExcitationConfig":
+        low, high = self.band_hz
+        if not 0 < low < high:
+            raise ValueError(f"band_hz [{low}, {high}] must satisfy 0 < low < high")
+        return self
+
+    @property
+    def active(self) -> bool:
+        return self.kind != "none" and (self.tau2_Nm > 0 or self.f5_N > 0)
+
+
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
@@ -236,7 +261,7 @@ class DisturbanceConfig(Section):
     measurement_noise_s5_mm: NonNegativeFloat
     seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
     pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
-    excitation: ExcitationConfig     # identification signal added to the command (excitation.py)
+    excitation: ExcitationConfig     # identification signal added to the command (sim/excitation.py)
 
 
 class OutputConfig(Section):

@@ -47,7 +47,7 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli.config.base import NonNegativeFloat, PositiveFloat, Section
+from spatialpend_cli.schema import NonNegativeFloat, PositiveFloat, Section
 from spatialpend_cli.control.discrete import (
     dlqr_gain,
     filter_gain,

@@ -12,7 +12,7 @@ spec's ``controllers``) is, in this order of lookup:
 A class from outside follows the contract of control/base.py (from_config, initial_internal,
 output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
 add, as class attributes: ``spec`` (a whole ControllerSpec), or ``config_section`` (a pydantic
-model, config.base.Section, with defaults for every key, read from the config under the
+model, schema.Section, with defaults for every key, read from the config under the
 controller's name), ``label`` (for
 figures) and ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it). Once resolved it is
 registered under its ``name``, so configs and tables name it by that. Every failure is a

@@ -80,7 +80,7 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli.config.base import Pair, PositiveFloat, Section
+from spatialpend_cli.schema import Pair, PositiveFloat, Section
 from spatialpend_cli.control.base import StatelessController
 from spatialpend_cli.model import dynamics
 

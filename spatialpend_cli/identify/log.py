@@ -54,7 +54,7 @@ class Log:
 
 def read_log(path: Path) -> Log:
     """The log at path (module docstring), or LogError."""
-    from ..config.base import ConfigError
+    from ..config import ConfigError
     from ..config.safe_yaml import read_text_file
 
     name = str(path)

@@ -51,7 +51,8 @@ from typing import Annotated, Callable
 import numpy as np
 from pydantic import Field, model_validator
 
-from spatialpend_cli.config.base import ConfigError, Section
+from spatialpend_cli.config import ConfigError
+from spatialpend_cli.schema import Section
 from spatialpend_cli.model import dynamics
 from spatialpend_cli.roa.loop import SampledLoop
 

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.sim import rig as rig_model
+import spatialpend_cli.sim.rig as rig_model
 from spatialpend_cli.sim.disturbances import NOISE_CHUNK, NoiseStreams
 from spatialpend_cli.sim.loop_state import LoopLayout
 from spatialpend_cli.sim.outcome import RUNNING, BatchResult, add_steps_taken
@@ -100,7 +100,7 @@ def compiled_form(controller) -> CompiledForm | None:
     """The controller's CompiledForm, its kernel made once per process and its cache made ready; None if its
     class has no compiled law (control/base.py)."""
     from spatialpend_cli.control.base import compiled_law_of, has_compiled_law
-    from spatialpend_cli.sim import kernel
+    import spatialpend_cli.sim.kernel as kernel
 
     if not has_compiled_law(type(controller)):
         return None
@@ -160,7 +160,7 @@ class Stepper:
     def __init__(self, plan, form: CompiledForm, record: bool, initial_state: np.ndarray | None):
         from spatialpend_cli.control.bank import ControllerBank
         from spatialpend_cli.model.dynamics_compiled import plant_rows
-        from spatialpend_cli.sim import kernel
+        import spatialpend_cli.sim.kernel as kernel
 
         (self.controller,), (settings,) = plan.controllers, plan.settings
         self.plan, self.form, self.settings, self.record = plan, form, settings, record
@@ -289,7 +289,7 @@ class Stepper:
         `seeds`, new streams), their impulses shifted to their start, `plant` (PlantParams, one per row) if
         given. The other rows go on as they were."""
         from spatialpend_cli.model.dynamics_compiled import plant_row
-        from spatialpend_cli.sim import kernel
+        import spatialpend_cli.sim.kernel as kernel
 
         rows = np.asarray(rows, dtype=int)
         for i, row in enumerate(rows):

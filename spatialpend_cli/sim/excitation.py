@@ -17,43 +17,15 @@ Each channel's signal is independent of the other's amplitude, and depends only 
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal
-
 import numpy as np
-from pydantic import Field, model_validator
 
-from ..config.base import NonNegativeFloat, Pair, PositiveFloat, Section
-
-KINDS = ("none", "prbs", "chirp", "multisine")
 MULTISINE_LINES = 24
 COLUMNS = ("t_s", "tau2_Nm", "f5_N")
 
 
-class ExcitationConfig(Section):
-    """`disturbance.excitation`: a signal added to the command (kind none: off)."""
-
-    kind: Literal[KINDS]
-    tau2_Nm: NonNegativeFloat            # peak amplitude on tau2
-    f5_N: NonNegativeFloat               # peak amplitude on f5
-    band_hz: Pair                        # [f_low, f_high]
-    start_s: NonNegativeFloat
-    duration_s: PositiveFloat | None     # null: to the end of the run
-    seed: Annotated[int, Field(ge=0)]
-
-    @model_validator(mode="after")
-    def _band(self) -> "ExcitationConfig":
-        low, high = self.band_hz
-        if not 0 < low < high:
-            raise ValueError(f"band_hz [{low}, {high}] must satisfy 0 < low < high")
-        return self
-
-    @property
-    def active(self) -> bool:
-        return self.kind != "none" and (self.tau2_Nm > 0 or self.f5_N > 0)
-
-
-def excitation_signal(excitation: ExcitationConfig, period_s: float, n_periods: int) -> np.ndarray:
-    """(n_periods, 2) signal on [tau2, f5] (N m, N) held over each control period of period_s.
+def excitation_signal(excitation, period_s: float, n_periods: int) -> np.ndarray:
+    """(n_periods, 2) signal on [tau2, f5] (N m, N) held over each control period of period_s, for the config's
+    `disturbance.excitation` section (config.sections.ExcitationConfig).
 
     Zero outside [start_s, start_s + duration_s). ValueError if f_high is above the Nyquist
     frequency 1 / (2 period_s).

@@ -35,7 +35,7 @@ from numba import njit
 from numba.core.caching import FunctionCache
 
 from spatialpend_cli.model.dynamics_compiled import JIT, accelerations, configuration_valid, has_friction
-from spatialpend_cli.sim import rig
+import spatialpend_cli.sim.rig as rig
 from spatialpend_cli.sim.outcome import CODE_DIVERGED, CODE_FELL, CODE_LEFT_WORKSPACE, RUNNING
 from spatialpend_cli.sim.rig import HELD_AT, MEASUREMENT_AT
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.sim import rig as rig_model
+import spatialpend_cli.sim.rig as rig_model
 
 
 @dataclass(frozen=True)

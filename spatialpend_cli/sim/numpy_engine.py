@@ -29,7 +29,7 @@ import numpy as np
 
 from spatialpend_cli.control.bank import ControllerBank
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.sim import rig as rig_model
+import spatialpend_cli.sim.rig as rig_model
 from spatialpend_cli.sim.disturbances import NoiseStreams, impulse_force
 from spatialpend_cli.sim.loop_state import LoopLayout
 from spatialpend_cli.sim.outcome import CODE_LEFT_WORKSPACE, RUNNING, BatchResult, add_steps_taken, classify

@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from spatialpend_cli.model import dynamics
-from spatialpend_cli.sim import rig as rig_model
+import spatialpend_cli.sim.rig as rig_model
 from spatialpend_cli.sim.disturbances import Disturbances, disturbances_from_configs
 from spatialpend_cli.sim.outcome import whole_steps
 

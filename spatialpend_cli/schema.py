@@ -1,6 +1,9 @@
-"""The base every config section shares (config.Section) and the checks several sections use.
+"""The base every config section shares (Section) and the field types and checks several sections use.
 
-The sections themselves are in sections.py, the Config model and the file handling in loading.py.
+A section refuses unknown keys and non-finite numbers, and every number stays within MAX_MAGNITUDE.
+The config's sections are built on it (config/sections.py), and so are the controllers' own sections
+(control/: the built-ins', and a controller's from outside, its `config_section`), the sweep specs
+and the region-of-attraction spec; it imports nothing of the package, so every layer may use it.
 """
 
 from __future__ import annotations
@@ -8,8 +11,6 @@ from __future__ import annotations
 from typing import Annotated, Any, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
-
-from . import ConfigError  # noqa: F401 (re-exported)
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
