@@ -13,10 +13,10 @@ import pandas as pd  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from ..sim.outcome import STABILISED, STATUSES  # noqa: E402
 from .paper import _controller_label  # noqa: E402
 
-STATUS_COLOURS = {"stabilised": "#9fd89f", "unsettled": "#f3e29b", "fell": "#e8a0a0", "left_workspace": "#b9a7d9",
-                  "diverged": "#555555"}
+STATUS_COLOURS = dict(zip(STATUSES, ("#9fd89f", "#f3e29b", "#e8a0a0", "#b9a7d9", "#555555")))
 
 
 def slice_outline_deg(row: pd.Series, points: int = 200) -> np.ndarray:
@@ -55,7 +55,7 @@ def figure_roa_overlay(basin: pd.DataFrame, regions: pd.DataFrame):
             if np.ptp(outline[:, 0]) < 2 * cell:
                 inset = ax.inset_axes([0.62, 0.04, 0.34, 0.34])
                 inset.plot(outline[:, 0], outline[:, 1], color="k", linewidth=1.5)
-                inset.fill(outline[:, 0], outline[:, 1], color=STATUS_COLOURS["stabilised"])
+                inset.fill(outline[:, 0], outline[:, 1], color=STATUS_COLOURS[STABILISED])
                 inset.set_aspect("equal")
                 inset.tick_params(labelsize=6)
                 inset.set_title(f"slice, zoomed: +-{row.slice_alpha_extent_deg:.2g} deg", fontsize=7)

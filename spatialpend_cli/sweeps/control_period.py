@@ -27,7 +27,7 @@ from .rig_common import (
     linear_spectral_radius,
     recovery_cases,
 )
-from .specs import RunStatus, SweepSpec
+from .specs import STABILISED, RunStatus, SweepSpec
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
     import pandas as pd
@@ -44,7 +44,7 @@ class ControlPeriodSweepSpec(SweepSpec):
     period_range_ms: tuple[float, float] = (0.1, 20.0)     # the low end is checked first
     tolerance_decades: Annotated[float, Field(gt=0)] = 0.05
     points_per_round: Annotated[int, Field(ge=1)] = 4
-    statuses: list[RunStatus] = ["stabilised"]            # what counts as recovered
+    statuses: list[RunStatus] = [STABILISED]             # what counts as recovered
     duration_s: float = 1.5
     chunk_size: int = 1024
     mixed_batches: bool = True           # every candidate of a round in one batched call

@@ -23,7 +23,7 @@ from .rig_common import (
     limit_columns,
     recovery_cases,
 )
-from .specs import RunStatus, SweepSpec
+from .specs import STABILISED, RunStatus, SweepSpec
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
     import pandas as pd
@@ -38,7 +38,7 @@ class DelaySweepSpec(SweepSpec):
     max_delay_samples: Annotated[int, Field(ge=1)] = 40
     points_per_round: Annotated[int, Field(ge=1)] = 4
     recovery: list[Disturbance] = DEFAULT_RECOVERY
-    statuses: list[RunStatus] = ["stabilised"]
+    statuses: list[RunStatus] = [STABILISED]
     duration_s: float = 1.5
     chunk_size: int = 1024
     mixed_batches: bool = True           # every candidate of a round in one batched call

@@ -24,7 +24,7 @@ from .cases import (
     stabilised_definition,
 )
 from .chunks import ChunkRunner, run_stage
-from .specs import Axis, BisectingSweepSpec
+from .specs import STABILISED, Axis, BisectingSweepSpec
 from .summaries import bracket_notes, comparison, every_other, limit_of, other_criteria_notes, primary, yes_no
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
@@ -113,7 +113,7 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
             values[f"max_{axis}_deg_at_{magnitude:g}mNm.{controller}"] = deviation_at(cases, controller, axis, magnitude)
     # settling is compared where both controllers recover and the impulse moves the pendulum out of
     # the settle band (otherwise the settling time is 0 for both)
-    recovered = cases[(cases.status == "stabilised") & (cases.replicate == 0) & (cases.settling_time_s > 0)]
+    recovered = cases[(cases.status == STABILISED) & (cases.replicate == 0) & (cases.settling_time_s > 0)]
     settle = recovered.groupby(["axis", "magnitude_mNm", "controller"])["settling_time_s"].first().unstack("controller")
     notes = []
     both = settle.reindex(columns=["sosmc", "lqg"]).dropna()

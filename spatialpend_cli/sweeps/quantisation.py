@@ -10,11 +10,12 @@ from pydantic import Field
 
 from ..config import Config, ControllerName
 from ..figures.plots import Plot
+from ..sim.outcome import ENDING_STATUSES
 from .base import Sweep, SweepOutput
 from .cases import case_grid, merge_updates, stabilised_definition
 from .chunks import ChunkRunner, run_stage
 from .rig_common import Disturbance, design_update, designs_of, drawn_by_rig
-from .specs import RunStatus, SweepSpec
+from .specs import STABILISED, RunStatus, SweepSpec
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
     import pandas as pd
@@ -33,7 +34,7 @@ class QuantisationSweepSpec(SweepSpec):
     design: Literal["continuous", "discrete"] = "discrete"      # LQR's and the Kalman filter's
     recovery: list[Disturbance] = [Disturbance(alpha0_deg=3.0), Disturbance(beta0_deg=3.0)]
     seeds_per_value: int = 2
-    statuses: list[RunStatus] = ["stabilised"]
+    statuses: list[RunStatus] = [STABILISED]
     error_from_s: Annotated[float, Field(ge=0)] = 0.5   # RMS angle error over [error_from_s, end]
     duration_s: float = 1.5
     chunk_size: int = 1024
@@ -86,7 +87,7 @@ def run_quantisation(spec: QuantisationSweepSpec, base: Config, runner: ChunkRun
     table = table.assign(recovered=table["status"].isin(spec.statuses),
                          rms_angle_error_deg=table["case"].map(error))
     # the error of a run that did not survive is not a steady-state error
-    table.loc[table["status"].isin(["fell", "left_workspace", "diverged"]), "rms_angle_error_deg"] = np.nan
+    table.loc[table["status"].isin(ENDING_STATUSES), "rms_angle_error_deg"] = np.nan
     keys = ["controller", "velocity_source", "counts_per_rev"]
     rates = (table.groupby(keys, sort=False)
              .agg(success_rate=("recovered", "mean"), runs=("recovered", "size"),

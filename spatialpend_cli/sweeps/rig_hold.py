@@ -12,7 +12,7 @@ from .base import Sweep, SweepOutput
 from .cases import case_grid, controller_update, stabilised_definition
 from .chunks import ChunkRunner, run_stage
 from .rig_common import drawn_by_rig
-from .specs import RunStatus, SweepSpec
+from .specs import STABILISED, RunStatus, SweepSpec
 
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
     import pandas as pd
@@ -26,7 +26,7 @@ class RigHoldSweepSpec(SweepSpec):
     rig_config: str = RIG_CONFIG.name            # beside the shipped default config
     rig_sections: dict[str, Any] | None = None   # the rig file's own sections (filled in for the report's key)
     duration_s: float = 10.0
-    statuses: list[RunStatus] = ["stabilised"]
+    statuses: list[RunStatus] = [STABILISED]
     mixed_batches: bool = True
     series_step_s: float = 5e-3
 

@@ -13,11 +13,11 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from ..config import ControllerName, Section
+from ..sim.outcome import STABILISED, STATUSES, UNSETTLED
 
 Axis = Literal["alpha", "beta"]
-RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
+RunStatus = Literal[STATUSES]
 PositiveFloat = Annotated[float, Field(gt=0)]
-STABILISED = "stabilised"
 MIN_RELATIVE_TOLERANCE = 1e-9   # of a bisection's bracket: some 30 rounds of halving, far below any noise
 
 
@@ -67,7 +67,7 @@ class BisectingSweepSpec(SweepSpec):
     # (back within the settle tolerance by the end of the run); "survived" only asks that the
     # pendulum neither fell nor drove the mechanism out of its workspace during the run.
     criteria: Annotated[dict[str, list[RunStatus]], Field(min_length=1)] = {
-        "stabilised": ["stabilised"], "survived": ["stabilised", "unsettled"]}
+        "stabilised": [STABILISED], "survived": [STABILISED, UNSETTLED]}
 
     @property
     def primary_criterion(self) -> str:
