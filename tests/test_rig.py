@@ -228,3 +228,30 @@ def test_one_batch_of_different_designs_periods_and_rigs_equals_separate_batches
         np.testing.assert_allclose(together.u[rows], alone.u, rtol=1e-12, atol=1e-15)
         assert together.designs[g] == alone.design
     assert np.isnan(together.x_hat[0]).all() and np.isfinite(together.x_hat[4, 0]).all()   # only LQG estimates
+
+
+def test_an_encoder_offset_is_read_by_both_engines_and_the_law_balances_what_it_reads():
+    """A stateless sensor effect added where every rig effect lives: its key (config/sections.py and
+    configs/default.yaml), its numpy and numba forms (sim/rig.py's measure and measure_run) and this test.
+    The encoders read q + offset and both engines agree. Physics: an inverted pendulum rests only upright,
+    so the LQR, balancing what it reads, holds alpha and beta at 0 and moves the crank and the slider to
+    where its command vanishes, K_r [theta2 + o_theta2 - theta2_e, s5 - s5_e, o_alpha, o_beta, 0, ...] = 0."""
+    from test_engine import assert_same_runs, both_engines
+
+    from spatialpend_cli import sim
+    from spatialpend_cli.control import build_controller
+
+    offset_deg = np.array([0.5, -0.2, 0.1])
+    offset = [f"sensors.encoder_offset_deg=[{', '.join(map(str, offset_deg))}]", "simulation.controller=lqr"]
+    cfgs = [load_config(DEFAULT_CONFIG, [*offset, "simulation.duration_s=0.3", "disturbance.alpha0_deg=1.0",
+                                         f"disturbance.seed={s}"]) for s in (0, 1)]
+    reference, compiled = both_engines(cfgs)
+    assert_same_runs(reference, compiled)
+    measured = reference.y[0, :-1] - reference.x[0, :-1, :4]        # y of each control instant against the state there
+    np.testing.assert_allclose(measured[:, [0, 2, 3]], np.deg2rad(offset_deg) * np.ones((len(measured), 1)), atol=1e-12)
+    cfg = load_config(DEFAULT_CONFIG, [*offset, "simulation.duration_s=4.0", "disturbance.alpha0_deg=1.0"])
+    end = sim.simulate_configs([cfg]).x[0, -1]
+    K, q_e, o = build_controller("lqr", cfg).K_r, np.asarray(cfg.equilibrium_q()), np.deg2rad(offset_deg)
+    rest = q_e[:2] + np.linalg.solve(K[:, :2], -K[:, 2:4] @ o[1:]) - [o[0], 0.0]
+    assert np.all(np.rad2deg(np.abs(end[2:4])) < 0.01)                                  # upright
+    assert np.all(np.abs(end[:2] - rest) < 0.1 * np.abs(q_e[:2] - rest))               # most of the way to rest

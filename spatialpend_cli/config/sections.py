@@ -163,6 +163,7 @@ class SensorsConfig(Section):
     s5_resolution_um: PositiveFloat | None                # slider's linear encoder; null = exact
     velocity_source: Literal["true", "finite_difference", "filtered"]  # rates the full-state laws see
     velocity_cutoff_hz: PositiveFloat            # first-order low-pass of the filtered finite difference
+    encoder_offset_deg: tuple[float, float, float]   # zero error of the theta2, alpha, beta encoders (reads q + offset)
 
     _velocity_source_name = field_validator("velocity_source", mode="before")(_true_as_name)
 

@@ -136,6 +136,7 @@ sensors:                   # the rig's measurement chain at each control instant
                            # difference of the measured positions at the control period) | filtered (that
                            # difference through a first-order low-pass); LQG estimates its own
   velocity_cutoff_hz: 100.0   # filtered only: the low-pass cut-off
+  encoder_offset_deg: [0.0, 0.0, 0.0]   # theta2, alpha, beta encoders' zero error: each reads its angle + offset
 
 actuators:                 # between the command and the effort on the plant (saturation: simulation.*_max)
   time_constant_s: 0.0     # first-order lag of the effort (motor current loop); 0 = none, else >= dt_s

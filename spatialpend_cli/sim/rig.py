@@ -3,8 +3,9 @@ slew-rate limit, saturation and actuator lag (the semantics both engines impleme
 
 At each control instant t_k = k T (T the control period):
 
-1. sense: y_k = quantise(q(t_k) + measurement noise), with the quantum 2 pi / counts_per_rev on
-   theta2, alpha, beta and s5_resolution on s5 (np.round: half to even);
+1. sense: y_k = quantise(q(t_k) + offset + measurement noise), with the encoders' zero errors as the
+   offset and the quantum 2 pi / counts_per_rev on theta2, alpha, beta and s5_resolution on s5
+   (np.round: half to even);
 2. the rates the full-state laws see: the true q'(t_k), the backward difference
    (y_k - y_k-1) / T (y_-1 = y_0, so zero at the first instant), or that difference through a
    first-order low-pass v_k = v_k-1 + a (fd_k - v_k-1), a = 1 - exp(-2 pi f_c T), v_-1 = 0;
@@ -82,6 +83,7 @@ class RigSettings:
     delay: np.ndarray              # (n,) d, whole control periods
     rate_step_max: np.ndarray      # (n, 2) r T per control period; inf = no rate limit
     time_constant: np.ndarray      # (n,) tau of the actuator lag; 0 = none
+    offset: np.ndarray             # (n, 4) encoders' zero errors on y = [theta2, s5, alpha, beta]
 
     @property
     def quantised(self) -> bool:
@@ -110,7 +112,8 @@ class RigSettings:
     def ideal(n_runs: int, period: float) -> "RigSettings":
         """The paper's ideal rig for n_runs runs: exact encoders, true rates, no delay, limit or lag."""
         return RigSettings(np.full(n_runs, period), np.zeros((n_runs, 4)), np.full(n_runs, TRUE_RATES), np.ones(n_runs),
-                           np.zeros(n_runs, dtype=int), np.full((n_runs, 2), np.inf), np.zeros(n_runs))
+                           np.zeros(n_runs, dtype=int), np.full((n_runs, 2), np.inf), np.zeros(n_runs),
+                           np.zeros((n_runs, 4)))
 
     @staticmethod
     def stack(rigs: "list[RigSettings]") -> "RigSettings":
@@ -127,6 +130,7 @@ class RigData(NamedTuple):
     delay: int
     rate_step_max: np.ndarray      # (2,)
     time_constant: float
+    offset: np.ndarray             # (4,)
 
 
 def rig_data(rig: RigSettings) -> RigData:
@@ -156,7 +160,8 @@ def rig_from_config(cfg, period: float, n_runs: int = 1) -> RigSettings:
         velocity_source=np.full(n_runs, VELOCITY_SOURCES.index(s.velocity_source)),
         low_pass_coefficient=np.full(n_runs, low_pass_coefficient(s.velocity_cutoff_hz, period)),
         delay=np.full(n_runs, s.delay_samples), rate_step_max=np.tile(rate_max * period, (n_runs, 1)),
-        time_constant=np.full(n_runs, a.time_constant_s))
+        time_constant=np.full(n_runs, a.time_constant_s),
+        offset=np.tile(np.deg2rad(np.insert(np.asarray(s.encoder_offset_deg, dtype=float), 1, 0.0)), (n_runs, 1)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -172,8 +177,8 @@ def quantise(y: np.ndarray, quantum: np.ndarray) -> np.ndarray:
 
 
 def measure(rig: RigSettings, q: np.ndarray, noise: np.ndarray) -> np.ndarray:
-    """Step 1: y = quantise(q + noise) of positions q (n, 4) with the held measurement noise."""
-    return quantise(q + noise, rig.quantum)
+    """Step 1: y = quantise(q + offset + noise) of positions q (n, 4) with the held measurement noise."""
+    return quantise(q + rig.offset + noise, rig.quantum)
 
 
 def finite_difference(y: np.ndarray, y_previous: np.ndarray, period) -> np.ndarray:
@@ -248,9 +253,9 @@ def quantise_run(value, quantum):
 
 
 def measure_run(rig, q, noise, out):
-    """measure for one run: y = quantise(q + noise) into out[:4] (q: the first four entries of a state)."""
+    """measure for one run: y = quantise(q + offset + noise) into out[:4] (q: the first four entries of a state)."""
     for i in range(4):
-        out[i] = quantise_run(q[i] + noise[i], rig.quantum[i])
+        out[i] = quantise_run(q[i] + rig.offset[i] + noise[i], rig.quantum[i])
 
 
 def sense_run(rig, x, noise, memory, seen):
