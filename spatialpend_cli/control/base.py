@@ -22,7 +22,7 @@ and u the applied command. A continuous design leaves internal_update the identi
 one leaves internal_derivative zero. A NaN row of u means the law cannot be evaluated there (a
 near-singular M_pa or M_pp); the simulator ends that run as ``left_workspace``.
 
-The compiled engine (engine/) runs a controller whose class has a ``compiled_law``: its CompiledLaw,
+The compiled engine (sim/compiled_engine.py, sim/kernel.py) runs a controller whose class has a ``compiled_law``: its CompiledLaw,
 a function returning it, or ``"package.module:NAME"`` naming it (imported when first run, so
 the controller's module need not import numba): the same law for one run at a time, as numba-compiled functions (njit,
 ``inline="always"``) on its packed data, a tuple of arrays and numbers that `pack(controller)`

@@ -41,7 +41,7 @@ MAX_FILE_BYTES = 10 << 20       # a controller's own file (10 MiB: room for the 
 CONTRACT = ("from_config", "initial_internal", "output", "internal_update", "internal_derivative", "state_estimate",
             "design")
 # What a design reads besides its own sections, unless its spec says otherwise: a sampled or delay-aware
-# design depends on the control period and the delay (mixed_batches.controller_key).
+# design depends on the control period and the delay (sim.plan.controller_key).
 DEFAULT_DESIGN_KEYS = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}
 
 

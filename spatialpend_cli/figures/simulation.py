@@ -1,6 +1,6 @@
 """Figures of one simulated run (`spatialpend simulate`): its columns in, a matplotlib Figure out (Agg backend).
 
-The columns are simulate.time_series_columns' (a mapping of name to array, or a DataFrame of them);
+The columns are sim.time_series_columns' (a mapping of name to array, or a DataFrame of them);
 angles in deg, torques in N m, forces in N, the pivot in mm. Nothing here loads pandas, so the
 process that draws a single run's figures does not pay for it.
 """

@@ -1,7 +1,7 @@
 """Robustness scorecard: which controller survives a plant that is not its model (`spatialpend benchmark`).
 
 The task (spec ``configs/sweeps/benchmark.yaml``): from a tilt of ``tilt_deg`` on alpha and beta together,
-hold the pendulum for ``duration_s``; a run succeeds when its status is ``stabilised`` (simulate.py:
+hold the pendulum for ``duration_s``; a run succeeds when its status is ``stabilised`` (sim/outcome.py:
 no fall, inside the workspace, both angles within the settle tolerance over the last window).
 Every controller is designed on the model (the base config's ``plant`` and ``mechanism``); what
 changes is the plant it meets. Categories, each scored as the fraction of its levels that
@@ -22,7 +22,7 @@ succeed (a level with several seeds succeeds when more than half of them do):
   beta uniform in +- ``max_torque_mNm``; every run is its own level.
 
 The overall score is the mean of the category scores. The runs go through the sweeps' chunks
-(sweeps.run_stage) as mixed batches (mixed_batches.simulate_groups): runs that differ in
+(sweeps.run_stage) as mixed batches (sim.simulate_groups): runs that differ in
 disturbance, plant mismatch, controller, lag or delay share one batched simulation per chunk.
 
 Monte Carlo (``monte_carlo``): every parameter of the list drawn jointly, factor uniform in
@@ -138,7 +138,7 @@ class BenchmarkSpec(SweepSpec):
     monte_carlo: MonteCarloSpec | None = None    # set: the run is the Monte Carlo study instead of the scorecard
     quick: QuickSpec = QuickSpec()
     chunk_size: PositiveInt = 256
-    mixed_batches: bool = True   # lag and delay levels, and the controllers, share batched calls (mixed_batches)
+    mixed_batches: bool = True   # lag and delay levels, and the controllers, share batched calls (sim.simulate_groups)
 
     @model_validator(mode="after")
     def _pushes_inside_run(self) -> "BenchmarkSpec":

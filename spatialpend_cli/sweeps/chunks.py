@@ -54,7 +54,7 @@ def plan_chunks(stage: str, cases: Sequence[Case], base: Config, chunk_size: int
                 record: bool = False, series_step_s: float = 2e-3, mixed: bool = False) -> list[Chunk]:
     """Validated configs of ``cases``, grouped by sim.batch_key (first-appearance order), cut in chunks.
 
-    ``mixed``: grouped by mixed_batches.shared_key instead, so runs of different controllers, control
+    ``mixed``: grouped by sim.shared_key instead, so runs of different controllers, control
     periods and rigs share a chunk (one simulate_groups call evaluates them all).
     """
     from ..sim import batch_key, shared_key
