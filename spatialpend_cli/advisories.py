@@ -8,11 +8,10 @@ Python warnings would be repeated per chunk or lost in worker processes.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 from .config import Config
-from .control import build_controller
-from .control.lqg import OUTPUT_MATRIX
+from .control import resolve_controller
+from .control.discrete import spectral_radius
 from .model.kinematics import pivot_condition
 
 
@@ -27,58 +26,33 @@ def equilibrium_warnings(cfg: Config) -> list[str]:
             f"{float(pivot.lci):.3g} < workspace.near_singular_lci = {tolerance:g}; designed gains grow without bound there"]
 
 
-def sampled_loop_radius(A: np.ndarray, B: np.ndarray, K_r: np.ndarray, period: float,
-                        K_f: np.ndarray | None = None) -> float:
-    """Spectral radius of the linearised loop whose law is evaluated every `period` and held (ZOH).
-
-    Full state (eq 21): x_{k+1} = (Phi - Gamma K_r) x_k. With the Kalman filter (eq 22) integrated
-    continuously between samples and u = -K_r x_hat(t_k) held, the loop is the 16-state system
-    [x, x_hat]. A radius >= 1 means the sampled loop is unstable though the continuous design is not.
-    """
-    n, m = B.shape
-    if K_f is None:
-        F, G, K = A, B, K_r
-    else:
-        F = np.block([[A, np.zeros((n, n))], [K_f @ OUTPUT_MATRIX, A - K_f @ OUTPUT_MATRIX]])
-        G, K = np.vstack([B, B]), np.hstack([np.zeros((m, n)), K_r])
-    size = F.shape[0]
-    augmented = np.zeros((size + m, size + m))
-    augmented[:size, :size], augmented[:size, size:] = F, G
-    E = expm(augmented * period)       # [[Phi, Gamma], [0, I]]: the exact ZOH discretisation
-    return float(np.max(np.abs(np.linalg.eigvals(E[:size, :size] - E[:size, size:] @ K))))
-
-
 def control_period_warnings(cfg: Config) -> list[str]:
-    """A control period beyond the sampled LQR / LQG loop's stability limit (known from the linearisation).
+    """A control period beyond the stability limit of the controller's sampled linear loop, known from the
+    linearisation (its spec's sampled_linear_loop hook, control/registry.py; none without one).
 
-    For a continuous design held at the period (no delay) the limit is found by bisection and stated;
-    for a discrete or delay-aware design, or with a delay, the regulator's own sampled loop
-    (control.lqg.LQR.sampled_closed_loop) at the configured period and delay is checked.
+    The loop at the configured period and delay is checked; where the design's gains do not depend on the
+    period (the hook answers at another period), the limit is found by bisection and stated.
     """
     s = cfg.simulation
-    if s.controller not in ("lqr", "lqg"):
-        return []                      # no cheap limit for the sliding-mode law
+    spec = resolve_controller(s.controller)
+    if spec.sampled_linear_loop is None:
+        return []                      # no cheap limit (the sliding-mode law)
     try:
-        controller = build_controller(s.controller, cfg)
+        controller = spec.build(cfg)
     except ValueError:
         return []                      # the run itself reports a design that fails
-    regulator = getattr(controller, "regulator", controller)
-    what = f"the sampled {s.controller.upper()} loop ({cfg.lqr.design} design, {cfg.sensors.delay_samples} sample(s) of delay"
-    if cfg.lqr.design != "continuous" or cfg.sensors.delay_samples or cfg.kalman.design != "continuous":
-        radius = float(np.max(np.abs(np.linalg.eigvals(regulator.sampled_closed_loop()))))
-        if radius < 1:
-            return []
-        return [f"simulation.control_period_s = {s.control_period_s:g} s: {what}, linearised at x_e) is unstable "
-                f"(spectral radius {radius:.3g})"]
-    args = (controller.A, controller.B, controller.K_r)
-    K_f = getattr(controller, "K_f", None)
-    radius = sampled_loop_radius(*args, s.control_period_s, K_f)
+    radius = spectral_radius(spec.sampled_linear_loop(controller, None))
     if radius < 1:
         return []
+    what = f"the sampled {spec.label} loop ({spec.design_in(cfg)}, {cfg.sensors.delay_samples} sample(s) of delay"
     stable, unstable = 0.0, s.control_period_s          # bisect for the limit, to say it
     for _ in range(30):
         middle = 0.5 * (stable + unstable)
-        stable, unstable = (middle, unstable) if sampled_loop_radius(*args, middle, K_f) < 1 else (stable, middle)
+        loop = spec.sampled_linear_loop(controller, middle)
+        if loop is None:               # the gains are the period's: no limit to state
+            return [f"simulation.control_period_s = {s.control_period_s:g} s: {what}, linearised at x_e) is unstable "
+                    f"(spectral radius {radius:.3g})"]
+        stable, unstable = (middle, unstable) if spectral_radius(loop) < 1 else (stable, middle)
     return [f"simulation.control_period_s = {s.control_period_s:g} s: {what}, zero-order hold, linearised at x_e) "
             f"is unstable (spectral radius {radius:.3g}); it is stable below about {stable:.2g} s"]
 

@@ -126,20 +126,25 @@ def test_each_warning_is_one_line_naming_its_key(default_config, overrides, expe
     assert all("\n" not in m for m in messages)
 
 
-def test_the_sampled_loop_limit_it_states_holds_in_simulation(default_config):
+@pytest.mark.parametrize("design", [
+    ["simulation.controller=lqr"],
+    ["simulation.controller=lqr", "sensors.delay_samples=1"],       # a delay: the limit with it (about half)
+    ["simulation.controller=lqg", "kalman.design=discrete"],        # the regulator's limit: the filter's error decays
+])
+def test_the_sampled_loop_limit_it_states_holds_in_simulation(default_config, design):
     from spatialpend_cli import simulate
     from spatialpend_cli.advisories import control_period_warnings
     from spatialpend_cli.config import with_overrides
 
-    def cfg(period):   # LQR, the law held for `period` (= the RK4 step), 600 periods from a 1 deg tilt
+    def cfg(period):   # the continuous design held for `period` (= the RK4 step), 600 periods from a 1 deg tilt
         return with_overrides(default_config, [
-            "simulation.controller=lqr", f"simulation.control_period_s={period}", f"simulation.dt_s={period}",
+            *design, f"simulation.control_period_s={period}", f"simulation.dt_s={period}",
             f"simulation.duration_s={600 * period}", "simulation.settle_window_s=0.05", "disturbance.alpha0_deg=1"], "t")
 
     assert control_period_warnings(cfg(1e-4)) == []
     (message,) = control_period_warnings(cfg(2e-3))
     limit = float(message.rsplit("below about ", 1)[1].removesuffix(" s"))
-    below, above = round(0.92 * limit, 5), round(1.05 * limit, 5)
+    below, above = round(0.92 * limit, 6), round(1.05 * limit, 6)
     assert control_period_warnings(cfg(below)) == [] and control_period_warnings(cfg(above))
     assert simulate.simulate_configs([cfg(below)], record=False).status[0] == "stabilised"
     assert simulate.simulate_configs([cfg(above)], record=False).status[0] == "fell"

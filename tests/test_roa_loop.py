@@ -82,7 +82,7 @@ def test_the_delayed_loop_linearises_to_the_delay_aware_design_model():
     law = np.hstack([-K, -K_held, zeros((2, 2))])
     J = np.vstack([np.hstack([Ad, zeros((8, 2)), Bd]), law, law])
     np.testing.assert_allclose(loop.jacobian(), J, rtol=0, atol=1e-6)
-    linear = np.sort(np.abs(np.linalg.eigvals(loop.controller.sampled_closed_loop())))
+    linear = np.sort(np.abs(np.linalg.eigvals(loop.controller.sampled_linear_loop())))
     np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(J)))[2:], linear, atol=1e-9)   # and two at 0
 
 

@@ -10,9 +10,10 @@ import sys
 
 HEAVY = ("scipy", "pandas", "matplotlib", "numba", "control", "mujoco")
 # Beyond the heavy ones: what the help of the app and of every command but the sweeps' loads none of
-# (the sweep commands are listed from the sweep registry, sweeps.SWEEPS, which holds the specs' models).
+# (the sweep commands are listed from the sweep registry, sweeps.SWEEPS, which holds the specs' models):
+# the controllers' registry, specs and contract (the help names them from control.BUILT_IN_NAMES alone).
 WATCHED = (*HEAVY, "numpy", "pydantic", "yaml", "spatialpend_cli.config.loading", "spatialpend_cli.config.sections",
-           "spatialpend_cli.control")
+           "spatialpend_cli.control.registry", "spatialpend_cli.control.built_in", "spatialpend_cli.control.base")
 
 # In one fresh process: print --help of the app and of every command and subcommand, in the app's
 # order, and after each the watched modules loaded so far (a module one help loads shows in every later one).

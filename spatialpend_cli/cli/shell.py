@@ -29,6 +29,8 @@ import typer
 import typer.core
 from typer import _click  # the click typer vendors: its commands and exceptions
 
+from .. import control    # its names alone: it loads no controller until one is asked for
+
 if TYPE_CHECKING:
     from ..config import Config
     from ..cost import Cost
@@ -190,8 +192,8 @@ OUT_HELP = ("Run folder name under output.results_dir (default results/ in the c
             "absolute path, no '..': set output.results_dir to write elsewhere)")
 OutOption = Annotated[str | None, typer.Option("--out", "-o", help=f"{OUT_HELP}; default name: command + time.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Replace an existing run folder of the same name.")]
-# control.BUILT_IN's names (tests/test_startup.py checks), for help texts that load no controller
-BUILT_IN_CONTROLLERS = ("lqr", "lqg", "sosmc", "none")
+BUILT_IN_CONTROLLERS = control.BUILT_IN_NAMES    # for help texts that load no controller (tests/test_startup.py)
+FEEDBACK_LAWS = control.FEEDBACK_BUILT_INS
 MAX_WORKERS = 1024     # processes or Dask tasks at once; more is a typing error, not a cluster
 MaxRunStepsOption = Annotated[float, typer.Option(
     "--max-run-steps", help="Refuse a command of more run-steps (RK4 steps summed over runs) than this "
@@ -213,8 +215,9 @@ def feedback_law(reference: str):
         spec = resolve_controller(reference)
     except ControllerError as exc:
         fail(f"--controller {reference}: {exc}")
-    if spec.name == "none":
-        fail(f"--controller {reference}: choose a feedback law ({', '.join(c for c in CONTROLLERS if c != 'none')})")
+    if spec.name == control.OPEN_LOOP:
+        laws = ", ".join(c for c in CONTROLLERS if c != control.OPEN_LOOP)
+        fail(f"--controller {reference}: choose a feedback law ({laws})")
     return spec
 
 

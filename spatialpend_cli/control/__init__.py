@@ -4,56 +4,46 @@ controller from outside the package (control/registry.py: ``package.module:Class
 
 Every controller follows control.base.Controller and is built from a Config with
 ``build_controller(name, cfg)``. CONTROLLERS maps each name to its registry.ControllerSpec: its
-class, the config sections it reads, the keys that make two runs share a design, its label and its
-rig designs. The config's sections, the mixed batches' keys, the report's cache keys, the figure
-labels and the rig sweeps' designs are all read from it. A new controller is one module and one
-line in BUILT_IN.
+class, the config sections it reads, the keys that make two runs share a design, its label, its
+rig designs and its hooks (the sampled linear loop, a Lyapunov candidate, its quadratic cost, what
+MuJoCo does not model, whether it reads sensors.velocity_source). The config's sections, the mixed
+batches' keys, the report's cache keys, the figure labels, the rig sweeps' designs, the advisories,
+the region-of-attraction candidates and the env's reward are all read from it; nothing outside this
+package names a controller (the paper's own experiments name the paper's two, through model/paper.py).
+A new controller is one module, one line in built_in.BUILT_IN and its name in BUILT_IN_NAMES.
+
+This module itself loads nothing: the built-ins' names are here, so that what only names them (the
+command line's help, the sweep specs' default ``controllers:``) loads no controller; every other name
+(CONTROLLERS, build_controller, the classes, ...) is built_in.py's, imported the first time it is asked for.
 """
 from __future__ import annotations
 
-from spatialpend_cli.control.base import CompiledLaw, Controller
-from spatialpend_cli.control.lqg import LQG, LQR, KalmanConfig, LQRConfig
-from spatialpend_cli.control.open_loop import ExternalCommand, ZeroInput
-from spatialpend_cli.control.policy import Policy
-from spatialpend_cli.control.registry import ControllerError, ControllerSpec, entry_points, resolve
-from spatialpend_cli.control.sosmc import SOSMCConfig, TwistingSOSMC
+import importlib
 
-_SAMPLED = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}   # a sampled design's period, delay
-_LQ_DESIGNS = ("continuous", "discrete", "delay_aware")
+BUILT_IN_NAMES = ("lqr", "lqg", "sosmc", "none")   # built_in.BUILT_IN's, in its order (tests/test_startup.py)
+OPEN_LOOP = "none"                                  # the zero command: no feedback law
+FEEDBACK_BUILT_INS = tuple(name for name in BUILT_IN_NAMES if name != OPEN_LOOP)
+"""The built-in feedback laws in registry order: every default ``controllers:`` list but the paper's experiments'."""
 
-BUILT_IN = (
-    ControllerSpec("lqr", LQR, {"lqr": LQRConfig}, {"lqr": True, **_SAMPLED}, "LQR",
-                   {d: {"lqr": {"design": d}} for d in _LQ_DESIGNS}),
-    ControllerSpec("lqg", LQG, {"lqr": LQRConfig, "kalman": KalmanConfig}, {"lqr": True, "kalman": True, **_SAMPLED},
-                   "LQG", {d: {"lqr": {"design": d}, "kalman": {"design": "continuous" if d == "continuous" else "discrete"}}
-                           for d in _LQ_DESIGNS}),
-    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC"),  # runs sampled as it is
-    ControllerSpec("none", ZeroInput),
-)
-
-CONTROLLERS: dict[str, ControllerSpec] = {spec.name: spec for spec in BUILT_IN}
-"""Every controller by name: the built-ins, and each one from outside once resolved."""
+_HOME = {   # every other name -> the module of this package that holds it
+    **dict.fromkeys(("BUILT_IN", "CONTROLLERS", "build_controller", "controller_label", "resolve_controller"), "built_in"),
+    **dict.fromkeys(("CompiledLaw", "Controller", "QuadraticCandidate"), "base"),
+    **dict.fromkeys(("ControllerError", "ControllerSpec", "entry_points"), "registry"),
+    **dict.fromkeys(("ExternalCommand", "ZeroInput"), "open_loop"),
+    **dict.fromkeys(("KalmanConfig", "LQG", "LQR", "LQRConfig"), "lqg"),
+    **dict.fromkeys(("SOSMCConfig", "TwistingSOSMC"), "sosmc"),
+    "Policy": "policy",
+}
 
 
-def resolve_controller(reference: str) -> ControllerSpec:
-    """The spec of a registered name or a controller from outside (registry.resolve), registering it;
-    ControllerError (one line naming it) if there is none."""
-    return resolve(reference, CONTROLLERS)
+def __getattr__(name: str):
+    """Every other name, loaded on first use (module docstring)."""
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
 
 
-def controller_label(name: str) -> str:
-    """The controller's name in figures (its spec's label; the name itself for one not registered)."""
-    try:
-        return resolve_controller(name).label
-    except ControllerError:
-        return name
-
-
-def build_controller(name: str, cfg) -> Controller:
-    """The controller called `name`, designed from `cfg` (ControllerError, a ValueError, if there is none)."""
-    return resolve_controller(name).build(cfg)
-
-
-__all__ = ["BUILT_IN", "CONTROLLERS", "CompiledLaw", "Controller", "ControllerError", "ControllerSpec",
-           "ExternalCommand", "KalmanConfig", "LQG", "LQR", "LQRConfig", "Policy", "SOSMCConfig", "TwistingSOSMC",
-           "ZeroInput", "build_controller", "controller_label", "entry_points", "resolve_controller"]
+__all__ = ["BUILT_IN", "BUILT_IN_NAMES", "CONTROLLERS", "CompiledLaw", "Controller", "ControllerError",
+           "ControllerSpec", "ExternalCommand", "FEEDBACK_BUILT_INS", "KalmanConfig", "LQG", "LQR", "LQRConfig",
+           "OPEN_LOOP", "Policy", "QuadraticCandidate", "SOSMCConfig", "TwistingSOSMC", "ZeroInput",
+           "build_controller", "controller_label", "entry_points", "resolve_controller"]

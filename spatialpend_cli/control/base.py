@@ -85,18 +85,31 @@ class CompiledLaw(NamedTuple):
     estimate: Callable | None = None
 
 
+class QuadraticCandidate(NamedTuple):
+    """V(xi) = xi^T P xi, a Lyapunov candidate a design offers (registry.ControllerSpec.lyapunov_candidate)."""
+
+    P: np.ndarray       # symmetric, on the loop state of roa/certify.py (used there where its size fits)
+    source: str         # its name in roa's tables ("riccati": the LQR's Riccati solution)
+
+
 LAW_METHODS = ("initial_internal", "output", "internal_update", "internal_derivative", "state_estimate")
 
 
-def has_compiled_law(cls: type) -> bool:
-    """True if `cls` has a compiled law that is its own: a subclass that changes a method of the numpy
-    law without giving its own compiled_law has none (its compiled law would be its parent's)."""
+def own_law_attribute(cls: type, attribute: str):
+    """`cls`'s `attribute` if it describes the class's own law, else None: a subclass that changes a method
+    of the numpy law without declaring the attribute again has none (its parent's would describe another law)."""
     for klass in cls.__mro__:
-        if "compiled_law" in vars(klass):
-            return getattr(cls, "compiled_law") is not None
+        if attribute in vars(klass):
+            return getattr(cls, attribute)
         if any(name in vars(klass) for name in LAW_METHODS):
-            return False
-    return False
+            return None
+    return None
+
+
+def has_compiled_law(cls: type) -> bool:
+    """True if `cls` has a compiled law that is its own (own_law_attribute: a subclass that changes the numpy
+    law without giving its own compiled_law has none, its compiled law would be its parent's)."""
+    return own_law_attribute(cls, "compiled_law") is not None
 
 
 def compiled_law_of(cls: type) -> CompiledLaw:

@@ -48,6 +48,7 @@ from typing import Literal
 import numpy as np
 
 from spatialpend_cli.config.base import NonNegativeFloat, PositiveFloat, Section
+from spatialpend_cli.control.base import QuadraticCandidate
 from spatialpend_cli.control.discrete import (
     dlqr_gain,
     filter_gain,
@@ -107,6 +108,21 @@ def continuous_riccati_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.n
 
     X = solve_continuous_are(A, B, Q, R)
     return np.linalg.solve(R, B.T @ X)
+
+
+def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R) of the `lqr` section: the cost the LQR and the LQG's regulator minimise (registry hook)."""
+    return lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+
+
+def lqr_unmodelled_by_mujoco(cfg) -> list[str]:
+    """The LQR's keys validate's MuJoCo loop does not model (registry hook): a sampled design."""
+    return [] if cfg.lqr.design == "continuous" else ["lqr.design"]
+
+
+def lqg_unmodelled_by_mujoco(cfg) -> list[str]:
+    """The LQG's (registry hook): a sampled regulator, a discrete filter (its jumps at the instants)."""
+    return lqr_unmodelled_by_mujoco(cfg) + ([] if cfg.kalman.design == "continuous" else ["kalman.design"])
 
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:
@@ -186,30 +202,47 @@ class LQR:
 
     def __init__(self, K_r: np.ndarray, A: np.ndarray, B: np.ndarray, q_eq: np.ndarray, *,
                  design: str = "continuous", period: float | None = None, delay: int = 0,
-                 K_held: np.ndarray | None = None):
+                 K_held: np.ndarray | None = None, weights: tuple[np.ndarray, np.ndarray] | None = None):
         self.K_r = np.asarray(K_r, dtype=float)
         self.A, self.B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
         self.x_eq = dynamics.equilibrium_state(q_eq)
         self.design_name, self.period, self.delay = design, period, int(delay)
         self.K_held = None if K_held is None or K_held.size == 0 else np.asarray(K_held, dtype=float)
         self.n_internal = 0 if self.K_held is None else self.K_held.shape[1]
+        self.weights = weights         # (Q, R) it was designed with (None: given its gain)
 
     @classmethod
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
         design, period, delay = cfg.lqr.design, cfg.simulation.control_period_s, cfg.sensors.delay_samples
-        if design == "continuous":
-            return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq, period=period, delay=delay)
         Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+        if design == "continuous":
+            return cls(continuous_riccati_gain(A, B, Q, R), A, B, q_eq, period=period, delay=delay, weights=(Q, R))
         Ad, Bd = zero_order_hold(A, B, period)
         K = dlqr_gain(Ad, Bd, Q, R, delay if design == "delay_aware" else 0)
         return cls(K[:, : dynamics.N_X], A, B, q_eq, design=design, period=period, delay=delay,
-                   K_held=K[:, dynamics.N_X :])
+                   K_held=K[:, dynamics.N_X :], weights=(Q, R))
 
-    def sampled_closed_loop(self) -> np.ndarray:
-        """The linear loop at the control instants, with the configured period and delay (sampled_closed_loop)."""
-        Ad, Bd = zero_order_hold(self.A, self.B, self.period)
+    def sampled_linear_loop(self, period: float | None = None) -> np.ndarray | None:
+        """The linear loop at the control instants (discrete.sampled_closed_loop) at the configured period and
+        delay, or at `period` with that delay for the continuous design (a sampled one's gains are the
+        period's: None); the registry hook."""
+        if period is not None and self.design_name != "continuous":
+            return None
+        Ad, Bd = zero_order_hold(self.A, self.B, self.period if period is None else period)
         return sampled_closed_loop(Ad, Bd, self.K_r, self.K_held, self.delay)
+
+    def lyapunov_candidate(self) -> QuadraticCandidate | None:
+        """The Riccati solution of its design, V = x^T P x its cost-to-go on the loop it was designed on (eq 19;
+        a sampled design's DARE on the zero-order-hold model, without the commands in flight); the registry hook."""
+        if self.weights is None:
+            return None
+        from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+        Q, R = self.weights
+        if self.design_name == "continuous":
+            return QuadraticCandidate(solve_continuous_are(self.A, self.B, Q, R), "riccati")
+        return QuadraticCandidate(solve_discrete_are(*zero_order_hold(self.A, self.B, self.period), Q, R), "riccati")
 
     def design(self) -> dict:
         out = {"K_r": self.K_r.tolist(), "lqr_design": self.design_name}
@@ -219,7 +252,7 @@ class LQR:
             out["K_held"] = self.K_held.tolist()
         if self.period is not None:
             out |= {"control_period_s": self.period, "delay_samples": self.delay,
-                    "sampled_spectral_radius": spectral_radius(self.sampled_closed_loop())}
+                    "sampled_spectral_radius": spectral_radius(self.sampled_linear_loop())}
         return out
 
     def command(self, deviation: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -277,6 +310,12 @@ class LQG:
         period = cfg.simulation.control_period_s if cfg.kalman.design == "discrete" else None
         K_f = kalman_design_from_config(cfg, regulator.A, regulator.x_eq[: dynamics.N_Q], period)
         return cls(regulator, K_f, cfg.kalman.initial_estimate, cfg.kalman.design)
+
+    def sampled_linear_loop(self, period: float | None = None) -> np.ndarray | None:
+        """The regulator's (LQR.sampled_linear_loop), the loop of its feedback on the estimate; the registry hook.
+        By separation the linearised loop's spectrum is that one's and the estimate error's, which decays
+        (design(): estimator_eigenvalues, estimator_spectral_radius), so the regulator's decides its stability."""
+        return self.regulator.sampled_linear_loop(period)
 
     def _corrected(self, y: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """x+ = x- + M (y - C x-), in deviations from x_e."""

@@ -13,12 +13,38 @@ A class from outside follows the contract of control/base.py (from_config, initi
 output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
 add, as class attributes: ``spec`` (a whole ControllerSpec), or ``config_section`` (a pydantic
 model, config.base.Section, with defaults for every key, read from the config under the
-controller's name), ``label`` (for
-figures) and ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it). Once resolved it is
+controller's name), ``label`` (for figures), ``compiled_law`` (its base.CompiledLaw, or a function
+or "module:NAME" giving it) and any of the hooks below, under their names. Once resolved it is
 registered under its ``name``, so configs and tables name it by that. Every failure is a
 ControllerError whose message is one line naming the reference. Configs keep the reference as
 given (``simulation.controller: examples/pole_placement.py:PolePlacement``), so a worker process
 that validates them resolves it again.
+
+The hooks: what the rest of the package asks of a controller beyond running it (advisories, roa,
+validate, the rig sweeps, the env), so that none of it names a controller. Each is None (False for
+the flag) where a controller has none, and whoever asks then does without: no warning, no
+candidate, no radius. ``controller`` is the one its spec builds from the config (``build``):
+
+- ``sampled_linear_loop(controller, period=None)``: the closed-loop matrix at the control instants
+  of the law linearised at x_e on the plant linearised there (eq 17) under a zero-order hold, at
+  its configured period and delay (``period`` None), or at ``period`` with that delay if its gains do
+  not depend on the period (None otherwise). Its spectral radius below 1 is stability of the
+  sampled linear loop. A law with an observer gives its feedback on the state: by separation the
+  loop's spectrum is this one's and the observer error's, which its design makes stable;
+- ``lyapunov_candidate(controller)``: a quadratic Lyapunov candidate its design offers, a
+  base.QuadraticCandidate (P of V(xi) = xi^T P xi on the loop state roa/certify.py samples, and
+  its name there), or None;
+- ``quadratic_cost(cfg)``: (Q, R), the state and input weights (8 x 8, 2 x 2) of the quadratic cost its
+  design minimises (the env's default reward is such a cost);
+- ``unmodelled_by_mujoco(cfg)``: the config keys of its design whose setting validate's MuJoCo
+  closed loop does not model, as a list (the loop integrates a continuous internal state and knows no
+  jumps at the instants);
+- ``reads_velocity_source``: False for a law that never sees the rates of sensors.velocity_source
+  (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it.
+
+As class attributes, the two that take the controller are methods; the two that take the config
+static or class methods. A subclass that changes a method of the law without declaring a hook
+again does not inherit it (its parent's would describe another law), as for ``compiled_law``.
 
 Importing this module imports neither numba nor scipy nor python-control: a spec holds the class
 and its section models; designs and compiled laws are loaded when a controller is built or run.
@@ -32,9 +58,9 @@ import sys
 from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
-from spatialpend_cli.control.base import has_compiled_law
+from spatialpend_cli.control.base import has_compiled_law, own_law_attribute
 
 ENTRY_POINT_GROUP = "spatialpend.controllers"
 MAX_FILE_BYTES = 10 << 20       # a controller's own file (10 MiB: room for the weights of a trained policy)
@@ -43,6 +69,7 @@ CONTRACT = ("from_config", "initial_internal", "output", "internal_update", "int
 # What a design reads besides its own sections, unless its spec says otherwise: a sampled or delay-aware
 # design depends on the control period and the delay (mixed_batches.controller_key).
 DEFAULT_DESIGN_KEYS = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}
+HOOKS = ("sampled_linear_loop", "lyapunov_candidate", "quadratic_cost", "unmodelled_by_mujoco")   # module docstring
 
 
 class ControllerError(ValueError):
@@ -57,7 +84,8 @@ class ControllerSpec:
     or a controller's own under its name); design_keys: the config keys two runs must share to share
     one design, {section: True (all of it) | (keys, ...)}, its sections included; label: its name in
     figures; designs: the rig sweeps' variants, {design name: config update}; numpy_only: why it has
-    no compiled law (None: it has one, base.CompiledLaw); source: where it came from.
+    no compiled law (None: it has one, base.CompiledLaw); source: where it came from; then the hooks
+    of the module docstring.
     """
 
     name: str
@@ -68,6 +96,11 @@ class ControllerSpec:
     designs: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: {"sampled": {}})
     numpy_only: str | None = None
     source: str = "built-in"
+    sampled_linear_loop: Callable | None = None
+    lyapunov_candidate: Callable | None = None
+    quadratic_cost: Callable | None = None
+    unmodelled_by_mujoco: Callable | None = None
+    reads_velocity_source: bool = True
 
     def __post_init__(self):
         if not self.label:
@@ -81,6 +114,21 @@ class ControllerSpec:
     def build(self, cfg):
         """The controller designed from `cfg` (its from_config)."""
         return self.cls.from_config(cfg)
+
+    @property
+    def design_choices(self) -> tuple[tuple[str, str], ...]:
+        """The (section, key) pairs its design variants set (designs), in order."""
+        return tuple(dict.fromkeys((section, key) for update in self.designs.values()
+                                   for section, keys in update.items() for key in keys))
+
+    def design_in(self, cfg) -> str:
+        """The design `cfg` gives it, in words: "<name> design" for the variant of `designs` whose every key
+        cfg sets so, else its design_choices as cfg sets them ("lqr.design continuous, kalman.design discrete")."""
+        for variant, update in self.designs.items():
+            if all(getattr(getattr(cfg, section), key) == value for section, keys in update.items()
+                   for key, value in keys.items()):
+                return f"{variant} design"
+        return ", ".join(f"{section}.{key} {getattr(getattr(cfg, section), key)}" for section, key in self.design_choices)
 
 
 def spec_of_class(cls: type, reference: str) -> ControllerSpec:
@@ -99,7 +147,10 @@ def spec_of_class(cls: type, reference: str) -> ControllerSpec:
     sections = {cls.name: section} if section is not None else {}
     keys = {**DEFAULT_DESIGN_KEYS, **dict.fromkeys(sections, True)}
     numpy_only = None if has_compiled_law(cls) else "no compiled_law"
-    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only)
+    hooks = {hook: own_law_attribute(cls, hook) for hook in HOOKS}
+    reads = own_law_attribute(cls, "reads_velocity_source")
+    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only,
+                          reads_velocity_source=reads is not False, **hooks)
 
 
 def _class_from_module(module, class_name: str, reference: str, where: str) -> type:
