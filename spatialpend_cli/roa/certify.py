@@ -14,15 +14,16 @@ simulator would end the run has no F). Quantised encoders have no Lyapunov funct
 (roa.loop.rig_problem).
 
 Candidate V(xi) = xi^T P xi:
-- an LQR whose loop state is the plant's alone: the Riccati solution of its design (eq 19; a
-  discrete design's DARE on the zero-order-hold model), V of the linear loop it was designed on;
-- any other controller: the discrete Lyapunov equation J^T P J - P = -T I of the Jacobian
-  J = dF/dxi at 0 (central differences through the controller contract); T I is the continuous
-  equation's Q = I held over one period.
+- the one the controller's design offers (its spec's lyapunov_candidate hook, control/registry.py:
+  the LQR's is the Riccati solution of its design, eq 19, a discrete design's DARE on the
+  zero-order-hold model, V of the linear loop it was designed on), where it is a matrix on the
+  loop's state (the LQR's: where that state is the plant's alone);
+- else: the discrete Lyapunov equation J^T P J - P = -T I of the Jacobian J = dF/dxi at 0
+  (central differences through the controller contract); T I is the continuous equation's Q = I
+  held over one period.
 If J's spectral radius is at least 1, x_e is unstable and no Lyapunov function exists: the result
-says so (rho* = 0). If an LQR's Riccati P does not fall on the sampled linear loop (J^T P J - P
-not negative definite, as for a continuous design held too long), the Lyapunov-equation P is
-used instead.
+says so (rho* = 0). If the design's P does not fall on the sampled linear loop (J^T P J - P not
+negative definite, as for a continuous LQR held too long), the Lyapunov-equation P is used instead.
 
 Level rho* (Najafi, Babuska, Lopes 2016, the fast sampling method): states are drawn uniformly in
 {V <= rho}, batch by batch (most of an ellipsoid's volume lies near its shell: half of an 8-D one
@@ -52,6 +53,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from spatialpend_cli.config.base import ConfigError, Section
+from spatialpend_cli.control import FEEDBACK_BUILT_INS, OPEN_LOOP
 from spatialpend_cli.model import dynamics
 from spatialpend_cli.roa.loop import SampledLoop
 
@@ -75,7 +77,7 @@ class BasinGrid(Section):
 class RoaSpec(Section):
     """What `spatialpend roa` computes (configs/roa.yaml)."""
 
-    controllers: Annotated[list[str], Field(min_length=1)] = ["lqr", "lqg", "sosmc"]
+    controllers: Annotated[list[str], Field(min_length=1)] = list(FEEDBACK_BUILT_INS)
     samples: Annotated[int, Field(ge=1, le=MAX_SAMPLES)] = 20_000          # N per controller
     check_states: Annotated[int, Field(ge=1, le=MAX_CHECK_STATES)] = 1000  # M per controller
     duration_s: Annotated[float, Field(gt=0, le=60.0)] = 1.0               # every check and map run
@@ -90,9 +92,9 @@ class RoaSpec(Section):
         from spatialpend_cli.control import CONTROLLERS, resolve_controller
 
         for reference in self.controllers:      # a registered name or a controller from outside (control.registry)
-            if resolve_controller(reference).name == "none":
+            if resolve_controller(reference).name == OPEN_LOOP:
                 raise ValueError(f"controllers: {reference} is no feedback law; choose one of "
-                                 f"{', '.join(c for c in CONTROLLERS if c != 'none')}, or your own")
+                                 f"{', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}, or your own")
         return self
 
 
@@ -122,37 +124,31 @@ class Candidate:
     """V = xi^T P xi, where it comes from, and the sampled linear loop's spectral radius."""
 
     P: np.ndarray | None               # None: no Lyapunov function (x_e unstable)
-    source: str                        # "riccati", "lyapunov" or "none"
+    source: str                        # the design's candidate's name ("riccati"), "lyapunov" or "none"
     spectral_radius: float
 
 
-def riccati_matrix(name: str, cfg) -> np.ndarray | None:
-    """The Riccati solution of an LQR's design (continuous eq 19, or discrete on the zero-order-hold model); None else."""
-    if name != "lqr":
-        return None
-    from scipy.linalg import solve_continuous_are, solve_discrete_are
+def riccati_matrix(name: str, cfg):      # named for the LQR's, the one built-in that offers one
+    """The Lyapunov candidate the design of controller `name` on `cfg` offers (its spec's lyapunov_candidate:
+    the LQR's Riccati solution), a control.QuadraticCandidate, or None."""
+    from spatialpend_cli.control import resolve_controller
 
-    from spatialpend_cli.control.discrete import zero_order_hold
-    from spatialpend_cli.control.lqg import lqr_weights, plant_linearisation
-
-    A, B, _ = plant_linearisation(cfg)
-    Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
-    if cfg.lqr.design == "continuous":
-        return solve_continuous_are(A, B, Q, R)
-    return solve_discrete_are(*zero_order_hold(A, B, cfg.simulation.control_period_s), Q, R)
+    spec = resolve_controller(name)
+    return None if spec.lyapunov_candidate is None else spec.lyapunov_candidate(spec.build(cfg))
 
 
-def lyapunov_candidate(loop: SampledLoop, riccati: np.ndarray | None = None) -> Candidate:
-    """The candidate of the module docstring from the loop's Jacobian (and an LQR's Riccati P, used where it is
-    a matrix on the loop's state)."""
+def lyapunov_candidate(loop: SampledLoop, offered=None) -> Candidate:
+    """The candidate of the module docstring from the loop's Jacobian (and the design's `offered`
+    QuadraticCandidate, used where it is a matrix on the loop's state)."""
     from scipy.linalg import solve_discrete_lyapunov
 
     J = loop.jacobian()
     radius = float(np.max(np.abs(np.linalg.eigvals(J))))
     if not np.isfinite(J).all() or radius >= 1.0:
         return Candidate(None, "none", radius)
-    if riccati is not None and riccati.shape == J.shape and np.linalg.eigvalsh(symmetric_part(J.T @ riccati @ J - riccati)).max() < 0:
-        return Candidate(symmetric_part(riccati), "riccati", radius)
+    if offered is not None and offered.P.shape == J.shape and np.linalg.eigvalsh(
+            symmetric_part(J.T @ offered.P @ J - offered.P)).max() < 0:
+        return Candidate(symmetric_part(offered.P), offered.source, radius)
     P = solve_discrete_lyapunov(J.T, loop.period * np.eye(loop.dimension))
     return Candidate(symmetric_part(P), "lyapunov", radius)
 

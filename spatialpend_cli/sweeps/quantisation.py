@@ -9,6 +9,7 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config, ControllerName
+from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, merge_updates, stabilised_definition
@@ -19,7 +20,7 @@ from .specs import RunStatus, SweepSpec
 if TYPE_CHECKING:   # pandas loads where a table is built: a fast `spatialpend sweep --help`
     import pandas as pd
 
-ESTIMATED = "estimated"    # LQG's rates come from its filter, not from sensors.velocity_source
+ESTIMATED = "estimated"    # the rates of a law that does not read sensors.velocity_source (it estimates its own)
 LABELS = {"true": "true_rates"}   # a CSV cell "true" would read back as a boolean
 
 
@@ -27,7 +28,7 @@ class QuantisationSweepSpec(SweepSpec):
     """A grid over counts per revolution, per controller and velocity source."""
 
     kind: Literal["quantisation"] = "quantisation"
-    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    controllers: list[ControllerName] = list(FEEDBACK_BUILT_INS)
     counts_per_rev: list[Annotated[int, Field(ge=2)]] = [256, 512, 1024, 2048, 4096, 8192, 16384, 32768, 65536]
     velocity_sources: list[Literal["true", "finite_difference", "filtered"]] = ["true", "finite_difference", "filtered"]
     design: Literal["continuous", "discrete"] = "discrete"      # LQR's and the Kalman filter's
@@ -40,8 +41,30 @@ class QuantisationSweepSpec(SweepSpec):
     mixed_batches: bool = True           # every candidate of a round in one batched call
 
 
+def reads_velocity_source(controller: str) -> bool:
+    """Its spec's flag (control/registry.py): False for a law that estimates its rates itself."""
+    from ..control import resolve_controller
+
+    return resolve_controller(controller).reads_velocity_source
+
+
 def sources_of(spec: QuantisationSweepSpec, controller: str) -> list[str]:
-    return [ESTIMATED] if controller == "lqg" else list(spec.velocity_sources)
+    return list(spec.velocity_sources) if reads_velocity_source(controller) else [ESTIMATED]
+
+
+def rate_sources_note(controllers) -> str:
+    """Which of `controllers` estimate their rates and which read sensors.velocity_source, by label."""
+    from ..control import controller_label
+
+    def phrase(labels: list[str], one: str, several: str) -> str:
+        text = labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
+        return f"{text} {one if len(labels) == 1 else several}"
+
+    reading = [controller_label(c) for c in controllers if reads_velocity_source(c)]
+    estimating = [controller_label(c) for c in controllers if not reads_velocity_source(c)]
+    parts = ([phrase(estimating, "estimates its rates", "estimate their rates")] if estimating else []) + (
+        [phrase(reading, "reads sensors.velocity_source", "read sensors.velocity_source")] if reading else [])
+    return ", ".join(parts)
 
 
 def quantisation_size(spec: QuantisationSweepSpec) -> int:
@@ -107,8 +130,8 @@ def quantisation_values(output: SweepOutput, spec: QuantisationSweepSpec, cfg: C
     values = {f"rig.coarsest_counts.{key}": (None if v is None else float(v)) for key, v in coarsest.items()}
     notes = [f"at {output.summary['control_period_s'] * 1e3:g} ms with the {output.summary['design']} LQR / Kalman designs; "
              f"{', '.join(output.summary['recovery_test'])}, {spec.seeds_per_value} seed(s) each; the encoders "
-             "quantise theta2, alpha and beta (s5 as configured); LQG estimates its rates, LQR and SOSMC read "
-             "sensors.velocity_source (the paper's reproduction uses the true rates)",
+             f"quantise theta2, alpha and beta (s5 as configured); {rate_sources_note(spec.controllers)} "
+             "(the paper's reproduction uses the true rates)",
              f"RMS angle error: sqrt(mean(alpha^2 + beta^2)) over t >= {spec.error_from_s:g} s of the runs that "
              "did not fall; coarsest tolerated: it and every finer encoder recover every run"]
     notes += [f"{key.replace('.', ', ')}: " + ("fails even at the finest encoder" if v is None else f"{v} counts per rev")

@@ -115,14 +115,15 @@ def drawn_by_rig(name: str, **options: Any) -> Callable[[pd.DataFrame], Any]:
 
 
 def linear_spectral_radius(base: Config, controller: str, design: str, period: float, delay: int) -> float:
-    """Spectral radius of the sampled linear loop of the controller's design at `period` with `delay`, where
-    its design records one (``sampled_spectral_radius``: the LQR's state feedback, in LQR and LQG), else NaN:
-    below 1, the linearised loop is stable."""
-    if "lqr" not in designs(controller)[design] or not math.isfinite(period):
-        return math.nan
-    from ..control.lqg import LQR
+    """Spectral radius of the sampled linear loop of the controller's design at `period` with `delay` (its spec's
+    sampled_linear_loop hook, control/registry.py), NaN where it has none: below 1, the linearised loop is stable."""
+    from ..control import resolve_controller
+    from ..control.discrete import spectral_radius
     from .cases import build_config
 
+    spec = resolve_controller(controller)
+    if spec.sampled_linear_loop is None or not math.isfinite(period):
+        return math.nan
     update = merge_updates(design_update(controller, design), {"simulation": {"control_period_s": period},
                                                                "sensors": {"delay_samples": int(delay)}})
-    return float(LQR.from_config(build_config(base, update)).design()["sampled_spectral_radius"])
+    return spectral_radius(spec.sampled_linear_loop(spec.build(build_config(base, update)), None))

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Literal
 
 from ..config import RIG_CONFIG, Config, ControllerName, merged_config, read_config_sections
+from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .cases import case_grid, controller_update, stabilised_definition
@@ -22,7 +23,7 @@ class RigHoldSweepSpec(SweepSpec):
     """The rig's sections (read from `rig_config`, a shipped config, unless given) over the base config."""
 
     kind: Literal["rig_hold"] = "rig_hold"
-    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    controllers: list[ControllerName] = list(FEEDBACK_BUILT_INS)
     rig_config: str = RIG_CONFIG.name            # beside the shipped default config
     rig_sections: dict[str, Any] | None = None   # the rig file's own sections (filled in for the report's key)
     duration_s: float = 10.0
@@ -43,12 +44,20 @@ def run_rig_hold(spec: RigHoldSweepSpec, base: Config, runner: ChunkRunner) -> S
     cases = case_grid(spec, (({"controller": c}, controller_update(c)) for c in spec.controllers))
     table, series = run_stage(runner, "hold", cases, rig, spec, record=True)
     table = table.assign(holds=table["status"].isin(spec.statuses))
+    dumped, choices = rig.model_dump(mode="json"), design_choices(spec.controllers)
     summary = {"sweep": "rig_hold", "stabilised_means": stabilised_definition(rig, spec),
-               "rig": {s: rig.model_dump(mode="json")[s] for s in ("sensors", "actuators", "lqr", "kalman")},
+               "rig": {s: dumped[s] for s in ("sensors", "actuators", *dict.fromkeys(s for s, _ in choices))},
                "holds": dict(zip(table["controller"], table["holds"].astype(bool))),
                "status": dict(zip(table["controller"], table["status"])), "paper_comparison": []}
     figures = {"rig_hold": Plot(series[["controller", "t_s", "alpha_deg", "beta_deg"]], drawn_by_rig("figure_rig_hold"))}
     return SweepOutput({"rig_hold_runs": table}, summary, figures)
+
+
+def design_choices(controllers) -> list[tuple[str, str]]:
+    """The (section, key) pairs the controllers' rig designs set (their specs' design_choices), in order."""
+    from ..control import resolve_controller
+
+    return list(dict.fromkeys(pair for c in controllers for pair in resolve_controller(c).design_choices))
 
 
 def rig_hold_values(output: SweepOutput, spec: RigHoldSweepSpec, cfg: Config):
@@ -57,8 +66,8 @@ def rig_hold_values(output: SweepOutput, spec: RigHoldSweepSpec, cfg: Config):
     table = pd.DataFrame(output.summary["status"].items(), columns=["controller", "status"])
     values = {f"rig.holds.{r.controller}": r.status for r in table.itertuples()}
     rig = output.summary["rig"]
-    notes = [f"{spec.rig_config} over the report's config, {spec.duration_s:g} s with its noise: "
-             f"lqr.design {rig['lqr']['design']}, kalman.design {rig['kalman']['design']}, "
+    designs = "".join(f"{s}.{k} {rig[s][k]}, " for s, k in design_choices(spec.controllers))
+    notes = [f"{spec.rig_config} over the report's config, {spec.duration_s:g} s with its noise: {designs}"
              f"delay {rig['sensors']['delay_samples']} sample(s), {rig['sensors']['counts_per_rev']} counts per rev, "
              f"rates: {rig['sensors']['velocity_source']}, actuator lag {rig['actuators']['time_constant_s']:g} s"]
     notes += [f"{r.controller}: {r.status}" for r in table.itertuples()]
