@@ -15,6 +15,7 @@ from typer.core import TyperGroup
 from ..config import DEFAULT_CONFIG, DEFAULT_SWEEPS_DIR, ConfigError
 from ..cost import MAX_RUN_STEPS, validation_cost
 from .shell import (
+    FEEDBACK_LAWS,
     INTERRUPTED,
     OUT_HELP,
     ConfigOption,
@@ -137,7 +138,7 @@ def _sweep_command(sweep):
 
 @app.command()
 def benchmark(
-    controllers: Annotated[str | None, typer.Option("--controllers", help="Comma-separated, e.g. lqr,lqg,sosmc (default: the spec's).")] = None,
+    controllers: Annotated[str | None, typer.Option("--controllers", help=f"Comma-separated, e.g. {','.join(FEEDBACK_LAWS)} (default: the spec's).")] = None,
     categories: Annotated[str | None, typer.Option("--categories", help="Comma-separated scorecard categories (default: the spec's).")] = None,
     monte_carlo: Annotated[int | None, typer.Option("--monte-carlo", help="Run the Monte Carlo study with N draws per spread instead of the scorecard.")] = None,
     spread: Annotated[str | None, typer.Option("--spread", help="Monte Carlo spreads, comma-separated, each in [0, 0.9] (factor uniform in 1 +- spread).")] = None,
@@ -165,8 +166,8 @@ def validate(
     config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out: OutOption = None, force: ForceOption = False,
     duration: Annotated[float, typer.Option(help="Simulated time of every case, s.")] = 1.0,
     cases: Annotated[int, typer.Option(help="Random initial states (each run open loop and forced).")] = 20,
-    controller: Annotated[str, typer.Option(help="Closed-loop controller: lqr | lqg | sosmc, or one from outside "
-                                                 "(spatialpend controllers).")] = "lqr",
+    controller: Annotated[str, typer.Option(help=f"Closed-loop controller: {' | '.join(FEEDBACK_LAWS)}, or one from "
+                                                 "outside (spatialpend controllers).")] = FEEDBACK_LAWS[0],
     seed: Annotated[int, typer.Option(help="Seed of the random states and inputs.")] = 0,
 ) -> None:
     """Our plant against MuJoCo's, built from the config: open loop, forced, closed loop, A and B at x_e
@@ -200,7 +201,7 @@ def validate(
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)
-        check_modelled(cfg)
+        check_modelled(cfg, (controller,))
         run_steps = (2 * cases + 1) * whole_steps(duration, cfg.simulation.dt_s, "--duration")
     except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
         fail(str(exc))

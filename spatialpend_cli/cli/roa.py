@@ -14,6 +14,7 @@ import typer
 from ..config import DEFAULT_CONFIG, DEFAULT_ROA_SPEC, ConfigError
 from ..cost import MAX_RUN_STEPS, roa_cost
 from .shell import (
+    FEEDBACK_LAWS,
     ConfigOption,
     ForceOption,
     MaxRunStepsOption,
@@ -38,7 +39,7 @@ def _counted(option: str, value: int | None, most: int) -> None:
 @app.command()
 def roa(
     controller: Annotated[list[str] | None, typer.Option(
-        "--controller", help="Controller to certify (repeatable; default: the spec's lqr, lqg, sosmc).")] = None,
+        "--controller", help=f"Controller to certify (repeatable; default: the spec's {', '.join(FEEDBACK_LAWS)}).")] = None,
     samples: Annotated[int | None, typer.Option(
         "--samples", help="N: shell samples per controller (default: the spec's, 20000).")] = None,
     check_states: Annotated[int | None, typer.Option(

@@ -12,8 +12,9 @@ reward and the draws of an episode (docs/gymnasium.md).
 - Observation: what the rig measures, y = [theta2, s5, alpha, beta] after noise and quantisation,
   then the rates the config's `sensors.velocity_source` gives (dynamics.STATE_NAMES order, SI).
 - Reward per step: -T [(x' - x_e)^T Q (x' - x_e) + u^T R u], x' the true state at the end of the
-  step, u the command applied over it (after delay, slew limit and saturation), Q and R the LQR's
-  own weights (lqr.rho, lqr.gamma: control/lqg.lqr_weights) unless given, T the control period;
+  step, u the command applied over it (after delay, slew limit and saturation), Q and R the weights
+  of the first registered design that minimises a quadratic cost (its spec's quadratic_cost: the LQR's
+  lqr.rho, lqr.gamma, eq 18) unless given, T the control period;
   a step that ends the episode with `fell`, `left_workspace` or `diverged` also pays
   `termination_penalty` (per s) times the time the episode had left. Its default is the largest
   cost rate of a running episode (both angles at the fall angle, both actuators at their bounds),
@@ -35,7 +36,6 @@ import numpy as np
 
 from spatialpend_cli import config as config_module, simulate
 from spatialpend_cli.config.sections import MISMATCH_PARAMETERS
-from spatialpend_cli.control.lqg import lqr_weights
 from spatialpend_cli.model import dynamics
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
@@ -125,6 +125,13 @@ class RigTask:
         return dynamics.scaled_plant(simulate.simulated_plant(self.config), factors)
 
 
+def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R) of the first registered controller whose design minimises a quadratic cost (module docstring)."""
+    from spatialpend_cli.control import CONTROLLERS
+
+    return next(spec.quadratic_cost(cfg) for spec in CONTROLLERS.values() if spec.quadratic_cost is not None)
+
+
 def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
     if config is None or isinstance(config, (str, Path)):
         return config_module.load_config(config or config_module.DEFAULT_CONFIG, list(overrides))
@@ -155,7 +162,7 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: fl
     unknown = set(randomised_parameters) - set(MISMATCH_PARAMETERS)
     if unknown:
         raise ValueError(f"unknown randomised parameter(s) {sorted(unknown)} (one of {', '.join(MISMATCH_PARAMETERS)})")
-    Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma) if reward_weights is None else map(np.asarray, reward_weights)
+    Q, R = quadratic_cost(cfg) if reward_weights is None else map(np.asarray, reward_weights)
     if Q.shape != (dynamics.N_X, dynamics.N_X) or R.shape != (dynamics.N_U, dynamics.N_U):
         raise ValueError(f"reward_weights: Q must be 8 x 8 and R 2 x 2, got {Q.shape} and {R.shape}")
     settings, bound = simulate.settings_from_config(cfg), np.array(bounds, dtype=float)

@@ -44,6 +44,7 @@ import numpy as np
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from ..config import MISMATCH_PARAMETERS, Config, ConfigError, ControllerName
+from ..control import FEEDBACK_BUILT_INS
 from ..config.safe_yaml import excerpt
 from ..figures.plots import Plot, drawn_by
 from .base import Sweep, SweepOutput
@@ -125,7 +126,7 @@ class QuickSpec(SpecModel):
 
 class BenchmarkSpec(SweepSpec):
     kind: Literal["benchmark"] = "benchmark"
-    controllers: Annotated[list[ControllerName], Field(min_length=1)] = ["lqr", "lqg", "sosmc"]
+    controllers: Annotated[list[ControllerName], Field(min_length=1)] = list(FEEDBACK_BUILT_INS)
     duration_s: PositiveFloat = 3.0
     tilt_deg: float = 3.0                        # initial tilt on alpha and on beta
     categories: Annotated[list[Category], Field(min_length=1)] = list(CATEGORIES)

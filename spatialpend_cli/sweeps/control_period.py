@@ -11,6 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config, ControllerName
+from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .bisection import bisection_rounds
@@ -37,7 +38,7 @@ class ControlPeriodSweepSpec(SweepSpec):
     """Bisection on the control period (log scale), per controller, design and delay."""
 
     kind: Literal["control_period"] = "control_period"
-    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    controllers: list[ControllerName] = list(FEEDBACK_BUILT_INS)
     designs: list[Literal["continuous", "discrete", "delay_aware"]] = ["continuous", "discrete", "delay_aware"]
     delays_samples: list[Annotated[int, Field(ge=0)]] = [0, 1]
     recovery: list[Disturbance] = DEFAULT_RECOVERY

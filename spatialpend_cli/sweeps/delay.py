@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 from pydantic import Field
 
 from ..config import Config, ControllerName
+from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot
 from .base import Sweep, SweepOutput
 from .bisection import bisection_rounds
@@ -33,7 +34,7 @@ class DelaySweepSpec(SweepSpec):
     """Bisection on the delay in samples at one control period."""
 
     kind: Literal["delay"] = "delay"
-    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    controllers: list[ControllerName] = list(FEEDBACK_BUILT_INS)
     designs: list[Literal["continuous", "discrete", "delay_aware"]] = ["continuous", "discrete", "delay_aware"]
     max_delay_samples: Annotated[int, Field(ge=1)] = 40
     points_per_round: Annotated[int, Field(ge=1)] = 4

@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config, ControllerName
+from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot, drawn_by
 from ..model.paper import Headline
 from ..validate.mjcf import INSTALL_HINT, mujoco_available
@@ -30,7 +31,7 @@ class ValidateSweepSpec(SweepSpec):
     """The cross-check's cases: random states (each open loop and forced) and closed-loop controllers."""
 
     kind: Literal["validate"] = "validate"
-    controllers: list[ControllerName] = ["lqr", "lqg", "sosmc"]
+    controllers: list[ControllerName] = list(FEEDBACK_BUILT_INS)
     cases: Annotated[int, Field(ge=1, le=200)] = 20
     mujoco_version: str = ""   # set by the report (report_spec): installing or updating MuJoCo reruns the stage
 

@@ -39,7 +39,7 @@ import pandas as pd
 
 from .. import simulate as sim
 from ..config import with_sections
-from ..control import build_controller
+from ..control import FEEDBACK_BUILT_INS, OPEN_LOOP, build_controller, resolve_controller
 from ..control.bank import ControllerBank
 from ..model import dynamics
 from ..rig import RigSettings
@@ -66,7 +66,7 @@ class ValidationSettings:
 
     duration_s: float = 1.0
     cases: int = 20
-    controllers: tuple[str, ...] = ("lqr",)   # the closed loops: our controllers, by name
+    controllers: tuple[str, ...] = FEEDBACK_BUILT_INS[:1]   # the closed loops: our controllers, by name
     seed: int = 0
     max_tilt_deg: float = 10.0
     max_pendulum_rate_rad_s: float = 1.0
@@ -122,7 +122,7 @@ def integrate_ours(params, x0: np.ndarray, tau: np.ndarray, dt: float, engine: s
 
         return compiled.integrate_held_input(params, x0, tau, dt)
     n, n_steps = tau.shape[:2]
-    none = ControllerBank([build_controller("none", None)])
+    none = ControllerBank([build_controller(OPEN_LOOP, None)])
     x, z = np.array(x0, dtype=float), np.zeros((n, 0))
     zeros, no_noise, ideal = np.zeros((n, 2)), np.zeros((n, dynamics.N_Q)), RigSettings.ideal(n, dt)
     group = np.zeros(n, dtype=int)
@@ -379,10 +379,11 @@ def _shown_closed_loops(closed: dict[str, dict]) -> dict[str, dict]:
     return {case: r for case, r in closed.items() if case.startswith(first + "_") or "tilt" in case}
 
 
-def unmodelled_settings(cfg) -> list[str]:
+def unmodelled_settings(cfg, controllers) -> list[str]:
     """The keys of cfg whose setting the cross-check does not model: the MJCF is the ideal plant (no
     friction, no plant mismatch) and MuJoCo's closed loop (mujoco_sim) the paper's, without the rig
-    (exact encoders, true rates, no delay, lag or rate limit) and with continuous designs."""
+    (exact encoders, true rates, no delay, lag or rate limit) and with continuous designs (what each of
+    `controllers` says of its own: its spec's unmodelled_by_mujoco hook)."""
     friction = cfg.plant.friction
     ideal = {
         "plant.friction": not any(v for k, v in friction.model_dump().items() if k != "coulomb_velocity_scale"),
@@ -394,15 +395,14 @@ def unmodelled_settings(cfg) -> list[str]:
         "actuators.time_constant_s": cfg.actuators.time_constant_s == 0,
         "actuators.tau2_rate_max_Nm_s": cfg.actuators.tau2_rate_max_Nm_s is None,
         "actuators.f5_rate_max_N_s": cfg.actuators.f5_rate_max_N_s is None,
-        "lqr.design": cfg.lqr.design == "continuous",
-        "kalman.design": cfg.kalman.design == "continuous",
     }
-    return [key for key, holds in ideal.items() if not holds]
+    designs = [key for c in controllers if (hook := resolve_controller(c).unmodelled_by_mujoco) for key in hook(cfg)]
+    return [key for key, holds in ideal.items() if not holds] + list(dict.fromkeys(designs))
 
 
-def check_modelled(cfg) -> None:
-    """ValueError naming the keys of cfg the cross-check does not model (unmodelled_settings)."""
-    if unmodelled := unmodelled_settings(cfg):
+def check_modelled(cfg, controllers) -> None:
+    """ValueError naming the keys of cfg the cross-check of `controllers` does not model (unmodelled_settings)."""
+    if unmodelled := unmodelled_settings(cfg, controllers):
         raise ValueError(f"{', '.join(unmodelled)}: validate checks the ideal plant and loop (no friction, mismatch "
                          "or rig, continuous designs); set these to their defaults")
 
@@ -416,9 +416,9 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
 
     advance = progress or (lambda n=1: None)
     tol = settings.tolerances
-    if not settings.controllers or "none" in settings.controllers:
-        raise ValueError("validate's closed loops need at least one feedback controller (not 'none')")
-    check_modelled(cfg)
+    if not settings.controllers or OPEN_LOOP in settings.controllers:
+        raise ValueError(f"validate's closed loops need at least one feedback controller (not '{OPEN_LOOP}')")
+    check_modelled(cfg, settings.controllers)
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
     n_steps = sim.whole_steps(settings.duration_s, dt, "--duration")
