@@ -12,6 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Section 3, the paper's two controllers, by the names our registry gives them (control.CONTROLLERS):
+# section 4 compares them (COMPARED, in the order its figures show them); Figures 5 and 10 are the LQG's.
+SOSMC, LQG = "sosmc", "lqg"
+COMPARED = (SOSMC, LQG)
+
 # Section 2.2, the GA result: link lengths L1..L4 in mm.
 LENGTHS_MM = (300.0, 100.0, 350.0, 200.0)
 
@@ -39,17 +44,17 @@ K_R = [
 ]
 
 # Section 4, Figures 6 and 7: the largest alpha impulse recovered (mN m, 1 ms) ...
-IMPULSE_LIMIT_mNm = {("sosmc", "alpha"): 7.5, ("lqg", "alpha"): 10.0}
+IMPULSE_LIMIT_mNm = {(SOSMC, "alpha"): 7.5, (LQG, "alpha"): 10.0}
 # ... and the max deviation (deg) at a given impulse: (controller, axis, magnitude mN m) -> deg.
 IMPULSE_DEVIATION_deg = {
-    ("sosmc", "alpha", 7.5): 4.0, ("lqg", "alpha", 7.5): 5.5,
-    ("sosmc", "beta", 3.5): 2.1, ("lqg", "beta", 3.5): 6.0,
+    (SOSMC, "alpha", 7.5): 4.0, (LQG, "alpha", 7.5): 5.5,
+    (SOSMC, "beta", 3.5): 2.1, (LQG, "beta", 3.5): 6.0,
 }
 # Section 4, Figure 8: the largest initial tilt recovered (deg; beta downwards).
-INITIAL_ANGLE_LIMIT_deg = {("sosmc", "alpha"): 8.0, ("sosmc", "beta"): -8.0,
-                           ("lqg", "alpha"): 11.0, ("lqg", "beta"): -11.0}
+INITIAL_ANGLE_LIMIT_deg = {(SOSMC, "alpha"): 8.0, (SOSMC, "beta"): -8.0,
+                           (LQG, "alpha"): 11.0, (LQG, "beta"): -11.0}
 # Section 4: the actuator noise band tolerated, +- N m on tau2 and +- N on f5 (one number for both).
-NOISE_BAND = {"sosmc": 0.05, "lqg": 1.0}
+NOISE_BAND = {SOSMC: 0.05, LQG: 1.0}
 # Section 4, Figure 10 (LQG): length factor -> the largest alpha impulse (mN m) and the max angle there (deg).
 LENGTH_LIMIT_mNm = {0.5: 0.108, 1.0: 0.146, 2.0: 0.196, 3.0: 0.295}
 LENGTH_MAX_ANGLE_deg = {0.5: 16.0, 1.0: 9.0, 2.0: 5.0, 3.0: 3.5}

@@ -204,6 +204,7 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
     """The report's stages, in order: sections 2 and 3, the recovery, the certified region of attraction,
     then one stage per registered sweep kind (specs read from ``sweeps_dir``); the calibrated stage reads ``calibrated_config``."""
     from ..control import CONTROLLERS
+    from ..model import paper
     from ..sweeps import SWEEPS
 
     closed_loop = closed_loop_sections()
@@ -218,8 +219,8 @@ def report_stages(sweeps_dir: Path = DEFAULT_SWEEPS_DIR,
               ("model.dynamics", "report.model_stages")),
         Stage("calibrated", "Section 3.2: a parameter set calibrated to the paper's A and B", stage_calibrated,
               PLANT, ("model.linearize", "report.model_stages"), _calibrated_settings(calibrated_config)),
-        Stage("lqg", "Figure 5: the LQG loop and its gains", stage_lqg,
-              (*PLANT, *CONTROLLERS["lqg"].sections, "simulation", "sensors", "disturbance"),
+        Stage(paper.LQG, "Figure 5: the LQG loop and its gains", stage_lqg,
+              (*PLANT, *CONTROLLERS[paper.LQG].sections, "simulation", "sensors", "disturbance"),
               ("control.lqg", "figures.paper", "report.model_stages")),
         Stage("recovery", "An LQG recovery from an impulse, animated (Online Resource 1)", stage_recovery,
               closed_loop, ("simulate", "figures.animation", "report.recovery"), _recovery_settings, cost=recovery_cost),

@@ -58,7 +58,7 @@ MATRICES: tuple[MatrixHeadlines, ...] = (
     MatrixHeadlines("A", paper.A, 4, "linearize", _A_WHY, True, _DERIVATIVES, STATE_NAMES),
     MatrixHeadlines("B", paper.B, 4, "linearize", _A_WHY, True, _DERIVATIVES, INPUT_NAMES),
     # K_r's zeros are claims (its decoupled pattern, NOTES 2)
-    MatrixHeadlines("K_r", np.asarray(paper.K_R, dtype=float), 0, "lqg", _K_WHY, False, INPUT_NAMES, STATE_NAMES),
+    MatrixHeadlines("K_r", np.asarray(paper.K_R, dtype=float), 0, paper.LQG, _K_WHY, False, INPUT_NAMES, STATE_NAMES),
 )
 
 

@@ -9,13 +9,14 @@ import numpy as np
 import pandas as pd
 
 from ..config import Config, with_sections
+from ..model import paper
 from .engine import StageResult
 
 
 def recovery_config(cfg: Config, settings: Mapping[str, Any]) -> Config:
     """The configured plant under LQG, hit by the stage's impulse, without noise."""
     return with_sections(cfg, {
-        "simulation": {"controller": "lqg", "duration_s": settings["duration_s"]},
+        "simulation": {"controller": paper.LQG, "duration_s": settings["duration_s"]},
         "disturbance": {"impulse_mNm": settings["impulse_mNm"], "impulse_axis": settings["axis"],
                         "alpha0_deg": 0.0, "beta0_deg": 0.0, "noise_tau2_Nm": 0.0, "noise_f5_N": 0.0,
                         "measurement_noise_angle_deg": 0.0, "measurement_noise_s5_mm": 0.0,

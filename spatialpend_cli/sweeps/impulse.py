@@ -116,19 +116,21 @@ def impulse_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]
     recovered = cases[(cases.status == "stabilised") & (cases.replicate == 0) & (cases.settling_time_s > 0)]
     settle = recovered.groupby(["axis", "magnitude_mNm", "controller"])["settling_time_s"].first().unstack("controller")
     notes = []
-    both = settle.reindex(columns=["sosmc", "lqg"]).dropna()
+    both = settle.reindex(columns=list(paper.COMPARED)).dropna()
     if len(both):
-        faster = float((both.sosmc < both.lqg).mean())
+        sosmc, lqg = both[paper.SOSMC], both[paper.LQG]
+        faster = float((sosmc < lqg).mean())
         values["claim.sosmc_settles_faster"] = (
             f"{yes_no(faster > 0.5)} (SOSMC faster in {100 * faster:.0f} % of the {len(both)} swept impulse(s) "
             "both recover from; "
-            f"median settling SOSMC {both.sosmc.median():.3g} s, LQG {both.lqg.median():.3g} s)")
+            f"median settling SOSMC {sosmc.median():.3g} s, LQG {lqg.median():.3g} s)")
     else:
         values["claim.sosmc_settles_faster"] = "undecided (no swept impulse took both controllers out of the settle band and back)"
-    lim = {c: limit_of(limits, "limit_mNm", controller=c, axis="alpha") for c in ("sosmc", "lqg")}
+    lim = {c: limit_of(limits, "limit_mNm", controller=c, axis="alpha") for c in paper.COMPARED}
     if None not in lim.values():
+        lqg, sosmc = lim[paper.LQG], lim[paper.SOSMC]
         values["claim.lqg_tolerates_larger_impulse"] = (
-            f"{yes_no(lim['lqg'] > lim['sosmc'])} (alpha: LQG {lim['lqg']:.4g}, SOSMC {lim['sosmc']:.4g} mN m)")
+            f"{yes_no(lqg > sosmc)} (alpha: LQG {lqg:.4g}, SOSMC {sosmc:.4g} mN m)")
     values["setup.run_duration_s"] = spec.duration_s
     values["setup.impulse_start_s"] = cfg.disturbance.impulse_start_s
     values["setup.impulse_duration_s"] = cfg.disturbance.impulse_duration_s
@@ -154,7 +156,7 @@ STAGE = "sweep_impulse"
 HEADLINES = (
     *(Headline(f"impulse_limit_alpha_mNm.{c}", f"largest alpha impulse recovered, {c.upper()}",
                paper.IMPULSE_LIMIT_mNm[(c, "alpha")], "mN m (1 ms)", "4", STAGE, IMPULSE_WHY)
-      for c in ("sosmc", "lqg")),
+      for c in paper.COMPARED),
     *(Headline(f"max_{a}_deg_at_{m:g}mNm.{c}", f"max |{a}| at a {m:g} mN m {a} impulse, {c.upper()}", value,
                "deg", "4", STAGE, IMPULSE_WHY)
       for (c, a, m), value in paper.IMPULSE_DEVIATION_deg.items()),

@@ -142,12 +142,13 @@ def initial_angle_values(output, spec, cfg: Config) -> tuple[dict[str, Any], lis
     all_limits = output.tables["initial_angle_limits"]
     limits = primary(all_limits, spec)
     values = {f"initial_limit_{r['axis']}_deg.{r['controller']}": r["limit_deg"] for r in limits.to_dict("records")}
-    both = {c: [abs(values.get(f"initial_limit_{a}_deg.{c}") or 0.0) for a in ("alpha", "beta")] for c in ("sosmc", "lqg")}
-    if all(f"initial_limit_{a}_deg.{c}" in values for a in ("alpha", "beta") for c in ("sosmc", "lqg")):
-        larger = all(l > s for l, s in zip(both["lqg"], both["sosmc"]))
+    both = {c: [abs(values.get(f"initial_limit_{a}_deg.{c}") or 0.0) for a in ("alpha", "beta")] for c in paper.COMPARED}
+    if all(f"initial_limit_{a}_deg.{c}" in values for a in ("alpha", "beta") for c in paper.COMPARED):
+        lqg, sosmc = both[paper.LQG], both[paper.SOSMC]
+        larger = all(l > s for l, s in zip(lqg, sosmc))
         values["claim.lqg_tolerates_larger_initial_angle"] = (
-            f"{yes_no(larger)} (|alpha0|, |beta0| limits: LQG {both['lqg'][0]:.3g}, {both['lqg'][1]:.3g} deg; "
-            f"SOSMC {both['sosmc'][0]:.3g}, {both['sosmc'][1]:.3g} deg)")
+            f"{yes_no(larger)} (|alpha0|, |beta0| limits: LQG {lqg[0]:.3g}, {lqg[1]:.3g} deg; "
+            f"SOSMC {sosmc[0]:.3g}, {sosmc[1]:.3g} deg)")
     fractions = output.summary.get("roa_recovered_fraction", {})
     notes = [f"{r['controller']}, {r['axis']}: largest recovered initial tilt {r['limit_deg']:.3g} deg "
              f"(first failure {r['first_failure_deg']:.3g} deg)" for r in limits.to_dict("records")]

@@ -31,7 +31,7 @@ class LengthSweepSpec(BisectingSweepSpec):
     """Figure 10: pendulum length factors, the largest recoverable alpha impulse and its max angle."""
 
     kind: Literal["length"] = "length"
-    controllers: list[ControllerName] = ["lqg"]
+    controllers: list[ControllerName] = [paper.LQG]      # Figure 10 is the LQG's
     length_factors: list[PositiveFloat] = [0.5, 1.0, 2.0, 3.0]
     scaling: Literal["uniform_rod", "constant"] | None = None   # None: the base config's plant.length_scaling
     axis: Axis = "alpha"                              # bisection in mN m

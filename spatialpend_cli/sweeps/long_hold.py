@@ -100,9 +100,9 @@ def long_hold_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[st
     runs = output.tables["long_hold_runs"]
     status = {r["controller"]: r["status"] for r in runs[runs.replicate == 0].to_dict("records")}
     values: dict[str, Any] = {"setup.long_hold_duration_s": spec.duration_s}
-    if "lqg" in status:
+    if paper.LQG in status:
         values["claim.lqg_holds_longer"] = (
-            f"{yes_no(status['lqg'] == 'stabilised')} (" + ", ".join(f"{c}: {s}" for c, s in status.items()) + ")")
+            f"{yes_no(status[paper.LQG] == 'stabilised')} (" + ", ".join(f"{c}: {s}" for c, s in status.items()) + ")")
     notes = [output.summary["disturbance"], "dexterous region: " + output.summary["dexterous_region"]]
     notes += [f"{r['controller']}: {r['status']}, pivot drift up to {r['max_pivot_drift_mm']:.3g} mm, min LCI {r['min_lci']:.3g}, "
               f"{'inside' if r['inside_dexterous_region'] else 'outside'} the dexterous region" for r in runs.to_dict("records")]

@@ -84,9 +84,9 @@ def noise_values(output, spec, cfg: Config) -> tuple[dict[str, Any], list[str]]:
     for controller, band in tolerated.items():
         values[f"noise_limit_tau2_Nm.{controller}"] = band
         values[f"noise_limit_f5_N.{controller}"] = band
-    if {"sosmc", "lqg"} <= set(tolerated):
-        values["claim.lqg_tolerates_more_noise"] = (
-            f"{yes_no(tolerated['lqg'] > tolerated['sosmc'])} (LQG +-{tolerated['lqg']:g}, SOSMC +-{tolerated['sosmc']:g})")
+    if set(paper.COMPARED) <= set(tolerated):
+        lqg, sosmc = tolerated[paper.LQG], tolerated[paper.SOSMC]
+        values["claim.lqg_tolerates_more_noise"] = f"{yes_no(lqg > sosmc)} (LQG +-{lqg:g}, SOSMC +-{sosmc:g})"
     top = max(spec.bands)
     notes = [output.summary["noise"],
              f"one band for both actuators (+- band N m on tau2 and +- band N on f5), as the paper's numbers pair them; "

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from ..config import ControllerName, Section
+from ..model import paper
 
 Axis = Literal["alpha", "beta"]
 RunStatus = Literal["stabilised", "unsettled", "fell", "left_workspace", "diverged"]   # simulate.STATUSES
@@ -50,7 +51,7 @@ class SweepSpec(SpecModel):
 
     base_config: str = "../default.yaml"        # relative to the spec file
     config_overrides: list[str] = []             # --set style, applied to the base config before the user's --set
-    controllers: list[ControllerName] = ["sosmc", "lqg"]
+    controllers: list[ControllerName] = list(paper.COMPARED)     # the paper's experiments compare them
     duration_s: PositiveFloat = 1.0
     seeds_per_value: Annotated[int, Field(ge=1)] = 1
     seed: Annotated[int, Field(ge=0)] = 0
