@@ -3,7 +3,8 @@
 u = -K (x - x_e), with K placing the eigenvalues of A - B K (the plant linearised about the upright
 equilibrium x_e, eq 17) at the poles of the ``pole_placement`` config section. It follows the
 contract of spatialpend_cli/control/base.py, with the optional extras: a config section, a label
-for figures and a compiled law (numba), so it runs on the compiled engine too. Use it as
+for figures, a compiled law (numba), so it runs on the compiled engine too, and one hook (its sampled
+linear loop, so a control period beyond its stability limit is warned about). Use it as
 
     spatialpend simulate --controller examples/pole_placement.py:PolePlacement
     spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
@@ -20,6 +21,7 @@ from pydantic import Field
 
 from spatialpend_cli.config.base import Section
 from spatialpend_cli.control.base import CompiledLaw, StatelessController
+from spatialpend_cli.control.discrete import sampled_closed_loop, zero_order_hold
 from spatialpend_cli.model import dynamics
 
 JIT = dict(cache=True, error_model="numpy", inline="always")
@@ -56,23 +58,32 @@ class PolePlacement(StatelessController):
     config_section = PolePlacementConfig          # read from the config under `pole_placement`
     compiled_law = CompiledLaw(pack, output)      # stateless: no update, derivative or estimate
 
-    def __init__(self, K: np.ndarray, x_eq: np.ndarray, poles: np.ndarray):
+    def __init__(self, K: np.ndarray, x_eq: np.ndarray, poles: np.ndarray, A: np.ndarray, B: np.ndarray,
+                 period: float, delay: int):
         self.K, self.x_eq, self.poles = np.asarray(K, dtype=float), np.asarray(x_eq, dtype=float), np.asarray(poles)
+        self.A, self.B, self.period, self.delay = A, B, period, delay
 
     @classmethod
     def from_config(cls, cfg) -> "PolePlacement":
         from scipy.signal import place_poles
 
         q_eq = np.asarray(cfg.equilibrium_q())
-        A, B = dynamics.linearize(cfg.plant_params(), q_eq)
+        A, B = (np.asarray(M, dtype=float) for M in dynamics.linearize(cfg.plant_params(), q_eq))
         poles = np.asarray(cfg.pole_placement.poles_rad_s)
         with warnings.catch_warnings():     # the poles are placed; only the robustness refinement stops early
             warnings.filterwarnings("ignore", "Convergence was not reached")
-            K = place_poles(np.asarray(A, dtype=float), np.asarray(B, dtype=float), poles).gain_matrix
-        return cls(K, dynamics.equilibrium_state(q_eq), poles)
+            K = place_poles(A, B, poles).gain_matrix
+        return cls(K, dynamics.equilibrium_state(q_eq), poles, A, B, cfg.simulation.control_period_s,
+                   cfg.sensors.delay_samples)
 
     def design(self) -> dict:
         return {"K": self.K.tolist(), "poles_rad_s": self.poles.tolist()}
 
     def output(self, t: float, y: np.ndarray, x: np.ndarray, internal: np.ndarray) -> np.ndarray:
         return -(x - self.x_eq) @ self.K.T
+
+    def sampled_linear_loop(self, period=None):
+        """The hook (docs/own-controller.md): A - B K held over each period, with the delay's commands in
+        flight; K is the continuous loop's, so it answers at any period."""
+        Ad, Bd = zero_order_hold(self.A, self.B, self.period if period is None else period)
+        return sampled_closed_loop(Ad, Bd, self.K, None, self.delay)
