@@ -29,8 +29,9 @@ from pydantic import Field
 
 from spatialpend_cli.model import dynamics
 from spatialpend_cli.config.base import Section
-from spatialpend_cli.control.base import CompiledLaw
-from spatialpend_cli.control.lqg import lqr_gain, plant_linearisation
+from spatialpend_cli.control.base import CompiledLaw, QuadraticCandidate
+from spatialpend_cli.control.discrete import sampled_closed_loop, zero_order_hold
+from spatialpend_cli.control.lqg import lqr_gain, lqr_weights, plant_linearisation
 
 
 class MemoryConfig(Section):
@@ -99,10 +100,60 @@ class NumpyOnly(MemoryLQR):
     compiled_law = None
 
 
+class GainLaw:
+    """c_k = -K (x - x_e) with the continuous LQR's gain, and the hooks a design like it can give (numpy only)."""
+
+    name = "gain_law"
+    label = "gain law"
+    n_internal = 0
+
+    def __init__(self, K, A, B, x_eq, period, delay, weights):
+        self.K, self.A, self.B, self.x_eq, self.period, self.delay, self.weights = K, A, B, x_eq, period, delay, weights
+
+    @classmethod
+    def from_config(cls, cfg):
+        A, B, q_eq = plant_linearisation(cfg)
+        weights = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+        return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, dynamics.equilibrium_state(q_eq),
+                   cfg.simulation.control_period_s, cfg.sensors.delay_samples, weights)
+
+    def initial_internal(self, y0):
+        return np.zeros((y0.shape[0], 0))
+
+    def output(self, t, y, x, internal):
+        return -(x - self.x_eq) @ self.K.T
+
+    def internal_update(self, y, command, applied, internal):
+        return internal
+
+    def internal_derivative(self, y, u, internal):
+        return np.zeros_like(internal)
+
+    def state_estimate(self, internal):
+        return None
+
+    def design(self):
+        return {"K": self.K.tolist()}
+
+    def sampled_linear_loop(self, period=None):
+        Ad, Bd = zero_order_hold(self.A, self.B, self.period if period is None else period)
+        return sampled_closed_loop(Ad, Bd, self.K, None, self.delay)
+
+    def lyapunov_candidate(self):
+        from scipy.linalg import solve_continuous_are
+
+        return QuadraticCandidate(solve_continuous_are(self.A, self.B, *self.weights), "its own riccati")
+
+    @staticmethod
+    def quadratic_cost(cfg):
+        return lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+
+
 class NotAController:
     name = "broken"
 '''
 REFERENCE = "spatialpend_plugin_test:MemoryLQR"
+HOOKED = "spatialpend_plugin_test:GainLaw"
 
 
 @pytest.fixture()
@@ -197,6 +248,70 @@ def test_an_outside_controller_through_the_benchmark_and_the_report(plugin, noti
     outcome = run_report(load_config(DEFAULT_CONFIG, FAST), folder, stages=stages, quick=True)
     assert [r.status for r in outcome.records] == ["ran"], outcome.records
     assert "scorecard.csv" in read_manifest(folder, "sweep_benchmark")["files"]
+
+
+# ---------------------------------------------------------------------------------------------
+# The hooks (control/registry.py): what the advisories, roa, validate, the rig sweeps and the env ask a spec
+
+
+def _at(controller, *settings):
+    return load_config(DEFAULT_CONFIG, [f"simulation.controller={controller}", *settings])
+
+
+def test_an_outside_controller_with_hooks_gets_what_the_lqr_gets(plugin):
+    """GainLaw has the LQR's gain: its hooks give the LQR's warning (the limit stated), radius and candidate."""
+    from spatialpend_cli.advisories import control_period_warnings
+    from spatialpend_cli.roa import certify, loop as roa_loop
+    from spatialpend_cli.sweeps.rig_common import linear_spectral_radius
+
+    slow = ("simulation.control_period_s=2e-3",)
+    (ours,), (lqr,) = control_period_warnings(_at(HOOKED, *slow)), control_period_warnings(_at("lqr", *slow))
+    assert "it is stable below about" in ours
+    assert ours == lqr.replace("sampled LQR loop (continuous design", "sampled gain law loop (sampled design")
+    base = load_config(DEFAULT_CONFIG)
+    for period, delay in ((5e-4, 0), (1e-3, 1)):
+        assert linear_spectral_radius(base, HOOKED, "sampled", period, delay) == linear_spectral_radius(
+            base, "lqr", "continuous", period, delay)
+    candidates = {c: certify.lyapunov_candidate(roa_loop.sampled_loop(c, base), certify.riccati_matrix(c, base))
+                  for c in (HOOKED, "lqr")}
+    assert (candidates[HOOKED].source, candidates["lqr"].source) == ("its own riccati", "riccati")
+    np.testing.assert_array_equal(candidates[HOOKED].P, candidates["lqr"].P)
+    assert CONTROLLERS["gain_law"].quadratic_cost is not None and CONTROLLERS["gain_law"].reads_velocity_source
+
+
+def test_an_outside_controller_without_hooks_gets_nothing_and_no_error(plugin):
+    """MemoryLQR declares none: no warning (its loop held for 2 ms falls all the same), no radius, the
+    Lyapunov-equation candidate, nothing refused by validate, every rate source in the quantisation sweep."""
+    from spatialpend_cli.advisories import control_period_warnings
+    from spatialpend_cli.roa import certify, loop as roa_loop
+    from spatialpend_cli.sweeps import quantisation
+    from spatialpend_cli.sweeps.rig_common import linear_spectral_radius
+    from spatialpend_cli.validate.check import unmodelled_settings
+
+    held = _at(REFERENCE, "simulation.control_period_s=2e-3", "simulation.duration_s=1", "disturbance.alpha0_deg=1")
+    assert control_period_warnings(held) == []
+    assert simulate.simulate_configs([held], record=False).status[0] == "fell"
+    own = _at(REFERENCE)
+    assert np.isnan(linear_spectral_radius(own, REFERENCE, "sampled", 1e-3, 1))
+    assert certify.riccati_matrix(REFERENCE, own) is None
+    assert certify.lyapunov_candidate(roa_loop.sampled_loop(REFERENCE, own), None).source == "lyapunov"
+    sampled = load_config(DEFAULT_CONFIG, ["lqr.design=discrete", "kalman.design=discrete"])
+    assert unmodelled_settings(sampled, [REFERENCE]) == []
+    assert unmodelled_settings(sampled, ["lqr"]) == ["lqr.design"]
+    assert unmodelled_settings(sampled, ["lqr", "lqg"]) == ["lqr.design", "kalman.design"]
+    spec = quantisation.QuantisationSweepSpec()
+    assert quantisation.sources_of(spec, REFERENCE) == list(spec.velocity_sources)
+    assert quantisation.sources_of(spec, "lqg") == [quantisation.ESTIMATED]
+
+
+def test_a_subclass_keeps_the_hooks_of_its_parent_unless_it_changes_the_law():
+    from spatialpend_cli.control import LQR
+    from spatialpend_cli.control.registry import spec_of_class
+
+    renamed = spec_of_class(type("Renamed", (LQR,), {"name": "renamed"}), "renamed")
+    changed = spec_of_class(type("Changed", (LQR,), {"name": "changed", "output": LQR.output}), "changed")
+    assert renamed.sampled_linear_loop is LQR.sampled_linear_loop and renamed.lyapunov_candidate is LQR.lyapunov_candidate
+    assert changed.sampled_linear_loop is None and changed.lyapunov_candidate is None
 
 
 @pytest.mark.parametrize("reference, message", [
