@@ -12,8 +12,6 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, Field, field_validator, model_validator
 
 from ..control import resolve_controller
-from ..control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers' sections: config.Config holds them)
-from ..control.sosmc import SOSMCConfig  # noqa: F401
 from ..excitation import ExcitationConfig
 from .base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
 

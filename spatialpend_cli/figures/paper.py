@@ -238,7 +238,7 @@ def figure_noise_success_rate(rates, required_rate: float):
         ax.set_xscale("log")
     band = paper.NOISE_BAND
     _success_rate_axis(ax, "noise band: +- N m on tau2 and +- N on f5",
-                       f"Actuator noise tolerance (paper section 4: SOSMC +-{band['sosmc']:g}, LQG +-{band['lqg']:g})")
+                       f"Actuator noise tolerance (paper section 4: SOSMC +-{band[paper.SOSMC]:g}, LQG +-{band[paper.LQG]:g})")
     fig.tight_layout()
     return fig
 
