@@ -48,7 +48,7 @@ def main() -> None:
     for name in spec.controllers:
         rng = np.random.default_rng(0)
         loop = roa_loop.sampled_loop(name, cfg)
-        candidate, t_candidate = _timed(roa.lyapunov_candidate, loop, roa.riccati_matrix(name, cfg))
+        candidate, t_candidate = _timed(roa.lyapunov_candidate, loop, roa.design_candidate(loop))
         level, t_level = _timed(roa.certified_level, loop, candidate.P, spec.samples, rng, spec.confidence, spec.next_level)
         _, t_check = _timed(roa_study.check_by_simulation, loop, candidate.P, level.rho, spec.check_states, rng,
                             spec.duration_s, spec.record_interval_s)

@@ -16,7 +16,7 @@ CHECK_S = 0.5                      # s, each simulated run
 def lqr():
     cfg = load_config(DEFAULT_CONFIG)
     loop = roa_loop.sampled_loop("lqr", cfg)
-    return cfg, loop, roa.lyapunov_candidate(loop, roa.riccati_matrix("lqr", cfg))
+    return cfg, loop, roa.lyapunov_candidate(loop, roa.design_candidate(loop))
 
 
 def test_the_sampled_loop_linearises_to_the_zero_order_hold_model(lqr):

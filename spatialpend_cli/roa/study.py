@@ -26,7 +26,7 @@ from spatialpend_cli import sim
 from spatialpend_cli.model import dynamics
 
 from .certify import (BasinGrid, Candidate, Level, RoaSpec, certified_level, lyapunov_candidate, quadratic_form,
-                      riccati_matrix, symmetric_part, uniform_in_ellipsoid)
+                      design_candidate, symmetric_part, uniform_in_ellipsoid)
 from .loop import SampledLoop, sampled_loop
 
 SLICE_TILT = 1e-3                  # rad, the tilt that gives the slice's matrix
@@ -208,7 +208,7 @@ def region_of_attraction(name: str, cfg, spec: RoaSpec, rng: np.random.Generator
 
     ValueError where the rig is not the ideal one or the controller cannot be designed."""
     loop = sampled_loop(name, cfg)
-    candidate = lyapunov_candidate(loop, riccati_matrix(name, cfg))
+    candidate = lyapunov_candidate(loop, design_candidate(loop))
     level = check = None
     if candidate.P is not None:
         level = certified_level(loop, candidate.P, spec.samples, rng, spec.confidence, spec.next_level, progress)

@@ -40,6 +40,7 @@ import pandas as pd
 
 from .. import sim
 from ..config import with_sections
+from ..control import FEEDBACK_BUILT_INS, OPEN_LOOP
 from ..model import dynamics
 from .mjcf import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_plant import mujoco_run, rollout_states, simulate_mujoco
@@ -64,7 +65,7 @@ class ValidationSettings:
 
     duration_s: float = 1.0
     cases: int = 20
-    controllers: tuple[str, ...] = ("lqr",)   # the closed loops: our controllers, by name
+    controllers: tuple[str, ...] = FEEDBACK_BUILT_INS[:1]   # the closed loops: our controllers, by name
     seed: int = 0
     max_tilt_deg: float = 10.0
     max_pendulum_rate_rad_s: float = 1.0
@@ -392,8 +393,8 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
 
     advance = progress or (lambda n=1: None)
     tol = settings.tolerances
-    if not settings.controllers or "none" in settings.controllers:
-        raise ValueError("validate's closed loops need at least one feedback controller (not 'none')")
+    if not settings.controllers or OPEN_LOOP in settings.controllers:
+        raise ValueError(f"validate's closed loops need at least one feedback controller (not '{OPEN_LOOP}')")
     check_modelled(cfg)
     model = build_model(cfg)
     params, dt = cfg.plant_params(), cfg.simulation.dt_s
