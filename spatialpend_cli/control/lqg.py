@@ -115,6 +115,16 @@ def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
     return lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
 
 
+def summed_in_order(v: np.ndarray, M: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """start + v @ M.T (v (n, k), M (m, k)), summed term by term in the order of k as the compiled law
+    (lqg_compiled.py) sums it, so both engines round alike: with quantised encoders the measurement never
+    sees a difference of round-off, which would then grow at the compensator's own unstable rate."""
+    out = v[:, :1] * M[:, 0] if start is None else start + v[:, :1] * M[:, 0]
+    for j in range(1, M.shape[1]):
+        out = out + v[:, j: j + 1] * M[:, j]
+    return out
+
+
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:
     """K_r = R^-1 B^T L (2, 8) of eqs 19-20 (python-control's `lqr`)."""
     Q, R = lqr_weights(rho, gamma)
@@ -247,8 +257,8 @@ class LQR:
 
     def command(self, deviation: np.ndarray, held: np.ndarray) -> np.ndarray:
         """c = -K_r (x - x_e) - K_held held."""
-        c = -deviation @ self.K_r.T
-        return c if self.K_held is None else c - held @ self.K_held.T
+        c = -summed_in_order(deviation, self.K_r)
+        return c if self.K_held is None else c - summed_in_order(held, self.K_held)
 
     def shifted(self, held: np.ndarray, command: np.ndarray) -> np.ndarray:
         """The commands in flight after `command` joins them (the oldest leaves)."""
@@ -309,7 +319,7 @@ class LQG:
 
     def _corrected(self, y: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """x+ = x- + M (y - C x-), in deviations from x_e."""
-        return estimate + ((y - self.y_eq) - estimate[:, : dynamics.N_Q]) @ self.K_f.T
+        return estimate + summed_in_order((y - self.y_eq) - estimate[:, : dynamics.N_Q], self.K_f)
 
     def initial_internal(self, y0: np.ndarray) -> np.ndarray:
         z0 = np.zeros((y0.shape[0], self.n_internal))
@@ -325,7 +335,8 @@ class LQG:
     def internal_update(self, y, command, applied, internal):
         estimate, held = internal[:, : dynamics.N_X], internal[:, dynamics.N_X :]
         if self.filter_design == "discrete":
-            estimate = self._corrected(y, estimate @ self.Ad.T + applied @ self.Bd.T)
+            predicted = summed_in_order(estimate, self.Ad) + (applied[:, :1] * self.Bd[:, 0] + applied[:, 1:] * self.Bd[:, 1])
+            estimate = self._corrected(y, predicted)
         return np.concatenate([estimate, self.regulator.shifted(held, command)], axis=1)
 
     def internal_derivative(self, y: np.ndarray, u: np.ndarray, internal: np.ndarray) -> np.ndarray:
@@ -333,7 +344,8 @@ class LQG:
         if self.filter_design == "continuous":
             estimate = internal[:, : dynamics.N_X]
             innovation = (y - self.y_eq) - estimate[:, : dynamics.N_Q]                    # eq 24 with C = [I 0]
-            derivative[:, : dynamics.N_X] = estimate @ self.A.T + u @ self.B.T + innovation @ self.K_f.T  # eq 22
+            driven = summed_in_order(estimate, self.A) + (u[:, :1] * self.B[:, 0] + u[:, 1:] * self.B[:, 1])
+            derivative[:, : dynamics.N_X] = summed_in_order(innovation, self.K_f, driven)   # eq 22
         return derivative
 
     def state_estimate(self, internal: np.ndarray) -> np.ndarray:
