@@ -30,7 +30,7 @@ def test_quantisation_error_is_at_most_half_a_quantum():
 def _rig(**changes) -> rig.RigSettings:
     """One run's rig: the ideal one with `changes` (velocity_source by name)."""
     settings = dict(period=1e-3, quantum=np.zeros(4), velocity_source="true", low_pass_coefficient=1.0, delay=0,
-                    rate_step_max=np.full(2, np.inf), time_constant=0.0) | changes
+                    rate_step_max=np.full(2, np.inf), time_constant=0.0, offset=np.zeros(4)) | changes
     settings["velocity_source"] = rig.VELOCITY_SOURCES.index(settings["velocity_source"])
     return rig.RigSettings(**{key: np.asarray(value)[None] for key, value in settings.items()})
 

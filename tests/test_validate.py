@@ -214,7 +214,7 @@ def test_a_controller_whose_state_jumps_at_the_instants_passes_like_the_lqr(tmp_
     monkeypatch.chdir(tmp_path)
     (tmp_path / "delayed_lqr.py").write_text(DELAYED_LQR)
     cfg = _config("table1")
-    settings = val.ValidationSettings(duration_s=0.5)
+    settings = val.ValidationSettings()
     model = mm.build_model(cfg)
     for reference in ("delayed_lqr.py:DelayedLQR", "lqr"):
         for case, result in val.closed_loop_check(cfg, model, settings, reference).items():
@@ -229,7 +229,7 @@ def test_a_rig_with_delay_encoders_and_estimated_rates_is_cross_checked(table1_m
     rig = with_sections(cfg, {"sensors": {"delay_samples": 1, "counts_per_rev": 4096, "velocity_source": "filtered"},
                               "simulation": {"control_period_s": 1e-3}, "lqr": {"design": "delay_aware"}}, "test")
     val.check_modelled(rig)
-    (case, result), _ = val.closed_loop_check(rig, model, val.ValidationSettings(duration_s=0.5), "lqr").items()
+    (case, result), _ = val.closed_loop_check(rig, model, val.ValidationSettings(), "lqr").items()
     assert result["passed"] and result["ours"].status[0] == "stabilised", case
     assert np.any(result["mujoco"].y[0, 1:] != result["mujoco"].x[0, 1:, :4])     # its encoders quantised what it saw
 

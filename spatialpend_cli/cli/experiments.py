@@ -201,7 +201,7 @@ def validate(
     cfg = load(config, set_)
     try:
         mujoco_model.equilibrium_assembly(cfg)
-        check_modelled(cfg, (controller,))
+        check_modelled(cfg)
         run_steps = (2 * cases + 1) * whole_steps(duration, cfg.simulation.dt_s, "--duration")
     except ValueError as exc:           # the loop cannot close at x_e, or a duration off the step grid
         fail(str(exc))
