@@ -194,14 +194,14 @@ def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
 
 
 @njit(inline="always", **JIT)
-def _sample(j, x, memory, at, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist):
-    """Record sample j of a run (its rows of the Recording but the estimate) with the command (u0, u1)
-    held from it; the effort from the memory's columns at `at` (the lag's output, or the command)."""
+def _sample(j, x, memory, act, imp0, imp1, u0, u1, e0, e1, rx, ry, ru, reffort, rdist):
+    """Record sample j of a run (its rows of the Recording but the estimate) with the command (u0, u1) and the
+    effort (e0, e1) held from it."""
     rx[j] = x
     for i in range(4):
         ry[j, i] = memory[MEASUREMENT_AT + i]
     ru[j, 0], ru[j, 1] = u0, u1
-    reffort[j, 0], reffort[j, 1] = memory[at], memory[at + 1]
+    reffort[j, 0], reffort[j, 1] = e0, e1
     rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
 
 
@@ -341,8 +341,7 @@ def kernel_for(law, key: str):
                     if recording and k % stride == 0:
                         j = k // stride
                         u0, u1 = clip_run(command[0], u_max[0]), clip_run(command[1], u_max[1])
-                        _sample(j, x, memory, effort_at, act, imp0, imp1, u0, u1, rx, ry, ru, reffort, rdist)
-                        reffort[j, 0], reffort[j, 1] = u0, u1
+                        _sample(j, x, memory, act, imp0, imp1, u0, u1, u0, u1, rx, ry, ru, reffort, rdist)
                         if has_estimate:
                             estimate(data, z, x_hat)
                             rx_hat[j] = x_hat
@@ -355,9 +354,7 @@ def kernel_for(law, key: str):
                         e[i] = u[i]
             if recording and k % stride == 0:
                 j = k // stride
-                _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
-                if lag:
-                    reffort[j, 0], reffort[j, 1] = e[0], e[1]
+                _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
                 if has_estimate:
                     estimate(data, z, x_hat)
                     rx_hat[j] = x_hat
@@ -383,9 +380,7 @@ def kernel_for(law, key: str):
             if code != RUNNING:                     # the end state, so the series reaches end_time
                 if recording and (k + 1) % stride == 0:
                     j = (k + 1) // stride
-                    _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
-                    if lag:
-                        reffort[j, 0], reffort[j, 1] = e[0], e[1]
+                    _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
                     if has_estimate:
                         estimate(data, z, x_hat)
                         rx_hat[j] = x_hat
@@ -394,9 +389,7 @@ def kernel_for(law, key: str):
         if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
             imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
             j = n_steps // stride
-            _sample(j, x, memory, effort_at, act, imp0, imp1, u[0], u[1], rx, ry, ru, reffort, rdist)
-            if lag:
-                reffort[j, 0], reffort[j, 1] = e[0], e[1]
+            _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
             if has_estimate:
                 estimate(data, z, x_hat)
                 rx_hat[j] = x_hat
