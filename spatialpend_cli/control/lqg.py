@@ -118,11 +118,22 @@ def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
 def summed_in_order(v: np.ndarray, M: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
     """start + v @ M.T (v (n, k), M (m, k)), summed term by term in the order of k as the compiled law
     (lqg_compiled.py) sums it, so both engines round alike: with quantised encoders the measurement never
-    sees a difference of round-off, which would then grow at the compensator's own unstable rate."""
+    sees a difference of round-off, which would then grow at the compensator's own unstable rate.
+
+    A few runs are summed by one accumulate (numpy's cost per call is what counts there), more term by term
+    (accumulate loops element by element): the same additions in the same order."""
+    if v.shape[0] <= _FEW_RUNS:
+        terms = v.T[:, :, None] * M.T[:, None, :]                     # (k, n, m): v_j M[:, j]
+        if start is not None:
+            terms[0] += start
+        return np.add.accumulate(terms, axis=0)[-1]
     out = v[:, :1] * M[:, 0] if start is None else start + v[:, :1] * M[:, 0]
     for j in range(1, M.shape[1]):
         out = out + v[:, j: j + 1] * M[:, j]
     return out
+
+
+_FEW_RUNS = 16
 
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarray:

@@ -29,6 +29,7 @@ exception, no warning.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Literal, NamedTuple
@@ -137,9 +138,9 @@ class PlantParams:
 
         return _map_parameters(self, lambda name, value: pick(value))
 
-    @property
+    @functools.cached_property
     def is_per_run(self) -> bool:
-        """True if some parameter is an (n,) array, one value per run of a batch."""
+        """True if some parameter is an (n,) array, one value per run of a batch (asked at every step, so kept)."""
         return any(np.ndim(v) for v in plant_parameters(self).values())
 
 

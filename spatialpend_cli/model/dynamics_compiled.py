@@ -51,7 +51,9 @@ def plant_rows(params, n_runs: int) -> np.ndarray:
     if isinstance(params, np.ndarray):
         rows = params
     elif isinstance(params, dynamics.PlantParams):
-        rows = np.column_stack([np.broadcast_to(np.asarray(c, dtype=float), (n_runs,)) for c in _columns(params)])
+        rows = np.empty((n_runs, len(PLANT_ROW_NAMES)))
+        for j, column in enumerate(_columns(params)):
+            rows[:, j] = column                 # a float, or the (n_runs,) values of a plant per run
     else:
         rows = np.array([plant_row(p) for p in params])
     if rows.shape != (n_runs, len(PLANT_ROW_NAMES)):

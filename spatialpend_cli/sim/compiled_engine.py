@@ -352,8 +352,9 @@ def simulate(plan, record: bool = True, initial_state: np.ndarray | None = None,
     for rows, part in parts:
         stepper = start(part, record, None if initial_state is None else initial_state[rows])
         results.append(stepper.advance(None, None if commands is None else commands[rows]).result())
-    if len(parts) == 1:
-        return replace(results[0], designs=[c.design() for c in plan.controllers], group=plan.controller_of)
+    if len(parts) == 1:           # the part's own result names its controller alone (a design costs eigenvalues)
+        return results[0] if len(plan.controllers) == 1 else replace(
+            results[0], designs=[c.design() for c in plan.controllers], group=plan.controller_of)
     return _merged(plan, [rows for rows, _ in parts], results)
 
 
