@@ -433,3 +433,29 @@ def test_a_policy_is_a_stateless_controller_on_numpy():
     np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="returned an action of shape"):
         sim.simulate(dataclasses.replace(plan, controllers=(Policy(lambda x: x[:, :1]),)), "numpy")
+
+
+
+def _summed_one_by_one(v, M, start):
+    out = np.empty((v.shape[0], M.shape[0]))
+    for run in range(v.shape[0]):
+        for i in range(M.shape[0]):
+            acc = float(start[run, i]) if start is not None else 0.0
+            for j in range(M.shape[1]):
+                acc += float(v[run, j]) * float(M[i, j])
+            out[run, i] = acc
+    return out
+
+
+@pytest.mark.parametrize("n_runs", [1, 3, 40])
+def test_the_numpy_lq_sums_add_in_the_compiled_laws_order(n_runs):
+    """summed_in_order (one accumulate for a few runs, term by term for more) adds start, then v_j M[i, j] for
+    j = 0, 1, ... one after another, as lqg_compiled.py's loops do: bit for bit, on terms of very different sizes."""
+    from spatialpend_cli.control.lqg import summed_in_order
+
+    rng = np.random.default_rng(n_runs)
+    v = rng.normal(size=(n_runs, 8)) * 10.0 ** rng.uniform(-6, 6, size=(n_runs, 8))
+    M = rng.normal(size=(3, 8)) * 10.0 ** rng.uniform(-6, 6, size=(3, 8))
+    start = rng.normal(size=(n_runs, 3))
+    np.testing.assert_array_equal(summed_in_order(v, M, start), _summed_one_by_one(v, M, start))
+    np.testing.assert_array_equal(summed_in_order(v, M), _summed_one_by_one(v, M, None))
