@@ -60,7 +60,7 @@ def step_costs(cfg, n_steps: int) -> None:
     lqr = val.closed_loop_cases(cfg, val.ValidationSettings(), "lqr")
     case = next(iter(lqr.values()))
     ours = _seconds(sim.simulate_configs, [case])
-    theirs = _seconds(msim.simulate_mujoco, model, case)
+    theirs = _seconds(msim.simulate_mujoco, model, [case])
     print(f"closed loop, LQR, 3 deg tilt, 1 s: ours (simulate) {ours:.2f} s, MuJoCo (simulate_mujoco) "
           f"{theirs:.2f} s, ratio {ours / theirs:.1f}")
 

@@ -44,3 +44,17 @@ def run_cli(runner: CliRunner, results_dir: Path):
         return runner.invoke(app, argv)
 
     return invoke
+
+
+@pytest.fixture(autouse=True)
+def controller_registry_as_it_was():
+    """A controller a test resolves from a file or folder is taken off the registry again afterwards, so no test
+    sees another's (whatever order, or worker, runs them)."""
+    from spatialpend_cli import control
+
+    before, aliases = dict(control.CONTROLLERS), dict(control.registry._aliases)
+    yield
+    control.CONTROLLERS.clear()
+    control.CONTROLLERS.update(before)
+    control.registry._aliases.clear()
+    control.registry._aliases.update(aliases)

@@ -148,7 +148,7 @@ def closed_loops():
     cfg = _config("table1")
     settings = val.ValidationSettings()
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
-        futures = {c: pool.submit(val.closed_loop_for, cfg, settings, c) for c in ("lqr", "lqg", "sosmc")}
+        futures = {c: pool.submit(val.closed_loop_for, cfg, settings, [c]) for c in ("lqr", "lqg", "sosmc")}
         return {c: f.result() for c, f in futures.items()}
 
 
@@ -217,7 +217,7 @@ def test_a_controller_whose_state_jumps_at_the_instants_passes_like_the_lqr(tmp_
     settings = val.ValidationSettings()
     model = mm.build_model(cfg)
     for reference in ("delayed_lqr.py:DelayedLQR", "lqr"):
-        for case, result in val.closed_loop_check(cfg, model, settings, reference).items():
+        for case, result in val.closed_loop_check(cfg, model, settings, [reference]).items():
             ours, theirs = result["ours"], result["mujoco"]
             assert result["passed"] and ours.status[0] == theirs.status[0] == "stabilised", case
             assert np.nanmax(np.abs(ours.x - theirs.x)[..., :4]) < 1e-6, case
@@ -229,7 +229,7 @@ def test_a_rig_with_delay_encoders_and_estimated_rates_is_cross_checked(table1_m
     rig = with_sections(cfg, {"sensors": {"delay_samples": 1, "counts_per_rev": 4096, "velocity_source": "filtered"},
                               "simulation": {"control_period_s": 1e-3}, "lqr": {"design": "delay_aware"}}, "test")
     val.check_modelled(rig)
-    (case, result), _ = val.closed_loop_check(rig, model, val.ValidationSettings(), "lqr").items()
+    (case, result), _ = val.closed_loop_check(rig, model, val.ValidationSettings(), ["lqr"]).items()
     assert result["passed"] and result["ours"].status[0] == "stabilised", case
     assert np.any(result["mujoco"].y[0, 1:] != result["mujoco"].x[0, 1:, :4])     # its encoders quantised what it saw
 
@@ -246,7 +246,7 @@ def test_simulate_mujoco_ends_a_fall_like_simulate(table1_model):
 
     cfg, model = table1_model
     case = with_sections(cfg, {"simulation": {"controller": "none"}, "disturbance": {"alpha0_deg": 3.0}}, "test")
-    ours, theirs = sim.simulate_configs([case]), msim.simulate_mujoco(model, case)
+    ours, theirs = sim.simulate_configs([case]), msim.simulate_mujoco(model, [case])
     assert ours.status[0] == theirs.status[0] == "fell"
     assert abs(ours.end_time[0] - theirs.end_time[0]) <= cfg.simulation.dt_s + 1e-12
     assert np.isnan(theirs.x[0, -1]).all()                 # nothing recorded after the end

@@ -117,6 +117,7 @@ def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:
 
 
 def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M v per run, rounded alike whatever the batch (matmul's BLAS rounds a lone row unlike several)."""
     return np.einsum("...ij,...j->...i", M, v)
 
 
@@ -201,7 +202,7 @@ class TwistingSOSMC(StatelessController):
 
     def flat_output(self, qa, qp, qa_dot, qp_dot) -> tuple[np.ndarray, np.ndarray]:
         """zeta = qa + M_pa^-1 M_pp qp and zeta' (units of qa)."""
-        return qa + qp @ self.zeta_pendulum.T, qa_dot + qp_dot @ self.zeta_pendulum.T
+        return qa + _matvec(self.zeta_pendulum, qp), qa_dot + _matvec(self.zeta_pendulum, qp_dot)
 
     def angle_reference(self, qa, qp, qa_dot, qp_dot) -> tuple[np.ndarray, np.ndarray]:
         """flat_angle_rate: the lean qp_r - qp_e = twist(z, z') and its rate, z = G^-1 M_pa (zeta - qa_e).
@@ -209,7 +210,7 @@ class TwistingSOSMC(StatelessController):
         z'' = qp - qp_e on the linearised plant, so the rate uses that in place of z''.
         """
         zeta, zeta_dot = self.flat_output(qa, qp, qa_dot, qp_dot)
-        z, z_dot = (zeta - self.q_eq[:2]) @ self.lean.T, zeta_dot @ self.lean.T
+        z, z_dot = _matvec(self.lean, zeta - self.q_eq[:2]), _matvec(self.lean, zeta_dot)
         z_ddot = qp - self.q_eq[2:]
         lean = twisting(-z, -z_dot, *self.actuated_gains)
         return lean, twisting_rate(-z, -z_dot, -z_ddot, *self.actuated_gains)
@@ -228,7 +229,7 @@ class TwistingSOSMC(StatelessController):
                 else:
                     w = self.outer_acceleration(qa, qa_dot)
                 sets_lean = self.combination in ("flat_output", "actuated_outer")
-                qp_ref = self.q_eq[2:] + (w @ self.lean.T if sets_lean else 0.0)
+                qp_ref = self.q_eq[2:] + (_matvec(self.lean, w) if sets_lean else 0.0)
                 qp_dd = twisting(qp_ref - qp, -qp_dot, *self.pendulum_gains)
             tau = noncollocated_torque(part, qp_dd, self.singular_tolerance)
             if self.combination == "switching":

@@ -19,7 +19,7 @@ code is RUNNING; the codes are the statuses' indices (the compiled kernel uses t
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -129,6 +129,16 @@ class BatchResult:
             max_abs_beta=max_beta, settling_time=np.where(code == CODE_STABILISED, np.maximum(last_outside, 0.0), np.nan),
             rms_tau2=rms[:, 0], rms_f5=rms[:, 1], stabilised_definition=settings.stabilised_definition(),
             design=designs[0], designs=designs, group=group, **(recording or {}))
+
+    def runs(self, rows) -> "BatchResult":
+        """The runs `rows` (indices or a mask) as a batch of their own: every group's design kept, `design` that
+        of the first run's group."""
+        shared = ("stabilised_definition", "design", "designs", "t")
+        part = replace(self, **{name: value[rows] for name, value in vars(self).items()
+                                if name not in shared and value is not None})
+        if self.designs is not None and self.group is not None and len(part.group):
+            part.design = self.designs[part.group[0]]
+        return part
 
     def summary_rows(self) -> list[dict]:
         """One dict of plain floats / str per run (units in the keys)."""

@@ -33,7 +33,7 @@ import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -268,12 +268,14 @@ def closed_loop_cases(cfg, settings: ValidationSettings, controller: str) -> dic
             for name, d in cases.items()}
 
 
-def closed_loop_check(cfg, model, settings: ValidationSettings, controller: str) -> dict[str, dict]:
-    """{case: {ours, mujoco (BatchResult), statuses agree, max |alpha| relative difference, passed}}."""
+def closed_loop_check(cfg, model, settings: ValidationSettings, controllers: Sequence[str]) -> dict[str, dict]:
+    """{case: {ours, mujoco (BatchResult), statuses agree, max |alpha| relative difference, passed}} of every case
+    of every controller, all of them one batch on each plant (the numpy loop's cost is per step, not per run)."""
+    cases = {name: case_cfg for c in controllers for name, case_cfg in closed_loop_cases(cfg, settings, c).items()}
+    every_ours, every_theirs = sim.simulate_groups(list(cases.values())), simulate_mujoco(model, list(cases.values()))
     out = {}
-    for name, case_cfg in closed_loop_cases(cfg, settings, controller).items():
-        ours = sim.simulate_configs([case_cfg])
-        theirs = simulate_mujoco(model, case_cfg)
+    for run, name in enumerate(cases):
+        ours, theirs = every_ours.runs([run]), every_theirs.runs([run])
         relative = abs(theirs.max_abs_alpha[0] - ours.max_abs_alpha[0]) / max(ours.max_abs_alpha[0], 1e-300)
         same = ours.status[0] == theirs.status[0]
         out[name] = {"ours": ours, "mujoco": theirs, "same_status": bool(same), "max_alpha_relative": float(relative),
@@ -335,10 +337,10 @@ def _timed(function, *args):
     return time.perf_counter() - start, result
 
 
-def closed_loop_for(cfg, settings: ValidationSettings, controller: str) -> dict[str, dict]:
-    """closed_loop_check of `controller` on a model built from cfg: an entry point that can run in
+def closed_loop_for(cfg, settings: ValidationSettings, controllers: Sequence[str]) -> dict[str, dict]:
+    """closed_loop_check of `controllers` on a model built from cfg: an entry point that can run in
     a worker process (it takes and returns only picklable values)."""
-    return closed_loop_check(cfg, build_model(cfg), settings, controller)
+    return closed_loop_check(cfg, build_model(cfg), settings, controllers)
 
 
 def _closed_loop_pool(workers: int) -> ProcessPoolExecutor | None:
@@ -416,8 +418,7 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     # The two cores: the closed loops in a forked process, MuJoCo's open loop in a thread (in C,
     # without the GIL) and ours in this one; the results do not depend on the order.
     closed_pool = _closed_loop_pool(settings.workers)
-    closed_futures = [closed_pool.submit(closed_loop_for, cfg, settings, c) for c in settings.controllers] \
-        if closed_pool else []
+    closed_future = closed_pool.submit(closed_loop_for, cfg, settings, settings.controllers) if closed_pool else None
     start = time.perf_counter()
     with ThreadPoolExecutor(1) as thread:
         mujoco_states = thread.submit(_timed, rollout_states, model, params, x0, tau)
@@ -439,11 +440,9 @@ def run_validation(cfg, settings: ValidationSettings = ValidationSettings(),
     residual = float(np.max(theirs.loop_residual))
     floor = acceleration_floor(model, params, x0[: 1 + n])
     lin = linearisation_check(cfg, model, tol.linearisation_relative)
-    closed = {}
     try:
-        for i, controller in enumerate(settings.controllers):
-            closed.update(closed_futures[i].result() if closed_pool else closed_loop_for(cfg, settings, controller))
-            advance(2)
+        closed = closed_future.result() if closed_pool else closed_loop_check(cfg, model, settings, settings.controllers)
+        advance(2 * len(settings.controllers))
     finally:
         if closed_pool:
             closed_pool.shutdown(cancel_futures=True)

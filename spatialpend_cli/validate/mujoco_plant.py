@@ -139,10 +139,11 @@ class MujocoPlant:
         return x_next, z, u, np.zeros(x.shape[0], dtype=bool)
 
 
-def simulate_mujoco(model, cfg):
-    """The closed loop of cfg's controller, rig and disturbances on MuJoCo's plant (sim.simulate with the
-    MujocoPlant backend of the numpy engine): a BatchResult, as simulate gives ours."""
+def simulate_mujoco(model, configs):
+    """The closed loops of `configs` (their controllers, rigs and disturbances; one plant) on MuJoCo's plant in one
+    batch (sim.simulate with the MujocoPlant backend of the numpy engine): a BatchResult, as
+    sim.simulate_groups gives ours."""
     from spatialpend_cli import sim
 
-    plan = sim.plan_from_configs([cfg])
-    return sim.simulate(plan, "numpy", plant=MujocoPlant(model, cfg.plant_params(), plan.disturbances.x0))
+    plan = sim.plan_from_configs(configs, mixed=True)
+    return sim.simulate(plan, "numpy", plant=MujocoPlant(model, configs[0].plant_params(), plan.disturbances.x0))
