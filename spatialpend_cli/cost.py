@@ -122,7 +122,7 @@ def sweep_cost(spec, base: Config, workers: int = 1, options: Mapping[str, str] 
     driver = (options or {}).get(key, said) if count > 1 else f"duration_s = {spec.duration_s:g} s"
     per_run = recorded_bytes(base, spec.duration_s) if SWEEPS[spec.kind].records else RUN_STATE_BYTES
     per_chunk = NOISE_SEGMENT_BYTES + min(runs, spec.chunk_size) * per_run
-    return Cost(runs * steps, max(1, workers) * per_chunk, driver)
+    return Cost(runs * steps, max(1, workers) * per_chunk, driver, SWEEPS[spec.kind].rate or RUN_STEPS_PER_SECOND)
 
 
 def synthesis_point_evaluations(cfg: Config) -> float:
@@ -162,10 +162,14 @@ def check_synthesis(cfg: Config, source: str) -> None:
                         "(fewer members or generations, or coarser synthesis.grid_* steps)")
 
 
+def synthesis_seconds(cfg: Config) -> float:
+    """The GA's time on one CPU at GA_POINT_EVALUATIONS_PER_SECOND."""
+    return synthesis_point_evaluations(cfg) / GA_POINT_EVALUATIONS_PER_SECOND
+
+
 def synthesis_estimate_line(cfg: Config) -> str | None:
     """What ``synth`` prints before a GA of more than LONG_WORK_S: its eq 5 evaluations and their time."""
-    evaluations = synthesis_point_evaluations(cfg)
-    seconds = evaluations / GA_POINT_EVALUATIONS_PER_SECOND
+    evaluations, seconds = synthesis_point_evaluations(cfg), synthesis_seconds(cfg)
     if seconds <= LONG_WORK_S:
         return None
     return (f"estimate: {evaluations:.3g} eq 5 evaluations, about {duration_text(seconds)} on "

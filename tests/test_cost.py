@@ -89,3 +89,25 @@ def test_the_roa_estimate_names_the_option_that_sized_it(default_config):
     assert 3 * 1961 * 10_000 < estimate.run_steps < 1.01 * 3 * 1961 * 10_000
     assert estimate.driver == "3 controller(s) x --check-states 1000"
     assert cost.roa_cost(default_config, spec).driver == "3 controller(s) x check_states = 1000"
+
+
+def test_the_validate_sweep_is_estimated_as_validate_is():
+    """The sweep kind and `spatialpend validate` run the same checks on both plants: the same time at one speed."""
+    from spatialpend_cli.sweeps.validate import _settings
+
+    path = DEFAULT_SWEEPS_DIR / "validate.yaml"
+    spec = sweeps.load_spec(path)
+    base = sweeps.load_base_config(path, spec)
+    assert cost.sweep_cost(spec, base).seconds() == pytest.approx(cost.validation_cost(base, _settings(spec)).seconds())
+
+
+def test_the_report_hands_out_its_longest_stages_first(default_config):
+    from spatialpend_cli.report import STAGES, longest_first
+
+    order = longest_first(STAGES, default_config, quick=False)
+    assert sorted(order) == list(range(len(STAGES)))
+    seconds = {name: c.seconds() for name, c in cost.stage_costs(default_config, STAGES, False).items()}
+    seconds["synth"] = cost.synthesis_seconds(default_config)
+    in_order = [seconds.get(STAGES[index].name, 0.0) for index in order]
+    assert in_order == sorted(in_order, reverse=True) and in_order[0] == max(seconds.values())
+    assert {STAGES[index].name for index in order[-5:]} == {"workspace", "jointspace", "linearize", "calibrated", "lqg"}

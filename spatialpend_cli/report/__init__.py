@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Callable, NamedTuple, Sequence
 
 from ..config import DEFAULT_CALIBRATED_CONFIG, DEFAULT_SWEEPS_DIR, Config
+from ..cost import stage_costs, synthesis_seconds
 from ..output import RunFolder, atomic_write_bytes
 from ..output.provenance import code_version, run_provenance
 from .engine import Stage, StageRecord, StageResult, finished_since, read_manifest, run_stage, stage_key
@@ -117,8 +118,16 @@ def _stage_process_init(parent: int) -> None:
         os._exit(1)
 
 
+def longest_first(stages: Sequence[Stage], cfg: Config, quick: bool) -> list[int]:
+    """The stages' indices, the longest estimated first (cost.stage_costs; the GA's own estimate for synth; a stage
+    without one is short), so that the last to finish side by side is a short one and no core waits long alone."""
+    seconds = {name: cost.seconds() for name, cost in stage_costs(cfg, stages, quick).items()}
+    seconds["synth"] = synthesis_seconds(cfg)
+    return sorted(range(len(stages)), key=lambda index: -seconds.get(stages[index].name, 0.0))
+
+
 def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_done) -> list[StageRecord]:
-    """run_stage of every stage on `workers` forked processes; the records in stage order.
+    """run_stage of every stage on `workers` forked processes, the longest first; the records in stage order.
 
     Forked, so the stages (closures, stages registered at run time) and the compiled kernel
     (loaded here once, not compiled by every process) need not be pickled. A process that dies
@@ -145,8 +154,8 @@ def _run_side_by_side(stages, cfg, folder, quick, force, workers, on_start, on_d
                                initializer=_stage_process_init, initargs=(os.getpid(),))
     try:
         futures = {}
-        for index, stage in enumerate(stages):
-            on_start(index + 1, len(stages), stage)
+        for index in longest_first(stages, cfg, quick):
+            on_start(index + 1, len(stages), stages[index])
             futures[pool.submit(_run_shared_stage, index)] = index
         for future in as_completed(futures):
             index = futures[future]

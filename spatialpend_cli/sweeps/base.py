@@ -76,6 +76,8 @@ class Sweep:
       (stage ``sweep_<kind>_calibrated``); its values fill the headline table's calibrated column.
     - ``records``: whether any of its runs keep their time series (cost.py's bound on the memory a
       chunk holds); a kind whose runs keep only their outcome says False.
+    - ``rate``: the run-steps per second per CPU of a kind whose runs are not the compiled kernel's (its
+      estimate's speed, counted over ``size`` runs of the spec's duration); None: the kernel's.
     """
 
     kind: str
@@ -91,6 +93,7 @@ class Sweep:
     section_table: Callable[[Mapping[str, Any]], pd.DataFrame] | None = None
     on_calibrated_plant: bool = False
     records: bool = True
+    rate: float | None = None
 
     @property
     def command(self) -> str:

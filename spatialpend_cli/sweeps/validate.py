@@ -18,6 +18,7 @@ from ..config import Config, ControllerName
 from ..control import FEEDBACK_BUILT_INS
 from ..figures.plots import Plot, drawn_by
 from ..model.paper import Headline
+from ..validate import RUN_STEPS_PER_SECOND
 from ..validate.mjcf import INSTALL_HINT, mujoco_available
 from .base import Sweep, SweepOutput
 from .chunks import ChunkRunner
@@ -143,5 +144,5 @@ SWEEP = Sweep(
     help="Our plant against MuJoCo's, built from the config: open loop, forced, closed loop, A and B at x_e "
          "(also `spatialpend validate`).",
     size=validate_size, run=run_validate, quick=quick_update, report_spec=report_spec, values=validate_values,
-    headlines=HEADLINES,
+    headlines=HEADLINES, rate=RUN_STEPS_PER_SECOND / 2,     # each of its runs is run on both plants
 )

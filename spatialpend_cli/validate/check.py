@@ -42,6 +42,7 @@ from .. import sim
 from ..config import with_sections
 from ..control import FEEDBACK_BUILT_INS, OPEN_LOOP
 from ..model import dynamics
+from . import RUN_STEPS_PER_SECOND
 from .mjcf import CONNECT_SOLIMP, actuator_ids, build_model, from_mujoco, mjcf_xml, to_mujoco
 from .mujoco_plant import mujoco_run, rollout_states, simulate_mujoco
 
@@ -312,11 +313,6 @@ def validation_size(settings: ValidationSettings) -> int:
     """Runs of run_validation on each plant (its progress unit): the tilt, the open-loop and forced
     cases, and two closed loops per controller."""
     return 1 + 2 * settings.cases + 2 * len(settings.controllers)
-
-
-RUN_STEPS_PER_SECOND = 4.5e4
-"""Per CPU, of both plants together (MuJoCo's the slower): the default validation took 8.6e5 run-steps in
-9.7 s on 2 CPUs."""
 
 
 def validation_run_steps(cfg, settings: ValidationSettings) -> float:
