@@ -164,9 +164,9 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
         manifest = read_manifest(folder, stage.name)
         if not force and _reusable(manifest, key, folder):
             return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
-        steps_before = sim.steps_taken()
+        steps_before, cpu_before = sim.steps_taken(), time.process_time()
         result = stage.run(cfg, settings, workers)
-        run_steps = sim.steps_taken() - steps_before
+        run_steps, cpu_seconds = sim.steps_taken() - steps_before, time.process_time() - cpu_before
         files = write_stage_result(folder, result)
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)
@@ -175,7 +175,7 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
     folder.write_json(_manifest_name(stage.name), {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
         "notes": list(result.notes), "captions": captions, "seconds": seconds, "error": None,
-        "run_steps": run_steps,
+        "run_steps": run_steps, "cpu_seconds": cpu_seconds,    # this process's (its threads'), not its children's
     })
     return StageRecord(stage.name, "ran", seconds, seconds, key)
 
