@@ -17,12 +17,12 @@ Each channel's signal is independent of the other's amplitude, and depends only 
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import model_validator
 
-from .config.base import NonNegativeFloat, Pair, PositiveFloat, Section
+from .config.base import Ranged, RangedTuple, Section, Seed
 
 KINDS = ("none", "prbs", "chirp", "multisine")
 MULTISINE_LINES = 24
@@ -33,12 +33,12 @@ class ExcitationConfig(Section):
     """`disturbance.excitation`: a signal added to the command (kind none: off)."""
 
     kind: Literal[KINDS]
-    tau2_Nm: NonNegativeFloat            # peak amplitude on tau2
-    f5_N: NonNegativeFloat               # peak amplitude on f5
-    band_hz: Pair                        # [f_low, f_high]
-    start_s: NonNegativeFloat
-    duration_s: PositiveFloat | None     # null: to the end of the run
-    seed: Annotated[int, Field(ge=0)]
+    tau2_Nm: Ranged(0, 10, "peak amplitude on tau2")
+    f5_N: Ranged(0, 100, "peak amplitude on f5")
+    band_hz: RangedTuple(0, 1e5, "[f_low, f_high]", above=True)
+    start_s: Ranged(0, 1e6, "when it starts")
+    duration_s: Ranged(0, 1e6, "how long it plays; null: to the end of the run", above=True, optional=True)
+    seed: Seed
 
     @model_validator(mode="after")
     def _band(self) -> "ExcitationConfig":

@@ -77,7 +77,7 @@ def whole_steps(interval: float, dt: float, what: str) -> int:
     """`interval` as a whole number (>= 1) of steps dt; ValueError if it is not one."""
     n = int(round(interval / dt))
     if n < 1 or abs(n * dt - interval) > 1e-9 * max(interval, dt):
-        raise ValueError(f"{what} = {interval:g} s is not a whole number of steps dt = {dt:g} s")
+        raise ValueError(f"{what} = {interval:g} s is not a whole number of steps simulation.dt_s = {dt:g} s")
     return n
 
 

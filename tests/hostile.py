@@ -1,13 +1,17 @@
 """What the hostile-input tests share: the one-line refusal they assert, the run folders left over,
-a spec file to spoil, and the CLI as a process of its own."""
+a spec file to spoil, the CLI as a process of its own, and the config's numeric keys with their ranges."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from types import UnionType
+from typing import Annotated, Any, Union, get_args, get_origin
 
+import annotated_types
 import yaml
 
 from spatialpend_cli.config import DEFAULT_CONFIG
@@ -50,3 +54,111 @@ def spatialpend(results_dir: Path, *args: str) -> subprocess.Popen:
     command = [str(Path(sys.executable).parent / "spatialpend"), *args, "--set", f"output.results_dir={results_dir}"]
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=results_dir.parent,
                             preexec_fn=ctrl_c_reaches_it)
+
+
+# ---------------------------------------------------------------------------------------------
+# The config's numeric keys and their stated ranges (config.base.Ranged)
+
+@dataclass(frozen=True)
+class RangedKey:
+    """One numeric key of Config: where it is, its range as its type states it, how --set gives it a value."""
+
+    key: str                 # dotted, as messages name it (a push's key: disturbance.pushes.0.alpha_mNm)
+    low: float
+    high: float
+    above: bool              # low itself excluded
+    integer: bool
+    description: str
+    form: str                # scalar | first (of a tuple) | push (a key of one push) | factor (a mismatch factor)
+    current: Any = None      # the default's value (a tuple's rest; a mismatch factor's parameter name)
+
+    def assignment(self, value: float) -> str:
+        """The --set assignment that gives the key ``value`` (the rest of the config at its default)."""
+        shown = repr(int(value) if self.integer else float(value))
+        if self.form == "first":
+            return f"{self.key}=[{', '.join([shown, *map(repr, self.current[1:])])}]"
+        if self.form == "push":
+            section, _, name = self.key.rpartition(".0.")
+            push = {"start_s": 0.05, "alpha_mNm": 100.0, "beta_mNm": 0.0, name: shown}
+            return f"{section}=[{{{', '.join(f'{k}: {v}' for k, v in push.items())}}}]"
+        if self.form == "factor":
+            return f"{self.key.rpartition('.')[0]}={{{self.current}: {shown}}}"
+        return f"{self.key}={shown}"
+
+    def inside(self) -> list[float]:
+        """Values at both ends of the range (just above an excluded low), and 1e-300 where the range holds it
+        (a seed, without an upper end: 0 and 2^63)."""
+        if self.high is None:
+            return [self.low, 2**63]
+        low = (self.low + 1 if self.integer else self.low + 1e-9 * (self.high - self.low)) if self.above else self.low
+        return [low, self.high] + ([1e-300] if self.low < 1e-300 <= self.high and not self.integer else [])
+
+    def outside(self) -> list[float]:
+        """1e-300 and 1e300 where they are out of range, and values just beyond each end (a seed: -1)."""
+        if self.high is None:
+            return [self.low - 1]
+        margin = 1 if self.integer else 1e-6 * max(abs(self.low), abs(self.high))
+        values = [self.low if self.above else self.low - margin, self.high + margin, 1e300]
+        return values + ([] if self.low < 1e-300 <= self.high or self.integer else [1e-300])
+
+
+def _bounds(metadata) -> tuple[float | None, float | None, bool]:
+    low = high = None
+    above = False
+    for item in metadata:
+        for constraint in getattr(item, "metadata", [item]):
+            if isinstance(constraint, annotated_types.Ge):
+                low = constraint.ge
+            elif isinstance(constraint, annotated_types.Gt):
+                low, above = constraint.gt, True
+            elif isinstance(constraint, annotated_types.Le):
+                high = constraint.le
+    return low, high, above
+
+
+def _number_bounds(annotation) -> tuple[float | None, float | None, bool, bool] | None:
+    """(low, high, above, integer) of a number type (maybe Annotated, maybe within an Optional), else None."""
+    if get_origin(annotation) is Annotated:
+        base, *metadata = get_args(annotation)
+        found = _number_bounds(base)
+        return (*_bounds(metadata), found[3]) if found else None
+    if get_origin(annotation) in (Union, UnionType):
+        found = [b for a in get_args(annotation) if a is not type(None) and (b := _number_bounds(a))]
+        return found[0] if found else None
+    return (None, None, False, annotation is int) if annotation in (int, float) else None
+
+
+def ranged_keys(config) -> list[RangedKey]:
+    """Every numeric key of the config's sections (nested sections, a push's keys, a mismatch factor, the first
+    number of a tuple), with its bounds; a bound a key lacks is None."""
+    from spatialpend_cli.config import Section
+
+    found = []
+
+    def walk(model, value, prefix: str, form: str = "scalar") -> None:
+        for name, info in type(value).model_fields.items() if value is not None else model.model_fields.items():
+            key, annotation = f"{prefix}{name}", info.annotation
+            current = getattr(value, name) if value is not None else None
+            described = info.description or ""
+            if isinstance(current, Section):
+                walk(None, current, f"{key}.")
+            elif get_origin(annotation) is tuple:
+                (first, *_) = get_args(annotation)
+                if isinstance(first, type) and issubclass(first, Section):
+                    walk(first, None, f"{key}.0.", "push")
+                elif (bounds := _number_bounds(first)) is not None:
+                    found.append(RangedKey(key, *bounds, described, "first", current))
+            elif get_origin(annotation) is dict:
+                parameter_type, number = get_args(annotation)
+                if (bounds := _number_bounds(number)) is not None:
+                    found.append(RangedKey(f"{key}.{get_args(parameter_type)[0]}", *bounds, described, "factor",
+                                           get_args(parameter_type)[0]))
+            elif (bounds := _number_bounds(annotation)) is not None:
+                low, high, above = _bounds(info.metadata)
+                if low is None and high is None:
+                    low, high, above = bounds[:3]
+                found.append(RangedKey(key, low, high, above, bounds[3], described, form, current))
+
+    for section in type(config).model_fields:
+        walk(None, getattr(config, section), f"{section}.")
+    return found

@@ -7,15 +7,18 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
+import warnings
 from pathlib import Path
 from typing import get_args
 
 import pytest
 import yaml
-from hostile import TINY_RUN, leftovers, refused, spatialpend, write_spec
+from hostile import TINY_RUN, leftovers, ranged_keys, refused, spatialpend, write_spec
 
-from spatialpend_cli.config import Config, ConfigError, Section, validate_config
+from spatialpend_cli.config import DEFAULT_CONFIG, Config, ConfigError, Section, load_config, validate_config, with_overrides
+from spatialpend_cli.config.base import interval_text
 from spatialpend_cli.output import RunFolder
 
 REPO = Path(__file__).resolve().parent.parent
@@ -42,8 +45,8 @@ COARSE_GRID = ["--set", "mechanism.theta2_step_deg=10", "--set", "mechanism.s5_s
     (["--set", "disturbance.impulse_repeat_starts_s=[nan]"], "disturbance.impulse_repeat_starts_s"),
     (["--set", "synthesis.population=1000000000"], "synthesis.population"),
     (["--seed", "-1"], "disturbance.seed"),
-    (["--set", "mechanism.theta2_step_deg=1e-9"], "mechanism: theta2_step_deg and s5_step_mm give an input grid of 2.16e+14"),
-    (["--set", "synthesis.grid_s5_step_mm=1e-6"], "synthesis.grid_theta2_step_deg and grid_s5_step_mm give"),
+    (["--set", "mechanism.theta2_step_deg=1e-3"], "mechanism: theta2_step_deg and s5_step_mm give an input grid of 2.16e+08"),
+    (["--set", "synthesis.grid_s5_step_mm=1e-3"], "synthesis.grid_theta2_step_deg and grid_s5_step_mm give"),
 ])
 def test_non_finite_and_absurd_values_are_refused_naming_the_key(run_cli, results_dir, args, key):
     refused(run_cli("simulate", *TINY_RUN, *args, "--out", "x"), key)
@@ -51,7 +54,7 @@ def test_non_finite_and_absurd_values_are_refused_naming_the_key(run_cli, result
 
 
 @pytest.mark.parametrize("args, expected", [
-    (["--duration", "1e9"], ["simulation", "duration_s", "1e+13 RK4 steps", "at most 5e+07"]),
+    (["--duration", "1e6"], ["simulation", "duration_s", "1e+10 RK4 steps", "at most 5e+07"]),
     (["--duration", "5000", "--set", "simulation.record_interval_s=1e-4"], ["record_interval_s", "GiB", "at most 1 GiB"]),
 ])
 def test_a_run_too_long_or_too_large_to_record_is_refused_up_front_with_its_size(run_cli, results_dir, args, expected):
@@ -86,8 +89,103 @@ def test_every_float_field_of_config_rejects_nan_and_inf(default_config, bad):
             validate_config(data, "test")
 
 
+# ---------------------------------------------------------------------------------------------
+# Physical ranges: every numeric key has the range a real rig could have, stated in its description
+# and in docs/configuration.md, checked when the config is read, so the numerics never see a value
+# outside it; inside it a run ends in a result or in one line naming the part that failed
+
+RANGED = ranged_keys(load_config(DEFAULT_CONFIG))
+RANGES_DOC = REPO / "docs" / "configuration.md"
+
+
+def names_key(message: str, key: str) -> bool:
+    """Whether a message names the key: dotted, or its section and its last part (a cross-key message)."""
+    section, *_, last = key.replace(".0.", ".").split(".")
+    return key in message or (section in message and re.search(rf"\b{re.escape(last)}\b", message) is not None)
+
+
+def ranges_table() -> str:
+    """docs/configuration.md's table of the ranges, as the config's sections state them."""
+    rows = [f"| `{k.key}` | {k.description.replace('|', chr(92) + '|')} |" for k in RANGED]
+    return "\n".join(["| key | what, and its range (in the key's unit) |", "| --- | --- |", *rows])
+
+
+def test_every_numeric_key_states_its_range_and_the_docs_list_them():
+    assert len(RANGED) > 100                                    # the walk finds them (109 today)
+    for k in RANGED:
+        if k.high is None:                                      # a seed: any non-negative integer numpy takes
+            assert k.integer and k.low == 0 and "seed" in k.description, k
+        else:
+            assert k.description.endswith(interval_text(k.low, k.high, k.above)), k
+    text = RANGES_DOC.read_text()
+    assert ranges_table() in text, "docs/configuration.md's table of ranges is not the models'; it should read:\n" + \
+        ranges_table()
+
+
+@pytest.mark.parametrize("ranged", RANGED, ids=[k.key for k in RANGED])
+def test_a_value_outside_a_key_range_is_refused_naming_the_key(default_config, ranged):
+    for value in ranged.outside():
+        with pytest.raises(ConfigError) as refusal:
+            with_overrides(default_config, [ranged.assignment(value)], "test")
+        message = str(refusal.value)
+        assert "\n" not in message and names_key(message, ranged.key), (value, message)
+
+
+def run_as_simulate(cfg) -> str:
+    """What `simulate` does with a config in process (no figures): settings, warnings, the run; its status.
+    A numerical library's warning is an error here (the engine's one-time compile notice aside)."""
+    from spatialpend_cli import simulate as sim
+    from spatialpend_cli.advisories import run_warnings
+    from spatialpend_cli.engine import EngineNotice
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.simplefilter("ignore", EngineNotice)
+        sim.settings_from_config(cfg)
+        run_warnings(cfg)
+        return sim.simulate_configs([cfg], record=False).status[0]
+
+
+@pytest.mark.parametrize("ranged", RANGED, ids=[k.key for k in RANGED])
+def test_values_at_the_ends_of_a_key_range_run_or_are_refused_naming_the_key(default_config, ranged):
+    """`simulate --duration 0.1` at each end of the range: a result, or one line naming the key (a later check:
+    a range inverted against the other end, a linkage that cannot close, a step wider than the range)."""
+    for value in ranged.inside():
+        duration = [] if ranged.key == "simulation.duration_s" else ["simulation.duration_s=0.1"]
+        try:
+            status = run_as_simulate(with_overrides(default_config, [ranged.assignment(value), *duration], "test"))
+        except ValueError as exc:                           # ConfigError, a design or a run that cannot be
+            assert "\n" not in str(exc) and names_key(str(exc), ranged.key), (value, str(exc))
+        else:
+            assert status in ("stabilised", "unsettled", "fell", "left_workspace", "diverged"), (value, status)
+
+
+@pytest.mark.parametrize("assignment, key", [
+    ("plant.pendulum_mass_kg=1e-300", "plant.pendulum_mass_kg"), ("equilibrium.s5_mm=1e9", "equilibrium.s5_mm"),
+    ("kalman.measurement_noise_angle_deg=1e-300", "kalman.measurement_noise_angle_deg"),
+    ("kalman.process_noise_tau2_Nm=1e9", "kalman.process_noise_tau2_Nm"), ("mechanism.L1_mm=1e9", "mechanism.L1_mm"),
+    ("mechanism.L2_mm=1e-300", "mechanism.L2_mm"), ("plant.gravity_m_s2=1e-300", "plant.gravity_m_s2"),
+])
+def test_the_extreme_values_reported_are_refused_before_the_numerics(run_cli, results_dir, assignment, key):
+    """Each printed scipy's and numpy's warnings and then a bare numerical error (round three of the probes)."""
+    refused(run_cli("simulate", "--duration", "0.1", "--set", assignment, "--out", "x"), key)
+    assert leftovers(results_dir) == []
+
+
+def test_a_design_that_fails_on_a_valid_config_says_which_part_in_one_line(run_cli, results_dir):
+    """A discrete Kalman filter whose noise levels are valid one by one but leave the Riccati pencil too
+    ill-conditioned for the solver: the design and its keys in one line, no library warning on the way."""
+    line = refused(run_cli("simulate", "--duration", "0.1", "--set", "lqr.design=discrete", "--set",
+                           "kalman.design=discrete", "--set", "simulation.control_period_s=1e-3", "--set",
+                           "kalman.process_noise_f5_N=1e-5", "--out", "x"),
+                   "the discrete Kalman filter design for these noise levels", "process_noise_f5_N = 1e-05",
+                   "the solver finds no stabilising solution")
+    assert "warning" not in line
+    assert leftovers(results_dir) == []
+
+
 def test_density_bins_too_fine_for_the_workspace_are_refused(run_cli, results_dir):
-    refused(run_cli("workspace", *COARSE_GRID, "--set", "workspace.density_bin_mm=1e-6", "--out", "ws"),
+    refused(run_cli("workspace", *COARSE_GRID, "--set", "workspace.density_bin_mm=1e-3", "--out", "ws"),
             "workspace.density_bin_mm", "at most 1e+07")
     assert leftovers(results_dir) == []
 
@@ -155,7 +253,7 @@ def test_a_failed_linearisation_leaves_no_folder_and_the_retry_needs_no_force(ru
 
 
 def test_an_empty_workspace_is_a_result_that_says_so(run_cli, results_dir):
-    result = run_cli("workspace", *COARSE_GRID, "--set", "mechanism.L3_mm=1", "--set", "mechanism.L4_mm=1", "--out", "ws")
+    result = run_cli("workspace", *COARSE_GRID, "--set", "mechanism.L3_mm=10", "--set", "mechanism.L4_mm=10", "--out", "ws")
     assert result.exit_code == 0 and "no reachable pivot point" in result.stdout, result.output
     summary = json.loads((results_dir / "ws" / "summary.json").read_text())
     assert summary["reachable_points"] == 0 and summary["lci_mean"] is None
@@ -220,7 +318,7 @@ def test_stale_part_files_are_cleaned_when_the_folder_is_continued(run_cli, resu
     ("noise", {"duration_s": float("inf")}, "duration_s: Input should be a finite number"),
     ("noise", {"seed": -3}, "seed: Input should be greater than or equal to 0"),
     ("noise", {"config_overrides": ["simulation.dt_s=-1"]},
-     "spec.yaml: config_overrides: simulation.dt_s: Input should be greater than 0"),
+     "spec.yaml: config_overrides: simulation.dt_s: Input should be greater than or equal to 1e-07"),
     ("noise", {"config_overrides": ["simulation.dt_s"]},
      "spec.yaml: config_overrides 'simulation.dt_s': expected section.key=value"),
 ])
@@ -232,7 +330,7 @@ def test_bad_sweep_specs_are_refused_naming_the_spec_and_key(run_cli, results_di
 
 def test_a_bad_set_on_a_sweep_blames_the_set_not_the_spec(run_cli, tmp_path):
     line = refused(run_cli("sweep", "noise", "--spec", str(write_spec(tmp_path)), "--set", "simulation.dt_s=0"),
-                   "(with --set overrides): simulation.dt_s: Input should be greater than 0")
+                   "(with --set overrides): simulation.dt_s: Input should be greater than or equal to 1e-07")
     assert "config_overrides" not in line
 
 

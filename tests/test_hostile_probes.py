@@ -103,9 +103,9 @@ def _base_config_dev_zero(folder: Path) -> Path:
 # address-space limit, each timed alone (on its second run: the first loads the command's modules).
 BOUNDED_PROBES = {
     "delay_samples": (lambda d: ["simulate", "--duration", "0.02", "--set", "sensors.delay_samples=100000000"],
-                      ["sensors.delay_samples", "less than or equal to 1000"]),
-    "tournament_size": (lambda d: ["synth", "--set", "synthesis.tournament_size=1000000000"],
-                        ["tournament_size (1000000000) must be at most population"]),
+                      ["sensors.delay_samples", "less than or equal to 100"]),
+    "tournament_size": (lambda d: ["synth", "--set", "synthesis.tournament_size=10000"],
+                        ["tournament_size (10000) must be at most population"]),
     "seeds_per_value": (lambda d: ["sweep", "noise", "--spec", str(spec_file(d, "noise", "seeds", seeds_per_value=10**8))],
                         ["seeds_per_value = 1e+08", "run-steps", "--max-run-steps"]),
     "points_per_round": (lambda d: ["sweep", "impulse", "--spec",
@@ -116,8 +116,8 @@ BOUNDED_PROBES = {
     "monte_carlo": (lambda d: ["benchmark", "--monte-carlo", "1000000000"], ["--monte-carlo 1000000000 asks for", "run-steps"]),
     "monte_carlo_1e30": (lambda d: ["benchmark", "--monte-carlo", str(10**30)], [f"--monte-carlo {10**30} asks for"]),
     "workers_1e30": (lambda d: ["sweep", "noise", "--quick", "--workers", str(10**30)], ["--workers must be between 1 and 1024"]),
-    "tiny_step": (lambda d: ["simulate", "--duration", "1e-4", "--dt", "1e-12"],
-                  ["--duration 0.0001, --dt 1e-12): simulation", "duration_s = 0.0001 s at dt_s = 1e-12 s is 1e+08 RK4 steps"]),
+    "tiny_step": (lambda d: ["simulate", "--duration", "10", "--dt", "1e-7"],
+                  ["--duration 10.0, --dt 1e-07): simulation", "duration_s = 10 s at dt_s = 1e-07 s is 1e+08 RK4 steps"]),
     "ga_work": (lambda d: ["synth", "--set", "synthesis.population=10000", "--set", "synthesis.generations=100000"],
                 ["synthesis.population = 10000 x synthesis.generations = 100000"]),
     "tolerance_1e-300": (lambda d: ["sweep", "impulse", "--spec", str(spec_file(d, "impulse", "tolerance", bisection__tolerance=1e-300))],

@@ -211,8 +211,9 @@ def test_bad_options_are_one_line_errors(tmp_path, run_cli):
     # a linkage that cannot close at x_e: no controller can be designed, and the sweep says so
     result = run_cli("sweep", "noise", "--spec", str(spec), "--set", "mechanism.L4_mm=10")
     assert result.exit_code == 2 and result.stderr.strip().splitlines() == [
-        "error: linearize: the linkage cannot close (or is at its tangent assembly) at the equilibrium's theta2, s5; "
-        "choose another equilibrium or link lengths"]
+        "error: mechanism.L1_mm, L2_mm, L3_mm, L4_mm = 300, 100, 350, 10 (positive branch) at equilibrium.theta2_deg = 90, "
+        "equilibrium.s5_mm = 0: the linkage cannot close (or is at its tangent assembly) at the equilibrium; choose "
+        "another equilibrium or link lengths"]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -153,8 +153,8 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     with open_run(cfg, out, force, "linearize") as folder:
         try:
             model = lz.linear_model(cfg.plant_params(), cfg.equilibrium_q())
-        except ValueError as exc:
-            fail(str(exc))
+        except ValueError as exc:            # the linkage cannot close at x_e
+            fail(f"{cfg.linkage_at_equilibrium()}: {exc}")
         warn(equilibrium_warnings(cfg))
         for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
                                          ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):

@@ -23,6 +23,37 @@ def _ordered_range(value: Pair) -> Pair:
     return value
 
 
+def _bounded(low: float, high: float, above: bool, number: type) -> Any:
+    return Annotated[number, Field(gt=low) if above else Field(ge=low), Field(le=high)]
+
+
+def interval_text(low: float, high: float, above: bool = False) -> str:
+    """How a key's range reads in its description and in docs/configuration.md: [low, high] or (low, high]."""
+    return f"{'(' if above else '['}{low:g}, {high:g}]"
+
+
+def Ranged(low: float, high: float, description: str, *, above: bool = False, optional: bool = False,
+           number: type = float) -> Any:
+    """A key's type: a number of the key's unit in [low, high] (``above``: low itself excluded), or null
+    too where ``optional``; the range a real rig could have, checked when the config is read and stated
+    at the end of the key's description (docs/configuration.md lists them)."""
+    kind = _bounded(low, high, above, number)
+    kind = kind | None if optional else kind
+    return Annotated[kind, Field(description=f"{description} {interval_text(low, high, above)}")]
+
+
+def RangedTuple(low: float, high: float, description: str, *, above: bool = False, length: int | None = 2) -> Any:
+    """A key's type: ``length`` numbers (None: any number of them), each in [low, high] (``above``: low
+    excluded), described as Ranged's."""
+    each = _bounded(low, high, above, float)
+    kind = tuple[each, ...] if length is None else tuple[(each,) * length]
+    return Annotated[kind, Field(description=f"{description}; each in {interval_text(low, high, above)}")]
+
+
+# Seeds are not physical: any non-negative integer numpy's SeedSequence takes (a range would mean nothing).
+Seed = Annotated[int, Field(ge=0, description="seed of numpy's SeedSequence: any non-negative integer")]
+
+
 # No value of this system means anything beyond this magnitude in any key's unit (a 1e9 m link, a
 # 1e9 N m impulse); refusing larger ones keeps every product in the dynamics far from overflow.
 MAX_MAGNITUDE = 1e9

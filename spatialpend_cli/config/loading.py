@@ -199,6 +199,12 @@ class _ConfigBase(BaseModel):
                               pendulum_viscous=f.pendulum_viscous_Nms, coulomb_velocity_scale=f.coulomb_velocity_scale),
         )
 
+    def linkage_at_equilibrium(self) -> str:
+        """The keys that decide whether the linkage closes at x_e, with their values (for messages that name them)."""
+        m, e = self.mechanism, self.equilibrium
+        return (f"mechanism.L1_mm, L2_mm, L3_mm, L4_mm = {m.L1_mm:g}, {m.L2_mm:g}, {m.L3_mm:g}, {m.L4_mm:g} "
+                f"({m.branch} branch) at equilibrium.theta2_deg = {e.theta2_deg:g}, equilibrium.s5_mm = {e.s5_mm:g}")
+
     def equilibrium_q(self) -> tuple[float, float, float, float]:
         """x_e's coordinates q = [theta2, s5, alpha, beta] in rad and m."""
         e = self.equilibrium
@@ -229,21 +235,27 @@ def _from_values(values: dict[str, Any]) -> Config:
     return Config.model_validate(values)
 
 
+_BOUNDS = {"greater_than": ("greater than", "gt"), "greater_than_equal": ("greater than or equal to", "ge"),
+           "less_than": ("less than", "lt"), "less_than_equal": ("less than or equal to", "le")}
+
+
 def describe_validation_error(error: ValidationError,
                               missing_hint: str = " (a partial config can start with 'extends: default.yaml')") -> str:
     """The first error of ``error`` in one line: the dotted key, then what is wrong (and the value given)."""
     first = error.errors()[0]
-    key = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    key = shortened(".".join(str(part) for part in first["loc"]))    # a key as typed may be any length
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{key}: unknown key"
     if kind == "missing":
         return f"{key}: missing key{missing_hint}"
     message = first["msg"].removeprefix("Value error, ")
+    if kind in _BOUNDS:                    # the bound as the key's description states it (1e-07, not 0.0000001)
+        message = f"Input should be {_BOUNDS[kind][0]} {first['ctx'][_BOUNDS[kind][1]]:g}"
     got = first.get("input")
-    if isinstance(got, dict):  # a whole section failed a cross-key check: its message names the keys
-        return f"{key}: {message}"
-    return f"{key}: {message} (got {excerpt(got)})"
+    if isinstance(got, dict):  # a whole section (or config) failed a cross-key check: its message names the keys
+        return f"{key}: {message}" if key else message
+    return f"{key or '(top level)'}: {message} (got {excerpt(got)})"
 
 
 def shown_path(path: Path) -> str:

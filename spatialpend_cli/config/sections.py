@@ -15,7 +15,7 @@ from ..control import resolve_controller
 from ..control.lqg import KalmanConfig, LQRConfig  # noqa: F401 (the controllers' sections: config.Config holds them)
 from ..control.sosmc import SOSMCConfig  # noqa: F401
 from ..excitation import ExcitationConfig
-from .base import NonNegativeFloat, Pair, PositiveFloat, Section, check_input_grid
+from .base import Ranged, RangedTuple, Section, Seed, check_input_grid
 
 
 def _controller_reference(reference: str) -> str:
@@ -28,12 +28,22 @@ def _controller_reference(reference: str) -> str:
 ControllerName = Annotated[str, AfterValidator(_controller_reference)]
 
 
+# The ranges below are what a real rig of this kind could have (a mass from 1 g to 100 kg, a link from
+# 10 mm to 2 m, noise within a few orders of the defaults): a value outside is refused naming its key
+# before any numerics see it (docs/configuration.md, "Ranges").
+LENGTH_MM = (10.0, 2000.0)           # every link length of the mechanism
+MASS_KG = (1e-3, 100.0)
+INERTIA_KGM2 = (1e-9, 100.0)         # a 1 g, 10 mm link about its centre: 8e-9
+TIME_S = 1e6                         # starts, windows, durations: at most about 11 days
+TORQUE_MNM = 1e5                     # impulses and pushes: 100 N m
+
+
 class PushConfig(Section):
     """One push: a torque pulse on the pendulum joints starting at start_s (signed torques)."""
 
-    start_s: NonNegativeFloat
-    alpha_mNm: float
-    beta_mNm: float
+    start_s: Ranged(0, TIME_S, "start of the pulse")
+    alpha_mNm: Ranged(-TORQUE_MNM, TORQUE_MNM, "torque on alpha")
+    beta_mNm: Ranged(-TORQUE_MNM, TORQUE_MNM, "torque on beta")
 
 
 MISMATCH_PARAMETERS = ("pendulum_mass", "pendulum_com_distance", "Ipx", "Ipy", "Ipz", "m2", "m3", "m4", "m5",
@@ -44,21 +54,22 @@ class PlantMismatchConfig(Section):
     """The plant a run integrates: factors in (0, 10] on the model's parameters (`plant`, `mechanism`),
     keyed by name (MISMATCH_PARAMETERS). Controllers are designed on the model. Empty: no mismatch."""
 
-    factors: dict[Literal[MISMATCH_PARAMETERS], Annotated[float, Field(gt=0, le=10)]]
+    factors: Annotated[dict[Literal[MISMATCH_PARAMETERS], Ranged(0.1, 10, "factor")],
+                       Field(description="factors on the named model parameters; each in [0.1, 10]")]
 
 
 class MechanismConfig(Section):
     """The PRRRR linkage and its actuator ranges (section 2.1)."""
 
-    L1_mm: PositiveFloat
-    L2_mm: PositiveFloat
-    L3_mm: PositiveFloat
-    L4_mm: PositiveFloat
+    L1_mm: Ranged(*LENGTH_MM, "fixed crank pivot A = (L1, 0)")
+    L2_mm: Ranged(*LENGTH_MM, "crank (actuated, theta2)")
+    L3_mm: Ranged(*LENGTH_MM, "coupler; the pendulum pivot O_j is its midpoint")
+    L4_mm: Ranged(*LENGTH_MM, "link from the slider D = (0, s5) to C")
     branch: Literal["positive", "negative"]
-    theta2_range_deg: Pair
-    theta2_step_deg: PositiveFloat
-    s5_range_mm: Pair
-    s5_step_mm: PositiveFloat
+    theta2_range_deg: RangedTuple(-360, 360, "crank input range [low, high]")
+    theta2_step_deg: Ranged(1e-3, 1000, "crank step of the input grid")
+    s5_range_mm: RangedTuple(-2000, 2000, "linear actuator travel [low, high]")
+    s5_step_mm: Ranged(1e-3, 1000, "slider step of the input grid")
 
     @model_validator(mode="after")
     def _steps_fit_ranges(self) -> "MechanismConfig":
@@ -73,57 +84,58 @@ class FrictionConfig(Section):
     Coulomb friction is smoothed, c tanh(v / v_s), so the right-hand side stays smooth for RK4.
     """
 
-    theta2_viscous_Nms: NonNegativeFloat
-    theta2_coulomb_Nm: NonNegativeFloat
-    s5_viscous_Ns_m: NonNegativeFloat
-    s5_coulomb_N: NonNegativeFloat
-    pendulum_viscous_Nms: NonNegativeFloat    # on alpha and on beta
-    coulomb_velocity_scale: PositiveFloat     # v_s of tanh(v / v_s), rad/s on theta2 and m/s on s5
+    theta2_viscous_Nms: Ranged(0, 10, "viscous torque per crank rate")
+    theta2_coulomb_Nm: Ranged(0, 10, "Coulomb (dry) torque on the crank")
+    s5_viscous_Ns_m: Ranged(0, 1000, "viscous force per slider speed")
+    s5_coulomb_N: Ranged(0, 1000, "Coulomb force on the slider")
+    pendulum_viscous_Nms: Ranged(0, 1, "viscous torque on each pendulum joint (alpha, beta)")
+    coulomb_velocity_scale: Ranged(1e-6, 1, "v_s of tanh(v / v_s), rad/s on theta2 and m/s on s5")
 
 
 class PlantConfig(Section):
     """Masses and inertias of Table 1 (inertias about the centres of mass, NOTES 'Links')."""
 
-    m2_kg: PositiveFloat
-    m3_kg: PositiveFloat
-    m4_kg: PositiveFloat
-    m5_kg: PositiveFloat
-    I2z_kgm2: PositiveFloat
-    I3z_kgm2: PositiveFloat
-    I4z_kgm2: PositiveFloat
-    pendulum_mass_kg: PositiveFloat
-    pendulum_length_mm: PositiveFloat
-    pendulum_com_distance_mm: PositiveFloat | None
-    pendulum_Ix_kgm2: PositiveFloat
-    pendulum_Iy_kgm2: PositiveFloat
-    pendulum_Iz_kgm2: PositiveFloat
-    pivot_mass_kg: NonNegativeFloat
+    m2_kg: Ranged(*MASS_KG, "crank")
+    m3_kg: Ranged(*MASS_KG, "coupler")
+    m4_kg: Ranged(*MASS_KG, "link from the slider")
+    m5_kg: Ranged(*MASS_KG, "slider, a point mass at D")
+    I2z_kgm2: Ranged(*INERTIA_KGM2, "crank about its centre of mass")
+    I3z_kgm2: Ranged(*INERTIA_KGM2, "coupler about its centre of mass")
+    I4z_kgm2: Ranged(*INERTIA_KGM2, "link 4 about its centre of mass")
+    pendulum_mass_kg: Ranged(*MASS_KG, "pendulum")
+    pendulum_length_mm: Ranged(10, 5000, "pendulum")
+    pendulum_com_distance_mm: Ranged(1, 5000, "O_j to the pendulum's centre of mass; null: half the length",
+                                     optional=True)
+    pendulum_Ix_kgm2: Ranged(*INERTIA_KGM2, "pendulum about its body x axis (alpha)")
+    pendulum_Iy_kgm2: Ranged(*INERTIA_KGM2, "pendulum about its body y axis (beta)")
+    pendulum_Iz_kgm2: Ranged(*INERTIA_KGM2, "pendulum about its long axis")
+    pivot_mass_kg: Ranged(0, MASS_KG[1], "lumped mass carried at O_j")
     length_scaling: Literal["uniform_rod", "constant"]
-    gravity_m_s2: PositiveFloat
+    gravity_m_s2: Ranged(1, 30, "gravity (the Moon's 1.6 to Jupiter's 25)")
     friction: FrictionConfig
 
 
 class SynthesisConfig(Section):
     """Binary GA of section 2.2 (NOTES item 8: the paper gives none of these numbers)."""
 
-    L1_bounds_mm: Pair
-    L2_bounds_mm: Pair
-    L3_bounds_mm: Pair
-    L4_bounds_mm: Pair
-    bits_per_gene: Annotated[int, Field(ge=2, le=16)]
-    population: Annotated[int, Field(ge=2, le=10_000)]
-    generations: Annotated[int, Field(ge=1, le=100_000)]
-    elite: Annotated[int, Field(ge=0)]
-    tournament_size: Annotated[int, Field(ge=1)]
-    crossover_rate: Annotated[float, Field(ge=0, le=1)]
-    mutation_rate: Annotated[float, Field(ge=0, le=1)]
-    weight_W: NonNegativeFloat
-    region_x_range_mm: Pair
-    region_y_range_mm: Pair
-    isotropy_unit_mm: PositiveFloat   # u: eq 5's denominator read as |L3/2 - L2| / u + 1
-    grid_theta2_step_deg: PositiveFloat  # the GA's input grid over the mechanism ranges
-    grid_s5_step_mm: PositiveFloat
-    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
+    L1_bounds_mm: RangedTuple(*LENGTH_MM, "the GA's bounds on L1 [low, high]")
+    L2_bounds_mm: RangedTuple(*LENGTH_MM, "the GA's bounds on L2 [low, high]")
+    L3_bounds_mm: RangedTuple(*LENGTH_MM, "the GA's bounds on L3 [low, high]")
+    L4_bounds_mm: RangedTuple(*LENGTH_MM, "the GA's bounds on L4 [low, high]")
+    bits_per_gene: Ranged(2, 16, "bits per gene (link length)", number=int)
+    population: Ranged(2, 10_000, "designs per generation", number=int)
+    generations: Ranged(1, 100_000, "populations evaluated, the initial one included", number=int)
+    elite: Ranged(0, 10_000, "best designs copied unchanged (fewer than population)", number=int)
+    tournament_size: Ranged(1, 10_000, "designs per selection tournament (at most population)", number=int)
+    crossover_rate: Ranged(0, 1, "probability of a crossover per pair")
+    mutation_rate: Ranged(0, 1, "probability of a flip per bit")
+    weight_W: Ranged(0, 1e6, "W of eq 5")
+    region_x_range_mm: RangedTuple(-1e4, 1e4, "prescribed region of eq 5, x [low, high]")
+    region_y_range_mm: RangedTuple(-1e4, 1e4, "prescribed region of eq 5, y [low, high]")
+    isotropy_unit_mm: Ranged(1e-3, 1e3, "u: eq 5's denominator read as |L3/2 - L2| / u + 1")
+    grid_theta2_step_deg: Ranged(1e-3, 1000, "crank step of the GA's input grid over the mechanism ranges")
+    grid_s5_step_mm: Ranged(1e-3, 1000, "slider step of the GA's input grid")
+    seed: Seed
 
     @model_validator(mode="after")
     def _elite_fits(self) -> "SynthesisConfig":
@@ -137,18 +149,18 @@ class SynthesisConfig(Section):
 class WorkspaceConfig(Section):
     """Workspace and joint-space maps (Figures 3 and 4) over the mechanism's input grid."""
 
-    near_singular_lci: Annotated[float, Field(ge=0, le=1)]  # LCI below this: near-singular pivot
-    near_singular_loop_sin: Annotated[float, Field(ge=0, le=1)]  # |sin(theta3 - theta4)| below this
-    density_bin_mm: PositiveFloat   # square bins of the pivot density (Figure 3)
+    near_singular_lci: Ranged(0, 1, "pivot LCI below this: a near-singular pose")
+    near_singular_loop_sin: Ranged(0, 1, "|sin(theta3 - theta4)| below this: near the loop's tangent assembly")
+    density_bin_mm: Ranged(1e-3, 1000, "square bins of the pivot density (Figure 3)")
 
 
 class EquilibriumConfig(Section):
     """The upright equilibrium x_e (NOTES reading: theta2 = 90 deg, s5 = 0)."""
 
-    theta2_deg: Annotated[float, Field(ge=-360, le=360)]
-    s5_mm: float
-    alpha_deg: Annotated[float, Field(ge=-180, le=180)]
-    beta_deg: Annotated[float, Field(ge=-180, le=180)]
+    theta2_deg: Ranged(-360, 360, "crank angle at x_e")
+    s5_mm: Ranged(-2000, 2000, "slider position at x_e")
+    alpha_deg: Ranged(-180, 180, "pendulum angle alpha at x_e")
+    beta_deg: Ranged(-180, 180, "pendulum angle beta at x_e")
 
 
 def _true_as_name(value: Any) -> Any:
@@ -159,11 +171,12 @@ def _true_as_name(value: Any) -> Any:
 class SensorsConfig(Section):
     """What a rig measures at each control instant: delay, encoder quantisation, rates (docs/rig.md)."""
 
-    delay_samples: Annotated[int, Field(ge=0, le=1000)]   # whole control periods between a measurement and its command
-    counts_per_rev: Annotated[int, Field(ge=2)] | None    # theta2, alpha, beta encoders; null = exact
-    s5_resolution_um: PositiveFloat | None                # slider's linear encoder; null = exact
+    delay_samples: Ranged(0, 100, "whole control periods between a measurement and its command", number=int)
+    counts_per_rev: Ranged(2, 2**32, "theta2, alpha, beta encoders' counts per revolution; null = exact",
+                           optional=True, number=int)
+    s5_resolution_um: Ranged(1e-3, 1e4, "slider's linear encoder; null = exact", optional=True)
     velocity_source: Literal["true", "finite_difference", "filtered"]  # rates the full-state laws see
-    velocity_cutoff_hz: PositiveFloat            # first-order low-pass of the filtered finite difference
+    velocity_cutoff_hz: Ranged(1e-2, 1e6, "first-order low-pass of the filtered finite difference")
 
     _velocity_source_name = field_validator("velocity_source", mode="before")(_true_as_name)
 
@@ -171,9 +184,10 @@ class SensorsConfig(Section):
 class ActuatorsConfig(Section):
     """Actuator dynamics between the command and the effort on the plant (saturation: simulation.*_max)."""
 
-    time_constant_s: NonNegativeFloat            # first-order lag of the effort behind the command; 0 = none
-    tau2_rate_max_Nm_s: PositiveFloat | None     # slew-rate limit of the applied command; null = none
-    f5_rate_max_N_s: PositiveFloat | None
+    time_constant_s: Ranged(0, 10, "first-order lag of the effort behind the command; 0 = none")
+    tau2_rate_max_Nm_s: Ranged(0, 1e6, "slew-rate limit of the applied torque; null = none", above=True,
+                               optional=True)
+    f5_rate_max_N_s: Ranged(0, 1e7, "slew-rate limit of the applied force; null = none", above=True, optional=True)
 
 
 # A run longer than this many RK4 steps is refused: at about 1e6 steps per second on one CPU it
@@ -193,15 +207,15 @@ class SimulationConfig(Section):
     """Closed-loop run settings (section 4)."""
 
     controller: ControllerName
-    dt_s: PositiveFloat
-    duration_s: PositiveFloat
-    control_period_s: PositiveFloat
-    fall_angle_deg: PositiveFloat
-    settle_tolerance_deg: PositiveFloat
-    settle_window_s: PositiveFloat
-    tau2_max_Nm: PositiveFloat | None
-    f5_max_N: PositiveFloat | None
-    record_interval_s: PositiveFloat  # time-series sampling of recorded runs (rounded to whole steps)
+    dt_s: Ranged(1e-7, 1e-2, "fixed RK4 step")
+    duration_s: Ranged(0, TIME_S, "simulated time", above=True)
+    control_period_s: Ranged(1e-7, 1, "zero-order hold of the control law")
+    fall_angle_deg: Ranged(0, 180, "|alpha| or |beta| beyond this: status fell", above=True)
+    settle_tolerance_deg: Ranged(0, 180, "stabilised: both angles within this ...", above=True)
+    settle_window_s: Ranged(0, TIME_S, "... over the last this many seconds", above=True)
+    tau2_max_Nm: Ranged(0, 1e3, "torque saturation; null = none", above=True, optional=True)
+    f5_max_N: Ranged(0, 1e4, "force saturation; null = none", above=True, optional=True)
+    record_interval_s: Ranged(1e-7, TIME_S, "time-series sampling of recorded runs (rounded to whole steps)")
     engine: Literal["compiled", "numpy"]  # compiled (numba) closed loop, or the numpy reference engine
 
     @model_validator(mode="after")
@@ -222,19 +236,19 @@ class SimulationConfig(Section):
 class DisturbanceConfig(Section):
     """Initial tilt, impulsive torque, actuator and measurement noise (section 4, NOTES 5 and 9)."""
 
-    alpha0_deg: Annotated[float, Field(ge=-180, le=180)]
-    beta0_deg: Annotated[float, Field(ge=-180, le=180)]
-    impulse_mNm: NonNegativeFloat
+    alpha0_deg: Ranged(-180, 180, "initial pendulum tilt alpha")
+    beta0_deg: Ranged(-180, 180, "initial pendulum tilt beta")
+    impulse_mNm: Ranged(0, TORQUE_MNM, "impulsive torque on a pendulum joint")
     impulse_axis: Literal["alpha", "beta"]
-    impulse_start_s: NonNegativeFloat
-    impulse_repeat_starts_s: tuple[NonNegativeFloat, ...]  # further starts of the same impulse (Figure 9)
-    impulse_duration_s: PositiveFloat
-    noise_tau2_Nm: NonNegativeFloat
-    noise_f5_N: NonNegativeFloat
+    impulse_start_s: Ranged(0, TIME_S, "start of the impulse")
+    impulse_repeat_starts_s: RangedTuple(0, TIME_S, "further starts of the same impulse (Figure 9)", length=None)
+    impulse_duration_s: Ranged(1e-6, 10, "duration of the impulse and of each push")
+    noise_tau2_Nm: Ranged(0, 10, "actuator noise band +- this on tau2")
+    noise_f5_N: Ranged(0, 100, "actuator noise band +- this on f5")
     noise_distribution: Literal["uniform", "gaussian"]
-    measurement_noise_angle_deg: NonNegativeFloat
-    measurement_noise_s5_mm: NonNegativeFloat
-    seed: Annotated[int, Field(ge=0)]   # numpy's SeedSequence takes non-negative seeds
+    measurement_noise_angle_deg: Ranged(0, 10, "standard deviation on alpha, beta, theta2")
+    measurement_noise_s5_mm: Ranged(0, 100, "standard deviation on s5")
+    seed: Seed
     pushes: tuple[PushConfig, ...]   # torque pulses of impulse_duration_s, each with its own torques
     excitation: ExcitationConfig     # identification signal added to the command (excitation.py)
 

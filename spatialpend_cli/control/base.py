@@ -41,9 +41,12 @@ compiled_law runs on the numpy engine.
 from __future__ import annotations
 
 import importlib
-from typing import Callable, NamedTuple, Protocol
+import warnings
+from typing import Callable, NamedTuple, Protocol, TypeVar
 
 import numpy as np
+
+Design = TypeVar("Design")
 
 
 class Controller(Protocol):
@@ -125,3 +128,29 @@ class StatelessController:
 
     def state_estimate(self, internal: np.ndarray) -> None:
         return None
+
+
+class DesignError(ValueError):
+    """A controller that cannot be designed for a valid config; one line naming the part that failed
+    (the design and the config keys it is made from) and why."""
+
+
+def designed(part: str, design: Callable[[], Design], stabilises: Callable[[Design], bool]) -> Design:
+    """``design()`` (a gain from a Riccati solver, say), or DesignError naming ``part`` where the solver
+    fails or its result is not finite or does not stabilise (``stabilises``, the check of the result).
+
+    The solver's numerical warnings (an overflow, "the QZ iteration failed") stay inside: the result
+    is checked instead, so a design either holds or fails in one line, with no library warning on the way.
+    """
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        try:
+            result = design()
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            reason = " ".join(str(exc).split())
+            raise DesignError(f"{part}: the solver finds no stabilising solution ({reason})") from None
+        if not all(np.all(np.isfinite(r)) for r in (result if isinstance(result, tuple) else (result,))):
+            raise DesignError(f"{part}: the solver's gain is not finite") from None
+        if not stabilises(result):
+            raise DesignError(f"{part}: the solver's gain does not stabilise the linearised plant")
+    return result

@@ -47,7 +47,8 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli.config.base import NonNegativeFloat, PositiveFloat, Section
+from spatialpend_cli.config.base import Ranged, Section
+from spatialpend_cli.control.base import designed
 from spatialpend_cli.control.discrete import (
     dlqr_gain,
     filter_gain,
@@ -61,8 +62,8 @@ from spatialpend_cli.model import dynamics
 class LQRConfig(Section):
     """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
 
-    rho: PositiveFloat
-    gamma: PositiveFloat
+    rho: Ranged(1e-4, 1e4, "weight on the pendulum rates in Q")
+    gamma: Ranged(1e-5, 1e3, "R = gamma I")
     design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
     # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
 
@@ -71,11 +72,11 @@ class KalmanConfig(Section):
     """Kalman filter of eqs 22-27 (NOTES items 4 and 11)."""
 
     noise_model: Literal["input", "full"]
-    process_noise_tau2_Nm: PositiveFloat       # design std of the actuator noise (input model, Q_se)
-    process_noise_f5_N: PositiveFloat
-    process_noise_pendulum_Nm: NonNegativeFloat  # design std of torque noise on alpha, beta (impulses)
-    measurement_noise_angle_deg: PositiveFloat  # design std on theta2, alpha, beta (input model, R_se)
-    measurement_noise_s5_mm: PositiveFloat
+    process_noise_tau2_Nm: Ranged(1e-5, 10, "design std of the actuator noise on tau2 (input model, Q_se)")
+    process_noise_f5_N: Ranged(1e-5, 100, "design std of the actuator noise on f5")
+    process_noise_pendulum_Nm: Ranged(0, 10, "design std of torque noise on alpha, beta (impulses)")
+    measurement_noise_angle_deg: Ranged(1e-5, 10, "design std on theta2, alpha, beta (input model, R_se)")
+    measurement_noise_s5_mm: Ranged(1e-5, 100, "design std on s5")
     initial_estimate: Literal["measured", "equilibrium"]  # x_hat(0): first measurement, or x_e
     design: Literal["continuous", "discrete"]  # filter ODE in the RK4 step, or a discrete filter at the control period
 
@@ -146,10 +147,31 @@ def kalman_gain(A: np.ndarray, G: np.ndarray, Q_se: np.ndarray, R_se: np.ndarray
 
 
 def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, q_e): the nonlinear plant linearised about the configured equilibrium."""
+    """(A, B, q_e): the nonlinear plant linearised about the configured equilibrium (ValueError naming the
+    keys where the linkage cannot close there)."""
     q_eq = np.asarray(cfg.equilibrium_q())
-    A, B = dynamics.linearize(cfg.plant_params(), q_eq)
+    try:
+        A, B = dynamics.linearize(cfg.plant_params(), q_eq)
+    except ValueError as exc:
+        raise ValueError(f"{cfg.linkage_at_equilibrium()}: {exc}") from None
     return np.asarray(A, dtype=float), np.asarray(B, dtype=float), q_eq
+
+
+def _hurwitz(matrix: np.ndarray) -> bool:
+    return bool(np.all(np.linalg.eigvals(matrix).real < 0))
+
+
+def _kalman_part(cfg) -> str:
+    """The Kalman design and the keys it is made from, as a failed design names them."""
+    k = cfg.kalman
+    if k.noise_model == "full":
+        keys = f"lqr.rho = {cfg.lqr.rho:g}, lqr.gamma = {cfg.lqr.gamma:g}"
+    else:
+        keys = (f"kalman.process_noise_tau2_Nm = {k.process_noise_tau2_Nm:g}, process_noise_f5_N = "
+                f"{k.process_noise_f5_N:g}, process_noise_pendulum_Nm = {k.process_noise_pendulum_Nm:g}, "
+                f"measurement_noise_angle_deg = {k.measurement_noise_angle_deg:g}, measurement_noise_s5_mm = "
+                f"{k.measurement_noise_s5_mm:g}")
+    return f"the {k.design} Kalman filter design for these noise levels ({k.noise_model} noise model: {keys})"
 
 
 def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: float | None = None) -> np.ndarray:
@@ -167,9 +189,15 @@ def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: floa
     G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
                                        process_std=process_std, measurement_std=measurement_std)
     if period is None:
-        return kalman_gain(A, G, Q_se, R_se)
-    Ad, Gd = zero_order_hold(A, G, period)
-    M, _ = filter_gain(Ad, OUTPUT_MATRIX, Gd @ Q_se @ Gd.T, R_se)
+        return designed(_kalman_part(cfg), lambda: kalman_gain(A, G, Q_se, R_se),
+                        lambda K_f: _hurwitz(A - K_f @ OUTPUT_MATRIX))
+
+    def discrete_filter():
+        Ad, Gd = zero_order_hold(A, G, period)
+        return filter_gain(Ad, OUTPUT_MATRIX, Gd @ Q_se @ Gd.T, R_se)[0], Ad
+
+    M, _ = designed(_kalman_part(cfg), discrete_filter,   # the filter-form error propagates by (I - M C) Ad
+                    lambda found: spectral_radius((np.eye(dynamics.N_X) - found[0] @ OUTPUT_MATRIX) @ found[1]) < 1)
     return M
 
 
@@ -198,11 +226,21 @@ class LQR:
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
         design, period, delay = cfg.lqr.design, cfg.simulation.control_period_s, cfg.sensors.delay_samples
+        rho, gamma = cfg.lqr.rho, cfg.lqr.gamma
+        part = f"the {design} LQR design for these weights (lqr.rho = {rho:g}, lqr.gamma = {gamma:g}"
         if design == "continuous":
-            return cls(lqr_gain(A, B, cfg.lqr.rho, cfg.lqr.gamma), A, B, q_eq, period=period, delay=delay)
-        Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
-        Ad, Bd = zero_order_hold(A, B, period)
-        K = dlqr_gain(Ad, Bd, Q, R, delay if design == "delay_aware" else 0)
+            K_r = designed(part + ")", lambda: lqr_gain(A, B, rho, gamma), lambda K: _hurwitz(A - B @ K))
+            return cls(K_r, A, B, q_eq, period=period, delay=delay)
+        Q, R = lqr_weights(rho, gamma)
+        held = delay if design == "delay_aware" else 0
+
+        def sampled_design():
+            Ad, Bd = zero_order_hold(A, B, period)
+            return dlqr_gain(Ad, Bd, Q, R, held), Ad, Bd
+
+        K, _, _ = designed(f"{part}, simulation.control_period_s = {period:g})", sampled_design,
+                           lambda found: spectral_radius(sampled_closed_loop(
+                               found[1], found[2], found[0][:, : dynamics.N_X], found[0][:, dynamics.N_X:], held)) < 1)
         return cls(K[:, : dynamics.N_X], A, B, q_eq, design=design, period=period, delay=delay,
                    K_held=K[:, dynamics.N_X :])
 

@@ -80,7 +80,7 @@ from typing import Literal
 
 import numpy as np
 
-from spatialpend_cli.config.base import Pair, PositiveFloat, Section
+from spatialpend_cli.config.base import Ranged, RangedTuple, Section
 from spatialpend_cli.control.base import StatelessController
 from spatialpend_cli.model import dynamics
 
@@ -90,18 +90,18 @@ COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_on
 class SOSMCConfig(Section):
     """Twisting second-order sliding-mode gains of section 3.1 (diagonals)."""
 
-    Q1: Pair
-    Q2: Pair
-    Q3: Pair
-    Q4: Pair
-    Ka1: Pair
-    Ka2: Pair
-    Ka3: Pair
-    Ka4: Pair
+    Q1: RangedTuple(0, 1e4, "pendulum law's gain on s_p (alpha, beta)")
+    Q2: RangedTuple(0, 1e4, "pendulum law's gain on tanh(s_p)")
+    Q3: RangedTuple(0, 1e4, "pendulum law's gain on s_p'")
+    Q4: RangedTuple(0, 1e4, "pendulum law's gain on tanh(s_p')")
+    Ka1: RangedTuple(0, 1e4, "actuated law's gain on s_a (theta2, s5)")
+    Ka2: RangedTuple(0, 1e4, "actuated law's gain on tanh(s_a)")
+    Ka3: RangedTuple(0, 1e4, "actuated law's gain on s_a'")
+    Ka4: RangedTuple(0, 1e4, "actuated law's gain on tanh(s_a')")
     combination: Literal[COMBINATIONS]  # NOTES 10
-    outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
-    switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
-    singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
+    outer_time_scale: Ranged(1e-3, 1e3, "lambda: the actuator loop's poles times this")
+    switch_angle_deg: Ranged(0, 90, "switching only: eq 13 while both angles are below this", above=True)
+    singular_tolerance: Ranged(1e-12, 1, "|det M_pa| below this * max|entry|^2: law undefined, left_workspace")
 
 
 def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:

@@ -437,8 +437,8 @@ def linearize(params: PlantParams, q_eq=EQUILIBRIUM_Q) -> tuple[np.ndarray, np.n
     if np.any(np.abs(np.sin(alpha) * np.cos(beta)) > 1e-12) or np.any(np.abs(np.cos(alpha) * np.sin(beta)) > 1e-12):
         raise ValueError("linearize: q_eq must be an equilibrium with tau = 0 (sin(alpha) = sin(beta) = 0)")
     if not np.all(configuration_valid(q_eq, params)):
-        raise ValueError("linearize: the linkage cannot close (or is at its tangent assembly) at the equilibrium's "
-                         "theta2, s5; choose another equilibrium or link lengths")
+        raise ValueError("the linkage cannot close (or is at its tangent assembly) at the equilibrium; choose "
+                         "another equilibrium or link lengths")
     hessian_V = potential_hessian(q_eq, params)
     M = mass_matrix(q_eq, params)
     with np.errstate(invalid="ignore"):

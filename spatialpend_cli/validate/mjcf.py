@@ -85,11 +85,8 @@ def equilibrium_assembly(cfg) -> tuple[float, float, float, float]:
     theta2, s5 = cfg.equilibrium_q()[:2]
     closure = loop_closure(np.float64(theta2), np.float64(s5), cfg.link_lengths(), cfg.branch())
     if not bool(closure.valid):
-        e = cfg.equilibrium
-        raise LoopCannotClose(
-            f"equilibrium.theta2_deg = {e.theta2_deg:g}, equilibrium.s5_mm = {e.s5_mm:g}: the linkage "
-            f"{_links_text(cfg)} cannot close there, so no MuJoCo model can be assembled; choose another "
-            f"equilibrium or link lengths")
+        raise LoopCannotClose(f"{cfg.linkage_at_equilibrium()}: the linkage cannot close there, so no MuJoCo model "
+                              "can be assembled; choose another equilibrium or link lengths")
     return float(theta2), float(s5), float(closure.theta3), float(closure.theta4)
 
 
