@@ -184,6 +184,22 @@ def test_a_design_that_fails_on_a_valid_config_says_which_part_in_one_line(run_c
     assert leftovers(results_dir) == []
 
 
+LONG = "a" * 100_000
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--set", f"{LONG}=1"], ["simulate", "--set", f"simulation.{LONG}=1"],
+    ["simulate", "--set", f"simulation.{LONG}.x=1"], ["simulate", "--controller", LONG],
+    ["simulate", "--set", f"simulation.controller={LONG}"], ["sweep", LONG], ["simulate", f"--{LONG}"],
+    ["identify", "x.csv", "--params", LONG], ["calibrate", "--fit", LONG], ["simulate", "--config", LONG],
+    ["sweep", "noise", "--spec", LONG], ["validate", "--controller", LONG],
+], ids=lambda argv: " ".join(a[:20] for a in argv))
+def test_an_echoed_input_is_cut_to_a_few_hundred_characters(run_cli, argv):
+    """A 100 000-character key, name or path answered with a 100 kB line before (round three)."""
+    line = refused(run_cli(*argv))
+    assert len(line) < 600 and "characters)" in line, line
+
+
 def test_density_bins_too_fine_for_the_workspace_are_refused(run_cli, results_dir):
     refused(run_cli("workspace", *COARSE_GRID, "--set", "workspace.density_bin_mm=1e-3", "--out", "ws"),
             "workspace.density_bin_mm", "at most 1e+07")

@@ -53,6 +53,11 @@ BOMB = "".join(f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcd
 BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + BOMB
 
 
+# aliases that expand only where the last one is used, two sections down
+NESTED_BOMB = ("a: &a [x, x, x, x, x, x, x, x, x, x]\nb: &b [" + ", ".join(["*a"] * 10) + "]\nc: &c [" + ", ".join(["*b"] * 10)
+               + "]\nplant: {friction: {x: [" + ", ".join(["*c"] * 12) + "]}}\n")
+
+
 def _bomb_config(folder: Path) -> Path:
     (folder / "bomb.yaml").write_text("extends: default.yaml\n" + BOMB + "simulation: {tau2_max_Nm: *i}\n")
     return folder / "bomb.yaml"
@@ -126,7 +131,9 @@ BOUNDED_PROBES = {
     "spec_dev_zero": (lambda d: ["sweep", "noise", "--spec", "/dev/zero"], ["/dev/zero: not a regular file"]),
     "base_config_dev_zero": (lambda d: ["sweep", "noise", "--spec", str(_base_config_dev_zero(d))],
                              ["/dev/zero: not a regular file"]),
-    "alias_bomb_value": (lambda d: ["simulate", "--config", str(_bomb_config(d))], ["bomb.yaml", "aliases"]),
+    "alias_bomb_value": (lambda d: ["simulate", "--config", str(_bomb_config(d))], ["bomb.yaml", "aliases", "(under 'e')"]),
+    "alias_bomb_nested": (lambda d: ["simulate", "--config", str(_write(d / "nested_bomb.yaml", NESTED_BOMB.encode()))],
+                          ["nested_bomb.yaml", "aliases", "(under 'plant.friction.x')"]),
     "alias_bomb_extends": (lambda d: ["simulate", "--config", str(_bomb_extends(d))], ["bomb_extends.yaml", "aliases"]),
     "config_50MB": (lambda d: ["simulate", "--config", str(_big_config(d))], ["big.yaml", "at most 1 MiB"]),
     "set_100000_digits": (lambda d: ["simulate", "--set", "mechanism.L1_mm=" + "9" * 100_000],

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -53,6 +54,24 @@ def _help_option_false_when_absent(self, ctx):
 _click.core.Command.get_help_option = _help_option_false_when_absent
 
 
+MAX_ECHOED_WORD = 200     # characters of one word of a message (a name, path or value as typed) shown whole
+MAX_MESSAGE = 2000
+
+
+def bounded(message: str) -> str:
+    """``message`` with every word longer than MAX_ECHOED_WORD cut to its start and its length, and at most
+    about MAX_MESSAGE characters: what a user typed (a 100 000-character key, path or name) is echoed in a
+    few hundred characters, whichever message quotes it."""
+    message = re.sub(r"\S{%d,}" % (MAX_ECHOED_WORD + 1), _cut_word, message)
+    return message if len(message) <= MAX_MESSAGE else f"{message[:MAX_MESSAGE // 2]}... ({len(message)} characters)"
+
+
+def _cut_word(found: re.Match) -> str:
+    word = found.group()
+    core = word.rstrip(")]}:;,.'\"")          # the message's own punctuation after it stays
+    return f"{core[:60]}... ({len(core)} characters){word[len(core):]}"
+
+
 @contextmanager
 def _one_line_usage_errors() -> Iterator[None]:
     """A bad option, argument or command as one line (typer draws a box of six): what is wrong, where help is."""
@@ -66,7 +85,7 @@ def _one_line_usage_errors() -> Iterator[None]:
             message = " ".join(error.format_message().split())
             context = getattr(error, "ctx", None)
             where = f" (see {context.command_path} --help)" if context is not None else ""
-            typer.echo(f"error: {message}{where}", err=True)
+            typer.echo(f"error: {bounded(message)}{where}", err=True)
         raise typer.Exit(code=error.exit_code) from None
 
 
@@ -199,8 +218,8 @@ MaxRunStepsOption = Annotated[float, typer.Option(
 
 
 def fail(message: str) -> NoReturn:
-    """End the command with one line on stderr and exit code 2."""
-    typer.echo(f"error: {message}", err=True)
+    """End the command with one line on stderr and exit code 2 (its echoes of the input bounded)."""
+    typer.echo(f"error: {bounded(message)}", err=True)
     raise typer.Exit(code=2)
 
 
@@ -259,7 +278,7 @@ def check_workers(workers: int) -> None:
 def warn(messages: list[str]) -> None:
     """Settings that are valid but cannot give a meaningful run: one line each on stderr; the run goes on."""
     for message in messages:
-        typer.echo(f"warning: {message}", err=True)
+        typer.echo(f"warning: {bounded(message)}", err=True)
 
 
 @contextmanager

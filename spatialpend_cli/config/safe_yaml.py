@@ -48,8 +48,12 @@ class _Loader(yaml.SafeLoader):
 
     def compose_document(self):
         node = super().compose_document()
-        if node is not None and _expanded_size(node, {}) > MAX_ALIAS_EXPANSION + _distinct_size(node, set()):
-            raise yaml.YAMLError(f"aliases (*name) expand it beyond {MAX_ALIAS_EXPANSION} values; write the values out")
+        sizes: dict[int, int] = {}
+        if node is not None and _expanded_size(node, sizes) > MAX_ALIAS_EXPANSION + _distinct_size(node, set()):
+            under = _expanding_key(node, sizes)
+            where = f" (under {excerpt('.'.join(under))})" if under else ""
+            raise yaml.YAMLError(f"aliases (*name) expand it beyond {MAX_ALIAS_EXPANSION} values{where}; write the "
+                                 "values out")
         return node
 
     def construct_mapping(self, node, deep=False):
@@ -78,6 +82,16 @@ def _expanded_size(node, sizes: dict[int, int]) -> int:
     if id(node) not in sizes:
         sizes[id(node)] = 1 + sum(_expanded_size(child, sizes) for child in _children(node))
     return sizes[id(node)]
+
+
+def _expanding_key(node, sizes: dict[int, int], path: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The keys down to the deepest mapping key whose value alone expands beyond the budget (the first
+    such in the document), where the aliases sit; () if no single key's value does."""
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value in node.value:
+            if isinstance(key_node, yaml.ScalarNode) and sizes[id(value)] > MAX_ALIAS_EXPANSION:
+                return _expanding_key(value, sizes, (*path, str(key_node.value)))
+    return path
 
 
 def _distinct_size(node, seen: set[int]) -> int:
