@@ -333,15 +333,37 @@ def test_probes_are_refused_in_one_line_and_leave_the_disk_as_it_was(run_cli, re
     assert run_cli(*argv, redirect=redirect).stderr == result.stderr     # and again on a retry
 
 
-def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch):
+@pytest.mark.parametrize("force", [[], ["--force"]])
+def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch, force):
     from spatialpend_cli import config
     from spatialpend_cli.config import loading
 
     monkeypatch.setattr(loading, "installed_package_dirs", lambda: [config.SHIPPED_CONFIGS_DIR.parent.parent.resolve()])
     before = config.DEFAULT_CALIBRATED_CONFIG.read_bytes()
-    refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), "--force"),
-            "inside the installed spatialpend package")
+    line = refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), *force),
+                   "inside the installed spatialpend package")
+    assert "--force" not in line
     assert config.DEFAULT_CALIBRATED_CONFIG.read_bytes() == before
+
+
+def test_an_installed_copy_outside_site_packages_is_never_written(tmp_path):
+    """The package as a folder on PYTHONPATH (as a --target install, a user site or a system's dist-packages
+    hold it, none of them this Python's site-packages): calibrate into its shipped config, with or without
+    --force, and a results folder inside it are refused before any work, and its files stay as they were."""
+    site = tmp_path / "site"
+    shutil.copytree(Path(DEFAULT_CONFIG).parent.parent, site / "spatialpend_cli", ignore=shutil.ignore_patterns("__pycache__"))
+    shipped = site / "spatialpend_cli" / "configs" / "paper_calibrated.yaml"
+    before = disk(site)
+    env = dict(os.environ, PYTHONPATH=str(site), OPENBLAS_NUM_THREADS="1")
+    command = [sys.executable, "-c", "import sys; from spatialpend_cli.cli.shell import main; sys.argv[0] = 'spatialpend'; main()"]
+    for argv, expected in [(["calibrate", "--write-config", str(shipped)], "--write-config"),
+                           (["calibrate", "--write-config", str(shipped), "--force"], "--write-config"),
+                           (["linearize", "--set", f"output.results_dir={site / 'spatialpend_cli' / 'results'}"],
+                            "output.results_dir")]:
+        done = subprocess.run(command + argv, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert done.stderr.startswith(f"error: {expected} ") and "inside the installed spatialpend package" in done.stderr
+    assert disk(site) == before
 
 
 def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, runner):

@@ -204,13 +204,13 @@ def calibrate(
     from ..output import atomic_write_text
 
     target = Path(write_config)
+    if inside_installed_package(target):     # with or without --force: an installed copy is never written
+        fail(f"--write-config {write_config}: inside the installed spatialpend package; write the "
+             f"calibrated config elsewhere (the default is {CALIBRATE_TARGET} under the current folder)")
     if target.is_dir():
         fail(f"--write-config {excerpt(str(write_config))}: is a folder; give the file to write, e.g. {CALIBRATE_TARGET}")
     if target.exists() and not target.is_file() or any(p.exists() and not p.is_dir() for p in target.parents):
         fail(f"--write-config {excerpt(str(write_config))}: not a regular file in a folder; give the file to write")
-    if inside_installed_package(target):
-        fail(f"--write-config {target}: inside the installed spatialpend package; write the calibrated config "
-             f"elsewhere (the default is {CALIBRATE_TARGET} under the current folder)")
     cfg = load(config, set_)
     names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
     if unknown := [n for n in names if n not in PLANT_FIT_KEYS]:

@@ -291,8 +291,12 @@ def open_run(cfg: Config, out: str | None, force: bool, command: str, resume: bo
     With ``same_config``, a folder continued (``--resume``) must hold this very config: its
     finished chunks would otherwise be mixed with the new config's.
     """
+    from ..config import inside_installed_package
     from ..output import RunFolder, RunFolderError
 
+    if inside_installed_package(cfg.output.results_dir):
+        fail(f"output.results_dir {cfg.output.results_dir}: inside the installed spatialpend package; set "
+             "it to a folder of yours")
     try:
         folder = RunFolder.create(cfg.output.results_dir, out, command=command, force=force, resume=resume,
                                   resumable=resumable)

@@ -308,11 +308,24 @@ def installed_package_dirs() -> list[Path]:
     return [Path(sysconfig.get_paths()[name]).resolve() for name in ("purelib", "platlib")]
 
 
-def inside_installed_package(path: Path | str) -> bool:
-    """Whether ``path`` lies in this package as installed in site-packages (not in a source checkout)."""
+def source_checkout() -> bool:
+    """Whether this package runs from a source checkout (its pyproject.toml beside it: an editable install or
+    the tree itself), where `calibrate` writes the shipped config on purpose. Anywhere else it is an installed
+    copy (site-packages, a --user or --target install, a system's dist-packages, a folder on PYTHONPATH)."""
     package = SHIPPED_CONFIGS_DIR.parent.resolve()
-    return (any(package.is_relative_to(site) for site in installed_package_dirs())
-            and Path(path).resolve().is_relative_to(package))
+    return ((package.parent / "pyproject.toml").is_file()
+            and not any(package.is_relative_to(site) for site in installed_package_dirs()))
+
+
+def inside_installed_package(path: Path | str) -> bool:
+    """Whether ``path`` (through any symbolic link) lies in this package's folder and the package is an
+    installed copy, never to be written (not a source checkout: :func:`source_checkout`)."""
+    package = SHIPPED_CONFIGS_DIR.parent.resolve()
+    try:
+        inside = Path(path).resolve().is_relative_to(package)
+    except (OSError, ValueError):          # a name no file system takes (a NUL): not a path into anything
+        return False
+    return inside and not source_checkout()
 
 
 def extends_reference(base: Path | str, target: Path | str) -> str:
