@@ -368,15 +368,18 @@ def test_an_installed_copy_outside_site_packages_is_never_written(tmp_path):
 
 def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, runner):
     """A read-only folder inside the old run: refused up front, nothing moved (and as root too:
-    the command runs as an unprivileged user, for whom permissions hold)."""
+    the command runs as an unprivileged user, for whom permissions hold). That user reads its own
+    copy of the config: the checkout may lie in a folder only root can read (/root, a 0700 folder)."""
     import tempfile
 
     from spatialpend_cli.cli import app
 
     root = Path(tempfile.mkdtemp(prefix="spatialpend-"))
     try:
-        results = root / "results"
-        assert run_cli("linearize", "--out", "keep", "--set", f"output.results_dir={results}", redirect=False).exit_code == 0
+        results, config = root / "results", root / "default.yaml"
+        shutil.copyfile(DEFAULT_CONFIG, config)
+        common = ["--config", str(config), "--set", f"output.results_dir={results}"]
+        assert run_cli("linearize", "--out", "keep", *common, redirect=False).exit_code == 0
         (results / "keep" / "sub").mkdir()
         (results / "keep" / "sub" / "mine.txt").write_text("mine")
         as_root = os.geteuid() == 0
@@ -385,7 +388,7 @@ def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, r
                 os.chown(path, 65534, -1)                    # nobody's
         (results / "keep" / "sub").chmod(0o555)
         before = disk(root)
-        argv = ["linearize", "--out", "keep", "--force", "--set", f"output.results_dir={results}"]
+        argv = ["linearize", "--out", "keep", "--force", *common]
         for _ in range(2):                                   # and the same again on a retry
             if as_root:
                 os.seteuid(65534)
