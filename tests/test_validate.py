@@ -216,6 +216,24 @@ def test_validate_command_writes_its_outputs(run_cli, results_dir):
     assert model.nv == 6 and model.neq == 1 and model.nu == 2
 
 
+def test_an_unstable_sampled_loop_is_said_to_be_unstable_not_a_model_mismatch(run_cli, results_dir):
+    """At a 1 ms control period the sampled LQR loop is unstable (spectral radius 1.64): both plants fall
+    from the round-off it amplifies (MuJoCo's, at rest before the impulse, at 0.08 s; ours only after it).
+    The closed loops are skipped with that reason, the other checks decide: exit 0 (it failed the cross-check
+    with 'ours fell, MuJoCo fell' before)."""
+    result = run_cli("validate", "--duration", "0.2", "--cases", "1", "--set", "simulation.control_period_s=0.001",
+                     "--out", "v")
+    assert result.exit_code == 0, result.output
+    assert "warning: simulation.control_period_s = 0.001 s: the sampled LQR loop" in result.stderr
+    skipped = [line for line in result.stdout.splitlines() if line.startswith("SKIP")]
+    assert len(skipped) == 2 and all("the sampled loop is unstable at simulation.control_period_s = 0.001 s "
+                                     "(spectral radius 1.64" in line for line in skipped), result.stdout
+    assert result.stdout.splitlines()[-1].startswith("4/4 checks passed (2 skipped: the sampled loop is unstable)")
+    summary = json.loads((results_dir / "v" / "summary.json").read_text())
+    assert summary["passed"] is True and [c["skipped"] for c in summary["checks"]] == [False] * 4 + [True] * 2
+    assert all(r["unstable_loop"] and r["ours"]["status"] == "fell" for r in summary["closed_loop"].values())
+
+
 def test_validate_where_the_loop_cannot_close_is_one_line(run_cli, results_dir):
     result = run_cli("validate", "--set", "equilibrium.s5_mm=700", "--out", "v")
     assert result.exit_code == 2

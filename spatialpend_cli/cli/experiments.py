@@ -230,9 +230,12 @@ def validate(
         folder.write_json("summary.json", result.summary)
     for check in result.checks:
         typer.echo(check["line"])
-    passed = sum(c["passed"] for c in result.checks)
-    typer.echo(f"{passed}/{len(result.checks)} checks passed; wrote {folder.path}")
-    if passed < len(result.checks):
+    compared = [c for c in result.checks if not c["skipped"]]
+    passed = sum(c["passed"] for c in compared)
+    skipped = len(result.checks) - len(compared)
+    typer.echo(f"{passed}/{len(compared)} checks passed" + (f" ({skipped} skipped: the sampled loop is unstable)" if skipped
+                                                            else "") + f"; wrote {folder.path}")
+    if passed < len(compared):
         raise typer.Exit(code=1)
 
 

@@ -83,7 +83,7 @@ def validate_values(output: SweepOutput, spec: ValidateSweepSpec, cfg: Config) -
     s = output.summary
     if "skipped" in s:
         return {}, [s["skipped"]]
-    checks = s["checks"]
+    checks = [c for c in s["checks"] if not c.get("skipped")]   # skipped: an unstable sampled loop compares no models
     passed = sum(c["passed"] for c in checks)
     floors, engine = s["floors"], s["engine"]
     values = {
