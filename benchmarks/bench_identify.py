@@ -13,7 +13,7 @@ import time
 
 from spatialpend_cli import simulate as sim
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
-from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, log as il
+from spatialpend_cli.identify import DEFAULT_PARAMETERS, fit as idf, keys, log as il
 from spatialpend_cli.model import regressor as rg
 
 TARGET_S = 30.0
@@ -32,7 +32,7 @@ def main() -> None:
     result = sim.simulate_configs([cfg])
     simulate_s = time.perf_counter() - start
     log = il.check_log("rig", sim.time_series_columns(result, 0, sim.simulated_plant(cfg), cfg.actuators.time_constant_s))
-    names = idf.parameter_names(DEFAULT_PARAMETERS)
+    names = keys.parameter_names(DEFAULT_PARAMETERS)
     start = time.perf_counter()
     fit = idf.identify([log], base, names, idf.IdentifyOptions(cutoff_hz=12.0, segment_s=0.5, refine_s=args.refine))
     identify_s = time.perf_counter() - start
@@ -43,8 +43,9 @@ def main() -> None:
           f"({'met' if identify_s < TARGET_S else 'NOT met'})")
     for name, fitted, se in zip(names, fit.fitted, fit.standard_error):
         print(f"  {name:<24} fitted {fitted:<12.6g} true {truth[name]:<12.6g} error {fitted / truth[name] - 1:+7.2%} "
-              f"(se {se / truth[name]:.1%})")
+              f"(se {se / truth[name]:.1%}, {(fitted - truth[name]) / se:+.2f} of them)")
     print("held-out RMS / range: " + ", ".join(f"{v:.2%}" for v in fit.heldout_rms_of_range))
+    print("flags: " + ("; ".join(fit.flags) or "none"))
 
 
 if __name__ == "__main__":

@@ -11,10 +11,10 @@ from pathlib import Path
 from types import UnionType
 from typing import Annotated, Any, Union, get_args, get_origin
 
-import annotated_types
 import yaml
 
 from spatialpend_cli.config import DEFAULT_CONFIG
+from spatialpend_cli.config.base import number_range
 
 TINY_RUN = ["--duration", "0.01"]
 
@@ -102,30 +102,14 @@ class RangedKey:
         return values + ([] if self.low < 1e-300 <= self.high or self.integer else [1e-300])
 
 
-def _bounds(metadata) -> tuple[float | None, float | None, bool]:
-    low = high = None
-    above = False
-    for item in metadata:
-        for constraint in getattr(item, "metadata", [item]):
-            if isinstance(constraint, annotated_types.Ge):
-                low = constraint.ge
-            elif isinstance(constraint, annotated_types.Gt):
-                low, above = constraint.gt, True
-            elif isinstance(constraint, annotated_types.Le):
-                high = constraint.le
-    return low, high, above
-
-
-def _number_bounds(annotation) -> tuple[float | None, float | None, bool, bool] | None:
-    """(low, high, above, integer) of a number type (maybe Annotated, maybe within an Optional), else None."""
-    if get_origin(annotation) is Annotated:
-        base, *metadata = get_args(annotation)
-        found = _number_bounds(base)
-        return (*_bounds(metadata), found[3]) if found else None
-    if get_origin(annotation) in (Union, UnionType):
-        found = [b for a in get_args(annotation) if a is not type(None) and (b := _number_bounds(a))]
-        return found[0] if found else None
-    return (None, None, False, annotation is int) if annotation in (int, float) else None
+def _number_bounds(annotation, metadata=()) -> tuple[float | None, float | None, bool, bool] | None:
+    """(low, high, above, integer) of a number type (config.base.number_range), else None."""
+    found = number_range(annotation, metadata)
+    if found is None:
+        return None
+    while get_origin(annotation) in (Annotated, Union, UnionType):
+        annotation = next(a for a in get_args(annotation) if a is not type(None))
+    return (*found, annotation is int)
 
 
 def ranged_keys(config) -> list[RangedKey]:
@@ -153,11 +137,8 @@ def ranged_keys(config) -> list[RangedKey]:
                 if (bounds := _number_bounds(number)) is not None:
                     found.append(RangedKey(f"{key}.{get_args(parameter_type)[0]}", *bounds, described, "factor",
                                            get_args(parameter_type)[0]))
-            elif (bounds := _number_bounds(annotation)) is not None:
-                low, high, above = _bounds(info.metadata)
-                if low is None and high is None:
-                    low, high, above = bounds[:3]
-                found.append(RangedKey(key, low, high, above, bounds[3], described, form, current))
+            elif (bounds := _number_bounds(annotation, info.metadata)) is not None:
+                found.append(RangedKey(key, *bounds, described, form, current))
 
     for section in type(config).model_fields:
         walk(None, getattr(config, section), f"{section}.")

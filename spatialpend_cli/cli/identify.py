@@ -51,16 +51,17 @@ def identify(
                                                       "the log interval).")] = None,
     max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
 ) -> None:
-    """Fit the plant's parameters to logged runs; write identified.yaml, parameters.csv, summary.json, heldout.png."""
+    """Fit the plant's parameters to logged runs; write identified.yaml, parameters.csv, summary.json, heldout.png
+    (exit 1, and the first line says why, where the fit is not to be trusted)."""
     import pandas as pd
 
     from ..figures.identify import figure_heldout
-    from ..identify import fit as idf
+    from ..identify import fit as idf, keys, outputs
     from ..identify.log import LogError, read_log
 
     cfg = load(config, set_)
     try:
-        names = idf.parameter_names(params)
+        names = keys.parameter_names(params)
         options = idf.IdentifyOptions(cutoff_hz=cutoff_hz, holdout_fraction=holdout, segment_s=segment_s,
                                       refine_s=refine_s, integration_dt=step_s)
         records = [read_log(path) for path in logs]
@@ -70,22 +71,25 @@ def identify(
     try:
         estimate = identify_cost([r.t.size for r in records], records[0].dt, len(names), options,
                                  f"{typed} on {sum(r.t.size for r in records)} log samples")
-    except ValueError as exc:           # segments too short for the logs' interval
+        idf.check_logs(records, cfg.plant_params(), options)     # a force of the wrong size: before any work
+    except ValueError as exc:           # segments too short for the logs' interval, a force in mN
         fail(str(exc))
     check_cost(estimate, "identify", max_run_steps)
-    truth = idf.simulation_truth(logs)
+    truth = outputs.simulation_truth(logs)
     with open_run(cfg, out, force, "identify") as folder:
         announce(estimate)
         try:
             result = idf.identify(records, cfg.plant_params(), names, options)
         except ValueError as exc:
             fail(str(exc))
-        table = pd.DataFrame(idf.parameter_rows(result, truth))
+        table = pd.DataFrame(outputs.parameter_rows(result, truth))
         folder.write_csv("parameters.csv", table)
-        folder.write_text("identified.yaml", idf.identified_config_text(config, folder.path / "identified.yaml",
+        folder.write_text("identified.yaml", outputs.identified_config_text(config, folder.path / "identified.yaml",
                                                                         result))
-        folder.write_json("summary.json", idf.summary(result, cfg.plant_params(), [str(p) for p in logs]))
+        folder.write_json("summary.json", outputs.summary(result, cfg.plant_params(), [str(p) for p in logs]))
         folder.save_figure("heldout.png", figure_heldout(result.heldout))
+    if result.flags:           # the fit is written for a look, but is not to be used as it is
+        typer.echo(f"UNTRUSTWORTHY  {'; '.join(result.flags)} (docs/identify.md, \"What a fit needs\")")
     for row in table.itertuples():
         true = "" if pd.isna(getattr(row, "true", float("nan"))) else f"  true {row.true:.6g}"
         typer.echo(f"{row.config_key:<38} start {row.start:<11.6g} fitted {row.fitted:<11.6g} "
@@ -94,6 +98,8 @@ def identify(
         f"{n} {v:.2%}" for n, v in zip(("theta2", "s5", "alpha", "beta"), result.heldout_rms_of_range)))
     typer.echo(f"regressor condition number {result.condition_number:.3g}; {result.message}")
     typer.echo(f"wrote {folder.path}")
+    if result.flags:
+        raise typer.Exit(code=1)
 
 
 @app.command()

@@ -5,8 +5,11 @@ The sections themselves are in sections.py, the Config model and the file handli
 
 from __future__ import annotations
 
-from typing import Annotated, Any, get_args
+from collections.abc import Sequence
+from types import UnionType
+from typing import Annotated, Any, Union, get_args, get_origin
 
+import annotated_types
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from . import ConfigError  # noqa: F401 (re-exported)
@@ -40,6 +43,30 @@ def Ranged(low: float, high: float, description: str, *, above: bool = False, op
     kind = _bounded(low, high, above, number)
     kind = kind | None if optional else kind
     return Annotated[kind, Field(description=f"{description} {interval_text(low, high, above)}")]
+
+
+def number_range(annotation: Any, metadata: Sequence = ()) -> tuple[float | None, float | None, bool] | None:
+    """(low, high, above) of a number type as Ranged makes it (bounds in its Annotated metadata, maybe within an
+    Optional; a field's own ``metadata`` first), None if it is not a number; a bound it lacks is None."""
+    if get_origin(annotation) is Annotated:
+        base, *inner = get_args(annotation)
+        return number_range(base, [*metadata, *inner])
+    if get_origin(annotation) in (Union, UnionType):
+        found = [r for a in get_args(annotation) if a is not type(None) and (r := number_range(a, metadata))]
+        return found[0] if found else None
+    if annotation not in (int, float):
+        return None
+    low = high = None
+    above = False
+    for item in metadata:
+        for constraint in getattr(item, "metadata", [item]):       # a FieldInfo holds its constraints
+            if isinstance(constraint, annotated_types.Ge):
+                low = constraint.ge
+            elif isinstance(constraint, annotated_types.Gt):
+                low, above = constraint.gt, True
+            elif isinstance(constraint, annotated_types.Le):
+                high = constraint.le
+    return low, high, above
 
 
 def RangedTuple(low: float, high: float, description: str, *, above: bool = False, length: int | None = 2) -> Any:

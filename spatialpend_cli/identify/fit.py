@@ -18,6 +18,13 @@ all lengths, stay at the base plant's values):
    scipy.optimize.least_squares. The pendulum is unstable open loop, so the log is cut into
    short segments (multiple shooting), each starting from its own initial state, fitted beside
    the parameters. Jacobians by forward differences, every perturbed plant one row of a batch.
+   Its standard errors are cluster-robust, the clusters blocks of CLUSTER_SAMPLES consecutive
+   samples of a segment (the sandwich B M B, B = (J^T J)^-1, M the sum over blocks of each one's
+   score outer product, times G / (G - 1) for G blocks): neighbouring residuals are correlated (the
+   encoders' quantisation of a slowly moving angle: its lag-1 autocorrelation is 0.5 on the
+   shipped experiment and 0.86 on a weak one, gone by lag 10), and s^2 (J^T J)^-1, which assumes
+   them independent, was 2-4 times too small on short or weakly exciting logs. A fit stopped by its
+   evaluation budget continues once from where it stopped.
 
 The last `holdout_fraction` of every log is not fitted: the predicted positions there (segments
 from the filtered state at each segment's start) are compared with the measured ones.
@@ -25,21 +32,16 @@ from the filtered state at each segment's start) are compared with the measured 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ..model import dynamics, regressor
-from . import IdentifyOptions
+from . import IdentificationError, IdentifyOptions, checks
 from .log import Log
 
 N_Q = dynamics.N_Q
 STATE_SCALE = np.array([1e-3, 1e-4, 1e-3, 1e-3, 1e-2, 1e-3, 1e-2, 1e-2])   # rad, m, rad/s, m/s: segment states
 MAX_CONDITION = 1e7
-
-
-class IdentificationError(ValueError):
-    """A fit the logs cannot support (unidentifiable or unexcited parameters); one line."""
 
 
 @dataclass
@@ -59,6 +61,10 @@ class Identification:
     heldout: dict = field(repr=False)      # t, measured, predicted (n, 4) of the held-out segments of the first log
     refined: bool = False
     message: str = ""
+    converged: bool = True                 # the output-error fit ended on a tolerance, not on its budget
+    evaluations: int = 0                   # of the output-error fit's residuals
+    flags: list[str] = field(default_factory=list)   # why the fit is not to be trusted (checks.py); [] if it is
+    regressor_start_used: bool = True      # the regressor fit was physical, so a candidate start of the output error
 
     def fitted_values(self) -> dict[str, float]:
         return dict(zip(self.names, map(float, self.fitted)))
@@ -135,10 +141,10 @@ def _regressor_rows(prepared: list[_Prepared], params, edge: int):
     return np.concatenate(Ys), np.concatenate(rhs)
 
 
-def regressor_fit(prepared: list[_Prepared], params, names, edge: int):
-    """(theta, standard errors, condition number, rms per row) of the weighted least squares of step 1."""
+def regressor_fit(Y: np.ndarray, rhs: np.ndarray, params, names, edge: int):
+    """(theta, standard errors, condition number, rms per row) of the weighted least squares of step 1 on the rows
+    of _regressor_rows (filter edges of `edge` samples dropped)."""
     values = regressor.physical_values(params)
-    Y, rhs = _regressor_rows(prepared, params, edge)
     if Y.shape[0] < 10 * len(names):
         raise IdentificationError(f"the logs' training parts hold {Y.shape[0]} usable samples once the filter's "
                                   f"{edge} at each end are dropped; log longer (or raise --cutoff-hz)")
@@ -276,9 +282,19 @@ class _OutputError:
         return J.reshape(-1, J.shape[-1])
 
 
-def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weights, max_nfev):
-    """(theta, standard errors, rms per coordinate, message) of the output-error least squares of step 2,
-    from the better (lower output error) of the candidate starts."""
+@dataclass(frozen=True)
+class _OutputErrorFit:
+    theta: np.ndarray
+    standard_error: np.ndarray     # cluster-robust (module docstring)
+    rms: list[float]               # residual per coordinate, SI
+    message: str
+    converged: bool
+    evaluations: int
+
+
+def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weights, max_nfev) -> _OutputErrorFit:
+    """The output-error least squares of step 2 from the better (lower output error) of the candidate starts;
+    one that stops on its budget of max_nfev evaluations continues once from where it stopped."""
     import scipy.optimize
 
     starts = [np.asarray(s, dtype=float) for s in starts]
@@ -288,19 +304,48 @@ def output_error_fit(params, names, starts, seg: _Segments, dt, substeps, weight
     tolerances = dict(x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
     # Levenberg-Marquardt converges in a few iterations here; trust-region reflective with bounds (no negative
     # mass or friction) only where it left some parameter negative, from there
-    sol = scipy.optimize.least_squares(problem.fun, z0, jac=problem.jac, method="lm", max_nfev=max_nfev, **tolerances)
+    evaluations = 0
+
+    def solve(z, **bounded):
+        nonlocal evaluations
+        for _ in range(2):                     # the budget, then once more from where it stopped
+            sol = scipy.optimize.least_squares(problem.fun, z, jac=problem.jac, max_nfev=max_nfev, **bounded,
+                                               **tolerances)
+            evaluations += sol.nfev
+            if sol.status != 0:
+                break
+            z = sol.x
+        return sol
+
+    sol = solve(z0, method="lm")
     if np.any(sol.x[: len(names)] < 0):
         lower = np.concatenate([np.zeros(len(names)), np.full(8 * problem.n_seg, -np.inf)])
-        sol = scipy.optimize.least_squares(problem.fun, np.clip(sol.x, lower, None), jac=problem.jac, method="trf",
-                                           bounds=(lower, np.inf), max_nfev=max_nfev, **tolerances)
+        sol = solve(np.clip(sol.x, lower, None), method="trf", bounds=(lower, np.inf))
     theta, _ = problem.unpack(sol.x)
-    J = sol.jac
-    dof = max(J.shape[0] - J.shape[1], 1)
-    s2 = 2 * sol.cost / dof
-    cov = np.linalg.pinv(J.T @ J)[: len(names), : len(names)] * s2
-    se = np.sqrt(np.clip(np.diag(cov), 0, None)) * problem.theta_scale
+    se = _clustered_standard_errors(sol.jac, sol.fun, problem.n_seg, len(names)) * problem.theta_scale
     residual = sol.fun.reshape(problem.n_seg, -1, N_Q) / weights
-    return theta, se, np.sqrt(np.mean(residual**2, axis=(0, 1))).tolist(), sol.message
+    return _OutputErrorFit(theta, se, np.sqrt(np.mean(residual**2, axis=(0, 1))).tolist(), str(sol.message),
+                           sol.status != 0, evaluations)
+
+
+CLUSTER_SAMPLES = 25
+"""Consecutive log samples per cluster of the standard errors. Over 8 seeds of the shipped experiment (12 s of
+log, 12 segments fitted) the truth lay within one standard error of 71 % of the fits and within two of 98 % with
+these (blocks of 10: 82 %, 100 %; of 50: 68 %, 91 %; whole segments: 61 %, 93 %, and with 4 segments only a
+rank-deficient sum; independent samples: 48 %, 89 %)."""
+
+
+def _clustered_standard_errors(J: np.ndarray, r: np.ndarray, n_seg: int, n_theta: int) -> np.ndarray:
+    """Standard errors of the first n_theta unknowns, cluster-robust with blocks of CLUSTER_SAMPLES samples
+    of each segment as clusters (rows segment-major, then by sample, N_Q coordinates each): sqrt(diag(B M B)),
+    B = (J^T J)^+, M = G / (G - 1) sum_g s_g s_g^T, s_g = J_g^T r_g (module docstring)."""
+    samples = J.shape[0] // (n_seg * N_Q)
+    per_sample = np.einsum("nlcp,nlc->nlp", J.reshape(n_seg, samples, N_Q, -1), r.reshape(n_seg, samples, N_Q))
+    scores = np.add.reduceat(per_sample, np.arange(0, samples, CLUSTER_SAMPLES), axis=1).reshape(-1, J.shape[1])
+    clusters = scores.shape[0]
+    bread = np.linalg.pinv(J.T @ J)
+    meat = scores.T @ scores * clusters / max(clusters - 1, 1)
+    return np.sqrt(np.clip(np.diag(bread @ meat @ bread)[:n_theta], 0, None))
 
 
 def initial_states(params, seg: _Segments, dt, substeps, weights) -> np.ndarray:
@@ -368,7 +413,8 @@ def run_steps(samples: list[int], dt: float, n_params: int, options: IdentifyOpt
     substeps steps) of the output-error fit (two starts tried, then per iteration the residual and a
     forward-difference Jacobian of 1 + n_params + 8 runs per segment) and of each held-out segment's
     initial-state fit (1 + 8 runs per iteration, then the prediction), at the typical iteration counts
-    FIT_ITERATIONS and HELDOUT_ITERATIONS (max_nfev allows about twice as many); at once, one Jacobian's
+    FIT_ITERATIONS and HELDOUT_ITERATIONS (max_nfev allows about twice as many, four times where a fit stopped by it
+    continues); at once, one Jacobian's
     runs with their held inputs and recorded states, or the fit's dense Jacobian and the solver's copy; the
     solver's time, a QR of that Jacobian (2 m n^2 flops) per iteration."""
     plan = _Plan.of(dt, len(samples), options)
@@ -388,11 +434,29 @@ def run_steps(samples: list[int], dt: float, n_params: int, options: IdentifyOpt
     return float(runs * steps), solver_s, at_once, plan.substeps
 
 
+def _checked_rows(logs: list[Log], params, options: IdentifyOptions, edge: int):
+    """The logs prepared, their regressor rows and right-hand sides; IdentificationError where a logged force
+    is of the wrong size for the logged motion (checks.check_force_scale)."""
+    prepared = [prepare(log, options) for log in logs]
+    Y, rhs = _regressor_rows(prepared, params, edge)
+    checks.check_force_scale(Y, rhs, params)
+    return prepared, Y, rhs
+
+
+def check_logs(logs: list[Log], params: dynamics.PlantParams, options: IdentifyOptions = IdentifyOptions()) -> None:
+    """What identify refuses of the logs before any fit (IdentificationError, one line): the command checks it
+    first, so a log of the wrong units costs nothing and says only that."""
+    _checked_rows(logs, params, options, _Plan.of(logs[0].dt, len(logs), options).edge)
+
+
 def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ...],
              options: IdentifyOptions = IdentifyOptions()) -> Identification:
     """Fit the parameters `names` (regressor.PHYSICAL_NAMES) of the plant params to the logs (module docstring).
 
-    IdentificationError if they are only identifiable in combination, or the logs do not excite them.
+    IdentificationError if they are only identifiable in combination, the logs do not excite them, a logged
+    force is of the wrong size for the motion, or the fitted values are physically impossible (checks.py); the
+    result's flags say why a fit is not to be trusted (too little excitation, residuals the model does not
+    explain, no convergence), [] where it is.
     """
     structural_check(params, names)
     dts = {round(log.dt, 12) for log in logs}
@@ -401,19 +465,32 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     dt = logs[0].dt
     plan = _Plan.of(dt, len(logs), options)
     substeps, edge, length = plan.substeps, plan.edge, plan.length
-    prepared = [prepare(log, options) for log in logs]
+    prepared, Y, rhs = _checked_rows(logs, params, options, edge)
     values = regressor.physical_values(params)
     start = np.array([values[n] for n in names], dtype=float)
-    theta_ls, se_ls, condition, rms_ls = regressor_fit(prepared, params, names, edge)
+    steps = checks.encoder_steps(logs)
+    flags = checks.excitation_flags(logs, steps)
+    theta_ls, se_ls, condition, rms_ls = regressor_fit(Y, rhs, params, names, edge)
     weights = 1.0 / np.maximum(np.concatenate([p.log.q[p.train] for p in prepared]).std(axis=0), 1e-9)
     theta, se, rms_oe, message, refined = theta_ls, se_ls, None, "regressor fit only (refine_s = 0)", False
+    converged, evaluations = True, 0
+    physical_start = checks.fit_bound_problem(names, theta_ls, start) is None
     if options.refine_s > 0:
         seg = _join([_segments(p, p.train, length, plan.fitted_per_log, edge) for p in prepared])
         _check_fitted(seg.x0.shape[0], options)
         if seg.x0.shape[0]:
-            theta, se, rms_oe, message = output_error_fit(params, names, [theta_ls, start], seg, dt, substeps,
-                                                          weights, options.max_nfev)
-            refined = True
+            fit = output_error_fit(params, names, [theta_ls, start] if physical_start else [start], seg, dt,
+                                   substeps, weights, options.max_nfev)
+            theta, se, rms_oe, message, refined = fit.theta, fit.standard_error, fit.rms, fit.message, True
+            converged, evaluations = fit.converged, fit.evaluations
+            flags += checks.segment_flags(seg.x0.shape[0], options.segment_s, steps)
+    checks.check_fit_bounds(names, theta, start)
+    if not refined and any(s is not None for s in steps):
+        flags.append("a regressor fit alone (--refine-s 0) on quantised logs: differentiating the encoders' steps "
+                     "biases it by tens of percent, and its standard errors assume independent samples")
+    if not converged:
+        flags.append(f"the output-error fit did not converge within {evaluations} evaluations ({message})")
+    flags += checks.residual_flags(rms_oe, steps)
     fitted_plant = regressor.with_physical_values(params, _with(values, names, theta))
     fitted_rows = _plant_rows(fitted_plant, [{}])
     scores, shown = [], None
@@ -434,102 +511,4 @@ def identify(logs: list[Log], params: dynamics.PlantParams, names: tuple[str, ..
     span = np.maximum(measured.max(axis=0) - measured.min(axis=0), 1e-12)
     heldout = (np.sqrt(np.nanmean((predicted - measured) ** 2, axis=0)) / span).tolist()
     return Identification(tuple(names), start, theta_ls, se_ls, np.asarray(theta), np.asarray(se), condition, rms_ls,
-                          rms_oe, heldout, shown, refined, str(message))
-
-
-FRICTION_KEYS = {"theta2_viscous": "theta2_viscous_Nms", "theta2_coulomb": "theta2_coulomb_Nm",
-                 "s5_viscous": "s5_viscous_Ns_m", "s5_coulomb": "s5_coulomb_N", "pendulum_viscous": "pendulum_viscous_Nms"}
-GEOMETRY_KEYS = ("L1_mm", "L2_mm", "L3_mm", "L4_mm", "pendulum_length_mm", "gravity_m_s2")
-
-
-def config_key(name: str) -> tuple[str, float]:
-    """(config key, factor from SI to the key's unit) of a PHYSICAL_NAMES parameter."""
-    from ..config import PLANT_FIT_KEYS
-
-    if name in FRICTION_KEYS:
-        return f"plant.friction.{FRICTION_KEYS[name]}", 1.0
-    key, factor = PLANT_FIT_KEYS[name]
-    return f"plant.{key}", factor
-
-
-def parameter_names(text: str) -> tuple[str, ...]:
-    """PHYSICAL_NAMES of the comma-separated config keys in text (with or without 'plant.'); ValueError names a bad one."""
-    by_key = {config_key(n)[0]: n for n in regressor.PHYSICAL_NAMES}
-    names = []
-    for item in (part.strip() for part in text.split(",")):
-        if not item:
-            continue
-        key = item if item.startswith("plant.") else f"plant.{item}"
-        key = key if key in by_key else key.replace("plant.", "plant.friction.", 1)
-        if key not in by_key:
-            bare = item.removeprefix("plant.").removeprefix("mechanism.")
-            if bare in GEOMETRY_KEYS:
-                raise ValueError(f"--params {item}: a length (or gravity) is geometry, known from the drawing: not fitted")
-            raise ValueError(f"--params {item}: not a fittable plant key; choose from "
-                             + ", ".join(k.removeprefix("plant.") for k in by_key))
-        names.append(by_key[key])
-    if not names:
-        raise ValueError("--params: name at least one plant key to fit")
-    return tuple(dict.fromkeys(names))
-
-
-def simulation_truth(logs) -> dict[str, float] | None:
-    """{name: SI value} of the simulated plant when every log sits in a run folder of `simulate` (its config.yaml
-    knows the plant, plant_mismatch included) and they agree; else None."""
-    from ..config import ConfigError, load_config
-    from ..simulate import simulated_plant
-
-    truths = []
-    for log in logs:
-        path = Path(log).parent / "config.yaml"
-        if not path.is_file():
-            return None
-        try:
-            truths.append(regressor.physical_values(simulated_plant(load_config(path))))
-        except (ConfigError, OSError, ValueError):
-            return None
-    return truths[0] if all(t == truths[0] for t in truths) else None
-
-
-def parameter_rows(result: Identification, truth: dict | None) -> list[dict]:
-    """parameters.csv: name, config key, start, regressor fit, fitted, standard error (key units), true if known."""
-    rows = []
-    for i, name in enumerate(result.names):
-        key, factor = config_key(name)
-        row = {"parameter": name, "config_key": key, "start": result.start[i] * factor,
-               "regressor_fit": result.regressor_fit[i] * factor, "fitted": result.fitted[i] * factor,
-               "standard_error": result.standard_error[i] * factor}
-        if truth is not None:
-            row["true"] = truth[name] * factor
-        rows.append(row)
-    return rows
-
-
-def identified_config_text(base: Path, target: Path, result: Identification) -> str:
-    """identified.yaml: extends the base config and sets only the fitted plant keys."""
-    from ..config import extends_reference
-
-    plant, friction = [], []
-    for name, value in result.fitted_values().items():
-        key, factor = config_key(name)
-        (friction if key.startswith("plant.friction.") else plant).append(f"  {key.rsplit('.', 1)[1]}: {value * factor!r}")
-    held = ", ".join(f"{v:.2%}" for v in result.heldout_rms_of_range)
-    lines = ["# Plant parameters fitted to logged runs by `spatialpend identify` (docs/identify.md).",
-             f"# Fitted: {', '.join(result.names)}; held-out RMS error / range (theta2, s5, alpha, beta): {held}.",
-             f"extends: {extends_reference(base, target)}", "plant:", *plant]
-    if friction:
-        lines += ["  friction:", *(f"  {line}" for line in friction)]
-    return "\n".join(lines) + "\n"
-
-
-def summary(result: Identification, params: dynamics.PlantParams, logs: list[str]) -> dict:
-    """summary.json: the fits' residuals, conditioning, held-out scores and the base parameters of the model."""
-    base = regressor.base_parameters(params)
-    return {"logs": logs, "parameters": list(result.names), "refined_by_output_error": result.refined,
-            "output_error_message": result.message, "regressor_condition_number": result.condition_number,
-            "regressor_rms_residual_SI": dict(zip(dynamics.OUTPUT_NAMES, result.regressor_rms)),
-            "output_error_rms_residual_SI": (None if result.output_error_rms is None
-                                             else dict(zip(dynamics.OUTPUT_NAMES, result.output_error_rms))),
-            "heldout_rms_of_range": dict(zip(dynamics.OUTPUT_NAMES, result.heldout_rms_of_range)),
-            "base_parameters": base.combinations(),
-            "only_in_combination": list(base.dependent)}
+                          rms_oe, heldout, shown, refined, str(message), converged, evaluations, flags, physical_start)

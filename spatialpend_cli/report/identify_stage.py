@@ -30,12 +30,12 @@ def from_logs_cost(cfg: Config, settings: Mapping[str, Any]):
     """The stage's run-steps (cost.Cost): the experiment's run, then identify's on its recorded log."""
     from .. import simulate as sim
     from ..cost import identify_cost, simulate_cost
-    from ..identify import DEFAULT_PARAMETERS, fit as idf
+    from ..identify import DEFAULT_PARAMETERS, fit as idf, keys
 
     experiment = _experiment(settings)
     s = sim.settings_from_config(experiment)
     fit = identify_cost([s.n_steps // s.record_stride + 1], s.record_stride * s.dt,
-                        len(idf.parameter_names(DEFAULT_PARAMETERS)), idf.IdentifyOptions(refine_s=settings["refine_s"]))
+                        len(keys.parameter_names(DEFAULT_PARAMETERS)), idf.IdentifyOptions(refine_s=settings["refine_s"]))
     return simulate_cost(experiment) + fit
 
 
@@ -43,16 +43,16 @@ def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
     """Simulate the experiment, identify the plant from its log, compare the fit with the truth."""
     from .. import simulate as sim
     from ..config import load_config
-    from ..identify import DEFAULT_PARAMETERS, fit as idf
+    from ..identify import DEFAULT_PARAMETERS, fit as idf, keys, outputs
     from ..identify.log import check_log
 
     experiment = _experiment(settings)
     result = sim.simulate_configs([experiment])
     truth_plant = sim.simulated_plant(experiment)
     log = check_log("experiment", sim.time_series_columns(result, 0, truth_plant, experiment.actuators.time_constant_s))
-    names = idf.parameter_names(DEFAULT_PARAMETERS)
+    names = keys.parameter_names(DEFAULT_PARAMETERS)
     fit = idf.identify([log], load_config(BASE).plant_params(), names, idf.IdentifyOptions(refine_s=settings["refine_s"]))
-    table = pd.DataFrame(idf.parameter_rows(fit, idf.regressor.physical_values(truth_plant)))
+    table = pd.DataFrame(outputs.parameter_rows(fit, idf.regressor.physical_values(truth_plant)))
     table["error"] = table["fitted"] / table["true"] - 1
     held = dict(zip(("theta2", "s5", "alpha", "beta"), fit.heldout_rms_of_range))
     return StageResult(
@@ -67,7 +67,8 @@ def stage_from_logs(cfg: Config, settings: Mapping[str, Any], workers: int) -> S
                "largest errors: " + ", ".join(f"{r.parameter} {r.error:+.1%}" for r in
                                               table.reindex(table.error.abs().sort_values(ascending=False).index)
                                               .head(3).itertuples()),
-               "held-out RMS error / range: " + ", ".join(f"{k} {v:.2%}" for k, v in held.items())],
+               "held-out RMS error / range: " + ", ".join(f"{k} {v:.2%}" for k, v in held.items()),
+               *(f"untrustworthy: {flag}" for flag in fit.flags)],
     )
 
 
