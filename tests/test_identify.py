@@ -229,6 +229,7 @@ def test_a_log_without_excitation_is_flagged_naming_the_excitation(run_cli, resu
     log = _write(tmp_path / "timeseries.csv", columns)
     result = run_cli("identify", str(log), "--config", RIG, "--refine-s", "1", "--params", INERTIAL, "--out", "id")
     assert result.exit_code == 1, result.output
+    assert "warning" not in result.stderr, result.stderr              # no library warning on the way
     first = result.stdout.splitlines()[0]
     assert first.startswith("UNTRUSTWORTHY  too little excitation: alpha moved 1.") and "disturbance.excitation" in first
     summary = json.loads((results_dir / "id" / "summary.json").read_text())
