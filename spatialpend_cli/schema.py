@@ -8,8 +8,11 @@ and the region-of-attraction spec; it imports nothing of the package, so every l
 
 from __future__ import annotations
 
-from typing import Annotated, Any, get_args
+from collections.abc import Sequence
+from types import UnionType
+from typing import Annotated, Any, Union, get_args, get_origin
 
+import annotated_types
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 PositiveFloat = Annotated[float, Field(gt=0)]
@@ -22,6 +25,61 @@ def _ordered_range(value: Pair) -> Pair:
     if not low < high:
         raise ValueError(f"range [{low}, {high}] is empty or inverted (need low < high)")
     return value
+
+
+def _bounded(low: float, high: float, above: bool, number: type) -> Any:
+    return Annotated[number, Field(gt=low) if above else Field(ge=low), Field(le=high)]
+
+
+def interval_text(low: float, high: float, above: bool = False) -> str:
+    """How a key's range reads in its description and in docs/configuration.md: [low, high] or (low, high]."""
+    return f"{'(' if above else '['}{low:g}, {high:g}]"
+
+
+def Ranged(low: float, high: float, description: str, *, above: bool = False, optional: bool = False,
+           number: type = float) -> Any:
+    """A key's type: a number of the key's unit in [low, high] (``above``: low itself excluded), or null
+    too where ``optional``; the range a real rig could have, checked when the config is read and stated
+    at the end of the key's description (docs/configuration.md lists them)."""
+    kind = _bounded(low, high, above, number)
+    kind = kind | None if optional else kind
+    return Annotated[kind, Field(description=f"{description} {interval_text(low, high, above)}")]
+
+
+def number_range(annotation: Any, metadata: Sequence = ()) -> tuple[float | None, float | None, bool] | None:
+    """(low, high, above) of a number type as Ranged makes it (bounds in its Annotated metadata, maybe within an
+    Optional; a field's own ``metadata`` first), None if it is not a number; a bound it lacks is None."""
+    if get_origin(annotation) is Annotated:
+        base, *inner = get_args(annotation)
+        return number_range(base, [*metadata, *inner])
+    if get_origin(annotation) in (Union, UnionType):
+        found = [r for a in get_args(annotation) if a is not type(None) and (r := number_range(a, metadata))]
+        return found[0] if found else None
+    if annotation not in (int, float):
+        return None
+    low = high = None
+    above = False
+    for item in metadata:
+        for constraint in getattr(item, "metadata", [item]):       # a FieldInfo holds its constraints
+            if isinstance(constraint, annotated_types.Ge):
+                low = constraint.ge
+            elif isinstance(constraint, annotated_types.Gt):
+                low, above = constraint.gt, True
+            elif isinstance(constraint, annotated_types.Le):
+                high = constraint.le
+    return low, high, above
+
+
+def RangedTuple(low: float, high: float, description: str, *, above: bool = False, length: int | None = 2) -> Any:
+    """A key's type: ``length`` numbers (None: any number of them), each in [low, high] (``above``: low
+    excluded), described as Ranged's."""
+    each = _bounded(low, high, above, float)
+    kind = tuple[each, ...] if length is None else tuple[(each,) * length]
+    return Annotated[kind, Field(description=f"{description}; each in {interval_text(low, high, above)}")]
+
+
+# Seeds are not physical: any non-negative integer numpy's SeedSequence takes (a range would mean nothing).
+Seed = Annotated[int, Field(ge=0, description="seed of numpy's SeedSequence: any non-negative integer")]
 
 
 # No value of this system means anything beyond this magnitude in any key's unit (a 1e9 m link, a

@@ -53,6 +53,11 @@ BOMB = "".join(f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcd
 BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + BOMB
 
 
+# aliases that expand only where the last one is used, two sections down
+NESTED_BOMB = ("a: &a [x, x, x, x, x, x, x, x, x, x]\nb: &b [" + ", ".join(["*a"] * 10) + "]\nc: &c [" + ", ".join(["*b"] * 10)
+               + "]\nplant: {friction: {x: [" + ", ".join(["*c"] * 12) + "]}}\n")
+
+
 def _bomb_config(folder: Path) -> Path:
     (folder / "bomb.yaml").write_text("extends: default.yaml\n" + BOMB + "simulation: {tau2_max_Nm: *i}\n")
     return folder / "bomb.yaml"
@@ -103,9 +108,9 @@ def _base_config_dev_zero(folder: Path) -> Path:
 # address-space limit, each timed alone (on its second run: the first loads the command's modules).
 BOUNDED_PROBES = {
     "delay_samples": (lambda d: ["simulate", "--duration", "0.02", "--set", "sensors.delay_samples=100000000"],
-                      ["sensors.delay_samples", "less than or equal to 1000"]),
-    "tournament_size": (lambda d: ["synth", "--set", "synthesis.tournament_size=1000000000"],
-                        ["tournament_size (1000000000) must be at most population"]),
+                      ["sensors.delay_samples", "less than or equal to 100"]),
+    "tournament_size": (lambda d: ["synth", "--set", "synthesis.tournament_size=10000"],
+                        ["tournament_size (10000) must be at most population"]),
     "seeds_per_value": (lambda d: ["sweep", "noise", "--spec", str(spec_file(d, "noise", "seeds", seeds_per_value=10**8))],
                         ["seeds_per_value = 1e+08", "run-steps", "--max-run-steps"]),
     "points_per_round": (lambda d: ["sweep", "impulse", "--spec",
@@ -116,8 +121,8 @@ BOUNDED_PROBES = {
     "monte_carlo": (lambda d: ["benchmark", "--monte-carlo", "1000000000"], ["--monte-carlo 1000000000 asks for", "run-steps"]),
     "monte_carlo_1e30": (lambda d: ["benchmark", "--monte-carlo", str(10**30)], [f"--monte-carlo {10**30} asks for"]),
     "workers_1e30": (lambda d: ["sweep", "noise", "--quick", "--workers", str(10**30)], ["--workers must be between 1 and 1024"]),
-    "tiny_step": (lambda d: ["simulate", "--duration", "1e-4", "--dt", "1e-12"],
-                  ["--duration 0.0001, --dt 1e-12): simulation", "duration_s = 0.0001 s at dt_s = 1e-12 s is 1e+08 RK4 steps"]),
+    "tiny_step": (lambda d: ["simulate", "--duration", "10", "--dt", "1e-7"],
+                  ["--duration 10.0, --dt 1e-07): simulation", "duration_s = 10 s at dt_s = 1e-07 s is 1e+08 RK4 steps"]),
     "ga_work": (lambda d: ["synth", "--set", "synthesis.population=10000", "--set", "synthesis.generations=100000"],
                 ["synthesis.population = 10000 x synthesis.generations = 100000"]),
     "tolerance_1e-300": (lambda d: ["sweep", "impulse", "--spec", str(spec_file(d, "impulse", "tolerance", bisection__tolerance=1e-300))],
@@ -126,7 +131,9 @@ BOUNDED_PROBES = {
     "spec_dev_zero": (lambda d: ["sweep", "noise", "--spec", "/dev/zero"], ["/dev/zero: not a regular file"]),
     "base_config_dev_zero": (lambda d: ["sweep", "noise", "--spec", str(_base_config_dev_zero(d))],
                              ["/dev/zero: not a regular file"]),
-    "alias_bomb_value": (lambda d: ["simulate", "--config", str(_bomb_config(d))], ["bomb.yaml", "aliases"]),
+    "alias_bomb_value": (lambda d: ["simulate", "--config", str(_bomb_config(d))], ["bomb.yaml", "aliases", "(under 'e')"]),
+    "alias_bomb_nested": (lambda d: ["simulate", "--config", str(_write(d / "nested_bomb.yaml", NESTED_BOMB.encode()))],
+                          ["nested_bomb.yaml", "aliases", "(under 'plant.friction.x')"]),
     "alias_bomb_extends": (lambda d: ["simulate", "--config", str(_bomb_extends(d))], ["bomb_extends.yaml", "aliases"]),
     "config_50MB": (lambda d: ["simulate", "--config", str(_big_config(d))], ["big.yaml", "at most 1 MiB"]),
     "set_100000_digits": (lambda d: ["simulate", "--set", "mechanism.L1_mm=" + "9" * 100_000],
@@ -326,28 +333,53 @@ def test_probes_are_refused_in_one_line_and_leave_the_disk_as_it_was(run_cli, re
     assert run_cli(*argv, redirect=redirect).stderr == result.stderr     # and again on a retry
 
 
-def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch):
+@pytest.mark.parametrize("force", [[], ["--force"]])
+def test_the_installed_package_is_never_written(run_cli, tmp_path, monkeypatch, force):
     from spatialpend_cli import config
     from spatialpend_cli.config import loading
 
     monkeypatch.setattr(loading, "installed_package_dirs", lambda: [config.SHIPPED_CONFIGS_DIR.parent.parent.resolve()])
     before = config.DEFAULT_CALIBRATED_CONFIG.read_bytes()
-    refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), "--force"),
-            "inside the installed spatialpend package")
+    line = refused(run_cli("calibrate", "--write-config", str(config.DEFAULT_CALIBRATED_CONFIG), *force),
+                   "inside the installed spatialpend package")
+    assert "--force" not in line
     assert config.DEFAULT_CALIBRATED_CONFIG.read_bytes() == before
+
+
+def test_an_installed_copy_outside_site_packages_is_never_written(tmp_path):
+    """The package as a folder on PYTHONPATH (as a --target install, a user site or a system's dist-packages
+    hold it, none of them this Python's site-packages): calibrate into its shipped config, with or without
+    --force, and a results folder inside it are refused before any work, and its files stay as they were."""
+    site = tmp_path / "site"
+    shutil.copytree(Path(DEFAULT_CONFIG).parent.parent, site / "spatialpend_cli", ignore=shutil.ignore_patterns("__pycache__"))
+    shipped = site / "spatialpend_cli" / "configs" / "paper_calibrated.yaml"
+    before = disk(site)
+    env = dict(os.environ, PYTHONPATH=str(site), OPENBLAS_NUM_THREADS="1")
+    command = [sys.executable, "-c", "import sys; from spatialpend_cli.cli.shell import main; sys.argv[0] = 'spatialpend'; main()"]
+    for argv, expected in [(["calibrate", "--write-config", str(shipped)], "--write-config"),
+                           (["calibrate", "--write-config", str(shipped), "--force"], "--write-config"),
+                           (["linearize", "--set", f"output.results_dir={site / 'spatialpend_cli' / 'results'}"],
+                            "output.results_dir")]:
+        done = subprocess.run(command + argv, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+        assert done.stderr.startswith(f"error: {expected} ") and "inside the installed spatialpend package" in done.stderr
+    assert disk(site) == before
 
 
 def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, runner):
     """A read-only folder inside the old run: refused up front, nothing moved (and as root too:
-    the command runs as an unprivileged user, for whom permissions hold)."""
+    the command runs as an unprivileged user, for whom permissions hold). That user reads its own
+    copy of the config: the checkout may lie in a folder only root can read (/root, a 0700 folder)."""
     import tempfile
 
     from spatialpend_cli.cli import app
 
     root = Path(tempfile.mkdtemp(prefix="spatialpend-"))
     try:
-        results = root / "results"
-        assert run_cli("linearize", "--out", "keep", "--set", f"output.results_dir={results}", redirect=False).exit_code == 0
+        results, config = root / "results", root / "default.yaml"
+        shutil.copyfile(DEFAULT_CONFIG, config)
+        common = ["--config", str(config), "--set", f"output.results_dir={results}"]
+        assert run_cli("linearize", "--out", "keep", *common, redirect=False).exit_code == 0
         (results / "keep" / "sub").mkdir()
         (results / "keep" / "sub" / "mine.txt").write_text("mine")
         as_root = os.geteuid() == 0
@@ -356,7 +388,7 @@ def test_force_over_a_run_it_cannot_remove_is_refused_before_any_work(run_cli, r
                 os.chown(path, 65534, -1)                    # nobody's
         (results / "keep" / "sub").chmod(0o555)
         before = disk(root)
-        argv = ["linearize", "--out", "keep", "--force", "--set", f"output.results_dir={results}"]
+        argv = ["linearize", "--out", "keep", "--force", *common]
         for _ in range(2):                                   # and the same again on a retry
             if as_root:
                 os.seteuid(65534)

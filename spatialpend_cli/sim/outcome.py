@@ -43,7 +43,7 @@ def whole_steps(interval: float, dt: float, what: str) -> int:
     The one rule by which a duration or a control period becomes steps."""
     n = int(round(interval / dt))
     if n < 1 or abs(n * dt - interval) > 1e-9 * max(interval, dt):
-        raise ValueError(f"{what} = {interval:g} s is not a whole number of steps dt = {dt:g} s")
+        raise ValueError(f"{what} = {interval:g} s is not a whole number of steps simulation.dt_s = {dt:g} s")
     return n
 
 
