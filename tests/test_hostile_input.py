@@ -122,6 +122,36 @@ def test_every_numeric_key_states_its_range_and_the_docs_list_them():
         ranges_table()
 
 
+def _power_of_ten(value: float) -> str:
+    """A limit as the page writes it: 5e7, 1e9."""
+    mantissa, exponent = f"{value:.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def test_the_limits_the_configuration_page_sums_up_in_words_are_the_code_s():
+    """Its "Bad input" prose ("a mass from 1 g to 100 kg", "more than 5e7 RK4 steps"): each figure read from
+    where the code keeps it, so a range moved in the code fails here until the page says it too."""
+    from spatialpend_cli.config import sections
+    from spatialpend_cli.model.kinematics import MAX_DENSITY_BINS
+    from spatialpend_cli.schema import MAX_GRID_POINTS, MAX_MAGNITUDE
+
+    def grouped(value: float) -> str:                            # 10 000, as the page writes it
+        return f"{int(value):,}".replace(",", " ")
+
+    ranged = {k.key: k for k in RANGED}
+    text = " ".join(RANGES_DOC.read_text().split())
+    for stated in [f"a mass from {sections.MASS_KG[0] * 1e3:g} g to {sections.MASS_KG[1]:g} kg",
+                   f"a link from {sections.LENGTH_MM[0]:g} mm to {sections.LENGTH_MM[1] / 1e3:g} m",
+                   f"beyond +-{_power_of_ten(MAX_MAGNITUDE)} in its unit",
+                   f"a run of more than {_power_of_ten(sections.MAX_STEPS)} RK4 steps",
+                   f"would pass {sections.MAX_RECORDED_BYTES / 2**30:g} GiB",
+                   f"input grids of more than {_power_of_ten(MAX_GRID_POINTS)} points",
+                   f"more than {_power_of_ten(MAX_DENSITY_BINS)} workspace density bins",
+                   f"GA populations above {grouped(ranged['synthesis.population'].high)} and more than "
+                   f"{grouped(ranged['synthesis.generations'].high)} generations"]:
+        assert stated in text, stated
+
+
 @pytest.mark.parametrize("ranged", RANGED, ids=[k.key for k in RANGED])
 def test_a_value_outside_a_key_range_is_refused_naming_the_key(default_config, ranged):
     for value in ranged.outside():
