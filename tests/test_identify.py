@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -269,6 +270,27 @@ def test_a_fit_outside_physical_bounds_is_refused_naming_the_parameter(default_c
         checks.check_fit_bounds(names, fitted, start)
     assert str(refusal.value).startswith(expected), str(refusal.value)
     checks.check_fit_bounds(names, start, start)                  # the --config values themselves pass
+
+
+def test_the_limits_docs_identify_md_states_are_the_code_s():
+    """Its refusals' and flags' figures (a force more than 5 times off, a mass from 1 g to 100 kg, 5 encoder steps,
+    12 segments, the budget of evaluations) and its example of a refused fit, read from where the code keeps them."""
+    from spatialpend_cli.config.sections import MASS_KG
+    from spatialpend_cli.identify import IdentifyOptions
+
+    options = IdentifyOptions()
+    text = " ".join((Path(__file__).resolve().parent.parent / "docs" / "identify.md").read_text().split())
+    for stated in [f"a factor beyond {checks.FORCE_SCALE_LIMIT:g} is a unit",
+                   f"off by more than {checks.FORCE_SCALE_LIMIT:g} times what the plant needs",
+                   f"a mass from {MASS_KG[0] * 1e3:g} g to {MASS_KG[1]:g} kg",
+                   f"more than {checks.FIT_FACTOR_LIMIT:g} times its `--config` value",
+                   f"at least {checks.MIN_MOTION_COUNTS:g} encoder steps RMS",
+                   f"All below {checks.MIN_MOTION_COUNTS:g} are flagged",
+                   f"at least {checks.MIN_FITTED_SEGMENTS} segments on quantised logs (`--refine-s "
+                   f"{checks.MIN_FITTED_SEGMENTS * options.segment_s:g}` in the default {options.segment_s:g} s segments",
+                   f"({2 * options.max_nfev} in all)",
+                   checks.fit_bound_problem(["m5"], [519.0], [0.29]) + ": not a plant"]:
+        assert stated in text, stated
 
 
 def test_a_fit_that_does_not_converge_says_so(noise_free):
