@@ -5,6 +5,10 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# One OpenBLAS thread, as the CLI runs the library (cli/shell.py sets it, too late for the tests: numpy is
+# loaded before the CLI is): on a shared machine a pool of its own beside the compiled kernel's threads spins
+# rather than works (the control-period advisory's 32 eigvals of a 208 x 208 loop at 100 samples of delay).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from pathlib import Path
 
