@@ -72,7 +72,7 @@ def float_keys() -> list[tuple[str, str]]:
 
 def test_every_config_section_inherits_the_checks():
     assert all(issubclass(field.annotation, Section) for field in Config.model_fields.values())
-    assert len(float_keys()) > 70   # the walk finds them (79 today)
+    assert len(float_keys()) > 70   # the walk finds them (86 today)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -111,7 +111,7 @@ def ranges_table() -> str:
 
 
 def test_every_numeric_key_states_its_range_and_the_docs_list_them():
-    assert len(RANGED) > 100                                    # the walk finds them (109 today)
+    assert len(RANGED) > 100                                    # the walk finds them (110 today)
     for k in RANGED:
         if k.high is None:                                      # a seed: any non-negative integer numpy takes
             assert k.integer and k.low == 0 and "seed" in k.description, k
