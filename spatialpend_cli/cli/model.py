@@ -153,8 +153,8 @@ def linearize(config: ConfigOption = DEFAULT_CONFIG, set_: SetOption = None, out
     with open_run(cfg, out, force, "linearize") as folder:
         try:
             model = lz.linear_model(cfg.plant_params(), cfg.equilibrium_q())
-        except ValueError as exc:
-            fail(str(exc))
+        except ValueError as exc:            # the linkage cannot close at x_e
+            fail(f"{cfg.linkage_at_equilibrium()}: {exc}")
         warn(equilibrium_warnings(cfg))
         for name, matrix, rows, cols in (("A", model.A, STATE_NAMES, STATE_NAMES), ("B", model.B, STATE_NAMES, INPUT_NAMES),
                                          ("C", model.C, OUTPUT_NAMES, STATE_NAMES), ("D", model.D, OUTPUT_NAMES, INPUT_NAMES)):
@@ -204,13 +204,13 @@ def calibrate(
     from ..output import atomic_write_text
 
     target = Path(write_config)
+    if inside_installed_package(target):     # with or without --force: an installed copy is never written
+        fail(f"--write-config {write_config}: inside the installed spatialpend package; write the "
+             f"calibrated config elsewhere (the default is {CALIBRATE_TARGET} under the current folder)")
     if target.is_dir():
         fail(f"--write-config {excerpt(str(write_config))}: is a folder; give the file to write, e.g. {CALIBRATE_TARGET}")
     if target.exists() and not target.is_file() or any(p.exists() and not p.is_dir() for p in target.parents):
         fail(f"--write-config {excerpt(str(write_config))}: not a regular file in a folder; give the file to write")
-    if inside_installed_package(target):
-        fail(f"--write-config {target}: inside the installed spatialpend package; write the calibrated config "
-             f"elsewhere (the default is {CALIBRATE_TARGET} under the current folder)")
     cfg = load(config, set_)
     names = tuple(dict.fromkeys(fit)) if fit else lz.DEFAULT_FIT
     if unknown := [n for n in names if n not in PLANT_FIT_KEYS]:
