@@ -256,6 +256,8 @@ def describe_validation_error(error: ValidationError,
     got = first.get("input")
     if isinstance(got, dict):  # a whole section (or config) failed a cross-key check: its message names the keys
         return f"{key}: {message}" if key else message
+    if isinstance(got, str) and got and got in message:    # the message names the value already: not twice
+        return f"{key or '(top level)'}: {message}"
     return f"{key or '(top level)'}: {message} (got {excerpt(got)})"
 
 
