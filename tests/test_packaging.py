@@ -151,8 +151,10 @@ def test_the_installed_wheel_runs_from_a_folder_outside_the_repository(tmp_path:
     # Nothing may lead the venv's Python back to the checkout.
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
 
+    # A guard against a hang, not a time limit: the install's first simulate compiles its kernel (about 45 s
+    # alone on 2 cores, longer beside the suite's other worker).
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(args, cwd=elsewhere, capture_output=True, text=True, timeout=120,
+        return subprocess.run(args, cwd=elsewhere, capture_output=True, text=True, timeout=600,
                               env={**env, "MPLBACKEND": "Agg"})
 
     where = run(str(environment / "bin" / "python"), "-c",
