@@ -23,7 +23,7 @@ report: $(STAMP)
 
 # On every core (pytest-xdist); PYTEST_ARGS='-n 0' runs it in one process.
 test: $(STAMP)
-	$(BIN)/python -m pytest -n auto $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n auto --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done

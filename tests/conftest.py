@@ -62,3 +62,17 @@ def controller_registry_as_it_was():
     control.CONTROLLERS.update(before)
     control.registry._aliases.clear()
     control.registry._aliases.update(aliases)
+
+
+def pytest_collection_modifyitems(items):
+    """A module's tests that share a module-scoped fixture (a report, a validation, a sweep's runs) go to one
+    worker of pytest-xdist (`--dist loadgroup`, as `make test` runs it): each worker would build the fixture
+    again. A test marked with its own xdist_group keeps it; the other tests are spread over the workers one by
+    one."""
+    for item in items:
+        definitions = getattr(item, "_fixtureinfo", None)
+        if item.get_closest_marker("xdist_group"):       # a test that says which others it goes with
+            continue
+        shared = definitions and any(d.scope == "module" for defs in definitions.name2fixturedefs.values() for d in defs)
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

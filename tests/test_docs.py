@@ -131,7 +131,10 @@ def test_every_page_follows_the_convention_and_shows_commands():
     assert any(command.expected_error for command in commands)
 
 
-@pytest.mark.parametrize("command", all_commands(), ids=str)
+# A page's commands run in order in its scratch folder (a later one may read what an earlier one wrote): under
+# pytest-xdist, on one worker; the pages are spread over the workers.
+@pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.xdist_group(f"docs:{c.page}"))
+                                     for c in all_commands()], ids=str)
 def test_documented_command_runs_as_shown(command: DocCommand, scratch_folders):
     env = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "100", "NO_COLOR": "1"}
     done = subprocess.run(spatialpend_executable() + list(command.argv), cwd=scratch_folders(command.page), env=env,
