@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import resource
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -153,6 +154,12 @@ def _failed(folder: RunFolder, stage: Stage, started: float, key: str | None, ex
     return StageRecord(stage.name, "failed", seconds, seconds, key or "", error)
 
 
+def cpu_time() -> float:
+    """CPU seconds of this process (its threads) and of its children that have ended (a stage's own pools)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
 def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: bool = False,
               workers: int = 1) -> StageRecord:
     """Run one stage, or reuse its files when its key is unchanged; a stage's error is recorded, not raised."""
@@ -164,10 +171,11 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
         manifest = read_manifest(folder, stage.name)
         if not force and _reusable(manifest, key, folder):
             return StageRecord(stage.name, "reused", time.perf_counter() - started, manifest["seconds"], key)
-        steps_before, cpu_before = sim.steps_taken(), time.process_time()
+        steps_before, cpu_before = sim.steps_taken(), cpu_time()
         result = stage.run(cfg, settings, workers)
-        run_steps, cpu_seconds = sim.steps_taken() - steps_before, time.process_time() - cpu_before
+        run_steps = sim.steps_taken() - steps_before
         files = write_stage_result(folder, result)
+        cpu_seconds = cpu_time() - cpu_before
     except Exception as exc:  # one stage's failure must not lose the others' results
         return _failed(folder, stage, started, key, exc)
     seconds = time.perf_counter() - started
@@ -175,7 +183,7 @@ def run_stage(stage: Stage, cfg: Config, folder: RunFolder, quick: bool, force: 
     folder.write_json(_manifest_name(stage.name), {
         "key": key, "files": files, "values": json.loads(to_json(result.values)),
         "notes": list(result.notes), "captions": captions, "seconds": seconds, "error": None,
-        "run_steps": run_steps, "cpu_seconds": cpu_seconds,    # this process's (its threads'), not its children's
+        "run_steps": run_steps, "cpu_seconds": cpu_seconds,
     })
     return StageRecord(stage.name, "ran", seconds, seconds, key)
 
