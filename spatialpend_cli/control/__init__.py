@@ -7,7 +7,8 @@ Every controller follows control.base.Controller and is built from a Config with
 class, the config sections it reads, the keys that make two runs share a design, its label and its
 rig designs. The config's sections, the mixed batches' keys, the report's cache keys, the figure
 labels and the rig sweeps' designs are all read from it. A new controller is one module and one
-line in BUILT_IN.
+line in BUILT_IN. A spec's ``c_form`` names the law's C form (`spatialpend export`, export/cform.py),
+``export:FOLDER`` an exported law run back as a controller (registry.py).
 """
 from __future__ import annotations
 
@@ -20,14 +21,16 @@ from spatialpend_cli.control.sosmc import SOSMCConfig, TwistingSOSMC
 
 _SAMPLED = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}   # a sampled design's period, delay
 _LQ_DESIGNS = ("continuous", "discrete", "delay_aware")
+_C_FORMS = "spatialpend_cli.export"      # the built-in laws' C forms (export/lqg.py, export/sosmc.py), by name
 
 BUILT_IN = (
     ControllerSpec("lqr", LQR, {"lqr": LQRConfig}, {"lqr": True, **_SAMPLED}, "LQR",
-                   {d: {"lqr": {"design": d}} for d in _LQ_DESIGNS}),
+                   {d: {"lqr": {"design": d}} for d in _LQ_DESIGNS}, c_form=f"{_C_FORMS}.lqg:lqr_c_form"),
     ControllerSpec("lqg", LQG, {"lqr": LQRConfig, "kalman": KalmanConfig}, {"lqr": True, "kalman": True, **_SAMPLED},
                    "LQG", {d: {"lqr": {"design": d}, "kalman": {"design": "continuous" if d == "continuous" else "discrete"}}
-                           for d in _LQ_DESIGNS}),
-    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC"),  # runs sampled as it is
+                           for d in _LQ_DESIGNS}, c_form=f"{_C_FORMS}.lqg:lqg_c_form"),
+    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC",  # runs sampled as it is
+                   c_form=f"{_C_FORMS}.sosmc:sosmc_c_form"),
     ControllerSpec("none", ZeroInput),
 )
 

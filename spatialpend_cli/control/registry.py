@@ -7,14 +7,18 @@ spec's ``controllers``) is, in this order of lookup:
 - ``package.module:Class``, an importable module and a class in it;
 - ``path/to/file.py:Class``, a Python file (relative to the working folder) and a class in it;
 - a name an installed package registers in the entry-point group ``spatialpend.controllers``
-  (``[project.entry-points."spatialpend.controllers"] name = "package.module:Class"``).
+  (``[project.entry-points."spatialpend.controllers"] name = "package.module:Class"``);
+- ``export:path/to/folder``, a law ``spatialpend export`` wrote there (the path relative to the
+  working folder, as ``export:results/NAME``): its C code, compiled with the machine's C compiler
+  and run as the controller (software in the loop, export/sil.py).
 
 A class from outside follows the contract of control/base.py (from_config, initial_internal,
 output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
 add, as class attributes: ``spec`` (a whole ControllerSpec), or ``config_section`` (a pydantic
 model, config.base.Section, with defaults for every key, read from the config under the
 controller's name), ``label`` (for
-figures) and ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it). Once resolved it is
+figures), ``compiled_law`` (its base.CompiledLaw, or a function or "module:NAME" giving it) and
+``c_form`` (its law in C for ``spatialpend export``: a function or "module:NAME", export/cform.py). Once resolved it is
 registered under its ``name``, so configs and tables name it by that. Every failure is a
 ControllerError whose message is one line naming the reference. Configs keep the reference as
 given (``simulation.controller: examples/pole_placement.py:PolePlacement``), so a worker process
@@ -57,7 +61,8 @@ class ControllerSpec:
     or a controller's own under its name); design_keys: the config keys two runs must share to share
     one design, {section: True (all of it) | (keys, ...)}, its sections included; label: its name in
     figures; designs: the rig sweeps' variants, {design name: config update}; numpy_only: why it has
-    no compiled law (None: it has one, base.CompiledLaw); source: where it came from.
+    no compiled law (None: it has one, base.CompiledLaw); source: where it came from; c_form: its law in C
+    for `spatialpend export` (export/cform.py: a function or "module:NAME"; None: it has none).
     """
 
     name: str
@@ -68,6 +73,7 @@ class ControllerSpec:
     designs: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: {"sampled": {}})
     numpy_only: str | None = None
     source: str = "built-in"
+    c_form: Any = None
 
     def __post_init__(self):
         if not self.label:
@@ -99,7 +105,8 @@ def spec_of_class(cls: type, reference: str) -> ControllerSpec:
     sections = {cls.name: section} if section is not None else {}
     keys = {**DEFAULT_DESIGN_KEYS, **dict.fromkeys(sections, True)}
     numpy_only = None if has_compiled_law(cls) else "no compiled_law"
-    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only)
+    return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only,
+                          c_form=getattr(cls, "c_form", None))
 
 
 def _class_from_module(module, class_name: str, reference: str, where: str) -> type:
@@ -165,6 +172,28 @@ def _from_entry_point(name: str, point: metadata.EntryPoint) -> type:
 
 
 _aliases: dict[str, str] = {}      # a reference from outside -> the name its controller is registered under
+EXPORT_FORM = "export:"
+# the software-in-the-loop controller of an exported folder (named, not imported: it loads numpy and ctypes)
+EXPORTED_SPEC = "spatialpend_cli.export.sil:exported_spec"
+
+
+def _from_export(reference: str) -> ControllerSpec:
+    """The spec of `export:FOLDER` (export/sil.py); ControllerError naming the reference for a folder that is not
+    an export's."""
+    folder = reference[len(EXPORT_FORM):].strip()
+    if not folder:
+        raise ControllerError(f"{reference}: name the folder `spatialpend export` wrote, as export:results/NAME")
+    path = Path(folder)
+    if not path.exists():
+        raise ControllerError(f"{reference}: no such folder {folder}")
+    if not path.is_dir():
+        raise ControllerError(f"{reference}: {folder} is not a folder (export:FOLDER names what spatialpend export wrote)")
+    module, _, name = EXPORTED_SPEC.partition(":")
+    load = getattr(importlib.import_module(module), name)
+    try:
+        return load(reference, path)
+    except ValueError as exc:          # export.ExportError: the folder's files, one line
+        raise ControllerError(f"{reference}: {exc}") from None
 
 
 def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSpec:
@@ -175,6 +204,11 @@ def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSp
     if _aliases.get(reference) in registry:
         return registry[_aliases[reference]]
     target, sep, class_name = reference.rpartition(":")
+    if reference.startswith(EXPORT_FORM):
+        spec = _from_export(reference)
+        registry[spec.name] = spec
+        _aliases[reference] = spec.name
+        return spec
     if sep and target and class_name:
         if target.endswith(".py") or "/" in target or "\\" in target:
             cls, source = _from_file(reference, target, class_name), f"file {target}"

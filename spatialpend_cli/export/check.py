@@ -1,0 +1,136 @@
+"""The check of an export: the strict compile, and the compiled law's run replayed through the C law.
+
+law_run steps the config's first run on the compiled engine one control period at a time with the
+controller's own compiled law and keeps, at every instant t_k, what the law saw (y_k and x_k, the
+state as the rig gave it) and what it commanded (c_k). The C law, compiled by the machine's
+compiler, is then driven as firmware is: ``init`` with y_0 and ``step`` at every instant on the
+same inputs (sil.Library.replay), and its commands are compared with the compiled law's. Fed the
+same inputs, the comparison measures the law alone: a float build's rounding never reaches the
+plant here, so a quantised encoder cannot magnify it.
+
+law_run is the one place this package reads the simulator's state between periods (the Stepper's
+y, rates, x and command); the rest goes through the public entry points.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from spatialpend_cli.export import Export
+
+
+@dataclass(frozen=True)
+class LawRun:
+    """What a law saw and did at each control instant of one run."""
+
+    t: np.ndarray                  # (n,) s
+    y: np.ndarray                  # (n, 4) the measurement y_k
+    x: np.ndarray                  # (n, 8) the state as the law saw it (y_k and the rig's rates)
+    command: np.ndarray            # (n, 2) c_k (NaN where the law was undefined)
+    status: str
+
+
+def law_run(controller, cfg) -> LawRun | None:
+    """The law's inputs and commands over the first run of `cfg` on the compiled engine (None if the
+    controller has no compiled law)."""
+    from spatialpend_cli import engine, rig, simulate
+    from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
+
+    settings = simulate.settings_from_config(cfg)
+    dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    stepper = engine.start(controller, simulate.simulated_plant(cfg), settings, dist, NoiseStreams(dist), record=False)
+    if stepper is None:
+        return None
+    source, period = int(settings.rig.velocity_source[0]), float(settings.rig.period[0])
+    ys, xs, commands = [], [], []
+    while not stepper.done:
+        state = stepper.state
+        rates, y_previous = state.x[0, 4:].copy(), state.y[0].copy()    # x(t_k) and y_k-1 before the instant
+        stepper.advance(1)
+        y = state.y[0].copy()
+        if source == rig.FILTERED:
+            rates = state.rates[0].copy()
+        elif source == rig.FINITE_DIFFERENCE:
+            rates = (y - y_previous) / period                            # the kernel's _sense, the same operations
+        ys.append(y)
+        xs.append(np.concatenate([y, rates]))
+        commands.append(state.command[0].copy())
+    status = str(stepper.result()["status"][0])
+    n = len(ys)
+    return LawRun(np.arange(n) * period, np.array(ys), np.array(xs), np.array(commands), status)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The C law's commands against a reference's on the same inputs."""
+
+    instants: int
+    duration_s: float
+    status: str                    # how the reference run ended
+    largest_command: list          # max |c_ref| per input (N m, N)
+    largest_difference: list       # max |c - c_ref| per input
+    relative_to_largest: float     # max over inputs of largest_difference / largest_command
+    pointwise_relative: float      # max over instants and inputs of |c - c_ref| / |c_ref| (c_ref != 0)
+    undefined_agree: bool          # NaN at the same instants
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def compare(commands: np.ndarray, run: LawRun) -> Comparison:
+    reference = run.command
+    undefined = np.isnan(reference)
+    agree = bool(np.array_equal(undefined, np.isnan(commands)))
+    finite = ~undefined & np.isfinite(commands)
+    difference = np.where(finite, np.abs(commands - reference), 0.0)
+    largest = np.max(np.where(finite, np.abs(reference), 0.0), axis=0, initial=0.0)
+    nonzero = finite & (reference != 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        relative = np.max(np.where(largest > 0, np.max(difference, axis=0, initial=0.0) / largest, 0.0))
+        pointwise = np.max(np.where(nonzero, difference / np.abs(np.where(nonzero, reference, 1.0)), 0.0), initial=0.0)
+    return Comparison(len(run.t), float(len(run.t) * (run.t[1] - run.t[0]) if len(run.t) > 1 else 0.0), run.status,
+                      largest.tolist(), np.max(difference, axis=0, initial=0.0).tolist(), float(relative),
+                      float(pointwise), agree)
+
+
+def library_of(export: Export):
+    """The export's C law compiled as the simulator loads it (sil.Library)."""
+    from spatialpend_cli.export import sil
+
+    manifest = sil.Manifest.model_validate(export.manifest)
+    files = {name: export.files[name] for name in (manifest.source, manifest.header)}
+    return sil.build_library(manifest, files)
+
+
+def one_step(library, double, run: LawRun) -> np.ndarray:
+    """The commands of `library` one step from `double`'s state at every instant of `run` (the same inputs): its
+    own rounding in one update and one output, without what it accumulated (sil.Library both)."""
+    commands, z = double.replay(run.y, run.x)
+    if not library.n_state:
+        return library.output(np.zeros((len(run.y), 0)), run.y, run.x)
+    if z.shape[1] != library.n_state:
+        raise ValueError(f"one_step: internal states of {library.n_state} and {z.shape[1]} values")
+    state = np.vstack([library.initial(run.y[:1]), library.update(z[:-1], run.y[1:], commands[:-1])])
+    return library.output(state, run.y, run.x)
+
+
+def check_export(export: Export, cfg) -> dict:
+    """The strict compile (the command line) and, where the controller has a compiled law, its run of `cfg`
+    replayed through the C law (Comparison); for a float build also one step from the double build's state at
+    every instant (one_step). CompileError (one line) if the compiler refuses the code or there is none."""
+    from spatialpend_cli.export import build, export_law
+
+    command = build.strict_compile(export.files, export.source)
+    run = law_run(export.controller, cfg)
+    if run is None:
+        return {"compiled_with": command, "replay": None,
+                "replay_skipped": f"{export.manifest['controller']} has no compiled law to compare with"}
+    library = library_of(export)
+    out = {"compiled_with": command, "replay": compare(library.replay(run.y, run.x)[0], run).as_dict()}
+    if export.manifest["precision"] != "double":
+        double = library_of(export_law(cfg, export.manifest["controller"], "double"))
+        out["double_replay"] = compare(double.replay(run.y, run.x)[0], run).as_dict()
+        out["one_step"] = compare(one_step(library, double, run), run).as_dict()
+    return out
+
