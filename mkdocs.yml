@@ -30,6 +30,7 @@ nav:
       - MuJoCo cross-check: validate.md
       - Compiled engine: engine.md
       - Regions of attraction: roa.md
+      - "Export: C for the rig's microcontroller": export.md
   - Open platform:
       - Your own controller or policy: own-controller.md
       - "Gymnasium environment: train a policy": gymnasium.md

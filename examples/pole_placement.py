@@ -3,10 +3,12 @@
 u = -K (x - x_e), with K placing the eigenvalues of A - B K (the plant linearised about the upright
 equilibrium x_e, eq 17) at the poles of the ``pole_placement`` config section. It follows the
 contract of spatialpend_cli/control/base.py, with the optional extras: a config section, a label
-for figures and a compiled law (numba), so it runs on the compiled engine too. Use it as
+for figures, a compiled law (numba), so it runs on the compiled engine too, and a C form, so
+`spatialpend export` writes it as C for a microcontroller. Use it as
 
     spatialpend simulate --controller examples/pole_placement.py:PolePlacement
     spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
+    spatialpend export --controller examples/pole_placement.py:PolePlacement
 
 (docs/own-controller.md walks through it).
 """
@@ -48,6 +50,25 @@ def output(data, t, y, x, z, out):
         out[i] = -acc
 
 
+def c_form(controller: "PolePlacement", c):
+    """The law in C for `spatialpend export` (spatialpend_cli/export/cform.py): the compiled `output`'s
+    operations in its order, so the C build equals it to the last bit."""
+    from spatialpend_cli.export import CLaw
+
+    return CLaw(
+        description="pole placement, u = -K (x - x_e)",
+        constants=[c.array("K", controller.K, "K (2, 8): u = -K (x - x_e); columns rad, m, rad, rad, then their rates"),
+                   c.array("x_eq", controller.x_eq, "x_e, the upright equilibrium (rad, m, rad, rad, rates 0)")],
+        output=f"""\
+    for (int i = 0; i < 2; ++i) {{
+        real acc = {c.lit(0.0)};
+        for (int j = 0; j < 8; ++j) {{
+            acc += (x[j] - x_eq[j]) * K[i][j];
+        }}
+        out[i] = -acc;
+    }}""")
+
+
 class PolePlacement(StatelessController):
     """u = -K (x - x_e) with eig(A - B K) at the configured poles."""
 
@@ -55,6 +76,7 @@ class PolePlacement(StatelessController):
     label = "pole placement"
     config_section = PolePlacementConfig          # read from the config under `pole_placement`
     compiled_law = CompiledLaw(pack, output)      # stateless: no update, derivative or estimate
+    c_form = c_form                               # its law in C (spatialpend export)
 
     def __init__(self, K: np.ndarray, x_eq: np.ndarray, poles: np.ndarray):
         self.K, self.x_eq, self.poles = np.asarray(K, dtype=float), np.asarray(x_eq, dtype=float), np.asarray(poles)

@@ -90,7 +90,9 @@ def shared_library(files: Mapping[str, str], sources: Sequence[str], load):
 
 
 def executable(files: Mapping[str, str], sources: Sequence[str], flags: Sequence[str], work: Path) -> Path:
-    """An executable built in `work` from `sources` among `files` with `flags` (a test's driver, the benchmark)."""
+    """An executable built in `work` (made if need be) from `sources` among `files` with `flags` (a test's driver,
+    the benchmark's timer)."""
+    work.mkdir(parents=True, exist_ok=True)
     write_sources(work, files)
     run_compiler([*flags, *sources, "-o", "driver", "-lm"], work)
     return work / "driver"

@@ -17,7 +17,8 @@ build's floating-point type, every array in SI units):
 ``update`` is the jump of the internal state at t_k, k >= 1, before ``output`` computes c_k, as in
 control/base.py. ``applied`` is what the actuators applied over [t_k-1, t_k): the exporter models it
 from the law's own commands through the configured delay, rate limit and saturation (the firmware
-knows no more). The constants are ``static const`` arrays named as given; the state fields are
+knows no more), reading the delayed command from the law's own commands in flight where it keeps
+them (``in_flight``). The constants are ``static const`` arrays named as given; the state fields are
 ``state->NAME[i]``. The internal state must be zero at the equilibrium (x = x_e at rest, the region
 of attraction's fixed point: roa/loop.py) and in SI deviations; an estimate of the state kept as its
 deviation from x_e is named by ``estimate_at`` (the simulator records it).
@@ -78,6 +79,9 @@ class CLaw:
     reads_applied: bool = False               # update reads applied (u_k-1)
     uses_math: bool = False                   # the code calls <math.h> (c.fn, NAN)
     estimate_at: int | None = None            # state offset of an estimate of x - x_e (8 values), if any
+    in_flight: str | None = None              # a state field holding c_k-1-d .. c_k-2 when update starts (the
+    # commands in flight, oldest first, 2 d values): the model of the actuators reads the delayed command there
+    # instead of keeping a copy of its own
     notes: Sequence[str] = field(default_factory=tuple)   # lines for the README (what x must hold, ...)
 
     @property

@@ -20,6 +20,12 @@ import numpy as np
 from spatialpend_cli.export import Export
 
 
+# The float build's bound (docs/export.md): one step from the double build's state on the same inputs, its
+# command is within this fraction of the run's largest command (measured on configs/rig.yaml over 10 s with
+# an impulse: LQG 2.5e-4, its high-gain rate estimate amplifying float's rounding of y; LQR, SOSMC 3e-7).
+FLOAT_STEP_BOUND = 1e-3
+
+
 @dataclass(frozen=True)
 class LawRun:
     """What a law saw and did at each control instant of one run."""

@@ -131,4 +131,5 @@ def lqg_c_form(controller, c: CWriter) -> CLaw:
     return CLaw(description=f"LQG: {_describe(regulator)} on the filter-form discrete Kalman filter",
                 constants=constants, state=state, init=init, update=update,
                 output=_command(c, regulator, "state->estimate[j]"), reads_applied=True, estimate_at=0,
+                in_flight=None if regulator.K_held is None else "held",
                 notes=("the law reads y only: x may be NULL",))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from spatialpend_cli.export import Export
+from spatialpend_cli.export.check import FLOAT_STEP_BOUND
 
 RATES = {
     "true": "the true rates (a tachometer or the drive's own estimate): `x[4 + i]` = the rate of `y[i]`",
@@ -44,18 +45,21 @@ def check_lines(check: dict | None) -> list[str]:
                         "(--set disturbance.alpha0_deg=3, an impulse, noise) to compare the laws"]
     if "one_step" not in check:
         same = "equal the compiled law's" if replay["relative_to_largest"] == 0 else "differ from the compiled law's"
-        return lines + [f"{run} replayed through init and step: the C law's commands {same}, largest difference "
-                        f"{replay['relative_to_largest']:.2g} of the largest command, {replay['pointwise_relative']:.2g} "
-                        "relative at any instant"]
+        return lines + [f"{run} replayed through init and step: the C law's commands {same}, by at most "
+                        f"{replay['relative_to_largest']:.2g} of the largest command and "
+                        f"{replay['pointwise_relative']:.2g} relative at every instant"]
     step, double = check["one_step"], check["double_replay"]
     differences = ", ".join(f"{name} {value:.2g} {unit}" for name, value, unit in
                             zip(("tau2", "f5"), step["largest_difference"], ("N m", "N")))
     return lines + [
         f"{run}: one step from the double build's state at every instant, on the same inputs, the float law's "
-        f"commands are within {step['relative_to_largest']:.2g} of the largest command ({differences})",
-        f"replayed alone through init and step the float law ends {replay['relative_to_largest']:.2g} of the largest "
-        f"command away (its own dynamics, without the plant's feedback, amplify its rounding); the double build "
-        f"replayed so is {double['relative_to_largest']:.2g} away"]
+        f"commands are within {step['relative_to_largest']:.2g} of the largest command ({differences}; the stated "
+        f"bound is {FLOAT_STEP_BOUND:g})",
+        f"replayed alone through init and step on those inputs, the float law's commands are within "
+        f"{replay['relative_to_largest']:.2g} of the largest command"
+        + (" (its rounding grows along the run: the law's own dynamics, without the plant's feedback, are unstable)"
+           if replay["relative_to_largest"] > 10 * step["relative_to_largest"] else "")
+        + f"; the double build's replayed so, {double['relative_to_largest']:.2g}"]
 
 
 def readme(export: Export, cfg, check: dict | None, folder: str) -> str:

@@ -266,7 +266,7 @@ _libraries: dict[str, Library] = {}    # one per source (and compiler), for the 
 
 def build_library(manifest: Manifest, files: dict[str, str]) -> Library:
     """The Library of an export's files (name -> text), compiled once per process and source."""
-    from spatialpend_cli.export import build
+    import spatialpend_cli.export.build as build   # the module alone: the package's __init__ imports this one
 
     code = {**files, SHIM: shim(manifest)}
     key = digest(json.dumps([sorted(code.items()), build.compiler(), build.LIBRARY_FLAGS]))

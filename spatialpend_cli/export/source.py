@@ -48,12 +48,18 @@ def actuators_from_config(cfg) -> Actuators:
                      np.array([np.inf if m is None else m for m in (s.tau2_max_Nm, s.f5_max_N)]))
 
 
+def _shared_line(law: CLaw, actuators: Actuators) -> str | None:
+    """The law's field of commands in flight the actuator model reads, if it keeps the d the actuators wait for."""
+    sizes = {f.name: f.size for f in law.state}
+    return law.in_flight if actuators.delay and sizes.get(law.in_flight) == 2 * actuators.delay else None
+
+
 def actuator_state(law: CLaw, actuators: Actuators) -> list[StateField]:
     """The fields the model of the applied command keeps (none unless the law reads it)."""
     if not law.reads_applied:
         return []
     fields = []
-    if actuators.delay:
+    if actuators.delay and _shared_line(law, actuators) is None:
         fields.append(StateField("actuator_in_flight", 2 * actuators.delay,
                                  "c_k-1-d .. c_k-2: the commands the actuators have not applied yet, oldest first"))
     if np.isfinite(actuators.step_max).any():
@@ -79,11 +85,13 @@ def _actuator_model(c: CWriter, law: CLaw, actuators: Actuators) -> tuple[list, 
     if saturated.any():
         constants.append(c.array("actuator_u_max", np.where(saturated, actuators.u_max, 0.0),
                                  "saturation of the applied command (N m, N; where saturated)"))
-    d = actuators.delay
+    d, shared = actuators.delay, _shared_line(law, actuators)
     lines = ["    /* u_k-1: what the actuators applied over [t_k-1, t_k) (the delay, rate limit and saturation of the "
              "configured rig) */",
              "    real applied[2];"]
-    if d:
+    if shared:          # c_k-1-d, the oldest of the law's commands in flight, before its update shifts them
+        lines += [f"    applied[0] = state->{shared}[0];", f"    applied[1] = state->{shared}[1];"]
+    elif d:
         lines += ["    applied[0] = state->actuator_in_flight[0];", "    applied[1] = state->actuator_in_flight[1];"]
         if d > 1:
             lines += [f"    for (int j = 0; j < {2 * d - 2}; ++j) {{",
