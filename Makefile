@@ -11,11 +11,11 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 # The install also compiles the simulation kernel (numba, one kernel per controller law, cached on disk: about 45 s, once), so no
-# later command pays for it.
+# later command pays for it; with a C compiler, also the kernel of the exported laws (`spatialpend export`).
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
 	@echo "compiling the simulation kernel (once; numba caches it on disk) ..."
-	$(BIN)/python -W ignore -c "from spatialpend_cli import engine; engine.load_kernel()"
+	$(BIN)/python -W ignore -c "from spatialpend_cli import engine, export; engine.load_kernel(); export.load_kernel()"
 	touch $(STAMP)
 
 report: $(STAMP)

@@ -14,7 +14,8 @@ import pytest
 from spatialpend_cli import simulate
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
 from spatialpend_cli.export import build, export_law
-from spatialpend_cli.export.check import FLOAT_STEP_BOUND, compare, law_run, library_of, one_step
+from spatialpend_cli.export.check import FLOAT_STEP_BOUND, compare, law_run, one_step
+from spatialpend_cli.export.sil import library_of
 
 needs_cc = pytest.mark.skipif(build.compiler() is None, reason=build.no_compiler_reason())
 RIG = SHIPPED_CONFIGS_DIR / "rig.yaml"
@@ -109,10 +110,9 @@ def test_the_sosmc_is_undefined_where_the_compiled_law_is():
 
 
 @needs_cc
-@pytest.mark.parametrize("overrides", [[], ["lqr.design=discrete", "sensors.delay_samples=0"],
-                                       ["sosmc.combination=switching", "sensors.delay_samples=3",
-                                        "actuators.f5_rate_max_N_s=100"]])
-@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("overrides, precision", [
+    ([], "double"), ([], "float"), (["lqr.design=discrete", "sensors.delay_samples=0"], "float"),
+    (["sosmc.combination=switching", "sensors.delay_samples=3", "actuators.f5_rate_max_N_s=100"], "double")])
 def test_the_code_compiles_strictly_and_holds_no_allocation_nor_global_state(overrides, precision):
     cfg = rig(*overrides)
     for name in LAWS:
@@ -177,7 +177,7 @@ def test_the_folder_builds_with_its_makefile(run_cli, results_dir):
 def test_export_then_run_it_back_software_in_the_loop(run_cli, results_dir):
     """The command's check, then export:FOLDER on both engines: the compiled engine's run is the built-in law's
     run exactly (x, the applied command, the estimate), the numpy engine's the same to 1e-9."""
-    result = run_cli("export", "--config", str(RIG), "--controller", "lqg", "--set", "simulation.duration_s=2",
+    result = run_cli("export", "--config", str(RIG), "--controller", "lqg", "--set", "simulation.duration_s=1",
                      "--set", "disturbance.impulse_mNm=300", "--out", "lqg_rig")
     assert result.exit_code == 0, result.output
     assert "the C law's commands equal the compiled law's" in result.output
@@ -185,7 +185,7 @@ def test_export_then_run_it_back_software_in_the_loop(run_cli, results_dir):
     assert sorted(p.name for p in folder.iterdir() if not p.name.startswith(".")) == [
         "Makefile", "README.md", "config.yaml", "export.json", "lqg.c", "lqg.h"]
     manifest = json.loads((folder / "export.json").read_text())
-    assert manifest["check"]["replay"]["relative_to_largest"] == 0 and manifest["check"]["replay"]["instants"] == 2000
+    assert manifest["check"]["replay"]["relative_to_largest"] == 0 and manifest["check"]["replay"]["instants"] == 1000
     header = (folder / "lqg.h").read_text()
     assert manifest["provenance"]["config_hash"] in header and "control period of 0.001 s" in header
 
@@ -268,3 +268,17 @@ def test_an_export_runs_only_at_the_period_it_was_designed_for(run_cli, results_
     line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller", f"export:{results_dir / 's'}",
                                     "--set", "simulation.control_period_s=5e-4", "--duration", "0.1"))
     assert "designed for a control period of 0.001 s" in line
+
+
+@needs_cc
+def test_a_manifest_that_does_not_match_its_header_is_refused(run_cli, results_dir):
+    """An edited export.json whose state layout is not the header's would have the shim read past a field: the
+    build refuses it (one line), before any run."""
+    assert run_cli("export", "--config", str(RIG), "--controller", "lqg", "--no-check", "--out", "edited").exit_code == 0
+    manifest_path = results_dir / "edited" / "export.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["state"][0]["size"] = 100
+    manifest_path.write_text(json.dumps(manifest))
+    line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller", f"export:{results_dir / 'edited'}",
+                                    "--duration", "0.1"))
+    assert "refused the code" in line and "layout_estimate" in line

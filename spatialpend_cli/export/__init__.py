@@ -30,7 +30,7 @@ from spatialpend_cli.export.cform import PRECISIONS, CArray, CLaw, CWriter, Expo
 from spatialpend_cli.export.sil import FORMAT, MANIFEST, digest
 
 __all__ = ["CArray", "CLaw", "CWriter", "Export", "ExportError", "MANIFEST", "PRECISIONS", "StateField", "c_form_of",
-           "export_law", "manifest_text"]
+           "export_law", "load_kernel", "manifest_text"]
 
 
 @dataclass
@@ -82,7 +82,14 @@ def export_law(cfg, reference: str, precision: str = "double") -> Export:
                           "own as its spec's or class's c_form, docs/own-controller.md)")
     c = CWriter(precision)
     controller = spec.build(cfg)
-    law = form(controller, c)
+    try:
+        law = form(controller, c)
+    except ExportError:
+        raise
+    except Exception as exc:           # noqa: BLE001 (a C form of yours: any error is one line)
+        raise ExportError(f"{spec.name}: its C form failed ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
+    if not isinstance(law, CLaw):
+        raise ExportError(f"{spec.name}: its C form returned {type(law).__name__}, not an export.CLaw")
     prefix = c_identifier(spec.name)
     actuators = source.actuators_from_config(cfg)
     fields = source.state_fields(law, actuators)
@@ -108,6 +115,29 @@ def export_law(cfg, reference: str, precision: str = "double") -> Export:
     }
     files["Makefile"] = source.makefile(prefix)
     return Export(prefix, files, manifest, law, controller)
+
+
+def load_kernel() -> bool:
+    """Compile the compiled engine's kernel for exported laws (one serves every export, export/sil_compiled.py) or
+    load it from numba's disk cache, now, as engine.load_kernel does the built-ins': one step of the default config's
+    discrete LQR exported in memory. False, and nothing done, without a C compiler."""
+    from pathlib import Path
+
+    from spatialpend_cli import engine, simulate
+    from spatialpend_cli.config import DEFAULT_CONFIG, load_config
+    from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
+    from spatialpend_cli.export import build, sil
+
+    if build.compiler() is None:
+        return False
+    cfg = load_config(DEFAULT_CONFIG, ["lqr.design=discrete", "simulation.duration_s=1e-4"])
+    export = export_law(cfg, "lqr")
+    controller = sil.ExportedController(Path.cwd(), sil.Manifest.model_validate(export.manifest), sil.library_of(export),
+                                        modified=False)
+    dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    engine.simulate_batch(controller, cfg.plant_params(), simulate.settings_from_config(cfg), dist, NoiseStreams(dist),
+                          record=False)
+    return True
 
 
 def manifest_text(export: Export) -> str:

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from spatialpend_cli.export import Export
+from spatialpend_cli.export.sil import library_of
 
 
 # The float build's bound (docs/export.md): one step from the double build's state on the same inputs, its
@@ -98,15 +99,6 @@ def compare(commands: np.ndarray, run: LawRun) -> Comparison:
     return Comparison(len(run.t), float(len(run.t) * (run.t[1] - run.t[0]) if len(run.t) > 1 else 0.0), run.status,
                       largest.tolist(), np.max(difference, axis=0, initial=0.0).tolist(), float(relative),
                       float(pointwise), agree)
-
-
-def library_of(export: Export):
-    """The export's C law compiled as the simulator loads it (sil.Library)."""
-    from spatialpend_cli.export import sil
-
-    manifest = sil.Manifest.model_validate(export.manifest)
-    files = {name: export.files[name] for name in (manifest.source, manifest.header)}
-    return sil.build_library(manifest, files)
 
 
 def one_step(library, double, run: LawRun) -> np.ndarray:

@@ -113,6 +113,9 @@ def shim(manifest: Manifest) -> str:
     """The software-in-the-loop shim: the firmware's functions on the simulator's float64 arrays (module doc)."""
     p, nz = manifest.prefix, manifest.n_state
     into, out, offset = [], [], 0
+    # the manifest's layout must be the header's: a field of another size would be read past its end
+    sizes = [f"typedef char layout_{entry.name}[sizeof(((const {p}_state *)0)->{entry.name}) == "
+             f"{entry.size} * sizeof({p}_real) ? 1 : -1];" for entry in manifest.state]
     for entry in manifest.state:
         into.append(f"    for (int i = 0; i < {entry.size}; ++i) {{ s->{entry.name}[i] = ({p}_real)z[{offset} + i]; }}")
         out.append(f"    for (int i = 0; i < {entry.size}; ++i) {{ z[{offset} + i] = (double)s->{entry.name}[i]; }}")
@@ -120,6 +123,8 @@ def shim(manifest: Manifest) -> str:
     return f"""/* software-in-the-loop shim for {p} (spatialpend; not part of the firmware) */
 #include <string.h>
 #include "{manifest.header}"
+
+{chr(10).join(sizes)}
 
 static void from_z(const double *z, {p}_state *s)
 {{
@@ -273,6 +278,12 @@ def build_library(manifest: Manifest, files: dict[str, str]) -> Library:
     if key not in _libraries:
         _libraries[key] = Library(build.shared_library(code, [manifest.source, SHIM], ctypes.CDLL), manifest.n_state)
     return _libraries[key]
+
+
+def library_of(export) -> Library:
+    """An export's C law (export.Export: its manifest and files, in memory) compiled as the simulator loads it."""
+    manifest = Manifest.model_validate(export.manifest)
+    return build_library(manifest, {name: export.files[name] for name in (manifest.source, manifest.header)})
 
 
 class ExportedController:

@@ -16,7 +16,8 @@ UPRIGHT = "|alpha - alpha_e| and |beta - beta_e| below switch_angle"
 
 def _helpers(c: CWriter, combination: str) -> str:
     """sosmc_compiled's _twisting, _twisting_rate (flat_angle_rate only: an unused static function is an
-    error under -Werror), _mul, _vec, _guarded_inverse, _torque, _pendulum_torque."""
+    error under -Werror), _mul, _vec, _guarded_inverse, _torque, and _pendulum_torque with the switching branch's
+    eq 13 as one pfl_torque (the same operations)."""
     tanh, cosh, fabs = c.fn("tanh"), c.fn("cosh"), c.fn("fabs")
     one = c.lit(1.0)
     rate = "" if combination != "flat_angle_rate" else f"""
@@ -66,16 +67,17 @@ static void torque(const real G[4], const real Mbar[4], const real C[4], real a0
     out[1] = t1 + (C[1] - gc1);
 }}
 
-/* eq 15: tau = Mbar_p qp'' + Cbar_p, G = M_aa M_pa^-1, Mbar_p = M_ap - G M_pp */
-static void pendulum_torque(const real M_aa[4], const real M_ap[4], const real M_pa[4], const real M_pp[4],
-                            const real C[4], real a0, real a1, real out[2])
+/* partial feedback linearisation, tau = Mbar a + Cbar with G = Ma Mb^-1, Mbar = Md - G Mc: eq 15 (Ma .. Md =
+   M_aa, M_pa, M_pp, M_ap; a the pendulum's acceleration) and eq 13 (M_ap, M_pp, M_pa, M_aa; the actuated one) */
+static void pfl_torque(const real Ma[4], const real Mb[4], const real Mc[4], const real Md[4], const real C[4],
+                       real a0, real a1, real out[2])
 {{
     real inverse[4], G[4], GM[4], Mbar[4];
-    guarded_inverse(M_pa, inverse);
-    mul2(M_aa, inverse, G);
-    mul2(G, M_pp, GM);
+    guarded_inverse(Mb, inverse);
+    mul2(Ma, inverse, G);
+    mul2(G, Mc, GM);
     for (int i = 0; i < 4; ++i) {{
-        Mbar[i] = M_ap[i] - GM[i];
+        Mbar[i] = Md[i] - GM[i];
     }}
     torque(G, Mbar, C, a0, a1, out);
 }}"""
@@ -92,7 +94,7 @@ def _pendulum_branch(indent: str) -> str:
     return "\n".join(indent + line for line in (
         "const real a0 = twisting(r0 - q[2], -qd[2], g[0][0], g[1][0], g[2][0], g[3][0]);",
         "const real a1 = twisting(r1 - q[3], -qd[3], g[0][1], g[1][1], g[2][1], g[3][1]);",
-        "pendulum_torque(M_aa, M_ap, M_pa, M_pp, C, a0, a1, out);"))
+        "pfl_torque(M_aa, M_pa, M_pp, M_ap, C, a0, a1, out);"))
 
 
 def _output(combination: str, c: CWriter) -> str:
@@ -115,7 +117,7 @@ def _output(combination: str, c: CWriter) -> str:
     const real rate1 = twisting_rate(-z1, -v1, -a1, g[4][1], g[5][1], g[6][1], g[7][1]);
     const real p0 = twisting((x_eq[2] + lean0) - q[2], rate0 - qd[2], g[0][0], g[1][0], g[2][0], g[3][0]);
     const real p1 = twisting((x_eq[3] + lean1) - q[3], rate1 - qd[3], g[0][1], g[1][1], g[2][1], g[3][1]);
-    pendulum_torque(M_aa, M_ap, M_pa, M_pp, C, p0, p1, out);"""
+    pfl_torque(M_aa, M_pa, M_pp, M_ap, C, p0, p1, out);"""
     zero = c.lit(0.0)
     if combination == "pendulum_only":     # eq 15 on qp_r = qp_e: no outer loop
         return (head + f"    const real r0 = x_eq[2] + {zero}, r1 = x_eq[3] + {zero};\n"
@@ -139,15 +141,8 @@ def _output(combination: str, c: CWriter) -> str:
     fabs = c.fn("fabs")
     return body + f"""\
     if ({fabs}(q[2] - x_eq[2]) < switch_angle && {fabs}(q[3] - x_eq[3]) < switch_angle) {{
-        /* eq 13: tau = Mbar_a qa'' + Cbar_a, G = M_ap M_pp^-1, Mbar_a = M_aa - G M_pa */
-        real inverse[4], G[4], GM[4], Mbar[4];
-        guarded_inverse(M_pp, inverse);
-        mul2(M_ap, inverse, G);
-        mul2(G, M_pa, GM);
-        for (int i = 0; i < 4; ++i) {{
-            Mbar[i] = M_aa[i] - GM[i];
-        }}
-        torque(G, Mbar, C, w0, w1, out);
+        /* eq 13: tau = Mbar_a qa'' + Cbar_a */
+        pfl_torque(M_ap, M_pp, M_pa, M_aa, C, w0, w1, out);
     }} else {{
         /* eq 15 with the pendulum twisting law */
 {_pendulum_branch("        ")}

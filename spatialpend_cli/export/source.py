@@ -180,8 +180,12 @@ def header(prefix: str, law: CLaw, c: CWriter, fields: list[StateField], provena
         f"#endif /* {guard} */", ""])
 
 
+_COMMENTS = re.compile(r"/\*.*?\*/|//[^\n]*", re.S)
+
+
 def _names(name: str, code: str) -> bool:
-    return re.search(rf"\b{re.escape(name)}\b", code) is not None
+    """Does the C code (its comments aside) name `name`?"""
+    return re.search(rf"\b{re.escape(name)}\b", _COMMENTS.sub(" ", code)) is not None
 
 
 def _used(constants, code: str) -> list:
