@@ -19,8 +19,10 @@ from spatialpend_cli.export.sil import library_of
 
 needs_cc = pytest.mark.skipif(build.compiler() is None, reason=build.no_compiler_reason())
 RIG = SHIPPED_CONFIGS_DIR / "rig.yaml"
-# configs/rig.yaml (delay, filtered rates, lag, quantisation, actuator noise) for 10 s with a 300 mN m impulse
-RIG_RUN = ["simulation.duration_s=10", "disturbance.impulse_mNm=300"]
+# configs/rig.yaml (delay, filtered rates, lag, quantised encoders, actuator ripple) for 10 s with a 300 mN m impulse
+# and measurement noise under the encoders' quantisation
+RIG_RUN = ["simulation.duration_s=10", "disturbance.impulse_mNm=300", "disturbance.measurement_noise_angle_deg=0.02",
+           "disturbance.measurement_noise_s5_mm=0.002"]
 LAWS = ("lqr", "lqg", "sosmc")        # the built-in laws that run on a rig (rig.yaml: delay-aware LQR, discrete LQG)
 
 
@@ -282,3 +284,14 @@ def test_a_manifest_that_does_not_match_its_header_is_refused(run_cli, results_d
     line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller", f"export:{results_dir / 'edited'}",
                                     "--duration", "0.1"))
     assert "refused the code" in line and "layout_estimate" in line
+
+
+def test_without_a_c_compiler_the_export_is_written_unchecked_and_its_run_refused(run_cli, results_dir, monkeypatch):
+    monkeypatch.setenv("CC", str(results_dir / "no-such-cc"))
+    result = run_cli("export", "--config", str(RIG), "--controller", "lqr", "--out", "unchecked")
+    assert result.exit_code == 0, result.output
+    assert "not compiled or checked: CC=" in result.output and "no such compiler" in result.output
+    assert json.loads((results_dir / "unchecked" / "export.json").read_text())["check"]["skipped"].startswith("CC=")
+    line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller",
+                                    f"export:{results_dir / 'unchecked'}", "--duration", "0.1"))
+    assert "no such compiler" in line

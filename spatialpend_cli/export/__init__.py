@@ -4,9 +4,9 @@ simulator (`spatialpend export`, docs/export.md).
 The contract: ``export_law(cfg, reference, precision)`` designs the controller `reference` from `cfg`
 as every run does, asks its spec's C form (export/cform.py: the law's constants, state and
 statements; the built-ins' in lqg.py and sosmc.py) and returns an :class:`Export`: the text of
-``PREFIX.h``, ``PREFIX.c``, a ``Makefile`` and a ``README.md`` (source.py, readme.py) and the
-manifest ``export.json`` the simulator reads back, all in memory (the CLI writes them into a run
-folder). The C depends on nothing beyond ``<math.h>`` (nothing at all for a law that needs none),
+``PREFIX.h``, ``PREFIX.c`` and a ``Makefile`` (source.py) and the manifest ``export.json`` the
+simulator reads back, all in memory; readme.readme writes the folder's ``README.md`` once the
+check below has run, and the CLI writes them all into a run folder. The C depends on nothing beyond ``<math.h>`` (nothing at all for a law that needs none),
 allocates nothing and keeps no global mutable state. A design that cannot be exported (a
 continuous one, a controller without a C form) is an ExportError, one line.
 

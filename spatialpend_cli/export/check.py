@@ -23,7 +23,7 @@ from spatialpend_cli.export.sil import library_of
 
 # The float build's bound (docs/export.md): one step from the double build's state on the same inputs, its
 # command is within this fraction of the run's largest command (measured on configs/rig.yaml over 10 s with
-# an impulse: LQG 2.5e-4, its high-gain rate estimate amplifying float's rounding of y; LQR, SOSMC 3e-7).
+# an impulse: LQG 2.5e-4, its high-gain rate estimate amplifying float's rounding of y; LQR 1.2e-7, SOSMC 3.3e-7).
 FLOAT_STEP_BOUND = 1e-3
 
 
