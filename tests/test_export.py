@@ -295,3 +295,19 @@ def test_without_a_c_compiler_the_export_is_written_unchecked_and_its_run_refuse
     line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller",
                                     f"export:{results_dir / 'unchecked'}", "--duration", "0.1"))
     assert "no such compiler" in line
+
+
+def test_an_export_folders_files_are_read_safely(run_cli, results_dir):
+    """export.json and the C files are read as regular files within a cap: a FIFO does not hang the run, a huge
+    manifest is not read, each refused in one line."""
+    import os
+
+    assert run_cli("export", "--config", str(RIG), "--controller", "lqr", "--no-check", "--out", "a").exit_code == 0
+    assert run_cli("export", "--config", str(RIG), "--controller", "lqr", "--no-check", "--out", "b").exit_code == 0
+    (results_dir / "a" / "lqr.c").unlink()
+    os.mkfifo(results_dir / "a" / "lqr.c")
+    (results_dir / "b" / "export.json").write_bytes(b" " * (2 << 20))
+    for folder, says in (("a", "not a regular file"), ("b", "MiB")):
+        line = one_line_refusal(run_cli("simulate", "--config", str(RIG), "--controller", f"export:{results_dir / folder}",
+                                        "--duration", "0.1"))
+        assert says in line
