@@ -1,16 +1,18 @@
 """Controllers, by name: ``lqr``, ``lqg`` (section 3.2), ``sosmc`` (section 3.1), ``none``, and any
 controller from outside the package (control/registry.py: ``package.module:Class``,
-``path/to/file.py:Class``, the entry-point group ``spatialpend.controllers``).
+``path/to/file.py:Class``, the entry-point group ``spatialpend.controllers``, and ``export:FOLDER``,
+a law `spatialpend export` wrote, run back through its C code).
 
 Every controller follows control.base.Controller and is built from a Config with
 ``build_controller(name, cfg)``. CONTROLLERS maps each name to its registry.ControllerSpec: its
 class, the config sections it reads, the keys that make two runs share a design, its label, its
 rig designs and its hooks (the sampled linear loop, a Lyapunov candidate, its quadratic cost, what
-MuJoCo does not model, whether it reads sensors.velocity_source). The config's sections, the mixed
-batches' keys, the report's cache keys, the figure labels, the rig sweeps' designs, the advisories,
-the region-of-attraction candidates and the env's reward are all read from it; nothing outside this
-package names a controller (the paper's own experiments name the paper's two, through model/paper.py).
-A new controller is one module, one line in built_in.BUILT_IN and its name in BUILT_IN_NAMES.
+MuJoCo does not model, whether it reads sensors.velocity_source, its law in C). The config's
+sections, the mixed batches' keys, the report's cache keys, the figure labels, the rig sweeps'
+designs, the advisories, the region-of-attraction candidates, the env's reward and the export are
+all read from it; nothing outside this package names a controller (the paper's own experiments
+name the paper's two, through model/paper.py). A new controller is one module, one line in
+built_in.BUILT_IN and its name in BUILT_IN_NAMES.
 
 This module itself loads nothing: the built-ins' names are here, so that what only names them (the
 command line's help, the sweep specs' default ``controllers:``) loads no controller; every other name

@@ -14,19 +14,21 @@ from spatialpend_cli.control.registry import DEFAULT_DESIGN_KEYS, ControllerErro
 from spatialpend_cli.control.sosmc import SOSMCConfig, TwistingSOSMC
 
 LQ_DESIGNS = ("continuous", "discrete", "delay_aware")
+C_FORMS = "spatialpend_cli.export"      # the built-in laws' C forms, named (imported when exported)
 
 BUILT_IN = (
     ControllerSpec("lqr", LQR, {"lqr": LQRConfig}, {"lqr": True, **DEFAULT_DESIGN_KEYS}, "LQR",
                    {d: {"lqr": {"design": d}} for d in LQ_DESIGNS},
                    sampled_linear_loop=LQR.sampled_linear_loop, lyapunov_candidate=LQR.lyapunov_candidate,
-                   quadratic_cost=lqg.quadratic_cost),
+                   quadratic_cost=lqg.quadratic_cost, c_form=f"{C_FORMS}.lqg:lqr_c_form"),
     ControllerSpec("lqg", LQG, {"lqr": LQRConfig, "kalman": KalmanConfig},
                    {"lqr": True, "kalman": True, **DEFAULT_DESIGN_KEYS}, "LQG",
                    {d: {"lqr": {"design": d}, "kalman": {"design": "continuous" if d == "continuous" else "discrete"}}
                     for d in LQ_DESIGNS},
                    sampled_linear_loop=LQG.sampled_linear_loop, quadratic_cost=lqg.quadratic_cost,
-                   reads_velocity_source=False),
-    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC"),  # runs sampled as it is
+                   reads_velocity_source=False, c_form=f"{C_FORMS}.lqg:lqg_c_form"),
+    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC",  # runs sampled as it is
+                   c_form=f"{C_FORMS}.sosmc:sosmc_c_form"),
     ControllerSpec("none", ZeroInput),
 )
 
