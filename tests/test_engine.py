@@ -64,7 +64,7 @@ def assert_same_runs(reference, compiled, rtol=1e-10):
     ended = np.isin(reference.status, [sim.FELL, sim.LEFT_WORKSPACE, sim.DIVERGED])
     endgame = ended[:, None] & (reference.t[None, :] > reference.end_time[:, None] - ENDGAME_S) \
         if reference.t is not None else None
-    for name in ("x", "u", "disturbance", "x_hat", "y", "effort"):
+    for name in ("x", "u", "disturbance", "x_hat", "y", "effort", "command"):
         ref, got = getattr(reference, name, None), getattr(compiled, name, None)
         if ref is None:
             assert got is None, name
@@ -283,7 +283,7 @@ def test_a_batch_split_over_threads_gives_the_runs_of_one_thread():
     finally:
         compiled_engine.set_threads(None)
     assert list(three.status) == list(one.status)
-    for name in ("x", "u", "x_hat", "y", "effort", "end_time", "max_abs_alpha", "settling_time"):
+    for name in ("x", "u", "x_hat", "y", "effort", "command", "end_time", "max_abs_alpha", "settling_time"):
         np.testing.assert_array_equal(getattr(three, name), getattr(one, name), err_msg=name)
 
 

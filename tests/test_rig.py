@@ -107,6 +107,22 @@ def test_actuator_lag_follows_a_step_like_a_first_order_system_in_simulation():
     np.testing.assert_allclose(effort[first], u[0] * (1 - np.exp(-t[first] / tau))[:, None], rtol=1e-6, atol=1e-12)
 
 
+def test_the_recorded_command_is_the_laws_before_the_delay_and_the_saturation():
+    """BatchResult.command is what the law commanded at each instant, u what the rig applied of it (steps 4-5):
+    c_k-2 under a delay of two periods, clipped to the saturation, on both engines alike."""
+    from test_engine import both_engines
+
+    cfg = load_config(DEFAULT_CONFIG, ["simulation.controller=lqr", "lqr.design=discrete", "simulation.dt_s=1e-4",
+                                       "simulation.control_period_s=1e-3", "simulation.record_interval_s=1e-3",
+                                       "sensors.delay_samples=2", "simulation.tau2_max_Nm=0.1",
+                                       "disturbance.alpha0_deg=2", "simulation.duration_s=0.2"])
+    for result in both_engines([cfg]):
+        command, u = result.command[0], result.u[0]        # a sample at every instant (and the run's end)
+        assert np.abs(command[:, 0]).max() > 0.2 and np.abs(command[:, 1]).max() > 3     # the saturation acts
+        np.testing.assert_array_equal(u[:2], 0.0)           # nothing reaches the plant before c_0
+        np.testing.assert_array_equal(u[2:-1], np.clip(command[:-3], [-0.1, -np.inf], [0.1, np.inf]))
+
+
 def _decay_with_friction(friction: dynamics.Friction):
     cfg = load_config(DEFAULT_CONFIG)
     params = cfg.plant_params()

@@ -316,7 +316,7 @@ class Stepper:
             r = self.recording
             recording = dict(t=np.arange(r.x.shape[1]) * self.settings.record_stride * self.settings.dt, x=r.x, u=r.u,
                              disturbance=r.disturbance, x_hat=r.x_hat if self.form.flags.has_estimate else None,
-                             y=r.y, effort=r.effort)
+                             y=r.y, effort=r.effort, command=r.command)
         return BatchResult.of(st.code, st.end_time, st.max_alpha, st.max_beta, st.last_outside, st.sum_u2, st.n_u,
                               self.settings, [self.controller.design()], self.plan.controller_of, recording)
 

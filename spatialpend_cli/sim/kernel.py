@@ -111,11 +111,12 @@ class Recording(NamedTuple):
     x_hat: np.ndarray
     y: np.ndarray
     effort: np.ndarray
+    command: np.ndarray
 
     @classmethod
     def empty(cls, n: int, n_t: int) -> "Recording":
         """n runs of n_t samples, NaN until recorded (n_t = 0: nothing recorded)."""
-        return cls(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2)))
+        return cls(*(np.full((n, n_t, width), np.nan) for width in (8, 2, 4, 8, 4, 2, 2)))
 
 
 @njit(inline="always", **JIT)
@@ -194,14 +195,15 @@ def _status(s5_lo, s5_hi, fall_angle, row, xn, zn, undefined):
 
 
 @njit(inline="always", **JIT)
-def _sample(j, x, memory, act, imp0, imp1, u0, u1, e0, e1, rx, ry, ru, reffort, rdist):
-    """Record sample j of a run (its rows of the Recording but the estimate) with the command (u0, u1) and the
-    effort (e0, e1) held from it."""
+def _sample(j, x, memory, act, imp0, imp1, u0, u1, e0, e1, c, rx, ry, ru, reffort, rdist, rc):
+    """Record sample j of a run (its rows of the Recording but the estimate) with the applied command (u0, u1), the
+    effort (e0, e1) held from it and the last instant's command c."""
     rx[j] = x
     for i in range(4):
         ry[j, i] = memory[MEASUREMENT_AT + i]
     ru[j, 0], ru[j, 1] = u0, u1
     reffort[j, 0], reffort[j, 1] = e0, e1
+    rc[j, 0], rc[j, 1] = c[0], c[1]
     rdist[j, 0], rdist[j, 1], rdist[j, 2], rdist[j, 3] = act[0], act[1], imp0, imp1
 
 
@@ -300,6 +302,7 @@ def kernel_for(law, key: str):
         meas, last_command, instants = st.measurement[r].copy(), st.command[r].copy(), st.instants[r]
         recording = rec.x.shape[1] > 0
         rx, ry, ru, reffort, rdist, rx_hat = rec.x[r], rec.y[r], rec.u[r], rec.effort[r], rec.disturbance[r], rec.x_hat[r]
+        rc = rec.command[r]
         nz = z.shape[0]
         xn, zn, en, e = np.empty(8), np.empty(nz), np.empty(2), np.empty(2)
         seen, command, x_hat, u = np.empty(8), np.empty(2), np.empty(8), np.empty(2)
@@ -341,7 +344,8 @@ def kernel_for(law, key: str):
                     if recording and k % stride == 0:
                         j = k // stride
                         u0, u1 = clip_run(command[0], u_max[0]), clip_run(command[1], u_max[1])
-                        _sample(j, x, memory, act, imp0, imp1, u0, u1, u0, u1, rx, ry, ru, reffort, rdist)
+                        _sample(j, x, memory, act, imp0, imp1, u0, u1, u0, u1, last_command, rx, ry, ru, reffort, rdist,
+                                rc)
                         if has_estimate:
                             estimate(data, z, x_hat)
                             rx_hat[j] = x_hat
@@ -354,7 +358,8 @@ def kernel_for(law, key: str):
                         e[i] = u[i]
             if recording and k % stride == 0:
                 j = k // stride
-                _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
+                _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], last_command, rx, ry, ru, reffort, rdist,
+                        rc)
                 if has_estimate:
                     estimate(data, z, x_hat)
                     rx_hat[j] = x_hat
@@ -380,7 +385,8 @@ def kernel_for(law, key: str):
             if code != RUNNING:                     # the end state, so the series reaches end_time
                 if recording and (k + 1) % stride == 0:
                     j = (k + 1) // stride
-                    _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
+                    _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], last_command, rx, ry, ru, reffort,
+                            rdist, rc)
                     if has_estimate:
                         estimate(data, z, x_hat)
                         rx_hat[j] = x_hat
@@ -389,7 +395,7 @@ def kernel_for(law, key: str):
         if code == RUNNING and k1 == n_steps and recording and n_steps % stride == 0:   # the final sample
             imp0, imp1 = impulse_force(window, push, n_steps * dt, dt)
             j = n_steps // stride
-            _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], rx, ry, ru, reffort, rdist)
+            _sample(j, x, memory, act, imp0, imp1, u[0], u[1], e[0], e[1], last_command, rx, ry, ru, reffort, rdist, rc)
             if has_estimate:
                 estimate(data, z, x_hat)
                 rx_hat[j] = x_hat

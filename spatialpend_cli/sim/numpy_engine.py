@@ -125,26 +125,28 @@ class _Recorder:
         self.x = np.full((n_runs, n_t, dynamics.N_X), np.nan)
         self.u = np.full((n_runs, n_t, dynamics.N_U), np.nan)
         self.effort = np.full((n_runs, n_t, dynamics.N_U), np.nan)
+        self.command = np.full((n_runs, n_t, dynamics.N_U), np.nan)
         self.y = np.full((n_runs, n_t, dynamics.N_Q), np.nan)
         self.disturbance = np.full((n_runs, n_t, 4), np.nan)
         self.x_hat = np.full((n_runs, n_t, dynamics.N_X), np.nan) if with_estimate else None
 
     def sample(self, k: int, runs: _Active, impulse, u=None) -> None:
-        """Record the state at step k (time k dt) of `runs`, with the command (default: the applied one)
-        and the disturbance held from it."""
+        """Record the state at step k (time k dt) of `runs`, with the applied command (default: the memory's)
+        and the disturbance held from it, and the last instant's command."""
         if k % self.stride:
             return
         r, rows, memory = k // self.stride, runs.rows, runs.memory
         self.x[rows, r], self.y[rows, r] = runs.x, memory[:, self.columns["y_previous"]]
         self.u[rows, r] = memory[:, self.columns["applied"]] if u is None else u
         self.effort[rows, r] = memory[:, self.columns["effort"]] if u is None else u
+        self.command[rows, r] = runs.command
         self.disturbance[rows, r] = np.concatenate([runs.actuator, impulse], 1)
         if self.x_hat is not None:
             self.x_hat[rows, r] = self.bank.state_estimate(runs.group, runs.z)
 
     def fields(self) -> dict:
         return dict(t=self.t, x=self.x, u=self.u, disturbance=self.disturbance, x_hat=self.x_hat, y=self.y,
-                    effort=self.effort)
+                    effort=self.effort, command=self.command)
 
 
 class NumpyStepper:

@@ -94,7 +94,9 @@ class BatchResult:
     limit and saturation, without the noise) over the run. When recorded: t (n_t,), x (n_runs,
     n_t, 8), u (n_runs, n_t, 2) the applied command held from each sample, effort (n_runs, n_t, 2)
     the effort on the plant without the noise (u itself without an actuator lag), y (n_runs, n_t,
-    4) the measurement of the last control instant (quantised), disturbance (n_runs, n_t, 4) in
+    4) the measurement of the last control instant (quantised), command (n_runs, n_t, 2) the command
+    given there (the law's, or the loop's input; before the rig's delay, rate limit and saturation: NaN
+    where the law was undefined, which ends the run), disturbance (n_runs, n_t, 4) in
     disturbances.DISTURBANCE_NAMES order, x_hat (n_runs, n_t, 8) or None; samples after end_time
     are NaN.
     """
@@ -115,6 +117,7 @@ class BatchResult:
     x_hat: np.ndarray | None = None
     y: np.ndarray | None = None
     effort: np.ndarray | None = None
+    command: np.ndarray | None = None
     designs: list | None = None    # every group's design, when the runs had different controllers
     group: np.ndarray | None = None   # (n_runs,) index into designs
 
