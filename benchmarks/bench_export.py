@@ -29,13 +29,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 from numba import njit
 
-from spatialpend_cli import engine
+from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, load_config
 from spatialpend_cli.control import CONTROLLERS, build_controller
 from spatialpend_cli.control.base import compiled_law_of
 from spatialpend_cli.export import build, export_law, manifest_text
 from spatialpend_cli.export.check import law_run
-from spatialpend_cli.simulate import NoiseStreams, disturbances_from_configs, settings_from_config, simulated_plant
+from spatialpend_cli.sim import compiled_engine
 
 LAWS = ("lqr", "lqg", "sosmc")
 RIG_RUN = ["simulation.duration_s=10", "disturbance.impulse_mNm=300"]
@@ -165,7 +165,7 @@ def step_timings(work: Path) -> None:
 def engine_timings(work: Path, batch: int) -> None:
     print(f"2. the compiled engine, batch {batch} x 1 s of configs/rig.yaml (tilt 3 deg), one thread: "
           "CPU us per run-step, the exported law (software in the loop) against the built-in law")
-    engine.set_threads(1)
+    compiled_engine.set_threads(1)
     for name in LAWS:
         cfg = load_config(SHIPPED_CONFIGS_DIR / "rig.yaml", ["simulation.duration_s=1", "disturbance.alpha0_deg=3"])
         reference = write_export(export_law(cfg, name), work / f"{name}_engine")
@@ -173,15 +173,14 @@ def engine_timings(work: Path, batch: int) -> None:
         for label, controller_name in (("built-in", name), ("exported", reference)):
             run_cfg = load_config(SHIPPED_CONFIGS_DIR / "rig.yaml", ["simulation.duration_s=1", "disturbance.alpha0_deg=3",
                                                                      f"simulation.controller={controller_name}"])
-            controller = build_controller(controller_name, run_cfg)
-            settings = settings_from_config(run_cfg)
-            dist = disturbances_from_configs([run_cfg] * batch, np.asarray(run_cfg.equilibrium_q()))
-            plant = simulated_plant(run_cfg)
-            engine.simulate_batch(controller, plant, settings, dist, NoiseStreams(dist), record=False)   # compile
+            settings = sim.settings_from_config(run_cfg)
+            plan = sim.Plan.single(build_controller(controller_name, run_cfg), sim.simulated_plant(run_cfg), settings,
+                                   sim.disturbances_from_configs([run_cfg] * batch, np.asarray(run_cfg.equilibrium_q())))
+            sim.simulate(plan, "compiled", record=False)          # compile (or load the kernel) outside the timing
             best = np.inf
             for _ in range(3):
                 start = time.process_time()
-                engine.simulate_batch(controller, plant, settings, dist, NoiseStreams(dist), record=False)
+                sim.simulate(plan, "compiled", record=False)
                 best = min(best, time.process_time() - start)
             us[label] = best / (batch * settings.n_steps) * 1e6
         print(f"{name:<6} built-in {us['built-in']:.3f} us, exported {us['exported']:.3f} us per run-step: "

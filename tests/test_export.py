@@ -11,7 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from spatialpend_cli import simulate
+from spatialpend_cli import sim
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
 from spatialpend_cli.export import build, export_law
 from spatialpend_cli.export.check import FLOAT_STEP_BOUND, compare, law_run, one_step
@@ -210,7 +210,7 @@ def test_export_then_run_it_back_software_in_the_loop(run_cli, results_dir):
         cfg = load_config(RIG, ["simulation.duration_s=0.3", "disturbance.impulse_mNm=300",
                                 "disturbance.impulse_start_s=0.1", f"simulation.controller={controller}",
                                 f"simulation.engine={engine}"])
-        runs[controller, engine] = simulate.simulate_configs([cfg])
+        runs[controller, engine] = sim.simulate_configs([cfg])
     built_in, sil, sil_numpy = runs.values()
     for field in ("x", "u", "x_hat", "effort"):
         assert np.array_equal(getattr(sil, field), getattr(built_in, field)), field

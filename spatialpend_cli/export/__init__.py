@@ -119,13 +119,12 @@ def export_law(cfg, reference: str, precision: str = "double") -> Export:
 
 def load_kernel() -> bool:
     """Compile the compiled engine's kernel for exported laws (one serves every export, export/sil_compiled.py) or
-    load it from numba's disk cache, now, as engine.load_kernel does the built-ins': one step of the default config's
-    discrete LQR exported in memory. False, and nothing done, without a C compiler."""
+    load it from numba's disk cache, now, as sim.compiled_engine.load_kernel does the built-ins': one step of the
+    default config's discrete LQR exported in memory. False, and nothing done, without a C compiler."""
     from pathlib import Path
 
-    from spatialpend_cli import engine, simulate
+    from spatialpend_cli import sim
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-    from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
     from spatialpend_cli.export import build, sil
 
     if build.compiler() is None:
@@ -134,9 +133,9 @@ def load_kernel() -> bool:
     export = export_law(cfg, "lqr")
     controller = sil.ExportedController(Path.cwd(), sil.Manifest.model_validate(export.manifest), sil.library_of(export),
                                         modified=False)
-    dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
-    engine.simulate_batch(controller, cfg.plant_params(), simulate.settings_from_config(cfg), dist, NoiseStreams(dist),
-                          record=False)
+    dist = sim.disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    sim.simulate(sim.Plan.single(controller, cfg.plant_params(), sim.settings_from_config(cfg), dist), "compiled",
+                 record=False)
     return True
 
 

@@ -1,15 +1,13 @@
 """The check of an export: the strict compile, and the compiled law's run replayed through the C law.
 
-law_run steps the config's first run on the compiled engine one control period at a time with the
-controller's own compiled law and keeps, at every instant t_k, what the law saw (y_k and x_k, the
-state as the rig gave it) and what it commanded (c_k). The C law, compiled by the machine's
+law_run runs the config's first run on the compiled engine with the controller's own compiled law,
+a sample at every control instant t_k, and keeps what the law saw there (y_k, the measurement the
+kernel recorded, and x_k = [y_k, the rates of sensors.velocity_source]) and what it commanded (c_k,
+recorded before the rig's delay, rate limit and saturation). The C law, compiled by the machine's
 compiler, is then driven as firmware is: ``init`` with y_0 and ``step`` at every instant on the
 same inputs (sil.Library.replay), and its commands are compared with the compiled law's. Fed the
 same inputs, the comparison measures the law alone: a float build's rounding never reaches the
 plant here, so a quantised encoder cannot magnify it.
-
-law_run is the one place this package reads the simulator's state between periods (the Stepper's
-y, rates, x and command); the rest goes through the public entry points.
 """
 from __future__ import annotations
 
@@ -41,31 +39,41 @@ class LawRun:
 def law_run(controller, cfg) -> LawRun | None:
     """The law's inputs and commands over the first run of `cfg` on the compiled engine (None if the
     controller has no compiled law)."""
-    from spatialpend_cli import engine, rig, simulate
-    from spatialpend_cli.disturbances import NoiseStreams, disturbances_from_configs
+    from dataclasses import replace
 
-    settings = simulate.settings_from_config(cfg)
-    dist = disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
-    stepper = engine.start(controller, simulate.simulated_plant(cfg), settings, dist, NoiseStreams(dist), record=False)
-    if stepper is None:
+    from spatialpend_cli import sim
+    from spatialpend_cli.control.base import has_compiled_law
+
+    if not has_compiled_law(type(controller)):
         return None
-    source, period = int(settings.rig.velocity_source[0]), float(settings.rig.period[0])
-    ys, xs, commands = [], [], []
-    while not stepper.done:
-        state = stepper.state
-        rates, y_previous = state.x[0, 4:].copy(), state.y[0].copy()    # x(t_k) and y_k-1 before the instant
-        stepper.advance(1)
-        y = state.y[0].copy()
-        if source == rig.FILTERED:
-            rates = state.rates[0].copy()
-        elif source == rig.FINITE_DIFFERENCE:
-            rates = (y - y_previous) / period                            # the kernel's _sense, the same operations
-        ys.append(y)
-        xs.append(np.concatenate([y, rates]))
-        commands.append(state.command[0].copy())
-    status = str(stepper.result()["status"][0])
-    n = len(ys)
-    return LawRun(np.arange(n) * period, np.array(ys), np.array(xs), np.array(commands), status)
+    settings = sim.settings_from_config(cfg)
+    settings = replace(settings, record_stride=settings.control_steps)      # a sample at every instant
+    dist = sim.disturbances_from_configs([cfg], np.asarray(cfg.equilibrium_q()))
+    result = sim.simulate(sim.Plan.single(controller, sim.simulated_plant(cfg), settings, dist), "compiled")
+    t, end, command = result.t, result.end_time[0], result.command[0]
+    # the instants the run reached: every one before its end, and the one whose command ended it (the law undefined)
+    at_end = np.abs(t - end) < 0.5 * settings.dt
+    reached = (t < end) & ~at_end | at_end & ~np.isfinite(command).all(axis=1)
+    y, x = result.y[0, reached], result.x[0, reached]
+    return LawRun(t[reached], y, np.hstack([y, seen_rates(settings.rig, y, x)]), command[reached],
+                  str(result.status[0]))
+
+
+def seen_rates(rig, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(n, 4) the rates a full-state law saw at n successive instants from the first, of the measurements y (n, 4)
+    and the true states x (n, 8) there: step 2 of sim/rig.py (its sense), on its numpy forms."""
+    from spatialpend_cli.sim import rig as rig_model
+
+    source = int(rig.velocity_source[0])
+    if source == rig_model.TRUE_RATES:
+        return x[:, 4:]
+    difference = rig_model.finite_difference(y, np.vstack([y[:1], y[:-1]]), rig.period[0])    # y_-1 = y_0
+    if source == rig_model.FINITE_DIFFERENCE:
+        return difference
+    rates, rate = np.empty_like(difference), np.zeros(4)                                       # v_-1 = 0
+    for k, value in enumerate(difference):
+        rate = rates[k] = rig_model.low_pass(rate, value, rig.low_pass_coefficient[0])
+    return rates
 
 
 @dataclass(frozen=True)

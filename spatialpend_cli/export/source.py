@@ -9,7 +9,7 @@ The source wraps the law's statements (export/cform.py) into
     P_step(state, y, x, out)       the firmware's one call per instant: update (but at the first), output,
                                    and the command remembered for the next
 
-so ``step`` is what the compiled engine does at a control instant (engine/kernel.py: update, then
+so ``step`` is what the compiled engine does at a control instant (sim/kernel.py: update, then
 output) and ``update`` / ``output`` are its two halves as the simulator calls them. No allocation,
 no recursion, no mutable global: every constant is ``static const``, all state is the caller's.
 """
@@ -73,8 +73,8 @@ def state_fields(law: CLaw, actuators: Actuators) -> list[StateField]:
 
 
 def _actuator_model(c: CWriter, law: CLaw, actuators: Actuators) -> tuple[list, str]:
-    """(constants, statements) computing applied[2] = u_k-1 from command = c_k-1 as the compiled engine's
-    _actuate does (delay line, then u = clip(u_prev + clip(c - u_prev, -rT, rT), -u_max, u_max))."""
+    """(constants, statements) computing applied[2] = u_k-1 from command = c_k-1 as the rig's actuate_run does
+    (sim/rig.py: delay line, then u = clip(u_prev + clip(c - u_prev, -rT, rT), -u_max, u_max))."""
     if not law.reads_applied:
         return [], ""
     limited, saturated = np.isfinite(actuators.step_max), np.isfinite(actuators.u_max)
