@@ -15,7 +15,7 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
 	@echo "compiling the simulation kernel (once; numba caches it on disk) ..."
-	$(BIN)/python -W ignore -c "from spatialpend_cli import export; from spatialpend_cli.sim import compiled_engine; compiled_engine.load_kernel(); export.load_kernel()"
+	$(BIN)/python -W ignore -c "from spatialpend_cli.control import export; from spatialpend_cli.sim import compiled_engine; compiled_engine.load_kernel(); export.load_kernel()"
 	touch $(STAMP)
 
 report: $(STAMP)

@@ -33,8 +33,8 @@ from spatialpend_cli import sim
 from spatialpend_cli.config import DEFAULT_CONFIG, SHIPPED_CONFIGS_DIR, load_config
 from spatialpend_cli.control import CONTROLLERS, build_controller
 from spatialpend_cli.control.base import compiled_law_of
-from spatialpend_cli.export import build, export_law, manifest_text
-from spatialpend_cli.export.check import law_run
+from spatialpend_cli.control.export import build, export_law, manifest_text
+from spatialpend_cli.control.export.check import law_run
 from spatialpend_cli.sim import compiled_engine
 
 LAWS = ("lqr", "lqg", "sosmc")

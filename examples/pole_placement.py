@@ -91,9 +91,9 @@ class PolePlacement(StatelessController):
         return sampled_closed_loop(Ad, Bd, self.K, None, self.delay)
 
     def c_form(self, c):
-        """The hook of `spatialpend export` (spatialpend_cli/export/cform.py): the compiled `output`'s
+        """The hook of `spatialpend export` (spatialpend_cli/control/export/cform.py): the compiled `output`'s
         operations in its order, so the C build equals it to the last bit."""
-        from spatialpend_cli.export import CLaw
+        from spatialpend_cli.control.export import CLaw
 
         return CLaw(
             description="pole placement, u = -K (x - x_e)",

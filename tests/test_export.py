@@ -13,9 +13,9 @@ import pytest
 
 from spatialpend_cli import sim
 from spatialpend_cli.config import SHIPPED_CONFIGS_DIR, load_config
-from spatialpend_cli.export import build, export_law
-from spatialpend_cli.export.check import FLOAT_STEP_BOUND, compare, law_run, one_step
-from spatialpend_cli.export.sil import library_of
+from spatialpend_cli.control.export import build, export_law
+from spatialpend_cli.control.export.check import FLOAT_STEP_BOUND, compare, law_run, one_step
+from spatialpend_cli.control.export.sil import library_of
 
 needs_cc = pytest.mark.skipif(build.compiler() is None, reason=build.no_compiler_reason())
 RIG = SHIPPED_CONFIGS_DIR / "rig.yaml"

@@ -1,4 +1,4 @@
-"""``spatialpend export``: the designed controller as C99 for the rig's microcontroller (export/, docs/export.md).
+"""``spatialpend export``: the designed controller as C99 for the rig's microcontroller (control/export/, docs/export.md).
 
 A thin shell: it loads the config, calls export.export_law and export.check.check_export (the strict
 compile and the replay of the compiled law's run, where there is a C compiler) and writes the C
@@ -44,12 +44,12 @@ def export_command(
 ) -> None:
     """The designed controller as library-free C99 (source, header, Makefile, README.md, export.json) for the
     rig's microcontroller; `--controller export:FOLDER` runs it back in the simulator."""
-    from .. import export as library
+    from ..control import export as library
     from ..config import shown_path
     from ..cost import simulate_cost
-    from ..export import build
-    from ..export.check import check_export
-    from ..export.readme import check_lines, readme
+    from ..control.export import build
+    from ..control.export.check import check_export
+    from ..control.export.readme import check_lines, readme
 
     if precision not in PRECISIONS:
         fail(f"--precision {precision}: one of {', '.join(PRECISIONS)}")

@@ -14,7 +14,7 @@ from spatialpend_cli.control.registry import DEFAULT_DESIGN_KEYS, ControllerErro
 from spatialpend_cli.control.sosmc import SOSMCConfig, TwistingSOSMC
 
 LQ_DESIGNS = ("continuous", "discrete", "delay_aware")
-C_FORMS = "spatialpend_cli.export"      # the built-in laws' C forms, named (imported when exported)
+C_FORMS = "spatialpend_cli.control.export"   # the built-in laws' C forms, named (imported when exported)
 
 BUILT_IN = (
     ControllerSpec("lqr", LQR, {"lqr": LQRConfig}, {"lqr": True, **DEFAULT_DESIGN_KEYS}, "LQR",

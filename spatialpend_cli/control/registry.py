@@ -221,7 +221,7 @@ def _from_entry_point(name: str, point: metadata.EntryPoint) -> type:
 _aliases: dict[str, str] = {}      # a reference from outside -> the name its controller is registered under
 EXPORT_FORM = "export:"
 # the software-in-the-loop controller of an exported folder (named, not imported: it loads numpy and ctypes)
-EXPORTED_SPEC = "spatialpend_cli.export.sil:exported_spec"
+EXPORTED_SPEC = "spatialpend_cli.control.export.sil:exported_spec"
 
 
 def _from_export(reference: str) -> ControllerSpec:

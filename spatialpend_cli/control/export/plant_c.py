@@ -13,7 +13,7 @@ from __future__ import annotations
 import ast
 import inspect
 
-from spatialpend_cli.export.cform import CWriter
+from spatialpend_cli.control.export.cform import CWriter
 from spatialpend_cli.model import _dynamics_generated as generated
 
 FUNCTION = "mass_and_bias_terms"

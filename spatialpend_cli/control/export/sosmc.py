@@ -6,8 +6,8 @@ gives it and the controller's plant model (export/plant_c.py); NaN where M_pa or
 """
 from __future__ import annotations
 
-from spatialpend_cli.export import plant_c
-from spatialpend_cli.export.cform import CLaw, CWriter
+from spatialpend_cli.control.export import plant_c
+from spatialpend_cli.control.export.cform import CLaw, CWriter
 from spatialpend_cli.model import dynamics
 from spatialpend_cli.model.dynamics_compiled import plant_row
 

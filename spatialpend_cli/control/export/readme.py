@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spatialpend_cli.export import Export
-from spatialpend_cli.export.check import FLOAT_STEP_BOUND
+from spatialpend_cli.control.export import Export
+from spatialpend_cli.control.export.check import FLOAT_STEP_BOUND
 
 RATES = {
     "true": "the true rates (a tachometer or the drive's own estimate): `x[4 + i]` = the rate of `y[i]`",

@@ -15,8 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from spatialpend_cli.export.cform import ExportError
-from spatialpend_cli.export.source import EXACT_FLAGS, STRICT_FLAGS
+from spatialpend_cli.control.export.cform import ExportError
+from spatialpend_cli.control.export.source import EXACT_FLAGS, STRICT_FLAGS
 
 CANDIDATES = ("cc", "gcc", "clang")
 LIBRARY_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", *EXACT_FLAGS)

@@ -7,7 +7,7 @@ delay-aware design, LQG [x_hat - x_e (8), the same commands in flight].
 """
 from __future__ import annotations
 
-from spatialpend_cli.export.cform import CLaw, CWriter, ExportError, StateField
+from spatialpend_cli.control.export.cform import CLaw, CWriter, ExportError, StateField
 from spatialpend_cli.model import dynamics
 
 STATE_UNITS = "rad, m, rad, rad, rad/s, m/s, rad/s, rad/s"

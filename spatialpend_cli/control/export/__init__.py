@@ -13,7 +13,12 @@ continuous one, a controller without a C form) is an ExportError, one line.
 ``check_export(export, cfg)`` (check.py) compiles it with the machine's C compiler and replays the
 compiled law's run of `cfg` through the C ``init`` and ``step``; ``export:FOLDER`` (sil.py) is the
 exported law as a controller of the simulator, software in the loop. This package never prints
-and reads no file but those of the folder it is handed.
+and reads no file but those of the folder it is handed. It sits in control/ because the exported C
+is the controller's law in another form. Its check and load_kernel run the loop through sim/,
+sil.py reads the folder through config/'s safe reader and export_law takes its provenance from
+output/, all inside functions: the one place control/ reaches up to the floors above it. The
+rest of control/ names this package only as strings (the specs' C forms, export:FOLDER), so
+building a controller loads none of it.
 """
 from __future__ import annotations
 
@@ -26,8 +31,8 @@ from importlib import import_module
 
 import numpy as np
 
-from spatialpend_cli.export.cform import PRECISIONS, CArray, CLaw, CWriter, ExportError, StateField
-from spatialpend_cli.export.sil import FORMAT, MANIFEST, digest
+from spatialpend_cli.control.export.cform import PRECISIONS, CArray, CLaw, CWriter, ExportError, StateField
+from spatialpend_cli.control.export.sil import FORMAT, MANIFEST, digest
 
 __all__ = ["CArray", "CLaw", "CWriter", "Export", "ExportError", "MANIFEST", "PRECISIONS", "StateField", "c_form_of",
            "export_law", "load_kernel", "manifest_text"]
@@ -71,7 +76,7 @@ def _design_digest(law: CLaw, c: CWriter) -> str:
 def export_law(cfg, reference: str, precision: str = "double") -> Export:
     """The controller `reference` designed from `cfg`, as C in `precision` (module docstring)."""
     from spatialpend_cli.control import resolve_controller
-    from spatialpend_cli.export import source
+    from spatialpend_cli.control.export import source
     from spatialpend_cli.model import dynamics
     from spatialpend_cli.output.provenance import code_version, git_commit, package_version
 
@@ -95,7 +100,7 @@ def export_law(cfg, reference: str, precision: str = "double") -> Export:
     fields = source.state_fields(law, actuators)
     period = cfg.simulation.control_period_s
     provenance = source.Provenance(spec.name, cfg.content_hash(), _design_digest(law, c),
-                                   code_version(["export", "control"]), period, cfg.sensors.delay_samples)
+                                   code_version(["control.export", "control"]), period, cfg.sensors.delay_samples)
     files = {f"{prefix}.h": source.header(prefix, law, c, fields, provenance),
              f"{prefix}.c": source.source(prefix, law, c, actuators)}
     commit, dirty = git_commit()
@@ -125,7 +130,7 @@ def load_kernel() -> bool:
 
     from spatialpend_cli import sim
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
-    from spatialpend_cli.export import build, sil
+    from spatialpend_cli.control.export import build, sil
 
     if build.compiler() is None:
         return False

@@ -15,8 +15,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from spatialpend_cli.export import Export
-from spatialpend_cli.export.sil import library_of
+from spatialpend_cli.control.export import Export
+from spatialpend_cli.control.export.sil import library_of
 
 
 # The float build's bound (docs/export.md): one step from the double build's state on the same inputs, its
@@ -125,7 +125,7 @@ def check_export(export: Export, cfg) -> dict:
     """The strict compile (the command line) and, where the controller has a compiled law, its run of `cfg`
     replayed through the C law (Comparison); for a float build also one step from the double build's state at
     every instant (one_step). CompileError (one line) if the compiler refuses the code or there is none."""
-    from spatialpend_cli.export import build, export_law
+    from spatialpend_cli.control.export import build, export_law
 
     command = build.strict_compile(export.files, export.source)
     run = law_run(export.controller, cfg)

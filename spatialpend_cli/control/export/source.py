@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spatialpend_cli.export.cform import CLaw, CWriter, StateField
+from spatialpend_cli.control.export.cform import CLaw, CWriter, StateField
 
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 # numba does not fuse a * b + c into one rounding; neither may the C compiler (GNU modes allow it)

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from spatialpend_cli.control.registry import ControllerError, ControllerSpec
-from spatialpend_cli.export.cform import IDENTIFIER, PRECISIONS, ExportError
+from spatialpend_cli.control.export.cform import IDENTIFIER, PRECISIONS, ExportError
 
 MANIFEST = "export.json"
 FORMAT = 1
@@ -271,7 +271,7 @@ _libraries: dict[str, Library] = {}    # one per source (and compiler), for the 
 
 def build_library(manifest: Manifest, files: dict[str, str]) -> Library:
     """The Library of an export's files (name -> text), compiled once per process and source."""
-    import spatialpend_cli.export.build as build   # the module alone: the package's __init__ imports this one
+    import spatialpend_cli.control.export.build as build   # the module alone: the package's __init__ imports this one
 
     code = {**files, SHIM: shim(manifest)}
     key = digest(json.dumps([sorted(code.items()), build.compiler(), build.LIBRARY_FLAGS]))
@@ -292,7 +292,7 @@ class ExportedController:
 
     name = "export"
     folder: Path
-    compiled_law = "spatialpend_cli.export.sil_compiled:EXPORTED_LAW"   # control/base.py
+    compiled_law = "spatialpend_cli.control.export.sil_compiled:EXPORTED_LAW"   # control/base.py
     integrates_internal = False
 
     def __init__(self, folder: Path, manifest: Manifest, library: Library, modified: bool):
