@@ -41,8 +41,8 @@ candidate, no radius. ``controller`` is the one its spec builds from the config 
   design minimises (the env's default reward is such a cost);
 - ``reads_velocity_source``: False for a law that never sees the rates of sensors.velocity_source
   (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it;
-- ``c_form(controller, c)``: the law in C for ``spatialpend export`` (export/cform.py: an
-  export.CLaw from the designed controller and the precision's CWriter), or "module:NAME" naming
+- ``c_form(controller, c)``: the law in C for ``spatialpend export`` (export/cform.py: a
+  control.export.CLaw from the designed controller and the precision's CWriter), or "module:NAME" naming
   that function (imported when exported). Without one the controller is not exported.
 
 As class attributes, the three that take the controller are methods; the one that takes the config

@@ -94,7 +94,7 @@ def export_law(cfg, reference: str, precision: str = "double") -> Export:
     except Exception as exc:           # noqa: BLE001 (a C form of yours: any error is one line)
         raise ExportError(f"{spec.name}: its C form failed ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
     if not isinstance(law, CLaw):
-        raise ExportError(f"{spec.name}: its C form returned {type(law).__name__}, not an export.CLaw")
+        raise ExportError(f"{spec.name}: its C form returned {type(law).__name__}, not a control.export.CLaw")
     prefix = c_identifier(spec.name)
     actuators = source.actuators_from_config(cfg)
     fields = source.state_fields(law, actuators)
