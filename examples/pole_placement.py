@@ -3,11 +3,13 @@
 u = -K (x - x_e), with K placing the eigenvalues of A - B K (the plant linearised about the upright
 equilibrium x_e, eq 17) at the poles of the ``pole_placement`` config section. It follows the
 contract of spatialpend_cli/control/base.py, with the optional extras: a config section, a label
-for figures, a compiled law (numba), so it runs on the compiled engine too, and one hook (its sampled
-linear loop, so a control period beyond its stability limit is warned about). Use it as
+for figures, a compiled law (numba), so it runs on the compiled engine too, and two hooks: its sampled
+linear loop, so a control period beyond its stability limit is warned about, and its C form, so
+`spatialpend export` writes it as C for a microcontroller. Use it as
 
     spatialpend simulate --controller examples/pole_placement.py:PolePlacement
     spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
+    spatialpend export --controller examples/pole_placement.py:PolePlacement
 
 (docs/own-controller.md walks through it).
 """
@@ -87,3 +89,21 @@ class PolePlacement(StatelessController):
         flight; K is the continuous loop's, so it answers at any period."""
         Ad, Bd = zero_order_hold(self.A, self.B, self.period if period is None else period)
         return sampled_closed_loop(Ad, Bd, self.K, None, self.delay)
+
+    def c_form(self, c):
+        """The hook of `spatialpend export` (spatialpend_cli/control/export/cform.py): the compiled `output`'s
+        operations in its order, so the C build equals it to the last bit."""
+        from spatialpend_cli.control.export import CLaw
+
+        return CLaw(
+            description="pole placement, u = -K (x - x_e)",
+            constants=[c.array("K", self.K, "K (2, 8): u = -K (x - x_e); columns rad, m, rad, rad, then their rates"),
+                       c.array("x_eq", self.x_eq, "x_e, the upright equilibrium (rad, m, rad, rad, rates 0)")],
+            output=f"""\
+    for (int i = 0; i < 2; ++i) {{
+        real acc = {c.lit(0.0)};
+        for (int j = 0; j < 8; ++j) {{
+            acc += (x[j] - x_eq[j]) * K[i][j];
+        }}
+        out[i] = -acc;
+    }}""")

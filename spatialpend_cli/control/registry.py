@@ -7,7 +7,10 @@ spec's ``controllers``) is, in this order of lookup:
 - ``package.module:Class``, an importable module and a class in it;
 - ``path/to/file.py:Class``, a Python file (relative to the working folder) and a class in it;
 - a name an installed package registers in the entry-point group ``spatialpend.controllers``
-  (``[project.entry-points."spatialpend.controllers"] name = "package.module:Class"``).
+  (``[project.entry-points."spatialpend.controllers"] name = "package.module:Class"``);
+- ``export:path/to/folder``, a law ``spatialpend export`` wrote there (the path relative to the
+  working folder, as ``export:results/NAME``): its C code, compiled with the machine's C compiler
+  and run as the controller (software in the loop, export/sil.py).
 
 A class from outside follows the contract of control/base.py (from_config, initial_internal,
 output, internal_update, internal_derivative, state_estimate, design, name, n_internal) and may
@@ -37,9 +40,12 @@ candidate, no radius. ``controller`` is the one its spec builds from the config 
 - ``quadratic_cost(cfg)``: (Q, R), the state and input weights (8 x 8, 2 x 2) of the quadratic cost its
   design minimises (the env's default reward is such a cost);
 - ``reads_velocity_source``: False for a law that never sees the rates of sensors.velocity_source
-  (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it.
+  (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it;
+- ``c_form(controller, c)``: the law in C for ``spatialpend export`` (export/cform.py: a
+  control.export.CLaw from the designed controller and the precision's CWriter), or "module:NAME" naming
+  that function (imported when exported). Without one the controller is not exported.
 
-As class attributes, the two that take the controller are methods; the one that takes the config
+As class attributes, the three that take the controller are methods; the one that takes the config
 is a static or class method. A subclass that changes a method of the law without declaring a hook
 again does not inherit it (its parent's would describe another law), as for ``compiled_law``.
 
@@ -66,7 +72,7 @@ CONTRACT = ("from_config", "initial_internal", "output", "internal_update", "int
 # What a design reads besides its own sections, unless its spec says otherwise: a sampled or delay-aware
 # design depends on the control period and the delay (sim.plan.controller_key).
 DEFAULT_DESIGN_KEYS = {"simulation": ("control_period_s",), "sensors": ("delay_samples",)}
-HOOKS = ("sampled_linear_loop", "lyapunov_candidate", "quadratic_cost")   # module docstring
+HOOKS = ("sampled_linear_loop", "lyapunov_candidate", "quadratic_cost", "c_form")   # module docstring
 
 
 class ControllerError(ValueError):
@@ -97,6 +103,7 @@ class ControllerSpec:
     lyapunov_candidate: Callable | None = None
     quadratic_cost: Callable | None = None
     reads_velocity_source: bool = True
+    c_form: Callable | str | None = None
 
     def __post_init__(self):
         if not self.label:
@@ -212,6 +219,28 @@ def _from_entry_point(name: str, point: metadata.EntryPoint) -> type:
 
 
 _aliases: dict[str, str] = {}      # a reference from outside -> the name its controller is registered under
+EXPORT_FORM = "export:"
+# the software-in-the-loop controller of an exported folder (named, not imported: it loads numpy and ctypes)
+EXPORTED_SPEC = "spatialpend_cli.control.export.sil:exported_spec"
+
+
+def _from_export(reference: str) -> ControllerSpec:
+    """The spec of `export:FOLDER` (export/sil.py); ControllerError naming the reference for a folder that
+    is not an export's."""
+    folder = reference[len(EXPORT_FORM):].strip()
+    if not folder:
+        raise ControllerError(f"{reference}: name the folder `spatialpend export` wrote, as export:results/NAME")
+    path = Path(folder)
+    if not path.exists():
+        raise ControllerError(f"{reference}: no such folder {folder}")
+    if not path.is_dir():
+        raise ControllerError(f"{reference}: {folder} is not a folder (export:FOLDER names what spatialpend export wrote)")
+    module, _, name = EXPORTED_SPEC.partition(":")
+    load = getattr(importlib.import_module(module), name)
+    try:
+        return load(reference, path)
+    except ValueError as exc:          # export.ExportError: the folder's files, one line
+        raise ControllerError(f"{reference}: {exc}") from None
 
 
 def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSpec:
@@ -222,6 +251,11 @@ def resolve(reference: str, registry: dict[str, ControllerSpec]) -> ControllerSp
     if _aliases.get(reference) in registry:
         return registry[_aliases[reference]]
     target, sep, class_name = reference.rpartition(":")
+    if reference.startswith(EXPORT_FORM):
+        spec = _from_export(reference)
+        registry[spec.name] = spec
+        _aliases[reference] = spec.name
+        return spec
     if sep and target and class_name:
         if target.endswith(".py") or "/" in target or "\\" in target:
             cls, source = _from_file(reference, target, class_name), f"file {target}"
