@@ -26,19 +26,6 @@ RIG_RUN = ["simulation.duration_s=10", "disturbance.impulse_mNm=300", "disturban
 LAWS = ("lqr", "lqg", "sosmc")        # the built-in laws that run on a rig (rig.yaml: delay-aware LQR, discrete LQG)
 
 
-@pytest.fixture(autouse=True)
-def registry_as_it_was():
-    """The controllers an export:FOLDER or a file registers are taken off the registry again afterwards."""
-    from spatialpend_cli import control
-
-    before, aliases = dict(control.CONTROLLERS), dict(control.registry._aliases)
-    yield
-    control.CONTROLLERS.clear()
-    control.CONTROLLERS.update(before)
-    control.registry._aliases.clear()
-    control.registry._aliases.update(aliases)
-
-
 def rig(*overrides: str):
     return load_config(RIG, [*RIG_RUN, *overrides])
 
