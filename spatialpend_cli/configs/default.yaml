@@ -81,6 +81,9 @@ equilibrium:               # x_e, read as theta2 = 90 deg, s5 = 0, pendulum upri
 lqr:                       # Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)
   rho: 0.75
   gamma: 0.015
+  state_weight_scales: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # Q's diagonal entries times these (x's order:
+                           # theta2, s5, alpha, beta, then their rates); ones: the paper's Q
+  input_weight_scales: [1.0, 1.0]   # R's diagonal (tau2, f5) times these; `spatialpend tune` searches both
   design: continuous       # continuous (the paper's lqr) | discrete (control.dlqr on the zero-order-hold
                            # model at simulation.control_period_s) | delay_aware (discrete, the model
                            # augmented with the sensors.delay_samples held commands)

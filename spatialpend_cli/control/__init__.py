@@ -6,7 +6,7 @@ Every controller follows control.base.Controller and is built from a Config with
 ``build_controller(name, cfg)``. CONTROLLERS maps each name to its registry.ControllerSpec: its
 class, the config sections it reads, the keys that make two runs share a design, its label, its
 rig designs and its hooks (the sampled linear loop, a Lyapunov candidate, its quadratic cost, what
-MuJoCo does not model, whether it reads sensors.velocity_source). The config's sections, the mixed
+MuJoCo does not model, whether it reads sensors.velocity_source, the numbers `tune` searches). The config's sections, the mixed
 batches' keys, the report's cache keys, the figure labels, the rig sweeps' designs, the advisories,
 the region-of-attraction candidates and the env's reward are all read from it; nothing outside this
 package names a controller (the paper's own experiments name the paper's two, through model/paper.py).
@@ -27,7 +27,7 @@ FEEDBACK_BUILT_INS = tuple(name for name in BUILT_IN_NAMES if name != OPEN_LOOP)
 
 _HOME = {   # every other name -> the module of this package that holds it
     **dict.fromkeys(("BUILT_IN", "CONTROLLERS", "build_controller", "controller_label", "resolve_controller"), "built_in"),
-    **dict.fromkeys(("CompiledLaw", "Controller", "QuadraticCandidate"), "base"),
+    **dict.fromkeys(("CompiledLaw", "Controller", "QuadraticCandidate", "Tunable"), "base"),
     **dict.fromkeys(("ControllerError", "ControllerSpec", "entry_points"), "registry"),
     "ZeroInput": "open_loop",
     **dict.fromkeys(("KalmanConfig", "LQG", "LQR", "LQRConfig"), "lqg"),
@@ -45,5 +45,5 @@ def __getattr__(name: str):
 
 __all__ = ["BUILT_IN", "BUILT_IN_NAMES", "CONTROLLERS", "CompiledLaw", "Controller", "ControllerError",
            "ControllerSpec", "FEEDBACK_BUILT_INS", "KalmanConfig", "LQG", "LQR", "LQRConfig",
-           "OPEN_LOOP", "Policy", "QuadraticCandidate", "SOSMCConfig", "TwistingSOSMC", "ZeroInput",
+           "OPEN_LOOP", "Policy", "QuadraticCandidate", "SOSMCConfig", "Tunable", "TwistingSOSMC", "ZeroInput",
            "build_controller", "controller_label", "entry_points", "resolve_controller"]

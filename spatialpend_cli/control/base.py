@@ -85,6 +85,19 @@ class CompiledLaw(NamedTuple):
     estimate: Callable | None = None
 
 
+class Tunable(NamedTuple):
+    """One number of a controller's config that `spatialpend tune` may search (registry.ControllerSpec.tunables).
+
+    name: the config key, ``section.key``, with ``[i]`` for entry i of a list key (``sosmc.Q1[0]``: Q1 on
+    alpha); low, high: the range searched, in the key's own unit; log: searched on a log scale (then low > 0).
+    """
+
+    name: str
+    low: float
+    high: float
+    log: bool = True
+
+
 class QuadraticCandidate(NamedTuple):
     """V(xi) = xi^T P xi, a Lyapunov candidate a design offers (registry.ControllerSpec.lyapunov_candidate)."""
 

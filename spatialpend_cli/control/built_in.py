@@ -7,7 +7,7 @@ docstring), the hooks' functions beside the law in its module.
 """
 from __future__ import annotations
 
-from spatialpend_cli.control import lqg
+from spatialpend_cli.control import lqg, sosmc
 from spatialpend_cli.control.lqg import LQG, LQR, KalmanConfig, LQRConfig
 from spatialpend_cli.control.open_loop import ZeroInput
 from spatialpend_cli.control.registry import DEFAULT_DESIGN_KEYS, ControllerError, ControllerSpec, resolve
@@ -19,14 +19,15 @@ BUILT_IN = (
     ControllerSpec("lqr", LQR, {"lqr": LQRConfig}, {"lqr": True, **DEFAULT_DESIGN_KEYS}, "LQR",
                    {d: {"lqr": {"design": d}} for d in LQ_DESIGNS},
                    sampled_linear_loop=LQR.sampled_linear_loop, lyapunov_candidate=LQR.lyapunov_candidate,
-                   quadratic_cost=lqg.quadratic_cost),
+                   quadratic_cost=lqg.quadratic_cost, tunables=lqg.LQR_TUNABLES),
     ControllerSpec("lqg", LQG, {"lqr": LQRConfig, "kalman": KalmanConfig},
                    {"lqr": True, "kalman": True, **DEFAULT_DESIGN_KEYS}, "LQG",
                    {d: {"lqr": {"design": d}, "kalman": {"design": "continuous" if d == "continuous" else "discrete"}}
                     for d in LQ_DESIGNS},
                    sampled_linear_loop=LQG.sampled_linear_loop, quadratic_cost=lqg.quadratic_cost,
-                   reads_velocity_source=False),
-    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC"),  # runs sampled as it is
+                   reads_velocity_source=False, tunables=lqg.LQR_TUNABLES + lqg.KALMAN_TUNABLES),
+    ControllerSpec("sosmc", TwistingSOSMC, {"sosmc": SOSMCConfig}, {"sosmc": True}, "SOSMC",  # runs sampled as it is
+                   tunables=sosmc.SOSMC_TUNABLES),
     ControllerSpec("none", ZeroInput),
 )
 

@@ -5,7 +5,9 @@ Both act on the linearisation of the nonlinear plant about the upright equilibri
 
 - LQR, eqs 18-21: K_r = R^-1 B^T L from the Riccati equation (19), u = -K_r (x - x_e), with
   Q = diag(1, 1, 1, 1, 1, 1, rho, rho) and R = gamma I. The paper prints a Q that is not
-  symmetric; this is the symmetric reading of NOTES item 3. K_r is computed here as
+  symmetric; this is the symmetric reading of NOTES item 3. Each diagonal entry may be scaled
+  (``state_weight_scales``, ``input_weight_scales``; ones: the paper's), the weights `spatialpend tune`
+  searches. K_r is computed here as
   python-control's `lqr` computes it, on *our* A, B; the paper's printed K_r is not used (NOTES item 2).
 - Kalman filter, eqs 22-27: d(x_hat)/dt = A x_hat + B u + K_f (y - C x_hat), with the gain
   K_f = P C^T R_se^-1 (eq 27 misprints C as B, NOTES item 4), as python-control's `lqe` computes it.
@@ -43,11 +45,12 @@ Sampled-data designs (control/discrete.py), chosen by ``lqr.design`` and ``kalma
 """
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
-from spatialpend_cli.control.base import QuadraticCandidate
+from spatialpend_cli.control.base import QuadraticCandidate, Tunable
 from spatialpend_cli.schema import NonNegativeFloat, PositiveFloat, Section
 from spatialpend_cli.control.discrete import (
     dlqr_gain,
@@ -59,11 +62,18 @@ from spatialpend_cli.control.discrete import (
 from spatialpend_cli.model import dynamics
 
 
+WeightScale = Annotated[float, Field(gt=0, le=1e6)]   # a weight times this; beyond 1e6 the Riccati pencil degrades
+
+
 class LQRConfig(Section):
-    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3)."""
+    """Weights of eq 18 read as Q = diag(1, 1, 1, 1, 1, 1, rho, rho), R = gamma I (NOTES item 3), each
+    diagonal entry times its scale (ones: the paper's weights)."""
 
     rho: PositiveFloat
     gamma: PositiveFloat
+    state_weight_scales: tuple[WeightScale, WeightScale, WeightScale, WeightScale,
+                               WeightScale, WeightScale, WeightScale, WeightScale]   # Q's diagonal, state order of x
+    input_weight_scales: tuple[WeightScale, WeightScale]                            # R's diagonal, [tau2, f5]
     design: Literal["continuous", "discrete", "delay_aware"]  # gain for the continuous plant, for its
     # zero-order-hold model at the control period (control.dlqr), or for that model with the delay's held commands
 
@@ -110,9 +120,25 @@ def continuous_riccati_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.n
     return np.linalg.solve(R, B.T @ X)
 
 
+# What `spatialpend tune` searches by default (registry tunables): every diagonal weight, log-scaled, a decade
+# either side of the paper's. Beyond it nothing holds the 3 deg start of the scorecard: rate weights x10 or
+# input weights x0.1 leave none of its runs stabilised (the base runs out of its workspace).
+LQR_TUNABLES = (*(Tunable(f"lqr.state_weight_scales[{i}]", 0.1, 10.0) for i in range(dynamics.N_X)),
+                *(Tunable(f"lqr.input_weight_scales[{i}]", 0.1, 10.0) for i in range(dynamics.N_U)))
+# ... and the Kalman filter's design noise levels, two decades around the default's (the benchmark's
+# measurement noise reaches 40x the default design's 0.05 deg).
+KALMAN_TUNABLES = (Tunable("kalman.process_noise_tau2_Nm", 0.005, 5.0), Tunable("kalman.process_noise_f5_N", 0.005, 5.0),
+                   Tunable("kalman.process_noise_pendulum_Nm", 0.001, 1.0),
+                   Tunable("kalman.measurement_noise_angle_deg", 0.005, 5.0),
+                   Tunable("kalman.measurement_noise_s5_mm", 0.005, 5.0))
+
+
 def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
-    """(Q, R) of the `lqr` section: the cost the LQR and the LQG's regulator minimise (registry hook)."""
-    return lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+    """(Q, R) of the `lqr` section, every diagonal entry times its scale: the cost the LQR and the LQG's
+    regulator minimise (registry hook)."""
+    section = cfg.lqr
+    Q, R = lqr_weights(section.rho, section.gamma)
+    return Q * np.asarray(section.state_weight_scales), R * np.asarray(section.input_weight_scales)
 
 
 def summed_in_order(v: np.ndarray, M: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
@@ -193,6 +219,8 @@ def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: floa
     measurement_std = np.array([angle, k.measurement_noise_s5_mm * 1e-3, angle, angle])
     G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
                                        process_std=process_std, measurement_std=measurement_std)
+    if k.noise_model == "full":     # Q_se is the regulator's state weight, scales and all
+        Q_se = quadratic_cost(cfg)[0]
     if period is None:
         return kalman_gain(A, G, Q_se, R_se)
     Ad, Gd = zero_order_hold(A, G, period)
@@ -226,7 +254,7 @@ class LQR:
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
         design, period, delay = cfg.lqr.design, cfg.simulation.control_period_s, cfg.sensors.delay_samples
-        Q, R = lqr_weights(cfg.lqr.rho, cfg.lqr.gamma)
+        Q, R = quadratic_cost(cfg)
         if design == "continuous":
             return cls(continuous_riccati_gain(A, B, Q, R), A, B, q_eq, period=period, delay=delay, weights=(Q, R))
         Ad, Bd = zero_order_hold(A, B, period)

@@ -37,10 +37,13 @@ candidate, no radius. ``controller`` is the one its spec builds from the config 
 - ``quadratic_cost(cfg)``: (Q, R), the state and input weights (8 x 8, 2 x 2) of the quadratic cost its
   design minimises (the env's default reward is such a cost);
 - ``reads_velocity_source``: False for a law that never sees the rates of sensors.velocity_source
-  (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it.
+  (the LQG: its filter estimates them), so a sweep over that key has nothing to vary for it;
+- ``tunables``: the numbers of its config sections `spatialpend tune` searches by default, a tuple of
+  base.Tunable (the key, with ``[i]`` for a list entry; the range in the key's unit; log or linear
+  scale); empty: it has no default search space (``tune --space FILE`` gives one).
 
 As class attributes, the two that take the controller are methods; the one that takes the config
-is a static or class method. A subclass that changes a method of the law without declaring a hook
+is a static or class method; ``tunables`` is a tuple. A subclass that changes a method of the law without declaring a hook
 again does not inherit it (its parent's would describe another law), as for ``compiled_law``.
 
 Importing this module imports neither numba nor scipy nor python-control: a spec holds the class
@@ -97,6 +100,7 @@ class ControllerSpec:
     lyapunov_candidate: Callable | None = None
     quadratic_cost: Callable | None = None
     reads_velocity_source: bool = True
+    tunables: tuple = ()             # of base.Tunable
 
     def __post_init__(self):
         if not self.label:
@@ -145,8 +149,9 @@ def spec_of_class(cls: type, reference: str) -> ControllerSpec:
     numpy_only = None if has_compiled_law(cls) else "no compiled_law"
     hooks = {hook: own_law_attribute(cls, hook) for hook in HOOKS}
     reads = own_law_attribute(cls, "reads_velocity_source")
+    tunables = own_law_attribute(cls, "tunables") or ()
     return ControllerSpec(cls.name, cls, sections, keys, getattr(cls, "label", cls.name), numpy_only=numpy_only,
-                          reads_velocity_source=reads is not False, **hooks)
+                          reads_velocity_source=reads is not False, tunables=tuple(tunables), **hooks)
 
 
 def _class_from_module(module, class_name: str, reference: str, where: str) -> type:

@@ -81,8 +81,8 @@ from typing import Literal
 import numpy as np
 
 from spatialpend_cli.schema import Pair, PositiveFloat, Section
-from spatialpend_cli.control.base import StatelessController
-from spatialpend_cli.model import dynamics
+from spatialpend_cli.control.base import StatelessController, Tunable
+from spatialpend_cli.model import dynamics, paper
 
 COMBINATIONS = ("flat_output", "flat_angle_rate", "actuated_outer", "pendulum_only", "switching")
 
@@ -102,6 +102,14 @@ class SOSMCConfig(Section):
     outer_time_scale: PositiveFloat   # lambda: the actuator loop's poles times this
     switch_angle_deg: PositiveFloat   # switching only: eq 13 while both angles are below this
     singular_tolerance: PositiveFloat # |det M_pa| below this * max|entry|^2: law undefined, left_workspace
+
+
+# What `spatialpend tune` searches by default (registry tunables): every twisting gain on each axis (index 0
+# alpha, 1 beta), log-scaled from a quarter to four times the printed one; outer_time_scale is left out (it
+# only rescales the K_a gains). Q1..Q4 shape the pendulum loop's sliding variable e = qp_r - qp, Ka1..Ka4 the
+# reference qp_r it slides to.
+SOSMC_TUNABLES = tuple(Tunable(f"sosmc.{gain}[{axis}]", printed / 4, printed * 4)
+                       for gain, pair in paper.SOSMC_GAINS.items() for axis, printed in enumerate(pair))
 
 
 def guarded_inverse_2x2(M: np.ndarray, singular_tolerance: float) -> np.ndarray:

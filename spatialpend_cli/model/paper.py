@@ -37,6 +37,11 @@ B = np.array([
     [202.82, 3.98], [3.98, 1.75], [25.8, -3.82], [-91.44, -1.80],
 ], dtype=float)
 
+# Section 3.1, the twisting SOSMC's gains, (alpha, beta) diagonals: Q1..Q4 of the pendulum loop, Ka1..Ka4 of
+# the actuated one (the default config's, configs/sosmc_printed.yaml).
+SOSMC_GAINS = {"Q1": (100.0, 100.0), "Q2": (6.0, 6.0), "Q3": (50.0, 50.0), "Q4": (0.4, 0.2),
+               "Ka1": (17.5, 17.5), "Ka2": (4.2, 4.2), "Ka3": (15.0, 15.0), "Ka4": (0.9, 0.9)}
+
 # Section 3.2, eq 21: the printed LQR gain K_r (2 x 8).
 K_R = [
     [2.27, 0, 0, 1.44, 21.71, 0, 0, 7.07],
