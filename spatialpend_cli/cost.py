@@ -125,6 +125,14 @@ def sweep_cost(spec, base: Config, workers: int = 1, options: Mapping[str, str] 
     return Cost(runs * steps, max(1, workers) * per_chunk, driver)
 
 
+def tune_cost(spec, base: Config, controllers: int, scorecards: int, workers: int, driver: str) -> Cost:
+    """``tune``: ``scorecards`` scorecards (trials and held-out sets) of each of ``controllers`` controllers,
+    each the benchmark's runs of one controller (sweep_cost); at once, one chunk per worker. ``driver``
+    names the options as typed (``--trials 60``)."""
+    one = sweep_cost(spec.model_copy(update={"controllers": spec.controllers[:1]}), base, workers)
+    return Cost(one.run_steps * scorecards * controllers, one.peak_bytes, driver)
+
+
 def synthesis_point_evaluations(cfg: Config) -> float:
     """Eq 5 evaluations of the GA: population x generations x points of its input grid."""
     m, s = cfg.mechanism, cfg.synthesis

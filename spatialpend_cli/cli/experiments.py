@@ -142,6 +142,7 @@ def benchmark(
     categories: Annotated[str | None, typer.Option("--categories", help="Comma-separated scorecard categories (default: the spec's).")] = None,
     monte_carlo: Annotated[int | None, typer.Option("--monte-carlo", help="Run the Monte Carlo study with N draws per spread instead of the scorecard.")] = None,
     spread: Annotated[str | None, typer.Option("--spread", help="Monte Carlo spreads, comma-separated, each in [0, 0.9] (factor uniform in 1 +- spread).")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the noise, the pushes and the Monte Carlo draws (default: the spec's; `tune` scores on held-out seeds).")] = None,
     spec: SpecOption = None, config: BaseConfigOption = None, set_: SetOption = None, out: OutOption = None,
     force: ForceOption = False, resume: ResumeOption = False, workers: WorkersOption = 1,
     scheduler: SchedulerOption = None, quick: QuickOption = False, max_run_steps: MaxRunStepsOption = MAX_RUN_STEPS,
@@ -150,7 +151,8 @@ def benchmark(
     random pushes (configs/sweeps/benchmark.yaml); with --monte-carlo, jointly drawn plant parameters."""
     from ..sweeps.benchmark import options_typed, with_options
 
-    options = {"controllers": controllers, "categories": categories, "monte_carlo_runs": monte_carlo, "spreads": spread}
+    options = {"controllers": controllers, "categories": categories, "monte_carlo_runs": monte_carlo, "spreads": spread,
+               "seed": seed}
     output = _sweep("benchmark", spec, config, set_, out, force, resume, workers, scheduler, quick, max_run_steps,
                     adjust=lambda s: with_options(s, **options), options=options_typed(**options))
     for line in output.summary.get("score_lines", []):

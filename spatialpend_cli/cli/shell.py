@@ -303,9 +303,8 @@ def _refuse_other_config(cfg: Config, folder: RunFolder) -> None:
              "same config, or --force to start afresh")
 
 
-@contextmanager
-def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
-    """A progress bar (done / total, ETA); yields ``advance(n)`` for the library's callback."""
+def _bars(note: bool = False):
+    """The progress display: description, bar, done / total, elapsed, ETA (and a note after them)."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -322,7 +321,29 @@ def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
+        *([TextColumn("{task.fields[note]}")] if note else []),
     )
-    with Progress(*columns, transient=False) as bar:
+    return Progress(*columns, transient=False)
+
+
+@contextmanager
+def progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
+    """A progress bar (done / total, ETA); yields ``advance(n)`` for the library's callback."""
+    with _bars() as bar:
         task = bar.add_task(description, total=total)
         yield lambda n=1: bar.advance(task, n)
+
+
+@contextmanager
+def phase_progress() -> Iterator[Callable[[str, int, int, str], None]]:
+    """One progress bar per phase of a command, each made when the phase first reports; yields
+    ``update(phase, done, total, note)`` (the note follows the bar: the best score so far, say)."""
+    with _bars(note=True) as bars:
+        tasks: dict[str, object] = {}
+
+        def update(phase: str, done: int, total: int, note: str = "") -> None:
+            if phase not in tasks:
+                tasks[phase] = bars.add_task(phase, total=total, note=note)
+            bars.update(tasks[phase], completed=done, total=total, note=note)
+
+        yield update

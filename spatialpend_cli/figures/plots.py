@@ -6,6 +6,7 @@ where the results are written (a run folder, the report), so computing never imp
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -27,10 +28,9 @@ class Plot:
         return self.draw(self.data)
 
 
-def drawn_by(name: str, **options: Any) -> Callable[[pd.DataFrame], Any]:
-    """``figures.<name>(data, **options)``; matplotlib is imported only when a figure is drawn."""
+def drawn_by(name: str, *, module: str = "paper", **options: Any) -> Callable[[pd.DataFrame], Any]:
+    """``figures.<module>.<name>(data, **options)``; matplotlib is imported only when a figure is drawn."""
     def draw(data: pd.DataFrame):
-        from . import paper as figures
-
+        figures = importlib.import_module(f"{__package__}.{module}")
         return getattr(figures, name)(data, **options)
     return draw

@@ -150,7 +150,8 @@ class BenchmarkSpec(SweepSpec):
 
 # with_options' options: the spec key each sets and the command's option for it
 OPTIONS = {"controllers": ("controllers", "--controllers"), "categories": ("categories", "--categories"),
-           "monte_carlo_runs": ("monte_carlo.runs", "--monte-carlo"), "spreads": ("monte_carlo.spreads", "--spread")}
+           "monte_carlo_runs": ("monte_carlo.runs", "--monte-carlo"), "spreads": ("monte_carlo.spreads", "--spread"),
+           "seed": ("seed", "--seed")}
 
 
 def options_typed(**options: Any) -> dict[str, str]:
@@ -161,8 +162,9 @@ def options_typed(**options: Any) -> dict[str, str]:
 def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
     """The spec with command-line options applied and validated (ConfigError, one line naming the option).
 
-    Options: controllers, categories (lists or comma-separated text), monte_carlo_runs (N) and spreads
-    (numbers or comma-separated text); None leaves a field as it is.
+    Options: controllers, categories (lists or comma-separated text), monte_carlo_runs (N), spreads
+    (numbers or comma-separated text) and seed (of the noise, the pushes and the draws); None leaves a field
+    as it is.
     """
     given = {OPTIONS[name][0]: OPTIONS[name][1] for name, value in options.items() if value is not None}
     options = {key: _items(value) if isinstance(value, str) else value for key, value in options.items()}
@@ -170,6 +172,8 @@ def with_options(spec: BenchmarkSpec, **options: Any) -> BenchmarkSpec:
     for key in ("controllers", "categories"):
         if options.get(key) is not None:
             data[key] = list(options[key])
+    if options.get("seed") is not None:
+        data["seed"] = options["seed"]
     runs, spreads = options.get("monte_carlo_runs"), options.get("spreads")
     if runs is not None or spreads is not None:
         monte_carlo = data["monte_carlo"] or {}
@@ -423,18 +427,23 @@ def benchmark_size(spec: BenchmarkSpec) -> int:
     return n * sum(per_category[c] for c in spec.categories)
 
 
+def score(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """The scorecard's runs, levels and scores (scorecard_table) of every controller of the spec, designed on `base`."""
+    # One stage: a controller's runs of every category share one batched simulation per chunk.
+    cases = [case for category in spec.categories for case in category_cases(spec, base, category)]
+    runs, _ = run_stage(runner, "scorecard", cases, base, spec)
+    runner.advance(benchmark_size(spec) - len(runs))   # levels where the loop cannot close are not run
+    levels = level_table(runs)
+    return runs, levels, scorecard_table(levels, spec.controllers, spec.categories)
+
+
 def run_benchmark(spec: BenchmarkSpec, base: Config, runner: ChunkRunner) -> SweepOutput:
     """The scorecard (or, with ``spec.monte_carlo``, the Monte Carlo study) of every controller of the spec."""
     import pandas as pd
 
     if spec.monte_carlo is not None:
         return run_monte_carlo(spec, base, runner)
-    # One stage: a controller's runs of every category share one batched simulation per chunk.
-    cases = [case for category in spec.categories for case in category_cases(spec, base, category)]
-    runs, _ = run_stage(runner, "scorecard", cases, base, spec)
-    runner.advance(benchmark_size(spec) - len(runs))   # levels where the loop cannot close are not run
-    levels = level_table(runs)
-    scorecard = scorecard_table(levels, spec.controllers, spec.categories)
+    runs, levels, scorecard = score(spec, base, runner)
     outputs = {"benchmark_runs": runs, "benchmark_levels": levels}
     figs = {"scorecard": Plot(scorecard, drawn_by("figure_scorecard"))}
     if "model_parameters" in spec.categories:
