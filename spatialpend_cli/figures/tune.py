@@ -17,8 +17,8 @@ DESIGN_COLOURS = {"configured": "#7f7f7f", "tuned": "#1f77b4"}
 
 
 def _panels(count: int, width: float, height: float):
-    fig, axes = plt.subplots(1, max(count, 1), figsize=(width * max(count, 1), height), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(1, max(count, 1), figsize=(width * max(count, 1), height), squeeze=False)
+    fig.subplots_adjust(wspace=0.35)   # the saved figure is cropped to its drawing (figure_png): no layout pass
     return fig, axes[0]
 
 
@@ -44,7 +44,7 @@ def figure_tune_trials(trials: pd.DataFrame):
         ax.set_ylabel("training score (overall)")
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
     fig.suptitle("Tuning against the robustness scorecard: score against trial")
     return fig
 

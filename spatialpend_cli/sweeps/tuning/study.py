@@ -11,8 +11,9 @@
   marked ``interrupted`` (failed, not counted) when the study is next opened, and its parameters are asked
   again, so ``--resume`` never runs a finished trial twice.
 - Sampler: TPE (multivariate, a constant liar for the trials other workers are running), made afresh for
-  each trial with a seed from the study's seed and the number of trials so far: with one worker, a study
-  stopped and resumed suggests what it would have suggested.
+  each trial with a seed from the study's seed and the number of trials finished or running when it is
+  asked (one more for each trial asked): with one worker, a study stopped and resumed suggests what it
+  would have suggested.
 - Workers: ``workers`` processes (spawned; each ignores Ctrl-C, which the command handles, and ends itself
   when the command's process is gone), or the calling process itself for one.
 """
@@ -185,9 +186,9 @@ class StudyPlan:
     objective: Objective
 
 
-def sampler_for(seed: int, trials_so_far: int) -> optuna.samplers.BaseSampler:
-    """TPE seeded by the study's seed and the trials so far (module docstring)."""
-    state = int(np.random.SeedSequence([seed, trials_so_far]).generate_state(1)[0])
+def sampler_for(seed: int, taken: int) -> optuna.samplers.BaseSampler:
+    """TPE seeded by the study's seed and the trials finished or running (module docstring)."""
+    state = int(np.random.SeedSequence([seed, taken]).generate_state(1)[0])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         return optuna.samplers.TPESampler(seed=state, multivariate=True, constant_liar=True,
@@ -207,7 +208,7 @@ def work(plan: StudyPlan, on_trial: Callable[[], None] | None = None) -> int:
             taken = sum(finished(t) or t.state == TrialState.RUNNING for t in trials)
             if taken >= plan.trials or (plan.deadline is not None and time.time() >= plan.deadline):
                 return ran
-            study.sampler = sampler_for(plan.seed, len(trials))
+            study.sampler = sampler_for(plan.seed, taken)
             trial = study.ask(space)
         outcome = plan.objective(trial.params)
         for category, value in outcome.categories.items():
