@@ -3,11 +3,13 @@
 u = -K (x - x_e), with K placing the eigenvalues of A - B K (the plant linearised about the upright
 equilibrium x_e, eq 17) at the poles of the ``pole_placement`` config section. It follows the
 contract of spatialpend_cli/control/base.py, with the optional extras: a config section, a label
-for figures, a compiled law (numba), so it runs on the compiled engine too, and one hook (its sampled
-linear loop, so a control period beyond its stability limit is warned about). Use it as
+for figures, a compiled law (numba), so it runs on the compiled engine too, one hook (its sampled
+linear loop, so a control period beyond its stability limit is warned about) and its search space for
+`spatialpend tune` (``tunables``). Use it as
 
     spatialpend simulate --controller examples/pole_placement.py:PolePlacement
     spatialpend benchmark --controllers lqr,examples/pole_placement.py:PolePlacement --quick
+    spatialpend tune --controller examples/pole_placement.py:PolePlacement --config examples/pole_placement.yaml
 
 (docs/own-controller.md walks through it).
 """
@@ -20,7 +22,7 @@ from numba import njit
 from pydantic import Field
 
 from spatialpend_cli.schema import Section
-from spatialpend_cli.control.base import CompiledLaw, StatelessController
+from spatialpend_cli.control.base import CompiledLaw, StatelessController, Tunable
 from spatialpend_cli.control.discrete import sampled_closed_loop, zero_order_hold
 from spatialpend_cli.model import dynamics
 
@@ -57,6 +59,9 @@ class PolePlacement(StatelessController):
     label = "pole placement"
     config_section = PolePlacementConfig          # read from the config under `pole_placement`
     compiled_law = CompiledLaw(pack, output)      # stateless: no update, derivative or estimate
+    # what `spatialpend tune` searches: each default pole from twice to half as fast (negative: a linear scale)
+    tunables = tuple(Tunable(f"pole_placement.poles_rad_s[{i}]", 2 * pole, pole / 2, log=False)
+                     for i, pole in enumerate(PolePlacementConfig.model_fields["poles_rad_s"].default))
 
     def __init__(self, K: np.ndarray, x_eq: np.ndarray, poles: np.ndarray, A: np.ndarray, B: np.ndarray,
                  period: float, delay: int):

@@ -144,6 +144,25 @@ def test_tune_scores_trials_on_training_cases_and_the_tuned_yaml_reproduces_its_
     assert "held-out over 1 seed set:" in result.stdout
 
 
+def test_a_controller_from_outside_is_tuned_over_its_own_tunables_and_tuned_yaml_names_it_as_referenced(results_dir,
+                                                                                                       tiny_spec):
+    """The example pole placement declares its poles (linear ranges, negative); tuned.yaml must hold the
+    reference as typed, which every other command resolves again, not the name it was registered under."""
+    reference = f"{Path(__file__).resolve().parent.parent / 'examples' / 'pole_placement.py'}:PolePlacement"
+    process = spatialpend(results_dir, "tune", "--spec", str(tiny_spec), "--controller", reference, "--trials", "2",
+                          "--held-out", "1", "--out", "outside")
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    folder = results_dir / "outside"
+    tuned = load_config(folder / "tuned.yaml")
+    assert tuned.simulation.controller == reference
+    trials = __import__("pandas").read_csv(folder / "trials.csv")
+    assert {f"pole_placement.poles_rad_s[{i}]" for i in range(8)} <= set(trials.columns)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["controllers"][reference]["trials_finished"] == 2
+    assert f"--controllers {reference} " in summary["reproduce"][reference][0]
+
+
 def test_a_study_killed_with_sigkill_resumes_to_the_trials_asked_without_running_a_finished_one_twice(results_dir,
                                                                                                     tiny_spec):
     trials = 8

@@ -103,16 +103,18 @@ def tune(
         if quick:
             scorecard = type(scorecard).model_validate({**scorecard.model_dump(), **sweeps.quick_sweep_update(scorecard)})
         cfg = sweeps.load_base_config(spec_path, scorecard, config, [*(set_ or []), "simulation.engine=compiled"])
+        cfg = tuning.space.with_controller_sections(cfg, specs, f"{shown_path(spec_path)}: --controller")
         if space is not None:
-            spaces = tuning.space.read_space_file(space, specs, cfg)
+            found = tuning.space.read_space_file(space, specs, cfg)
         else:
-            spaces = {s.name: tuning.space.check_space(s.tunables, cfg, s, f"--controller {s.name}") for s in specs}
+            found = {s.name: tuning.space.check_space(s.tunables, cfg, s, f"--controller {s.name}") for s in specs}
         for s in specs:
             s.build(cfg)                # the configured design must be made before any trial
     except (ConfigError, ValueError) as exc:   # ValueError: the configured design cannot be made for this plant
         fail(str(exc))
-    settings = tuning.TuneSettings(tuple(s.name for s in specs), spaces, scorecard, trials, held_out, seed, timeout,
-                                   workers)
+    # each controller as referenced (an outside one's reference as typed: what tuned.yaml and the spec must hold)
+    spaces = {name: found[s.name] for name, s in zip(names, specs)}
+    settings = tuning.TuneSettings(tuple(names), spaces, scorecard, trials, held_out, seed, timeout, workers)
     scorecards = trials + 2 * held_out
     estimate = tune_cost(scorecard, cfg, len(specs), scorecards, workers,
                          f"--trials {trials} and --held-out {held_out} ({scorecards} scorecards per controller)")
@@ -141,7 +143,7 @@ def tune(
                     fail(str(exc))
             typed = _reproduce_options(spec, quick, set_)
             output.summary["reproduce"] = {
-                c: [f"spatialpend benchmark --config {folder.path / 'tuned.yaml'} --controllers {c} --seed {k}{typed}"
+                c: [f"spatialpend benchmark --config {folder.path / 'tuned.yaml'} --controllers {shlex.quote(c)} --seed {k}{typed}"
                     for k in output.summary["controllers"][c]["held_out_seeds"]] for c in settings.controllers}
             sweeps.write_output(folder, scorecard, output)
             from ..config import dump_config

@@ -38,7 +38,7 @@ Progress = Callable[[str, int, int, "float | None"], None]
 class TuneSettings:
     """One tuning run: its controllers and their spaces, the training scorecard, trials, held-out sets, seed."""
 
-    controllers: tuple[str, ...]
+    controllers: tuple[str, ...]   # as referenced: a built-in's name, an outside one's reference (configs hold it)
     spaces: Mapping[str, tuple[Tunable, ...]]
     spec: BenchmarkSpec            # the training scorecard (its controllers are ignored: each is scored alone)
     trials: int

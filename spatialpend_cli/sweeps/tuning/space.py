@@ -23,7 +23,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ...config import Config, ConfigError, describe_validation_error, with_sections
+from ...config import Config, ConfigError, describe_validation_error, merged_config, with_sections
 from ...config.safe_yaml import excerpt, read_yaml_file
 from ...control import ControllerSpec, Tunable
 from ..specs import SpecModel
@@ -79,6 +79,13 @@ def with_values(cfg: Config, values: Mapping[str, float], source: str) -> Config
             entries[index] = float(value)
             keys[key] = entries
     return with_sections(cfg, update, source)
+
+
+def with_controller_sections(cfg: Config, controllers: Sequence[ControllerSpec], source: str) -> Config:
+    """`cfg` holding every section of the tuned controllers: a config has an outside controller's section
+    only when it runs it (its defaults are added here), and a trial sets values in it."""
+    missing = {name: {} for c in controllers for name in c.sections if getattr(cfg, name, None) is None}
+    return merged_config(cfg, missing, source) if missing else cfg
 
 
 def check_space(space: Sequence[Tunable], cfg: Config, controller: ControllerSpec, source: str) -> tuple[Tunable, ...]:
