@@ -315,3 +315,16 @@ def test_a_failed_design_is_a_failed_trial_not_a_crash(default_config):
     outcome = scorecard({"lqr.gamma": 1e-300})    # R = 0 to working precision: no stabilising solution
     assert outcome.score is None and outcome.failure
     assert math.isfinite(outcome.seconds)
+
+
+def test_the_held_out_figure_draws_equal_scores_whose_mean_lies_an_ulp_outside_them():
+    """Three seed sets scoring 0.7 each: their mean is 0.7 - 1e-16, below the smallest (a 60-trial run's crash)."""
+    import pandas as pd
+
+    from spatialpend_cli.figures.tune import figure_tune_held_out
+
+    rows = [{"controller": "lqr", "design": design, "seed": seed, "delay": 0.7, "overall": 0.1}
+            for design in ("configured", "tuned") for seed in (1, 2, 3)]
+    assert np.mean([0.7] * 3) < 0.7
+    figure = figure_tune_held_out(pd.DataFrame(rows))
+    assert len(figure.axes[0].patches) == 4        # two categories, two designs

@@ -81,7 +81,9 @@ def figure_tune_held_out(held_out: pd.DataFrame):
             values = table[table.design == design][categories].astype(float)
             mean, low, high = values.mean(), values.min(), values.max()
             bars = ax.bar(x + offset, mean, 0.4, color=DESIGN_COLOURS[design], label=design,
-                          yerr=np.vstack([mean - low, high - mean]), capsize=2, error_kw={"linewidth": 0.8})
+                          # clipped: the mean of equal scores may lie an ulp outside them
+                          yerr=np.clip(np.vstack([mean - low, high - mean]), 0, None), capsize=2,
+                          error_kw={"linewidth": 0.8})
             ax.bar_label(bars, labels=[f"{v:.2f}" for v in mean], fontsize=6, padding=1)
         ax.set_xticks(x, [c.replace("_", " ") for c in categories], rotation=30, ha="right", fontsize=8)
         ax.axvline(len(categories) - 1.5, color="k", linewidth=0.6)
