@@ -269,6 +269,8 @@ def test_a_bad_space_is_refused_in_one_line(run_cli, results_dir, tiny_spec, tmp
     (["--trials", "50000"], "--trials 50000"),               # within range, over the run-steps cap
     (["--timeout", "0"], "--timeout"),
     (["--timeout", "nan"], "--timeout"),
+    (["--timeout", "inf"], "--timeout"),
+    (["--space", "/dev/zero"], "not a regular file; a search space must be one"),
     (["--held-out", "0"], "--held-out"),
     (["--workers", "0"], "--workers"),
     (["--seed", "-1"], "--seed"),
