@@ -27,6 +27,7 @@ nav:
       - On a rig: rig.md
       - The rig model: RIG.md
       - Robustness benchmark: benchmark.md
+      - "Tuning gains against the scorecard": tune.md
       - MuJoCo cross-check: validate.md
       - Compiled engine: engine.md
       - Regions of attraction: roa.md
