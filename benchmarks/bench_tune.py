@@ -3,9 +3,11 @@ scorecard's simulations (Optuna's ask, sample and tell, the journal, the workers
 
 Each controller's study runs N trials of the default scorecard (configs/sweeps/benchmark.yaml, compiled engine)
 on 1 and on 2 worker processes. The overhead is 1 - (seconds in the scorecard, summed over trials) / (workers x
-the study's wall time); the target is at most 10 %. The baseline of the ratio is the same N scorecards scored
-one after another without Optuna, measured in the same run (after one untimed scorecard). Each worker process
-loads the compiled kernel once, inside the study's wall time: that start is part of the overhead.
+the study's wall time); the target is at most 10 %. The baseline of the ratio is the same N designs (the first
+study's trials) scored one after another without Optuna, measured in the same run (after one untimed scorecard;
+a trial's scorecard costs what its design makes of it: a loop that diverges ends its runs early). Each worker
+process loads the compiled kernel once, inside the study's wall time: that start is part of the overhead, as is
+a worker left idle while the other finishes the last trial.
 Run: .venv/bin/python benchmarks/bench_tune.py [--trials 10] [--controllers lqr lqg sosmc] [--workers 1 2] [--quick]
 """
 
@@ -27,8 +29,8 @@ SPEC = DEFAULT_SWEEPS_DIR / "benchmark.yaml"
 OVERHEAD_TARGET = 0.10
 
 
-def run_study(scorecard: Scorecard, trials: int, workers: int) -> tuple[float, float, int]:
-    """(wall seconds, seconds in the scorecard summed over trials, finished trials) of one study."""
+def run_study(scorecard: Scorecard, trials: int, workers: int) -> tuple[float, float, list[dict[str, float]]]:
+    """(wall seconds, seconds in the scorecard summed over trials, each finished trial's values) of one study."""
     space = CONTROLLERS[scorecard.controller].tunables
     with tempfile.TemporaryDirectory() as folder:
         journal = Path(folder) / study.JOURNAL
@@ -38,7 +40,7 @@ def run_study(scorecard: Scorecard, trials: int, workers: int) -> tuple[float, f
         study.optimise(plan, workers)
         wall = time.perf_counter() - start
         done = [t for t in study.trials_of(journal, scorecard.controller) if study.finished(t)]
-    return wall, sum(t.user_attrs["scorecard_s"] for t in done), len(done)
+    return wall, sum(t.user_attrs["scorecard_s"] for t in done), [dict(t.params) for t in done]
 
 
 def main() -> None:
@@ -55,18 +57,19 @@ def main() -> None:
     for controller in args.controllers:
         scorecard = Scorecard(spec, base, controller)
         scorecard.scores(base)             # untimed: the kernel's load and first call are in neither side
+        studies = {workers: run_study(scorecard, args.trials, workers) for workers in args.workers}
+        designs = next(iter(studies.values()))[2]
         start = time.perf_counter()
-        for _ in range(args.trials):       # the baseline: the configured design's scorecard, N times, no Optuna
-            scorecard.scores(base)
+        for values in designs:             # the baseline: the first study's designs again, one process, no Optuna
+            scorecard(values)
         plain = time.perf_counter() - start
-        print(f"{controller:<6} baseline: {args.trials} scorecards in {plain:6.1f} s "
-              f"({60 * args.trials / plain:5.1f} per minute, one process)", flush=True)
-        for workers in args.workers:
-            wall, inside, done = run_study(scorecard, args.trials, workers)
+        print(f"{controller:<6} baseline: the {len(designs)} designs' scorecards in {plain:6.1f} s "
+              f"({60 * len(designs) / plain:5.1f} per minute, one process)", flush=True)
+        for workers, (wall, inside, done) in studies.items():
             overhead = 1 - inside / (workers * wall)
             verdict = "meets" if overhead <= OVERHEAD_TARGET else "misses"
-            print(f"{controller:<6} workers={workers}: {done} trials in {wall:6.1f} s = {60 * done / wall:5.1f} trials "
-                  f"per minute ({wall / plain:.2f} x the baseline's time); outside the scorecard {overhead:5.1%} "
+            print(f"{controller:<6} workers={workers}: {len(done)} trials in {wall:6.1f} s = {60 * len(done) / wall:5.1f} "
+                  f"trials per minute ({wall / plain:.2f} x the baseline's time); outside the scorecard {overhead:5.1%} "
                   f"({verdict} the {OVERHEAD_TARGET:.0%} target)", flush=True)
 
 
