@@ -292,6 +292,22 @@ def referenced_path(referrer: Path | str, name: str, shipped_dir: Path = SHIPPED
         raise ConfigError(f"{shown_path(referrer)}: {key}: {excerpt(str(name))} is not a usable file name") from None
 
 
+def config_file(name: Path | str) -> Path:
+    """The config file `name` names from any folder: the file itself where it exists, else a shipped config by
+    its name with or without ``.yaml`` and the package's ``configs/`` ("rig", "rig.yaml", "configs/rig.yaml"),
+    else `name` as given (whose reading then fails naming it)."""
+    given = Path(name)
+    if given.exists():
+        return given
+    parts = given.parts[1:] if given.parts[:1] == ("configs",) else given.parts
+    if parts and not given.is_absolute():
+        shipped = SHIPPED_CONFIGS_DIR.joinpath(*parts)
+        for candidate in (shipped, shipped.with_name(shipped.name + ".yaml")):
+            if candidate.is_file():
+                return candidate
+    return given
+
+
 def installed_package_dirs() -> list[Path]:
     """The folders Python installs packages into (site-packages): never a target of ours."""
     return [Path(sysconfig.get_paths()[name]).resolve() for name in ("purelib", "platlib")]

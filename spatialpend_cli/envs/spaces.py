@@ -10,14 +10,15 @@ from .task import RigTask
 
 
 def observation_space(task: RigTask) -> spaces.Box:
-    """[y, rates] in dynamics.STATE_NAMES order, SI; unbounded (theta2 is an angle of any turn, the
-    rates have no limit of their own)."""
-    return spaces.Box(-np.inf, np.inf, (dynamics.N_X,), dtype=np.float64)
+    """[y, rates] in dynamics.STATE_NAMES order, SI, as the task's dtype; unbounded (theta2 is an angle of
+    any turn, the rates have no limit of their own)."""
+    return spaces.Box(-np.inf, np.inf, (dynamics.N_X,), dtype=task.dtype)
 
 
 def action_space(task: RigTask) -> spaces.Box:
-    """[tau2, f5] within the actuator limits (N m, N)."""
-    return spaces.Box(-task.action_bound, task.action_bound, dtype=np.float64)
+    """[tau2, f5] within the actuator limits (N m, N), or [-1, 1] where the task normalises its actions."""
+    bound = (np.ones(dynamics.N_U) if task.normalised_actions else task.action_bound).astype(task.dtype)
+    return spaces.Box(-bound, bound, dtype=task.dtype)
 
 
 def checked_commands(actions, n: int | None, used: np.ndarray | None = None) -> np.ndarray:

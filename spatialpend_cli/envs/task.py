@@ -1,25 +1,36 @@
-"""The task every environment of the rig shares: the config resolved for a policy, the spaces, the
+"""The tasks every environment of the rig shares: the config resolved for a policy, the spaces, the
 reward and the draws of an episode (docs/gymnasium.md).
 
-- Control period: one environment step is one control period. A config whose
-  `simulation.control_period_s` is the shipped default's 0.1 ms (a rate for the paper's continuous
-  laws, no policy rate) steps at DEFAULT_CONTROL_PERIOD_S, the rig's 1 kHz; any other period is kept,
-  and the `control_period_s` argument overrides both. The plant still steps at `simulation.dt_s`.
-- Action [tau2, f5] (N m, N): a Box bounded by the config's actuator saturation
-  (`simulation.tau2_max_Nm`, `simulation.f5_max_N`), or DEFAULT_ACTION_BOUNDS where the config has
-  none; the env applies those bounds as the rig's saturation, so the config it runs (`task.config`)
+A task is a preset of the options below (TASKS): ``paper`` (the default) is the paper's system
+under a rig's 1 kHz loop, the config's own episode and the actions in N m and N; ``balance`` is
+sized for a learner: a 10 ms control period and 3 s episodes (300 steps, within a discount of
+0.99's horizon), actions normalised to [-1, 1] over bounds of 1 N m and 10 N (where the config
+sets none; the LQR needs at most 0.75 N m and 5.9 N from the scorecard's corners), float32
+spaces and a fixed fall penalty. Every option given overrides its preset's value.
+
+- Control period: one environment step is one control period. ``control_period_s`` None: a
+  config whose `simulation.control_period_s` is the shipped default's 0.1 ms (a rate for the
+  paper's continuous laws, no policy rate) steps at DEFAULT_CONTROL_PERIOD_S, the rig's 1 kHz;
+  any other period is kept. The plant still steps at `simulation.dt_s`.
+- Episode: ``episode_s`` s (None: the config's `simulation.duration_s`), whole control periods.
+- Action [tau2, f5]: the command in N m and N, or with ``normalised_actions`` that command
+  divided by the action bounds (a Box of [-1, 1]). The bounds are ``action_bounds`` if given, else
+  the config's actuator saturation (`simulation.tau2_max_Nm`, `simulation.f5_max_N`), else the
+  preset's; the env applies them as the rig's saturation, so the config it runs (`task.config`)
   carries them.
 - Observation: what the rig measures, y = [theta2, s5, alpha, beta] after noise and quantisation,
-  then the rates the config's `sensors.velocity_source` gives (dynamics.STATE_NAMES order, SI).
+  then the rates the config's `sensors.velocity_source` gives (dynamics.STATE_NAMES order, SI), as
+  ``dtype`` (float64 or float32).
 - Reward per step: -T [(x' - x_e)^T Q (x' - x_e) + u^T R u], x' the true state at the end of the
-  step, u the command applied over it (after delay, slew limit and saturation), Q and R the weights
-  of the first registered design that minimises a quadratic cost (its spec's quadratic_cost: the LQR's
-  lqr.rho, lqr.gamma, eq 18) unless given, T the control period;
-  a step that ends the episode with `fell`, `left_workspace` or `diverged` also pays
-  `termination_penalty` (per s) times the time the episode had left. Its default is the largest
-  cost rate of a running episode (both angles at the fall angle, both actuators at their bounds),
-  so surviving longer always pays, whatever the effort (the cost alone would be least for an
-  episode that ends at once).
+  step, u the command applied over it in N m and N (after delay, slew limit and saturation), Q and
+  R the weights of the first registered design that minimises a quadratic cost (its spec's
+  quadratic_cost: the LQR's lqr.rho, lqr.gamma, eq 18) unless given, T the control period; a step
+  that ends the episode with `fell`, `left_workspace` or `diverged` also pays
+  ``termination_penalty`` (per s) times the time the episode had left (the same returns, but for
+  a constant, as an alive bonus of that rate). None: the largest cost rate of a running episode
+  (both angles at the fall angle, both actuators at their bounds), so surviving longer always
+  pays, whatever the effort (the cost alone would be least for an episode that ends at once); the
+  balance task's is BALANCE_PENALTY, which does not change with the bounds.
 - Episode draws (`draw_episode`): the initial tilt, alpha_0 and beta_0 each uniform in
   +- initial_tilt_deg; with plant_spread > 0 the plant-mismatch factors of `randomised_parameters`
   (the benchmark's parameters by default) each uniform in 1 +- spread, as the benchmark's Monte
@@ -29,7 +40,7 @@ reward and the draws of an episode (docs/gymnasium.md).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +50,29 @@ from spatialpend_cli.config.sections import MISMATCH_PARAMETERS
 from spatialpend_cli.model import dynamics
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
-DEFAULT_ACTION_BOUNDS = (10.0, 50.0)      # N m, N: where the config sets no saturation
 DEFAULT_TILT_DEG = 3.0
+BALANCE_PENALTY = 2.0             # 1/s: above the balance task's largest running cost rate of the LQR (0.55)
 OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
+DTYPES = ("float64", "float32")
 _MAX_PLANT_DRAWS = 100
+
+
+@dataclass(frozen=True)
+class TaskPreset:
+    """A named task's options (module docstring); None where the config decides."""
+
+    control_period_s: float | None
+    episode_s: float | None
+    action_bounds: tuple[float, float]      # N m, N: where the config sets no saturation
+    normalised_actions: bool
+    dtype: str
+    termination_penalty: float | None
+
+
+TASKS = {
+    "paper": TaskPreset(None, None, (10.0, 50.0), False, "float64", None),
+    "balance": TaskPreset(1e-2, 3.0, (1.0, 10.0), True, "float32", BALANCE_PENALTY),
+}
 
 
 @dataclass(frozen=True)
@@ -57,17 +87,24 @@ class Episode:
 @dataclass(frozen=True)
 class RigTask:
     """A config made ready for a policy (module docstring): the config it runs, its settings, the
-    action bounds and the reward's weights."""
+    action bounds, the spaces' form and the reward's weights."""
 
+    name: str
     config: config_module.Config
     settings: sim.SimulationSettings
     action_bound: np.ndarray          # (2,) [tau2_max, f5_max]
+    normalised_actions: bool
+    dtype: str
     Q: np.ndarray                     # (8, 8)
     R: np.ndarray                     # (2, 2)
     termination_penalty: float
     initial_tilt_deg: float
     plant_spread: float
     randomised_parameters: tuple[str, ...]
+    x_e: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "x_e", dynamics.equilibrium_state(self.config.equilibrium_q()))
 
     @property
     def period(self) -> float:
@@ -77,14 +114,14 @@ class RigTask:
     def max_episode_steps(self) -> int:
         return -(-self.settings.n_steps // self.settings.control_steps)
 
-    @property
-    def x_e(self) -> np.ndarray:
-        return dynamics.equilibrium_state(self.config.equilibrium_q())
+    def commands(self, actions: np.ndarray) -> np.ndarray:
+        """The commands (N m, N) of checked actions (the action bounds' units where normalised)."""
+        return actions * self.action_bound if self.normalised_actions else actions
 
     def reward(self, x_next: np.ndarray, u: np.ndarray, terminated: np.ndarray, time_left: np.ndarray) -> np.ndarray:
         """(n,) rewards of one step of n runs (module docstring); time_left (s) after the step."""
         dx = x_next - self.x_e
-        cost = np.einsum("ni,ij,nj->n", dx, self.Q, dx) + np.einsum("ni,ij,nj->n", u, self.R, u)
+        cost = ((dx @ self.Q) * dx).sum(axis=1) + ((u @ self.R) * u).sum(axis=1)
         return -self.period * cost - self.termination_penalty * np.where(terminated, time_left, 0.0)
 
     def draw_episode(self, rng: np.random.Generator, options: Mapping | None = None) -> Episode:
@@ -133,30 +170,58 @@ def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
+    """A Config from a Config, a path or a shipped config's name (config.config_file), or None: the default."""
     if config is None or isinstance(config, (str, Path)):
-        return config_module.load_config(config or config_module.DEFAULT_CONFIG, list(overrides))
+        path = config_module.DEFAULT_CONFIG if config is None else config_module.config_file(config)
+        return config_module.load_config(path, list(overrides))
     return config_module.with_overrides(config, list(overrides), "env config") if overrides else config
 
 
-def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: float | None = None,
+def _finite_at_least(name: str, value, low: float, strict: bool = False) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(number) or number < low or (strict and number == low):
+        raise ValueError(f"{name} must be finite and {'>' if strict else '>='} {low:g}, got {value!r}")
+    return number
+
+
+def rig_task(config=None, overrides: Sequence[str] = (), *, task: str = "paper", control_period_s: float | None = None,
+             episode_s: float | None = None, action_bounds: Sequence[float] | None = None,
+             normalised_actions: bool | None = None, dtype: str | None = None,
              initial_tilt_deg: float = DEFAULT_TILT_DEG, plant_spread: float = 0.0,
              randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS, reward_weights=None,
              termination_penalty: float | None = None) -> RigTask:
-    """The RigTask of `config` (a path, a Config or None for the default) with `overrides` (--set
-    style) applied; ValueError (config.ConfigError for the config) naming what is out of range."""
+    """The RigTask `task` (a name of TASKS) of `config` (a path, a shipped config's name, a Config or None for
+    the default) with `overrides` (--set style) applied, the preset's options replaced by those given;
+    ValueError (config.ConfigError for the config) naming what is out of range."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r} (one of {', '.join(TASKS)})")
+    preset = TASKS[task]
     cfg = _resolved_config(config, overrides)
     shipped = config_module.load_config().simulation.control_period_s
-    if control_period_s is None:
-        own = cfg.simulation.control_period_s
-        control_period_s = DEFAULT_CONTROL_PERIOD_S if own == shipped else own
     s = cfg.simulation
-    bounds = [DEFAULT_ACTION_BOUNDS[0] if s.tau2_max_Nm is None else s.tau2_max_Nm,
-              DEFAULT_ACTION_BOUNDS[1] if s.f5_max_N is None else s.f5_max_N]
-    cfg = config_module.with_sections(cfg, {"simulation": {"control_period_s": control_period_s, "tau2_max_Nm": bounds[0],
-                                                           "f5_max_N": bounds[1]}}, "env config")
-    for name, value in (("initial_tilt_deg", initial_tilt_deg), ("termination_penalty", termination_penalty or 0.0)):
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    control_period_s = preset.control_period_s if control_period_s is None else control_period_s
+    if control_period_s is None:
+        control_period_s = DEFAULT_CONTROL_PERIOD_S if s.control_period_s == shipped else s.control_period_s
+    if action_bounds is None:
+        bounds = [preset.action_bounds[0] if s.tau2_max_Nm is None else s.tau2_max_Nm,
+                  preset.action_bounds[1] if s.f5_max_N is None else s.f5_max_N]
+    elif len(action_bounds) != 2:
+        raise ValueError(f"action_bounds must be (tau2 N m, f5 N), got {action_bounds!r}")
+    else:
+        bounds = [_finite_at_least(f"action_bounds[{i}]", b, 0.0, strict=True) for i, b in enumerate(action_bounds)]
+    episode_s = preset.episode_s if episode_s is None else _finite_at_least("episode_s", episode_s, 0.0, strict=True)
+    update = {"control_period_s": control_period_s, "tau2_max_Nm": bounds[0], "f5_max_N": bounds[1]}
+    cfg = config_module.with_sections(cfg, {"simulation": update | ({} if episode_s is None else
+                                                                   {"duration_s": episode_s})}, "env config")
+    dtype = preset.dtype if dtype is None else str(dtype)
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+    initial_tilt_deg = _finite_at_least("initial_tilt_deg", initial_tilt_deg, 0.0)
+    termination_penalty = preset.termination_penalty if termination_penalty is None else _finite_at_least(
+        "termination_penalty", termination_penalty, 0.0)
     if not 0 <= plant_spread <= 0.9:
         raise ValueError(f"plant_spread must be within [0, 0.9], got {plant_spread!r}")
     unknown = set(randomised_parameters) - set(MISMATCH_PARAMETERS)
@@ -173,5 +238,6 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, control_period_s: fl
         fallen = np.zeros(dynamics.N_X)
         fallen[2:4] = settings.fall_angle
         termination_penalty = fallen @ Q @ fallen + bound @ R @ bound
-    return RigTask(cfg, settings, bound, np.array(Q, dtype=float), np.array(R, dtype=float), float(termination_penalty),
-                   float(initial_tilt_deg), float(plant_spread), tuple(randomised_parameters))
+    normalised = preset.normalised_actions if normalised_actions is None else bool(normalised_actions)
+    return RigTask(task, cfg, settings, bound, normalised, dtype, np.array(Q, dtype=float), np.array(R, dtype=float),
+                   float(termination_penalty), initial_tilt_deg, float(plant_spread), tuple(randomised_parameters))

@@ -20,22 +20,6 @@ import numpy as np  # noqa: E402
 MM = 1e3
 
 
-def _frame_images(fig, moving, draw, frames) -> list[np.ndarray]:
-    """RGB (h, w, 3) uint8 per frame: the background drawn once, then `draw(i)` and the moving artists."""
-    for artist in moving:
-        artist.set_animated(True)          # left out of the background
-    fig.canvas.draw()
-    background = fig.canvas.copy_from_bbox(fig.bbox)
-    images = []
-    for i in frames:
-        fig.canvas.restore_region(background)
-        draw(i)
-        for artist in moving:
-            fig.draw_artist(artist)
-        images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
-    return images
-
-
 def _write_gif(images: list[np.ndarray], path: Path, fps: int) -> None:
     """GIF through Pillow, every frame on the first frame's adaptive palette (the colours do not change)."""
     from PIL import Image
@@ -84,59 +68,94 @@ def mechanism_animation(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray
     (2, 3) m: the slider's travel. ``frames``: the sample indices drawn. ``tilt_scale``: how
     much the drawn pendulum's tilt is exaggerated (named in the legend). Axes in mm and deg.
     """
-    images = _drawn_frames(t, linkage, pendulum, angles_deg, rail, frames, title, tilt_scale, dpi)
+    extent = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3)])
+    figure = MechanismFigure(extent, rail, title, tilt_scale, dpi, traces=(t, angles_deg))
+    try:
+        images = [figure.image(linkage[i], pendulum[i], t[i], angles_deg[i]) for i in frames]
+    finally:
+        figure.close()
     for path in paths:
         (_write_mp4 if str(path).endswith(".mp4") else _write_gif)(images, Path(path), fps)
 
 
-def mechanism_frame(t: np.ndarray, linkage: np.ndarray, pendulum: np.ndarray, angles_deg: np.ndarray,
-                    rail: np.ndarray, title: str = "", tilt_scale: float = 1.0, dpi: int = 80) -> np.ndarray:
-    """The animation's frame of the last sample, RGB (h, w, 3) uint8 (the arguments as for
-    mechanism_animation): what a Gymnasium env's render shows."""
-    return _drawn_frames(t, linkage, pendulum, angles_deg, rail, [len(t) - 1], title, tilt_scale, dpi)[0]
+class MechanismFigure:
+    """The animation's figure, kept from frame to frame: the linkage and the pendulum in 3-D (a view holding
+    the points ``extent`` (k, 3) m and the ``rail``), beside alpha and beta against time.
 
+    ``traces`` (t (n,), angles (n, 2) deg) are drawn once with the static parts; without them the traces
+    are each frame's ``history`` over ``t_range`` (s), the angle axis grown (the static parts drawn again)
+    when the history leaves it. Each frame restores the static parts and draws only what moves
+    (a few milliseconds, not a redraw of a 3-D axes and its text)."""
 
-def _drawn_frames(t, linkage, pendulum, angles_deg, rail, frames, title, tilt_scale, dpi) -> list[np.ndarray]:
-    """The images of `frames` (sample indices) of the animation's figure."""
-    fig = plt.figure(figsize=(10, 4.6), dpi=dpi)
-    ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
-    every = np.concatenate([linkage.reshape(-1, 3), pendulum.reshape(-1, 3), rail]) * MM
-    low, high = every.min(axis=0), every.max(axis=0)
-    centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(min(0.0, low[2]), min(0.0, low[2]) + 2 * half)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.view_init(elev=22, azim=-60)
-    ax.plot(*(rail * MM).T, color="#999", lw=3, label="slider rail (s5)")
-    (links_line,) = ax.plot(*(linkage[frames[0]] * MM).T, "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
-    pendulum_label = "pendulum" + (f" (tilt x{tilt_scale:g})" if tilt_scale != 1 else "")
-    (pend_line,) = ax.plot(*(pendulum[frames[0]] * MM).T, "-", color="#c33", lw=3, label=pendulum_label)
-    ax.legend(loc="upper left", fontsize=8)
+    def __init__(self, extent: np.ndarray, rail: np.ndarray, title: str = "", tilt_scale: float = 1.0, dpi: int = 80,
+                 traces: tuple[np.ndarray, np.ndarray] | None = None, t_range: tuple[float, float] = (0.0, 1.0)):
+        self.fig = fig = plt.figure(figsize=(10, 4.6), dpi=dpi)
+        ax = fig.add_subplot(1, 2, 1, projection="3d", computed_zorder=False)
+        every = np.concatenate([np.asarray(extent).reshape(-1, 3), rail]) * MM
+        low, high = every.min(axis=0), every.max(axis=0)
+        centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(min(0.0, low[2]), min(0.0, low[2]) + 2 * half)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_zlabel("z (mm)")
+        ax.view_init(elev=22, azim=-60)
+        ax.plot(*(rail * MM).T, color="#999", lw=3, label="slider rail (s5)")
+        (self.links,) = ax.plot([], [], [], "o-", color="#245", lw=2.5, ms=4, label="PRRRR linkage")
+        pendulum_label = "pendulum" + (f" (tilt x{tilt_scale:g})" if tilt_scale != 1 else "")
+        (self.pendulum,) = ax.plot([], [], [], "-", color="#c33", lw=3, label=pendulum_label)
+        ax.legend(loc="upper left", fontsize=8)
 
-    trace = fig.add_subplot(1, 2, 2)
-    trace.plot(t, angles_deg[:, 0], color="#c33", label="alpha")
-    trace.plot(t, angles_deg[:, 1], color="#245", label="beta")
-    cursor = trace.axvline(t[0], color="#666", lw=1)
-    (dots,) = trace.plot([], [], "o", color="black", ms=4)
-    trace.set_xlabel("time (s)")
-    trace.set_ylabel("pendulum angle (deg)")
-    trace.grid(True, alpha=0.3)
-    trace.legend(loc="upper right")
-    caption = trace.set_title(" ")
-    fig.suptitle(title, fontsize=10)
-    fig.subplots_adjust(left=0.02, right=0.97, bottom=0.12, top=0.86, wspace=0.15)
+        self.trace = trace = fig.add_subplot(1, 2, 2)
+        t, angles = traces if traces is not None else ([], np.zeros((0, 2)))
+        (self.alpha,) = trace.plot(t, angles[:, 0], color="#c33", label="alpha")
+        (self.beta,) = trace.plot(t, angles[:, 1], color="#245", label="beta")
+        if traces is None:
+            trace.set_xlim(*t_range)
+            trace.set_ylim(-1.0, 1.0)
+        self.cursor = trace.axvline(0.0, color="#666", lw=1)
+        (self.dots,) = trace.plot([], [], "o", color="black", ms=4)
+        trace.set_xlabel("time (s)")
+        trace.set_ylabel("pendulum angle (deg)")
+        trace.grid(True, alpha=0.3)
+        trace.legend(loc="upper right")
+        self.caption = trace.set_title(" ")
+        fig.suptitle(title, fontsize=10)
+        fig.subplots_adjust(left=0.02, right=0.97, bottom=0.12, top=0.86, wspace=0.15)
+        self.moving = [self.links, self.pendulum, self.cursor, self.dots, self.caption]
+        if traces is None:
+            self.moving += [self.alpha, self.beta]
+        for artist in self.moving:
+            artist.set_animated(True)          # left out of the static parts
+        self._background = None
 
-    def draw(i: int) -> None:
-        links_line.set_data_3d(*(linkage[i] * MM).T)
-        pend_line.set_data_3d(*(pendulum[i] * MM).T)
-        cursor.set_xdata([t[i], t[i]])
-        dots.set_data([t[i], t[i]], angles_deg[i])
-        caption.set_text(f"t = {t[i]:4.2f} s: alpha = {angles_deg[i, 0]:+.2f} deg, beta = {angles_deg[i, 1]:+.2f} deg")
+    def image(self, linkage: np.ndarray, pendulum: np.ndarray, t: float, angles_deg: np.ndarray,
+              history: tuple[np.ndarray, np.ndarray] | None = None, note: str = "") -> np.ndarray:
+        """RGB (h, w, 3) uint8 of one instant: the linkage's polyline (k, 3) and the pendulum (2, 3) in m, the
+        time and [alpha, beta] in deg; `history` (t (m,), angles (m, 2)) the traces so far (no `traces`);
+        `note` ends the caption."""
+        if history is not None:
+            self.alpha.set_data(history[0], history[1][:, 0])
+            self.beta.set_data(history[0], history[1][:, 1])
+            reach = float(np.max(np.abs(history[1]), initial=0.0))
+            if reach > self.trace.get_ylim()[1]:          # grown in steps of 2x: the static parts rarely redrawn
+                limit = 2.0 ** np.ceil(np.log2(reach))
+                self.trace.set_ylim(-limit, limit)
+                self._background = None
+        canvas = self.fig.canvas
+        if self._background is None:
+            canvas.draw()
+            self._background = canvas.copy_from_bbox(self.fig.bbox)
+        canvas.restore_region(self._background)
+        self.links.set_data_3d(*(linkage * MM).T)
+        self.pendulum.set_data_3d(*(pendulum * MM).T)
+        self.cursor.set_xdata([t, t])
+        self.dots.set_data([t, t], angles_deg)
+        self.caption.set_text(f"t = {t:4.2f} s: alpha = {angles_deg[0]:+.2f} deg, beta = {angles_deg[1]:+.2f} deg{note}")
+        for artist in self.moving:
+            self.fig.draw_artist(artist)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    try:
-        return _frame_images(fig, (links_line, pend_line, cursor, dots, caption), draw, list(frames))
-    finally:
-        plt.close(fig)
+    def close(self) -> None:
+        plt.close(self.fig)
