@@ -33,6 +33,7 @@ _HOME = {   # every other name -> the module of this package that holds it
     **dict.fromkeys(("KalmanConfig", "LQG", "LQR", "LQRConfig"), "lqg"),
     **dict.fromkeys(("SOSMCConfig", "TwistingSOSMC"), "sosmc"),
     "Policy": "policy",
+    "NetworkPolicy": "network",
 }
 
 
@@ -45,5 +46,5 @@ def __getattr__(name: str):
 
 __all__ = ["BUILT_IN", "BUILT_IN_NAMES", "CONTROLLERS", "CompiledLaw", "Controller", "ControllerError",
            "ControllerSpec", "FEEDBACK_BUILT_INS", "KalmanConfig", "LQG", "LQR", "LQRConfig",
-           "OPEN_LOOP", "Policy", "QuadraticCandidate", "SOSMCConfig", "TwistingSOSMC", "ZeroInput",
+           "NetworkPolicy", "OPEN_LOOP", "Policy", "QuadraticCandidate", "SOSMCConfig", "TwistingSOSMC", "ZeroInput",
            "build_controller", "controller_label", "entry_points", "resolve_controller"]
