@@ -12,7 +12,7 @@ sensors.velocity_source (dynamics.STATE_NAMES order, SI: what the Gymnasium env 
 (an SB3 policy trained on the env's balance task through VecNormalize: mean, std = sqrt(var +
 epsilon) and clip of its observation statistics, tanh hidden layers, an identity last layer, the
 action space's [-1, 1] and the task's action bounds as scale; envs/sb3.py exports one). Both forms
-sum each product in input order, so the engines agree to rounding. A policy module (a file that
+sum each product in input order and take tanh from the C library, so the engines agree. A policy module (a file that
 `--controller path/to/file.py:Class` takes) holds the weights and a subclass whose from_config
 builds it: policy_module_text writes one.
 """
@@ -131,9 +131,14 @@ def _affine(weight: np.ndarray, bias: np.ndarray, h: np.ndarray) -> np.ndarray:
     return acc + bias
 
 
+# the C library's tanh, which the compiled law calls: numpy's own may differ in the last bit, and on a rig
+# with encoders a last bit can flip a count
+_C_TANH = np.frompyfunc(math.tanh, 1, 1)
+
+
 def _activated(v: np.ndarray, activation: str) -> np.ndarray:
     if activation == "tanh":
-        return np.tanh(v)
+        return _C_TANH(v).astype(float)
     if activation == "relu":
         return np.maximum(v, 0.0)
     return v
