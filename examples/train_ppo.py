@@ -52,7 +52,7 @@ def task_settings(task) -> str:
             f"--set simulation.f5_max_N={s.f5_max_N!r}")
 
 
-def main() -> None:
+def arguments(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=None, help="config file or shipped config name (default: default.yaml)")
     parser.add_argument("--steps", type=int, default=300_000, help="environment steps of training")
@@ -66,14 +66,16 @@ def main() -> None:
     parser.add_argument("--gae-lambda", type=float, default=0.95)
     parser.add_argument("--verbose", type=int, default=0, help="SB3's progress table per rollout (1)")
     parser.add_argument("--out", type=Path, default=Path("ppo_policy.py"))
-    args = parser.parse_args()
+    return parser.parse_args(argv)
 
+
+def ppo_model(args: argparse.Namespace):
+    """(PPO model, its VecNormalize(VecMonitor(adapter)) envs, the adapter) of the arguments, seeded."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from spatialpend_cli.control.network import policy_module_text
-    from spatialpend_cli.envs.sb3 import network_policy, sb3_vec_env
+    from spatialpend_cli.envs.sb3 import sb3_vec_env
 
     torch.set_num_threads(1)               # a 64 x 64 network: threads cost more than they give
     raw = sb3_vec_env(args.envs, args.config, task="balance")
@@ -83,10 +85,25 @@ def main() -> None:
                 learning_rate=args.learning_rate, gamma=0.99, gae_lambda=args.gae_lambda,
                 policy_kwargs={"log_std_init": args.log_std_init, "net_arch": [64, 64]}, seed=args.seed,
                 device="cpu", verbose=args.verbose)
+    return model, envs, raw
+
+
+def exported(model, envs, raw):
+    """The model's deterministic policy as a control.NetworkPolicy (envs/sb3.py)."""
+    from spatialpend_cli.envs.sb3 import network_policy
+
+    return network_policy(model, envs, raw.task, name="ppo_policy")
+
+
+def main() -> None:
+    args = arguments()
+    from spatialpend_cli.control.network import policy_module_text
+
+    model, envs, raw = ppo_model(args)
     began = time.perf_counter()
     model.learn(args.steps)
     seconds = time.perf_counter() - began
-    policy = network_policy(model, envs, raw.task, name="ppo_policy")
+    policy = exported(model, envs, raw)
     result = evaluation(policy, raw.task)
     summary = (f"PPO, seed {args.seed}, {model.num_timesteps} steps in {seconds:.0f} s ({model.num_timesteps / seconds:.0f} "
                f"steps/s); balanced {result['balanced']} of {result['episodes']} evaluation episodes "
