@@ -187,3 +187,96 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
         CONTROLLERS.update(registered)
     x = np.tile(dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
     np.testing.assert_array_equal(policy.output(0.0, x[:, :4], x, np.zeros((3, 0))), np.zeros((3, 2)))
+
+
+def test_the_balance_task_is_sized_for_a_learner():
+    """10 ms and 3 s (300 steps, in spec.max_episode_steps as gymnasium.make gives it), float32 spaces, actions
+    over [-1, 1] applied in units of the bounds, a fall penalty that the bounds do not change."""
+    from spatialpend_cli.envs import BALANCE_ENV_ID
+
+    env = gymnasium.make(BALANCE_ENV_ID)
+    task = env.unwrapped.task
+    assert env.spec.max_episode_steps == task.max_episode_steps == 300 and task.period == pytest.approx(0.01)
+    assert env.observation_space.dtype == env.action_space.dtype == np.float32
+    assert env.action_space.low.tolist() == [-1.0, -1.0] and env.action_space.high.tolist() == [1.0, 1.0]
+    obs, _ = env.reset(seed=0)
+    assert obs.dtype == np.float32
+    obs, reward, *_, info = env.step(np.array([0.5, -0.25], dtype=np.float32))
+    np.testing.assert_allclose(info["applied_command"], [0.5 * 1.0, -0.25 * 10.0])     # the bounds 1 N m, 10 N
+    wider = SpatialPendulumEnv(task="balance", action_bounds=(2.0, 20.0)).task
+    assert wider.termination_penalty == task.termination_penalty
+    paper = SpatialPendulumEnv().task                   # the paper's penalty is the largest cost rate: it scales
+    assert SpatialPendulumEnv(action_bounds=(2.0, 20.0)).task.termination_penalty < paper.termination_penalty
+    assert gymnasium.make(ENV_ID).spec.max_episode_steps == paper.max_episode_steps == 1000
+
+
+def test_the_vector_envs_reset_info_holds_each_episodes_plant_factors():
+    envs = SpatialPendulumVectorEnv(3, plant_spread=0.2, overrides=["simulation.duration_s=0.01"])
+    singles = [SpatialPendulumEnv(plant_spread=0.2, overrides=["simulation.duration_s=0.01"]) for _ in range(3)]
+    _, info = envs.reset(seed=2)
+    assert info["_plant_factors"].all()
+    for i, env in enumerate(singles):
+        assert info["plant_factors"][i] == env.reset(seed=2 + i)[1]["plant_factors"] != {}
+    for _ in range(envs.task.max_episode_steps):
+        envs.step(np.zeros((3, 2)))
+    _, _, _, _, info = envs.step(np.zeros((3, 2)))       # every sub-environment restarts here (next-step autoreset)
+    assert info["_plant_factors"].all()
+    for i, env in enumerate(singles):
+        assert info["plant_factors"][i] == env.reset()[1]["plant_factors"]
+    _, _, _, _, info = envs.step(np.zeros((3, 2)))
+    assert not info["_plant_factors"].any()
+
+
+def test_shipped_configs_are_found_by_name_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rig = config.load_config(config.RIG_CONFIG)
+    for name in ("rig", "rig.yaml", "configs/rig.yaml"):
+        assert SpatialPendulumEnv(name).task.config.sensors == rig.sensors, name
+    (tmp_path / "rig.yaml").write_text("extends: default.yaml\nsensors:\n  delay_samples: 3\n")
+    assert SpatialPendulumEnv("rig.yaml").task.config.sensors.delay_samples == 3       # a user's own file first
+    with pytest.raises(config.ConfigError, match="nothing_here"):
+        SpatialPendulumEnv("nothing_here")
+
+
+def test_stepping_before_reset_says_so():
+    with pytest.raises(error.ResetNeeded, match=r"call reset\(\) before the first step\(\)"):
+        SpatialPendulumEnv().step(np.zeros(2))
+    with pytest.raises(error.ResetNeeded, match=r"call reset\(\) before the first step\(\)"):
+        SpatialPendulumVectorEnv(2).step(np.zeros((2, 2)))
+    env = SpatialPendulumEnv(overrides=["simulation.duration_s=0.002"])
+    env.reset(seed=0)
+    env.step(np.zeros(2))
+    env.step(np.zeros(2))
+    with pytest.raises(error.ResetNeeded, match="the episode has ended"):
+        env.step(np.zeros(2))
+
+
+def test_the_vector_env_renders_the_sub_environment_asked_for():
+    options = dict(task="balance", initial_tilt_deg=3.0)
+    envs = SpatialPendulumVectorEnv(3, render_mode="rgb_array", render_env=2, **options)
+    single = SpatialPendulumEnv(render_mode="rgb_array", **options)
+    envs.reset(seed=0)
+    single.reset(seed=2)
+    actions = np.random.default_rng(0).uniform(-0.2, 0.2, (5, 3, 2))
+    for a in actions:
+        envs.step(a)
+        single.step(a[2])
+    np.testing.assert_array_equal(envs.render(), single.render())
+    with pytest.raises(ValueError, match="render_env"):
+        SpatialPendulumVectorEnv(3, render_mode="rgb_array", render_env=3)
+
+
+def test_record_video_writes_a_video(tmp_path):
+    pytest.importorskip("moviepy", reason="RecordVideo needs moviepy and its ffmpeg")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(SpatialPendulumEnv(render_mode="rgb_array", task="balance", episode_s=0.2), str(tmp_path),
+                      episode_trigger=lambda episode: True, disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        *_, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+        done = terminated or truncated
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from gymnasium import error
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -76,7 +77,7 @@ class SpatialPendulumVectorEnv(TaskSpec, VectorEnv):
 
     def step(self, actions):
         if not self._started:
-            raise RuntimeError("call reset() before the first step()")
+            raise error.ResetNeeded("call reset() before the first step()")
         # the actions of sub-environments that reset now are ignored; the others are checked before any step
         commands = self.task.commands(spaces.checked_commands(actions, self.num_envs, used=~self._autoreset))
         stepping = np.flatnonzero(~self._autoreset)
