@@ -165,6 +165,7 @@ class Stepper:
         (self.controller,), (settings,) = plan.controllers, plan.settings
         self.plan, self.form, self.settings, self.record = plan, form, settings, record
         self.rig = rig_model.rig_data(settings.rig)
+        self.rig_rows = settings.rig.take(np.zeros(plan.n_runs, dtype=int))    # every run's row (one settings)
         self.layout = LoopLayout(self.controller.n_internal, self.rig.delay)
         self.noise = NoiseStreams(plan.disturbances)
         n, cs = plan.n_runs, settings.control_steps
@@ -259,9 +260,8 @@ class Stepper:
         """(n, 8) what a full-state law sees at the coming instant (rig.sense with the noise the kernel gets
         there), before any command is known: a policy's observation."""
         _, measurement = self._noise(self.period, self.period + 1)
-        rig = self.settings.rig.take(np.zeros(self.state.x.shape[0], dtype=int))
         noise = measurement[:, 0] if measurement.shape[1] else np.zeros((self.state.x.shape[0], dynamics.N_Q))
-        return rig_model.sense(rig, self.state.memory, self.state.x, noise)[1]
+        return rig_model.sense(self.rig_rows, self.state.memory, self.state.x, noise)[1]
 
     def loop_state(self) -> np.ndarray:
         """(n, layout.size) every run's loop state at the coming instant P (loop_state.py: z after the jump
@@ -272,10 +272,9 @@ class Stepper:
         if updating.any():
             _, measurement = self._noise(self.period, self.period + 1)
             noise = measurement[:, 0] if measurement.shape[1] else np.zeros((state.x.shape[0], dynamics.N_Q))
-            rig = self.settings.rig.take(np.zeros(state.x.shape[0], dtype=int))
             applied = state.memory[:, rig_model.memory_columns(self.rig.delay)["applied"]]
             with np.errstate(invalid="ignore", over="ignore"):
-                y = rig_model.measure(rig, state.x[:, : dynamics.N_Q], noise)
+                y = rig_model.measure(self.rig_rows, state.x[:, : dynamics.N_Q], noise)
                 updated = self.controller.internal_update(y, state.command, applied, z)
             z = np.where(updating[:, None], updated, z)
         out = self.layout.pack(state.x, z, state.memory)
@@ -433,8 +432,12 @@ def _advance(advance, k0, k1, p0, *args) -> None:
 
 def _count_steps(runs, k0: int, k1: int, dt: float, state) -> None:
     """Count the steps the runs `runs` took in [k0, k1): up to k1, or to the step at which a run ended."""
+    running = state.code[runs] == RUNNING
+    if running.all():                     # the usual case, without the end steps' arithmetic (an env's period)
+        add_steps_taken(len(runs) * (k1 - k0))
+        return
     ended = np.rint(state.end_time[runs] / dt).astype(np.int64)
-    last = np.where(state.code[runs] == RUNNING, k1, np.clip(ended, k0, k1))
+    last = np.where(running, k1, np.clip(ended, k0, k1))
     add_steps_taken(int(np.sum(last - k0)))
 
 
