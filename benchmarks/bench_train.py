@@ -60,6 +60,12 @@ def train_seed(seed: int, steps: int, every: int) -> dict:
             "history": history, "episodes": final["episodes"]}
 
 
+def row(r: dict) -> str:
+    along = ", ".join(f"{n // 1000}k:{b}" for n, b in r["history"])
+    solved = "-" if r["solved_at"] is None else f"{r['solved_at']}"
+    return f"{r['seed']:>4} {r['steps']:>8} {solved:>10} {r['seconds']:>8.0f} {r['steps'] / r['seconds']:>8.0f}  {along}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0,1,2,3,4")
@@ -71,17 +77,18 @@ def main() -> None:
     print(f"PPO on the balance task, {len(seeds)} seeds, <= {args.steps} steps each, evaluated every {args.every} "
           f"steps on 36 episodes; {args.workers} seed(s) at once; load before: {os.getloadavg()[0]:.1f}")
     began = time.perf_counter()
+    print(f"{'seed':>4} {'steps':>8} {'all 36 at':>10} {'train s':>8} {'steps/s':>8}  balanced along the way", flush=True)
     if args.workers > 1:
         from joblib import Parallel, delayed
 
         results = Parallel(n_jobs=args.workers)(delayed(train_seed)(s, args.steps, args.every) for s in seeds)
+        for r in results:
+            print(row(r))
     else:
-        results = [train_seed(s, args.steps, args.every) for s in seeds]
-    print(f"{'seed':>4} {'steps':>8} {'all 36 at':>10} {'train s':>8} {'steps/s':>8}  balanced along the way")
-    for r in results:
-        along = ", ".join(f"{n // 1000}k:{b}" for n, b in r["history"])
-        solved = "-" if r["solved_at"] is None else f"{r['solved_at']}"
-        print(f"{r['seed']:>4} {r['steps']:>8} {solved:>10} {r['seconds']:>8.0f} {r['steps'] / r['seconds']:>8.0f}  {along}")
+        results = []
+        for seed in seeds:                     # each seed's line as it ends: a run of five takes a while
+            results.append(train_seed(seed, args.steps, args.every))
+            print(row(results[-1]), flush=True)
     good = sum(r["solved_at"] is not None for r in results)
     print(f"{good} of {len(results)} seeds balanced all 36 episodes within {args.steps} steps (target: 4 of 5); "
           f"wall {time.perf_counter() - began:.0f} s; load after: {os.getloadavg()[0]:.1f}")
