@@ -18,6 +18,7 @@ from spatialpend_cli.control import build_controller  # noqa: E402
 from spatialpend_cli.envs import ENV_ID  # noqa: E402
 from spatialpend_cli.envs.single import SpatialPendulumEnv  # noqa: E402
 from spatialpend_cli.envs.vector import SpatialPendulumVectorEnv  # noqa: E402
+from spatialpend_cli.envs.task import BALANCE_ALIVE_BONUS  # noqa: E402
 
 
 # LQR designed for the sampled loop at the env's 1 ms (the continuous design needs <= 0.5 ms)
@@ -191,7 +192,7 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
 
 def test_the_balance_task_is_sized_for_a_learner():
     """10 ms and 3 s (300 steps, in spec.max_episode_steps as gymnasium.make gives it), float32 spaces, actions
-    over [-1, 1] applied in units of the bounds, a fall penalty that the bounds do not change."""
+    over [-1, 1] applied in units of the bounds, a bounded reward that the bounds do not change."""
     from spatialpend_cli.envs import BALANCE_ENV_ID
 
     env = gymnasium.make(BALANCE_ENV_ID)
@@ -203,8 +204,22 @@ def test_the_balance_task_is_sized_for_a_learner():
     assert obs.dtype == np.float32
     obs, reward, *_, info = env.step(np.array([0.5, -0.25], dtype=np.float32))
     np.testing.assert_allclose(info["applied_command"], [0.5 * 1.0, -0.25 * 10.0])     # the bounds 1 N m, 10 N
+    assert 0.0 <= reward <= task.period * BALANCE_ALIVE_BONUS
     wider = SpatialPendulumEnv(task="balance", action_bounds=(2.0, 20.0)).task
-    assert wider.termination_penalty == task.termination_penalty
+    fall = np.deg2rad(task.config.simulation.fall_angle_deg)
+    x = np.tile(task.x_e, (5, 1))
+    x[1, 2] = fall / 2                                   # a quarter of the bonus lost
+    x[2, 2] = x[2, 3] = -fall / 2                        # half
+    x[3, 3] = 2 * fall                                   # beyond the fall angle: nothing, and no penalty
+    x[4, 4], x[4, 5] = 100.0, 5.0                        # a spinning crank, a fast slider: the full bonus
+    u = np.array([[0.0, 0.0], [0.5, 5.0], [1.0, -10.0], [0.0, 0.0], [-1.0, 10.0]])
+    terminated, time_left = np.array([False, False, False, True, False]), np.array([2.0, 2.0, 2.0, 1.5, 2.0])
+    expected = task.period * BALANCE_ALIVE_BONUS * np.array([1.0, 0.75, 0.5, 0.0, 1.0])
+    for t in (task, wider):
+        np.testing.assert_allclose(t.reward(x, u, terminated, time_left), expected, rtol=1e-12, atol=1e-15)
+    for bad in (0.0, -1.0, float("nan"), float("inf"), "x"):
+        with pytest.raises(ValueError, match="^alive_bonus must be"):
+            SpatialPendulumEnv(task="balance", alive_bonus=bad)
     paper = SpatialPendulumEnv().task                   # the paper's penalty is the largest cost rate: it scales
     assert SpatialPendulumEnv(action_bounds=(2.0, 20.0)).task.termination_penalty < paper.termination_penalty
     assert gymnasium.make(ENV_ID).spec.max_episode_steps == paper.max_episode_steps == 1000

@@ -6,7 +6,7 @@ under a rig's 1 kHz loop, the config's own episode and the actions in N m and N;
 sized for a learner: a 10 ms control period and 3 s episodes (300 steps, within a discount of
 0.99's horizon), actions normalised to [-1, 1] over bounds of 1 N m and 10 N (where the config
 sets none; the LQR needs at most 0.75 N m and 5.9 N from the scorecard's corners), float32
-spaces and a fixed fall penalty. Every option given overrides its preset's value.
+spaces and a bounded reward (an alive bonus less the upright error). Every option given overrides its preset's value.
 
 - Control period: one environment step is one control period. ``control_period_s`` None: a
   config whose `simulation.control_period_s` is the shipped default's 0.1 ms (a rate for the
@@ -29,8 +29,15 @@ spaces and a fixed fall penalty. Every option given overrides its preset's value
   ``termination_penalty`` (per s) times the time the episode had left (the same returns, but for
   a constant, as an alive bonus of that rate). None: the largest cost rate of a running episode
   (both angles at the fall angle, both actuators at their bounds), so surviving longer always
-  pays, whatever the effort (the cost alone would be least for an episode that ends at once); the
-  balance task's is BALANCE_PENALTY, which does not change with the bounds.
+  pays while the angles and efforts stay within those (the cost alone would be least for an episode
+  that ends at once).
+- Reward with ``alive_bonus`` b (per s): T [b - min(c, b)], c the cost rate above, and no fall
+  penalty unless given: dense and bounded in [0, T b], so a step survived always pays. The balance
+  task's b is BALANCE_ALIVE_BONUS and its c the upright error alone, b [(alpha/a_f)^2 + (beta/a_f)^2]
+  (a_f the fall angle: `upright_weights`), whatever the bounds. Under the LQR's cost (which has no
+  bound and charges the crank's rate and the effort), PPO learnt to stop acting: doing nothing falls
+  in 0.6 s at a return of -5.8, exploring costs down to -288, and no policy of 300k steps balanced
+  (docs/gymnasium.md).
 - Episode draws (`draw_episode`): the initial tilt, alpha_0 and beta_0 each uniform in
   +- initial_tilt_deg; with plant_spread > 0 the plant-mismatch factors of `randomised_parameters`
   (the benchmark's parameters by default) each uniform in 1 +- spread, as the benchmark's Monte
@@ -51,7 +58,7 @@ from spatialpend_cli.model import dynamics
 
 DEFAULT_CONTROL_PERIOD_S = 1e-3
 DEFAULT_TILT_DEG = 3.0
-BALANCE_PENALTY = 2.0             # 1/s: above the balance task's largest running cost rate of the LQR (0.55)
+BALANCE_ALIVE_BONUS = 2.0         # 1/s: above the balance task's largest running cost rate of the LQR (0.55)
 OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
 DTYPES = ("float64", "float32")
 _MAX_PLANT_DRAWS = 100
@@ -67,11 +74,13 @@ class TaskPreset:
     normalised_actions: bool
     dtype: str
     termination_penalty: float | None
+    alive_bonus: float | None
+    upright_reward: bool                    # the cost of upright_weights, else the LQR's (quadratic_cost)
 
 
 TASKS = {
-    "paper": TaskPreset(None, None, (10.0, 50.0), False, "float64", None),
-    "balance": TaskPreset(1e-2, 3.0, (1.0, 10.0), True, "float32", BALANCE_PENALTY),
+    "paper": TaskPreset(None, None, (10.0, 50.0), False, "float64", None, None, False),
+    "balance": TaskPreset(1e-2, 3.0, (1.0, 10.0), True, "float32", 0.0, BALANCE_ALIVE_BONUS, True),
 }
 
 
@@ -101,6 +110,7 @@ class RigTask:
     initial_tilt_deg: float
     plant_spread: float
     randomised_parameters: tuple[str, ...]
+    alive_bonus: float | None = None
     x_e: np.ndarray = field(init=False)
 
     def __post_init__(self):
@@ -122,6 +132,8 @@ class RigTask:
         """(n,) rewards of one step of n runs (module docstring); time_left (s) after the step."""
         dx = x_next - self.x_e
         cost = ((dx @ self.Q) * dx).sum(axis=1) + ((u @ self.R) * u).sum(axis=1)
+        if self.alive_bonus is not None:
+            cost = np.minimum(cost, self.alive_bonus) - self.alive_bonus
         return -self.period * cost - self.termination_penalty * np.where(terminated, time_left, 0.0)
 
     def draw_episode(self, rng: np.random.Generator, options: Mapping | None = None) -> Episode:
@@ -169,6 +181,14 @@ def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:
     return next(spec.quadratic_cost(cfg) for spec in CONTROLLERS.values() if spec.quadratic_cost is not None)
 
 
+def upright_weights(alive_bonus: float, fall_angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R) of the cost rate alive_bonus [(alpha/fall_angle)^2 + (beta/fall_angle)^2]: the pendulum's angles
+    alone, an angle at the fall angle costing the whole bonus (module docstring)."""
+    Q = np.zeros((dynamics.N_X, dynamics.N_X))
+    Q[2, 2] = Q[3, 3] = alive_bonus / fall_angle**2
+    return Q, np.zeros((dynamics.N_U, dynamics.N_U))
+
+
 def _resolved_config(config, overrides: Sequence[str]) -> config_module.Config:
     """A Config from a Config, a path or a shipped config's name (config.config_file), or None: the default."""
     if config is None or isinstance(config, (str, Path)):
@@ -192,7 +212,7 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, task: str = "paper",
              normalised_actions: bool | None = None, dtype: str | None = None,
              initial_tilt_deg: float = DEFAULT_TILT_DEG, plant_spread: float = 0.0,
              randomised_parameters: Sequence[str] = MISMATCH_PARAMETERS, reward_weights=None,
-             termination_penalty: float | None = None) -> RigTask:
+             termination_penalty: float | None = None, alive_bonus: float | None = None) -> RigTask:
     """The RigTask `task` (a name of TASKS) of `config` (a path, a shipped config's name, a Config or None for
     the default) with `overrides` (--set style) applied, the preset's options replaced by those given;
     ValueError (config.ConfigError for the config) naming what is out of range."""
@@ -222,12 +242,18 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, task: str = "paper",
     initial_tilt_deg = _finite_at_least("initial_tilt_deg", initial_tilt_deg, 0.0)
     termination_penalty = preset.termination_penalty if termination_penalty is None else _finite_at_least(
         "termination_penalty", termination_penalty, 0.0)
+    alive_bonus = preset.alive_bonus if alive_bonus is None else _finite_at_least("alive_bonus", alive_bonus, 0.0, strict=True)
     if not 0 <= plant_spread <= 0.9:
         raise ValueError(f"plant_spread must be within [0, 0.9], got {plant_spread!r}")
     unknown = set(randomised_parameters) - set(MISMATCH_PARAMETERS)
     if unknown:
         raise ValueError(f"unknown randomised parameter(s) {sorted(unknown)} (one of {', '.join(MISMATCH_PARAMETERS)})")
-    Q, R = quadratic_cost(cfg) if reward_weights is None else map(np.asarray, reward_weights)
+    if reward_weights is not None:
+        Q, R = map(np.asarray, reward_weights)
+    elif preset.upright_reward:
+        Q, R = upright_weights(alive_bonus, np.deg2rad(cfg.simulation.fall_angle_deg))
+    else:
+        Q, R = quadratic_cost(cfg)
     if Q.shape != (dynamics.N_X, dynamics.N_X) or R.shape != (dynamics.N_U, dynamics.N_U):
         raise ValueError(f"reward_weights: Q must be 8 x 8 and R 2 x 2, got {Q.shape} and {R.shape}")
     settings, bound = sim.settings_from_config(cfg), np.array(bounds, dtype=float)
@@ -240,4 +266,5 @@ def rig_task(config=None, overrides: Sequence[str] = (), *, task: str = "paper",
         termination_penalty = fallen @ Q @ fallen + bound @ R @ bound
     normalised = preset.normalised_actions if normalised_actions is None else bool(normalised_actions)
     return RigTask(task, cfg, settings, bound, normalised, dtype, np.array(Q, dtype=float), np.array(R, dtype=float),
-                   float(termination_penalty), initial_tilt_deg, float(plant_spread), tuple(randomised_parameters))
+                   float(termination_penalty), initial_tilt_deg, float(plant_spread), tuple(randomised_parameters),
+                   alive_bonus)
