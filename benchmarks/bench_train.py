@@ -8,7 +8,7 @@ updates and costs no training steps); a seed stops at its first policy that bala
 Target (issue #30): all 36 for at least 4 of 5 seeds within 300k steps. Not a test: about 3 minutes a seed on a
 quiet 2-core machine.
 
-    python benchmarks/bench_train.py [--seeds 0,1,2,3,4] [--steps 300000] [--every 32768] [--workers 1]
+    python benchmarks/bench_train.py [--seeds 0,1,2,3,4] [--steps 300000] [--every 16384] [--workers 1]
 """
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--steps", type=int, default=300_000)
-    parser.add_argument("--every", type=int, default=32_768, help="steps between evaluations (16 envs x 512 x 4)")
+    parser.add_argument("--every", type=int, default=16_384, help="steps between evaluations (8 envs x 256 x 8)")
     parser.add_argument("--workers", type=int, default=1, help="seeds trained at once (processes)")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]

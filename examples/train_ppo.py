@@ -11,7 +11,10 @@ balanced if it runs its 3 s without falling. The file it writes (--out) is a con
 and actuator bounds: the commands in its docstring).
 
     pip install 'spatialpend[rl]'
-    python examples/train_ppo.py [--steps 300000] [--seed 0] [--envs 16] [--out ppo_policy.py]
+    python examples/train_ppo.py [--steps 300000] [--seed 0] [--envs 8] [--out ppo_policy.py]
+
+PPO's settings are SB3's defaults but for a rollout of 8 x 256 steps and an initial action std of
+exp(-2) = 0.14 (as the RL Zoo's for MuJoCo's balance tasks: log_std_init -2); VecNormalize as the Zoo's.
 """
 from __future__ import annotations
 
@@ -56,13 +59,13 @@ def arguments(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=None, help="config file or shipped config name (default: default.yaml)")
     parser.add_argument("--steps", type=int, default=300_000, help="environment steps of training")
-    parser.add_argument("--envs", type=int, default=16, help="sub-environments of the vector env")
+    parser.add_argument("--envs", type=int, default=8, help="sub-environments of the vector env")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-steps", type=int, default=512, help="PPO's rollout per sub-environment")
-    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--n-steps", type=int, default=256, help="PPO's rollout per sub-environment")
+    parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
-    parser.add_argument("--log-std-init", type=float, default=-1.0, help="initial log std of the Gaussian policy")
+    parser.add_argument("--log-std-init", type=float, default=-2.0, help="initial log std of the Gaussian policy")
     parser.add_argument("--gae-lambda", type=float, default=0.95)
     parser.add_argument("--verbose", type=int, default=0, help="SB3's progress table per rollout (1)")
     parser.add_argument("--out", type=Path, default=Path("ppo_policy.py"))
