@@ -5,8 +5,8 @@ the training's steps per second.
 
 The policy is exported and evaluated every --every steps (a rollout's multiple: the evaluation runs between PPO's
 updates and costs no training steps); a seed stops at its first policy that balances all 36, or at --steps.
-Target (issue #30): all 36 for at least 4 of 5 seeds within 300k steps. Not a test: about 3 minutes a seed on a
-quiet 2-core machine.
+Target (issue #30): all 36 for at least 4 of 5 seeds within 300k steps. Not a test: five seeds took 236 s as two
+processes on the 2-core machine at load 3.5-8 (each seed 28-98 s of training, 49k-82k steps: docs/gymnasium.md).
 
     python benchmarks/bench_train.py [--seeds 0,1,2,3,4] [--steps 300000] [--every 16384] [--workers 1]
 """
@@ -53,7 +53,8 @@ def train_seed(seed: int, steps: int, every: int) -> dict:
     model.learn(steps, callback=Evaluate())
     clock["training"] += time.perf_counter() - clock["since"]
     final = example["evaluation"](example["exported"](model, envs, raw), raw.task)
-    if not history or history[-1][0] != model.num_timesteps:
+    stopped = bool(history) and history[-1][1] == final["episodes"]   # in the rollout after it: the same policy
+    if not stopped and (not history or history[-1][0] != model.num_timesteps):
         history.append((model.num_timesteps, final["balanced"]))
     solved = next((n for n, balanced in history if balanced == final["episodes"]), None)
     return {"seed": seed, "steps": model.num_timesteps, "seconds": clock["training"], "solved_at": solved,

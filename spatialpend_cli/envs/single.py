@@ -67,7 +67,7 @@ class SpatialPendulumEnv(TaskSpec, gymnasium.Env):
     configs/default.yaml) with `overrides` (--set style, e.g. ["sensors.delay_samples=1"]) applied;
     `task_options` are envs/task.rig_task's keywords (task, control_period_s, episode_s,
     action_bounds, normalised_actions, dtype, initial_tilt_deg, plant_spread, randomised_parameters,
-    reward_weights, termination_penalty)."""
+    reward_weights, termination_penalty, alive_bonus)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
