@@ -8,7 +8,7 @@ the LQR's quadratic cost, and a penalty per second an episode falls short). The 
 in units that make every entry of order one: K_ij = theta_ij * bound_i / scale_j, with bound the
 action bound and scale a typical magnitude of observation j (OBSERVATION_SCALE); theta starts at 0, or at the gains of --start.
 
-Writes the best gains as a policy module (a batched `act(obs) -> action`) to --out, to be scored
+Writes the best gains as a policy module (a one-layer control.NetworkPolicy, so it runs compiled) to --out, to be scored
 on the robustness scorecard beside the built-in controllers (docs/gymnasium.md).
 
     pip install 'spatialpend[gymnasium,train]'
@@ -26,13 +26,14 @@ import cma
 import gymnasium
 import numpy as np
 
+from spatialpend_cli.control.network import Layer, NetworkPolicy, policy_module_text
 from spatialpend_cli.envs import ENV_ID
 
 # typical magnitudes of [theta2, s5, alpha, beta] (rad, m) and their rates (rad/s, m/s) in a recovery (the crank
 # and slider wander far more than the pendulum tilts)
 OBSERVATION_SCALE = np.array([0.5, 0.1, 0.05, 0.05, 0.5, 0.1, 0.5, 0.5])
 
-POLICY_MODULE = '''"""A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary}).
+DOC = """A linear policy u = -K (obs - x_e) trained by examples/train_linear_policy.py ({summary}).
 
 Score it beside the built-in controllers, at the period and actuator bounds it was trained with (LQR
 designed for that period):
@@ -40,28 +41,11 @@ designed for that period):
         --set simulation.control_period_s={period!r} --set lqr.design=discrete \\
         --set simulation.tau2_max_Nm={bound[0]!r} --set simulation.f5_max_N={bound[1]!r}
 """
-import numpy as np
-
-from spatialpend_cli.control import Policy
-
-K = np.array({K})
-X_E = np.array({x_e})
 
 
-def act(obs):
-    """Batched: observations (n, 8) [y, rates] -> actions (n, 2) [tau2 N m, f5 N]."""
-    return -(np.asarray(obs) - X_E) @ K.T
-
-
-class TrainedLinearPolicy(Policy):
-    """The trained gains as a controller for the sweeps and the scorecard (control.Policy)."""
-
-    name = "trained_linear"
-
-    @classmethod
-    def from_config(cls, cfg):
-        return cls(act)
-'''
+def linear_policy(gains: np.ndarray, x_e: np.ndarray) -> NetworkPolicy:
+    """u = -K (obs - x_e) as a one-layer network (observation_mean x_e), so it runs compiled."""
+    return NetworkPolicy([Layer(-gains, np.zeros(len(gains)), "identity")], observation_mean=x_e)
 
 
 def mean_returns(envs, gains: np.ndarray, tilts: np.ndarray, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +91,8 @@ def main() -> None:
                               config=args.config, overrides=[f"simulation.duration_s={args.duration}"])
     task = envs.unwrapped.task
     scale = task.action_bound[:, None] / OBSERVATION_SCALE[None, :]     # (2, 8)
-    start_gains = np.zeros(scale.shape) if args.start is None else runpy.run_path(str(args.start))["K"]
+    start_gains = (np.zeros(scale.shape) if args.start is None else
+                   -np.array(runpy.run_path(str(args.start))["POLICY"]["layers"][0]["weight"]))
     es = cma.CMAEvolutionStrategy((start_gains / scale).ravel(), args.sigma,
                                   {"popsize": args.popsize, "seed": args.seed, "verbose": -9})
     began = time.perf_counter()
@@ -125,10 +110,8 @@ def main() -> None:
     steps = args.generations * envs.num_envs * task.max_episode_steps
     summary = (f"{args.generations} generations of {args.popsize} x {len(tilts)} episodes, {elapsed:.0f} s, "
                f"best mean return {best[0]:+.4f}, episodes survived {best[2]:.0%}")
-    args.out.write_text(POLICY_MODULE.format(
-        summary=summary, path=args.out.as_posix(), period=task.period, bound=task.action_bound.tolist(),
-        K=np.array2string(best[1], separator=", ", precision=17, max_line_width=110),
-        x_e=np.array2string(task.x_e, separator=", ", precision=17, max_line_width=110)))
+    doc = DOC.format(summary=summary, path=args.out.as_posix(), period=task.period, bound=task.action_bound.tolist())
+    args.out.write_text(policy_module_text(linear_policy(best[1], task.x_e), "TrainedLinearPolicy", "trained_linear", doc))
     print(f"{summary}; at most {steps:.3g} environment steps")
     print(f"wrote {args.out}")
 
