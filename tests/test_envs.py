@@ -171,6 +171,8 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
     import sys
     from pathlib import Path
 
+    from spatialpend_cli.control.base import has_compiled_law
+
     pytest.importorskip("cma")
     out = tmp_path / "policy.py"
     example = Path(__file__).resolve().parent.parent / "examples" / "train_linear_policy.py"
@@ -178,14 +180,8 @@ def test_the_training_example_writes_a_policy_the_controller_registry_builds(tmp
                                       "--out", str(out)])
     runpy.run_path(str(example), run_name="__main__")
     cfg = config.load_config()
-    from spatialpend_cli.control import CONTROLLERS
-
-    registered = dict(CONTROLLERS)
-    try:
-        policy = build_controller(f"{out}:TrainedLinearPolicy", cfg)
-    finally:                                   # the registry as it was for the other tests
-        CONTROLLERS.clear()
-        CONTROLLERS.update(registered)
+    policy = build_controller(f"{out}:TrainedLinearPolicy", cfg)    # conftest restores the registry after
+    assert has_compiled_law(type(policy))                            # a NetworkPolicy: the scorecard runs it compiled
     x = np.tile(dynamics.equilibrium_state(cfg.equilibrium_q()), (3, 1))
     np.testing.assert_array_equal(policy.output(0.0, x[:, :4], x, np.zeros((3, 0))), np.zeros((3, 2)))
 
