@@ -4,9 +4,7 @@ forced, linearised and closed loop agree within the stated tolerances, and the c
 from __future__ import annotations
 
 import json
-import multiprocessing
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -143,16 +141,17 @@ def test_a_wrong_model_fails_the_checks():
 
 @pytest.fixture(scope="module")
 def closed_loops():
-    """Both closed-loop cases (1 s, 3 deg tilt; 300 mN m for 1 ms at 0.2 s) for each controller,
-    two controllers at a time in forked worker processes."""
+    """Both closed-loop cases (1 s, 3 deg tilt; 300 mN m for 1 ms at 0.2 s) for each controller, all of them
+    one batch on each plant as validate runs them (the numpy loop's cost is per step, not per run)."""
     cfg = _config("table1")
-    settings = val.ValidationSettings()
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
-        futures = {c: pool.submit(val.closed_loop_for, cfg, settings, [c]) for c in ("lqr", "lqg", "sosmc")}
-        return {c: f.result() for c, f in futures.items()}
+    cases = val.closed_loop_for(cfg, val.ValidationSettings(), CLOSED_LOOP_CONTROLLERS)
+    return {c: {case: r for case, r in cases.items() if case.startswith(f"{c}_")} for c in CLOSED_LOOP_CONTROLLERS}
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqg", "sosmc"])
+CLOSED_LOOP_CONTROLLERS = ("lqr", "lqg", "sosmc")
+
+
+@pytest.mark.parametrize("controller", CLOSED_LOOP_CONTROLLERS)
 def test_closed_loop_statuses_and_peaks_agree(closed_loops, controller):
     results = closed_loops[controller]
     assert len(results) == 2
@@ -216,7 +215,7 @@ def test_a_controller_whose_state_jumps_at_the_instants_passes_like_the_lqr(tmp_
     cfg = _config("table1")
     settings = val.ValidationSettings()
     model = mm.build_model(cfg)
-    for reference in ("delayed_lqr.py:DelayedLQR", "lqr"):
+    for reference in ("delayed_lqr.py:DelayedLQR", "lqr"):     # apart: the LQR's own runs stay compiled
         for case, result in val.closed_loop_check(cfg, model, settings, [reference]).items():
             ours, theirs = result["ours"], result["mujoco"]
             assert result["passed"] and ours.status[0] == theirs.status[0] == "stabilised", case
