@@ -87,10 +87,11 @@ def figure_tune_held_out(held_out: pd.DataFrame):
             ax.bar_label(bars, labels=[f"{v:.2f}" for v in mean], fontsize=6, padding=1)
         ax.set_xticks(x, [c.replace("_", " ") for c in categories], rotation=30, ha="right", fontsize=8)
         ax.axvline(len(categories) - 1.5, color="k", linewidth=0.6)
-        ax.set_ylim(0, 1.12)
+        ax.set_ylim(0, 1.22)                    # room above the bars' labels for the legend
+        ax.set_yticks(np.linspace(0, 1, 6))
         ax.set_ylabel("held-out score (fraction of levels stabilised)")
         ax.set_title(f"{_controller_label(controller)}, {table.seed.nunique()} held-out seed set(s)")
         ax.grid(axis="y", alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left")
+        ax.legend(fontsize=8, loc="upper left", ncols=2)
     fig.suptitle("Held-out scorecard: configured design beside tuned")
     return fig
