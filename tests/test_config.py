@@ -59,6 +59,7 @@ BAD_OVERRIDES = {
     "empty range": (["mechanism.theta2_range_deg=[10, 10]"], "empty or inverted"),
     "bad choice": (["simulation.controller=pid"], "simulation.controller"),
     "no equals": (["mechanism.L1_mm"], "expected section.key=value"),
+    "list too short": (["lqr.state_weight_scales=[1, 1]"], "lqr.state_weight_scales: too few values (none at index 2)"),
 }
 
 

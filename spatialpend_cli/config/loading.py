@@ -248,6 +248,9 @@ def describe_validation_error(error: ValidationError,
     kind = first["type"]
     if kind == "extra_forbidden":
         return f"{key}: unknown key"
+    if kind == "missing" and first["loc"] and isinstance(first["loc"][-1], int):    # a list key given too short
+        listed = shortened(".".join(str(part) for part in first["loc"][:-1]))
+        return f"{listed}: too few values (none at index {first['loc'][-1]})"
     if kind == "missing":
         return f"{key}: missing key{missing_hint}"
     message = first["msg"].removeprefix("Value error, ")
