@@ -11,6 +11,7 @@ from spatialpend_cli.control.lqg import (
     kalman_noise_model,
     lqr_gain,
     plant_linearisation,
+    quadratic_cost,
 )
 from spatialpend_cli.control.sosmc import (
     collocated_torque,
@@ -59,7 +60,7 @@ def test_kalman_design_holds_over_the_length_study(length_factor):
     q_eq = np.asarray(dynamics.EQUILIBRIUM_Q)
     A, _ = dynamics.linearize(params, q_eq)
     angle = np.deg2rad(cfg.kalman.measurement_noise_angle_deg)
-    G, Q_se, R_se = kalman_noise_model(A, dynamics.mass_matrix(q_eq, params), "input", rho=cfg.lqr.rho,
+    G, Q_se, R_se = kalman_noise_model(A, dynamics.mass_matrix(q_eq, params), "input", state_weight=quadratic_cost(cfg)[0],
                                        gamma=cfg.lqr.gamma, process_std=np.array([0.05, 0.05, 0.01, 0.01]),
                                        measurement_std=np.array([angle, 5e-5, angle, angle]))
     K_f = kalman_gain(A, G, Q_se, R_se)

@@ -17,6 +17,7 @@ from spatialpend_cli.control.lqg import (
     lqr_gain,
     lqr_weights,
     plant_linearisation,
+    quadratic_cost,
 )
 from spatialpend_cli.model import dynamics
 
@@ -44,7 +45,7 @@ def python_control_lqe(A, G, Q_se, R_se):
 def noise_model(cfg, A, q_eq):
     k = cfg.kalman
     angle = np.deg2rad(k.measurement_noise_angle_deg)
-    return kalman_noise_model(A, dynamics.mass_matrix(q_eq, cfg.plant_params()), k.noise_model, rho=cfg.lqr.rho,
+    return kalman_noise_model(A, dynamics.mass_matrix(q_eq, cfg.plant_params()), k.noise_model, state_weight=quadratic_cost(cfg)[0],
                               gamma=cfg.lqr.gamma,
                               process_std=np.array([k.process_noise_tau2_Nm, k.process_noise_f5_N,
                                                     k.process_noise_pendulum_Nm, k.process_noise_pendulum_Nm]),

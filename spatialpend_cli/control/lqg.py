@@ -164,19 +164,19 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, rho: float, gamma: float) -> np.ndarr
     return continuous_riccati_gain(A, B, Q, R)
 
 
-def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, rho: float, gamma: float,
-                       process_std: np.ndarray, measurement_std: np.ndarray):
+def kalman_noise_model(A: np.ndarray, M_eq: np.ndarray, noise_model: str, *, state_weight: np.ndarray,
+                       gamma: float, process_std: np.ndarray, measurement_std: np.ndarray):
     """(G, Q_se, R_se) of the Kalman design (eqs 25-26) for the chosen noise model (module docstring).
 
     M_eq is the mass matrix at x_e; process_std the std of the generalised-force noise on
-    [tau2, f5, alpha, beta] (input model).
+    [tau2, f5, alpha, beta] (input model); state_weight (8 x 8) the regulator's Q, scales and all,
+    and gamma its R = gamma I (full model: Q_se = Q, R_se = gamma I).
     """
     if noise_model == "input":
         G = np.vstack([np.zeros((dynamics.N_Q, dynamics.N_Q)), np.linalg.inv(M_eq)])
         return G, np.diag(np.square(process_std)), np.diag(np.square(measurement_std))
     if noise_model == "full":
-        Q, _ = lqr_weights(rho, gamma)
-        return np.eye(A.shape[0]), Q, gamma * np.eye(dynamics.N_Q)
+        return np.eye(A.shape[0]), state_weight, gamma * np.eye(dynamics.N_Q)
     raise ValueError(f"unknown Kalman noise model {noise_model!r} (input | full)")
 
 
@@ -205,6 +205,17 @@ def plant_linearisation(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(A, dtype=float), np.asarray(B, dtype=float), q_eq
 
 
+def lqr_weight_keys(cfg) -> str:
+    """The `lqr` weights as a failed design names them: rho, gamma and the scales where they are not ones."""
+    section = cfg.lqr
+    keys = [f"lqr.rho = {section.rho:g}", f"lqr.gamma = {section.gamma:g}"]
+    for name in ("state_weight_scales", "input_weight_scales"):
+        scales = getattr(section, name)
+        if any(scale != 1 for scale in scales):
+            keys.append(f"lqr.{name} = [{', '.join(f'{scale:g}' for scale in scales)}]")
+    return ", ".join(keys)
+
+
 def _hurwitz(matrix: np.ndarray) -> bool:
     return bool(np.all(np.linalg.eigvals(matrix).real < 0))
 
@@ -213,7 +224,7 @@ def _kalman_part(cfg) -> str:
     """The Kalman design and the keys it is made from, as a failed design names them."""
     k = cfg.kalman
     if k.noise_model == "full":
-        keys = f"lqr.rho = {cfg.lqr.rho:g}, lqr.gamma = {cfg.lqr.gamma:g}"
+        keys = lqr_weight_keys(cfg)
     else:
         keys = (f"kalman.process_noise_tau2_Nm = {k.process_noise_tau2_Nm:g}, process_noise_f5_N = "
                 f"{k.process_noise_f5_N:g}, process_noise_pendulum_Nm = {k.process_noise_pendulum_Nm:g}, "
@@ -234,10 +245,8 @@ def kalman_design_from_config(cfg, A: np.ndarray, q_eq: np.ndarray, period: floa
                             k.process_noise_pendulum_Nm, k.process_noise_pendulum_Nm])
     angle = np.deg2rad(k.measurement_noise_angle_deg)
     measurement_std = np.array([angle, k.measurement_noise_s5_mm * 1e-3, angle, angle])
-    G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, rho=cfg.lqr.rho, gamma=cfg.lqr.gamma,
-                                       process_std=process_std, measurement_std=measurement_std)
-    if k.noise_model == "full":     # Q_se is the regulator's state weight, scales and all
-        Q_se = quadratic_cost(cfg)[0]
+    G, Q_se, R_se = kalman_noise_model(A, M_eq, k.noise_model, state_weight=quadratic_cost(cfg)[0],
+                                       gamma=cfg.lqr.gamma, process_std=process_std, measurement_std=measurement_std)
     if period is None:
         return designed(_kalman_part(cfg), lambda: kalman_gain(A, G, Q_se, R_se),
                         lambda K_f: _hurwitz(A - K_f @ OUTPUT_MATRIX))
@@ -277,9 +286,8 @@ class LQR:
     def from_config(cls, cfg) -> "LQR":
         A, B, q_eq = plant_linearisation(cfg)
         design, period, delay = cfg.lqr.design, cfg.simulation.control_period_s, cfg.sensors.delay_samples
-        rho, gamma = cfg.lqr.rho, cfg.lqr.gamma
         Q, R = quadratic_cost(cfg)
-        part = f"the {design} LQR design for these weights (lqr.rho = {rho:g}, lqr.gamma = {gamma:g}"
+        part = f"the {design} LQR design for these weights ({lqr_weight_keys(cfg)}"
         if design == "continuous":
             K_r = designed(part + ")", lambda: continuous_riccati_gain(A, B, Q, R), lambda K: _hurwitz(A - B @ K))
             return cls(K_r, A, B, q_eq, period=period, delay=delay, weights=(Q, R))
