@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from spatialpend_cli import config, sim
-from spatialpend_cli.control import CONTROLLERS, NetworkPolicy, build_controller, resolve_controller
+from spatialpend_cli.control import NetworkPolicy, build_controller, resolve_controller
 from spatialpend_cli.control.network import policy_module_text
 from spatialpend_cli.model import dynamics
 
@@ -75,13 +75,8 @@ def test_the_policy_module_is_a_compiled_controller_the_registry_builds(tmp_path
     policy = lqr_network(cfg)
     path = tmp_path / "my_policy.py"
     path.write_text(policy_module_text(policy, "MyPolicy", "my_network", "A test policy."))
-    registered = dict(CONTROLLERS)
-    try:
-        spec = resolve_controller(f"{path}:MyPolicy")
-        built = build_controller(f"{path}:MyPolicy", cfg)
-    finally:                                   # the registry as it was for the other tests
-        CONTROLLERS.clear()
-        CONTROLLERS.update(registered)
+    spec = resolve_controller(f"{path}:MyPolicy")          # conftest restores the registry after
+    built = build_controller(f"{path}:MyPolicy", cfg)
     assert spec.name == "my_network" and spec.compiled
     assert built.to_dict() == policy.to_dict()                  # every weight written exactly
     x = dynamics.equilibrium_state(cfg.equilibrium_q()) + np.random.default_rng(2).normal(0.0, 0.05, (7, 8))
@@ -93,13 +88,8 @@ def test_the_cli_simulates_a_policy_module(tmp_path, run_cli):
     cfg = config.load_config(config.DEFAULT_CONFIG, PERIOD)
     path = tmp_path / "cli_policy.py"
     path.write_text(policy_module_text(lqr_network(cfg), "CliPolicy", "cli_network", "A test policy."))
-    registered = dict(CONTROLLERS)
-    try:
-        result = run_cli("simulate", "--controller", f"{path}:CliPolicy", *[a for o in PERIOD for a in ("--set", o)],
-                         "--set", "disturbance.alpha0_deg=2")
-    finally:
-        CONTROLLERS.clear()
-        CONTROLLERS.update(registered)
+    result = run_cli("simulate", "--controller", f"{path}:CliPolicy", *[a for o in PERIOD for a in ("--set", o)],
+                     "--set", "disturbance.alpha0_deg=2")
     assert result.exit_code == 0, result.output
     assert "numpy engine" not in result.output and f"{path}:CliPolicy: stabilised" in result.output
 

@@ -16,7 +16,7 @@ from stable_baselines3.common.env_checker import check_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize  # noqa: E402
 
 from spatialpend_cli import config  # noqa: E402
-from spatialpend_cli.control import CONTROLLERS, NetworkPolicy, build_controller  # noqa: E402
+from spatialpend_cli.control import NetworkPolicy, build_controller  # noqa: E402
 from spatialpend_cli.envs.sb3 import SB3VecEnv, network_policy, sb3_vec_env  # noqa: E402
 from spatialpend_cli.envs.single import SpatialPendulumEnv  # noqa: E402
 
@@ -128,10 +128,5 @@ def test_the_ppo_example_writes_a_policy_the_compiled_engine_runs(tmp_path, monk
                                       "--batch-size", "128", "--epochs", "1", "--out", str(out)])
     runpy.run_path(str(example), run_name="__main__")
     assert "balanced" in out.read_text() and "PPOPolicy" in out.read_text()
-    registered = dict(CONTROLLERS)
-    try:
-        policy = build_controller(f"{out}:PPOPolicy", config.load_config())
-    finally:                                   # the registry as it was for the other tests
-        CONTROLLERS.clear()
-        CONTROLLERS.update(registered)
+    policy = build_controller(f"{out}:PPOPolicy", config.load_config())    # conftest restores the registry after
     assert isinstance(policy, NetworkPolicy) and policy.name == "ppo_policy"
