@@ -287,6 +287,36 @@ def test_a_batch_split_over_threads_gives_the_runs_of_one_thread():
         np.testing.assert_array_equal(getattr(three, name), getattr(one, name), err_msg=name)
 
 
+def test_a_stepper_advanced_period_by_period_gives_the_runs_of_one_call():
+    cfgs = configs("simulation.controller=lqg", "simulation.duration_s=0.3",
+                   runs=[("alpha", 3.0, 300.0), ("beta", -2.0, 600.0), ("alpha", 25.0, 0.0)])     # the last falls
+    plan = sim.plan_from_configs([c.model_copy(update={"simulation": c.simulation.model_copy(
+        update={"engine": "compiled"})}) for c in cfgs])
+    whole = sim.simulate(plan)
+    stepper = sim.start(plan)
+    while not stepper.done:
+        stepper.advance(1)
+    stepwise = stepper.result()
+    assert list(stepwise.status) == list(whole.status) and "fell" in list(whole.status)
+    for name in ("x", "u", "x_hat", "y", "command", "end_time", "settling_time"):
+        np.testing.assert_array_equal(getattr(stepwise, name), getattr(whole, name), err_msg=name)
+    assert stepper._kernel.call is not stepper._kernel._typed_call     # stepped without the dispatcher's typing
+
+
+def test_a_fast_call_gives_the_dispatchers_results_through_the_machine_code():
+    from numba import njit
+
+    @njit
+    def scaled_sum(values, factor, out):
+        out[0] = factor * values.sum()
+        return out[0]
+
+    fast, values, out = compiled_engine.FastCall(scaled_sum), np.arange(4.0), np.zeros(1)
+    results = [fast.call(values, float(factor), out) for factor in range(5)]
+    assert results == [6.0 * factor for factor in range(5)] and out[0] == 24.0
+    assert fast.call is scaled_sum.overloads[scaled_sum.signatures[0]].entry_point
+
+
 def test_threads_must_be_at_least_one():
     with pytest.raises(ValueError, match="at least 1"):
         compiled_engine.set_threads(0)

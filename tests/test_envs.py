@@ -209,10 +209,18 @@ def test_the_balance_task_is_sized_for_a_learner():
     x[3, 3] = 2 * fall                                   # beyond the fall angle: nothing, and no penalty
     x[4, 4], x[4, 5] = 100.0, 5.0                        # a spinning crank, a fast slider: the full bonus
     u = np.array([[0.0, 0.0], [0.5, 5.0], [1.0, -10.0], [0.0, 0.0], [-1.0, 10.0]])
-    terminated, time_left = np.array([False, False, False, True, False]), np.array([2.0, 2.0, 2.0, 1.5, 2.0])
+    running = sim.RUNNING
+    code = np.array([running, running, running, sim.STATUS_CODES["fell"], running])
+    k = np.array([100, 100, 100, 150, task.settings.n_steps])    # plant steps since the start: the last out of time
     expected = task.period * BALANCE_ALIVE_BONUS * np.array([1.0, 0.75, 0.5, 0.0, 1.0])
     for t in (task, wider):
-        np.testing.assert_allclose(t.reward(x, u, terminated, time_left), expected, rtol=1e-12, atol=1e-15)
+        applied, terminated, truncated, rewards = t.outcomes(code, k, x, u, np.ones(5, dtype=bool))
+        np.testing.assert_allclose(rewards, expected, rtol=1e-12, atol=1e-15)
+        assert terminated.tolist() == [False, False, False, True, False]
+        assert truncated.tolist() == [False, False, False, False, True] and np.array_equal(applied, u)
+        applied, terminated, truncated, rewards = t.outcomes(code, k, x, u, np.array([True, False, True, False, True]))
+        assert rewards[1] == rewards[3] == 0.0 and not terminated.any() and truncated.tolist()[-1]
+        assert np.array_equal(applied[[1, 3]], np.zeros((2, 2)))
     for bad in (0.0, -1.0, float("nan"), float("inf"), "x"):
         with pytest.raises(ValueError, match="^alive_bonus must be"):
             SpatialPendulumEnv(task="balance", alive_bonus=bad)

@@ -19,28 +19,21 @@ from spatialpend_cli import sim
 
 from . import spaces
 from .rendering import EpisodeRenderer
-from .stepping import ENDING_STATUSES, RUNNING, EpisodeBatch
+from .stepping import RUNNING, EpisodeBatch
 from .task import RigTask, rig_task
 
-STATUS_NAMES = np.array(["running", *sim.STATUSES])   # indexed by status code - RUNNING (RUNNING is -1)
-ENDING = np.isin(np.arange(len(STATUS_NAMES)) + RUNNING, [sim.STATUS_CODES[s] for s in ENDING_STATUSES])
+STATUS_NAMES = ("running", *sim.STATUSES)   # indexed by status code - RUNNING (RUNNING is -1)
 
 
 def status_name(code: int) -> str:
-    return str(STATUS_NAMES[code - RUNNING])
-
-
-def step_outcome(task: RigTask, code: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(terminated, truncated) per run after a step: ended by a status, or out of time."""
-    terminated = ENDING[code - RUNNING]
-    return terminated, ~terminated & (k >= task.settings.n_steps)
+    return STATUS_NAMES[int(code) - RUNNING]
 
 
 def step_info(task: RigTask, batch: EpisodeBatch, rows, applied: np.ndarray | None) -> dict:
     """The info of runs `rows` (arrays, first axis the run): the true state, the time, the status and
     the command applied over the step."""
     info = {"state": batch.x[rows], "time_s": batch.k[rows] * task.settings.dt,
-            "status": STATUS_NAMES[batch.code[rows] - RUNNING]}
+            "status": np.array(STATUS_NAMES)[batch.code[rows] - RUNNING]}
     if applied is not None:
         info["applied_command"] = applied
     return info
@@ -79,6 +72,7 @@ class SpatialPendulumEnv(TaskSpec, gymnasium.Env):
         self.observation_space = spaces.observation_space(self.task)
         self.action_space = spaces.action_space(self.task)
         self._batch = EpisodeBatch(self.task, 1)
+        self._stepped = np.ones(1, dtype=bool)
         self._episode = None
         self._done = True
         self._renderer = EpisodeRenderer(self.task) if render_mode is not None else None
@@ -97,22 +91,20 @@ class SpatialPendulumEnv(TaskSpec, gymnasium.Env):
         if self._done:
             raise error.ResetNeeded("call reset() before the first step()" if self._episode is None else
                                     "the episode has ended: call reset() before step()")
-        command = self.task.commands(spaces.checked_commands(action, None))
-        applied = self._batch.advance([0], command[None])
-        code, k = self._batch.code[0], self._batch.k[0]
-        terminated = bool(ENDING[code - RUNNING])
-        truncated = not terminated and bool(k >= self.task.settings.n_steps)
+        batch = self._batch
+        batch.advance(self._stepped, self.task.commands(spaces.checked_commands(action, None)))
+        applied, terminated, truncated, rewards = batch.outcome
+        terminated, truncated = bool(terminated[0]), bool(truncated[0])
         self._done = terminated or truncated
-        x = self._batch.x[0]
-        time_left = 0.0 if not terminated else self._batch.time_left[0]
-        reward = float(self.task.reward(x[None], applied, np.array([terminated]), np.array([time_left]))[0])
         if self._renderer is not None:
-            self._renderer.add(x, status_name(code))
-        return self._batch.observation[0].astype(self.task.dtype), reward, terminated, truncated, self._info(applied[0])
+            self._renderer.add(batch.x[0], status_name(batch.code[0]))
+        return (batch.observation[0].astype(self.task.dtype), float(rewards[0]), terminated, truncated,
+                self._info(applied[0].copy()))
 
     def _info(self, applied: np.ndarray | None) -> dict:
-        info = {"state": self._batch.x[0].copy(), "time_s": float(self._batch.k[0] * self.task.settings.dt),
-                "status": status_name(self._batch.code[0])}
+        batch = self._batch
+        info = {"state": batch.x[0].copy(), "time_s": int(batch.k[0]) * self.task.settings.dt,
+                "status": STATUS_NAMES[int(batch.code[0]) - RUNNING]}
         if applied is not None:
             info["applied_command"] = applied
         return info

@@ -1,6 +1,8 @@
 """The spaces of the rig's environments and the check of the actions a policy hands them."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from gymnasium import error, spaces
 
@@ -32,6 +34,8 @@ def checked_commands(actions, n: int | None, used: np.ndarray | None = None) -> 
     shape = (dynamics.N_U,) if n is None else (n, dynamics.N_U)
     if commands.shape != shape:
         raise error.InvalidAction(f"action of shape {commands.shape}, expected {shape} ([tau2, f5] in N m, N)")
+    if n is None and math.isfinite(commands[0]) and math.isfinite(commands[1]):
+        return commands                         # a single env's step: the usual case, without numpy's reductions
     rows = commands.reshape(-1, dynamics.N_U)
     bad = ~np.isfinite(rows).all(axis=1) & (True if used is None else used)
     if bad.any():

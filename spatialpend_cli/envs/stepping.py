@@ -5,7 +5,7 @@ Each run is its own episode: its own plant, noise streams, rig memory and start,
 environment restarts runs one at a time (Stepper.restart: the run's impulses, noise and first
 instant counted from its own start). The batch keeps one clock, whose runs never reach the
 Stepper's duration: the env truncates. The observation at each instant is what a full-state law
-would see there (Stepper.observe, with the noise the kernel is then handed), computed before the
+would see there (Stepper.seen, with the noise the kernel is then handed), computed before the
 command is known: that is what the policy sees.
 """
 from __future__ import annotations
@@ -19,10 +19,11 @@ from spatialpend_cli import sim
 from spatialpend_cli.control import ZeroInput
 from spatialpend_cli.model import dynamics
 
-from .task import Episode, RigTask
+from spatialpend_cli.sim.compiled_engine import FastCall
+
+from .task import Episode, RigTask, compiled_step_outcomes
 
 RUNNING = sim.RUNNING
-ENDING_STATUSES = sim.ENDING_STATUSES
 _ENDLESS_STEPS = 1 << 60           # the engine's duration: the env, not the engine, ends an episode in time
 
 
@@ -36,8 +37,15 @@ class EpisodeBatch:
         self.plants = [task.plant({})] * n
         endless = dataclasses.replace(self.settings, n_steps=_ENDLESS_STEPS)
         self._stepper = sim.start(sim.Plan.single(ZeroInput(), self.plants[0], endless, dist), record=False)
-        self.observation = np.zeros((n, dynamics.N_X))
-        self.k = np.zeros(n, dtype=int)
+        self.observation = self._stepper.seen          # both written in place by the Stepper
+        self.k = self._stepper.steps_since_start
+        # after each step (advance): the command applied over it, its end and its reward per run
+        self.outcome = (np.zeros((n, dynamics.N_U)), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), np.zeros(n))
+        self._commands = np.zeros((n, 1, dynamics.N_U))      # the rows of runs not stepped are not read
+        self._outcomes = FastCall(compiled_step_outcomes())   # task.outcomes on this batch's arrays
+        self._outcome_arguments = (*task.outcome_constants, *self.outcome)
+        # the Stepper's arrays the outcomes read (written in place): codes, steps, states, applied commands
+        self._step_arrays = (self._stepper.codes, self.k, self._stepper.x, self._stepper.applied())
 
     @property
     def x(self) -> np.ndarray:
@@ -47,11 +55,6 @@ class EpisodeBatch:
     def code(self) -> np.ndarray:
         return self._stepper.codes
 
-    @property
-    def time_left(self) -> np.ndarray:
-        """(n,) s of each run's episode after its last step."""
-        return np.maximum(self.settings.n_steps - self.k, 0) * self.settings.dt
-
     def start(self, rows: Sequence[int], episodes: Sequence[Episode]) -> None:
         """Begin a new episode in each of `rows` and sense its first instant (self.observation)."""
         rows = np.asarray(rows, dtype=int)
@@ -60,18 +63,12 @@ class EpisodeBatch:
             self.plants[row] = plant
         self._stepper.restart(rows, x0=np.array([e.x0 for e in episodes], dtype=float),
                               seeds=[e.noise_seed for e in episodes], plant=plants)
-        self._observe()
 
-    def _observe(self) -> None:
-        self.observation = self._stepper.observe()
-        self.k = self._stepper.steps()
-
-    def advance(self, rows: Sequence[int], commands: np.ndarray) -> np.ndarray:
-        """One control period of the running runs `rows` under `commands` (len(rows), 2) (the other runs
-        must have ended); returns the commands applied over it (after delay, slew limit and saturation)."""
-        rows = np.asarray(rows, dtype=int)
-        given = np.zeros((self.n, 1, dynamics.N_U))
-        given[rows, 0] = commands
-        self._stepper.advance(1, given)
-        self._observe()
-        return self._stepper.applied()[rows]
+    def advance(self, stepped: np.ndarray, commands: np.ndarray) -> None:
+        """One control period of the runs marked in `stepped` (n,) bool under `commands` (n, 2) (the other runs
+        must have ended; their rows are not read), then their observation and steps, and `outcome`
+        (RigTask.outcomes: the commands applied over the step, after delay, slew limit and saturation,
+        terminated, truncated, rewards; zeros in the rows not stepped)."""
+        self._commands[:, 0] = commands
+        self._stepper.advance(1, self._commands)
+        self._outcomes.call(*self._step_arrays, stepped, *self._outcome_arguments)

@@ -46,6 +46,8 @@ spaces and a bounded reward (an alive bonus less the upright error). Every optio
 """
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +63,8 @@ DEFAULT_TILT_DEG = 3.0
 BALANCE_ALIVE_BONUS = 2.0         # 1/s: above the balance task's largest running cost rate of the LQR (0.55)
 OPTION_KEYS = ("alpha0_deg", "beta0_deg", "plant_factors", "noise_seed")
 DTYPES = ("float64", "float32")
+RUNNING = sim.RUNNING
+ENDS_EPISODE = np.isin(np.arange(len(sim.STATUSES) + 1) + RUNNING, [sim.STATUS_CODES[s] for s in sim.ENDING_STATUSES])
 _MAX_PLANT_DRAWS = 100
 
 
@@ -128,13 +132,26 @@ class RigTask:
         """The commands (N m, N) of checked actions (the action bounds' units where normalised)."""
         return actions * self.action_bound if self.normalised_actions else actions
 
-    def reward(self, x_next: np.ndarray, u: np.ndarray, terminated: np.ndarray, time_left: np.ndarray) -> np.ndarray:
-        """(n,) rewards of one step of n runs (module docstring); time_left (s) after the step."""
-        dx = x_next - self.x_e
-        cost = ((dx @ self.Q) * dx).sum(axis=1) + ((u @ self.R) * u).sum(axis=1)
-        if self.alive_bonus is not None:
-            cost = np.minimum(cost, self.alive_bonus) - self.alive_bonus
-        return -self.period * cost - self.termination_penalty * np.where(terminated, time_left, 0.0)
+    def outcomes(self, code: np.ndarray, k: np.ndarray, x_next: np.ndarray, applied: np.ndarray, stepped: np.ndarray,
+                 out: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(u, terminated, truncated, rewards) of one step of n runs: their status codes, steps since their start
+        and states after the step, the commands applied over it (n, 2); for the runs marked in `stepped`, u is
+        that command, terminated whether the status ends the episode, truncated whether it is out of time
+        instead, and the reward the module docstring's; 0, False, False, 0 in the other rows. Into `out` (those
+        four arrays) if given; one compiled call (step_outcomes)."""
+        n = len(code)
+        if out is None:
+            out = (np.empty((n, dynamics.N_U)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n))
+        compiled_step_outcomes()(np.asarray(code, dtype=np.int64), np.asarray(k, dtype=np.int64),
+                                 np.asarray(x_next, dtype=float), np.asarray(applied, dtype=float),
+                                 np.asarray(stepped, dtype=bool), *self.outcome_constants, *out)
+        return out
+
+    @functools.cached_property
+    def outcome_constants(self) -> tuple:
+        """step_outcomes' arguments that are the task's own."""
+        return (ENDS_EPISODE, self.settings.n_steps, self.settings.dt, self.x_e, self.Q, self.R, self.period,
+                np.nan if self.alive_bonus is None else self.alive_bonus, self.termination_penalty)
 
     def draw_episode(self, rng: np.random.Generator, options: Mapping | None = None) -> Episode:
         """The start of an episode from `rng` (module docstring); `options` fixes any of OPTION_KEYS.
@@ -172,6 +189,40 @@ class RigTask:
     def plant(self, factors: Mapping) -> dynamics.PlantParams:
         """The plant an episode integrates: the config's simulated plant times the episode's factors."""
         return dynamics.scaled_plant(sim.simulated_plant(self.config), factors)
+
+
+def step_outcomes(code, k, x_next, applied, stepped, ends_episode, n_steps, dt, x_e, Q, R, period, alive_bonus,
+                  termination_penalty, u, terminated, truncated, rewards):
+    """RigTask.outcomes into (u, terminated, truncated, rewards), a loop over the runs (compiled: a step's
+    bookkeeping then costs a fraction of its kernel period, not numpy's calls); ends_episode indexed by status
+    code - sim.RUNNING; alive_bonus NaN: none."""
+    for r in range(code.shape[0]):
+        ended = stepped[r] and ends_episode[code[r] - RUNNING]
+        terminated[r] = ended
+        truncated[r] = stepped[r] and not ended and k[r] >= n_steps
+        if not stepped[r]:
+            u[r, 0], u[r, 1], rewards[r] = 0.0, 0.0, 0.0
+            continue
+        u[r, 0], u[r, 1] = applied[r, 0], applied[r, 1]
+        cost = 0.0
+        for i in range(x_e.shape[0]):
+            for j in range(x_e.shape[0]):
+                cost += (x_next[r, i] - x_e[i]) * Q[i, j] * (x_next[r, j] - x_e[j])
+        for i in range(2):
+            for j in range(2):
+                cost += u[r, i] * R[i, j] * u[r, j]
+        if not math.isnan(alive_bonus):
+            cost = min(cost, alive_bonus) - alive_bonus
+        time_left = max(n_steps - k[r], 0) * dt
+        rewards[r] = -period * cost - (termination_penalty * time_left if ended else 0.0)
+
+
+@functools.cache
+def compiled_step_outcomes():
+    """step_outcomes compiled (numba on first use, cached on disk: importing the envs does not import numba)."""
+    from numba import njit
+
+    return njit(cache=True, error_model="numpy")(step_outcomes)
 
 
 def quadratic_cost(cfg) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,7 @@ from gymnasium.vector.utils import batch_space
 
 from . import spaces
 from .rendering import EpisodeRenderer
-from .single import SpatialPendulumEnv, TaskSpec, status_name, step_info, step_outcome
+from .single import SpatialPendulumEnv, TaskSpec, status_name, step_info
 from .stepping import EpisodeBatch
 from .task import rig_task
 
@@ -80,17 +80,11 @@ class SpatialPendulumVectorEnv(TaskSpec, VectorEnv):
             raise error.ResetNeeded("call reset() before the first step()")
         # the actions of sub-environments that reset now are ignored; the others are checked before any step
         commands = self.task.commands(spaces.checked_commands(actions, self.num_envs, used=~self._autoreset))
-        stepping = np.flatnonzero(~self._autoreset)
         restarting = np.flatnonzero(self._autoreset)
-        applied = np.zeros((self.num_envs, 2))
-        if len(stepping):
-            applied[stepping] = self._batch.advance(stepping, commands[stepping])
+        self._batch.advance(~self._autoreset, commands)
+        applied, terminated, truncated, rewards = (part.copy() for part in self._batch.outcome)
         if len(restarting):
             self._start(restarting, {})
-        terminated, truncated = step_outcome(self.task, self._batch.code, self._batch.k)
-        terminated[restarting] = truncated[restarting] = False
-        rewards = self.task.reward(self._batch.x, applied, terminated, self._batch.time_left)
-        rewards[restarting] = 0.0
         self._autoreset = terminated | truncated
         if self._renderer is not None and self.render_env not in restarting:
             self._renderer.add(self._batch.x[self.render_env], status_name(self._batch.code[self.render_env]))

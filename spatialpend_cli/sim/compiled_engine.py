@@ -148,10 +148,9 @@ class Stepper:
     """A set of runs on the compiled kernel (one controller and settings), advanced a number of control
     periods at a time, its state kept between calls: stepping in segments gives the runs of one call.
 
-    Between periods: `loop_state()` is every run's loop state (loop_state.py), `observe()` what a
-    full-state law would see at the coming instant, `x`, `codes`, `applied()` and `steps()` the plant's
-    states, the status codes, the commands applied over the last period and the steps since each run
-    started. `advance(periods, commands)` integrates, the loop's input commands in place of the law's
+    Between periods: `loop_state()` is every run's loop state (loop_state.py), `seen` what a full-state
+    law would see at the coming instant, `steps_since_start`, `x`, `codes` and `applied()` the steps since
+    each run started, the plant's states, the status codes and the commands applied over the last period. `advance(periods, commands)` integrates, the loop's input commands in place of the law's
     where given; `restart(rows, ...)` begins new runs in some rows (a Gymnasium env's episodes: each
     row its own clock for the impulses, the noise and the update of its first instant). `result()` is
     the BatchResult. Build one with `start`.
@@ -187,8 +186,18 @@ class Stepper:
         noisy = self.noise.actuator_on or self.noise.measurement_on
         self.periods_per_call = (max(1, SEGMENT_RUN_PERIODS // (n * NOISE_CHUNK)) * NOISE_CHUNK if noisy
                                  else self.n_periods)
-        self.started = np.zeros(n, dtype=int)     # the period each run started at
+        self.started = np.zeros(n, dtype=np.int64)     # the period each run started at
         self.period = 0
+        self._kernel = FastCall(form.advance)
+        # the kernel's arguments that stay the same objects (restart writes into rows, windows and torque)
+        self._fixed_arguments = (self.loop, form.data, form.flags, self.rig, self.rows, self.windows, self.torque)
+        self._running = np.flatnonzero(self.state.code == RUNNING)   # the runs running after the last kernel call
+        self.coming = kernel.Coming(noise=np.zeros((n, dynamics.N_Q)), started=self.started,
+                                    seen=np.zeros((n, dynamics.N_X)), steps=np.zeros(n, dtype=np.int64))
+        self._sense_coming = FastCall(kernel.sense_coming)
+        self._applied_columns = rig_model.memory_columns(self.rig.delay)["applied"]
+        self._no_inputs = np.zeros((n, 0, dynamics.N_U))
+        self._noise_off = (np.zeros((n, 0, dynamics.N_U)), np.zeros((n, 0, dynamics.N_Q)))
 
     @property
     def done(self) -> bool:
@@ -203,21 +212,16 @@ class Stepper:
         return self.state.code
 
     def applied(self) -> np.ndarray:
-        """(n, 2) the commands applied over the last period (after delay, rate limit and saturation)."""
-        return self.state.memory[:, rig_model.memory_columns(self.rig.delay)["applied"]].copy()
-
-    def steps(self) -> np.ndarray:
-        """(n,) each run's steps since it started (its end step where it ended)."""
-        cs, state = self.settings.control_steps, self.state
-        ended = np.rint(state.end_time / self.settings.dt).astype(int) - self.started * cs
-        return np.where(state.code == RUNNING, (self.period - self.started) * cs, ended)
+        """(n, 2) the commands applied over the last period (after delay, rate limit and saturation): a view of
+        the state, which advance and restart write in place."""
+        return self.state.memory[:, self._applied_columns]
 
     def _noise(self, first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
         """Held noise of control periods [first, last), (n, periods, 2) and (n, periods, 4), each run's from
         the period it started at; 0 periods for a stream that is off."""
         n, noise = self.state.x.shape[0], self.noise
         if not (noise.actuator_on or noise.measurement_on):
-            return np.zeros((n, 0, 2)), np.zeros((n, 0, 4))
+            return self._noise_off
         if np.any(self.started):                  # runs started at other periods: each period of each run
             rows = np.arange(n)
             parts = [noise.at(rows, p - self.started) for p in range(first, last)]
@@ -238,30 +242,42 @@ class Stepper:
         2): the loop's input over those periods in place of the law's commands (ended runs' rows unread)."""
         if periods is not None and periods < 1:
             raise ValueError(f"periods must be at least 1, got {periods}")
-        cs, n = self.settings.control_steps, self.state.x.shape[0]
+        cs, n_steps = self.settings.control_steps, self.settings.n_steps
         target = self.n_periods if periods is None else min(self.n_periods, self.period + periods)
         given = None if commands is None else np.asarray(commands, dtype=float)
-        if given is not None and given.shape != (n, target - self.period, dynamics.N_U):
-            raise ValueError(f"commands of shape {given.shape} for {n} runs and {target - self.period} periods")
+        if given is not None and given.shape != (self.state.x.shape[0], target - self.period, dynamics.N_U):
+            raise ValueError(f"commands of shape {given.shape} for {self.state.x.shape[0]} runs and "
+                             f"{target - self.period} periods")
         origin = self.period
-        while self.period < target and not self.done:
+        while self.period < target and len(self._running):     # until the target, or every run has ended
             first = self.period
             last = min(target, first + self.periods_per_call)
             actuator, measurement = self._noise(first, last)
-            inputs = (np.zeros((n, 0, dynamics.N_U)) if given is None
-                      else np.ascontiguousarray(given[:, first - origin: last - origin]))
-            _advance(self.form.advance, first * cs, min(self.settings.n_steps, last * cs), first, self.loop,
-                     self.form.data, self.form.flags, self.rig, self.rows, self.windows, self.torque, actuator,
-                     measurement, inputs, self.state, self.recording)
+            if given is None:
+                inputs = self._no_inputs
+            elif last - first == given.shape[1] and given.flags.c_contiguous:    # an env's period: as given
+                inputs = given
+            else:
+                inputs = np.ascontiguousarray(given[:, first - origin: last - origin])
+            if self.noise.measurement_on:         # the measurement at the instant after, for `coming`
+                self.coming.noise[:] = self._noise(last, last + 1)[1][:, 0]
+            self._running = _advance(self._kernel, first * cs, min(n_steps, last * cs), first, self._running,
+                                     (*self._fixed_arguments, actuator, measurement, inputs, self.state,
+                                      self.recording, self.coming))
             self.period = last
         return self
 
-    def observe(self) -> np.ndarray:
-        """(n, 8) what a full-state law sees at the coming instant (rig.sense with the noise the kernel gets
-        there), before any command is known: a policy's observation."""
-        _, measurement = self._noise(self.period, self.period + 1)
-        noise = measurement[:, 0] if measurement.shape[1] else np.zeros((self.state.x.shape[0], dynamics.N_Q))
-        return rig_model.sense(self.rig_rows, self.state.memory, self.state.x, noise)[1]
+    @property
+    def seen(self) -> np.ndarray:
+        """(n, 8) what a full-state law sees at the coming instant (rig.sense_run with the noise the kernel gets
+        there), before any command is known: a policy's observation (a run that has ended: at its end).
+        Written in place by every advance and restart."""
+        return self.coming.seen
+
+    @property
+    def steps_since_start(self) -> np.ndarray:
+        """(n,) int64 each run's steps since it started (its end step where it ended), written in place."""
+        return self.coming.steps
 
     def loop_state(self) -> np.ndarray:
         """(n, layout.size) every run's loop state at the coming instant P (loop_state.py: z after the jump
@@ -272,7 +288,7 @@ class Stepper:
         if updating.any():
             _, measurement = self._noise(self.period, self.period + 1)
             noise = measurement[:, 0] if measurement.shape[1] else np.zeros((state.x.shape[0], dynamics.N_Q))
-            applied = state.memory[:, rig_model.memory_columns(self.rig.delay)["applied"]]
+            applied = state.memory[:, self._applied_columns]
             with np.errstate(invalid="ignore", over="ignore"):
                 y = rig_model.measure(self.rig_rows, state.x[:, : dynamics.N_Q], noise)
                 updated = self.controller.internal_update(y, state.command, applied, z)
@@ -307,6 +323,11 @@ class Stepper:
         fresh = kernel.RunState.start(*self.layout.split(state), self.settings.duration, self.settings.settle_tolerance)
         for name, value in fresh._asdict().items():
             getattr(self.state, name)[rows] = value
+        self._running = np.flatnonzero(self.state.code == RUNNING)
+        if self.noise.measurement_on:
+            self.coming.noise[:] = self._noise(self.period, self.period + 1)[1][:, 0]
+        self._sense_coming.call(self.rig, self.state, self.coming, self.period, self.settings.control_steps,
+                                self.settings.dt)
 
     def result(self) -> BatchResult:
         st = self.state
@@ -413,46 +434,58 @@ def set_threads(n: int | None) -> None:
     _threads = n
 
 
-def _advance(advance, k0, k1, p0, *args) -> None:
-    """The kernel `advance` (kernel.kernel_for) of every running run over steps [k0, k1), in calls of at
-    most RUN_STEPS_PER_CALL run-steps (whole control periods), so that Python (and Ctrl-C) gets its turn
-    every 0.05 s or so; splitting changes no result (a run's state is carried in `state` from call to call)."""
-    loop, state = args[0], args[-2]
+class FastCall:
+    """A numba dispatcher called with arguments whose types never change (a Stepper's arrays, an env's
+    buffers), as `fast.call(*args)`: once found, `call` is the machine code compiled for those
+    types itself, without the dispatcher's typing of every call (for the kernel's some 40 arrays about
+    8 us: as much as a single run's control period costs) or a Python frame of its own. The first call
+    compiles or loads the code; the next ones look for it (typing the arguments in Python, some 0.4 ms for
+    the kernel, until found), so a run taken to its end in one call never pays that."""
+
+    def __init__(self, dispatcher):
+        self.dispatcher = dispatcher
+        self.call = self._typed_call
+        self._calls = 0
+
+    def _typed_call(self, *args):
+        self._calls += 1
+        if 2 <= self._calls <= 4:                 # after the first call (a thread of its batch may still be in it)
+            overload = self.dispatcher.overloads.get(tuple(self.dispatcher.typeof_pyval(value) for value in args))
+            if overload is not None:
+                self.call = overload.entry_point
+        return self.dispatcher(*args)
+
+
+def _advance(kernel: FastCall, k0, k1, p0, running: np.ndarray, args: tuple) -> np.ndarray:
+    """The kernel (kernel.kernel_for's advance) of the runs `running` (those running) over steps [k0, k1), in
+    calls of at most RUN_STEPS_PER_CALL run-steps (whole control periods), so that Python (and Ctrl-C) gets
+    its turn every 0.05 s or so; splitting changes no result (a run's state is carried in `state` from call
+    to call). `args`: the kernel's after p0. Returns the runs still running."""
+    loop, state = args[0], args[-3]
     k = k0
-    while k < k1:
-        running = np.flatnonzero(state.code == RUNNING)
-        if not len(running):
-            return
+    while k < k1 and len(running):
         periods = max(1, RUN_STEPS_PER_CALL // (len(running) * loop.control_steps))
         end = min(k1, (k // loop.control_steps + periods) * loop.control_steps)
-        _advance_share(advance, running, k, end, p0, *args)
-        _count_steps(running, k, end, loop.dt, state)
+        taken = _advance_share(kernel, running, k, end, p0, args)
+        add_steps_taken(taken)
+        if taken != len(running) * (end - k):    # some run ended (a run that goes on takes every step)
+            running = np.flatnonzero(state.code == RUNNING)
         k = end
+    return running
 
 
-def _count_steps(runs, k0: int, k1: int, dt: float, state) -> None:
-    """Count the steps the runs `runs` took in [k0, k1): up to k1, or to the step at which a run ended."""
-    running = state.code[runs] == RUNNING
-    if running.all():                     # the usual case, without the end steps' arithmetic (an env's period)
-        add_steps_taken(len(runs) * (k1 - k0))
-        return
-    ended = np.rint(state.end_time[runs] / dt).astype(np.int64)
-    last = np.where(running, k1, np.clip(ended, k0, k1))
-    add_steps_taken(int(np.sum(last - k0)))
-
-
-def _advance_share(advance, running, k0, k1, p0, *args) -> None:
-    """`advance` of the runs `running`, dealt round-robin to `threads()` threads (the kernel
-    releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even)."""
+def _advance_share(kernel: FastCall, running, k0, k1, p0, args: tuple) -> int:
+    """The kernel of the runs `running`, dealt round-robin to `threads()` threads (the kernel
+    releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even); the run-steps taken."""
+    if len(running) == 1:
+        return kernel.call(running, k0, k1, p0, *args)
     n_threads = min(threads(), len(running))
     if n_threads <= 1:
-        advance(running, k0, k1, p0, *args)
-        return
+        return kernel.call(running, k0, k1, p0, *args)
     pool = _thread_pool(n_threads - 1)           # the calling thread takes the first share itself
-    shares = [pool.submit(advance, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
-    advance(running[::n_threads].copy(), k0, k1, p0, *args)
-    for share in shares:
-        share.result()
+    shares = [pool.submit(kernel.call, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
+    taken = kernel.call(running[::n_threads].copy(), k0, k1, p0, *args)
+    return taken + sum(share.result() for share in shares)
 
 
 def _thread_pool(n_threads: int) -> ThreadPoolExecutor:

@@ -14,7 +14,8 @@ At each control instant t_k:
 
 All per-run state lives in RunState arrays the caller keeps between calls (the rig's memory in
 rig.py's packed layout), so the noise and the input commands are handed over in segments (the noise
-drawn in numpy by disturbances.NoiseStreams: the values both engines see).
+drawn in numpy by disturbances.NoiseStreams: the values both engines see). After its steps, each run's
+Coming (what a loop fed from outside reads before its next command) is written in the same call.
 
 The kernel knows a controller only through its control.base.CompiledLaw: `kernel_for(law)` is
 `advance` specialised to that law's functions (closed over, so numba inlines them), one dispatcher
@@ -223,6 +224,37 @@ def _no_estimate(data, z, out):
     pass
 
 
+class Coming(NamedTuple):
+    """What a loop fed from outside (a Gymnasium env) reads between control periods, per run, written by
+    every `advance` for its runs and by `sense_coming` for all: what a full-state law would see at the
+    coming instant and the steps since the run started."""
+
+    noise: np.ndarray            # (n, 4) the measurement noise held at the coming instant (the caller's)
+    started: np.ndarray          # (n,) int64 the period each run started at (the caller's)
+    seen: np.ndarray             # (n, 8) out: rig.sense_run there, before any command is known
+    steps: np.ndarray            # (n,) int64 out: steps since the run started (its end step where it ended)
+
+
+@njit(inline="always", **JIT)
+def _sense_coming_run(r, rig_row, st, coming, period, control_steps, dt, scratch):
+    """Coming's outputs of run r at the start of `period`: sensing on a copy of its memory (the instant's own
+    sensing, in the next advance, is the one that remembers)."""
+    _copy(st.memory[r], scratch)
+    sense_run(rig_row, st.x[r], coming.noise[r], scratch, coming.seen[r])
+    if st.code[r] == RUNNING:
+        coming.steps[r] = (period - coming.started[r]) * control_steps
+    else:
+        coming.steps[r] = round(st.end_time[r] / dt) - coming.started[r] * control_steps
+
+
+@njit(**JIT)
+def sense_coming(rig_row, st, coming, period, control_steps, dt):
+    """Coming's outputs of every run at the start of `period` (after a restart)."""
+    scratch = np.empty(st.memory.shape[1])
+    for r in range(st.x.shape[0]):
+        _sense_coming_run(r, rig_row, st, coming, period, control_steps, dt, scratch)
+
+
 class LawFlags(NamedTuple):
     """What a controller instance uses of its law (compiled_engine.compiled_form)."""
 
@@ -402,21 +434,29 @@ def kernel_for(law, key: str):
         for i in range(2):
             memory[effort_at + i] = e[i]
         st.max_alpha[r], st.max_beta[r], st.last_outside[r] = max_alpha, max_beta, last_outside
+        taken = int(n_u - st.n_u[r])                   # one input per step taken (the undefined law's step: none)
         st.sum_u2[r, 0], st.sum_u2[r, 1], st.n_u[r] = sum_u0, sum_u1, n_u
         st.code[r], st.end_time[r] = code, end_time
         st.x[r], st.z[r], st.memory[r], st.actuator[r] = x, z, memory, act
         st.measurement[r], st.command[r], st.instants[r] = meas, last_command, instants
+        return taken
 
     advance_run = _cached(advance_run, key)
 
     def advance(runs, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise, measurement_noise,
-                commands, st, rec):
-        """Integrate steps [k0, k1) of the runs `runs` (indices) still running; the noise and command arrays
-        hold control periods p0, p0 + 1, ... (the commands none: the law's). Without the GIL: threads may
-        advance disjoint sets of runs at once."""
+                commands, st, rec, coming):
+        """Integrate steps [k0, k1) of the runs `runs` (indices) still running, then write their Coming at the
+        instant after (one call a period for an env: the observation costs no call of its own); the noise and
+        command arrays hold control periods p0, p0 + 1, ... (the commands none: the law's). Without the GIL:
+        threads may advance disjoint sets of runs at once. Returns the run-steps taken."""
+        taken = 0
+        scratch = np.empty(st.memory.shape[1])
+        period = -(-k1 // s.control_steps)
         for r in runs:
             if st.code[r] == RUNNING:
-                advance_run(r, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise,
-                            measurement_noise, commands, st, rec)
+                taken += advance_run(r, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise,
+                                     measurement_noise, commands, st, rec)
+                _sense_coming_run(r, rig_row, st, coming, period, s.control_steps, s.dt, scratch)
+        return taken
 
     return _cached(advance, key, nogil=True)
