@@ -5,8 +5,8 @@ the training's steps per second.
 
 The policy is exported and evaluated every --every steps (a rollout's multiple: the evaluation runs between PPO's
 updates and costs no training steps); a seed stops at its first policy that balances all 36, or at --steps.
-Target (issue #30): all 36 for at least 4 of 5 seeds within 300k steps. Not a test: five seeds took 236 s as two
-processes on the 2-core machine at load 3.5-8 (each seed 28-98 s of training, 49k-82k steps: docs/gymnasium.md).
+Target (issue #30): all 36 for at least 4 of 5 seeds within 300k steps. Not a test: five seeds took 117 s as two
+processes on a quiet 2-core machine (each seed 26-44 s of training, 49k-82k steps: docs/gymnasium.md).
 
     python benchmarks/bench_train.py [--seeds 0,1,2,3,4] [--steps 300000] [--every 16384] [--workers 1]
 """
