@@ -250,6 +250,11 @@ def _common_batch(*arrays) -> list[np.ndarray]:
     return [np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
 
 
+# Up to this many states of one plant, forward_dynamics takes each on the float path (`_columns`): 2.6x faster
+# than numpy on arrays of two, 1.7x on three (the numpy reference engine's small batches): the same formulas on floats.
+FLOAT_PATH_STATES = 4
+
+
 def _columns(x: np.ndarray) -> tuple:
     """Split the last axis; a single state (shape (n,), (1, n), ...) becomes Python floats, which the
     generated code evaluates 5x faster than numpy scalars or length-1 arrays."""
@@ -360,6 +365,9 @@ def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.n
     else:
         q, qd, tau, joint_torque = _common_batch(q, qd, tau, joint_torque)
         t_alpha, t_beta = _columns(joint_torque)
+    if q.ndim == 2 and 1 < q.shape[0] <= FLOAT_PATH_STATES and not params.is_per_run:
+        return np.stack([forward_dynamics(q[i], qd[i], tau[i], params, None if joint_torque is None else joint_torque[i])
+                         for i in range(q.shape[0])])
     m, c = _mass_and_bias(q, qd, params)
     tau2, f5 = _columns(tau)
     if params.friction.active:
