@@ -132,16 +132,15 @@ class RigTask:
         """The commands (N m, N) of checked actions (the action bounds' units where normalised)."""
         return actions * self.action_bound if self.normalised_actions else actions
 
-    def outcomes(self, code: np.ndarray, k: np.ndarray, x_next: np.ndarray, applied: np.ndarray, stepped: np.ndarray,
-                 out: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def outcomes(self, code: np.ndarray, k: np.ndarray, x_next: np.ndarray, applied: np.ndarray,
+                 stepped: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(u, terminated, truncated, rewards) of one step of n runs: their status codes, steps since their start
         and states after the step, the commands applied over it (n, 2); for the runs marked in `stepped`, u is
         that command, terminated whether the status ends the episode, truncated whether it is out of time
-        instead, and the reward the module docstring's; 0, False, False, 0 in the other rows. Into `out` (those
-        four arrays) if given; one compiled call (step_outcomes)."""
+        instead, and the reward the module docstring's; 0, False, False, 0 in the other rows. One compiled call
+        (step_outcomes; an env's EpisodeBatch makes it into arrays of its own)."""
         n = len(code)
-        if out is None:
-            out = (np.empty((n, dynamics.N_U)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n))
+        out = (np.empty((n, dynamics.N_U)), np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n))
         compiled_step_outcomes()(np.asarray(code, dtype=np.int64), np.asarray(k, dtype=np.int64),
                                  np.asarray(x_next, dtype=float), np.asarray(applied, dtype=float),
                                  np.asarray(stepped, dtype=bool), *self.outcome_constants, *out)

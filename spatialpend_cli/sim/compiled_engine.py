@@ -150,8 +150,8 @@ class Stepper:
 
     Between periods: `loop_state()` is every run's loop state (loop_state.py), `seen` what a full-state
     law would see at the coming instant, `steps_since_start`, `x`, `codes` and `applied()` the steps since
-    each run started, the plant's states, the status codes and the commands applied over the last period. `advance(periods, commands)` integrates, the loop's input commands in place of the law's
-    where given; `restart(rows, ...)` begins new runs in some rows (a Gymnasium env's episodes: each
+    each run started, the plant's states, the status codes and the commands applied over the last period.
+    `advance(periods, commands)` integrates, the loop's input commands in place of the law's where given; `restart(rows, ...)` begins new runs in some rows (a Gymnasium env's episodes: each
     row its own clock for the impulses, the noise and the update of its first instant). `result()` is
     the BatchResult. Build one with `start`.
     """
