@@ -466,26 +466,25 @@ def _advance(kernel: FastCall, k0, k1, p0, running: np.ndarray, args: tuple) -> 
     while k < k1 and len(running):
         periods = max(1, RUN_STEPS_PER_CALL // (len(running) * loop.control_steps))
         end = min(k1, (k // loop.control_steps + periods) * loop.control_steps)
-        taken = _advance_share(kernel, running, k, end, p0, args)
+        taken, ended = _advance_share(kernel, running, k, end, p0, args)
         add_steps_taken(taken)
-        if taken != len(running) * (end - k):    # some run ended (a run that goes on takes every step)
+        if ended:
             running = np.flatnonzero(state.code == RUNNING)
         k = end
     return running
 
 
-def _advance_share(kernel: FastCall, running, k0, k1, p0, args: tuple) -> int:
+def _advance_share(kernel: FastCall, running, k0, k1, p0, args: tuple) -> tuple[int, bool]:
     """The kernel of the runs `running`, dealt round-robin to `threads()` threads (the kernel
-    releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even); the run-steps taken."""
-    if len(running) == 1:
-        return kernel.call(running, k0, k1, p0, *args)
-    n_threads = min(threads(), len(running))
+    releases the GIL; neighbouring runs of a sweep cost alike, so the shares stay even): the run-steps taken
+    and whether a run ended."""
+    n_threads = 1 if len(running) == 1 else min(threads(), len(running))    # one run: no affinity call
     if n_threads <= 1:
         return kernel.call(running, k0, k1, p0, *args)
     pool = _thread_pool(n_threads - 1)           # the calling thread takes the first share itself
     shares = [pool.submit(kernel.call, running[i::n_threads].copy(), k0, k1, p0, *args) for i in range(1, n_threads)]
-    taken = kernel.call(running[::n_threads].copy(), k0, k1, p0, *args)
-    return taken + sum(share.result() for share in shares)
+    results = [kernel.call(running[::n_threads].copy(), k0, k1, p0, *args), *(share.result() for share in shares)]
+    return sum(taken for taken, _ in results), any(ended for _, ended in results)
 
 
 def _thread_pool(n_threads: int) -> ThreadPoolExecutor:

@@ -448,15 +448,16 @@ def kernel_for(law, key: str):
         """Integrate steps [k0, k1) of the runs `runs` (indices) still running, then write their Coming at the
         instant after (one call a period for an env: the observation costs no call of its own); the noise and
         command arrays hold control periods p0, p0 + 1, ... (the commands none: the law's). Without the GIL:
-        threads may advance disjoint sets of runs at once. Returns the run-steps taken."""
-        taken = 0
+        threads may advance disjoint sets of runs at once. Returns (the run-steps taken, whether a run ended)."""
+        taken, ended = 0, False
         scratch = np.empty(st.memory.shape[1])
         period = -(-k1 // s.control_steps)
         for r in runs:
             if st.code[r] == RUNNING:
                 taken += advance_run(r, k0, k1, p0, s, data, flags, rig_row, plant, windows, torque, actuator_noise,
                                      measurement_noise, commands, st, rec)
+                ended |= st.code[r] != RUNNING
                 _sense_coming_run(r, rig_row, st, coming, period, s.control_steps, s.dt, scratch)
-        return taken
+        return taken, ended
 
     return _cached(advance, key, nogil=True)
