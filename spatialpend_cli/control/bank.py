@@ -24,10 +24,16 @@ class ControllerBank:
             raise ValueError("a ControllerBank needs at least one controller")
         self.controllers = list(controllers)
         self.n_internal = max(c.n_internal for c in self.controllers)
+        self._groups_key, self._groups_split = None, []
 
-    def _groups(self, group: np.ndarray):
-        for g in np.unique(group):       # only the groups present (runs end, instants differ)
-            yield np.flatnonzero(group == g), self.controllers[g]
+    def _groups(self, group: np.ndarray) -> list[tuple[np.ndarray, Controller]]:
+        """(rows, controller) of each group present (runs end, instants differ); kept while `group` is
+        unchanged, since the engine calls the bank a dozen times a step with the same groups."""
+        key = group.tobytes()
+        if key != self._groups_key:
+            self._groups_key = key
+            self._groups_split = [(np.flatnonzero(group == g), self.controllers[g]) for g in np.unique(group)]
+        return self._groups_split
 
     def _padded(self, group: np.ndarray, width: int, call) -> np.ndarray:
         """Rows of call(rows, controller) for each group, written into an (n, width) array."""

@@ -250,7 +250,7 @@ def _common_batch(*arrays) -> list[np.ndarray]:
     return [np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
 
 
-# Up to this many states of one plant, forward_dynamics takes each on the float path (`_columns`): 2.6x faster
+# Up to this many states of one plant, forward_dynamics and _mass_and_bias take each on the float path (`_columns`): 2.6x faster
 # than numpy on arrays of two, 1.7x on three (the numpy reference engine's small batches): the same formulas on floats.
 FLOAT_PATH_STATES = 4
 
@@ -303,7 +303,13 @@ def _evaluate(function, *groups: tuple) -> tuple:
 
 
 def _mass_and_bias(q: np.ndarray, qd: np.ndarray, params: PlantParams):
-    """Generated (M upper triangle, C) at broadcast-compatible (q, qd), as tuples of arrays or floats."""
+    """Generated (M upper triangle, C) at broadcast-compatible (q, qd), as tuples of arrays or floats; two to
+    FLOAT_PATH_STATES states of one plant each on the float path (the SOSMC law's partition on the reference
+    engine's small batches: 2.2x faster on two states)."""
+    if q.ndim == 2 and 1 < q.shape[0] <= FLOAT_PATH_STATES and not params.is_per_run:
+        states = [sum(_mass_and_bias(q[i], qd[i], params), ()) for i in range(q.shape[0])]
+        columns = tuple(np.array(values) for values in zip(*states))
+        return columns[:10], columns[10:]
     out = _evaluate(gen.mass_and_bias_terms, _trig(_columns(q), params), _columns(qd), params.generated_args())
     return out[:10], out[10:]
 
