@@ -103,9 +103,9 @@ def closure_unit_vectors(
         s3 = cby / L3
         c4 = (cbx - dx) / L4  # C - D = (C - B) - (D - B)
         s4 = (cby - dy) / L4
-    c2 = np.broadcast_to(cos2, valid.shape)
-    s2 = np.broadcast_to(sin2, valid.shape)
-    return UnitVectors(c2, s2, c3, s3, c4, s4, valid)
+    if np.shape(cos2) != valid.shape or np.shape(sin2) != valid.shape:     # s5 broadcast them
+        cos2, sin2 = np.broadcast_to(cos2, valid.shape), np.broadcast_to(sin2, valid.shape)
+    return UnitVectors(cos2, sin2, c3, s3, c4, s4, valid)
 
 
 def loop_closure(theta2, s5, links: LinkLengths, branch: int = BRANCH_POSITIVE) -> LoopClosure:

@@ -126,7 +126,7 @@ class MujocoPlant:
             data.ctrl[self.act] = u[i] + actuator_noise[i]
             data.qfrc_applied[self.dofs] = pendulum_torque[i]
             mujoco.mj_step(self.model, data)
-            x_next[i] = np.concatenate([data.qpos[self.qpos_adr], data.qvel[self.dof_adr]])
+            x_next[i, : dynamics.N_Q], x_next[i, dynamics.N_Q:] = data.qpos[self.qpos_adr], data.qvel[self.dof_adr]
         if bank.n_internal:
             y0 = rig_model.measure(rig, x[:, : dynamics.N_Q], measurement_noise)
             y1 = rig_model.measure(rig, x_next[:, : dynamics.N_Q], measurement_noise)
