@@ -399,11 +399,14 @@ def _merged(plan, rows: list[np.ndarray], results: list[BatchResult]) -> BatchRe
 
 
 def load_kernel() -> None:
-    """Compile the kernels of the built-in controllers, or load them from the disk cache, now (before forking
-    processes that use them): one step of each (`none`'s is the kernel of the loop's input commands too)."""
+    """Compile the kernels of the built-in controllers and of every network policy, or load them from the disk
+    cache, now (before forking processes that use them): one step of each (`none`'s is the kernel of the loop's
+    input commands too; one kernel serves every network policy, the env's trained ones included)."""
     from spatialpend_cli.config import DEFAULT_CONFIG, load_config
     from spatialpend_cli.control import BUILT_IN
-    from spatialpend_cli.sim.plan import plan_from_configs
+    from spatialpend_cli.control.network import NetworkPolicy
+    from spatialpend_cli.sim.disturbances import quiet_disturbances
+    from spatialpend_cli.sim.plan import Plan, plan_from_configs, settings_from_config, simulated_plant
 
     for spec in BUILT_IN:
         cfg = load_config(DEFAULT_CONFIG, ["simulation.duration_s=1e-4", "simulation.dt_s=1e-4",
@@ -411,6 +414,10 @@ def load_kernel() -> None:
         stepper = start(plan_from_configs([cfg]), record=False)
         if stepper is not None:
             stepper.advance()
+    still = NetworkPolicy([{"weight": np.zeros((dynamics.N_U, dynamics.N_X)), "bias": np.zeros(dynamics.N_U),
+                            "activation": "identity"}])
+    start(Plan.single(still, simulated_plant(cfg), settings_from_config(cfg),
+                      quiet_disturbances(dynamics.equilibrium_state()[None])), record=False).advance()
 
 
 def usable_cpus() -> int:
