@@ -124,9 +124,10 @@ class SampledLoop:
         """The loop states of xi (n, dimension), the entries xi does not hold at the equilibrium's (unread)."""
         return self.layout.from_deviation(xi, self.x_eq, self.settings.rig)
 
-    def ended(self, xi: np.ndarray) -> np.ndarray:
-        """Rows where the simulator would end the run at state xi (sim.classify), NaN rows too."""
-        x, z, _ = self.layout.split(self.state_of_xi(xi))
+    def ended(self, xi: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
+        """Rows where the simulator would end the run at state xi (sim.classify), NaN rows too; `state`: the loop
+        states of xi where the caller has them."""
+        x, z, _ = self.layout.split(self.state_of_xi(xi) if state is None else state)
         with np.errstate(invalid="ignore"):
             return sim.classify(x, z, np.zeros(xi.shape[0], dtype=bool), self.settings, self.params) != sim.RUNNING
 
@@ -134,9 +135,10 @@ class SampledLoop:
         """Quiet runs of the loop from the plant states x0 under `settings` (the loop's, another duration)."""
         return sim.Plan.single(self.controller, self.params, settings, sim.quiet_disturbances(x0))
 
-    def start(self, xi: np.ndarray, settings: sim.SimulationSettings):
-        """A Stepper of quiet runs from loop states xi under `settings`, on the loop's engine."""
-        state = self.state_of_xi(xi)
+    def start(self, xi: np.ndarray, settings: sim.SimulationSettings, state: np.ndarray | None = None):
+        """A Stepper of quiet runs from loop states xi under `settings`, on the loop's engine (`state`: as in
+        `ended`)."""
+        state = self.state_of_xi(xi) if state is None else state
         return sim.start(self.plan(state[:, : dynamics.N_X], settings), self.engine, record=False, initial_state=state)
 
     def state_of(self, stepper) -> np.ndarray:
@@ -147,10 +149,11 @@ class SampledLoop:
         """F(xi): the loop's state one control period on (n, dimension); NaN rows where a run would end."""
         one_period = replace(self.settings, n_steps=self.settings.control_steps,
                              record_stride=self.settings.control_steps)
+        state = self.state_of_xi(xi)
         with np.errstate(invalid="ignore", over="ignore"):
-            stepper = self.start(xi, one_period).advance()
+            stepper = self.start(xi, one_period, state).advance()
         out = self.state_of(stepper)
-        out[self.ended(xi)] = np.nan
+        out[self.ended(xi, state)] = np.nan
         return out
 
     def jacobian(self) -> np.ndarray:

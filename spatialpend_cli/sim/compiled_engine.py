@@ -120,6 +120,9 @@ def compiled_form(controller) -> CompiledForm | None:
     return form
 
 
+_prepared: set[int] = set()          # the kernels _prepare_cache has seen in this process (kept in _kernels)
+
+
 def _prepare_cache(form: CompiledForm, name: str) -> None:
     """Drop cached machine code built from code that changed since; say when compiling `name`'s kernel.
 
@@ -127,6 +130,9 @@ def _prepare_cache(form: CompiledForm, name: str) -> None:
     from spatialpend_cli.model import dynamics_compiled
 
     advance = form.advance
+    if id(advance) in _prepared:
+        return
+    _prepared.add(id(advance))
     if advance.signatures:
         return
     try:
