@@ -1,5 +1,6 @@
 """The documentation as a tested promise: every `$ spatialpend ...` line in a code block of the
-README and of docs/*.md runs as a user would copy it, from a scratch folder, and the site builds
+README and of docs/*.md runs as a user would copy it, from a scratch folder (a process each, forked from
+one that has imported spatialpend: tests/forked_cli.py), and the site builds
 with `mkdocs build --strict`.
 
 The convention (docs/contributing.md, "Commands in the docs"):
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from forked_cli import ForkedCli
 
 REPO = Path(__file__).resolve().parent.parent
 DOC_FILES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -101,10 +103,16 @@ def all_commands() -> list[DocCommand]:
     return [command for path in DOC_FILES for command in page_commands(path)]
 
 
-def spatialpend_executable() -> list[str]:
-    """The installed console script beside this interpreter, as a user runs it."""
-    script = Path(sys.executable).with_name("spatialpend")
-    return [str(script)] if script.exists() else [shutil.which("spatialpend") or "spatialpend"]
+COMMAND_ENV = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "100", "NO_COLOR": "1"}
+
+
+@pytest.fixture(scope="module")
+def forked_cli(tmp_path_factory):
+    """The installed spatialpend's `main` in a process of its own per command, forked from one that has imported
+    it (tests/forked_cli.py: the imports' second saved each time)."""
+    cli = ForkedCli(sys.executable, COMMAND_ENV, tmp_path_factory.mktemp("forked_cli"))
+    yield cli
+    cli.close()
 
 
 @pytest.fixture(scope="module")
@@ -135,10 +143,8 @@ def test_every_page_follows_the_convention_and_shows_commands():
 # pytest-xdist, on one worker; the pages are spread over the workers.
 @pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.xdist_group(f"docs:{c.page}"))
                                      for c in all_commands()], ids=str)
-def test_documented_command_runs_as_shown(command: DocCommand, scratch_folders):
-    env = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "100", "NO_COLOR": "1"}
-    done = subprocess.run(spatialpend_executable() + list(command.argv), cwd=scratch_folders(command.page), env=env,
-                          capture_output=True, text=True, timeout=600)
+def test_documented_command_runs_as_shown(command: DocCommand, scratch_folders, forked_cli):
+    done = forked_cli.run(command.argv, scratch_folders(command.page), COMMAND_ENV, timeout=600)
     shown = f"{command}: spatialpend {shlex.join(command.argv)}\n{done.stdout[-3000:]}{done.stderr[-3000:]}"
     if command.expected_error is None:
         assert done.returncode == 0, shown
