@@ -80,11 +80,17 @@ def friction_force(qd, friction: Friction) -> np.ndarray:
     -b2 theta2' - c2 tanh(theta2' / v_s), -b5 s5' - c5 tanh(s5' / v_s), -bp alpha', -bp beta'.
     """
     qd = np.asarray(qd, dtype=float)
+    return np.stack(np.broadcast_arrays(*_friction_terms(tuple(np.moveaxis(qd, -1, 0)), friction)), axis=-1)
+
+
+def _friction_terms(qd_columns: tuple, friction: Friction) -> tuple:
+    """friction_force's four entries from the rates' columns (arrays, or floats: forward_dynamics' float path)."""
+    theta2_dot, s5_dot, alpha_dot, beta_dot = qd_columns
     f, v_s = friction, friction.coulomb_velocity_scale
-    return -np.stack([
-        f.theta2_viscous * qd[..., 0] + f.theta2_coulomb * np.tanh(qd[..., 0] / v_s),
-        f.s5_viscous * qd[..., 1] + f.s5_coulomb * np.tanh(qd[..., 1] / v_s),
-        f.pendulum_viscous * qd[..., 2], f.pendulum_viscous * qd[..., 3]], axis=-1)
+    terms = (-(f.theta2_viscous * theta2_dot + f.theta2_coulomb * np.tanh(theta2_dot / v_s)),
+             -(f.s5_viscous * s5_dot + f.s5_coulomb * np.tanh(s5_dot / v_s)),
+             -(f.pendulum_viscous * alpha_dot), -(f.pendulum_viscous * beta_dot))
+    return tuple(map(float, terms)) if isinstance(theta2_dot, float) else terms    # floats in, floats out
 
 
 _UPPER = [(i, j) for i in range(4) for j in range(i, 4)]  # order of the generated M entries
@@ -377,7 +383,7 @@ def forward_dynamics(q, qd, tau, params: PlantParams, joint_torque=None) -> np.n
     m, c = _mass_and_bias(q, qd, params)
     tau2, f5 = _columns(tau)
     if params.friction.active:
-        c = tuple(c_i - f_i for c_i, f_i in zip(c, _columns(friction_force(qd, params.friction))))
+        c = tuple(c_i - f_i for c_i, f_i in zip(c, _friction_terms(_columns(qd), params.friction)))
     rhs = (tau2 - c[0], f5 - c[1], t_alpha - c[2], t_beta - c[3])
     try:
         with np.errstate(invalid="ignore", divide="ignore"):

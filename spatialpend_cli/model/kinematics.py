@@ -95,7 +95,7 @@ def closure_unit_vectors(
         p = (L3 * L3 - L4 * L4 + dist2) / (2.0 * dist2)
         q2 = L3 * L3 / dist2 - p * p
         valid = q2 > 0.0
-        q = np.sqrt(np.where(valid, q2, np.nan))
+        q = np.sqrt(np.where(valid, q2, np.nan)) if np.ndim(valid) else np.sqrt(q2 if valid else np.nan)  # one state: scalars
         sigma_q = -branch * q
         cbx = p * dx - sigma_q * dy  # C - B
         cby = p * dy + sigma_q * dx
