@@ -256,8 +256,9 @@ def _common_batch(*arrays) -> list[np.ndarray]:
     return [np.broadcast_to(a, batch + a.shape[-1:]) for a in arrays]
 
 
-# Up to this many states of one plant, forward_dynamics and _mass_and_bias take each on the float path (`_columns`): 2.6x faster
-# than numpy on arrays of two, 1.7x on three (the numpy reference engine's small batches): the same formulas on floats.
+# Up to this many states of one plant, forward_dynamics, _mass_and_bias and configuration_valid take each on the
+# float path (`_columns`): 2.6x faster than numpy on arrays of two, 1.7x on three (the numpy reference engine's small
+# batches): the same formulas on floats.
 FLOAT_PATH_STATES = 4
 
 
@@ -422,6 +423,8 @@ def configuration_valid(q, params: PlantParams, loop_sin_tol: float = 0.1) -> np
     M and C, grow like 1/sin(theta3 - theta4); the default matches the workspace threshold.
     """
     q = np.asarray(q, dtype=float)
+    if q.ndim == 2 and 1 < q.shape[0] <= FLOAT_PATH_STATES and not params.is_per_run:   # classify's small batches
+        return np.array([configuration_valid(state, params, loop_sin_tol) for state in q])
     theta2, s5 = q[..., 0], q[..., 1]
     u = closure_unit_vectors(np.cos(theta2), np.sin(theta2), s5, params.links, params.branch)
     with np.errstate(invalid="ignore"):

@@ -95,7 +95,7 @@ def closure_unit_vectors(
         p = (L3 * L3 - L4 * L4 + dist2) / (2.0 * dist2)
         q2 = L3 * L3 / dist2 - p * p
         valid = q2 > 0.0
-        q = np.sqrt(np.where(valid, q2, np.nan)) if np.ndim(valid) else np.sqrt(q2 if valid else np.nan)  # one state: scalars
+        q = np.sqrt(np.where(valid, q2, np.nan)) if getattr(valid, "ndim", 0) else np.sqrt(q2 if valid else np.nan)
         sigma_q = -branch * q
         cbx = p * dx - sigma_q * dy  # C - B
         cby = p * dy + sigma_q * dx
@@ -103,8 +103,9 @@ def closure_unit_vectors(
         s3 = cby / L3
         c4 = (cbx - dx) / L4  # C - D = (C - B) - (D - B)
         s4 = (cby - dy) / L4
-    if np.shape(cos2) != valid.shape or np.shape(sin2) != valid.shape:     # s5 broadcast them
-        cos2, sin2 = np.broadcast_to(cos2, valid.shape), np.broadcast_to(sin2, valid.shape)
+    shape = getattr(valid, "shape", ())
+    if getattr(cos2, "shape", ()) != shape or getattr(sin2, "shape", ()) != shape:     # s5 broadcast them
+        cos2, sin2 = np.broadcast_to(cos2, shape), np.broadcast_to(sin2, shape)
     return UnitVectors(cos2, sin2, c3, s3, c4, s4, valid)
 
 
