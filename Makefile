@@ -10,8 +10,9 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# The install also compiles the simulation kernel (numba, one kernel per controller law, cached on disk: about 45 s, once), so no
-# later command pays for it; with a C compiler, also the kernel of the exported laws (`spatialpend export`).
+# The install also compiles the simulation kernel (numba, one kernel per built-in controller law and one for every network
+# policy, cached on disk: about 80 s on 2 cores, once), so no later command pays for it; with a C compiler, also the kernel
+# of the exported laws (`spatialpend export`).
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,dask]'
 	@echo "compiling the simulation kernel (once; numba caches it on disk) ..."
