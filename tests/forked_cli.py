@@ -1,8 +1,8 @@
 """`spatialpend` commands in processes forked from one that has imported it (tests/test_docs.py's runner).
 
 A docs command is a process of its own, with its argv, folder, environment, stdout, stderr and exit code, as
-a user's shell gives it; what it does not pay for is the second of imports and numba's start-up that every
-`spatialpend` process begins with (about 2 s of CPU each, some 70 commands): a server process imports the
+a user's shell gives it; what it does not pay for is the imports and numba's start-up that every `spatialpend`
+process begins with (about a second of CPU each, some 70 commands): a server process imports the
 console script's module and the libraries it loads, then forks a child per command, which runs the console
 script's own `main`. The forks start from the state right after the imports: no command runs in the server.
 The console script itself (its launcher, a fresh interpreter) is run by tests/test_packaging.py.
