@@ -106,7 +106,8 @@ def compiled_form(controller) -> CompiledForm | None:
         return None
     law = compiled_law_of(type(controller))
     entry = _kernels.get(id(law))
-    if entry is None:
+    made = entry is None
+    if made:
         entry = _kernels[id(law)] = (law, kernel.kernel_for(law, kernel.law_key(law, _source_digest())))
     n_internal = int(controller.n_internal)
     has_estimate = law.estimate is not None and controller.state_estimate(np.zeros((1, n_internal))) is not None
@@ -116,23 +117,19 @@ def compiled_form(controller) -> CompiledForm | None:
                             and bool(getattr(controller, "integrates_internal", True)),
                             has_estimate=has_estimate)
     form = CompiledForm(entry[1], tuple(law.pack(controller)), flags, law)
-    _prepare_cache(form, controller.name)
+    if made:
+        _prepare_cache(form, controller.name)
     return form
-
-
-_prepared: set[int] = set()          # the kernels _prepare_cache has seen in this process (kept in _kernels)
 
 
 def _prepare_cache(form: CompiledForm, name: str) -> None:
     """Drop cached machine code built from code that changed since; say when compiling `name`'s kernel.
 
-    Once per kernel and process (after that numba holds the machine code in memory)."""
+    Once per kernel and process, when compiled_form makes the kernel (after that numba holds the machine code in
+    memory)."""
     from spatialpend_cli.model import dynamics_compiled
 
     advance = form.advance
-    if id(advance) in _prepared:
-        return
-    _prepared.add(id(advance))
     if advance.signatures:
         return
     try:
